@@ -1,0 +1,1 @@
+"""Three-phase phasor grid solver (pure numpy/scipy); no bus imports."""
