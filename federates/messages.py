@@ -1,0 +1,102 @@
+"""Message models exchanged between cosim federates.
+
+Every value on the bus is one of these pydantic models, serialised as JSON. Field descriptions carry units, so
+the JSON Schema written into the MCAP log (and shown in Foxglove) documents itself. Powers are per unit of the
+device's own rating unless a field name says otherwise.
+
+Key naming (relative to ``cosim/<run-id>/``): a publication is ``<federate>/<name>``, for example
+``grid/gfm/gfm1`` (a GFM's local measurements) or ``dac-gfm1/pset`` (the set-point the inverter sees).
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "AttackRecord",
+    "BusMeasurement",
+    "CollapseEvent",
+    "GflMeasurement",
+    "GfmMeasurement",
+    "DieselMeasurement",
+    "Scalar",
+    "Setpoint",
+    "TripEvent",
+]
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Scalar(_Msg):
+    """A single number, for toy federates and benchmarks."""
+
+    value: float = Field(description="value (unit given by the publication)")
+
+
+class Setpoint(_Msg):
+    """Active-power set-point for one inverter or generator."""
+
+    p_pu: float = Field(description="active-power set-point, pu of the device rating")
+
+
+class GfmMeasurement(_Msg):
+    """The local measurements a DAC agent may see of its own grid-forming inverter (paper: x = (w, P, Q))."""
+
+    f_hz: float = Field(description="inverter droop frequency, Hz")
+    p_pu: float = Field(description="filtered active power output, pu of rating")
+    q_pu: float = Field(description="filtered reactive power output, pu of rating")
+    s_pu: float = Field(description="apparent power output, pu of rating")
+    v_pu: float = Field(description="filtered terminal voltage magnitude, pu")
+    pset_pu: float = Field(description="set-point the inverter is applying, pu of rating")
+
+
+class GflMeasurement(_Msg):
+    """A grid-following inverter's output and ride-through state."""
+
+    f_hz: float = Field(description="PLL frequency, Hz")
+    p_pu: float = Field(description="active power output, pu of rating")
+    q_pu: float = Field(description="reactive power output, pu of rating")
+    v_pu: float = Field(description="terminal voltage magnitude, pu")
+    tripped: bool = Field(description="true while tripped by its IEEE 1547-2018 protection")
+
+
+class DieselMeasurement(_Msg):
+    """A diesel generator's speed and output."""
+
+    f_hz: float = Field(description="rotor electrical frequency, Hz")
+    p_pu: float = Field(description="electrical active power output, pu of rating")
+    q_pu: float = Field(description="reactive power output, pu of rating")
+    pref_pu: float = Field(description="governor load reference, pu of rating")
+
+
+class BusMeasurement(_Msg):
+    """Frequency and voltage at a monitored bus."""
+
+    f_hz: float = Field(description="bus frequency from the filtered angle derivative, Hz")
+    v_pu: float = Field(description="mean phase voltage magnitude, pu")
+
+
+class TripEvent(_Msg):
+    """A protection trip (IEEE 1547-2018 must-trip zone reached)."""
+
+    device: str = Field(description="device name")
+    t_s: float = Field(description="simulated time of the trip, s")
+    reason: str = Field(description="which zone, e.g. 'UF2 f<56.5 Hz for 0.16 s'")
+
+
+class CollapseEvent(_Msg):
+    """The grid solver declared the system collapsed (no convergence or out of physical range)."""
+
+    t_s: float = Field(description="simulated time, s")
+    reason: str = Field(description="what went out of range")
+
+
+class AttackRecord(_Msg):
+    """What the attacker did to one set-point message."""
+
+    target: str = Field(description="attacked set-point key")
+    mode: str = Field(description="attack mode: mask, bias, scale, freeze, replay, delay or drop")
+    original_pu: float | None = Field(description="value the secondary controller sent, pu (None: none yet)")
+    forged_pu: float | None = Field(description="value forwarded instead, pu (None: dropped)")
