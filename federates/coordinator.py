@@ -1,0 +1,250 @@
+"""The time coordinator: joins the federates, hands out the run plan, watches liveliness, ends the run.
+
+It is deliberately *not* in the per-step path (see ``federates.federate``): grants follow from the promises
+federates exchange. What it owns:
+
+- join: wait for every expected federate (timeout names the missing ones); reject unknown names;
+- plan: who publishes what to whom (validated: every subscription has a publisher), the stop time;
+- start barrier: every federate has reachable subscribers before anyone starts;
+- liveliness: a federate whose token vanishes (death, or a stall longer than the 1 s lease) before it said
+  "done" aborts the run, naming it; so does a federate that reports an error;
+- termination: when every federate has finalised, send ``end``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import TransportError
+from .protocol import COORD, alive_key, decode, encode, frame_key, inbox_expr
+from .timing import format_time
+from .transport import Transport
+
+__all__ = ["Coordinator", "RunOutcome"]
+
+_LOCAL = "_local"
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """How a run ended. ``ok`` is False when it was aborted; ``federate`` names the culprit."""
+
+    ok: bool
+    reason: str = ""
+    federate: str | None = None
+    wall_s: float = 0.0
+    final_times: dict[str, int] = field(default_factory=dict)
+
+
+class Coordinator:
+    """Coordinates one run (``run_id``) of the ``expected`` federates up to ``stop_time`` (ns)."""
+
+    def __init__(
+        self,
+        *,
+        run_id: str,
+        transport: Transport,
+        expected: list[str],
+        stop_time: int,
+        join_timeout: float = 30.0,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+    ) -> None:
+        if len(set(expected)) != len(expected) or not expected:
+            raise ValueError(f"expected federates must be unique and non-empty, got {expected}")
+        self.run_id, self.expected, self.stop_time = run_id, list(expected), stop_time
+        self.join_timeout = join_timeout
+        self._t = transport
+        self._inbox = transport.inbox(inbox_expr(run_id, COORD))
+        self._senders = {n: transport.sender(frame_key(run_id, COORD, n)) for n in expected}
+        self._regs: dict[str, dict[str, Any]] = {}
+        self._alive: set[str] = set()
+        self._done: dict[str, dict[str, Any]] = {}
+        self._progress = progress
+        transport.declare_token(alive_key(run_id, COORD))
+        transport.watch_tokens(alive_key(run_id, "*"), self._on_token)
+
+    # ------------------------------------------------------------------ public
+    def run(self) -> RunOutcome:
+        """Run to completion; never raises for federate failures, returns them as the outcome."""
+        t0 = time.monotonic()
+        try:
+            outcome = self._run()
+        except TransportError as exc:
+            outcome = RunOutcome(False, f"bus error: {exc}")
+        if not outcome.ok:
+            self._broadcast({"k": "abort", "federate": outcome.federate or "?", "reason": outcome.reason})
+        return RunOutcome(outcome.ok, outcome.reason, outcome.federate, time.monotonic() - t0,
+                          outcome.final_times)
+
+    def abort(self, reason: str) -> None:
+        """Abort from outside (SIGINT in the coordinator process)."""
+        self._broadcast({"k": "abort", "federate": COORD, "reason": reason})
+
+    def close(self) -> None:
+        self._t.close()
+
+    # ------------------------------------------------------------------ phases
+    def _run(self) -> RunOutcome:
+        deadline = time.monotonic() + self.join_timeout
+        while len(self._regs) < len(self.expected):
+            got = self._next(deadline)
+            if got is None:
+                missing = sorted(set(self.expected) - set(self._regs))
+                return RunOutcome(False, f"federates did not join within {self.join_timeout:.0f} s: "
+                                  f"{', '.join(missing)}. Start them (cosim federate NAME ...) or check the "
+                                  "run id and --connect endpoint", missing[0])
+            failed = self._handle(got, phase="join")
+            if failed:
+                return failed
+        plan, problems = self._plan()
+        if problems:
+            return RunOutcome(False, "invalid federation: " + "; ".join(problems))
+        self._broadcast(plan)
+        ready: set[str] = set()
+        while len(ready) < len(self.expected):
+            got = self._next(deadline)
+            if got is None:
+                slow = sorted(set(self.expected) - ready)
+                return RunOutcome(False, f"federates not ready within {self.join_timeout:.0f} s: "
+                                  f"{', '.join(slow)}", slow[0])
+            if got.get("k") == "ready":
+                ready.add(got["name"])
+                continue
+            failed = self._handle(got, phase="ready")
+            if failed:
+                return failed
+        self._broadcast({"k": "go"})
+        while len(self._done) < len(self.expected):
+            got = self._next(None)
+            if got is None:
+                continue
+            failed = self._handle(got, phase="run")
+            if failed:
+                return failed
+        self._broadcast({"k": "end"})
+        return RunOutcome(True, "all federates finished",
+                          final_times={n: int(d.get("t", 0)) for n, d in self._done.items()})
+
+    def _next(self, deadline: float | None) -> dict[str, Any] | None:
+        while True:
+            left = 1.0 if deadline is None else deadline - time.monotonic()
+            if left <= 0:
+                return None
+            got = self._inbox.recv(min(left, 1.0))
+            if got is None:
+                if deadline is None:
+                    continue
+                return None
+            key, payload = got
+            try:
+                return decode(payload, key)
+            except TransportError as exc:
+                self._report({"event": "bad_message", "key": key, "error": str(exc)})
+                continue
+
+    def _handle(self, msg: dict[str, Any], *, phase: str) -> RunOutcome | None:
+        kind, name = msg.get("k"), msg.get("name")
+        if kind == "reg":
+            if name not in self._senders:
+                self._t.put(frame_key(self.run_id, COORD, str(name)),
+                            encode({"k": "reject", "reason": f"federate {name!r} is not part of run "
+                                    f"'{self.run_id}' (expected: {', '.join(self.expected)})"}))
+                return None
+            if phase != "join" and name in self._regs:
+                return RunOutcome(False, f"{name} registered twice (restarted?)", name)
+            self._regs[name] = msg
+            self._report({"event": "joined", "federate": name})
+            return None
+        if kind == "done":
+            self._done[name] = msg
+            self._report({"event": "done", "federate": name, "t": msg.get("t")})
+            return None
+        if kind == "error":
+            return RunOutcome(False, f"{name} failed at t={format_time(int(msg.get('t', -1)))}: "
+                              f"{msg.get('reason')}", name)
+        if kind == "gone":
+            who = msg["who"]
+            if who in self._done:
+                return None
+            return RunOutcome(False, f"{who} disappeared from the bus (process died or stalled > lease)", who)
+        if kind == "progress":
+            self._report(msg)
+            return None
+        self._report({"event": "unexpected", "message": kind})
+        return None
+
+    def _plan(self) -> tuple[dict[str, Any], list[str]]:
+        problems: list[str] = []
+        pubs = {(n, p) for n, r in self._regs.items() for p in r["pubs"]}
+        eps = {(n, e) for n, r in self._regs.items() for e in r["endpoints"]}
+        recorders = [n for n, r in self._regs.items() if r.get("role") == "recorder"]
+        subscribers: dict[str, dict[str, list[str] | None]] = {n: {} for n in self._regs}
+        publishers: dict[str, set[str]] = {n: set() for n in self._regs}
+        for n, r in sorted(self._regs.items()):
+            for key in r["subs"]:
+                src, _, pub = key.partition("/")
+                if (src, pub) not in pubs:
+                    problems.append(f"{n} subscribes to {key}, which no federate publishes")
+                    continue
+                want = subscribers[src].setdefault(n, [])
+                assert want is not None
+                if pub not in want:
+                    want.append(pub)
+                publishers[n].add(src)
+            for ep, targets in r["endpoints"].items():
+                for tgt in targets:
+                    dst, _, tep = tgt.partition("/")
+                    if (dst, tep) not in eps:
+                        problems.append(f"{n}/{ep} targets {tgt}, which is no declared endpoint")
+                        continue
+                    subscribers[n].setdefault(dst, [])
+                    publishers[dst].add(n)
+        for rec in recorders:
+            for n in self._regs:
+                if n != rec:
+                    subscribers[n][rec] = None
+                    publishers[rec].add(n)
+        feds = {
+            n: {
+                "period": r["period"],
+                "offset": r["offset"],
+                "same_time": r["same_time"],
+                "role": r.get("role", "federate"),
+                "pubs": r["pubs"],
+                "publishers": sorted(publishers[n]),
+                "subscribers": {d: (None if w is None else sorted(w)) for d, w in subscribers[n].items()},
+            }
+            for n, r in self._regs.items()
+        }
+        return {"k": "plan", "run_id": self.run_id, "stop_time": self.stop_time, "federates": feds}, problems
+
+    # ------------------------------------------------------------------ helpers
+    def _broadcast(self, msg: dict[str, Any]) -> None:
+        payload = encode(msg)
+        for name, sender in self._senders.items():
+            if msg["k"] == "abort" and name in self._done:
+                continue
+            try:
+                sender.put(payload)
+            except Exception:  # a dead peer must not stop the abort reaching the others
+                continue
+
+    def _on_token(self, key: str, alive: bool) -> None:
+        name = key.rsplit("/", 1)[-1]
+        if name == COORD:
+            return
+        if alive:
+            self._alive.add(name)
+        elif name in self._alive:
+            self._alive.discard(name)
+            try:
+                self._inbox.wake(frame_key(self.run_id, _LOCAL, COORD), encode({"k": "gone", "who": name}))
+            except Exception:
+                pass
+
+    def _report(self, event: dict[str, Any]) -> None:
+        if self._progress is not None:
+            self._progress(event)

@@ -1,0 +1,624 @@
+"""The ``Federate``: HELICS-style lifecycle and conservative time advance over a ``Transport``.
+
+Lifecycle: construct (connects) → declare publications / subscriptions / endpoints →
+``enter_initializing_mode()`` (registers with the coordinator, receives the run plan, opens one stream per
+subscriber) → publish initial values → ``enter_executing_mode()`` (granted time 0) → ``request_time(t)`` … →
+``finalize()``. Use it as a context manager: leaving the block finalises, or on an exception tells the
+coordinator what went wrong and closes the session.
+
+Why no coordinator round trip per step: each federate's end-of-step frame to a subscriber carries a promise
+(no future value from me is stamped earlier than ``next``). A federate may take grant ``g`` as soon as every
+publisher it listens to has promised ``>= g`` (``> g`` for the same-time option), which it learns from frames
+it receives anyway. The coordinator is needed for joining, the plan, liveliness and termination only.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from collections import deque
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+from pydantic import BaseModel, ValidationError
+
+from .errors import FederateFailed, ScenarioError, SimulationError, TransportError, WaitTimeout
+from .protocol import (
+    COORD,
+    Frame,
+    alive_key,
+    decode,
+    encode,
+    frame_key,
+    inbox_expr,
+    valid_name,
+    valid_pub_name,
+)
+from .timing import INIT, MS, NEVER, TimeGrid, format_time, required_promise
+from .transport import Transport
+
+__all__ = ["Endpoint", "Federate", "Grant", "Input", "Message", "Publication", "Update"]
+
+M = TypeVar("M", bound=BaseModel)
+_LOCAL = "_local"
+RECORDER_BATCH_FRAMES = 256
+RECORDER_BATCH_SECONDS = 0.05
+PROGRESS_SECONDS = 0.25
+
+
+@dataclass(frozen=True, slots=True)
+class Update:
+    """One value that became visible at a grant: ``key`` is ``<publisher>/<publication>``."""
+
+    key: str
+    t: int
+    value: BaseModel
+
+
+@dataclass(frozen=True, slots=True)
+class Message:
+    """A targeted message delivered to one of this federate's endpoints."""
+
+    source: str
+    destination: str
+    t: int
+    value: BaseModel
+
+
+@dataclass(frozen=True, slots=True)
+class Grant:
+    """The result of a time request: the granted time, and what became visible with it."""
+
+    time: int
+    updates: tuple[Update, ...] = ()
+    messages: tuple[Message, ...] = ()
+    done: bool = False
+
+
+class Publication(Generic[M]):
+    """A typed output; ``publish`` stamps the value with the federate's current time."""
+
+    def __init__(self, fed: Federate, name: str, model: type[M], description: str) -> None:
+        self.fed, self.name, self.model, self.description = fed, name, model, description
+        self.key = f"{fed.name}/{name}"
+
+    def publish(self, value: M) -> None:
+        if not isinstance(value, self.model):
+            raise TypeError(f"{self.key} publishes {self.model.__name__}, got {type(value).__name__}")
+        self.fed._stage_value(self.name, value.model_dump_json())
+
+
+class Input(Generic[M]):
+    """A typed subscription to ``<publisher>/<publication>``; holds the latest visible value."""
+
+    def __init__(self, key: str, model: type[M], default: M | None) -> None:
+        self.key, self.model = key, model
+        self.value: M | None = default
+        self.updated = False
+        self.last_time: int | None = None
+
+    def get(self) -> M:
+        if self.value is None:
+            raise SimulationError(f"no value has arrived yet on {self.key} and it has no default")
+        return self.value
+
+
+class Endpoint(Generic[M]):
+    """A named mailbox; ``send`` targets ``<federate>/<endpoint>`` among the declared targets."""
+
+    def __init__(self, fed: Federate, name: str, model: type[M], targets: Sequence[str]) -> None:
+        self.fed, self.name, self.model = fed, name, model
+        self.key = f"{fed.name}/{name}"
+        self.targets = tuple(targets)
+        self.inbox: list[Message] = []
+
+    def send(self, destination: str, value: M) -> None:
+        if destination not in self.targets:
+            raise ValueError(f"{self.key} may only send to its declared targets {list(self.targets)}")
+        if not isinstance(value, self.model):
+            raise TypeError(f"{self.key} sends {self.model.__name__}, got {type(value).__name__}")
+        self.fed._stage_message(self.name, destination, value.model_dump_json())
+
+
+@dataclass(slots=True)
+class _Stream:
+    """What this federate knows about one publisher's frames to it."""
+
+    src: str
+    same_time_edge: bool
+    next_seq: int = 0
+    promise: int = INIT - 1
+    frames: deque[Frame] = field(default_factory=deque)
+    final: bool = False
+
+
+@dataclass(slots=True)
+class _Out:
+    dst: str
+    sender: Any
+    values: frozenset[str] | None  # None: every publication (the recorder)
+    seq: int = 0
+
+
+class Federate:
+    """A participant in a cosim run. See the module docstring for the lifecycle."""
+
+    def __init__(
+        self,
+        name: str,
+        *,
+        run_id: str,
+        transport: Transport,
+        period: int = MS,
+        offset: int = 0,
+        same_time: bool = False,
+        timeout: float = 30.0,
+        role: str = "federate",
+    ) -> None:
+        if not valid_name(name):
+            raise ScenarioError(
+                f"federate name {name!r} is not allowed: use letters, digits, '_', '.', '-' (max 64), "
+                "starting with a letter or digit"
+            )
+        if not valid_name(run_id):
+            raise ScenarioError(f"run id {run_id!r} is not allowed: use letters, digits, '_', '.', '-'")
+        if timeout <= 0:
+            raise ScenarioError(f"timeout must be > 0 s, got {timeout}")
+        self.name, self.run_id, self.role = name, run_id, role
+        self.grid = TimeGrid(period, offset)
+        self.same_time = same_time
+        self.timeout = timeout
+        self.time = INIT
+        self.stop_time = NEVER
+        self.state = "created"
+        self.plan: dict[str, Any] = {}
+        self._t = transport
+        self._publications: dict[str, Publication[Any]] = {}
+        self._inputs: dict[str, Input[Any]] = {}
+        self._endpoints: dict[str, Endpoint[Any]] = {}
+        self._streams: dict[str, _Stream] = {}
+        self._outs: list[_Out] = []
+        self._recorder: _Out | None = None
+        self._rec_batch: list[str] = []
+        self._rec_last = time.monotonic()
+        self._last_progress = self._rec_last
+        self._staged: dict[str, str] = {}
+        self._staged_msgs: list[tuple[str, str, str]] = []
+        self._ctl = transport.sender(frame_key(run_id, name, COORD))
+        self._inbox = transport.inbox(inbox_expr(run_id, name))
+        self._pending_ctl: deque[dict[str, Any]] = deque()
+        self._early_batches: list[tuple[str, dict[str, Any]]] = []
+        transport.declare_token(alive_key(run_id, name))
+        transport.watch_tokens(alive_key(run_id, COORD), self._on_coordinator_token)
+        self._coordinator_seen = False
+        self._closed = False
+
+    # ----------------------------------------------------------------- declarations
+    def publish(self, name: str, model: type[M], *, description: str = "") -> Publication[M]:
+        """Declare a typed publication ``<self>/<name>``."""
+        self._require_state("created", "declare publications")
+        if not valid_pub_name(name) or name in self._publications:
+            raise ScenarioError(f"{self.name}: publication name {name!r} is invalid or declared twice")
+        pub = Publication(self, name, model, description)
+        self._publications[name] = pub
+        return pub
+
+    def subscribe(self, key: str, model: type[M], *, default: M | None = None) -> Input[M]:
+        """Subscribe to ``<publisher>/<publication>``; values arrive with the grants."""
+        self._require_state("created", "declare subscriptions")
+        src, _, pub = key.partition("/")
+        if not valid_name(src) or not valid_pub_name(pub) or src == self.name:
+            raise ScenarioError(f"{self.name}: subscription {key!r} must be '<other federate>/<publication>'")
+        inp = Input(key, model, default)
+        self._inputs[key] = inp
+        return inp
+
+    def endpoint(self, name: str, model: type[M], *, targets: Sequence[str] = ()) -> Endpoint[M]:
+        """Declare an endpoint ``<self>/<name>`` that may send to the given ``<federate>/<endpoint>`` targets."""
+        self._require_state("created", "declare endpoints")
+        if not valid_pub_name(name) or name in self._endpoints:
+            raise ScenarioError(f"{self.name}: endpoint name {name!r} is invalid or declared twice")
+        ep = Endpoint(self, name, model, targets)
+        self._endpoints[name] = ep
+        return ep
+
+    @property
+    def inputs(self) -> dict[str, Input[Any]]:
+        return dict(self._inputs)
+
+    # ----------------------------------------------------------------- lifecycle
+    def enter_initializing_mode(self) -> None:
+        """Register, wait for the plan of the whole run, and open the outgoing streams."""
+        self._require_state("created", "enter initializing mode")
+        deadline = time.monotonic() + self.timeout
+        while not self._ctl.matched():
+            if time.monotonic() > deadline:
+                raise WaitTimeout(
+                    f"{self.name}: no coordinator for run '{self.run_id}' within {self.timeout:.0f} s; start "
+                    "`cosim coordinator` (or use `cosim run`) and check --connect"
+                )
+            time.sleep(0.005)  # polling the bus for a peer to appear, not synchronising a test
+        reg = {
+            "k": "reg",
+            "name": self.name,
+            "role": self.role,
+            "period": self.grid.period,
+            "offset": self.grid.offset,
+            "same_time": self.same_time,
+            "pubs": {n: _schema(p.model, p.description) for n, p in self._publications.items()},
+            "subs": sorted(self._inputs),
+            "endpoints": {n: sorted(e.targets) for n, e in self._endpoints.items()},
+        }
+        self._ctl.put(encode(reg))
+        plan = self._wait_ctl("plan", "the run plan from the coordinator (are all federates started?)")
+        self.plan = plan
+        self.stop_time = int(plan["stop_time"])
+        me = plan["federates"][self.name]
+        for src in me["publishers"]:
+            self._streams[src] = _Stream(src, self.same_time and not plan["federates"][src]["same_time"])
+        for dst, wanted in sorted(me["subscribers"].items()):
+            out = _Out(dst, self._t.sender(frame_key(self.run_id, self.name, dst)),
+                       None if wanted is None else frozenset(wanted))
+            if wanted is None:
+                self._recorder = out
+            else:
+                self._outs.append(out)
+        unmatched = [o for o in [*self._outs, *([self._recorder] if self._recorder else [])]]
+        while unmatched:
+            unmatched = [o for o in unmatched if not o.sender.matched()]
+            if unmatched and time.monotonic() > deadline:
+                names = ", ".join(o.dst for o in unmatched)
+                raise WaitTimeout(f"{self.name}: subscribers {names} not reachable on the bus")
+            if unmatched:
+                time.sleep(0.002)
+        self._ctl.put(encode({"k": "ready", "name": self.name}))
+        self._wait_ctl("go", "the start signal from the coordinator")
+        self.state = "initializing"
+
+    def enter_executing_mode(self) -> Grant:
+        """Send the initial values and take the first grant, at time 0."""
+        self._require_state("initializing", "enter executing mode")
+        self.state = "executing"
+        return self.request_time(0)
+
+    def request_time(self, t: int, *, interruptible: bool = False) -> Grant:
+        """Finish the current step and block until granted.
+
+        ``t`` is rounded up to this federate's time grid. Uninterruptible (default): granted exactly that time.
+        ``interruptible=True`` is a next-event request: granted earlier if a value becomes visible earlier.
+        Times past the run's stop time return ``Grant(done=True)``.
+        """
+        if self.state != "executing":
+            raise SimulationError(f"{self.name}: request_time in state {self.state}")
+        if not isinstance(t, int) or isinstance(t, bool):
+            raise TypeError(f"time must be integer nanoseconds, got {type(t).__name__}")
+        if t <= self.time:
+            raise ValueError(f"{self.name}: requested time {t} is not after the current time {self.time}")
+        target = self.grid.ceil(t) if self.time >= 0 or t > 0 else 0
+        if target > self.stop_time:
+            target = NEVER
+        promise = target if not interruptible else self._lower_bound(target)
+        self._send_step(promise, final=target >= NEVER and not interruptible)
+        while True:
+            g = target
+            if interruptible:
+                g = min(g, self._earliest_pending())
+            check = g if g <= self.stop_time else self.stop_time
+            if g > self.stop_time and not interruptible:
+                break
+            blockers = self._blockers(check)
+            if not blockers:
+                break
+            if interruptible:
+                lb = self._lower_bound(target)
+                if lb > promise:
+                    promise = lb
+                    self._send_null(promise)
+            self._receive(blockers, check)
+        if g > self.stop_time:
+            self.time = self.stop_time
+            self.state = "done"
+            if interruptible:
+                self._send_step(NEVER, final=True)
+            return Grant(time=self.stop_time, done=True)
+        self.time = g
+        now = time.monotonic()
+        if now - self._last_progress >= PROGRESS_SECONDS:
+            self._last_progress = now
+            self._ctl.put(f'{{"k":"progress","name":"{self.name}","t":{g}}}'.encode())
+        return self._take_visible(g)
+
+    def request_next_step(self) -> Grant:
+        """Request the next time on this federate's grid."""
+        return self.request_time(self.grid.ceil(self.time + 1) if self.time >= 0 else 0)
+
+    def finalize(self, status: str = "ok") -> None:
+        """Tell subscribers and the coordinator that this federate is done, then close the session."""
+        if self._closed:
+            return
+        try:
+            if self.state in ("executing", "initializing"):
+                self._send_step(NEVER, final=True)
+            elif self.state == "done":
+                self._flush_recorder(force=True)
+            if self.state != "created":
+                self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time}))
+            self.state = "finalized"
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._t.close()
+
+    def __enter__(self) -> Federate:
+        return self
+
+    def __exit__(self, exc_type: object, exc: BaseException | None, tb: object) -> None:
+        if exc is None:
+            self.finalize()
+            return
+        try:
+            if not isinstance(exc, FederateFailed) and self.state not in ("created", "finalized"):
+                reason = "".join(traceback.format_exception_only(exc)).strip()
+                if isinstance(exc, KeyboardInterrupt):
+                    reason = "interrupted (SIGINT/SIGTERM)"
+                self._ctl.put(encode({"k": "error", "name": self.name, "reason": reason, "t": self.time}))
+            self._flush_recorder(force=True)
+        except Exception:  # the bus may already be gone; closing matters more
+            pass
+        finally:
+            self.close()
+
+    # ----------------------------------------------------------------- recorder role
+    def records(self) -> Iterator[tuple[str, dict[str, Any]]]:
+        """For the recorder: yield ``(src, frame)`` in deterministic (t, src, seq) order until all finish."""
+        if self.role != "recorder":
+            raise SimulationError("records() is for the recorder federate")
+        heads: dict[str, deque[dict[str, Any]]] = {s: deque() for s in self._streams}
+        promise: dict[str, int] = dict.fromkeys(self._streams, INIT - 1)
+        nxt: dict[str, int] = dict.fromkeys(self._streams, 0)
+        finished: set[str] = set()
+        while len(finished) < len(heads) or any(heads.values()):
+            safe = min((promise[s] for s in heads if s not in finished), default=NEVER)
+            ready = [(q[0]["t"], s) for s, q in heads.items() if q and q[0]["t"] < safe]
+            if ready:
+                ready.sort()
+                src = ready[0][1]
+                yield src, heads[src].popleft()
+                continue
+            if len(finished) == len(heads):
+                break
+            if self._early_batches:
+                key, msg = self._early_batches.pop(0)
+            else:
+                key, payload = self._recv_or_timeout(f"frames from {sorted(set(heads) - finished)}")
+                msg = decode(payload, key)
+            if msg["k"] == "fb":
+                src = msg["src"]
+                if src not in heads:
+                    raise TransportError(f"recorder: frames from unknown federate {src!r} on {key}")
+                if msg["seq"] != nxt[src]:
+                    raise TransportError(f"recorder: lost frames from {src} (expected batch {nxt[src]})")
+                nxt[src] += 1
+                for fr in msg["frames"]:
+                    heads[src].append(fr)
+                    promise[src] = fr["next"]
+                    if fr.get("fin"):
+                        finished.add(src)
+            else:
+                self._handle_ctl(msg, key)
+
+    def wait_end(self) -> dict[str, Any]:
+        """For the recorder: wait for the coordinator's end (or abort) after all frames were drained."""
+        return self._wait_ctl("end", "the end of the run from the coordinator")
+
+    # ----------------------------------------------------------------- internals: sending
+    def _require_state(self, state: str, what: str) -> None:
+        if self.state != state:
+            raise SimulationError(f"{self.name}: cannot {what} in state '{self.state}' (expected '{state}')")
+
+    def _stage_value(self, name: str, raw: str) -> None:
+        if self.state not in ("initializing", "executing"):
+            raise SimulationError(f"{self.name}: publish before enter_initializing_mode() or after the end")
+        self._staged[name] = raw
+
+    def _stage_message(self, ep: str, dst: str, raw: str) -> None:
+        if self.state != "executing":
+            raise SimulationError(f"{self.name}: messages can be sent only in executing mode")
+        self._staged_msgs.append((ep, dst, raw))
+
+    def _send_step(self, promise: int, *, final: bool) -> None:
+        staged, msgs = self._staged, self._staged_msgs
+        self._staged, self._staged_msgs = {}, []
+        t = self.time
+        for out in self._outs:
+            vals = [f'"{n}":{raw}' for n, raw in staged.items() if n in out.values]  # type: ignore[operator]
+            ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs if dst.partition("/")[0] == out.dst]
+            out.sender.put(_frame_bytes(self.name, out.seq, t, promise, vals, ms, final))
+            out.seq += 1
+        if self._recorder is not None:
+            vals = [f'"{n}":{raw}' for n, raw in staged.items()]
+            ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
+            fr = _frame_bytes(self.name, 0, t, promise, vals, ms, final, wall=time.time_ns()).decode()
+            self._rec_batch.append(fr)
+            self._flush_recorder(force=final)
+
+    def _send_null(self, promise: int) -> None:
+        for out in self._outs:
+            out.sender.put(_frame_bytes(self.name, out.seq, self.time, promise, [], [], False))
+            out.seq += 1
+
+    def _flush_recorder(self, *, force: bool) -> None:
+        rec = self._recorder
+        if rec is None or not self._rec_batch:
+            return
+        now = time.monotonic()
+        if (
+            force
+            or len(self._rec_batch) >= RECORDER_BATCH_FRAMES
+            or now - self._rec_last >= RECORDER_BATCH_SECONDS
+        ):
+            body = ",".join(self._rec_batch)
+            rec.sender.put(f'{{"k":"fb","src":"{self.name}","seq":{rec.seq},"frames":[{body}]}}'.encode())
+            rec.seq += 1
+            self._rec_batch = []
+            self._rec_last = now
+
+    # ----------------------------------------------------------------- internals: receiving
+    def _lower_bound(self, target: int) -> int:
+        lb = min(target, self._earliest_pending())
+        for s in self._streams.values():
+            lb = min(lb, self.grid.ceil(s.promise if s.same_time_edge else s.promise + 1))
+        return lb
+
+    def _earliest_pending(self) -> int:
+        best = NEVER
+        for s in self._streams.values():
+            for fr in s.frames:
+                if fr.values or fr.messages:
+                    best = min(best, self.grid.ceil(fr.t if s.same_time_edge else fr.t + 1))
+                    break
+        return best
+
+    def _blockers(self, g: int) -> list[_Stream]:
+        return [s for s in self._streams.values() if s.promise < required_promise(g, same_time=s.same_time_edge)]
+
+    def _receive(self, blockers: list[_Stream], g: int) -> None:
+        what = ", ".join(f"{s.src} (promised up to {format_time(s.promise)})" for s in blockers)
+        key, payload = self._recv_or_timeout(f"{what} to reach {format_time(g)}")
+        msg = decode(payload, key)
+        if msg["k"] == "f":
+            self._accept(Frame.parse(msg, key), key)
+        else:
+            self._handle_ctl(msg, key)
+
+    def _recv_or_timeout(self, what: str) -> tuple[str, bytes]:
+        deadline = time.monotonic() + self.timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise WaitTimeout(f"{self.name}: waited {self.timeout:.0f} s for {what}")
+            got = self._inbox.recv(min(left, 1.0))
+            if got is not None:
+                return got
+
+    def _accept(self, fr: Frame, key: str) -> None:
+        s = self._streams.get(fr.src)
+        if s is None:
+            raise TransportError(f"{self.name}: frame from {fr.src!r}, which is not one of its publishers ({key})")
+        if fr.seq != s.next_seq:
+            raise TransportError(f"{self.name}: lost frame from {fr.src} (got #{fr.seq}, expected #{s.next_seq})")
+        s.next_seq += 1
+        if fr.next < s.promise:
+            raise TransportError(f"{self.name}: {fr.src} took back its time promise ({fr.next} < {s.promise})")
+        s.promise = fr.next
+        s.final = fr.final
+        if fr.values or fr.messages:
+            s.frames.append(fr)
+
+    def _take_visible(self, g: int) -> Grant:
+        updates: list[Update] = []
+        messages: list[Message] = []
+        for inp in self._inputs.values():
+            inp.updated = False
+        for ep in self._endpoints.values():
+            ep.inbox = []
+        for s in sorted(self._streams.values(), key=lambda s: s.src):
+            while s.frames and (s.frames[0].t <= g if s.same_time_edge else s.frames[0].t < g):
+                fr = s.frames.popleft()
+                for name, raw in fr.values.items():
+                    key = f"{s.src}/{name}"
+                    inp = self._inputs.get(key)
+                    if inp is None:
+                        continue
+                    try:
+                        value = inp.model.model_validate(raw)
+                    except ValidationError as exc:
+                        raise TransportError(f"{self.name}: value on {key} does not fit {inp.model.__name__}: "
+                                             f"{exc.errors()[0]['msg']}") from exc
+                    updates.append(Update(key, fr.t, value))
+                for item in fr.messages:
+                    ep_name, dst, raw = item
+                    ep = self._endpoints.get(dst.partition("/")[2])
+                    if ep is None:
+                        continue
+                    messages.append(Message(f"{s.src}/{ep_name}", dst, fr.t, ep.model.model_validate(raw)))
+        updates.sort(key=lambda u: (u.t, u.key))
+        messages.sort(key=lambda m: (m.t, m.source))
+        for u in updates:
+            inp = self._inputs[u.key]
+            inp.value, inp.updated, inp.last_time = u.value, True, u.t
+        for m in messages:
+            self._endpoints[m.destination.partition("/")[2]].inbox.append(m)
+        return Grant(time=g, updates=tuple(updates), messages=tuple(messages))
+
+    def _wait_ctl(self, kind: str, what: str) -> dict[str, Any]:
+        for i, msg in enumerate(self._pending_ctl):
+            if msg["k"] == kind:
+                del self._pending_ctl[i]
+                return msg
+        while True:
+            key, payload = self._recv_or_timeout(what)
+            msg = decode(payload, key)
+            if msg["k"] == kind:
+                return msg
+            if msg["k"] == "fb":
+                self._early_batches.append((key, msg))
+            elif msg["k"] == "f":
+                fr = Frame.parse(msg, key)
+                if fr.src in self._streams:
+                    self._accept(fr, key)
+                else:
+                    raise TransportError(f"{self.name}: frame from {fr.src} before the plan arrived")
+            else:
+                self._handle_ctl(msg, key)
+
+    def _handle_ctl(self, msg: dict[str, Any], key: str) -> None:
+        kind = msg["k"]
+        if kind == "abort":
+            raise FederateFailed(msg.get("federate", "?"), f"run aborted by the coordinator: {msg.get('reason')}")
+        if kind == "lost":
+            raise FederateFailed(COORD, "the coordinator disappeared from the bus; aborting")
+        if kind == "reject":
+            raise ScenarioError(msg.get("reason", "rejected by the coordinator"))
+        if kind in ("plan", "go", "end"):
+            self._pending_ctl.append(msg)
+            return
+        raise TransportError(f"{self.name}: unexpected message kind {kind!r} on {key}")
+
+    def _on_coordinator_token(self, key: str, alive: bool) -> None:
+        if alive:
+            self._coordinator_seen = True
+        elif not self._closed:
+            try:
+                self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "lost"}))
+            except Exception:
+                pass
+
+
+def _frame_bytes(
+    src: str, seq: int, t: int, nxt: int, vals: list[str], msgs: list[str], final: bool, wall: int | None = None
+) -> bytes:
+    parts = [f'{{"k":"f","src":"{src}","seq":{seq},"t":{t},"next":{nxt}']
+    if vals:
+        parts.append(',"v":{' + ",".join(vals) + "}")
+    if msgs:
+        parts.append(',"m":[' + ",".join(msgs) + "]")
+    if final:
+        parts.append(',"fin":true')
+    if wall is not None:
+        parts.append(f',"w":{wall}')
+    parts.append("}")
+    return "".join(parts).encode()
+
+
+def _schema(model: type[BaseModel], description: str) -> dict[str, Any]:
+    schema = model.model_json_schema()
+    if description:
+        schema = {**schema, "description": description}
+    json.dumps(schema)  # must be serialisable for the plan and the MCAP log
+    return schema

@@ -1,0 +1,110 @@
+"""Wire protocol: key layout and the JSON control/frame messages (pure).
+
+Key space, all under ``cosim/<run-id>/``:
+
+- ``f/<src>/<dst>`` — everything addressed to ``dst`` (a federate, ``_coord`` for the coordinator). A
+  federate's only subscription is ``f/*/<self>``: one ordered FIFO inbox per process.
+- ``alive/<name>`` — liveliness tokens (the coordinator is ``alive/_coord``).
+
+A *frame* is what a federate sends to one subscriber when it finishes a step: the values of that step the
+subscriber asked for, targeted messages for it, and a *promise* (``next``): none of the sender's future
+values will carry a timestamp below it. Frames of one sender to one receiver are numbered; a gap is a loud
+``TransportError``. The recorder receives every publication in batched frames.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import TransportError
+
+__all__ = [
+    "COORD",
+    "MAX_WIRE_BYTES",
+    "Frame",
+    "alive_key",
+    "decode",
+    "encode",
+    "frame_key",
+    "inbox_expr",
+    "valid_name",
+]
+
+COORD = "_coord"
+MAX_WIRE_BYTES = 16 * 1024 * 1024
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
+_PUB = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")
+
+
+def valid_name(name: str) -> bool:
+    """Federate names are single key chunks: letters, digits, ``_ . -``; not starting with ``_``."""
+    return bool(_NAME.match(name))
+
+
+def valid_pub_name(name: str) -> bool:
+    return bool(_PUB.match(name)) and len(name) <= 200
+
+
+def frame_key(run_id: str, src: str, dst: str) -> str:
+    return f"cosim/{run_id}/f/{src}/{dst}"
+
+
+def inbox_expr(run_id: str, name: str) -> str:
+    return f"cosim/{run_id}/f/*/{name}"
+
+
+def alive_key(run_id: str, name: str) -> str:
+    return f"cosim/{run_id}/alive/{name}"
+
+
+def encode(msg: dict[str, Any]) -> bytes:
+    return json.dumps(msg, separators=(",", ":")).encode()
+
+
+def decode(payload: bytes, key: str) -> dict[str, Any]:
+    """Decode a wire message; anything malformed raises ``TransportError`` naming the key."""
+    if len(payload) > MAX_WIRE_BYTES:
+        raise TransportError(f"message on {key} is {len(payload)} bytes (limit {MAX_WIRE_BYTES})")
+    try:
+        msg = json.loads(payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise TransportError(f"undecodable message on {key}: {exc}") from exc
+    if not isinstance(msg, dict) or not isinstance(msg.get("k"), str):
+        raise TransportError(f"message on {key} is not a cosim message object")
+    return msg
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """A decoded frame (see module docstring)."""
+
+    src: str
+    seq: int
+    t: int
+    next: int
+    values: dict[str, Any]
+    messages: list[list[Any]]
+    final: bool
+
+    @staticmethod
+    def parse(msg: dict[str, Any], key: str) -> Frame:
+        try:
+            src, seq, t, nxt = msg["src"], msg["seq"], msg["t"], msg["next"]
+            values = msg.get("v") or {}
+            messages = msg.get("m") or []
+            final = bool(msg.get("fin", False))
+        except KeyError as exc:
+            raise TransportError(f"frame on {key} lacks field {exc}") from exc
+        if not (
+            isinstance(src, str)
+            and all(isinstance(x, int) and not isinstance(x, bool) for x in (seq, t, nxt))
+            and isinstance(values, dict)
+            and isinstance(messages, list)
+        ):
+            raise TransportError(f"frame on {key} has fields of the wrong type")
+        if nxt < t:
+            raise TransportError(f"frame on {key} promises next={nxt} before its own time {t}")
+        return Frame(src, seq, t, nxt, values, messages, final)

@@ -1,0 +1,211 @@
+"""The zenoh implementation of ``federates.transport.Transport``.
+
+Facts this relies on (measured, docs/zenoh-notes in the design doc): one FIFO subscriber whose ``recv()`` is
+called from the main thread is the fast, ordered way to receive (it releases the GIL); ``recv()`` has no
+timeout, so a small watchdog thread puts a session-local wake-up message on the inbox when a wait overruns;
+congestion control BLOCK never loses a message; a liveliness token disappears ~ms after its process dies and
+after the transport lease when a process is stopped (we lower the lease to 1 s so stalls are seen within 2 s);
+sessions must be closed explicitly or a process holding callback subscribers can hang at exit.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import zenoh
+
+from .errors import TransportError
+
+__all__ = ["ZenohConfig", "ZenohTransport"]
+
+_WAKE = b"\x00wake"
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """How a process joins the bus. Default: a peer on loopback, multicast scouting off."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    connect: tuple[str, ...] = ()
+    lease_ms: int = 1000
+    extra: dict[str, object] = field(default_factory=dict)
+
+    def to_zenoh(self) -> zenoh.Config:
+        if self.mode not in ("peer", "client", "router"):
+            raise TransportError(f"zenoh mode must be peer, client or router, not {self.mode!r}")
+        for ep in (*self.listen, *self.connect):
+            if "/" not in ep or ep.split("/", 1)[0] not in ("tcp", "udp", "tls", "quic", "unixsock-stream"):
+                raise TransportError(
+                    f"bad zenoh endpoint {ep!r}: write it as PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447"
+                )
+        conf = zenoh.Config()
+        try:
+            conf.insert_json5("mode", json.dumps(self.mode))
+            conf.insert_json5("scouting/multicast/enabled", "false")
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen) if self.mode != "client" else []))
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+            conf.insert_json5("transport/link/tx/lease", str(self.lease_ms))
+            conf.insert_json5("transport/link/tx/keep_alive", "4")
+            for key, value in self.extra.items():
+                conf.insert_json5(key, json.dumps(value))
+        except Exception as exc:  # zenoh raises its own error types for bad config
+            raise TransportError(f"invalid zenoh configuration: {exc}") from exc
+        return conf
+
+
+class _ZInbox:
+    def __init__(self, transport: ZenohTransport, key_expr: str) -> None:
+        self._t = transport
+        self._sub = transport.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(1 << 16))
+        self._key_expr = key_expr
+        self._wake_key = key_expr.replace("*", "_wake")
+        self.waiting_since = 0.0
+        self.deadline = 0.0
+        transport._watchdog_inboxes.append(self)
+
+    def recv(self, timeout: float) -> tuple[str, bytes] | None:
+        sample = self._sub.try_recv()
+        if sample is None:
+            now = time.monotonic()
+            self.deadline = now + timeout
+            self.waiting_since = now
+            self._t._ensure_watchdog()
+            while True:
+                sample = self._sub.recv()
+                payload = sample.payload.to_bytes()
+                if payload == _WAKE:
+                    if time.monotonic() >= self.deadline:
+                        self.waiting_since = 0.0
+                        return None
+                    continue
+                break
+            self.waiting_since = 0.0
+        else:
+            payload = sample.payload.to_bytes()
+            if payload == _WAKE:
+                return self.recv(timeout)
+        return str(sample.key_expr), payload
+
+    def wake(self, key: str, payload: bytes) -> None:
+        self._t.session.put(key, payload, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def _poke(self) -> None:
+        self._t.session.put(self._wake_key, _WAKE, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+class _ZSender:
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    def matched(self) -> bool:
+        return bool(self._pub.matching_status.matching)
+
+    def close(self) -> None:
+        self._pub.undeclare()
+
+
+class ZenohTransport:
+    """A zenoh session adapted to the core's ``Transport`` interface."""
+
+    def __init__(self, config: ZenohConfig | None = None) -> None:
+        self.config = config or ZenohConfig()
+        try:
+            self.session = zenoh.open(self.config.to_zenoh())
+        except TransportError:
+            raise
+        except Exception as exc:
+            raise TransportError(
+                f"could not open a zenoh session ({exc}); check --listen/--connect endpoints and that the "
+                "port is free"
+            ) from exc
+        self._inboxes: list[_ZInbox] = []
+        self._senders: list[_ZSender] = []
+        self._tokens: list[zenoh.LivelinessToken] = []
+        self._watches: list[object] = []
+        self._watchdog_inboxes: list[_ZInbox] = []
+        self._watchdog: threading.Thread | None = None
+        self._closed = threading.Event()
+
+    def locators(self) -> list[str]:
+        """Endpoints this session listens on (for others to ``--connect`` to)."""
+        info = self.session.info
+        try:
+            return [str(loc) for loc in info.locators()]  # type: ignore[attr-defined]
+        except AttributeError:
+            return []
+
+    def inbox(self, key_expr: str) -> _ZInbox:
+        box = _ZInbox(self, key_expr)
+        self._inboxes.append(box)
+        return box
+
+    def sender(self, key: str) -> _ZSender:
+        s = _ZSender(self.session, key)
+        self._senders.append(s)
+        return s
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def declare_token(self, key: str) -> None:
+        self._tokens.append(self.session.liveliness().declare_token(key))
+
+    def watch_tokens(self, key_expr: str, callback: Callable[[str, bool], None]) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        self._watches.append(sub)
+
+    def _ensure_watchdog(self) -> None:
+        if self._watchdog is None:
+            self._watchdog = threading.Thread(target=self._watch_loop, name="cosim-watchdog", daemon=True)
+            self._watchdog.start()
+
+    def _watch_loop(self) -> None:
+        # Wakes a blocked recv() whose deadline passed; 50 ms granularity is plenty for failure timeouts.
+        while not self._closed.wait(0.05):
+            now = time.monotonic()
+            for box in self._watchdog_inboxes:
+                if box.waiting_since and now >= box.deadline:
+                    try:
+                        box._poke()
+                    except Exception:  # session closing underneath us
+                        return
+
+    def close(self) -> None:
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        for w in self._watches:
+            try:
+                w.undeclare()  # type: ignore[attr-defined]
+            except Exception:
+                pass
+        for t in self._tokens:
+            try:
+                t.undeclare()
+            except Exception:
+                pass
+        for box in self._inboxes:
+            try:
+                box.close()
+            except Exception:
+                pass
+        for s in self._senders:
+            try:
+                s.close()
+            except Exception:
+                pass
+        self.session.close()
