@@ -1,0 +1,32 @@
+"""Federate apps: what runs inside each federate process, selected by a scenario's ``kind``.
+
+Kinds are imported lazily, so a DAC agent process never imports the grid solver.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = ["get_kind", "kind_names"]
+
+_KINDS: dict[str, str] = {
+    "toy.area": "federates.apps.toy:Area",
+    "toy.counter": "federates.apps.toy:Counter",
+    "recorder": "federates.apps.recorder:Recorder",
+}
+
+
+def register_kind(name: str, target: str) -> None:
+    """Register ``module:Class`` as a federate kind (for users' own apps)."""
+    _KINDS[name] = target
+
+
+def kind_names() -> list[str]:
+    return sorted(_KINDS)
+
+
+def get_kind(name: str) -> Any:
+    target = _KINDS[name]
+    module, _, cls = target.partition(":")
+    return getattr(importlib.import_module(module), cls)

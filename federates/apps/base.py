@@ -1,0 +1,73 @@
+"""The base class every federate app derives from, and the loop that drives one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict
+
+from ..federate import Federate, Grant
+
+if TYPE_CHECKING:
+    from ..scenario import FederateSpec, Scenario
+
+__all__ = ["App", "NoParams", "run_app"]
+
+
+class NoParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class App:
+    """Override ``setup`` (declare I/O), ``initialize`` (initial values) and ``step`` (one grant)."""
+
+    Params: ClassVar[type[BaseModel]] = NoParams
+    role: ClassVar[str] = "federate"
+
+    def __init__(self, name: str, params: Any, scenario: Scenario, spec: FederateSpec, out_dir: Path) -> None:
+        self.name, self.params, self.scenario, self.spec, self.out_dir = name, params, scenario, spec, out_dir
+
+    @classmethod
+    def check(cls, name: str, params: Any, scenario: Scenario) -> list[str]:
+        """Cross-field checks against the whole scenario; return problems (with fixes) instead of raising."""
+        return []
+
+    def setup(self, fed: Federate) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def initialize(self, fed: Federate) -> None:
+        """Publish initial values (visible to everyone at time 0)."""
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        """React to one grant: read inputs, compute, publish."""
+
+    def next_request(self, fed: Federate) -> tuple[int, bool]:
+        """The next time to request and whether it is interruptible (default: the next grid step)."""
+        return fed.time + fed.grid.period, False
+
+    def finish(self, fed: Federate, ok: bool) -> None:
+        """Called once at the end (also after a failure, with ok=False)."""
+
+
+def run_app(app: App, fed: Federate) -> None:
+    """Drive an app through the whole lifecycle on an open federate."""
+    if getattr(app, "custom_loop", False):
+        app.run(fed)  # type: ignore[attr-defined]
+        return
+    ok = False
+    try:
+        app.setup(fed)
+        fed.enter_initializing_mode()
+        app.initialize(fed)
+        grant = fed.enter_executing_mode()
+        app.step(fed, grant)
+        while True:
+            t, interruptible = app.next_request(fed)
+            grant = fed.request_time(t, interruptible=interruptible)
+            if grant.done:
+                break
+            app.step(fed, grant)
+        ok = True
+    finally:
+        app.finish(fed, ok)

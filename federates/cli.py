@@ -1,0 +1,201 @@
+"""The ``cosim`` command line. Thin: parse, validate, call one library function, map errors to exit codes.
+
+Exit codes: 0 success, 1 the run failed (the message names the federate), 2 bad input (scenario, option,
+argument), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(
+    name="cosim",
+    help="Deterministic co-simulation for power-grid control research: federates over eclipse-zenoh, "
+    "lockstep time, every message recorded to MCAP.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+ScenarioArg = Annotated[Path, typer.Argument(help="scenario YAML file, e.g. scenarios/black_start.yaml")]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="override a scenario value before validation: dotted.path=value (repeatable)"),
+]
+
+
+def _fail(msg: str, code: int) -> typer.Exit:
+    typer.echo(f"error: {msg}", err=True)
+    return typer.Exit(code)
+
+
+def _guard(fn):  # type: ignore[no-untyped-def]
+    """Map cosim errors to one clear line and the documented exit code."""
+    from .errors import CosimError, ScenarioError
+
+    def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
+        try:
+            return fn(*args, **kwargs)
+        except ScenarioError as exc:
+            raise _fail(str(exc), 2) from None
+        except CosimError as exc:
+            raise _fail(str(exc), 1) from None
+
+    wrapper.__name__ = fn.__name__
+    wrapper.__doc__ = fn.__doc__
+    wrapper.__wrapped__ = fn  # type: ignore[attr-defined]
+    return wrapper
+
+
+@app.command()
+def run(
+    scenario: ScenarioArg,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder (default runs/<scenario>)")] = None,
+    set_: SetOpt = None,
+    seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
+    no_dac: Annotated[bool, typer.Option("--no-dac", help="disable every DAC agent (set-points pass through)")] = False,
+    compare: Annotated[bool, typer.Option(help="run with and without DAC and draw both in one figure")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+) -> None:
+    """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
+
+    Writes run.mcap, summary.json and figures into the output folder. Exits 1 naming the federate if any fails.
+    """
+    _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet)
+
+
+def _run(scenario: Path, out: Path | None, sets: list[str], seed: int | None, no_dac: bool, compare: bool,
+         quiet: bool) -> None:
+    from .session import run_scenario_cli
+
+    code = run_scenario_cli(scenario, out, sets, seed=seed, no_dac=no_dac, compare=compare, quiet=quiet)
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command()
+def federate(
+    name: Annotated[str, typer.Argument(help="federate name from the scenario (or 'recorder')")],
+    scenario: Annotated[Path, typer.Option(help="scenario file (YAML, or the resolved JSON of a run)")],
+    run_id: Annotated[str, typer.Option(help="run id shared by every process of the run")],
+    connect: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to connect to, e.g. tcp/10.0.0.1:7447")] = None,
+    listen: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to listen on")] = None,
+    mode: Annotated[str, typer.Option(help="zenoh mode: peer (default) or client (through a router)")] = "peer",
+    out: Annotated[Path, typer.Option(help="folder for the federate's own files (the recorder's run.mcap)")] = Path("."),
+    set_: SetOpt = None,
+    check: Annotated[bool, typer.Option(help="validate the command line and scenario, then exit 0 without joining")] = False,
+) -> None:
+    """Start one federate alone (distributed testing: other processes may run on other hosts)."""
+    _guard(_federate)(name, scenario, run_id, connect or [], listen or ["tcp/127.0.0.1:0"], mode, out, set_ or [],
+                      check)
+
+
+def _federate(name: str, scenario: Path, run_id: str, connect: list[str], listen: list[str], mode: str, out: Path,
+              sets: list[str], check: bool) -> None:
+    from .errors import ScenarioError
+    from .protocol import valid_name
+    from .runner import build_app, run_federate
+    from .scenario import load_scenario
+    from .zenoh_transport import ZenohConfig
+
+    if not valid_name(run_id):
+        raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
+    sc, doc = load_scenario(scenario, sets)
+    build_app(sc, name, out)
+    try:
+        ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
+    except Exception as exc:
+        raise ScenarioError(str(exc)) from exc
+    if check:
+        typer.echo(f"ok: federate {name} of {sc.name} would join run {run_id}")
+        return
+    if sets:
+        import json
+        import tempfile
+
+        tmp = Path(tempfile.mkdtemp()) / "scenario.json"
+        tmp.write_text(json.dumps(doc))
+        scenario = tmp
+    out.mkdir(parents=True, exist_ok=True)
+    code = run_federate(scenario, name, run_id, connect=connect, listen=listen, out_dir=out, mode=mode)
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command()
+def coordinator(
+    scenario: Annotated[Path, typer.Option(help="scenario file")],
+    run_id: Annotated[str, typer.Option(help="run id shared by every process of the run")],
+    listen: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to listen on")] = None,
+    connect: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to connect to (a router)")] = None,
+    mode: Annotated[str, typer.Option(help="zenoh mode: peer (default) or client")] = "peer",
+    progress: Annotated[bool, typer.Option(help="print JSON progress events on stdout")] = False,
+    join_timeout: Annotated[float, typer.Option(help="seconds to wait for every federate to join")] = 30.0,
+    set_: SetOpt = None,
+) -> None:
+    """Run the time coordinator of one run: join, plan, liveliness, termination."""
+    _guard(_coordinator)(scenario, run_id, listen or ["tcp/127.0.0.1:7447"], connect or [], mode, progress,
+                         join_timeout, set_ or [])
+
+
+def _coordinator(scenario: Path, run_id: str, listen: list[str], connect: list[str], mode: str, progress: bool,
+                 join_timeout: float, sets: list[str]) -> None:
+    from .errors import ScenarioError
+    from .protocol import valid_name
+    from .runner import run_coordinator
+
+    if not valid_name(run_id):
+        raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
+    if join_timeout <= 0:
+        raise ScenarioError("--join-timeout must be > 0 seconds")
+    if sets:
+        import json
+        import tempfile
+
+        from .scenario import load_scenario
+
+        _, doc = load_scenario(scenario, sets)
+        scenario = Path(tempfile.mkdtemp()) / "scenario.json"
+        scenario.write_text(json.dumps(doc))
+    code = run_coordinator(scenario, run_id, listen=listen, connect=connect, progress=progress,
+                           join_timeout=join_timeout, mode=mode)
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command()
+def validate(scenario: ScenarioArg, set_: SetOpt = None) -> None:
+    """Check a scenario file (and --set overrides) without running it."""
+    _guard(_validate)(scenario, set_ or [])
+
+
+def _validate(scenario: Path, sets: list[str]) -> None:
+    from .scenario import load_scenario
+
+    sc, _ = load_scenario(scenario, sets)
+    typer.echo(f"ok: {sc.name}: {len(sc.active())} federates, stop at {sc.stop_time / 1e9:g} s")
+
+
+@app.command()
+def kinds() -> None:
+    """List the federate kinds a scenario can use."""
+    from .apps import get_kind, kind_names
+
+    for k in kind_names():
+        doc = (get_kind(k).__doc__ or "").strip().splitlines()
+        typer.echo(f"{k:22s} {doc[0] if doc else ''}")
+
+
+def main() -> None:
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,291 @@
+"""Process-level entry points: run one federate, run the coordinator, or launch a whole scenario.
+
+``launch`` is what ``cosim run`` does: write the resolved scenario into the output folder, start the
+coordinator and every federate as separate OS processes joined over zenoh on loopback, follow the
+coordinator's progress reports (sim time, real-time factor), and make sure that whatever happens every
+child ends within a bounded time and the failing federate is named.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import CosimError, FederateFailed, ScenarioError
+from .scenario import Scenario, parse_scenario, read_document
+from .timing import SECOND, format_time
+
+__all__ = ["LaunchResult", "launch", "run_coordinator", "run_federate"]
+
+RECORDER = "recorder"
+
+
+def participants(scenario: Scenario) -> list[str]:
+    names = list(scenario.active())
+    if scenario.record:
+        names.append(RECORDER)
+    return names
+
+
+def _spec_for(scenario: Scenario, name: str) -> Any:
+    from .scenario import FederateSpec
+
+    if name == RECORDER and scenario.record:
+        return FederateSpec(kind="recorder", period=scenario.stop_time)
+    spec = scenario.active().get(name)
+    if spec is None:
+        raise ScenarioError(f"no federate named {name!r} in scenario {scenario.name!r} "
+                            f"(choose from {', '.join(participants(scenario))})")
+    return spec
+
+
+def build_app(scenario: Scenario, name: str, out_dir: Path) -> Any:
+    from .apps import get_kind
+
+    spec = _spec_for(scenario, name)
+    cls = get_kind(spec.kind)
+    params = cls.Params.model_validate(spec.params)
+    return cls(name, params, scenario, spec, out_dir)
+
+
+def _install_signal_handlers() -> None:
+    def raise_interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGTERM, raise_interrupt)
+    signal.signal(signal.SIGINT, raise_interrupt)
+
+
+def run_federate(
+    scenario_path: Path,
+    name: str,
+    run_id: str,
+    *,
+    connect: list[str],
+    listen: list[str],
+    out_dir: Path,
+    mode: str = "peer",
+) -> int:
+    """Body of ``cosim federate``: returns the process exit code."""
+    from .apps.base import run_app
+    from .federate import Federate
+    from .zenoh_transport import ZenohConfig, ZenohTransport
+
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    app = build_app(scenario, name, out_dir)
+    spec = _spec_for(scenario, name)
+    _install_signal_handlers()
+    transport = ZenohTransport(ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
+    try:
+        with Federate(
+            name,
+            run_id=run_id,
+            transport=transport,
+            period=spec.period,
+            offset=spec.offset,
+            same_time=spec.same_time,
+            timeout=scenario.timeout / SECOND,
+            role=getattr(app, "role", "federate"),
+        ) as fed:
+            run_app(app, fed)
+    except FederateFailed as exc:
+        print(f"cosim federate {name}: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"cosim federate {name}: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        transport.close()
+    return 0
+
+
+def run_coordinator(
+    scenario_path: Path,
+    run_id: str,
+    *,
+    listen: list[str],
+    connect: list[str],
+    progress: bool,
+    join_timeout: float,
+    mode: str = "peer",
+) -> int:
+    """Body of ``cosim coordinator``: returns the process exit code."""
+    from .coordinator import Coordinator
+    from .zenoh_transport import ZenohConfig, ZenohTransport
+
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    _install_signal_handlers()
+    transport = ZenohTransport(ZenohConfig(mode=mode, listen=tuple(listen), connect=tuple(connect)))
+
+    def report(event: dict[str, Any]) -> None:
+        if progress:
+            print(json.dumps(event), flush=True)
+
+    coord = Coordinator(
+        run_id=run_id,
+        transport=transport,
+        expected=participants(scenario),
+        stop_time=scenario.stop_time,
+        join_timeout=join_timeout,
+        progress=report,
+    )
+    try:
+        outcome = coord.run()
+    except KeyboardInterrupt:
+        coord.abort("the coordinator was interrupted (SIGINT/SIGTERM)")
+        report({"event": "end", "ok": False, "federate": "_coord", "reason": "interrupted"})
+        transport.close()
+        return 130
+    report({"event": "end", "ok": outcome.ok, "federate": outcome.federate, "reason": outcome.reason,
+            "wall_s": outcome.wall_s})
+    transport.close()
+    if not outcome.ok:
+        print(f"cosim coordinator: run {run_id} aborted: {outcome.reason}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class LaunchResult:
+    ok: bool
+    run_id: str
+    out_dir: Path
+    reason: str = ""
+    federate: str | None = None
+    wall_s: float = 0.0
+    exec_wall_s: float = 0.0
+    exit_codes: dict[str, int] = field(default_factory=dict)
+    stderr: dict[str, str] = field(default_factory=dict)
+
+
+def launch(
+    scenario: Scenario,
+    document: dict[str, Any],
+    out_dir: Path,
+    *,
+    run_id: str | None = None,
+    on_progress: Callable[[int, int, float], None] | None = None,
+    grace_s: float = 5.0,
+    python: str = sys.executable,
+) -> LaunchResult:
+    """Start the coordinator and all federates as processes and wait for the run to finish."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run_id = run_id or f"{scenario.name}-{secrets.token_hex(4)}".replace("_", "-")
+    resolved = out_dir / "scenario.resolved.json"
+    resolved.write_text(json.dumps(document, indent=1, sort_keys=False))
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    base = [python, "-m", "federates.cli"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    t0 = time.monotonic()
+    coord = subprocess.Popen(
+        [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, "--listen", endpoint,
+         "--progress", "--join-timeout", str(max(30.0, scenario.timeout / SECOND))],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    procs: dict[str, subprocess.Popen[str]] = {}
+    for name in participants(scenario):
+        procs[name] = subprocess.Popen(
+            [*base, "federate", name, "--scenario", str(resolved), "--run-id", run_id, "--connect", endpoint,
+             "--out", str(out_dir)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
+        )
+    errs: dict[str, list[str]] = {n: [] for n in [*procs, "coordinator"]}
+
+    def drain(name: str, stream: Any) -> None:
+        for line in stream:
+            errs[name].append(line)
+
+    threads = [threading.Thread(target=drain, args=(n, p.stderr), daemon=True) for n, p in procs.items()]
+    threads.append(threading.Thread(target=drain, args=("coordinator", coord.stderr), daemon=True))
+    for th in threads:
+        th.start()
+    end: dict[str, Any] = {}
+    times: dict[str, int] = {}
+    started: float | None = None
+    interrupted = False
+    try:
+        assert coord.stdout is not None
+        for line in coord.stdout:
+            try:
+                ev = json.loads(line)
+            except ValueError:
+                continue
+            kind = ev.get("event") or ev.get("k")
+            if kind == "progress":
+                if started is None:
+                    started = time.monotonic()
+                times[ev["name"]] = int(ev["t"])
+                sim = min(t for n, t in times.items() if n != RECORDER) if times else 0
+                if on_progress:
+                    on_progress(sim, scenario.stop_time, time.monotonic() - (started or t0))
+            elif kind == "joined" and started is None and ev.get("federate") and len(times) == 0:
+                pass
+            elif kind == "end":
+                end = ev
+    except KeyboardInterrupt:
+        interrupted = True
+        for p in [coord, *procs.values()]:
+            with contextlib.suppress(ProcessLookupError):
+                p.send_signal(signal.SIGINT)
+    codes: dict[str, int] = {}
+    deadline = time.monotonic() + grace_s
+    for name, p in [("coordinator", coord), *procs.items()]:
+        try:
+            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = p.wait()
+            errs[name].append(f"killed after not exiting within {grace_s:.0f} s of the end of the run\n")
+    for th in threads:
+        th.join(timeout=1.0)
+    wall = time.monotonic() - t0
+    exec_wall = float(end.get("wall_s") or 0.0)
+    stderr = {n: "".join(v) for n, v in errs.items() if v}
+    if interrupted:
+        return LaunchResult(False, run_id, out_dir, "interrupted by the user", None, wall, exec_wall, codes, stderr)
+    ok = bool(end.get("ok")) and all(c == 0 for c in codes.values())
+    reason = str(end.get("reason") or "")
+    culprit = end.get("federate")
+    if not end:
+        reason = "the coordinator ended without a report: " + (stderr.get("coordinator", "").strip() or "?")
+        culprit = "coordinator"
+    elif ok is False and not culprit:
+        bad = [n for n, c in codes.items() if c != 0]
+        culprit = bad[0] if bad else None
+        if culprit and not reason:
+            reason = stderr.get(culprit, "").strip().splitlines()[-1:] and stderr[culprit].strip().splitlines()[-1]
+    return LaunchResult(ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr)
+
+
+def describe_failure(res: LaunchResult) -> str:
+    who = f"federate '{res.federate}'" if res.federate else "the run"
+    detail = res.stderr.get(res.federate or "", "").strip().splitlines()
+    tail = f"\n  last error output of {res.federate}: {detail[-1]}" if detail else ""
+    return f"{who} failed: {res.reason}{tail}"
+
+
+def ensure_ok(res: LaunchResult) -> None:
+    if not res.ok:
+        raise CosimError(describe_failure(res))
+
+
+__all__ += ["describe_failure", "ensure_ok", "format_time"]

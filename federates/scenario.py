@@ -1,0 +1,202 @@
+"""Scenario files: one YAML document describing a whole run, validated by pydantic before anything starts.
+
+::
+
+    name: two_area
+    stop_time: 10s            # durations: "1ms", "100 ms", "20s" or integer nanoseconds
+    seed: 1
+    federates:
+      area1:
+        kind: toy.area        # which app runs this federate (see `cosim kinds`)
+        period: 10ms
+        params: {...}         # validated by the app's own Params model
+
+Every problem is collected and reported at once with its path in the YAML (``federates.area1.params.h``)
+and a hint; ``--set dotted.path=value`` overrides are applied to the raw document before validation, so they
+are checked exactly like the file.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import yaml
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+
+from .apps import get_kind, kind_names
+from .errors import ScenarioError
+from .protocol import valid_name
+from .timing import MS, SECOND, parse_duration
+
+__all__ = ["FederateSpec", "Scenario", "apply_overrides", "load_scenario", "parse_scenario"]
+
+
+def _duration(v: Any) -> int:
+    if isinstance(v, float):
+        raise ValueError("write durations as strings with a unit ('1ms', '2.5s') or integer nanoseconds")
+    return parse_duration(v)
+
+
+Duration = Annotated[int, BeforeValidator(_duration)]
+
+
+class FederateSpec(BaseModel):
+    """One federate of the scenario."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: str = Field(description="app that runs this federate; `cosim kinds` lists them")
+    period: Duration = Field(default=MS, gt=0, description="time step, ns (or '1ms')")
+    offset: Duration = Field(default=0, ge=0, description="phase of the time grid, ns")
+    same_time: bool = Field(
+        default=False,
+        description="see values published at the same time by federates without this flag "
+        "(HELICS wait_for_current_time_update)",
+    )
+    enabled: bool = Field(default=True, description="false leaves the federate out of the run")
+    params: dict[str, Any] = Field(default_factory=dict, description="the app's parameters")
+
+
+class Scenario(BaseModel):
+    """A complete run description."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(description="scenario name (also the prefix of run ids)")
+    description: str = ""
+    stop_time: Duration = Field(gt=0, description="simulated end time, ns (or '20s')")
+    seed: int = Field(default=0, ge=0, description="seed for every random choice in the run")
+    timeout: Duration = Field(
+        default=30 * SECOND, gt=0, description="longest any federate waits for another before failing"
+    )
+    record: bool = Field(default=True, description="record every message to <out>/run.mcap")
+    federates: dict[str, FederateSpec] = Field(min_length=1)
+    meta: dict[str, Any] = Field(default_factory=dict, description="free-form data for analysis and plots")
+
+    @model_validator(mode="after")
+    def _names(self) -> Scenario:
+        bad = [n for n in self.federates if not valid_name(n)]
+        if bad:
+            raise ValueError(
+                f"federate names {bad} are invalid: use letters, digits, '_', '.', '-', start with a letter/digit"
+            )
+        if "recorder" in self.federates:
+            raise ValueError("'recorder' is reserved: the recorder is added by `record: true`")
+        return self
+
+    def active(self) -> dict[str, FederateSpec]:
+        return {n: f for n, f in self.federates.items() if f.enabled}
+
+    def params_for(self, name: str) -> BaseModel:
+        spec = self.federates[name]
+        return get_kind(spec.kind).Params.model_validate(spec.params)
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    return ".".join(str(p) for p in loc) or "(top level)"
+
+
+def _hint(err: dict[str, Any]) -> str:
+    kind = err.get("type", "")
+    if kind == "missing":
+        return " — add this field"
+    if kind == "extra_forbidden":
+        return " — unknown field: remove it or check its spelling"
+    return ""
+
+
+def parse_scenario(data: Any, *, source: str = "scenario") -> Scenario:
+    """Validate a raw scenario document; raise one ``ScenarioError`` listing every problem."""
+    if not isinstance(data, dict):
+        raise ScenarioError("the scenario must be a YAML mapping with name, stop_time and federates", source=source)
+    problems: list[str] = []
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        for err in exc.errors():
+            problems.append(f"{_loc(err['loc'])}: {err['msg']}{_hint(err)}")
+        # still check the federates' params so the user sees everything at once
+        scenario = None
+    feds = data.get("federates") if isinstance(data.get("federates"), dict) else {}
+    for name, spec in feds.items():
+        if not isinstance(spec, dict):
+            continue
+        kind = spec.get("kind")
+        if not isinstance(kind, str):
+            continue
+        try:
+            app = get_kind(kind)
+        except KeyError:
+            problems.append(f"federates.{name}.kind: unknown kind {kind!r}; known kinds: {', '.join(kind_names())}")
+            continue
+        try:
+            app.Params.model_validate(spec.get("params") or {})
+        except ValidationError as exc:
+            for err in exc.errors():
+                problems.append(f"federates.{name}.params.{_loc(err['loc'])}: {err['msg']}{_hint(err)}")
+    if scenario is not None and not problems:
+        for name, spec in scenario.active().items():
+            app = get_kind(spec.kind)
+            check = getattr(app, "check", None)
+            if check is not None:
+                problems += [f"federates.{name}: {p}" for p in check(name, scenario.params_for(name), scenario)]
+    if problems:
+        raise ScenarioError(problems, source=source)
+    assert scenario is not None
+    return scenario
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``dotted.path=value`` overrides (value parsed as YAML) to a raw scenario document."""
+    problems = []
+    for item in overrides:
+        path, sep, raw = item.partition("=")
+        if not sep or not path:
+            problems.append(f"--set {item!r}: write it as dotted.path=value, e.g. federates.grid.period=2ms")
+            continue
+        keys = path.split(".")
+        node: Any = data
+        for i, k in enumerate(keys[:-1]):
+            if not isinstance(node, dict) or k not in node:
+                problems.append(
+                    f"--set {path}: '{'.'.join(keys[: i + 1])}' does not exist in the scenario"
+                    + (f" (choose from {', '.join(map(str, node))})" if isinstance(node, dict) else "")
+                )
+                node = None
+                break
+            node = node[k]
+        if node is None:
+            continue
+        if not isinstance(node, dict):
+            problems.append(f"--set {path}: '{'.'.join(keys[:-1])}' is not a mapping")
+            continue
+        try:
+            node[keys[-1]] = yaml.safe_load(raw) if raw != "" else ""
+        except yaml.YAMLError as exc:
+            problems.append(f"--set {path}: value {raw!r} is not valid YAML ({exc})")
+    if problems:
+        raise ScenarioError(problems, source="--set")
+    return data
+
+
+def read_document(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        raise ScenarioError(f"scenario file {path} does not exist (try `ls scenarios/`)")
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+    except (yaml.YAMLError, ValueError) as exc:
+        raise ScenarioError(f"cannot parse {path}: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ScenarioError("the scenario must be a mapping with name, stop_time and federates", source=str(path))
+    return data
+
+
+def load_scenario(path: Path, overrides: list[str] | None = None) -> tuple[Scenario, dict[str, Any]]:
+    """Read, override and validate a scenario; returns it and the resolved raw document."""
+    data = read_document(path)
+    if overrides:
+        data = apply_overrides(data, overrides)
+    return parse_scenario(data, source=str(path)), data
