@@ -1,0 +1,996 @@
+"""MCAP recording of cosim runs: write, read back (also after a crash), summarise, export to CSV, validate.
+
+File layout (issue 5): one channel per bus key, JSON message encoding, one JSON Schema per channel generated
+from the pydantic message model (Foxglove's ``json`` / ``jsonschema`` convention, so a log opens and plots in
+Foxglove), ``log_time`` = simulated time in integer ns, ``publish_time`` = wall-clock ns at publication.
+
+Crash safety
+------------
+Messages are collected into a chunk in memory. A chunk goes to the kernel (unbuffered ``os.write``, no Python
+buffer in between) as soon as its message records reach ``chunk_size`` bytes, when it is older than
+``flush_interval_s`` (checked on each ``write``; there is no background thread), or on `McapLog.flush`.
+Metadata and attachments are written through at once. After a SIGKILL of the writer the file lacks its
+summary and index, but every completed chunk is readable with `read_messages` / `iter_messages` /
+`summarize`, which fall back to streaming. **At most the open chunk is lost**: fewer than
+``chunk_size + 31 + payload_bytes`` bytes of message records, i.e. at most
+``chunk_size // (31 + payload_bytes) + 1`` messages (501 messages of 100 B at the 64 KiB default), and, while
+messages keep arriving, no more than ``flush_interval_s`` (1 s) of wall time. Call `McapLog.flush` at a step
+boundary to bound the loss to the current step. The data sits in the OS page cache: it survives the death of
+the process, not a power cut (use ``flush(fsync=True)`` for that).
+
+Errors are `McapLogError` (a `ValueError`) naming the file and the fix; file-system failures stay `OSError`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import operator
+import os
+import re
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+from pydantic import BaseModel
+
+__all__ = [
+    "AttachmentInfo",
+    "ChannelInfo",
+    "LogMessage",
+    "LogSummary",
+    "McapLog",
+    "McapLogError",
+    "MetadataRecord",
+    "TruncatedLogError",
+    "export_csv",
+    "iter_messages",
+    "read_messages",
+    "schema_errors",
+    "schema_for",
+    "summarize",
+    "validate",
+]
+
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+PROFILE = ""  # no ROS profile: plain JSON
+_MESSAGE_RECORD_OVERHEAD = 31  # opcode 1 + length 8 + channel 2 + sequence 4 + log/publish time 8 + 8
+_U64 = 2**64
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_MAGIC = b"\x89MCAP0\r\n"
+
+PathLike = str | os.PathLike[str]
+
+
+class McapLogError(ValueError):
+    """A log cannot be written or read as asked; the message names the file and the fix."""
+
+
+class TruncatedLogError(McapLogError):
+    """The log was never finalised (its writer died before `McapLog.close`)."""
+
+
+# ------------------------------------------------------------------------------------------------ schemas
+
+
+def schema_for(model_cls: type[BaseModel]) -> dict[str, Any]:
+    """JSON Schema of a pydantic model as a channel schema: object-typed and self-contained.
+
+    Field descriptions (with units) come from the model. ``$ref``s into ``$defs`` are inlined because viewers
+    such as Foxglove expect one self-contained object schema per channel; recursive models are rejected.
+    """
+    raw = model_cls.model_json_schema(mode="serialization")
+    defs = raw.pop("$defs", {})
+
+    def inline(node: Any, stack: tuple[str, ...]) -> Any:
+        if isinstance(node, list):
+            return [inline(item, stack) for item in node]
+        if not isinstance(node, dict):
+            return node
+        out = {k: inline(v, stack) for k, v in node.items() if k != "$ref"}
+        ref = node.get("$ref")
+        if ref is None:
+            return out
+        name = ref.removeprefix("#/$defs/")
+        if name == ref or name not in defs:
+            raise McapLogError(f"{model_cls.__name__}: cannot resolve $ref {ref!r} in its JSON Schema")
+        if name in stack:
+            raise McapLogError(
+                f"{model_cls.__name__} is recursive through {name}; channel schemas must be self-contained, "
+                "so use a non-recursive message model"
+            )
+        return {**inline(defs[name], (*stack, name)), **out}
+
+    schema = inline(raw, ())
+    if schema.get("type") != "object":
+        raise McapLogError(
+            f"{model_cls.__name__}: channel schemas must be object-typed (Foxglove convention)"
+        )
+    return schema
+
+
+# ------------------------------------------------------------------------------------------------ writing
+
+
+class _WriteThroughFile:
+    """Minimal binary sink for `mcap.writer.Writer` that hands every write straight to the kernel.
+
+    No user-space buffer: whatever the writer has emitted survives a SIGKILL. The writer emits whole records
+    (a chunk in one call), so the file always ends on a record boundary or inside the record being written.
+    """
+
+    def __init__(self, path: Path, *, overwrite: bool) -> None:
+        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+        try:
+            self._fd = os.open(path, flags, 0o644)
+        except FileExistsError as exc:
+            raise FileExistsError(
+                exc.errno, f"{exc.strerror}; pass overwrite=True or choose another output path", str(path)
+            ) from exc
+        self._pos = 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self._fd, view) :]
+        self._pos += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self) -> None:
+        """Nothing is buffered here."""
+
+    def fsync(self) -> None:
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        os.close(self._fd)
+
+
+class McapLog:
+    """Writer of one run's MCAP log; use as a context manager so that the file is finalised on any exit.
+
+    Args:
+        path: output file (``<out>/run.mcap``); an existing file is an error unless ``overwrite``.
+        chunk_size: message-record bytes per chunk, uncompressed. Bounds what a SIGKILL can lose (module doc).
+        compression: chunk compression; zstd is smallest (35 B/msg), none fastest.
+        flush_interval_s: also close a chunk once it is this old (wall time), so a slow run loses little
+            on a crash; ``None`` disables it.
+        overwrite: replace an existing file.
+        clock: monotonic clock in ns for the flush interval (injectable for tests).
+    """
+
+    def __init__(
+        self,
+        path: PathLike,
+        *,
+        chunk_size: int = 64 * 1024,
+        compression: Literal["zstd", "lz4", "none"] = "zstd",
+        flush_interval_s: float | None = 1.0,
+        overwrite: bool = False,
+        clock: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.path = Path(path)
+        if compression not in _COMPRESSION:
+            raise McapLogError(
+                f"{self.path}: compression must be one of {sorted(_COMPRESSION)}, not {compression!r}"
+            )
+        if chunk_size <= 0:
+            raise McapLogError(
+                f"{self.path}: chunk_size must be a positive number of bytes, not {chunk_size}"
+            )
+        if flush_interval_s is not None and not flush_interval_s > 0:
+            raise McapLogError(f"{self.path}: flush_interval_s must be > 0 s or None, not {flush_interval_s}")
+        self._chunk_size = chunk_size
+        self._interval_ns = None if flush_interval_s is None else int(flush_interval_s * 1e9)
+        self._clock = clock
+        self._file = _WriteThroughFile(self.path, overwrite=overwrite)
+        # The chunk size is enforced here (we need to know when a chunk closes); the writer never closes one.
+        self._writer = Writer(self._file, chunk_size=2**62, compression=_COMPRESSION[compression])
+        self._writer.start(profile=PROFILE, library="cosim")
+        self._topics: dict[
+            str, tuple[int, str, bytes]
+        ] = {}  # topic -> (channel id, schema name, schema bytes)
+        self._channel_ids: set[int] = set()
+        self._schemas: dict[tuple[str, bytes], int] = {}
+        self._pending_bytes = 0
+        self._chunk_started_ns = 0
+        self._closed = False
+
+    # -- context management
+    def __enter__(self) -> McapLog:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise McapLogError(f"{self.path}: the log is closed; open a new McapLog to write more")
+
+    # -- channels
+    def register_channel(
+        self,
+        topic: str,
+        schema_name: str,
+        json_schema: Mapping[str, Any],
+        *,
+        metadata: Mapping[str, str] | None = None,
+    ) -> int:
+        """Declare a channel (JSON messages described by an object-typed JSON Schema) and return its id.
+
+        Registering the same topic again with the same schema returns the existing id; with a different
+        schema it is an error, because one channel has one message type.
+        """
+        self._check_open()
+        if json_schema.get("type") != "object":
+            raise McapLogError(
+                f"{self.path}: schema {schema_name!r} for {topic!r} is not object-typed; "
+                "build it with schema_for(Model)"
+            )
+        data = json.dumps(json_schema, separators=(",", ":")).encode()
+        known = self._topics.get(topic)
+        if known is not None:
+            if known[1:] != (schema_name, data):
+                raise McapLogError(
+                    f"{self.path}: topic {topic!r} is already registered with schema {known[1]!r}; "
+                    "one channel carries one message type"
+                )
+            return known[0]
+        schema_id = self._schemas.get((schema_name, data))
+        if schema_id is None:
+            schema_id = self._writer.register_schema(schema_name, SCHEMA_ENCODING, data)
+            self._schemas[schema_name, data] = schema_id
+        channel_id = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id, dict(metadata or {}))
+        self._topics[topic] = (channel_id, schema_name, data)
+        self._channel_ids.add(channel_id)
+        return channel_id
+
+    def register_model(self, topic: str, model_cls: type[BaseModel]) -> int:
+        """Declare a channel carrying ``model_cls`` messages (schema name = class name)."""
+        return self.register_channel(topic, model_cls.__name__, schema_for(model_cls))
+
+    def channel_id(self, topic: str) -> int:
+        """Id of a registered topic; cache it for the hot path."""
+        try:
+            return self._topics[topic][0]
+        except KeyError:
+            raise McapLogError(
+                f"{self.path}: topic {topic!r} is not registered; call register_channel first"
+            ) from None
+
+    # -- messages
+    def write(
+        self,
+        channel: int | str,
+        log_time_ns: int,
+        publish_time_ns: int,
+        data: bytes | Mapping[str, Any] | BaseModel,
+        *,
+        sequence: int = 0,
+    ) -> None:
+        """Append one message; bytes are stored as given (no re-serialisation), dicts and models JSON-encoded.
+
+        ``log_time_ns`` is simulated time, ``publish_time_ns`` wall clock, both integer ns in [0, 2**64).
+        """
+        if self._closed:
+            self._check_open()
+        if channel.__class__ is str:
+            channel_id = self.channel_id(channel)  # type: ignore[arg-type]
+        elif channel in self._channel_ids:
+            channel_id = channel  # type: ignore[assignment]
+        else:
+            raise McapLogError(
+                f"{self.path}: channel id {channel!r} is not registered; use register_channel's id"
+            )
+        if data.__class__ is not bytes:
+            data = self._encode(channel, data)
+        if log_time_ns.__class__ is not int or publish_time_ns.__class__ is not int:
+            log_time_ns, publish_time_ns = self._as_ns(log_time_ns), self._as_ns(publish_time_ns)
+        if not (0 <= log_time_ns < _U64 and 0 <= publish_time_ns < _U64):
+            raise McapLogError(
+                f"{self.path}: times must be integer ns in [0, 2**64), got log_time_ns={log_time_ns}, "
+                f"publish_time_ns={publish_time_ns}"
+            )
+        if self._pending_bytes == 0:
+            self._chunk_started_ns = self._clock()
+        self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns, sequence)  # type: ignore[arg-type]
+        self._pending_bytes += _MESSAGE_RECORD_OVERHEAD + len(data)  # type: ignore[arg-type]
+        if self._pending_bytes >= self._chunk_size or (
+            self._interval_ns is not None and self._clock() - self._chunk_started_ns >= self._interval_ns
+        ):
+            self.flush()
+
+    def _encode(self, channel: int | str, data: object) -> bytes:
+        if isinstance(data, BaseModel):
+            return data.model_dump_json().encode()
+        if isinstance(data, Mapping):
+            try:
+                return json.dumps(data, separators=(",", ":"), allow_nan=False).encode()
+            except (TypeError, ValueError) as exc:
+                raise McapLogError(
+                    f"{self.path}: message for {channel!r} is not JSON-serialisable: {exc}"
+                ) from exc
+        if isinstance(data, bytearray | memoryview):
+            return bytes(data)
+        raise McapLogError(
+            f"{self.path}: message for {channel!r} must be bytes (JSON), a dict or a pydantic model, "
+            f"not {type(data).__name__}"
+        )
+
+    def _as_ns(self, value: object) -> int:
+        try:
+            return operator.index(value)  # int subclasses, numpy integers, objects with __index__
+        except TypeError:
+            raise McapLogError(
+                f"{self.path}: times are integer nanoseconds, got {value!r} ({type(value).__name__}); "
+                "convert seconds with round(t_s * 1e9)"
+            ) from None
+
+    def flush(self, *, fsync: bool = False) -> None:
+        """Close the open chunk and hand it to the kernel; with ``fsync`` also force it to disk."""
+        self._check_open()
+        self._writer.flush()
+        self._pending_bytes = 0
+        if fsync:
+            self._file.fsync()
+
+    # -- metadata and attachments
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add a metadata record (written through at once). MCAP metadata values are strings only."""
+        self._check_open()
+        bad = [
+            f"{k!r}: {type(v).__name__}"
+            for k, v in data.items()
+            if not (isinstance(k, str) and isinstance(v, str))
+        ]
+        if bad:
+            raise McapLogError(
+                f"{self.path}: metadata {name!r} must map str to str; convert these entries (e.g. with "
+                f"json.dumps): {', '.join(bad)}"
+            )
+        self._writer.add_metadata(name, dict(data))
+
+    def add_attachment(
+        self,
+        name: str,
+        data: bytes,
+        media_type: str,
+        *,
+        log_time_ns: int | None = None,
+        create_time_ns: int = 0,
+    ) -> None:
+        """Attach a file (e.g. the scenario YAML, ``application/yaml``); written through at once."""
+        self._check_open()
+        if not isinstance(data, bytes | bytearray):
+            raise McapLogError(f"{self.path}: attachment {name!r} must be bytes; encode text with .encode()")
+        log_time = time.time_ns() if log_time_ns is None else self._as_ns(log_time_ns)
+        self._writer.add_attachment(create_time_ns, log_time, name, media_type, bytes(data))
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the index; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+
+# ------------------------------------------------------------------------------------------------ reading
+
+
+@dataclass(frozen=True, slots=True)
+class LogMessage:
+    """One recorded message, decoded."""
+
+    topic: str
+    log_time_ns: int  # simulated time
+    publish_time_ns: int  # wall clock at publication
+    data: Any  # decoded JSON (a dict for cosim messages)
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelInfo:
+    topic: str
+    schema_name: str
+    message_encoding: str
+    message_count: int
+
+
+@dataclass(frozen=True, slots=True)
+class MetadataRecord:
+    name: str
+    data: Mapping[str, str]
+
+
+@dataclass(frozen=True, slots=True)
+class AttachmentInfo:
+    name: str
+    media_type: str
+    size_bytes: int
+
+
+@dataclass(frozen=True, slots=True)
+class LogSummary:
+    """What ``cosim inspect`` shows; ``finalized`` is false when the writer died (then read by streaming)."""
+
+    path: Path
+    finalized: bool
+    message_count: int
+    start_ns: int | None
+    end_ns: int | None
+    channels: tuple[ChannelInfo, ...]
+    metadata: tuple[MetadataRecord, ...] = field(default=())
+    attachments: tuple[AttachmentInfo, ...] = field(default=())
+
+    def describe(self) -> str:
+        """Plain-text report, one channel per line."""
+        state = "finalized" if self.finalized else "NOT finalized (writer died; complete chunks shown)"
+        if self.start_ns is None or self.end_ns is None:
+            span = "no messages"
+        else:
+            span = f"t = {_ns_to_s(self.start_ns)} s .. {_ns_to_s(self.end_ns)} s"
+        lines = [
+            f"{self.path}: {state}",
+            f"{self.message_count} messages on {len(self.channels)} channels, {span}",
+        ]
+        width = max((len(c.topic) for c in self.channels), default=0)
+        lines += [f"  {c.topic:<{width}}  {c.message_count:>9}  {c.schema_name}" for c in self.channels]
+        for record in self.metadata:
+            lines.append(f"metadata {record.name}: " + ", ".join(f"{k}={v}" for k, v in record.data.items()))
+        lines += [f"attachment {a.name} ({a.media_type}, {a.size_bytes} B)" for a in self.attachments]
+        return "\n".join(lines)
+
+
+class _StrictStream:
+    """A file whose short reads raise `EndOfFile`, so a record cut off by a crash is never half-parsed."""
+
+    def __init__(self, raw: Any) -> None:
+        self._raw = raw
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._raw.read(n)
+        if n >= 0 and len(data) < n:
+            raise EndOfFile()
+        return data
+
+
+def _is_finalized(path: Path) -> bool:
+    """True when the file ends with a readable footer and magic (its writer called close)."""
+    with path.open("rb") as f:
+        if _read_magic(f, path) and f.seek(0, os.SEEK_END) >= 2 * len(_MAGIC):
+            f.seek(-len(_MAGIC), os.SEEK_END)
+            if f.read() == _MAGIC:
+                f.seek(0)
+                try:
+                    make_reader(f).get_summary()
+                except (McapError, EndOfFile, ValueError, OSError):
+                    return False
+                return True
+    return False
+
+
+def _read_magic(f: Any, path: Path) -> bool:
+    head = f.read(len(_MAGIC))
+    if head != _MAGIC:
+        raise McapLogError(
+            f"{path}: not an MCAP file (bad magic {head!r}); pass a .mcap log written by cosim"
+        )
+    return True
+
+
+def _stream_records(path: Path) -> Iterator[Any]:
+    """Records of a possibly truncated file in file order, stopping cleanly at the first incomplete record."""
+    with path.open("rb") as f:
+        reader = StreamReader(_StrictStream(f), validate_crcs=True)  # type: ignore[arg-type]
+        try:
+            yield from reader.records
+        except EndOfFile:
+            return
+        except McapError as exc:
+            raise McapLogError(
+                f"{path}: corrupt record in the data section ({exc}); the file is damaged"
+            ) from exc
+
+
+def _raw_messages(
+    path: Path, topics: Iterable[str] | None, *, tolerate_truncation: bool, time_order: bool
+) -> Iterator[tuple[Channel, Schema | None, Message]]:
+    wanted = None if topics is None else set(topics)
+    if _is_finalized(path):
+        with path.open("rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            try:
+                for schema, channel, message in reader.iter_messages(
+                    topics=None if wanted is None else sorted(wanted), log_time_order=time_order
+                ):
+                    yield channel, schema, message
+            except McapError as exc:
+                raise McapLogError(f"{path}: cannot read messages ({exc}); the file is damaged") from exc
+        return
+    if not tolerate_truncation:
+        raise TruncatedLogError(
+            f"{path}: log was not finalised (its writer died before close); pass tolerate_truncation=True "
+            "to read its complete chunks"
+        )
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    found: list[tuple[Channel, Schema | None, Message]] = []
+    for record in _stream_records(path):
+        if isinstance(record, Message):
+            channel = channels[record.channel_id]
+            if wanted is None or channel.topic in wanted:
+                found.append((channel, schemas.get(channel.schema_id), record))
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+    if time_order:
+        found.sort(key=lambda item: item[2].log_time)  # stable: file order within one time
+    yield from found
+
+
+def _decode(path: Path, channel: Channel, message: Message) -> Any:
+    if channel.message_encoding != MESSAGE_ENCODING:
+        raise McapLogError(
+            f"{path}: channel {channel.topic!r} has message encoding {channel.message_encoding!r}; "
+            "cosim logs carry JSON"
+        )
+    try:
+        return json.loads(message.data)
+    except ValueError as exc:
+        raise McapLogError(
+            f"{path}: message on {channel.topic!r} at log_time {message.log_time} ns is not valid JSON: {exc}"
+        ) from exc
+
+
+def iter_messages(
+    path: PathLike, topics: Iterable[str] | None = None, *, tolerate_truncation: bool = True
+) -> Iterator[LogMessage]:
+    """Decoded messages in log-time (simulated-time) order, optionally only on ``topics``.
+
+    A finalised log is read through its index; an unfinalised one (writer killed) is streamed and yields
+    everything in its complete chunks, unless ``tolerate_truncation`` is false (then `TruncatedLogError`).
+    """
+    p = Path(path)
+    for channel, _, message in _raw_messages(
+        p, topics, tolerate_truncation=tolerate_truncation, time_order=True
+    ):
+        yield LogMessage(channel.topic, message.log_time, message.publish_time, _decode(p, channel, message))
+
+
+def read_messages(
+    path: PathLike, *, topics: Iterable[str] | None = None, tolerate_truncation: bool = True
+) -> list[LogMessage]:
+    """All (complete) messages of a log in log-time order; see `iter_messages`."""
+    return list(iter_messages(path, topics, tolerate_truncation=tolerate_truncation))
+
+
+def summarize(path: PathLike) -> LogSummary:
+    """Channels with message counts and schema names, time range, metadata and attachments of a log."""
+    p = Path(path)
+    if _is_finalized(p):
+        with p.open("rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is not None and summary.statistics is not None:
+                stats = summary.statistics
+                channels = tuple(
+                    ChannelInfo(
+                        ch.topic,
+                        summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "",
+                        ch.message_encoding,
+                        stats.channel_message_counts.get(ch.id, 0),
+                    )
+                    for ch in summary.channels.values()
+                )
+                empty = stats.message_count == 0
+                return LogSummary(
+                    path=p,
+                    finalized=True,
+                    message_count=stats.message_count,
+                    start_ns=None if empty else stats.message_start_time,
+                    end_ns=None if empty else stats.message_end_time,
+                    channels=tuple(sorted(channels, key=lambda c: c.topic)),
+                    metadata=tuple(MetadataRecord(m.name, m.metadata) for m in reader.iter_metadata()),
+                    attachments=tuple(
+                        AttachmentInfo(a.name, a.media_type, a.data_size) for a in summary.attachment_indexes
+                    ),
+                )
+        finalized = True  # finalised but without statistics (not written by cosim): count by streaming
+    else:
+        finalized = False
+    return _summarize_by_streaming(p, finalized)
+
+
+def _summarize_by_streaming(path: Path, finalized: bool) -> LogSummary:
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    counts: dict[int, int] = {}
+    metadata: list[MetadataRecord] = []
+    attachments: list[AttachmentInfo] = []
+    start: int | None = None
+    end: int | None = None
+    for record in _stream_records(path):
+        if isinstance(record, Message):
+            counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+            t = record.log_time
+            start = t if start is None or t < start else start
+            end = t if end is None or t > end else end
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Metadata):
+            metadata.append(MetadataRecord(record.name, record.metadata))
+        elif isinstance(record, Attachment):
+            attachments.append(AttachmentInfo(record.name, record.media_type, len(record.data)))
+    infos = tuple(
+        sorted(
+            (
+                ChannelInfo(
+                    ch.topic,
+                    schemas[ch.schema_id].name if ch.schema_id in schemas else "",
+                    ch.message_encoding,
+                    counts.get(ch.id, 0),
+                )
+                for ch in channels.values()
+            ),
+            key=lambda c: c.topic,
+        )
+    )
+    return LogSummary(
+        path, finalized, sum(counts.values()), start, end, infos, tuple(metadata), tuple(attachments)
+    )
+
+
+# ------------------------------------------------------------------------------------------------ CSV export
+
+
+def _ns_to_s(ns: int) -> str:
+    """Exact decimal seconds of an integer ns time (no float rounding): 1_500_000_000 -> '1.5'."""
+    sign = "-" if ns < 0 else ""
+    whole, frac = divmod(abs(ns), 1_000_000_000)
+    return f"{sign}{whole}.{frac:09d}".rstrip("0").rstrip(".") if frac else f"{sign}{whole}"
+
+
+def _flatten(value: Any, prefix: str, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(v, f"{prefix}{k}.", out)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _flatten(v, f"{prefix}{i}.", out)
+    else:
+        out[prefix[:-1] or "value"] = value
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if value is True:
+        return "true"
+    if value is False:
+        return "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def export_csv(path: PathLike, out_dir: PathLike, *, topics: Iterable[str] | None = None) -> list[Path]:
+    """Write one CSV per channel into ``out_dir``; return the files in topic order.
+
+    File name: the topic with ``/`` as ``__`` (``grid/gfm/gfm1`` -> ``grid__gfm__gfm1.csv``). First column
+    ``t_s`` (simulated time, exact decimal seconds), then the message fields flattened with dots
+    (``a.b``, list items ``a.0``), columns in first-seen order, empty cells where a message lacks a field.
+    """
+    p, out = Path(path), Path(out_dir)
+    columns: dict[str, dict[str, None]] = {}  # topic -> ordered set of columns
+    for msg in iter_messages(p, topics):
+        flat: dict[str, Any] = {}
+        _flatten(msg.data, "", flat)
+        columns.setdefault(msg.topic, {}).update(dict.fromkeys(flat))
+    names: dict[str, Path] = {}
+    for topic in sorted(columns):
+        target = out / (_UNSAFE.sub("_", topic.replace("/", "__")) + ".csv")
+        if target in names.values():
+            raise McapLogError(f"{p}: topics {topic!r} and another map to the same CSV name {target.name}")
+        names[topic] = target
+    out.mkdir(parents=True, exist_ok=True)
+    files = {topic: target.open("w", newline="", encoding="utf-8") for topic, target in names.items()}
+    try:
+        writers = {topic: csv.writer(fh) for topic, fh in files.items()}
+        for topic, cols in columns.items():
+            writers[topic].writerow(["t_s", *cols])
+        for msg in iter_messages(p, topics):
+            flat = {}
+            _flatten(msg.data, "", flat)
+            writers[msg.topic].writerow(
+                [_ns_to_s(msg.log_time_ns), *(_cell(flat.get(c)) for c in columns[msg.topic])]
+            )
+    finally:
+        for fh in files.values():
+            fh.close()
+    return [names[t] for t in sorted(names)]
+
+
+# ------------------------------------------------------------------------------------------------ validation
+
+_ANNOTATIONS = frozenset(
+    [
+        "title",
+        "description",
+        "default",
+        "examples",
+        "format",
+        "readOnly",
+        "writeOnly",
+        "deprecated",
+        "$schema",
+        "$id",
+        "$comment",
+        "$defs",
+        "definitions",
+        "discriminator",
+        "contentEncoding",
+        "contentMediaType",
+    ]
+)
+_CHECKED = frozenset(
+    [
+        "type",
+        "enum",
+        "const",
+        "properties",
+        "required",
+        "additionalProperties",
+        "items",
+        "prefixItems",
+        "minItems",
+        "maxItems",
+        "uniqueItems",
+        "anyOf",
+        "oneOf",
+        "allOf",
+        "not",
+        "minimum",
+        "maximum",
+        "exclusiveMinimum",
+        "exclusiveMaximum",
+        "multipleOf",
+        "minLength",
+        "maxLength",
+        "pattern",
+        "$ref",
+    ]
+)
+_JSON_TYPES: dict[str, Callable[[Any], bool]] = {
+    "object": lambda v: isinstance(v, dict),
+    "array": lambda v: isinstance(v, list),
+    "string": lambda v: isinstance(v, str),
+    "boolean": lambda v: isinstance(v, bool),
+    "null": lambda v: v is None,
+    "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+    "integer": lambda v: (
+        (isinstance(v, int) and not isinstance(v, bool)) or (isinstance(v, float) and v.is_integer())
+    ),
+}
+
+
+def _json_equal(a: Any, b: Any) -> bool:
+    """Equality in the JSON data model: ``true != 1`` but ``1 == 1.0``."""
+    if isinstance(a, bool) or isinstance(b, bool):
+        return isinstance(a, bool) and isinstance(b, bool) and a == b
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return a == b
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_json_equal(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_json_equal(a[k], b[k]) for k in a)
+    return type(a) is type(b) and a == b
+
+
+def _unsupported_keywords(schema: Any, found: set[str]) -> set[str]:
+    if isinstance(schema, list):
+        for s in schema:
+            _unsupported_keywords(s, found)
+    elif isinstance(schema, dict):
+        for k, v in schema.items():
+            if k not in _CHECKED and k not in _ANNOTATIONS:
+                found.add(k)
+            if k in {"properties", "$defs", "definitions"} and isinstance(v, dict):
+                for sub in v.values():
+                    _unsupported_keywords(sub, found)
+            elif k in {"items", "additionalProperties", "not", "anyOf", "oneOf", "allOf", "prefixItems"}:
+                _unsupported_keywords(v, found)
+    return found
+
+
+def _resolve(ref: str, root: Mapping[str, Any]) -> Any:
+    if not ref.startswith("#/"):
+        raise McapLogError(f"only local $refs ('#/...') are supported, not {ref!r}")
+    node: Any = root
+    for part in ref[2:].split("/"):
+        node = node[part.replace("~1", "/").replace("~0", "~")]
+    return node
+
+
+def schema_errors(
+    schema: Any, instance: Any, root: Mapping[str, Any] | None = None, where: str = ""
+) -> list[str]:
+    """Why ``instance`` violates ``schema`` (empty when valid), for the JSON Schema subset pydantic emits.
+
+    Checks types, enum/const, properties/required/additionalProperties, items/prefixItems and sizes,
+    anyOf/oneOf/allOf/not, numeric bounds, string length and pattern, local ``$ref``. Annotations are ignored.
+    """
+    if schema is True:
+        return []
+    if schema is False:
+        return [f"{where or '<root>'}: no value is allowed here"]
+    root = schema if root is None else root
+    at = where or "<root>"
+    errors: list[str] = []
+    if "$ref" in schema:
+        errors += schema_errors(_resolve(schema["$ref"], root), instance, root, where)
+    kind = schema.get("type")
+    if kind is not None:
+        kinds = [kind] if isinstance(kind, str) else kind
+        if not any(_JSON_TYPES[k](instance) for k in kinds if k in _JSON_TYPES):
+            return [
+                *errors,
+                f"{at}: expected {' or '.join(kinds)}, got {_json_type(instance)} {instance!r:.60}",
+            ]
+    if "enum" in schema and not any(_json_equal(instance, e) for e in schema["enum"]):
+        errors.append(f"{at}: {instance!r:.60} is not one of {schema['enum']!r}")
+    if "const" in schema and not _json_equal(instance, schema["const"]):
+        errors.append(f"{at}: {instance!r:.60} is not {schema['const']!r}")
+    for key in ("anyOf", "oneOf"):
+        if key in schema:
+            matching = sum(not schema_errors(s, instance, root, where) for s in schema[key])
+            if matching == 0 or (key == "oneOf" and matching > 1):
+                errors.append(f"{at}: {instance!r:.60} matches {matching} of the {key} alternatives")
+    for sub in schema.get("allOf", ()):
+        errors += schema_errors(sub, instance, root, where)
+    if "not" in schema and not schema_errors(schema["not"], instance, root, where):
+        errors.append(f"{at}: {instance!r:.60} matches a schema it must not match")
+    if isinstance(instance, dict):
+        props = schema.get("properties", {})
+        errors += [
+            f"{at}: missing required field {k!r}" for k in schema.get("required", ()) if k not in instance
+        ]
+        extra = schema.get("additionalProperties", True)
+        for k, v in instance.items():
+            sub_where = f"{where}.{k}" if where else k
+            if k in props:
+                errors += schema_errors(props[k], v, root, sub_where)
+            elif extra is False:
+                errors.append(f"{at}: unexpected field {k!r}")
+            elif extra is not True:
+                errors += schema_errors(extra, v, root, sub_where)
+    elif isinstance(instance, list):
+        prefix = schema.get("prefixItems", [])
+        for i, v in enumerate(instance):
+            sub = prefix[i] if i < len(prefix) else schema.get("items", True)
+            errors += schema_errors(sub, v, root, f"{where}[{i}]")
+        if len(instance) < schema.get("minItems", 0):
+            errors.append(f"{at}: fewer than {schema['minItems']} items")
+        if "maxItems" in schema and len(instance) > schema["maxItems"]:
+            errors.append(f"{at}: more than {schema['maxItems']} items")
+        if schema.get("uniqueItems") and any(
+            _json_equal(a, b) for i, a in enumerate(instance) for b in instance[i + 1 :]
+        ):
+            errors.append(f"{at}: items are not unique")
+    elif isinstance(instance, str):
+        if len(instance) < schema.get("minLength", 0):
+            errors.append(f"{at}: shorter than {schema['minLength']} characters")
+        if "maxLength" in schema and len(instance) > schema["maxLength"]:
+            errors.append(f"{at}: longer than {schema['maxLength']} characters")
+        if "pattern" in schema and not re.search(schema["pattern"], instance):
+            errors.append(f"{at}: {instance!r:.60} does not match pattern {schema['pattern']!r}")
+    elif isinstance(instance, int | float) and not isinstance(instance, bool):
+        errors += _number_errors(schema, instance, at)
+    return errors
+
+
+def _number_errors(schema: Mapping[str, Any], x: float, at: str) -> list[str]:
+    errors = []
+    if "minimum" in schema and x < schema["minimum"]:
+        errors.append(f"{at}: {x!r} < minimum {schema['minimum']!r}")
+    if "maximum" in schema and x > schema["maximum"]:
+        errors.append(f"{at}: {x!r} > maximum {schema['maximum']!r}")
+    if "exclusiveMinimum" in schema and x <= schema["exclusiveMinimum"]:
+        errors.append(f"{at}: {x!r} <= exclusiveMinimum {schema['exclusiveMinimum']!r}")
+    if "exclusiveMaximum" in schema and x >= schema["exclusiveMaximum"]:
+        errors.append(f"{at}: {x!r} >= exclusiveMaximum {schema['exclusiveMaximum']!r}")
+    if "multipleOf" in schema:
+        q = x / schema["multipleOf"]
+        if not (math.isfinite(q) and math.isclose(q, round(q), rel_tol=0, abs_tol=1e-9)):
+            errors.append(f"{at}: {x!r} is not a multiple of {schema['multipleOf']!r}")
+    return errors
+
+
+def _json_type(v: Any) -> str:
+    return next(name for name in ("null", "boolean", "integer", "number", "string", "array", "object")
+                if _JSON_TYPES[name](v))  # fmt: skip
+
+
+def validate(path: PathLike, *, require_finalized: bool = True, max_problems: int = 100) -> list[str]:
+    """Check every message against its channel's JSON Schema; return the problems (empty: the log is valid).
+
+    Also reports channels without a JSON Schema or with another encoding, schemas using keywords this
+    validator does not check, undecodable JSON and, with ``require_finalized``, a log whose writer died.
+    Stops collecting after ``max_problems`` (the last entry then says how many more there were).
+    """
+    p = Path(path)
+    problems: list[str] = []
+    if require_finalized and not _is_finalized(p):
+        problems.append(f"{p}: not finalised (writer died before close); summary and index are missing")
+    parsed: dict[int, dict[str, Any] | None] = {}
+    dropped = 0
+    for channel, schema, message in _raw_messages(p, None, tolerate_truncation=True, time_order=False):
+        if channel.id not in parsed:
+            parsed[channel.id] = _channel_schema(p, channel, schema, problems)
+        json_schema = parsed[channel.id]
+        if json_schema is None:
+            continue
+        try:
+            instance = json.loads(message.data)
+        except ValueError as exc:
+            found = [f"not valid JSON ({exc})"]
+        else:
+            found = schema_errors(json_schema, instance)
+        for text in found:
+            if len(problems) < max_problems:
+                problems.append(f"{channel.topic} @ {_ns_to_s(message.log_time)} s: {text}")
+            else:
+                dropped += 1
+    if dropped:
+        problems.append(f"... and {dropped} more problems")
+    return problems
+
+
+def _channel_schema(
+    path: Path, channel: Channel, schema: Schema | None, problems: list[str]
+) -> dict[str, Any] | None:
+    topic = channel.topic
+    if channel.message_encoding != MESSAGE_ENCODING:
+        problems.append(
+            f"{topic}: message encoding {channel.message_encoding!r}, expected {MESSAGE_ENCODING!r}"
+        )
+        return None
+    if schema is None or schema.encoding != SCHEMA_ENCODING:
+        problems.append(f"{topic}: no {SCHEMA_ENCODING} schema; messages not checked")
+        return None
+    try:
+        parsed = json.loads(schema.data)
+    except ValueError as exc:
+        problems.append(f"{topic}: schema {schema.name!r} is not valid JSON ({exc}); messages not checked")
+        return None
+    if not isinstance(parsed, dict) or parsed.get("type") != "object":
+        problems.append(
+            f"{topic}: schema {schema.name!r} is not object-typed (Foxglove needs an object schema)"
+        )
+    unsupported = _unsupported_keywords(parsed, set())
+    if unsupported:
+        problems.append(f"{topic}: schema {schema.name!r} uses unchecked keywords {sorted(unsupported)}")
+    return parsed if isinstance(parsed, dict) else None
