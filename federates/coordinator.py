@@ -76,7 +76,8 @@ class Coordinator:
             outcome = RunOutcome(False, f"bus error: {exc}")
         if not outcome.ok:
             self._broadcast({"k": "abort", "federate": outcome.federate or "?", "reason": outcome.reason})
-        return RunOutcome(outcome.ok, outcome.reason, outcome.federate, time.monotonic() - t0,
+        t_go = getattr(self, "_t_go", t0)
+        return RunOutcome(outcome.ok, outcome.reason, outcome.federate, time.monotonic() - t_go,
                           outcome.final_times)
 
     def abort(self, reason: str) -> None:
@@ -117,6 +118,7 @@ class Coordinator:
             if failed:
                 return failed
         self._broadcast({"k": "go"})
+        self._t_go = time.monotonic()
         while len(self._done) < len(self.expected):
             got = self._next(None)
             if got is None:
@@ -160,6 +162,8 @@ class Coordinator:
             return None
         if kind == "done":
             self._done[name] = msg
+            if name in self._senders:
+                self._senders[name].put(encode({"k": "ack"}))
             self._report({"event": "done", "federate": name, "t": msg.get("t")})
             return None
         if kind == "error":

@@ -18,7 +18,7 @@ import json
 import time
 import traceback
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -188,6 +188,7 @@ class Federate:
         self._staged_msgs: list[tuple[str, str, str]] = []
         self._ctl = transport.sender(frame_key(run_id, name, COORD))
         self._inbox = transport.inbox(inbox_expr(run_id, name))
+        self._inbox_nonblocking = getattr(self._inbox, "nonblocking", False)
         self._pending_ctl: deque[dict[str, Any]] = deque()
         self._early_batches: list[tuple[str, dict[str, Any]]] = []
         transport.declare_token(alive_key(run_id, name))
@@ -345,9 +346,21 @@ class Federate:
                 self._flush_recorder(force=True)
             if self.state != "created":
                 self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time}))
+                self._await_ack()
             self.state = "finalized"
         finally:
             self.close()
+
+    def _await_ack(self) -> None:
+        # Closing drops our liveliness token; the coordinator must have our "done" before it sees that.
+        deadline = time.monotonic() + min(self.timeout, 5.0)
+        while (left := deadline - time.monotonic()) > 0:
+            got = self._inbox.recv(left)
+            if got is None:
+                return
+            msg = decode(got[1], got[0])
+            if msg["k"] in ("ack", "end", "abort", "lost"):
+                return
 
     def close(self) -> None:
         if not self._closed:
@@ -488,20 +501,32 @@ class Federate:
         return [s for s in self._streams.values() if s.promise < required_promise(g, same_time=s.same_time_edge)]
 
     def _receive(self, blockers: list[_Stream], g: int) -> None:
-        what = ", ".join(f"{s.src} (promised up to {format_time(s.promise)})" for s in blockers)
-        key, payload = self._recv_or_timeout(f"{what} to reach {format_time(g)}")
-        msg = decode(payload, key)
-        if msg["k"] == "f":
-            self._accept(Frame.parse(msg, key), key)
-        else:
-            self._handle_ctl(msg, key)
+        def what() -> str:
+            who = ", ".join(f"{s.src} (promised up to {format_time(s.promise)})" for s in blockers)
+            return f"{who} to reach {format_time(g)}"
 
-    def _recv_or_timeout(self, what: str) -> tuple[str, bytes]:
+        key, payload = self._recv_or_timeout(what)
+        while True:
+            msg = decode(payload, key)
+            if msg["k"] == "f":
+                self._accept(Frame.parse(msg, key), key)
+            else:
+                self._handle_ctl(msg, key)
+            got = self._inbox.recv(0.0) if self._inbox_nonblocking else None
+            if got is None:
+                return
+            key, payload = got
+
+    def _recv_or_timeout(self, what: str | Callable[[], str]) -> tuple[str, bytes]:
+        got = self._inbox.recv(0.0) if self._inbox_nonblocking else None
+        if got is not None:
+            return got
         deadline = time.monotonic() + self.timeout
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise WaitTimeout(f"{self.name}: waited {self.timeout:.0f} s for {what}")
+                text = what() if callable(what) else what
+                raise WaitTimeout(f"{self.name}: waited {self.timeout:.0f} s for {text}")
             got = self._inbox.recv(min(left, 1.0))
             if got is not None:
                 return got

@@ -99,7 +99,14 @@ def run_federate(
             timeout=scenario.timeout / SECOND,
             role=getattr(app, "role", "federate"),
         ) as fed:
-            run_app(app, fed)
+            prof_dir = os.environ.get("COSIM_PROFILE_DIR")
+            if prof_dir:  # developer aid: per-federate cProfile dumps for bench/ profiles
+                import cProfile
+
+                cProfile.runctx("run_app(app, fed)", globals(), {"run_app": run_app, "app": app, "fed": fed},
+                                filename=str(Path(prof_dir) / f"{name}.prof"))
+            else:
+                run_app(app, fed)
     except FederateFailed as exc:
         print(f"cosim federate {name}: {exc}", file=sys.stderr)
         return 1

@@ -65,9 +65,11 @@ class _MemInbox:
         self._q: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._hub = hub
 
+    nonblocking = True
+
     def recv(self, timeout: float) -> tuple[str, bytes] | None:
         try:
-            return self._q.get(timeout=timeout)
+            return self._q.get(timeout=timeout) if timeout > 0 else self._q.get_nowait()
         except queue.Empty:
             return None
 

@@ -68,9 +68,13 @@ class _ZInbox:
         self.deadline = 0.0
         transport._watchdog_inboxes.append(self)
 
+    nonblocking = True  # recv(0.0) is a cheap poll
+
     def recv(self, timeout: float) -> tuple[str, bytes] | None:
         sample = self._sub.try_recv()
         if sample is None:
+            if timeout <= 0:
+                return None
             now = time.monotonic()
             self.deadline = now + timeout
             self.waiting_since = now

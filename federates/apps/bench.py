@@ -1,0 +1,52 @@
+"""Benchmark federates: one hub publishing a value per agent each step, agents replying with one value."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..federate import Federate, Grant
+from ..messages import Scalar
+from .base import App
+
+__all__ = ["Agent", "Hub"]
+
+
+class HubParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    agents: list[str] = Field(description="agent federate names")
+
+
+class Hub(App):
+    """Publishes ``to/<agent>`` each step and reads every agent's ``reply``."""
+
+    Params = HubParams
+
+    def setup(self, fed: Federate) -> None:
+        self.outs = [fed.publish(f"to/{a}", Scalar) for a in self.params.agents]
+        self.ins = [fed.subscribe(f"{a}/reply", Scalar) for a in self.params.agents]
+        self.checksum = 0.0
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        for u in grant.updates:
+            assert isinstance(u.value, Scalar)
+            self.checksum += u.value.value
+        for o in self.outs:
+            o.publish(Scalar(value=fed.time * 1e-9))
+
+
+class AgentParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    hub: str = "hub"
+
+
+class Agent(App):
+    """Replies to the hub's value with value + 1."""
+
+    Params = AgentParams
+
+    def setup(self, fed: Federate) -> None:
+        self.inp = fed.subscribe(f"{self.params.hub}/to/{fed.name}", Scalar, default=Scalar(value=0.0))
+        self.out = fed.publish("reply", Scalar)
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        self.out.publish(Scalar(value=self.inp.get().value + 1.0))

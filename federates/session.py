@@ -1,0 +1,119 @@
+"""``cosim run`` end to end: resolve the scenario, launch, show progress, summarise the recorded log."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from .errors import CosimError, ScenarioError
+from .runner import LaunchResult, describe_failure, launch
+from .scenario import apply_overrides, parse_scenario, read_document
+from .timing import SECOND
+
+__all__ = ["prepare", "run_scenario", "run_scenario_cli", "summarize_run"]
+
+
+def prepare(path: Path, sets: list[str], *, seed: int | None = None, no_dac: bool = False) -> tuple[Any, dict[str, Any]]:
+    """Read, override (``--set``, ``--seed``, ``--no-dac``) and validate a scenario."""
+    doc = read_document(path)
+    doc = apply_overrides(doc, list(sets))
+    if seed is not None:
+        if seed < 0:
+            raise ScenarioError(f"--seed must be >= 0, got {seed}")
+        doc["seed"] = seed
+    if no_dac:
+        feds = doc.get("federates") or {}
+        dacs = [n for n, f in feds.items() if isinstance(f, dict) and f.get("kind") == "dac"]
+        if not dacs:
+            raise ScenarioError(f"--no-dac: scenario {path} has no federate of kind 'dac'")
+        for n in dacs:
+            feds[n].setdefault("params", {})["enabled"] = False
+    return parse_scenario(doc, source=str(path)), doc
+
+
+def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) -> dict[str, Any]:
+    """Build summary.json from the recorded log (the log is the source of truth, not the processes)."""
+    summary: dict[str, Any] = {
+        "scenario": scenario.name,
+        "run_id": res.run_id,
+        "ok": res.ok,
+        "dac": dac,
+        "seed": scenario.seed,
+        "sim_s": scenario.stop_time / SECOND,
+        "wall_s": round(res.exec_wall_s, 3),
+        "total_wall_s": round(res.wall_s, 3),
+        "realtime_factor": round(scenario.stop_time / SECOND / res.exec_wall_s, 2) if res.exec_wall_s else None,
+    }
+    log = res.out_dir / "run.mcap"
+    if scenario.record and log.exists():
+        from .mcaplog import summarize
+
+        s = summarize(log)
+        summary["messages"] = sum(c.message_count for c in s.channels if not c.topic.endswith("/@time"))
+        summary["records"] = s.message_count
+        summary["steps"] = max(
+            (c.message_count for c in s.channels if c.topic.endswith("/@time")), default=0
+        )
+        analysis = scenario.meta.get("analysis")
+        if analysis:
+            from .analysis import analyse
+
+            summary.update(analyse(log, scenario))
+    if not res.ok:
+        summary["failure"] = describe_failure(res)
+    return summary
+
+
+def run_scenario(path: Path, out: Path | None, sets: list[str], *, seed: int | None = None, no_dac: bool = False,
+                 progress: bool = True) -> tuple[LaunchResult, dict[str, Any]]:
+    scenario, doc = prepare(path, sets, seed=seed, no_dac=no_dac)
+    out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
+    has_dac = any(f.kind == "dac" for f in scenario.active().values())
+    dac_on = None if not has_dac else not no_dac
+    if progress and sys.stderr.isatty():
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(
+            TextColumn(f"[bold]{scenario.name}[/]"), BarColumn(),
+            TextColumn("{task.fields[sim]:>8.3f} / {task.fields[stop]:.1f} s sim"),
+            TextColumn("{task.fields[rtf]:>6.2f}× real time"), TimeElapsedColumn(),
+            transient=False,
+        ) as bar:
+            task = bar.add_task("run", total=scenario.stop_time, sim=0.0, stop=scenario.stop_time / SECOND, rtf=0.0)
+
+            def on_progress(sim: int, stop: int, elapsed: float) -> None:
+                bar.update(task, completed=sim, sim=sim / SECOND, rtf=(sim / SECOND) / elapsed if elapsed else 0)
+
+            res = launch(scenario, doc, out_dir, on_progress=on_progress)
+            bar.update(task, completed=scenario.stop_time if res.ok else None)
+    else:
+        res = launch(scenario, doc, out_dir)
+    summary = summarize_run(res, scenario, dac=dac_on)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return res, summary
+
+
+def run_scenario_cli(path: Path, out: Path | None, sets: list[str], *, seed: int | None, no_dac: bool,
+                     compare: bool, quiet: bool) -> int:
+    import typer
+
+    if compare:
+        from .analysis import compare_runs
+
+        return compare_runs(path, out, sets, seed=seed, quiet=quiet)
+    res, summary = run_scenario(path, out, sets, seed=seed, no_dac=no_dac, progress=not quiet)
+    if not res.ok:
+        typer.echo(f"error: {describe_failure(res)}", err=True)
+        typer.echo(f"(partial log and summary in {res.out_dir})", err=True)
+        return 1
+    keys = ["sim_s", "wall_s", "realtime_factor", "messages"]
+    typer.echo(f"ok: {summary['scenario']} -> {res.out_dir}/  " +
+               "  ".join(f"{k}={summary[k]}" for k in keys if k in summary))
+    if summary.get("figure"):
+        typer.echo(f"figure: {summary['figure']}")
+    return 0
+
+
+__all__ += ["CosimError"]
