@@ -1,0 +1,169 @@
+"""The paper's safety-promoting DAC (Nandanoori et al., eqs. 9-13) as pure algebra.
+
+Units: frequencies in Hz, powers in per unit of the inverter rating, the droop gain ``m_p`` in Hz per pu (the
+GridLAB-D ``inverter_dyn`` gain ``mp`` is in rad/s per pu; convert with :func:`mp_hz_from_rad`). The barrier
+gain ``alpha`` therefore has units Hz^(1-q).
+
+With the droop law tau·df/dt = -(f - f0) + m_p·(P_set - P_inv), the bounds
+
+    P_low = P_inv + (f - f0 - alpha·(f - f_min)^q) / m_p      (gives tau·dB_min/dt >= -alpha·B_min^q)
+    P_up  = P_inv + (f - f0 - alpha·(f - f_max)^q) / m_p      (gives tau·dB_max/dt <= -alpha·B_max^q)
+
+are applied only outside [f_min, f_max]: P_dac = min(P_up, max(P_low, P*)). Since q is odd, P_low < P_up for
+every f, so this is a clamp of P* to [P_low, P_up]. The result is then limited to the inverter capacity
+[P_min, sqrt(S² - Q_inv²)] (eq. 13, applied in every case, as in the paper's Algorithm 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+__all__ = [
+    "DacArrayResult",
+    "DacController",
+    "DacParams",
+    "DacResult",
+    "mp_hz_from_rad",
+    "setpoint",
+    "setpoint_array",
+]
+
+Barrier = Literal["none", "lower", "upper"]
+
+
+def mp_hz_from_rad(mp_rad_per_s_pu: float) -> float:
+    """Convert a droop gain in rad/s per pu (GridLAB-D ``mp``; 3.77 = 1 % of 2π·60) to Hz per pu."""
+    if not math.isfinite(mp_rad_per_s_pu) or mp_rad_per_s_pu <= 0:
+        raise ValueError(f"droop gain must be a finite positive number, got {mp_rad_per_s_pu!r}")
+    return mp_rad_per_s_pu / (2.0 * math.pi)
+
+
+class DacParams(BaseModel):
+    """Fixed parameters of one DAC agent (the paper's mu = (S_inv, m_p) plus the safe band and gains)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    f0: float = Field(60.0, gt=0, allow_inf_nan=False, description="nominal frequency, Hz")
+    f_min: float = Field(gt=0, allow_inf_nan=False, description="lower safe-frequency limit, Hz")
+    f_max: float = Field(gt=0, allow_inf_nan=False, description="upper safe-frequency limit, Hz")
+    alpha: float = Field(gt=0, allow_inf_nan=False, description="barrier gain, Hz^(1-q)")
+    q: int = Field(3, ge=1, description="barrier exponent; must be odd so -alpha·B^q keeps the sign of B")
+    m_p: float = Field(gt=0, allow_inf_nan=False, description="P-f droop gain, Hz per pu of rating")
+    p_min: float = Field(0.0, allow_inf_nan=False, description="lowest set-point (P_set^min), pu of rating")
+    s_rated: float = Field(1.0, gt=0, allow_inf_nan=False,
+                           description="apparent-power capacity S_inv, pu of rating (1 unless derated)")
+
+    @model_validator(mode="after")
+    def _check(self) -> DacParams:
+        problems = []
+        if not self.f_min < self.f0 < self.f_max:
+            problems.append(f"need f_min < f0 < f_max, got f_min={self.f_min}, f0={self.f0}, "
+                            f"f_max={self.f_max}")
+        if self.q % 2 == 0:
+            problems.append(f"q must be an odd integer (an even q pushes the frequency the wrong way), "
+                            f"got q={self.q}; use q=3 as in the paper")
+        if not -self.s_rated <= self.p_min < self.s_rated:
+            problems.append(f"need -s_rated <= p_min < s_rated, got p_min={self.p_min}, "
+                            f"s_rated={self.s_rated}")
+        if problems:
+            raise ValueError("invalid DacParams: " + "; ".join(problems))
+        return self
+
+
+@dataclass(frozen=True, slots=True)
+class DacResult:
+    """One DAC decision.
+
+    ``barrier`` names the bound that replaced P* ("none" inside the band or when P* already satisfied both
+    bounds); ``clipped`` says the capacity limit changed the value; ``acted`` is true when the set-point the
+    inverter sees differs from P* for either reason.
+    """
+
+    p_set: float
+    acted: bool
+    barrier: Barrier
+    clipped: bool
+    in_band: bool
+
+
+@dataclass(frozen=True, slots=True)
+class DacArrayResult:
+    """Vectorised :class:`DacResult`; ``barrier`` holds 0 = none, -1 = lower, +1 = upper."""
+
+    p_set: npt.NDArray[np.float64]
+    acted: npt.NDArray[np.bool_]
+    barrier: npt.NDArray[np.int8]
+    clipped: npt.NDArray[np.bool_]
+    in_band: npt.NDArray[np.bool_]
+
+
+def _p_max(params: DacParams, q_inv: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    # |Q| > S (transient overload) leaves no active-power headroom: the root is taken as 0, not NaN.
+    return np.sqrt(np.maximum(params.s_rated**2 - q_inv**2, 0.0))
+
+
+def setpoint_array(
+    params: DacParams,
+    f: npt.ArrayLike,
+    p_inv: npt.ArrayLike,
+    q_inv: npt.ArrayLike,
+    p_star: npt.ArrayLike,
+) -> DacArrayResult:
+    """Apply the DAC element-wise (numpy broadcasting) — for sweeps and many agents at once.
+
+    Raises ``ValueError`` on non-finite inputs: a NaN measurement is an upstream bug, not a value to pass on.
+    """
+    arrays = (np.asarray(x, dtype=np.float64) for x in (f, p_inv, q_inv, p_star))
+    f_, p_, q_, ps = np.broadcast_arrays(*arrays)
+    for name, arr in (("f", f_), ("p_inv", p_), ("q_inv", q_), ("p_star", ps)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"DAC input {name} must be finite, got {arr!r}")
+    pr = params
+    below, above = f_ < pr.f_min, f_ > pr.f_max
+    in_band = ~(below | above)
+    p_low = p_ + (f_ - pr.f0 - pr.alpha * (f_ - pr.f_min) ** pr.q) / pr.m_p
+    p_up = p_ + (f_ - pr.f0 - pr.alpha * (f_ - pr.f_max) ** pr.q) / pr.m_p
+    low_binds = ~in_band & (p_low > ps)
+    up_binds = ~in_band & (p_up < ps)
+    p_dac = np.where(in_band, ps, np.minimum(p_up, np.maximum(p_low, ps)))
+    p_set = np.minimum(_p_max(pr, q_), np.maximum(pr.p_min, p_dac))
+    barrier = np.where(low_binds, -1, np.where(up_binds, 1, 0)).astype(np.int8)
+    clipped = p_set != p_dac
+    return DacArrayResult(p_set=p_set, acted=p_set != ps, barrier=barrier, clipped=clipped, in_band=in_band)
+
+
+_BARRIER_NAMES: dict[int, Barrier] = {0: "none", -1: "lower", 1: "upper"}
+
+
+def setpoint(params: DacParams, f: float, p_inv: float, q_inv: float, p_star: float) -> DacResult:
+    """The set-point the inverter should see, from its own measurements (f, P_inv, Q_inv) and P*."""
+    r = setpoint_array(params, f, p_inv, q_inv, p_star)
+    return DacResult(
+        p_set=float(r.p_set),
+        acted=bool(r.acted),
+        barrier=_BARRIER_NAMES[int(r.barrier)],
+        clipped=bool(r.clipped),
+        in_band=bool(r.in_band),
+    )
+
+
+class DacController:
+    """One DAC agent with the ``step(inputs) -> outputs`` shape of the other controllers.
+
+    The DAC itself is memoryless; the wrapper only keeps the last result for logging.
+    """
+
+    def __init__(self, params: DacParams) -> None:
+        self.params = params
+        self.last: DacResult | None = None
+
+    def step(self, f: float, p_inv: float, q_inv: float, p_star: float) -> DacResult:
+        """Compute the set-point for one sample of local measurements."""
+        self.last = setpoint(self.params, f, p_inv, q_inv, p_star)
+        return self.last

@@ -1,0 +1,207 @@
+"""The DAC algebra (paper eqs. 9-13): properties against the barrier conditions, an analytic closed loop,
+strict validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+from pydantic import ValidationError
+
+import dac
+from dac import DacController, DacParams, mp_hz_from_rad, setpoint, setpoint_array
+
+
+@st.composite
+def dac_params(draw: st.DrawFn) -> DacParams:
+    s_rated = draw(st.floats(0.5, 2.0))
+    return DacParams(
+        f0=60.0,
+        f_min=draw(st.floats(55.0, 59.99)),
+        f_max=draw(st.floats(60.01, 65.0)),
+        alpha=draw(st.floats(1e-3, 1e4)),
+        q=draw(st.sampled_from([1, 3, 5])),
+        m_p=draw(st.floats(0.01, 5.0)),
+        p_min=draw(st.floats(-s_rated, 0.9 * s_rated)),
+        s_rated=s_rated,
+    )
+
+
+freq = st.floats(50.0, 70.0)
+power = st.floats(-2.0, 2.0)
+reactive = st.floats(-2.5, 2.5)
+pstar = st.floats(-3.0, 3.0)
+
+
+def _droop_rhs(p: DacParams, f: float, p_inv: float, p_set: float) -> float:
+    """tau·df/dt of the paper's droop law (eq. 2) with P_set applied; dB_min/dt = dB_max/dt = df/dt."""
+    return -(f - p.f0) + p.m_p * (p_set - p_inv)
+
+
+def _tol(p: DacParams, f: float, p_inv: float, p_set: float) -> float:
+    # Round-off of the few float operations in P_low/P_up and in the droop rhs, relative to their terms.
+    scale = 1.0 + abs(f - p.f0) + p.m_p * (abs(p_inv) + abs(p_set))
+    scale += p.alpha * max(abs(f - p.f_min), abs(f - p.f_max)) ** p.q
+    return 1e-9 * scale
+
+
+def _p_max(p: DacParams, q_inv: float) -> float:
+    return math.sqrt(max(p.s_rated**2 - q_inv**2, 0.0))
+
+
+@settings(max_examples=400)
+@given(dac_params(), freq, power, reactive, pstar)
+def test_pass_through_inside_band(p: DacParams, f: float, p_inv: float, q_inv: float, p_star: float) -> None:
+    f = p.f_min + (f - 50.0) / 20.0 * (p.f_max - p.f_min)  # map onto [f_min, f_max]
+    r = setpoint(p, f, p_inv, q_inv, p_star)
+    assert r.in_band and r.barrier == "none"
+    expected = min(_p_max(p, q_inv), max(p.p_min, p_star))  # only the capacity clip may touch P*
+    assert r.p_set == expected
+    assert r.clipped == (expected != p_star) and r.acted == r.clipped
+
+
+@settings(max_examples=1000)
+@given(dac_params(), freq, power, reactive, pstar)
+def test_barrier_conditions_hold_outside_band_unless_clipped(
+    p: DacParams, f: float, p_inv: float, q_inv: float, p_star: float
+) -> None:
+    r = setpoint(p, f, p_inv, q_inv, p_star)
+    if r.in_band:
+        return
+    rhs = _droop_rhs(p, f, p_inv, r.p_set)
+    tol = _tol(p, f, p_inv, r.p_set)
+    b_min, b_max = f - p.f_min, f - p.f_max
+    if not r.clipped:
+        assert rhs >= -p.alpha * b_min**p.q - tol  # eq. 7: dB_min/dt >= -alpha·B_min^q
+        assert rhs <= -p.alpha * b_max**p.q + tol  # eq. 8: dB_max/dt <= -alpha·B_max^q
+        # ... which outside the band means the frequency moves back towards it.
+        assert (rhs > -tol) if f < p.f_min else (rhs < tol)
+        # Minimal intervention: a bound that replaced P* is met with equality.
+        if r.barrier == "lower":
+            assert rhs == pytest.approx(-p.alpha * b_min**p.q, abs=tol)
+        elif r.barrier == "upper":
+            assert rhs == pytest.approx(-p.alpha * b_max**p.q, abs=tol)
+        else:
+            assert r.p_set == p_star and not r.acted
+
+
+@settings(max_examples=500)
+@given(dac_params(), freq, power, reactive, pstar)
+def test_capacity_clip_always_holds(
+    p: DacParams, f: float, p_inv: float, q_inv: float, p_star: float
+) -> None:
+    r = setpoint(p, f, p_inv, q_inv, p_star)
+    p_max = _p_max(p, q_inv)
+    assert r.p_set <= p_max
+    if p.p_min <= p_max:
+        assert r.p_set >= p.p_min
+    else:  # |Q| leaves less headroom than P_min: the paper's min(P_max, max(P_min, .)) lets capacity win
+        assert r.p_set == p_max
+
+
+@settings(max_examples=100)
+@given(dac_params(), st.lists(st.tuples(freq, power, reactive, pstar), min_size=1, max_size=20))
+def test_vectorised_equals_scalar(p: DacParams, rows: list[tuple[float, float, float, float]]) -> None:
+    f, p_inv, q_inv, p_star = (np.array(c) for c in zip(*rows, strict=True))
+    v = setpoint_array(p, f, p_inv, q_inv, p_star)
+    codes = {"none": 0, "lower": -1, "upper": 1}
+    for i, row in enumerate(rows):
+        s = setpoint(p, *row)
+        assert v.p_set[i] == s.p_set
+        assert (bool(v.acted[i]), int(v.barrier[i]), bool(v.clipped[i]), bool(v.in_band[i])) == (
+            s.acted, codes[s.barrier], s.clipped, s.in_band)
+
+
+def test_worked_example_under_frequency() -> None:
+    """Hand calculation: f = 59.4 Hz, band [59.5, 60.5], m_p = 0.6 Hz/pu, alpha = 700 Hz^-2, P_inv = 0.5.
+
+    P_low = 0.5 + (59.4 - 60 - 700·(-0.1)^3)/0.6 = 0.5 + (-0.6 + 0.7)/0.6 = 2/3 > P* = 0.5.
+    """
+    p = DacParams(f_min=59.5, f_max=60.5, alpha=700.0, m_p=0.6)
+    r = setpoint(p, 59.4, 0.5, 0.0, 0.5)
+    assert_allclose(r.p_set, 2.0 / 3.0, rtol=1e-12)  # pure round-off
+    assert (r.barrier, r.acted, r.clipped, r.in_band) == ("lower", True, False, False)
+    # With Q = 0.8 pu the capacity sqrt(1 - 0.64) = 0.6 pu binds.
+    r = setpoint(p, 59.4, 0.5, 0.8, 0.5)
+    assert_allclose(r.p_set, 0.6, rtol=1e-12)
+    assert r.clipped and r.barrier == "lower"
+    # Too small an alpha (physics.md §7b: needs alpha·0.1^3 > 0.6): the DAC leaves P* alone.
+    r = setpoint(p.model_copy(update={"alpha": 500.0}), 59.4, 0.5, 0.0, 0.5)
+    assert (r.p_set, r.barrier, r.acted) == (0.5, "none", False)
+
+
+def test_q_over_s_leaves_no_active_headroom() -> None:
+    p = DacParams(f_min=59.5, f_max=60.5, alpha=1.0, m_p=0.6)
+    r = setpoint(p, 60.0, 0.5, 1.2, 0.5)
+    assert r.p_set == 0.0 and r.clipped  # sqrt(1 - 1.44) would be NaN; no headroom is the physical reading
+
+
+def test_closed_loop_matches_cubic_barrier_solution() -> None:
+    """One GFM alone feeding a constant 0.9 pu load, P* masked at 0 (the attack): without the DAC the droop
+    settles at 60 - 0.6·0.9 = 59.46 Hz, outside the band. With the DAC the lower bound holds throughout, so
+    tau·de/dt = -alpha·e^3 (e = f - f_min), whose solution is e(t) = e0 / sqrt(1 + 2·alpha·e0²·t/tau)."""
+    p = DacParams(f_min=59.5, f_max=60.5, alpha=100.0, m_p=0.6)
+    tau, dt, t_end, load, f_start = 0.05, 1e-4, 2.0, 0.9, 59.4
+    ctl = DacController(p)
+
+    def run(with_dac: bool) -> np.ndarray:
+        f, trace = f_start, []
+        for _ in range(round(t_end / dt)):
+            p_set = ctl.step(f, load, 0.0, 0.0).p_set if with_dac else 0.0
+            f += dt / tau * _droop_rhs(p, f, load, p_set)
+            trace.append(f)
+        return np.array(trace)
+
+    without, with_dac = run(False), run(True)
+    assert_allclose(without[-1], 60.0 - 0.6 * load, atol=1e-6)  # exp(-40) transient left: negligible
+    t = dt * np.arange(1, len(with_dac) + 1)
+    e0 = f_start - p.f_min
+    analytic = p.f_min + e0 / np.sqrt(1.0 + 2.0 * p.alpha * e0**2 * t / tau)
+    assert_allclose(with_dac, analytic, atol=2e-4)  # forward-Euler error at dt/tau = 2e-3
+    assert np.all(np.diff(with_dac) > 0) and np.all(with_dac < p.f_min)  # monotone, no overshoot
+    assert ctl.last is not None and ctl.last.barrier == "lower"
+
+
+def test_mp_conversion() -> None:
+    assert_allclose(mp_hz_from_rad(3.77), 0.6, rtol=1e-3)  # GridLAB-D default: 1 % of 60 Hz per pu
+    with pytest.raises(ValueError, match="finite positive"):
+        mp_hz_from_rad(-1.0)
+
+
+@pytest.mark.parametrize(
+    ("update", "match"),
+    [
+        ({"f_min": 60.1}, "f_min < f0 < f_max"),
+        ({"f_max": 59.9}, "f_min < f0 < f_max"),
+        ({"q": 2}, "q must be an odd integer"),
+        ({"q": 0}, "greater than or equal to 1"),
+        ({"alpha": 0.0}, "greater than 0"),
+        ({"m_p": -0.6}, "greater than 0"),
+        ({"p_min": 1.0}, "p_min < s_rated"),
+        ({"alpha": math.nan}, "finite number"),
+        ({"extra": 1}, "Extra inputs"),
+    ],
+)
+def test_params_validation(update: dict[str, object], match: str) -> None:
+    base: dict[str, object] = {"f_min": 59.5, "f_max": 60.5, "alpha": 1.0, "m_p": 0.6}
+    with pytest.raises(ValidationError, match=match):
+        DacParams(**{**base, **update})
+
+
+def test_all_problems_reported_at_once() -> None:
+    with pytest.raises(ValidationError, match=r"f_min < f0 < f_max.*q must be an odd"):
+        DacParams(f_min=61.0, f_max=62.0, alpha=1.0, m_p=0.6, q=4)
+
+
+def test_non_finite_measurement_rejected() -> None:
+    p = DacParams(f_min=59.5, f_max=60.5, alpha=1.0, m_p=0.6)
+    with pytest.raises(ValueError, match="f must be finite"):
+        setpoint(p, math.nan, 0.5, 0.0, 0.5)
+
+
+def test_public_api() -> None:
+    assert set(dac.__all__) >= {"DacParams", "DacResult", "DacController", "setpoint", "setpoint_array"}
