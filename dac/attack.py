@@ -147,8 +147,8 @@ class Attack:
         out.sort(key=lambda e: e.t_ns)
         return out
 
-    def _replayed(self, key: str, t_ns: int) -> float | None:
-        hist, t_old = self._history[key], t_ns - self.spec.replay_offset_ns  # type: ignore[operator]
+    def _replayed(self, key: str, t_ns: int, offset_ns: int) -> float | None:
+        hist, t_old = self._history[key], t_ns - offset_ns
         while len(hist) > 1 and hist[1][0] <= t_old:  # older entries can never be needed again
             hist.popleft()
         return hist[0][1] if hist and hist[0][0] <= t_old else None
@@ -181,15 +181,19 @@ class Attack:
             case "freeze":
                 forged = self._frozen.setdefault(key, value_pu)
             case "replay":
-                forged = self._replayed(key, t_ns)
+                assert spec.replay_offset_ns is not None  # guaranteed by AttackSpec validation
+                forged = self._replayed(key, t_ns, spec.replay_offset_ns)
             case "bias":
-                forged = value_pu + spec.bias_pu  # type: ignore[operator]
+                assert spec.bias_pu is not None
+                forged = value_pu + spec.bias_pu
             case "scale":
-                forged = value_pu * spec.scale  # type: ignore[operator]
+                assert spec.scale is not None
+                forged = value_pu * spec.scale
             case "drop":
                 forged = None
             case "delay":
-                emit_t = t_ns + spec.delay_ns  # type: ignore[operator]  # constant delay: FIFO by itself
+                assert spec.delay_ns is not None
+                emit_t = t_ns + spec.delay_ns  # a constant delay keeps FIFO order by itself
                 held.append(Emission(emit_t, key, value_pu))
                 return Result(tuple(due), Tamper(t_ns, key, "delay", value_pu, value_pu, emit_t))
         emit_t = None if forged is None else t_ns

@@ -28,6 +28,7 @@ __all__ = [
     "ConsensusController",
     "ConsensusParams",
     "TopologyError",
+    "quasi_static_spectral_radius",
     "unreachable_from_leaders",
 ]
 
@@ -246,3 +247,42 @@ class ConsensusController:
             new[i] = min(spec.p_max, max(spec.p_min, raw))
         self._p_star = new
         return dict(new)
+
+
+def quasi_static_spectral_radius(
+    params: ConsensusParams,
+    droop_hz_per_pu: Mapping[str, float],
+    *,
+    extra_stiffness_kw_per_hz: float = 0.0,
+) -> float:
+    """Spectral radius of the closed loop linearised on a quasi-static island (< 1: the loop converges).
+
+    Model (docs/secondary-control.md §2): all units share f, f - f_ref = (Σ S_i P*_i - load) / K with
+    K = Σ_GFM S_i / m_i + extra stiffness (e.g. droop diesels, kW/Hz); a GFM's ρ_i = P*_i - (f - f_ref)/m_i,
+    a GFL's ρ_i = P*_i. Limits are ignored. The validation in ``ConsensusParams`` cannot see the grid; this
+    check needs the GFM droops, which is why it is separate: large GFLs on a weak (small-K) island make the
+    sharing term move f, and the default gains can then be unstable.
+    """
+    names = [a.name for a in params.agents]
+    gfm = [a.name for a in params.agents if a.kind == "gfm"]
+    bad = sorted(set(droop_hz_per_pu) ^ set(gfm))
+    if bad:
+        raise ValueError(f"droop_hz_per_pu must name exactly the GFM agents {sorted(gfm)}; mismatch: {bad}")
+    if any(not (np.isfinite(m) and m > 0) for m in droop_hz_per_pu.values()):
+        raise ValueError(f"droops must be finite and > 0 Hz/pu, got {dict(droop_hz_per_pu)}")
+    if not (np.isfinite(extra_stiffness_kw_per_hz) and extra_stiffness_kw_per_hz >= 0):
+        raise ValueError(
+            f"extra_stiffness_kw_per_hz must be finite and >= 0, got {extra_stiffness_kw_per_hz}"
+        )
+    s = np.array([a.rating_kva for a in params.agents])
+    w = np.array([1.0 / droop_hz_per_pu[n] if n in droop_hz_per_pu else 0.0 for n in names])
+    k = float(s @ w) + extra_stiffness_kw_per_hz
+    if k <= 0:
+        raise ValueError("no frequency stiffness: need at least one GFM or extra_stiffness_kw_per_hz > 0")
+    g = np.array([params.leaders.get(n, 0.0) for n in names])
+    lap = _laplacian(names, (_norm(e) for e in params.edges))
+    ts = params.ts_s
+    # x = P*: x+ = x + Ts·(-c_f·g·e - c_p·L·(x - e·w)), with e = f - f_ref = (s·x - load)/K
+    feedback = np.outer(params.c_p * lap @ w - params.c_f * g, s) / k
+    jac = np.eye(len(names)) - ts * params.c_p * lap + ts * feedback
+    return float(np.max(np.abs(np.linalg.eigvals(jac))))

@@ -21,6 +21,7 @@ from dac.consensus import (
     ConsensusController,
     ConsensusParams,
     TopologyError,
+    quasi_static_spectral_radius,
     unreachable_from_leaders,
 )
 
@@ -103,6 +104,45 @@ def test_still_works_after_losing_one_link() -> None:
     f, log = run(ctl, LOAD1, 30.0)
     assert settling_time(f, ctl.params.ts_s, 1e-3) <= RESTORE_S
     assert sharing_time(log, ctl.params.ts_s, 0.01) <= SHARE_PATH_S  # path λ2 0.38 vs ring 1.38: slower
+
+
+def test_convergence_rate_matches_linearised_loop() -> None:
+    """The measured geometric decay of the frequency error equals the spectral radius of the linearised
+    quasi-static loop, so the stability check used for scenarios describes this controller."""
+    p = params()
+    rad = quasi_static_spectral_radius(p, {n: M_P for n in RATINGS if KIND[n] == "gfm"})
+    assert 0.5 < rad < 1.0
+    f, _ = run(ConsensusController(p), LOAD1, 25.0)
+    err = np.abs(f - F0)
+    k1, k2 = 100, 200  # late enough that only the slowest mode is left, early enough to stay above round-off
+    assert_allclose((err[k2] / err[k1]) ** (1.0 / (k2 - k1)), rad, rtol=1e-4)
+
+
+def test_weak_island_with_large_gfl_needs_lower_gains() -> None:
+    """100 kVA GFM (K = 167 kW/Hz) with a 1 MVA GFL: a GFL set-point change moves f by 6 Hz/pu, the sharing
+    term then feeds back through the GFM's loading, and the default c_p = 2 /s is unstable (radius 1.2)."""
+    ratings = {"gfm": 100.0, "gfl": 1000.0}
+    agents = [AgentSpec(name="gfm", rating_kva=100.0, kind="gfm", p_star0=0.5),
+              AgentSpec(name="gfl", rating_kva=1000.0, kind="gfl", p_star0=0.5)]
+
+    def closed_loop(p: ConsensusParams) -> np.ndarray:
+        ctl, f_log = ConsensusController(p), []
+        p_star = ctl.p_star
+        for _ in range(600):
+            f = F0 + (sum(ratings[n] * p_star[n] for n in ratings) - 600.0) / (100.0 / M_P)
+            f_log.append(f)
+            p_star = ctl.step({"gfm": AgentMeasurement(f_hz=f, p_pu=p_star["gfm"] - (f - F0) / M_P),
+                               "gfl": AgentMeasurement(f_hz=f, p_pu=p_star["gfl"])})
+        return np.array(f_log)
+
+    default = ConsensusParams(agents=agents, edges=[("gfm", "gfl")], leaders={"gfm": 1.0})
+    tuned = default.model_copy(update={"c_p": 0.5})
+    assert quasi_static_spectral_radius(default, {"gfm": M_P}) > 1.0
+    assert quasi_static_spectral_radius(tuned, {"gfm": M_P}) < 1.0
+    assert np.max(np.abs(closed_loop(default)[-50:] - F0)) > 0.1  # keeps oscillating between the limits
+    assert np.max(np.abs(closed_loop(tuned)[-50:] - F0)) < 1e-6
+    with pytest.raises(ValueError, match="exactly the GFM agents"):
+        quasi_static_spectral_radius(default, {"gfl": M_P})
 
 
 def test_link_loss_is_not_a_no_op() -> None:
