@@ -11,6 +11,10 @@ from pydantic import ValidationError
 
 from dac.attack import Attack, AttackSpec, Emission, Tamper
 
+# On a *failing* hypothesis test, its pytest plugin imports libcst, which warns (mypy_extensions.TypedDict
+# deprecation); with warnings as errors that turns the failure report into an INTERNALERROR. Not our warning.
+pytestmark = pytest.mark.filterwarnings("ignore:mypy_extensions.TypedDict is deprecated:DeprecationWarning")
+
 MS = 1_000_000
 T0, T1 = 1_000 * MS, 2_000 * MS  # attack window [1 s, 2 s)
 PERIOD = 100 * MS  # the secondary's period

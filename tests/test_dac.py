@@ -15,6 +15,10 @@ from pydantic import ValidationError
 import dac
 from dac import DacController, DacParams, mp_hz_from_rad, setpoint, setpoint_array
 
+# On a *failing* hypothesis test, its pytest plugin imports libcst, which warns (mypy_extensions.TypedDict
+# deprecation); with warnings as errors that turns the failure report into an INTERNALERROR. Not our warning.
+pytestmark = pytest.mark.filterwarnings("ignore:mypy_extensions.TypedDict is deprecated:DeprecationWarning")
+
 
 @st.composite
 def dac_params(draw: st.DrawFn) -> DacParams:
