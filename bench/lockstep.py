@@ -15,7 +15,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,9 +43,10 @@ def run_cosim(n: int, steps: int, record: bool) -> dict[str, float]:
     return {"steps_per_s": steps / res.exec_wall_s, "wall_s": res.exec_wall_s}
 
 
-HELICS_FED = r'''
+HELICS_FED = r"""
 import sys, time, helics as h
-role, idx, n, steps, core, broker_port = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5], sys.argv[6]
+role, core, broker_port = sys.argv[1], sys.argv[5], sys.argv[6]
+idx, n, steps = int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 fi = h.helicsCreateFederateInfo()
 h.helicsFederateInfoSetCoreTypeFromString(fi, core)
 h.helicsFederateInfoSetCoreInitString(fi, f"--federates=1 --broker_address=127.0.0.1:{broker_port}")
@@ -54,7 +54,8 @@ h.helicsFederateInfoSetTimeProperty(fi, h.helics_property_time_period, 0.001)
 name = "hub" if role == "hub" else f"agent{idx}"
 fed = h.helicsCreateValueFederate(name, fi)
 if role == "hub":
-    pubs = [h.helicsFederateRegisterGlobalPublication(fed, f"hub/to/agent{i}", h.helics_data_type_double, "") for i in range(1, n)]
+    reg = h.helicsFederateRegisterGlobalPublication
+    pubs = [reg(fed, f"hub/to/agent{i}", h.helics_data_type_double, "") for i in range(1, n)]
     subs = [h.helicsFederateRegisterSubscription(fed, f"agent{i}/reply", "") for i in range(1, n)]
 else:
     pubs = [h.helicsFederateRegisterGlobalPublication(fed, f"agent{idx}/reply", h.helics_data_type_double, "")]
@@ -73,7 +74,7 @@ h.helicsFederateFree(fed)
 if role == "hub":
     print(wall, flush=True)
 h.helicsCloseLibrary()
-'''
+"""
 
 
 def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
@@ -87,12 +88,23 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
         script.write_text(HELICS_FED)
         broker = subprocess.Popen(
             ["helics_broker", f"--core_type={core}", f"-f{n}", f"--port={port}", "--local_interface=127.0.0.1"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
         )
-        procs = [subprocess.Popen([sys.executable, str(script), "hub", "0", str(n), str(steps), core, str(port)],
-                                  stdout=subprocess.PIPE, text=True)]
-        procs += [subprocess.Popen([sys.executable, str(script), "agent", str(i), str(n), str(steps), core, str(port)],
-                                   stdout=subprocess.DEVNULL) for i in range(1, n)]
+        procs = [
+            subprocess.Popen(
+                [sys.executable, str(script), "hub", "0", str(n), str(steps), core, str(port)],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+        ]
+        procs += [
+            subprocess.Popen(
+                [sys.executable, str(script), "agent", str(i), str(n), str(steps), core, str(port)],
+                stdout=subprocess.DEVNULL,
+            )
+            for i in range(1, n)
+        ]
         out, _ = procs[0].communicate(timeout=600)
         for p in procs[1:]:
             p.wait(timeout=60)

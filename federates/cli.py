@@ -68,8 +68,9 @@ def run(
     _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet)
 
 
-def _run(scenario: Path, out: Path | None, sets: list[str], seed: int | None, no_dac: bool, compare: bool,
-         quiet: bool) -> None:
+def _run(
+    scenario: Path, out: Path | None, sets: list[str], seed: int | None, no_dac: bool, compare: bool, quiet: bool
+) -> None:
     from .session import run_scenario_cli
 
     code = run_scenario_cli(scenario, out, sets, seed=seed, no_dac=no_dac, compare=compare, quiet=quiet)
@@ -82,20 +83,36 @@ def federate(
     name: Annotated[str, typer.Argument(help="federate name from the scenario (or 'recorder')")],
     scenario: Annotated[Path, typer.Option(help="scenario file (YAML, or the resolved JSON of a run)")],
     run_id: Annotated[str, typer.Option(help="run id shared by every process of the run")],
-    connect: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to connect to, e.g. tcp/10.0.0.1:7447")] = None,
+    connect: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to connect to, e.g. tcp/10.0.0.1:7447")
+    ] = None,
     listen: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to listen on")] = None,
     mode: Annotated[str, typer.Option(help="zenoh mode: peer (default) or client (through a router)")] = "peer",
-    out: Annotated[Path, typer.Option(help="folder for the federate's own files (the recorder's run.mcap)")] = Path("."),
+    out: Annotated[Path, typer.Option(help="folder for the federate's own files (the recorder's run.mcap)")] = Path(
+        "."
+    ),
     set_: SetOpt = None,
-    check: Annotated[bool, typer.Option(help="validate the command line and scenario, then exit 0 without joining")] = False,
+    check: Annotated[
+        bool, typer.Option(help="validate the command line and scenario, then exit 0 without joining")
+    ] = False,
 ) -> None:
     """Start one federate alone (distributed testing: other processes may run on other hosts)."""
-    _guard(_federate)(name, scenario, run_id, connect or [], listen or ["tcp/127.0.0.1:0"], mode, out, set_ or [],
-                      check)
+    _guard(_federate)(
+        name, scenario, run_id, connect or [], listen or ["tcp/127.0.0.1:0"], mode, out, set_ or [], check
+    )
 
 
-def _federate(name: str, scenario: Path, run_id: str, connect: list[str], listen: list[str], mode: str, out: Path,
-              sets: list[str], check: bool) -> None:
+def _federate(
+    name: str,
+    scenario: Path,
+    run_id: str,
+    connect: list[str],
+    listen: list[str],
+    mode: str,
+    out: Path,
+    sets: list[str],
+    check: bool,
+) -> None:
     from .errors import ScenarioError
     from .protocol import valid_name
     from .runner import build_app, run_federate
@@ -138,12 +155,21 @@ def coordinator(
     set_: SetOpt = None,
 ) -> None:
     """Run the time coordinator of one run: join, plan, liveliness, termination."""
-    _guard(_coordinator)(scenario, run_id, listen or ["tcp/127.0.0.1:7447"], connect or [], mode, progress,
-                         join_timeout, set_ or [])
+    _guard(_coordinator)(
+        scenario, run_id, listen or ["tcp/127.0.0.1:7447"], connect or [], mode, progress, join_timeout, set_ or []
+    )
 
 
-def _coordinator(scenario: Path, run_id: str, listen: list[str], connect: list[str], mode: str, progress: bool,
-                 join_timeout: float, sets: list[str]) -> None:
+def _coordinator(
+    scenario: Path,
+    run_id: str,
+    listen: list[str],
+    connect: list[str],
+    mode: str,
+    progress: bool,
+    join_timeout: float,
+    sets: list[str],
+) -> None:
     from .errors import ScenarioError
     from .protocol import valid_name
     from .runner import run_coordinator
@@ -161,8 +187,9 @@ def _coordinator(scenario: Path, run_id: str, listen: list[str], connect: list[s
         _, doc = load_scenario(scenario, sets)
         scenario = Path(tempfile.mkdtemp()) / "scenario.json"
         scenario.write_text(json.dumps(doc))
-    code = run_coordinator(scenario, run_id, listen=listen, connect=connect, progress=progress,
-                           join_timeout=join_timeout, mode=mode)
+    code = run_coordinator(
+        scenario, run_id, listen=listen, connect=connect, progress=progress, join_timeout=join_timeout, mode=mode
+    )
     if code:
         raise typer.Exit(code)
 

@@ -13,6 +13,7 @@ federates exchange. What it owns:
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -77,8 +78,7 @@ class Coordinator:
         if not outcome.ok:
             self._broadcast({"k": "abort", "federate": outcome.federate or "?", "reason": outcome.reason})
         t_go = getattr(self, "_t_go", t0)
-        return RunOutcome(outcome.ok, outcome.reason, outcome.federate, time.monotonic() - t_go,
-                          outcome.final_times)
+        return RunOutcome(outcome.ok, outcome.reason, outcome.federate, time.monotonic() - t_go, outcome.final_times)
 
     def abort(self, reason: str) -> None:
         """Abort from outside (SIGINT in the coordinator process)."""
@@ -94,9 +94,13 @@ class Coordinator:
             got = self._next(deadline)
             if got is None:
                 missing = sorted(set(self.expected) - set(self._regs))
-                return RunOutcome(False, f"federates did not join within {self.join_timeout:.0f} s: "
-                                  f"{', '.join(missing)}. Start them (cosim federate NAME ...) or check the "
-                                  "run id and --connect endpoint", missing[0])
+                return RunOutcome(
+                    False,
+                    f"federates did not join within {self.join_timeout:.0f} s: "
+                    f"{', '.join(missing)}. Start them (cosim federate NAME ...) or check the "
+                    "run id and --connect endpoint",
+                    missing[0],
+                )
             failed = self._handle(got, phase="join")
             if failed:
                 return failed
@@ -109,8 +113,9 @@ class Coordinator:
             got = self._next(deadline)
             if got is None:
                 slow = sorted(set(self.expected) - ready)
-                return RunOutcome(False, f"federates not ready within {self.join_timeout:.0f} s: "
-                                  f"{', '.join(slow)}", slow[0])
+                return RunOutcome(
+                    False, f"federates not ready within {self.join_timeout:.0f} s: {', '.join(slow)}", slow[0]
+                )
             if got.get("k") == "ready":
                 ready.add(got["name"])
                 continue
@@ -127,8 +132,9 @@ class Coordinator:
             if failed:
                 return failed
         self._broadcast({"k": "end"})
-        return RunOutcome(True, "all federates finished",
-                          final_times={n: int(d.get("t", 0)) for n, d in self._done.items()})
+        return RunOutcome(
+            True, "all federates finished", final_times={n: int(d.get("t", 0)) for n, d in self._done.items()}
+        )
 
     def _next(self, deadline: float | None) -> dict[str, Any] | None:
         while True:
@@ -151,9 +157,16 @@ class Coordinator:
         kind, name = msg.get("k"), msg.get("name")
         if kind == "reg":
             if name not in self._senders:
-                self._t.put(frame_key(self.run_id, COORD, str(name)),
-                            encode({"k": "reject", "reason": f"federate {name!r} is not part of run "
-                                    f"'{self.run_id}' (expected: {', '.join(self.expected)})"}))
+                self._t.put(
+                    frame_key(self.run_id, COORD, str(name)),
+                    encode(
+                        {
+                            "k": "reject",
+                            "reason": f"federate {name!r} is not part of run "
+                            f"'{self.run_id}' (expected: {', '.join(self.expected)})",
+                        }
+                    ),
+                )
                 return None
             if phase != "join" and name in self._regs:
                 return RunOutcome(False, f"{name} registered twice (restarted?)", name)
@@ -167,8 +180,9 @@ class Coordinator:
             self._report({"event": "done", "federate": name, "t": msg.get("t")})
             return None
         if kind == "error":
-            return RunOutcome(False, f"{name} failed at t={format_time(int(msg.get('t', -1)))}: "
-                              f"{msg.get('reason')}", name)
+            return RunOutcome(
+                False, f"{name} failed at t={format_time(int(msg.get('t', -1)))}: {msg.get('reason')}", name
+            )
         if kind == "gone":
             who = msg["who"]
             if who in self._done:
@@ -244,10 +258,8 @@ class Coordinator:
             self._alive.add(name)
         elif name in self._alive:
             self._alive.discard(name)
-            try:
+            with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, COORD), encode({"k": "gone", "who": name}))
-            except Exception:
-                pass
 
     def _report(self, event: dict[str, Any]) -> None:
         if self._progress is not None:

@@ -14,6 +14,7 @@ it receives anyway. The coordinator is needed for joining, the plan, liveliness 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 import traceback
@@ -260,8 +261,11 @@ class Federate:
         for src in me["publishers"]:
             self._streams[src] = _Stream(src, self.same_time and not plan["federates"][src]["same_time"])
         for dst, wanted in sorted(me["subscribers"].items()):
-            out = _Out(dst, self._t.sender(frame_key(self.run_id, self.name, dst)),
-                       None if wanted is None else frozenset(wanted))
+            out = _Out(
+                dst,
+                self._t.sender(frame_key(self.run_id, self.name, dst)),
+                None if wanted is None else frozenset(wanted),
+            )
             if wanted is None:
                 self._recorder = out
             else:
@@ -302,6 +306,7 @@ class Federate:
             target = NEVER
         promise = target if not interruptible else self._lower_bound(target)
         self._send_step(promise, final=target >= NEVER and not interruptible)
+        self._poll()
         while True:
             g = target
             if interruptible:
@@ -380,7 +385,7 @@ class Federate:
                 if isinstance(exc, KeyboardInterrupt):
                     reason = "interrupted (SIGINT/SIGTERM)"
                 self._ctl.put(encode({"k": "error", "name": self.name, "reason": reason, "t": self.time}))
-            self._flush_recorder(force=True)
+            self._flush_recorder(force=True, end=True)
         except Exception:  # the bus may already be gone; closing matters more
             pass
         finally:
@@ -388,13 +393,20 @@ class Federate:
 
     # ----------------------------------------------------------------- recorder role
     def records(self) -> Iterator[tuple[str, dict[str, Any]]]:
-        """For the recorder: yield ``(src, frame)`` in deterministic (t, src, seq) order until all finish."""
+        """For the recorder: yield ``(src, frame)`` in deterministic (t, src) order until all finish.
+
+        On an abort it keeps draining for up to 1 s, until every surviving federate has sent its last batch,
+        then yields everything it holds (still in order) and raises the abort, so the log keeps all of it.
+        """
         if self.role != "recorder":
             raise SimulationError("records() is for the recorder federate")
         heads: dict[str, deque[dict[str, Any]]] = {s: deque() for s in self._streams}
         promise: dict[str, int] = dict.fromkeys(self._streams, INIT - 1)
         nxt: dict[str, int] = dict.fromkeys(self._streams, 0)
         finished: set[str] = set()
+        ended: set[str] = set()
+        abort: FederateFailed | None = None
+        abort_deadline = 0.0
         while len(finished) < len(heads) or any(heads.values()):
             safe = min((promise[s] for s in heads if s not in finished), default=NEVER)
             ready = [(q[0]["t"], s) for s, q in heads.items() if q and q[0]["t"] < safe]
@@ -405,7 +417,17 @@ class Federate:
                 continue
             if len(finished) == len(heads):
                 break
-            if self._early_batches:
+            if abort is not None:
+                waiting = set(heads) - ended - {abort.federate}
+                left = abort_deadline - time.monotonic()
+                got = self._inbox.recv(left) if waiting and left > 0 else None
+                if got is None:
+                    rest = sorted((fr["t"], s, i, fr) for s, q in heads.items() for i, fr in enumerate(q))
+                    for _, s, _, fr in rest:
+                        yield s, fr
+                    raise abort
+                key, msg = got[0], decode(got[1], got[0])
+            elif self._early_batches:
                 key, msg = self._early_batches.pop(0)
             else:
                 key, payload = self._recv_or_timeout(f"frames from {sorted(set(heads) - finished)}")
@@ -417,13 +439,18 @@ class Federate:
                 if msg["seq"] != nxt[src]:
                     raise TransportError(f"recorder: lost frames from {src} (expected batch {nxt[src]})")
                 nxt[src] += 1
+                if msg.get("end"):
+                    ended.add(src)
                 for fr in msg["frames"]:
                     heads[src].append(fr)
                     promise[src] = fr["next"]
                     if fr.get("fin"):
                         finished.add(src)
-            else:
-                self._handle_ctl(msg, key)
+            elif abort is None:
+                try:
+                    self._handle_ctl(msg, key)
+                except FederateFailed as exc:
+                    abort, abort_deadline = exc, time.monotonic() + 1.0
 
     def wait_end(self) -> dict[str, Any]:
         """For the recorder: wait for the coordinator's end (or abort) after all frames were drained."""
@@ -465,18 +492,15 @@ class Federate:
             out.sender.put(_frame_bytes(self.name, out.seq, self.time, promise, [], [], False))
             out.seq += 1
 
-    def _flush_recorder(self, *, force: bool) -> None:
+    def _flush_recorder(self, *, force: bool, end: bool = False) -> None:
         rec = self._recorder
-        if rec is None or not self._rec_batch:
+        if rec is None or (not self._rec_batch and not end):
             return
         now = time.monotonic()
-        if (
-            force
-            or len(self._rec_batch) >= RECORDER_BATCH_FRAMES
-            or now - self._rec_last >= RECORDER_BATCH_SECONDS
-        ):
+        if force or len(self._rec_batch) >= RECORDER_BATCH_FRAMES or now - self._rec_last >= RECORDER_BATCH_SECONDS:
             body = ",".join(self._rec_batch)
-            rec.sender.put(f'{{"k":"fb","src":"{self.name}","seq":{rec.seq},"frames":[{body}]}}'.encode())
+            flag = ',"end":true' if end else ""
+            rec.sender.put(f'{{"k":"fb","src":"{self.name}","seq":{rec.seq}{flag},"frames":[{body}]}}'.encode())
             rec.seq += 1
             self._rec_batch = []
             self._rec_last = now
@@ -516,6 +540,18 @@ class Federate:
             if got is None:
                 return
             key, payload = got
+
+    def _poll(self) -> None:
+        # Take whatever already arrived (an abort must reach federates that never wait for anyone).
+        if not self._inbox_nonblocking:
+            return
+        while (got := self._inbox.recv(0.0)) is not None:
+            key, payload = got
+            msg = decode(payload, key)
+            if msg["k"] == "f":
+                self._accept(Frame.parse(msg, key), key)
+            else:
+                self._handle_ctl(msg, key)
 
     def _recv_or_timeout(self, what: str | Callable[[], str]) -> tuple[str, bytes]:
         got = self._inbox.recv(0.0) if self._inbox_nonblocking else None
@@ -563,8 +599,9 @@ class Federate:
                     try:
                         value = inp.model.model_validate(raw)
                     except ValidationError as exc:
-                        raise TransportError(f"{self.name}: value on {key} does not fit {inp.model.__name__}: "
-                                             f"{exc.errors()[0]['msg']}") from exc
+                        raise TransportError(
+                            f"{self.name}: value on {key} does not fit {inp.model.__name__}: {exc.errors()[0]['msg']}"
+                        ) from exc
                     updates.append(Update(key, fr.t, value))
                 for item in fr.messages:
                     ep_name, dst, raw = item
@@ -619,10 +656,8 @@ class Federate:
         if alive:
             self._coordinator_seen = True
         elif not self._closed:
-            try:
+            with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "lost"}))
-            except Exception:
-                pass
 
 
 def _frame_bytes(

@@ -46,8 +46,10 @@ def _spec_for(scenario: Scenario, name: str) -> Any:
         return FederateSpec(kind="recorder", period=scenario.stop_time)
     spec = scenario.active().get(name)
     if spec is None:
-        raise ScenarioError(f"no federate named {name!r} in scenario {scenario.name!r} "
-                            f"(choose from {', '.join(participants(scenario))})")
+        raise ScenarioError(
+            f"no federate named {name!r} in scenario {scenario.name!r} "
+            f"(choose from {', '.join(participants(scenario))})"
+        )
     return spec
 
 
@@ -103,8 +105,12 @@ def run_federate(
             if prof_dir:  # developer aid: per-federate cProfile dumps for bench/ profiles
                 import cProfile
 
-                cProfile.runctx("run_app(app, fed)", globals(), {"run_app": run_app, "app": app, "fed": fed},
-                                filename=str(Path(prof_dir) / f"{name}.prof"))
+                cProfile.runctx(
+                    "run_app(app, fed)",
+                    globals(),
+                    {"run_app": run_app, "app": app, "fed": fed},
+                    filename=str(Path(prof_dir) / f"{name}.prof"),
+                )
             else:
                 run_app(app, fed)
     except FederateFailed as exc:
@@ -155,8 +161,16 @@ def run_coordinator(
         report({"event": "end", "ok": False, "federate": "_coord", "reason": "interrupted"})
         transport.close()
         return 130
-    report({"event": "end", "ok": outcome.ok, "federate": outcome.federate, "reason": outcome.reason,
-            "wall_s": outcome.wall_s})
+    report(
+        {
+            "event": "end",
+            "ok": outcome.ok,
+            "federate": outcome.federate,
+            "reason": outcome.reason,
+            "wall_s": outcome.wall_s,
+            "wall_ns": time.time_ns(),
+        }
+    )
     transport.close()
     if not outcome.ok:
         print(f"cosim coordinator: run {run_id} aborted: {outcome.reason}", file=sys.stderr)
@@ -181,6 +195,7 @@ class LaunchResult:
     exec_wall_s: float = 0.0
     exit_codes: dict[str, int] = field(default_factory=dict)
     stderr: dict[str, str] = field(default_factory=dict)
+    end_wall_ns: int = 0
 
 
 def launch(
@@ -204,16 +219,44 @@ def launch(
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
     coord = subprocess.Popen(
-        [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, "--listen", endpoint,
-         "--progress", "--join-timeout", str(max(30.0, scenario.timeout / SECOND))],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        [
+            *base,
+            "coordinator",
+            "--scenario",
+            str(resolved),
+            "--run-id",
+            run_id,
+            "--listen",
+            endpoint,
+            "--progress",
+            "--join-timeout",
+            str(max(30.0, scenario.timeout / SECOND)),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     procs: dict[str, subprocess.Popen[str]] = {}
     for name in participants(scenario):
         procs[name] = subprocess.Popen(
-            [*base, "federate", name, "--scenario", str(resolved), "--run-id", run_id, "--connect", endpoint,
-             "--out", str(out_dir)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
+            [
+                *base,
+                "federate",
+                name,
+                "--scenario",
+                str(resolved),
+                "--run-id",
+                run_id,
+                "--connect",
+                endpoint,
+                "--out",
+                str(out_dir),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
         )
     errs: dict[str, list[str]] = {n: [] for n in [*procs, "coordinator"]}
 
@@ -264,6 +307,10 @@ def launch(
             errs[name].append(f"killed after not exiting within {grace_s:.0f} s of the end of the run\n")
     for th in threads:
         th.join(timeout=1.0)
+    for p in [coord, *procs.values()]:
+        for stream in (p.stdout, p.stderr):
+            if stream is not None:
+                stream.close()
     wall = time.monotonic() - t0
     exec_wall = float(end.get("wall_s") or 0.0)
     stderr = {n: "".join(v) for n, v in errs.items() if v}
@@ -280,7 +327,9 @@ def launch(
         culprit = bad[0] if bad else None
         if culprit and not reason:
             reason = stderr.get(culprit, "").strip().splitlines()[-1:] and stderr[culprit].strip().splitlines()[-1]
-    return LaunchResult(ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr)
+    return LaunchResult(
+        ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr, int(end.get("wall_ns") or 0)
+    )
 
 
 def describe_failure(res: LaunchResult) -> str:

@@ -15,7 +15,9 @@ from .timing import SECOND
 __all__ = ["prepare", "run_scenario", "run_scenario_cli", "summarize_run"]
 
 
-def prepare(path: Path, sets: list[str], *, seed: int | None = None, no_dac: bool = False) -> tuple[Any, dict[str, Any]]:
+def prepare(
+    path: Path, sets: list[str], *, seed: int | None = None, no_dac: bool = False
+) -> tuple[Any, dict[str, Any]]:
     """Read, override (``--set``, ``--seed``, ``--no-dac``) and validate a scenario."""
     doc = read_document(path)
     doc = apply_overrides(doc, list(sets))
@@ -53,9 +55,7 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
         s = summarize(log)
         summary["messages"] = sum(c.message_count for c in s.channels if not c.topic.endswith("/@time"))
         summary["records"] = s.message_count
-        summary["steps"] = max(
-            (c.message_count for c in s.channels if c.topic.endswith("/@time")), default=0
-        )
+        summary["steps"] = max((c.message_count for c in s.channels if c.topic.endswith("/@time")), default=0)
         analysis = scenario.meta.get("analysis")
         if analysis:
             from .analysis import analyse
@@ -66,8 +66,15 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
     return summary
 
 
-def run_scenario(path: Path, out: Path | None, sets: list[str], *, seed: int | None = None, no_dac: bool = False,
-                 progress: bool = True) -> tuple[LaunchResult, dict[str, Any]]:
+def run_scenario(
+    path: Path,
+    out: Path | None,
+    sets: list[str],
+    *,
+    seed: int | None = None,
+    no_dac: bool = False,
+    progress: bool = True,
+) -> tuple[LaunchResult, dict[str, Any]]:
     scenario, doc = prepare(path, sets, seed=seed, no_dac=no_dac)
     out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
     has_dac = any(f.kind == "dac" for f in scenario.active().values())
@@ -76,9 +83,11 @@ def run_scenario(path: Path, out: Path | None, sets: list[str], *, seed: int | N
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         with Progress(
-            TextColumn(f"[bold]{scenario.name}[/]"), BarColumn(),
+            TextColumn(f"[bold]{scenario.name}[/]"),
+            BarColumn(),
             TextColumn("{task.fields[sim]:>8.3f} / {task.fields[stop]:.1f} s sim"),
-            TextColumn("{task.fields[rtf]:>6.2f}× real time"), TimeElapsedColumn(),
+            TextColumn("{task.fields[rtf]:>6.2f}× real time"),
+            TimeElapsedColumn(),
             transient=False,
         ) as bar:
             task = bar.add_task("run", total=scenario.stop_time, sim=0.0, stop=scenario.stop_time / SECOND, rtf=0.0)
@@ -95,8 +104,9 @@ def run_scenario(path: Path, out: Path | None, sets: list[str], *, seed: int | N
     return res, summary
 
 
-def run_scenario_cli(path: Path, out: Path | None, sets: list[str], *, seed: int | None, no_dac: bool,
-                     compare: bool, quiet: bool) -> int:
+def run_scenario_cli(
+    path: Path, out: Path | None, sets: list[str], *, seed: int | None, no_dac: bool, compare: bool, quiet: bool
+) -> int:
     import typer
 
     if compare:
@@ -109,8 +119,9 @@ def run_scenario_cli(path: Path, out: Path | None, sets: list[str], *, seed: int
         typer.echo(f"(partial log and summary in {res.out_dir})", err=True)
         return 1
     keys = ["sim_s", "wall_s", "realtime_factor", "messages"]
-    typer.echo(f"ok: {summary['scenario']} -> {res.out_dir}/  " +
-               "  ".join(f"{k}={summary[k]}" for k in keys if k in summary))
+    typer.echo(
+        f"ok: {summary['scenario']} -> {res.out_dir}/  " + "  ".join(f"{k}={summary[k]}" for k in keys if k in summary)
+    )
     if summary.get("figure"):
         typer.echo(f"figure: {summary['figure']}")
     return 0

@@ -75,7 +75,7 @@ def format_time(t_ns: int) -> str:
         return "never"
     if t_ns == INIT:
         return "init"
-    return f"{t_ns / SECOND:.6f}s".rstrip("0").rstrip(".") + ("" if t_ns % SECOND else "")
+    return f"{t_ns / SECOND:.6f}".rstrip("0").rstrip(".") + " s"
 
 
 @dataclass(frozen=True, slots=True)

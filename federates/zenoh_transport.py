@@ -10,6 +10,7 @@ sessions must be closed explicitly or a process holding callback subscribers can
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -40,9 +41,7 @@ class ZenohConfig:
             raise TransportError(f"zenoh mode must be peer, client or router, not {self.mode!r}")
         for ep in (*self.listen, *self.connect):
             if "/" not in ep or ep.split("/", 1)[0] not in ("tcp", "udp", "tls", "quic", "unixsock-stream"):
-                raise TransportError(
-                    f"bad zenoh endpoint {ep!r}: write it as PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447"
-                )
+                raise TransportError(f"bad zenoh endpoint {ep!r}: write it as PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447")
         conf = zenoh.Config()
         try:
             conf.insert_json5("mode", json.dumps(self.mode))
@@ -130,8 +129,7 @@ class ZenohTransport:
             raise
         except Exception as exc:
             raise TransportError(
-                f"could not open a zenoh session ({exc}); check --listen/--connect endpoints and that the "
-                "port is free"
+                f"could not open a zenoh session ({exc}); check --listen/--connect endpoints and that the port is free"
             ) from exc
         self._inboxes: list[_ZInbox] = []
         self._senders: list[_ZSender] = []
@@ -193,23 +191,15 @@ class ZenohTransport:
             return
         self._closed.set()
         for w in self._watches:
-            try:
+            with contextlib.suppress(Exception):
                 w.undeclare()  # type: ignore[attr-defined]
-            except Exception:
-                pass
         for t in self._tokens:
-            try:
+            with contextlib.suppress(Exception):
                 t.undeclare()
-            except Exception:
-                pass
         for box in self._inboxes:
-            try:
+            with contextlib.suppress(Exception):
                 box.close()
-            except Exception:
-                pass
         for s in self._senders:
-            try:
+            with contextlib.suppress(Exception):
                 s.close()
-            except Exception:
-                pass
         self.session.close()

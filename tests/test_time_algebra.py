@@ -49,8 +49,15 @@ class Log:
 
 def _run_fed(hub: MemoryHub, spec: FedSpec, log: Log, errors: list[BaseException]) -> None:
     try:
-        with Federate(spec.name, run_id="prop", transport=hub.transport(), period=spec.period,
-                      offset=spec.offset, same_time=spec.same_time, timeout=10) as fed:
+        with Federate(
+            spec.name,
+            run_id="prop",
+            transport=hub.transport(),
+            period=spec.period,
+            offset=spec.offset,
+            same_time=spec.same_time,
+            timeout=10,
+        ) as fed:
             pub = fed.publish("x", Scalar)
             for other in spec.listens:
                 fed.subscribe(f"{other}/x", Scalar)
@@ -80,8 +87,9 @@ def run_federation(specs: list[FedSpec], stop: int) -> dict[str, Log]:
     hub = MemoryHub()
     logs = {s.name: Log() for s in specs}
     errors: list[BaseException] = []
-    coord = Coordinator(run_id="prop", transport=hub.transport(), expected=[s.name for s in specs],
-                        stop_time=stop, join_timeout=10)
+    coord = Coordinator(
+        run_id="prop", transport=hub.transport(), expected=[s.name for s in specs], stop_time=stop, join_timeout=10
+    )
     threads = [threading.Thread(target=_run_fed, args=(hub, s, logs[s.name], errors)) for s in specs]
     for t in threads:
         t.start()
@@ -107,7 +115,8 @@ def check_rules(specs: list[FedSpec], logs: dict[str, Log], stop: int) -> None:
             for i, g in enumerate(log.grants):
                 prev = log.grants[i - 1] if i else None
                 expected = [
-                    (t, v) for t, v in logs[src].published
+                    (t, v)
+                    for t, v in logs[src].published
                     if (t <= g if same else t < g) and (prev is None or (t > prev if same else t >= prev))
                 ]
                 got = [(t, v) for gg, key, t, v in log.seen if gg == g and key == f"{src}/x"]
@@ -131,16 +140,18 @@ def federations(draw: st.DrawFn) -> tuple[list[FedSpec], int]:
     specs = []
     for name in names:
         period = draw(st.sampled_from([1, 2, 3, 5])) * MS
-        specs.append(FedSpec(
-            name=name,
-            period=period,
-            offset=draw(st.sampled_from([0, 0, MS // 2, MS])) % period,
-            same_time=draw(st.booleans()),
-            interruptible=draw(st.booleans()),
-            horizon=draw(st.sampled_from([2, 7, 50])) * MS,
-            listens=[o for o in names if o != name and draw(st.booleans())],
-            publish_every=draw(st.sampled_from([1, 1, 3])),
-        ))
+        specs.append(
+            FedSpec(
+                name=name,
+                period=period,
+                offset=draw(st.sampled_from([0, 0, MS // 2, MS])) % period,
+                same_time=draw(st.booleans()),
+                interruptible=draw(st.booleans()),
+                horizon=draw(st.sampled_from([2, 7, 50])) * MS,
+                listens=[o for o in names if o != name and draw(st.booleans())],
+                publish_every=draw(st.sampled_from([1, 1, 3])),
+            )
+        )
     stop = draw(st.integers(5, 25)) * MS
     return specs, stop
 
@@ -156,8 +167,10 @@ def test_delivery_rule_holds_for_random_federations(fed: tuple[list[FedSpec], in
 def test_same_federation_twice_gives_identical_logs() -> None:
     rng = random.Random(7)
     names = ["a", "b", "c"]
-    specs = [FedSpec(n, rng.choice([1, 2]) * MS, 0, n == "c", n == "b", 5 * MS, [o for o in names if o != n], 1)
-             for n in names]
+    specs = [
+        FedSpec(n, rng.choice([1, 2]) * MS, 0, n == "c", n == "b", 5 * MS, [o for o in names if o != n], 1)
+        for n in names
+    ]
     first = run_federation(specs, 30 * MS)
     second = run_federation(specs, 30 * MS)
     assert {n: (lg.grants, lg.seen) for n, lg in first.items()} == {n: (lg.grants, lg.seen) for n, lg in second.items()}

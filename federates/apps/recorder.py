@@ -72,20 +72,19 @@ class Recorder(App):
                 if name == fed.name:
                     continue
                 for pub, schema in sorted(info["pubs"].items()):
-                    chans[f"{name}/{pub}"] = log.register_channel(
-                        f"{name}/{pub}", schema.get("title", "Value"), schema
-                    )
-                chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord",
-                                                              schema_for(TimeRecord))
-                chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord",
-                                                             schema_for(MessageRecord))
-            log.add_metadata("run", {
-                "run_id": fed.run_id,
-                "scenario": self.scenario.name,
-                "seed": str(self.scenario.seed),
-                "stop_time_ns": str(self.scenario.stop_time),
-                "start_wall_ns": str(time.time_ns()),
-            })
+                    chans[f"{name}/{pub}"] = log.register_channel(f"{name}/{pub}", schema.get("title", "Value"), schema)
+                chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord", schema_for(TimeRecord))
+                chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord", schema_for(MessageRecord))
+            log.add_metadata(
+                "run",
+                {
+                    "run_id": fed.run_id,
+                    "scenario": self.scenario.name,
+                    "seed": str(self.scenario.seed),
+                    "stop_time_ns": str(self.scenario.stop_time),
+                    "start_wall_ns": str(time.time_ns()),
+                },
+            )
             log.add_metadata("versions", _versions())
             resolved = json.dumps(self.scenario.model_dump(mode="json"), sort_keys=True)
             log.add_metadata("scenario", {"resolved_json": resolved})
@@ -98,11 +97,14 @@ class Recorder(App):
                     log.write(chans[f"{src}/{pub}"], log_t, wall, json.dumps(value).encode())
                     count += 1
                 for ep, dst, value in fr.get("m", []):
-                    log.write(chans[f"{src}/@msg"], log_t, wall, json.dumps(
-                        {"source": f"{src}/{ep}", "destination": dst, "value": value}).encode())
+                    log.write(
+                        chans[f"{src}/@msg"],
+                        log_t,
+                        wall,
+                        json.dumps({"source": f"{src}/{ep}", "destination": dst, "value": value}).encode(),
+                    )
                     count += 1
-                log.write(chans[f"{src}/@time"], log_t, wall,
-                          f'{{"t_ns":{t},"next_ns":{fr["next"]}}}'.encode())
+                log.write(chans[f"{src}/@time"], log_t, wall, f'{{"t_ns":{t},"next_ns":{fr["next"]}}}'.encode())
         except FederateFailed as exc:
             status = f"aborted: {exc}"
             raise
@@ -110,6 +112,5 @@ class Recorder(App):
             status = f"recorder failed: {exc!r}"
             raise
         finally:
-            log.add_metadata("end", {"status": status, "stop_wall_ns": str(time.time_ns()),
-                                     "messages": str(count)})
+            log.add_metadata("end", {"status": status, "stop_wall_ns": str(time.time_ns()), "messages": str(count)})
             log.close()

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any
+import os
+import signal
+import time
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -80,6 +83,8 @@ class CounterParams(BaseModel):
     log: bool = Field(True, description="write <out>/<name>.seen.json with every update seen per grant")
     interruptible: bool = Field(False, description="make next-event requests instead of stepping")
     request_every: str | None = Field(None, description="with interruptible: the request horizon")
+    crash_at: str | None = Field(None, description="for failure tests: misbehave at this simulated time")
+    crash_how: Literal["kill", "stop", "raise"] = Field("kill", description="SIGKILL, SIGSTOP or raise")
 
 
 class Counter(App):
@@ -98,6 +103,12 @@ class Counter(App):
         self.pub.publish(Scalar(value=-1))
 
     def step(self, fed: Federate, grant: Grant) -> None:
+        p: CounterParams = self.params
+        if p.crash_at is not None and fed.time >= parse_duration(p.crash_at):
+            (self.out_dir / f"{self.name}.crash").write_text(str(time.time_ns()))
+            if p.crash_how == "raise":
+                raise RuntimeError(f"{self.name} raised on purpose at t={fed.time} ns")
+            os.kill(os.getpid(), signal.SIGKILL if p.crash_how == "kill" else signal.SIGSTOP)
         for u in grant.updates:
             assert isinstance(u.value, Scalar)
             self.seen.append([grant.time, u.key, u.t, u.value.value])

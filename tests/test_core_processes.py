@@ -1,0 +1,272 @@
+"""The co-simulation core with real processes over real zenoh sessions on 127.0.0.1.
+
+Covers issue 2's list: delivery lag exactly as documented (with and without the same-time option), multi-rate
+periods, determinism of the recorded content, a dead or stalled federate named within 2 s, a missing
+federate named at start, two concurrent runs on one bus, bad scenarios.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import launch_doc
+
+from federates.mcaplog import iter_messages, summarize
+from federates.timing import MS
+
+pytestmark = pytest.mark.integration
+
+
+def counters_doc(stop_ms: int = 12, **extra: Any) -> dict[str, Any]:
+    return {
+        "name": "delivery",
+        "stop_time": f"{stop_ms}ms",
+        "timeout": "20s",
+        "federates": {
+            "a": {"kind": "toy.counter", "period": "1ms"},
+            "b": {"kind": "toy.counter", "period": "1ms", "params": {"listen": ["a/count"]}},
+            "c": {"kind": "toy.counter", "period": "1ms", "same_time": True, "params": {"listen": ["a/count"]}},
+            "d": {"kind": "toy.counter", "period": "3ms", "params": {"listen": ["a/count"]}},
+            "e": {
+                "kind": "toy.counter",
+                "period": "1ms",
+                "offset": "0ms",
+                "params": {"listen": ["a/count"], "interruptible": True, "request_every": "5ms"},
+            },
+            **extra,
+        },
+    }
+
+
+def seen(out: Path, name: str) -> list[list[Any]]:
+    return json.loads((out / f"{name}.seen.json").read_text())["seen"]
+
+
+def test_delivery_lag_exact_with_and_without_same_time(tmp_path: Path) -> None:
+    res = launch_doc(counters_doc(), tmp_path)
+    assert res.ok, res.reason + str(res.stderr)
+    # a publishes value k at its k-th grant (t = k ms) and -1 while initialising (t = -1).
+    b = seen(tmp_path, "b")
+    assert b[0] == [0, "a/count", -1, -1.0]
+    assert b[1:] == [[k * MS, "a/count", (k - 1) * MS, float(k - 1)] for k in range(1, 13)]  # lag: one step
+    c = seen(tmp_path, "c")
+    assert c == [[0, "a/count", -1, -1.0], [0, "a/count", 0, 0.0]] + [
+        [k * MS, "a/count", k * MS, float(k)] for k in range(1, 13)
+    ]  # same-time option: no lag
+    d = seen(tmp_path, "d")  # period 3 ms: every value exactly once, all of them, in order
+    assert [row[3] for row in d] == [-1.0, *[float(k) for k in range(12)]]
+    assert all(row[0] == (row[2] // (3 * MS) + 1) * 3 * MS for row in d[1:])
+    e = seen(tmp_path, "e")  # next-event requests every 5 ms, woken at the first visible value (1 ms later)
+    assert [row[2] for row in e] == [-1, *[k * MS for k in range(12)]]
+    assert all(row[0] == row[2] + MS for row in e[1:])
+
+
+def _content(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    for m in iter_messages(path):
+        out.setdefault(m.topic, []).append((m.log_time_ns, json.dumps(m.data, sort_keys=True).encode()))
+    return out
+
+
+def test_same_scenario_twice_records_identical_content(tmp_path: Path) -> None:
+    doc = {
+        "name": "two_area",
+        "stop_time": "2s",
+        "federates": {
+            "area1": {
+                "kind": "toy.area",
+                "period": "10ms",
+                "params": {"neighbour": "area2", "load_step_pu": 0.1, "load_step_at": "0.5s", "ki_agc": 0.3},
+            },
+            "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1", "ki_agc": 0.3}},
+            "mon": {"kind": "toy.counter", "period": "100ms", "params": {"listen": ["area1/count"], "log": False}},
+            "area1b": {
+                "kind": "toy.counter",
+                "period": "7ms",
+                "same_time": True,
+                "params": {"listen": ["mon/count"], "log": False},
+            },
+        },
+    }
+    doc["federates"]["mon"]["params"]["listen"] = []
+    runs = []
+    for i in range(2):
+        out = tmp_path / f"r{i}"
+        res = launch_doc(json.loads(json.dumps(doc)), out)
+        assert res.ok, res.reason
+        runs.append(_content(out / "run.mcap"))
+    assert runs[0] == runs[1]
+    assert len(runs[0]["area1/f_hz"]) == 201  # init + 200 steps of 10 ms
+    f = [json.loads(v)["value"] for _, v in runs[0]["area1/f_hz"]]
+    assert min(f) < 59.99  # the load step really happened (the comparison is not vacuous)
+
+
+def test_recorded_counts_match_published(tmp_path: Path) -> None:
+    res = launch_doc(counters_doc(stop_ms=20), tmp_path)
+    assert res.ok
+    s = summarize(tmp_path / "run.mcap")
+    counts = {c.topic: c.message_count for c in s.channels}
+    # every counter publishes once while initialising and once per grant (grants at 0 and on its grid)
+    assert counts["a/count"] == 1 + 21
+    assert counts["d/count"] == 1 + 1 + 6  # grants 0, 3, ..., 18 ms
+    assert counts["e/@time"] >= 2
+
+
+@pytest.mark.parametrize("how", ["kill", "stop", "raise"])
+def test_failing_federate_is_named_within_two_seconds(tmp_path: Path, how: str) -> None:
+    doc = counters_doc(stop_ms=60_000)
+    doc["federates"]["b"]["params"].update({"crash_at": "200ms", "crash_how": how})
+    t0 = time.monotonic()
+    res = launch_doc(doc, tmp_path, grace_s=3.0)
+    assert not res.ok
+    assert res.federate == "b", (res.reason, res.federate)
+    crashed = int((tmp_path / "b.crash").read_text())
+    assert res.end_wall_ns - crashed < 2_000_000_000, (res.end_wall_ns - crashed) / 1e9
+    assert all(code != 0 for code in res.exit_codes.values()), res.exit_codes
+    assert time.monotonic() - t0 < 30
+    # the log is closed cleanly and holds what was recorded up to the abort
+    s = summarize(tmp_path / "run.mcap")
+    assert any(c.topic == "a/count" and c.message_count > 10 for c in s.channels)
+    meta = {m.name: m.data for m in s.metadata}
+    assert meta["end"]["status"].startswith("aborted")
+
+
+def test_missing_federate_is_named_at_start(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    sc = tmp_path / "s.json"
+    sc.write_text(json.dumps(counters_doc() | {"record": False}))
+    from federates.runner import free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    coord = subprocess.Popen(
+        [*cosim_cmd, "coordinator", "--scenario", str(sc), "--run-id", "miss", "--listen", ep, "--join-timeout", "3"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    feds = [
+        subprocess.Popen(
+            [
+                *cosim_cmd,
+                "federate",
+                n,
+                "--scenario",
+                str(sc),
+                "--run-id",
+                "miss",
+                "--connect",
+                ep,
+                "--out",
+                str(tmp_path),
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for n in ("a", "b", "c")
+    ]
+    _, err = coord.communicate(timeout=30)
+    assert coord.returncode == 1
+    assert "did not join" in err and "d, e" in err, err
+    for f in feds:
+        _, ferr = f.communicate(timeout=30)
+        assert f.returncode != 0
+        assert "did not join" in ferr, ferr  # the federates are told why, too
+
+
+def test_two_concurrent_runs_share_one_bus(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    from federates.runner import free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    procs = []
+    for run in ("one", "two"):
+        out = tmp_path / run
+        out.mkdir()
+        sc = out / "s.json"
+        sc.write_text(json.dumps(counters_doc(stop_ms=30) | {"record": False}))
+        args = ["--listen", ep] if run == "one" else ["--connect", ep]
+        procs.append(subprocess.Popen([*cosim_cmd, "coordinator", "--scenario", str(sc), "--run-id", run, *args]))
+        for n in "abcde":
+            procs.append(
+                subprocess.Popen(
+                    [
+                        *cosim_cmd,
+                        "federate",
+                        n,
+                        "--scenario",
+                        str(sc),
+                        "--run-id",
+                        run,
+                        "--connect",
+                        ep,
+                        "--out",
+                        str(out),
+                    ]
+                )
+            )
+    for p in procs:
+        assert p.wait(timeout=60) == 0
+    assert seen(tmp_path / "one", "b") == seen(tmp_path / "two", "b")
+    assert len(seen(tmp_path / "one", "d")) == 31  # init + every value of a, none from the other run
+
+
+def test_bad_scenario_lists_every_problem_with_its_path(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "name: bad\nstop_time: -1s\nfederates:\n"
+        "  a: {kind: toy.counter, period: 0ms}\n"
+        "  b: {kind: nosuch}\n"
+        "  c: {kind: toy.area, params: {neighbour: a, h_s: -2}}\n"
+        "  d: {kind: toy.counter, perod: 1ms}\n"
+    )
+    r = subprocess.run([*cosim_cmd, "validate", str(bad)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    for needle in (
+        "stop_time",
+        "federates.a.period",
+        "federates.b.kind: unknown kind 'nosuch'",
+        "federates.c.params.h_s",
+        "federates.d.perod",
+        "remove it or check its spelling",
+    ):
+        assert needle in r.stderr, (needle, r.stderr)
+    r = subprocess.run(
+        [*cosim_cmd, "run", str(bad), "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 2 and not (tmp_path / "o").exists()
+
+
+def test_bad_cli_arguments_exit_2(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    sc = tmp_path / "s.json"
+    sc.write_text(json.dumps(counters_doc()))
+    cases = [
+        ["federate", "zz", "--scenario", str(sc), "--run-id", "x", "--check"],
+        ["federate", "a", "--scenario", str(sc), "--run-id", "bad/id", "--check"],
+        ["federate", "a", "--scenario", str(sc), "--run-id", "x", "--connect", "nonsense", "--check"],
+        ["run", str(sc), "--set", "federates.zz.period=1ms"],
+        ["run", str(tmp_path / "missing.yaml")],
+    ]
+    for args in cases:
+        r = subprocess.run([*cosim_cmd, *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.stderr)
+        assert r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) <= 3, r.stderr
+    ok = subprocess.run(
+        [*cosim_cmd, "federate", "a", "--scenario", str(sc), "--run-id", "x", "--check"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert ok.returncode == 0, ok.stderr
+
+
+def test_python_exits_are_prompt() -> None:
+    """A process that opened a zenoh session with callback subscribers exits once closed (no hang)."""
+    code = (
+        "from federates.zenoh_transport import ZenohTransport\n"
+        "t = ZenohTransport(); t.watch_tokens('x/*', lambda k, a: None); t.inbox('y/*'); t.close()\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], timeout=20)
+    assert r.returncode == 0
