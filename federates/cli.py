@@ -123,6 +123,7 @@ def _federate(
         raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
     sc, doc = load_scenario(scenario, sets)
     build_app(sc, name, out)
+    _apply_bus(sc, name)
     try:
         ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
     except Exception as exc:
@@ -153,10 +154,21 @@ def coordinator(
     progress: Annotated[bool, typer.Option(help="print JSON progress events on stdout")] = False,
     join_timeout: Annotated[float, typer.Option(help="seconds to wait for every federate to join")] = 30.0,
     set_: SetOpt = None,
+    check: Annotated[
+        bool, typer.Option(help="validate the command line and scenario, then exit 0 without joining")
+    ] = False,
 ) -> None:
     """Run the time coordinator of one run: join, plan, liveliness, termination."""
     _guard(_coordinator)(
-        scenario, run_id, listen or ["tcp/127.0.0.1:7447"], connect or [], mode, progress, join_timeout, set_ or []
+        scenario,
+        run_id,
+        listen or ["tcp/127.0.0.1:7447"],
+        connect or [],
+        mode,
+        progress,
+        join_timeout,
+        set_ or [],
+        check,
     )
 
 
@@ -169,22 +181,32 @@ def _coordinator(
     progress: bool,
     join_timeout: float,
     sets: list[str],
+    check: bool = False,
 ) -> None:
     from .errors import ScenarioError
     from .protocol import valid_name
     from .runner import run_coordinator
+    from .scenario import load_scenario
+    from .security import COORDINATOR_USER
+    from .zenoh_transport import ZenohConfig
 
     if not valid_name(run_id):
         raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
     if join_timeout <= 0:
         raise ScenarioError("--join-timeout must be > 0 seconds")
+    sc, doc = load_scenario(scenario, sets)
+    _apply_bus(sc, COORDINATOR_USER)
+    try:
+        ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
+    except Exception as exc:
+        raise ScenarioError(str(exc)) from exc
+    if check:
+        typer.echo(f"ok: coordinator of {sc.name} would run {run_id}")
+        return
     if sets:
         import json
         import tempfile
 
-        from .scenario import load_scenario
-
-        _, doc = load_scenario(scenario, sets)
         scenario = Path(tempfile.mkdtemp()) / "scenario.json"
         scenario.write_text(json.dumps(doc))
     code = run_coordinator(
@@ -192,6 +214,59 @@ def _coordinator(
     )
     if code:
         raise typer.Exit(code)
+
+
+def _apply_bus(sc: object, user: str) -> None:
+    """Hand the scenario's ``bus:`` security to this process's zenoh config (environment variables win)."""
+    import os
+
+    from .security import bus_env
+
+    os.environ.update(bus_env(getattr(sc, "bus", None), user=user))
+
+
+@app.command()
+def router(
+    listen: Annotated[
+        list[str] | None, typer.Option(help="zenoh endpoint to listen on (repeatable)")
+    ] = None,
+    connect: Annotated[list[str] | None, typer.Option(help="another router to mesh with")] = None,
+    scenario: Annotated[
+        Path | None, typer.Option(help="scenario whose bus: section (TLS, users, acl) the router enforces")
+    ] = None,
+    run_id: Annotated[str | None, typer.Option(help="run id the access control is generated for")] = None,
+    check: Annotated[bool, typer.Option(help="validate the configuration, then exit 0 without serving")] = False,
+) -> None:
+    """Run a zenoh router (from Python) that federates on other hosts join with --mode client --connect."""
+    _guard(_router)(listen or ["tcp/0.0.0.0:7447"], connect or [], scenario, run_id, check)
+
+
+def _router(listen: list[str], connect: list[str], scenario: Path | None, run_id: str | None, check: bool) -> None:
+    from .router import prepare_router, run_router
+
+    if check:
+        _, what = prepare_router(listen, connect, scenario, run_id)
+        typer.echo(f"ok: {what} would listen on {', '.join(listen)}")
+        return
+    code = run_router(listen, connect, scenario, run_id)
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command()
+def compose(
+    scenario: ScenarioArg,
+    run_id: Annotated[str, typer.Option(help="run id of the composed run")] = "compose",
+    image: Annotated[str, typer.Option(help="image every service runs")] = "cosim:latest",
+) -> None:
+    """Print a docker-compose.yml with a router and one service per federate of the scenario."""
+    _guard(_compose)(scenario, run_id, image)
+
+
+def _compose(scenario: Path, run_id: str, image: str) -> None:
+    from .compose import compose_yaml
+
+    typer.echo(compose_yaml(scenario, run_id=run_id, image=image), nl=False)
 
 
 @app.command()

@@ -28,6 +28,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from .apps import get_kind, kind_names
 from .errors import ScenarioError
 from .protocol import valid_name
+from .security import BusConfig
 from .timing import MS, SECOND, parse_duration
 
 __all__ = ["FederateSpec", "Scenario", "apply_overrides", "load_scenario", "parse_scenario"]
@@ -74,6 +75,7 @@ class Scenario(BaseModel):
     record: bool = Field(default=True, description="record every message to <out>/run.mcap")
     federates: dict[str, FederateSpec] = Field(min_length=1)
     meta: dict[str, Any] = Field(default_factory=dict, description="free-form data for analysis and plots")
+    bus: BusConfig | None = Field(None, description="optional bus security: TLS, users, access control")
 
     @model_validator(mode="after")
     def _names(self) -> Scenario:

@@ -37,6 +37,10 @@ class ZenohConfig:
     extra: dict[str, object] = field(default_factory=dict)
 
     def to_zenoh(self) -> zenoh.Config:
+        """Build the zenoh config; bus security from ``COSIM_ZENOH_*`` (``federates.security``) comes first."""
+        from .security import env_extra
+
+        extra = {**env_extra(self.mode), **self.extra}
         if self.mode not in ("peer", "client", "router"):
             raise TransportError(f"zenoh mode must be peer, client or router, not {self.mode!r}")
         for ep in (*self.listen, *self.connect):
@@ -50,7 +54,7 @@ class ZenohConfig:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
             conf.insert_json5("transport/link/tx/lease", str(self.lease_ms))
             conf.insert_json5("transport/link/tx/keep_alive", "4")
-            for key, value in self.extra.items():
+            for key, value in extra.items():
                 conf.insert_json5(key, json.dumps(value))
         except Exception as exc:  # zenoh raises its own error types for bad config
             raise TransportError(f"invalid zenoh configuration: {exc}") from exc

@@ -1,0 +1,80 @@
+"""``cosim router``: a zenoh router run from Python, for runs whose federates sit on several hosts.
+
+zenoh-python opens a session in ``router`` mode (no separate ``zenohd`` binary: none is on PyPI or Debian).
+Federates and the coordinator join it with ``--mode client --connect tcp/ROUTER:7447``; the router relays
+every message, so hosts need to reach only the router. With the scenario's ``bus:`` security (or the
+``COSIM_ZENOH_*`` variables) it admits only known users over TLS and, with ``acl``, enforces per-federate
+access control for one run (``federates.security.acl_config``).
+
+It prints one line ``router listening on ...`` when ready and runs until SIGINT/SIGTERM, then closes its
+session explicitly (an open zenoh session can keep a Python process from exiting).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from .errors import ScenarioError
+from .security import ENV_ACL, ENV_USERS_FILE, acl_config, bus_env, read_users
+
+__all__ = ["prepare_router", "run_router"]
+
+
+def prepare_router(
+    listen: list[str], connect: list[str], scenario_path: Path | None, run_id: str | None
+) -> tuple[object, str]:
+    """Validate everything and build the router's ``ZenohConfig``; returns it and a description."""
+    from .protocol import valid_name
+    from .zenoh_transport import ZenohConfig
+
+    extra: dict[str, object] = {}
+    what = "plain router"
+    if scenario_path is not None:
+        from .scenario import load_scenario
+
+        sc, _ = load_scenario(scenario_path)
+        os.environ.update(bus_env(sc.bus, user="router"))
+        acl = os.environ.get(ENV_ACL, "") not in ("", "0")
+        if acl:
+            if not run_id or not valid_name(run_id):
+                raise ScenarioError("access control is per run: pass --run-id ID (letters, digits, '_', '.', '-')")
+            users_file = os.environ.get(ENV_USERS_FILE)
+            if not users_file:
+                raise ScenarioError("bus.acl needs bus.users_file (or COSIM_ZENOH_USERS_FILE): ACL subjects are users")
+            extra["access_control"] = acl_config(sc, run_id, users=read_users(users_file))
+            what = f"router with access control for run {run_id} of {sc.name}"
+    cfg = ZenohConfig(mode="router", listen=tuple(listen), connect=tuple(connect), extra=extra)
+    try:
+        cfg.to_zenoh()
+    except Exception as exc:
+        raise ScenarioError(str(exc)) from exc
+    return cfg, what
+
+
+def run_router(listen: list[str], connect: list[str], scenario_path: Path | None, run_id: str | None) -> int:
+    """Body of ``cosim router``: serve until SIGINT/SIGTERM, then close; returns the exit code."""
+    from .zenoh_transport import ZenohConfig, ZenohTransport
+
+    cfg, what = prepare_router(listen, connect, scenario_path, run_id)
+    assert isinstance(cfg, ZenohConfig)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    transport = ZenohTransport(cfg)
+    try:
+        where = ", ".join(transport.locators()) or ", ".join(listen)
+        print(f"router listening on {where} ({what})", flush=True)
+        while not stop.wait(1.0):
+            pass
+    finally:
+        transport.close()
+    print("router stopped", file=sys.stderr, flush=True)
+    return 0
