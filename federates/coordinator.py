@@ -143,15 +143,20 @@ class Coordinator:
                 return None
             got = self._inbox.recv(min(left, 1.0))
             if got is None:
-                if deadline is None:
-                    continue
-                return None
+                continue  # the deadline check above ends the wait, not a 1 s lull between messages
             key, payload = got
             try:
-                return decode(payload, key)
+                msg = decode(payload, key)
             except TransportError as exc:
                 self._report({"event": "bad_message", "key": key, "error": str(exc)})
                 continue
+            sender = key.split("/")[3] if key.count("/") == 4 else "?"
+            claimed = msg.get("who") if msg.get("k") == "gone" else msg.get("name")
+            if (sender != _LOCAL if msg.get("k") == "gone" else sender != claimed):
+                # a message on another federate's key (or a forged liveliness loss): drop, never act on it
+                self._report({"event": "security", "key": key, "sender": sender, "claimed": str(claimed)})
+                continue
+            return msg
 
     def _handle(self, msg: dict[str, Any], *, phase: str) -> RunOutcome | None:
         kind, name = msg.get("k"), msg.get("name")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import time
 import traceback
 from collections import deque
@@ -34,6 +35,7 @@ from .protocol import (
     encode,
     frame_key,
     inbox_expr,
+    valid_message_item,
     valid_name,
     valid_pub_name,
 )
@@ -44,6 +46,9 @@ __all__ = ["Endpoint", "Federate", "Grant", "Input", "Message", "Publication", "
 
 M = TypeVar("M", bound=BaseModel)
 _LOCAL = "_local"
+_CTL_KINDS = frozenset({"plan", "go", "end", "ack", "abort", "lost", "reject"})
+_RECENT_FRAMES = 16  # accepted frames kept per stream to tell a harmless replay from a conflicting forgery
+_log = logging.getLogger("cosim.security")
 RECORDER_BATCH_FRAMES = 256
 RECORDER_BATCH_SECONDS = 0.05
 PROGRESS_SECONDS = 0.25
@@ -133,6 +138,7 @@ class _Stream:
     promise: int = INIT - 1
     frames: deque[Frame] = field(default_factory=deque)
     final: bool = False
+    recent: dict[int, Frame] = field(default_factory=dict)
 
 
 @dataclass(slots=True)
@@ -196,6 +202,9 @@ class Federate:
         transport.watch_tokens(alive_key(run_id, COORD), self._on_coordinator_token)
         self._coordinator_seen = False
         self._closed = False
+        self.dropped = 0
+        self.security_events: list[dict[str, Any]] = []
+        self._sec_unrecorded: list[str] = []
 
     # ----------------------------------------------------------------- declarations
     def publish(self, name: str, model: type[M], *, description: str = "") -> Publication[M]:
@@ -363,8 +372,8 @@ class Federate:
             got = self._inbox.recv(left)
             if got is None:
                 return
-            msg = decode(got[1], got[0])
-            if msg["k"] in ("ack", "end", "abort", "lost"):
+            screened = self._screen(*got)
+            if screened is not None and screened[0]["k"] in ("ack", "end", "abort", "lost"):
                 return
 
     def close(self) -> None:
@@ -426,18 +435,28 @@ class Federate:
                     for _, s, _, fr in rest:
                         yield s, fr
                     raise abort
-                key, msg = got[0], decode(got[1], got[0])
+                screened = self._screen(*got)
+                if screened is None:
+                    continue
+                key, msg = got[0], screened[0]
             elif self._early_batches:
                 key, msg = self._early_batches.pop(0)
             else:
                 key, payload = self._recv_or_timeout(f"frames from {sorted(set(heads) - finished)}")
-                msg = decode(payload, key)
+                screened = self._screen(key, payload)
+                if screened is None:
+                    continue
+                msg = screened[0]
             if msg["k"] == "fb":
                 src = msg["src"]
-                if src not in heads:
-                    raise TransportError(f"recorder: frames from unknown federate {src!r} on {key}")
+                if msg["seq"] < nxt[src]:
+                    self._security(key, src, f"replayed or restarted batch #{msg['seq']} (expected #{nxt[src]})")
+                    continue
                 if msg["seq"] != nxt[src]:
-                    raise TransportError(f"recorder: lost frames from {src} (expected batch {nxt[src]})")
+                    raise TransportError(
+                        f"recorder: lost frames from {src} (expected batch {nxt[src]}, got {msg['seq']}; "
+                        "a forged batch? enable bus access control)"
+                    )
                 nxt[src] += 1
                 if msg.get("end"):
                     ended.add(src)
@@ -484,6 +503,9 @@ class Federate:
             vals = [f'"{n}":{raw}' for n, raw in staged.items()]
             ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
             fr = _frame_bytes(self.name, 0, t, promise, vals, ms, final, wall=time.time_ns()).decode()
+            if self._sec_unrecorded:
+                fr = fr[:-1] + ',"s":[' + ",".join(self._sec_unrecorded) + "]}"
+                self._sec_unrecorded = []
             self._rec_batch.append(fr)
             self._flush_recorder(force=final)
 
@@ -531,11 +553,13 @@ class Federate:
 
         key, payload = self._recv_or_timeout(what)
         while True:
-            msg = decode(payload, key)
-            if msg["k"] == "f":
-                self._accept(Frame.parse(msg, key), key)
-            else:
-                self._handle_ctl(msg, key)
+            screened = self._screen(key, payload)
+            if screened is not None:
+                msg, fr = screened
+                if fr is not None:
+                    self._accept(fr, key)
+                else:
+                    self._handle_ctl(msg, key)
             got = self._inbox.recv(0.0) if self._inbox_nonblocking else None
             if got is None:
                 return
@@ -547,9 +571,12 @@ class Federate:
             return
         while (got := self._inbox.recv(0.0)) is not None:
             key, payload = got
-            msg = decode(payload, key)
-            if msg["k"] == "f":
-                self._accept(Frame.parse(msg, key), key)
+            screened = self._screen(key, payload)
+            if screened is None:
+                continue
+            msg, fr = screened
+            if fr is not None:
+                self._accept(fr, key)
             else:
                 self._handle_ctl(msg, key)
 
@@ -567,13 +594,80 @@ class Federate:
             if got is not None:
                 return got
 
+    def _screen(self, key: str, payload: bytes) -> tuple[dict[str, Any], Frame | None] | None:
+        """Decode a wire message and check who sent it; returns None for a dropped message.
+
+        Malformed, oversized or wrong-schema messages, control messages not from the coordinator, and frames
+        whose claimed sender differs from their key's sender chunk or is not one of our publishers cannot
+        belong to a legitimate stream: they are dropped, counted and logged, never fatal.
+        """
+        sender = _key_sender(key)
+        try:
+            msg = decode(payload, key)
+        except TransportError as exc:
+            self._drop(key, sender, str(exc))
+            return None
+        kind = msg["k"]
+        if kind in _CTL_KINDS:
+            if sender not in (COORD, _LOCAL):
+                self._security(key, sender, f"control message {kind!r} not from the coordinator")
+                return None
+            return msg, None
+        if kind not in ("f", "fb") or (kind == "fb" and self.role != "recorder"):
+            self._drop(key, sender, f"unexpected message kind {kind!r}")
+            return None
+        if msg.get("src") != sender:
+            self._security(key, sender, f"frame claims sender {msg.get('src')!r} but came on {sender!r}'s key")
+            return None
+        if sender not in self._streams:
+            self._security(key, sender, f"frame from {sender!r}, which is not one of this federate's publishers")
+            return None
+        if kind == "fb":
+            problem = _batch_problem(msg)
+            if problem:
+                self._drop(key, sender, problem)
+                return None
+            return msg, None
+        try:
+            return msg, Frame.parse(msg, key)
+        except TransportError as exc:
+            self._drop(key, sender, str(exc))
+            return None
+
+    def _drop(self, key: str, sender: str, reason: str) -> None:
+        self.dropped += 1
+        _log.warning("%s: dropped a message on %s from %s: %s", self.name, key, sender, reason)
+
+    def _security(self, key: str, sender: str, issue: str) -> None:
+        """Record a security event: counted, logged with key and sender, and sent to the recorder."""
+        self.dropped += 1
+        event = {"t_ns": self.time, "key": key, "sender": sender, "issue": issue}
+        self.security_events.append(event)
+        _log.warning("%s: security event: %s (key %s, sender %s)", self.name, issue, key, sender)
+        if self._recorder is not None:
+            self._sec_unrecorded.append(json.dumps(event))
+
     def _accept(self, fr: Frame, key: str) -> None:
-        s = self._streams.get(fr.src)
-        if s is None:
-            raise TransportError(f"{self.name}: frame from {fr.src!r}, which is not one of its publishers ({key})")
+        s = self._streams[fr.src]  # _screen admits frames of known publishers only
+        if fr.seq < s.next_seq:
+            seen = s.recent.get(fr.seq)
+            if seen is not None and seen != fr:
+                raise TransportError(
+                    f"{self.name}: two different frames #{fr.seq} from {fr.src} ({key}): another process is "
+                    "forging its frames and the one already used may be the forgery; enable bus access control "
+                    "(scenario bus.acl) and rerun"
+                )
+            what = "replayed" if seen is not None else "stale (restarted or second stream?)"
+            self._security(key, fr.src, f"{what} frame #{fr.seq}, expected #{s.next_seq}")
+            return
         if fr.seq != s.next_seq:
-            raise TransportError(f"{self.name}: lost frame from {fr.src} (got #{fr.seq}, expected #{s.next_seq})")
+            raise TransportError(
+                f"{self.name}: lost frame from {fr.src} (got #{fr.seq}, expected #{s.next_seq}); zenoh does not "
+                "lose messages with congestion control BLOCK, so this is a bug or a forged frame"
+            )
         s.next_seq += 1
+        s.recent[fr.seq] = fr
+        s.recent.pop(fr.seq - _RECENT_FRAMES, None)
         if fr.next < s.promise:
             raise TransportError(f"{self.name}: {fr.src} took back its time promise ({fr.next} < {s.promise})")
         s.promise = fr.next
@@ -625,17 +719,16 @@ class Federate:
                 return msg
         while True:
             key, payload = self._recv_or_timeout(what)
-            msg = decode(payload, key)
+            screened = self._screen(key, payload)
+            if screened is None:
+                continue
+            msg, fr = screened
             if msg["k"] == kind:
                 return msg
             if msg["k"] == "fb":
                 self._early_batches.append((key, msg))
-            elif msg["k"] == "f":
-                fr = Frame.parse(msg, key)
-                if fr.src in self._streams:
-                    self._accept(fr, key)
-                else:
-                    raise TransportError(f"{self.name}: frame from {fr.src} before the plan arrived")
+            elif fr is not None:
+                self._accept(fr, key)
             else:
                 self._handle_ctl(msg, key)
 
@@ -650,7 +743,8 @@ class Federate:
         if kind in ("plan", "go", "end"):
             self._pending_ctl.append(msg)
             return
-        raise TransportError(f"{self.name}: unexpected message kind {kind!r} on {key}")
+        if kind != "ack":
+            raise TransportError(f"{self.name}: unexpected message kind {kind!r} on {key}")
 
     def _on_coordinator_token(self, key: str, alive: bool) -> None:
         if alive:
@@ -658,6 +752,30 @@ class Federate:
         elif not self._closed:
             with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "lost"}))
+
+
+def _key_sender(key: str) -> str:
+    """The ``<src>`` chunk of ``cosim/<run>/f/<src>/<dst>`` (what zenoh says, not what the payload claims)."""
+    parts = key.split("/")
+    return parts[3] if len(parts) == 5 else "?"
+
+
+def _batch_problem(msg: dict[str, Any]) -> str:
+    """Why a recorder batch is malformed ('' when it is fine); checked before the recorder trusts it."""
+    seq, frames = msg.get("seq"), msg.get("frames")
+    if not isinstance(seq, int) or isinstance(seq, bool) or not isinstance(frames, list):
+        return "recorder batch without an integer seq and a frames list"
+    for fr in frames:
+        if not (
+            isinstance(fr, dict)
+            and all(isinstance(fr.get(k), int) and not isinstance(fr.get(k), bool) for k in ("t", "next"))
+            and isinstance(fr.get("v", {}), dict)
+            and isinstance(fr.get("m", []), list)
+            and all(valid_message_item(m) for m in fr.get("m", []))
+            and isinstance(fr.get("s", []), list)
+        ):
+            return "recorder batch with a malformed frame"
+    return ""
 
 
 def _frame_bytes(

@@ -48,6 +48,11 @@ def valid_pub_name(name: str) -> bool:
     return bool(_PUB.match(name)) and len(name) <= 200
 
 
+def valid_message_item(item: Any) -> bool:
+    """A targeted message inside a frame is ``[endpoint, "<federate>/<endpoint>", value]``."""
+    return isinstance(item, list) and len(item) == 3 and isinstance(item[0], str) and isinstance(item[1], str)
+
+
 def frame_key(run_id: str, src: str, dst: str) -> str:
     return f"cosim/{run_id}/f/{src}/{dst}"
 
@@ -103,6 +108,7 @@ class Frame:
             and all(isinstance(x, int) and not isinstance(x, bool) for x in (seq, t, nxt))
             and isinstance(values, dict)
             and isinstance(messages, list)
+            and all(valid_message_item(m) for m in messages)
         ):
             raise TransportError(f"frame on {key} has fields of the wrong type")
         if nxt < t:

@@ -6,7 +6,8 @@ then federate name — releasing a frame only once every federate has promised n
 so the same scenario and seed give the same file content (``publish_time`` is wall clock and differs).
 
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
-one per step), ``<federate>/@msg`` (targeted messages it sent). Metadata: the scenario, run id, seed,
+one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@security`` (forged or replayed
+messages it dropped). Metadata: the scenario, run id, seed,
 versions, wall-clock start/stop and the exit status.
 """
 
@@ -42,6 +43,15 @@ class MessageRecord(BaseModel):
     value: dict[str, Any] = Field(description="the message")
 
 
+class SecurityEvent(BaseModel):
+    """A message a federate dropped because it did not come from a legitimate stream (forged, replayed)."""
+
+    t_ns: int = Field(description="the federate's time when it dropped the message, ns")
+    key: str = Field(description="zenoh key the message arrived on")
+    sender: str = Field(description="sender chunk of the key")
+    issue: str = Field(description="what was wrong")
+
+
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for pkg in ("cosim", "eclipse-zenoh", "mcap", "numpy", "scipy", "pydantic"):
@@ -75,6 +85,9 @@ class Recorder(App):
                     chans[f"{name}/{pub}"] = log.register_channel(f"{name}/{pub}", schema.get("title", "Value"), schema)
                 chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord", schema_for(TimeRecord))
                 chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord", schema_for(MessageRecord))
+                chans[f"{name}/@security"] = log.register_channel(
+                    f"{name}/@security", "SecurityEvent", schema_for(SecurityEvent)
+                )
             log.add_metadata(
                 "run",
                 {
@@ -105,6 +118,8 @@ class Recorder(App):
                     )
                     count += 1
                 log.write(chans[f"{src}/@time"], log_t, wall, f'{{"t_ns":{t},"next_ns":{fr["next"]}}}'.encode())
+                for event in fr.get("s", []):
+                    log.write(chans[f"{src}/@security"], log_t, wall, json.dumps(event).encode())
         except FederateFailed as exc:
             status = f"aborted: {exc}"
             raise

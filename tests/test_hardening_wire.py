@@ -1,0 +1,233 @@
+"""Wire hardening: decoders never fail with anything but ``TransportError``, and a federate drops (counts, logs)
+malformed, oversized, wrong-schema and forged messages instead of crashing — while a real gap or a conflicting
+duplicate in a legitimate stream still fails loudly. In-memory transport, threads in one process.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from federates.coordinator import Coordinator
+from federates.errors import TransportError
+from federates.federate import Federate, _key_sender
+from federates.messages import Scalar
+from federates.protocol import MAX_WIRE_BYTES, Frame, decode, encode, frame_key
+from federates.timing import MS
+from federates.transport import MemoryHub, MemoryTransport
+
+RUN = "hard"
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=4),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=3), inner, max_size=3),
+    max_leaves=5,
+)
+FUZZ = settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+frame_like = st.fixed_dictionaries(
+    {"k": st.sampled_from(["f", "fb", "abort", "go", "zz"])},
+    optional={
+        "src": st.sampled_from(["a", "b", "rogue", 3]),
+        "seq": st.integers(-2, 40) | json_values,
+        "t": st.integers(-2, 10**12) | json_values,
+        "next": st.integers(-2, 10**12) | json_values,
+        "v": json_values,
+        "m": json_values,
+        "fin": json_values,
+        "frames": json_values,
+    },
+)
+
+
+@FUZZ
+@given(st.binary(max_size=300))
+def test_decode_raises_only_transport_error(payload: bytes) -> None:
+    try:
+        msg = decode(payload, "cosim/x/f/a/b")
+    except TransportError:
+        return
+    assert isinstance(msg, dict) and isinstance(msg["k"], str)
+
+
+@FUZZ
+@given(frame_like)
+def test_frame_parse_raises_only_transport_error(msg: dict[str, Any]) -> None:
+    try:
+        fr = Frame.parse(msg, "cosim/x/f/a/b")
+    except TransportError:
+        return
+    assert isinstance(fr.seq, int) and fr.next >= fr.t and isinstance(fr.values, dict)
+    assert all(isinstance(m, list) and len(m) == 3 for m in fr.messages)
+
+
+def test_oversized_message_is_refused_by_decode() -> None:
+    with pytest.raises(TransportError, match="bytes"):
+        decode(b" " * (MAX_WIRE_BYTES + 1), "cosim/x/f/a/b")
+
+
+def _planned_federate(role: str = "federate") -> Federate:
+    """A federate whose plan says 'a' publishes to it (what ``_screen`` checks senders against)."""
+    fed = Federate("b", run_id=RUN, transport=MemoryHub().transport(), role=role)
+    from federates.federate import _Stream
+
+    fed._streams["a"] = _Stream("a", False)
+    return fed
+
+
+@FUZZ
+@given(
+    key=st.sampled_from([frame_key(RUN, s, "b") for s in ("a", "rogue", "_coord", "_local")] + ["weird", "a/b/c"]),
+    payload=st.binary(max_size=64) | frame_like.map(lambda m: json.dumps(m).encode()),
+    role=st.sampled_from(["federate", "recorder"]),
+)
+def test_screen_drops_hostile_messages_without_raising(key: str, payload: bytes, role: str) -> None:
+    fed = _planned_federate(role)
+    try:
+        got = fed._screen(key, payload)
+    finally:
+        fed.close()
+    if got is None:
+        assert fed.dropped == 1
+        return
+    msg, fr = got
+    sender = _key_sender(key)
+    if msg["k"] in ("f", "fb"):
+        assert sender == "a" and msg["src"] == "a"  # only the planned publisher, on its own key
+        assert (fr is not None) == (msg["k"] == "f")
+    else:
+        assert sender in ("_coord", "_local") and fr is None
+
+
+# ------------------------------------------------------------------ a federation under attack, in memory
+Inject = Callable[[int, MemoryTransport, list[bytes]], None]
+
+
+def run_pair(inject: Inject | None, stop_ms: int = 40) -> tuple[list[tuple[int, int, float]], Federate | None, str]:
+    """Run a → b (b listens to a) for ``stop_ms``; ``inject(step, rogue, frames_a_sent_b)`` runs in a's loop.
+
+    Returns what b saw per grant, b's Federate (for its counters) and the first error of any thread.
+    """
+    hub = MemoryHub()
+    rogue = hub.transport()
+    tap = rogue.inbox(frame_key(RUN, "a", "b"))  # the rogue listens to a's frames to b (no ACL: it can)
+    captured: list[bytes] = []
+    seen: list[tuple[int, int, float]] = []
+    errors: list[str] = []
+    feds: dict[str, Federate] = {}
+
+    def fed_a() -> None:
+        try:
+            with Federate("a", run_id=RUN, transport=hub.transport(), timeout=10) as fed:
+                pub = fed.publish("x", Scalar)
+                fed.enter_initializing_mode()
+                pub.publish(Scalar(value=-1.0))
+                grant = fed.enter_executing_mode()
+                k = 0
+                while not grant.done:
+                    pub.publish(Scalar(value=float(k)))
+                    grant = fed.request_time(grant.time + MS)
+                    while (got := tap.recv(0.0)) is not None:
+                        captured.append(got[1])
+                    if inject is not None:
+                        inject(k, rogue, captured)
+                    k += 1
+        except BaseException as exc:
+            errors.append(f"a: {exc}")
+
+    def fed_b() -> None:
+        try:
+            with Federate("b", run_id=RUN, transport=hub.transport(), timeout=10) as fed:
+                feds["b"] = fed
+                inp = fed.subscribe("a/x", Scalar)
+                fed.enter_initializing_mode()
+                grant = fed.enter_executing_mode()
+                while not grant.done:
+                    if inp.updated:
+                        seen.append((grant.time, inp.last_time or 0, inp.get().value))
+                    grant = fed.request_time(grant.time + MS)
+        except BaseException as exc:
+            errors.append(f"b: {exc}")
+
+    coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", "b"], stop_time=stop_ms * MS)
+    threads = [threading.Thread(target=f) for f in (fed_a, fed_b)]
+    for t in threads:
+        t.start()
+    outcome = coord.run()
+    for t in threads:
+        t.join(timeout=30)
+        assert not t.is_alive()
+    rogue.close()
+    return seen, feds.get("b"), (errors[0] if errors else ("" if outcome.ok else outcome.reason))
+
+
+def _frame(src: str, seq: int, t: int, value: float) -> bytes:
+    return encode({"k": "f", "src": src, "seq": seq, "t": t, "next": t + MS, "v": {"x": {"value": value}}})
+
+
+HOSTILE = [
+    b"\xff\xfe not json",
+    b"[1, 2, 3]",
+    b'{"k": 5}',
+    b'{"k": "f", "src": "a", "seq": "zero", "t": 0, "next": 0}',  # wrong schema on a's own key
+    b'{"k": "f", "src": "a", "seq": 1, "t": 5, "next": 1}',  # promise before its own time
+    b'{"k": "f", "src": "a", "seq": 1, "t": 0, "next": 1, "m": [["ep"]]}',  # malformed targeted message
+    b'{"k": "teleport"}',
+]
+
+
+def test_hostile_and_forged_messages_are_dropped_and_results_unchanged() -> None:
+    clean, _, err = run_pair(None)
+    assert not err and len(clean) == 41
+
+    def inject(k: int, rogue: MemoryTransport, captured: list[bytes]) -> None:
+        on_a = frame_key(RUN, "a", "b")
+        if k == 3:
+            for payload in HOSTILE:
+                rogue.put(on_a, payload)
+            rogue.put(on_a, b" " * (MAX_WIRE_BYTES + 1))  # oversized
+        if k == 5:
+            rogue.put(on_a, captured[2])  # an exact replay of a frame b already used
+            rogue.put(frame_key(RUN, "rogue", "b"), _frame("rogue", 0, 5 * MS, 99.0))  # unknown sender
+            rogue.put(frame_key(RUN, "rogue", "b"), _frame("a", 6, 5 * MS, 99.0))  # claims to be a
+            rogue.put(on_a, encode({"k": "abort", "federate": "a", "reason": "forged"}))  # control, wrong key
+        if k == 30:
+            rogue.put(on_a, _frame("a", 0, 0, 99.0))  # restarted second stream, older than the window
+
+    attacked, b, err = run_pair(inject)
+    assert not err, err
+    assert attacked == clean  # every forged value was dropped
+    assert b is not None
+    assert b.dropped == len(HOSTILE) + 1 + 5
+    issues = [e["issue"] for e in b.security_events]
+    assert len(issues) == 5, issues
+    assert any("replayed frame #2" in i for i in issues)
+    assert any("not one of this federate's publishers" in i for i in issues)
+    assert any("claims sender 'a'" in i for i in issues)
+    assert any("not from the coordinator" in i for i in issues)
+    assert any("stale" in i for i in issues)
+
+
+def test_gap_in_a_legitimate_stream_still_fails_loudly() -> None:
+    def inject(k: int, rogue: MemoryTransport, captured: list[bytes]) -> None:
+        if k == 3:
+            rogue.put(frame_key(RUN, "a", "b"), _frame("a", 10**6, 3 * MS, 99.0))
+
+    _, _, err = run_pair(inject)
+    assert "lost frame from a" in err, err
+
+
+def test_conflicting_duplicate_aborts_naming_the_forgery() -> None:
+    """A forged frame that took a real frame's number: once the real one arrives the run cannot be trusted."""
+
+    def inject(k: int, rogue: MemoryTransport, captured: list[bytes]) -> None:
+        if k == 3:
+            real = json.loads(captured[-1])
+            rogue.put(frame_key(RUN, "a", "b"), _frame("a", real["seq"], real["t"], 12345.0))
+
+    _, _, err = run_pair(inject)
+    assert "two different frames" in err and "access control" in err, err
