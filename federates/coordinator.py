@@ -152,7 +152,8 @@ class Coordinator:
                 continue
             sender = key.split("/")[3] if key.count("/") == 4 else "?"
             claimed = msg.get("who") if msg.get("k") == "gone" else msg.get("name")
-            if (sender != _LOCAL if msg.get("k") == "gone" else sender != claimed):
+            forged = sender != _LOCAL if msg.get("k") == "gone" else sender != claimed
+            if forged:
                 # a message on another federate's key (or a forged liveliness loss): drop, never act on it
                 self._report({"event": "security", "key": key, "sender": sender, "claimed": str(claimed)})
                 continue

@@ -37,7 +37,7 @@ def prepare_router(
         from .scenario import load_scenario
 
         sc, _ = load_scenario(scenario_path)
-        os.environ.update(bus_env(sc.bus, user="router"))
+        os.environ.update(bus_env(sc.bus, user="router", login=False))
         acl = os.environ.get(ENV_ACL, "") not in ("", "0")
         if acl:
             if not run_id or not valid_name(run_id):

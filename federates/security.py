@@ -95,10 +95,13 @@ def read_users(path: str | Path) -> dict[str, str]:
     return users
 
 
-def bus_env(bus: BusConfig | None, *, user: str, environ: Mapping[str, str] | None = None) -> dict[str, str]:
+def bus_env(
+    bus: BusConfig | None, *, user: str, environ: Mapping[str, str] | None = None, login: bool = True
+) -> dict[str, str]:
     """Environment variables that carry the scenario's bus settings to this process's ``ZenohConfig``.
 
-    Only variables not already set are returned (the environment wins). ``user`` is the default login.
+    Only variables not already set are returned (the environment wins). ``user`` is the default login;
+    ``login=False`` (a router that only checks others) sets no user or password.
     """
     env = os.environ if environ is None else environ
     out: dict[str, str] = {}
@@ -111,7 +114,7 @@ def bus_env(bus: BusConfig | None, *, user: str, environ: Mapping[str, str] | No
 
     if bus.users_file:
         put(ENV_USERS_FILE, str(Path(bus.users_file).resolve()))
-    if bus.users_file or ENV_USERS_FILE in env:
+    if login and (bus.users_file or ENV_USERS_FILE in env):
         login = env.get(ENV_USER, user)
         put(ENV_USER, login)
         if ENV_PASSWORD not in env:

@@ -1,0 +1,377 @@
+"""Bus security with real processes on loopback: zenoh user/password auth, TLS, and the access control that
+``cosim router`` generates from the scenario, against a rogue process publishing forged messages.
+
+- auth: with ``bus.users_file`` a process with a wrong or no password cannot join the router;
+- TLS: with a throwaway CA (generated in the test's tmp dir) a client that trusts it joins ``tls/...``, one
+  that does not, or that speaks plain tcp, cannot;
+- ACL on: forged frames, a forged coordinator abort and forged set-points from a rogue (its own login, and a
+  compromised federate's login) never reach anyone: the run completes with the reference run's content and
+  no security event;
+- ACL off: the same rogue's messages reach the federates, which drop them, log them and record them on
+  ``<federate>/@security``; the content of the run is unchanged.
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import launch_doc
+from test_dist_multihost import content, wait_for_line
+
+from federates.errors import TransportError
+from federates.protocol import encode, frame_key
+from federates.runner import free_port
+from federates.zenoh_transport import ZenohConfig, ZenohTransport
+
+pytestmark = pytest.mark.integration
+
+CLI = [sys.executable, "-m", "federates.cli"]
+USERS = {
+    "coordinator": "c-pw",
+    "recorder": "r-pw",
+    "area1": "a1-pw",
+    "area2": "a2-pw",
+    "mallory": "m-pw",
+}
+
+
+def make_certs(folder: Path) -> dict[str, str]:
+    """A throwaway CA and a router certificate for 127.0.0.1/localhost (PEM files in ``folder``)."""
+    x509 = pytest.importorskip("cryptography.x509", reason="TLS test needs the cryptography package")
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    now = datetime.datetime.now(datetime.UTC)
+    ca_key, key = ec.generate_private_key(ec.SECP256R1()), ec.generate_private_key(ec.SECP256R1())
+    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "cosim test CA")])
+
+    def build(subject: Any, public: Any) -> Any:
+        return (
+            x509.CertificateBuilder()
+            .subject_name(subject)
+            .issuer_name(ca_name)
+            .public_key(public)
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - datetime.timedelta(minutes=5))
+            .not_valid_after(now + datetime.timedelta(hours=2))
+        )
+
+    ca = build(ca_name, ca_key.public_key()).add_extension(x509.BasicConstraints(ca=True, path_length=None), True)
+    san = x509.SubjectAlternativeName([x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))])
+    cert = build(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "router")]), key.public_key()).add_extension(
+        san, False
+    )
+    paths = {"ca": folder / "ca.pem", "cert": folder / "router.pem", "key": folder / "router.key"}
+    paths["ca"].write_bytes(ca.sign(ca_key, hashes.SHA256()).public_bytes(serialization.Encoding.PEM))
+    paths["cert"].write_bytes(cert.sign(ca_key, hashes.SHA256()).public_bytes(serialization.Encoding.PEM))
+    paths["key"].write_bytes(
+        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    )
+    return {k: str(v) for k, v in paths.items()}
+
+
+def users_file(folder: Path) -> Path:
+    path = folder / "users.txt"
+    path.write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
+    return path
+
+
+def clean_env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if not k.startswith("COSIM_ZENOH_")}
+
+
+class Router:
+    """``cosim router`` as a child process; stopped with SIGTERM, which must close it cleanly."""
+
+    def __init__(self, args: list[str], env: dict[str, str] | None = None) -> None:
+        self.proc = subprocess.Popen(
+            [*CLI, "router", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env or clean_env()
+        )
+        wait_for_line(self.proc, "router listening", timeout=30)
+
+    def stop(self) -> str:
+        self.proc.terminate()
+        _, err = self.proc.communicate(timeout=20)
+        assert self.proc.returncode == 0, err
+        return err
+
+
+def client(ep: str, user: str | None = None, password: str | None = None, **extra: object) -> ZenohTransport:
+    keys: dict[str, object] = dict(extra)
+    if user is not None:
+        keys |= {"transport/auth/usrpwd/user": user, "transport/auth/usrpwd/password": password or ""}
+    return ZenohTransport(ZenohConfig(mode="client", connect=(ep,), extra=keys))
+
+
+def scenario_doc(users: Path | None = None, *, acl: bool = False, tls: dict[str, str] | None = None) -> dict[str, Any]:
+    doc: dict[str, Any] = {
+        "name": "two_area_sec",
+        "stop_time": "4s",
+        "timeout": "20s",
+        "federates": {
+            "area1": {
+                "kind": "toy.area",
+                "period": "10ms",
+                "params": {"neighbour": "area2", "load_step_pu": 0.1, "load_step_at": "0.2s", "ki_agc": 0.3},
+            },
+            "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1", "ki_agc": 0.3}},
+        },
+    }
+    if users is not None:
+        doc["bus"] = {"users_file": str(users), "acl": acl}
+        if tls is not None:
+            doc["bus"]["tls"] = {"ca": tls["ca"]}
+    return doc
+
+
+def test_wrong_or_missing_password_cannot_join(tmp_path: Path) -> None:
+    sc = tmp_path / "s.json"
+    sc.write_text(json.dumps(scenario_doc(users_file(tmp_path))))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = Router(["--listen", ep, "--scenario", str(sc)])
+    try:
+        ok = client(ep, "area1", USERS["area1"])
+        ok.close()
+        for user, pwd in (("area1", "wrong"), ("nobody", "x"), (None, None)):
+            with pytest.raises(TransportError, match="could not open a zenoh session"):
+                client(ep, user, pwd).close()
+        # and through the CLI: a federate whose password is wrong fails to join, exit code 1, names the reason
+        env = clean_env() | {"COSIM_ZENOH_PASSWORD": "wrong"}
+        r = subprocess.run(
+            [*CLI, "federate", "area1", "--scenario", str(sc), "--run-id", "r", "--mode", "client",
+             "--connect", ep, "--out", str(tmp_path)],
+            capture_output=True, text=True, timeout=60, env=env,
+        )  # fmt: skip
+        assert r.returncode == 1 and "could not open a zenoh session" in r.stderr, r.stderr
+    finally:
+        router.stop()
+
+
+def test_tls_only_clients_trusting_the_ca_join(tmp_path: Path) -> None:
+    certs = make_certs(tmp_path)
+    port = free_port()
+    env = clean_env() | {
+        "COSIM_ZENOH_TLS_CA": certs["ca"],
+        "COSIM_ZENOH_TLS_CERT": certs["cert"],
+        "COSIM_ZENOH_TLS_KEY": certs["key"],
+    }
+    router = Router(["--listen", f"tls/127.0.0.1:{port}"], env=env)
+    try:
+        ca = {"transport/link/tls/root_ca_certificate": certs["ca"]}
+        a, b = client(f"tls/127.0.0.1:{port}", **ca), client(f"tls/localhost:{port}", **ca)
+        try:
+            box = b.inbox("tls/test/*")
+            sender = a.sender("tls/test/x")
+            deadline = time.monotonic() + 10
+            while not sender.matched():
+                assert time.monotonic() < deadline, "subscriber never matched over TLS"
+                time.sleep(0.01)  # polling zenoh's matching status, bounded
+            sender.put(b"over tls")
+            assert box.recv(10.0) == ("tls/test/x", b"over tls")
+        finally:
+            a.close()
+            b.close()
+        with pytest.raises(TransportError):
+            client(f"tls/127.0.0.1:{port}").close()  # does not trust the CA
+        with pytest.raises(TransportError):
+            client(f"tcp/127.0.0.1:{port}").close()  # plain tcp to a TLS listener
+    finally:
+        router.stop()
+
+
+# ------------------------------------------------------------------ the rogue
+class Rogue(threading.Thread):
+    """Waits until the run is well under way (area2 has sent area1 40 frames), then publishes forgeries.
+
+    ``report`` says whether the run was still going after the injection (so a quiet result is meaningful).
+    """
+
+    def __init__(self, ep: str, run: str, logins: list[tuple[str, str]], *, deadly: bool) -> None:
+        super().__init__(daemon=True)
+        self.ep, self.run_id, self.logins, self.deadly = ep, run, logins, deadly
+        self.report: dict[str, Any] = {}
+        self.error: BaseException | None = None
+        self.sessions = [client(ep, u, p, **self._tls()) for u, p in logins]
+
+    tls_ca: str | None = None
+
+    def _tls(self) -> dict[str, object]:
+        return {"transport/link/tls/root_ca_certificate": self.tls_ca} if self.tls_ca else {}
+
+    def run(self) -> None:
+        try:
+            self._run()
+        except BaseException as exc:
+            self.error = exc
+        finally:
+            for s in self.sessions:
+                s.close()
+
+    def _run(self) -> None:
+        spy = self.sessions[0].inbox(frame_key(self.run_id, "area2", "area1"))
+        deadline = time.monotonic() + 60
+        last = -1
+        while last < 40:
+            got = spy.recv(max(0.0, deadline - time.monotonic()))
+            assert got is not None, "the rogue never saw the run start"
+            last = json.loads(got[1]).get("seq", last)
+        f = lambda src, seq, t: encode(  # noqa: E731
+            {"k": "f", "src": src, "seq": seq, "t": t, "next": t + 10**7, "v": {"delta_rad": {"value": 9.9}}}
+        )
+        forged = [
+            (frame_key(self.run_id, "mallory", "area1"), f("mallory", 0, 0)),  # unknown sender
+            (frame_key(self.run_id, "mallory", "area1"), f("area2", last + 1, 0)),  # claims to be area2
+            (frame_key(self.run_id, "area2", "area1"), f("area2", 0, 0)),  # restarted stream of area2
+            (frame_key(self.run_id, "area2", "area1"), encode({"k": "abort", "reason": "forged"})),  # wrong key
+            (frame_key(self.run_id, "area2", "area1"), b"\x00garbage"),
+            (frame_key(self.run_id, "area2", "recorder"), encode({"k": "fb", "src": "area2", "seq": 0, "frames": []})),
+            (frame_key(self.run_id, "mallory", "_coord"), encode({"k": "done", "name": "area1", "t": 0})),
+        ]
+        if self.deadly:  # each of these would end or corrupt the run if it got through
+            forged += [
+                (frame_key(self.run_id, "_coord", "area1"), encode({"k": "abort", "federate": "area2", "reason": "x"})),
+                (frame_key(self.run_id, "area2", "area1"), f("area2", last + 1, 0)),  # takes the next number
+                (frame_key(self.run_id, "area2", "area1"), f("area2", last + 10**6, 0)),  # a gap
+            ]
+        mine = {payload for _, payload in forged}
+        for session in self.sessions:
+            for key, payload in forged:
+                session.put(key, payload)
+        after = last
+        while True:  # the run went on after the forgeries: area2 kept sending area1 frames
+            got = spy.recv(max(0.0, deadline - time.monotonic()))
+            if got is None:
+                break
+            if got[1] in mine:
+                continue  # zenoh delivers a session's own puts back to it
+            msg = json.loads(got[1])
+            if msg.get("src") == "area2" and msg.get("seq", -1) > after:
+                after = msg["seq"]
+                if msg.get("fin"):
+                    break
+        self.report = {"injected_at": last, "last_seen": after, "messages": len(forged) * len(self.sessions)}
+
+
+def run_with_rogue(tmp_path: Path, *, acl: bool, tls: bool) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
+    users = users_file(tmp_path)
+    certs = make_certs(tmp_path) if tls else None
+    proto = "tls" if tls else "tcp"
+    ep = f"{proto}/127.0.0.1:{free_port()}"
+    run = "sec1"
+    sc = tmp_path / "s.json"
+    sc.write_text(json.dumps(scenario_doc(users, acl=acl, tls=certs)))
+    router_env = clean_env()
+    if certs:
+        router_env |= {"COSIM_ZENOH_TLS_CERT": certs["cert"], "COSIM_ZENOH_TLS_KEY": certs["key"]}
+    router = Router(["--listen", ep, "--scenario", str(sc), "--run-id", run], env=router_env)
+    procs: dict[str, subprocess.Popen[str]] = {}
+    try:
+        logins = [("mallory", USERS["mallory"]), ("area1", USERS["area1"])]  # its own, and a stolen one
+        Rogue.tls_ca = certs["ca"] if certs else None
+        rogue = Rogue(ep, run, logins, deadly=acl)
+        rogue.start()
+        common = ["--scenario", str(sc), "--run-id", run, "--mode", "client", "--connect", ep]
+        procs["coordinator"] = subprocess.Popen(
+            [*CLI, "coordinator", *common], stderr=subprocess.PIPE, text=True, env=clean_env()
+        )
+        for name in ("area1", "area2", "recorder"):
+            procs[name] = subprocess.Popen(
+                [*CLI, "federate", name, *common, "--out", str(tmp_path)],
+                stderr=subprocess.PIPE,
+                text=True,
+                env=clean_env(),
+            )
+        errs = {n: p.communicate(timeout=120)[1] for n, p in procs.items()}
+        codes = {n: p.returncode for n, p in procs.items()}
+        rogue.join(timeout=60)
+        assert not rogue.is_alive() and rogue.error is None, rogue.error
+        assert all(c == 0 for c in codes.values()), (codes, errs)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+        router.stop()
+    return content(tmp_path / "run.mcap"), errs, rogue.report
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("reference")
+    res = launch_doc(scenario_doc(), out)
+    assert res.ok, res.reason
+    ref = content(out / "run.mcap")
+    assert len(ref["area1/f_hz"]) == 401
+    return ref
+
+
+def without_security(recorded: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in recorded.items() if not k.endswith("/@security")}
+
+
+def test_acl_rejects_forgeries_over_tls_with_auth(tmp_path: Path, reference: dict[str, Any]) -> None:
+    recorded, errs, report = run_with_rogue(tmp_path, acl=True, tls=True)
+    assert report["last_seen"] > report["injected_at"], report  # the run was still going after the forgeries
+    assert without_security(recorded) == reference
+    assert not [k for k in recorded if k.endswith("/@security")], "a forged message got past the ACL"
+    assert "security event" not in "".join(errs.values())
+
+
+def test_without_acl_forgeries_are_detected_recorded_and_harmless(tmp_path: Path, reference: dict[str, Any]) -> None:
+    recorded, errs, report = run_with_rogue(tmp_path, acl=False, tls=False)
+    assert report["last_seen"] > report["injected_at"], report
+    assert without_security(recorded) == reference
+    events = [json.loads(v) for _, v in recorded.get("area1/@security", [])]
+    issues = sorted(e["issue"] for e in events)
+    assert len(events) == 2 * 4, issues  # 4 forged frames/control messages to area1, from each of 2 sessions
+    assert all(e["key"].startswith("cosim/sec1/f/") and e["sender"] in ("mallory", "area2") for e in events)
+    assert sum("not one of this federate's publishers" in i for i in issues) == 2
+    assert sum("claims sender 'area2'" in i for i in issues) == 2
+    assert sum("stale" in i for i in issues) == 2
+    assert sum("not from the coordinator" in i for i in issues) == 2
+    assert errs["area1"].count("dropped a message") == 2  # the garbage, logged with key and sender
+    assert "security event" in errs["recorder"] and "replayed or restarted batch" in errs["recorder"]
+
+
+def test_acl_lets_only_the_owner_declare_its_liveliness_token(tmp_path: Path) -> None:
+    """Death detection must survive the ACL: own tokens pass, a token in another federate's name does not."""
+    sc = tmp_path / "s.json"
+    sc.write_text(json.dumps(scenario_doc(users_file(tmp_path), acl=True)))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = Router(["--listen", ep, "--scenario", str(sc), "--run-id", "live"])
+    seen: list[tuple[str, bool]] = []
+    changed = threading.Event()
+
+    def on_token(key: str, alive: bool) -> None:
+        seen.append((key, alive))
+        changed.set()
+
+    watcher = client(ep, "coordinator", USERS["coordinator"])
+    owner = client(ep, "area1", USERS["area1"])
+    try:
+        watcher.watch_tokens("cosim/live/alive/*", on_token)
+        owner.declare_token("cosim/live/alive/area2")  # not its own: denied
+        owner.declare_token("cosim/live/alive/area1")
+        assert changed.wait(10), "the owner's token never arrived"
+        owner.close()
+        deadline = time.monotonic() + 10
+        while ("cosim/live/alive/area1", False) not in seen:
+            assert time.monotonic() < deadline, seen
+            changed.clear()
+            changed.wait(1.0)
+        assert {k for k, _ in seen} == {"cosim/live/alive/area1"}, seen
+    finally:
+        watcher.close()
+        owner.close()
+        router.stop()
