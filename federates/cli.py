@@ -227,9 +227,7 @@ def _apply_bus(sc: object, user: str) -> None:
 
 @app.command()
 def router(
-    listen: Annotated[
-        list[str] | None, typer.Option(help="zenoh endpoint to listen on (repeatable)")
-    ] = None,
+    listen: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to listen on (repeatable)")] = None,
     connect: Annotated[list[str] | None, typer.Option(help="another router to mesh with")] = None,
     scenario: Annotated[
         Path | None, typer.Option(help="scenario whose bus: section (TLS, users, acl) the router enforces")
