@@ -846,9 +846,9 @@ def schema_errors(
     if schema is True:
         return []
     if schema is False:
-        return [f"{where or '<root>'}: no value is allowed here"]
+        return [f"{where}: no value is allowed here" if where else "no value is allowed here"]
     root = schema if root is None else root
-    at = where or "<root>"
+    at = f"{where}: " if where else ""  # error prefix: where in the instance
     errors: list[str] = []
     if "$ref" in schema:
         errors += schema_errors(_resolve(schema["$ref"], root), instance, root, where)
@@ -858,25 +858,25 @@ def schema_errors(
         if not any(_JSON_TYPES[k](instance) for k in kinds if k in _JSON_TYPES):
             return [
                 *errors,
-                f"{at}: expected {' or '.join(kinds)}, got {_json_type(instance)} {instance!r:.60}",
+                f"{at}expected {' or '.join(kinds)}, got {_json_type(instance)} {instance!r:.60}",
             ]
     if "enum" in schema and not any(_json_equal(instance, e) for e in schema["enum"]):
-        errors.append(f"{at}: {instance!r:.60} is not one of {schema['enum']!r}")
+        errors.append(f"{at}{instance!r:.60} is not one of {schema['enum']!r}")
     if "const" in schema and not _json_equal(instance, schema["const"]):
-        errors.append(f"{at}: {instance!r:.60} is not {schema['const']!r}")
+        errors.append(f"{at}{instance!r:.60} is not {schema['const']!r}")
     for key in ("anyOf", "oneOf"):
         if key in schema:
             matching = sum(not schema_errors(s, instance, root, where) for s in schema[key])
             if matching == 0 or (key == "oneOf" and matching > 1):
-                errors.append(f"{at}: {instance!r:.60} matches {matching} of the {key} alternatives")
+                errors.append(f"{at}{instance!r:.60} matches {matching} of the {key} alternatives")
     for sub in schema.get("allOf", ()):
         errors += schema_errors(sub, instance, root, where)
     if "not" in schema and not schema_errors(schema["not"], instance, root, where):
-        errors.append(f"{at}: {instance!r:.60} matches a schema it must not match")
+        errors.append(f"{at}{instance!r:.60} matches a schema it must not match")
     if isinstance(instance, dict):
         props = schema.get("properties", {})
         errors += [
-            f"{at}: missing required field {k!r}" for k in schema.get("required", ()) if k not in instance
+            f"{at}missing required field {k!r}" for k in schema.get("required", ()) if k not in instance
         ]
         extra = schema.get("additionalProperties", True)
         for k, v in instance.items():
@@ -884,7 +884,7 @@ def schema_errors(
             if k in props:
                 errors += schema_errors(props[k], v, root, sub_where)
             elif extra is False:
-                errors.append(f"{at}: unexpected field {k!r}")
+                errors.append(f"{at}unexpected field {k!r}")
             elif extra is not True:
                 errors += schema_errors(extra, v, root, sub_where)
     elif isinstance(instance, list):
@@ -893,20 +893,20 @@ def schema_errors(
             sub = prefix[i] if i < len(prefix) else schema.get("items", True)
             errors += schema_errors(sub, v, root, f"{where}[{i}]")
         if len(instance) < schema.get("minItems", 0):
-            errors.append(f"{at}: fewer than {schema['minItems']} items")
+            errors.append(f"{at}fewer than {schema['minItems']} items")
         if "maxItems" in schema and len(instance) > schema["maxItems"]:
-            errors.append(f"{at}: more than {schema['maxItems']} items")
+            errors.append(f"{at}more than {schema['maxItems']} items")
         if schema.get("uniqueItems") and any(
             _json_equal(a, b) for i, a in enumerate(instance) for b in instance[i + 1 :]
         ):
-            errors.append(f"{at}: items are not unique")
+            errors.append(f"{at}items are not unique")
     elif isinstance(instance, str):
         if len(instance) < schema.get("minLength", 0):
-            errors.append(f"{at}: shorter than {schema['minLength']} characters")
+            errors.append(f"{at}shorter than {schema['minLength']} characters")
         if "maxLength" in schema and len(instance) > schema["maxLength"]:
-            errors.append(f"{at}: longer than {schema['maxLength']} characters")
+            errors.append(f"{at}longer than {schema['maxLength']} characters")
         if "pattern" in schema and not re.search(schema["pattern"], instance):
-            errors.append(f"{at}: {instance!r:.60} does not match pattern {schema['pattern']!r}")
+            errors.append(f"{at}{instance!r:.60} does not match pattern {schema['pattern']!r}")
     elif isinstance(instance, int | float) and not isinstance(instance, bool):
         errors += _number_errors(schema, instance, at)
     return errors
@@ -915,17 +915,17 @@ def schema_errors(
 def _number_errors(schema: Mapping[str, Any], x: float, at: str) -> list[str]:
     errors = []
     if "minimum" in schema and x < schema["minimum"]:
-        errors.append(f"{at}: {x!r} < minimum {schema['minimum']!r}")
+        errors.append(f"{at}{x!r} < minimum {schema['minimum']!r}")
     if "maximum" in schema and x > schema["maximum"]:
-        errors.append(f"{at}: {x!r} > maximum {schema['maximum']!r}")
+        errors.append(f"{at}{x!r} > maximum {schema['maximum']!r}")
     if "exclusiveMinimum" in schema and x <= schema["exclusiveMinimum"]:
-        errors.append(f"{at}: {x!r} <= exclusiveMinimum {schema['exclusiveMinimum']!r}")
+        errors.append(f"{at}{x!r} <= exclusiveMinimum {schema['exclusiveMinimum']!r}")
     if "exclusiveMaximum" in schema and x >= schema["exclusiveMaximum"]:
-        errors.append(f"{at}: {x!r} >= exclusiveMaximum {schema['exclusiveMaximum']!r}")
+        errors.append(f"{at}{x!r} >= exclusiveMaximum {schema['exclusiveMaximum']!r}")
     if "multipleOf" in schema:
         q = x / schema["multipleOf"]
         if not (math.isfinite(q) and math.isclose(q, round(q), rel_tol=0, abs_tol=1e-9)):
-            errors.append(f"{at}: {x!r} is not a multiple of {schema['multipleOf']!r}")
+            errors.append(f"{at}{x!r} is not a multiple of {schema['multipleOf']!r}")
     return errors
 
 

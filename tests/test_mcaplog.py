@@ -1,0 +1,357 @@
+"""MCAP recording: round trip through mcap's own reader, schemas, validation, summary, CSV export, errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+from pydantic import BaseModel, Field
+
+from federates.mcaplog import (
+    LogMessage,
+    McapLog,
+    McapLogError,
+    TruncatedLogError,
+    export_csv,
+    iter_messages,
+    read_messages,
+    schema_errors,
+    schema_for,
+    summarize,
+    validate,
+)
+from federates.messages import AttackRecord, GflMeasurement, GfmMeasurement, Setpoint, TripEvent
+
+T0 = 1_765_000_000_123_456_789  # wall clock ns, deliberately not round
+
+
+def gfm(i: int) -> GfmMeasurement:
+    return GfmMeasurement(
+        f_hz=60 - i / 1000, p_pu=0.5 + i / 7, q_pu=-i / 3, s_pu=i / 9, v_pu=1.0, pset_pu=0.25 * i
+    )
+
+
+def gfl(i: int) -> GflMeasurement:
+    return GflMeasurement(f_hz=59.9, p_pu=i / 11, q_pu=0.0, v_pu=0.98, tripped=i % 5 == 4)
+
+
+def attack(i: int) -> AttackRecord:
+    return AttackRecord(
+        target="secondary/pset/gfm1",
+        mode="bias",
+        original_pu=None if i == 0 else i / 10,
+        forged_pu=None if i == 3 else i / 10 + 0.2,
+    )
+
+
+# odd, large, non-monotonic across channels: times must survive exactly as integers
+def sim_ns(i: int) -> int:
+    return 2**62 + 7 * i + (i % 3)
+
+
+def write_run(path: Path, n: int, **options: Any) -> dict[str, list[BaseModel]]:
+    """Write n messages on each of four channels, mixing bytes, dicts and models as input."""
+    written: dict[str, list[BaseModel]] = {
+        "grid/gfm/gfm1": [],
+        "grid/gfl/pv1": [],
+        "attacker/record": [],
+        "secondary/pset/gfm1": [],
+    }
+    with McapLog(path, **options) as log:
+        ids = {
+            "grid/gfm/gfm1": log.register_model("grid/gfm/gfm1", GfmMeasurement),
+            "grid/gfl/pv1": log.register_model("grid/gfl/pv1", GflMeasurement),
+            "attacker/record": log.register_model("attacker/record", AttackRecord),
+        }
+        log.register_channel("secondary/pset/gfm1", "Setpoint", schema_for(Setpoint))
+        for i in range(n):
+            a, b, c, d = gfm(i), gfl(i), attack(i), Setpoint(p_pu=i / 13)
+            log.write(ids["grid/gfm/gfm1"], sim_ns(i), T0 + i, a.model_dump_json().encode())
+            log.write("grid/gfl/pv1", sim_ns(i), T0 + i, b)
+            log.write(ids["attacker/record"], sim_ns(i), T0 + i, c.model_dump(mode="json"))
+            log.write("secondary/pset/gfm1", sim_ns(i), T0 + i, d, sequence=i)
+            for topic, msg in zip(written, (a, b, c, d), strict=True):
+                written[topic].append(msg)
+        log.add_metadata("run", {"run_id": "r1", "seed": "42"})
+        log.add_attachment("scenario.yaml", b"grid: ieee123\n", "application/yaml")
+    return written
+
+
+MODELS: dict[str, type[BaseModel]] = {
+    "grid/gfm/gfm1": GfmMeasurement,
+    "grid/gfl/pv1": GflMeasurement,
+    "attacker/record": AttackRecord,
+    "secondary/pset/gfm1": Setpoint,
+}
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_round_trip_through_mcap_reader(tmp_path: Path, compression: str) -> None:
+    path = tmp_path / "run.mcap"
+    n = 700  # several 4 KiB chunks
+    written = write_run(path, n, compression=compression, chunk_size=4096)
+
+    got: dict[str, list[tuple[int, int, bytes]]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert channel.message_encoding == "json"
+            assert schema is not None and schema.encoding == "jsonschema"
+            assert json.loads(schema.data) == schema_for(MODELS[channel.topic])
+            got.setdefault(channel.topic, []).append((message.log_time, message.publish_time, message.data))
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.chunk_count > 4
+        assert [m.name for m in reader.iter_metadata()] == ["run"]
+        assert [a.name for a in reader.iter_attachments()] == ["scenario.yaml"]
+
+    assert {t: len(v) for t, v in got.items()} == {t: n for t in written}
+    for topic, rows in got.items():
+        assert [r[0] for r in rows] == [sim_ns(i) for i in range(n)]  # exact int ns
+        assert [r[1] for r in rows] == [T0 + i for i in range(n)]
+        decoded = [MODELS[topic].model_validate_json(r[2]) for r in rows]
+        assert decoded == written[topic]
+    assert validate(path) == []
+
+
+def test_schema_is_object_typed_with_units_and_self_contained() -> None:
+    class Inner(BaseModel):
+        v_pu: float = Field(ge=0, description="voltage, pu")
+
+    class Outer(BaseModel):
+        inner: Inner = Field(description="nested")
+        many: list[Inner]
+
+    schema = schema_for(Outer)
+    assert schema["type"] == "object"
+    assert "$defs" not in json.dumps(schema) and "$ref" not in json.dumps(schema)
+    assert schema["properties"]["inner"]["properties"]["v_pu"]["description"] == "voltage, pu"
+    assert schema["properties"]["inner"]["description"] == "nested"
+    assert schema["properties"]["many"]["items"]["required"] == ["v_pu"]
+    assert "Hz" in schema_for(GfmMeasurement)["properties"]["f_hz"]["description"]
+    assert schema_errors(schema, {"inner": {"v_pu": 1.0}, "many": [{"v_pu": 2}]}) == []
+    assert schema_errors(schema, {"inner": {"v_pu": -1.0}, "many": [{}]}) == [
+        "inner.v_pu: -1.0 < minimum 0",
+        "many[0]: missing required field 'v_pu'",
+    ]
+
+
+def test_recursive_model_is_rejected() -> None:
+    class Node(BaseModel):
+        child: Node | None = None
+
+    with pytest.raises(McapLogError, match="recursive"):
+        schema_for(Node)
+
+
+def test_iter_messages_time_order_and_topic_filter(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    times = [50, 10, 30, 20, 40, 0, 60, 5]  # out of order across several chunks
+    with McapLog(path, chunk_size=64) as log:
+        a = log.register_model("a", Setpoint)
+        b = log.register_model("b", Setpoint)
+        for k, t in enumerate(times):
+            log.write(a if k % 2 else b, t, T0, Setpoint(p_pu=k))
+    msgs = read_messages(path)
+    assert [m.log_time_ns for m in msgs] == sorted(times)
+    assert msgs[0] == LogMessage("a", 0, T0, {"p_pu": 5.0})  # k = 5 is odd: channel a
+    only_a = list(iter_messages(path, ["a"]))
+    assert [m.log_time_ns for m in only_a] == sorted(times[1::2])
+    assert {m.topic for m in only_a} == {"a"}
+
+
+def test_validate_reports_each_bad_message(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with McapLog(path) as log:
+        cid = log.register_model("grid/gfm/gfm1", GfmMeasurement)
+        tid = log.register_model("grid/events/trip", TripEvent)
+        log.write(cid, 1_000_000_000, T0, gfm(1))
+        bad = gfm(2).model_dump() | {"f_hz": "60", "extra": 1}
+        del bad["p_pu"]
+        log.write(cid, 2_000_000_000, T0, json.dumps(bad).encode())
+        log.write(tid, 2_500_000_000, T0, b"{not json")
+        log.write(tid, 3_000_000_000, T0, {"device": "pv1", "t_s": 3.0, "reason": None})
+    problems = validate(path)
+    assert problems == [
+        "grid/gfm/gfm1 @ 2 s: missing required field 'p_pu'",
+        "grid/gfm/gfm1 @ 2 s: f_hz: expected number, got string '60'",
+        "grid/gfm/gfm1 @ 2 s: unexpected field 'extra'",
+        problems[3],
+        "grid/events/trip @ 3 s: reason: expected string, got null None",
+    ]
+    assert problems[3].startswith("grid/events/trip @ 2.5 s: not valid JSON")
+    assert validate(path, max_problems=2)[-1] == "... and 3 more problems"
+
+
+def test_schema_subset_keywords() -> None:
+    s = {
+        "type": "object",
+        "properties": {
+            "mode": {"enum": ["bias", "drop"]},
+            "k": {"type": "integer", "exclusiveMaximum": 3},
+            "x": {"anyOf": [{"type": "number"}, {"type": "null"}]},
+            "tag": {"type": "string", "pattern": "^g", "maxLength": 3},
+            "xs": {"type": "array", "items": {"type": "boolean"}, "minItems": 1},
+        },
+        "required": ["mode"],
+        "additionalProperties": {"type": "number"},
+    }
+    assert schema_errors(s, {"mode": "bias", "k": 2.0, "x": None, "tag": "g1", "xs": [True], "z": 1}) == []
+    assert schema_errors(s, {"mode": True, "k": 3, "x": "a", "tag": "h1234", "xs": [1], "z": "s"}) == [
+        "mode: True is not one of ['bias', 'drop']",
+        "k: 3 >= exclusiveMaximum 3",
+        "x: 'a' matches 0 of the anyOf alternatives",
+        "tag: longer than 3 characters",
+        "tag: 'h1234' does not match pattern '^g'",
+        "xs[0]: expected boolean, got integer 1",
+        "z: expected number, got string 's'",
+    ]
+    assert schema_errors(s, {"xs": []}) == ["missing required field 'mode'", "xs: fewer than 1 items"]
+    assert schema_errors({"enum": [1]}, True) != []  # JSON: true is not 1
+    assert schema_errors({"enum": [1]}, 1.0) == []  # JSON: 1.0 is 1
+
+
+def test_validate_flags_unchecked_keywords_and_foreign_encodings(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    schema = {"type": "object", "properties": {"a": {"type": "object", "patternProperties": {"^x": {}}}}}
+    with McapLog(path) as log:
+        log.register_channel("odd", "Odd", schema)
+        log.write("odd", 0, 0, {"a": {}})
+    assert validate(path) == ["odd: schema 'Odd' uses unchecked keywords ['patternProperties']"]
+
+
+def test_summarize_finalized(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    write_run(path, 25)
+    s = summarize(path)
+    assert s.finalized
+    assert s.message_count == 100
+    assert (s.start_ns, s.end_ns) == (sim_ns(0), max(sim_ns(i) for i in range(25)))
+    assert [(c.topic, c.schema_name, c.message_count) for c in s.channels] == [
+        ("attacker/record", "AttackRecord", 25),
+        ("grid/gfl/pv1", "GflMeasurement", 25),
+        ("grid/gfm/gfm1", "GfmMeasurement", 25),
+        ("secondary/pset/gfm1", "Setpoint", 25),
+    ]
+    assert [(m.name, dict(m.data)) for m in s.metadata] == [("run", {"run_id": "r1", "seed": "42"})]
+    assert [(a.name, a.media_type, a.size_bytes) for a in s.attachments] == [
+        ("scenario.yaml", "application/yaml", 14)
+    ]
+    text = s.describe()
+    assert "finalized" in text and "grid/gfm/gfm1" in text and "seed=42" in text
+
+
+def test_empty_log(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    with McapLog(path) as log:
+        log.register_model("a", Setpoint)
+    s = summarize(path)
+    assert (s.message_count, s.start_ns, s.end_ns) == (0, None, None)
+    assert [(c.topic, c.message_count) for c in s.channels] == [("a", 0)]
+    assert read_messages(path) == [] and validate(path) == []
+    assert "no messages" in s.describe()
+
+
+def test_export_csv(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    nested = {
+        "type": "object",
+        "properties": {"p": {"type": "object"}, "ok": {"type": "boolean"}, "xs": {"type": "array"}},
+    }
+    with McapLog(path) as log:
+        log.register_model("grid/gfl/pv1", GflMeasurement)
+        log.register_channel("x/nested", "Nested", nested)
+        log.write("grid/gfl/pv1", 1, T0, gfl(4))
+        log.write("grid/gfl/pv1", 1_500_000_000, T0, gfl(2))
+        log.write("x/nested", 2_000_000_000, T0, {"p": {"a": 1, "b": {"c": 0.1}}, "ok": False})
+        log.write("x/nested", 3_000_000_000, T0, {"p": {"a": 2}, "xs": [1, None], "ok": True})
+    files = export_csv(path, tmp_path / "csv")
+    assert [f.name for f in files] == ["grid__gfl__pv1.csv", "x__nested.csv"]
+    rows = list(csv.reader(files[0].read_text().splitlines()))
+    assert rows == [
+        ["t_s", "f_hz", "p_pu", "q_pu", "v_pu", "tripped"],
+        ["0.000000001", "59.9", repr(4 / 11), "0.0", "0.98", "true"],
+        ["1.5", "59.9", repr(2 / 11), "0.0", "0.98", "false"],
+    ]
+    rows = list(csv.reader(files[1].read_text().splitlines()))
+    assert rows == [
+        ["t_s", "p.a", "p.b.c", "ok", "xs.0", "xs.1"],
+        ["2", "1", "0.1", "false", "", ""],
+        ["3", "2", "", "true", "1", ""],
+    ]
+
+
+def test_writer_errors_name_the_file_and_the_fix(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with McapLog(path) as log:
+        cid = log.register_model("a", Setpoint)
+        assert log.register_model("a", Setpoint) == cid  # idempotent
+        with pytest.raises(McapLogError, match="already registered with schema 'Setpoint'"):
+            log.register_model("a", TripEvent)
+        with pytest.raises(
+            McapLogError, match=r"run\.mcap: topic 'b' is not registered; call register_channel"
+        ):
+            log.write("b", 0, 0, b"{}")
+        with pytest.raises(McapLogError, match="channel id 99 is not registered"):
+            log.write(99, 0, 0, b"{}")
+        with pytest.raises(McapLogError, match=r"integer nanoseconds, got 0\.5 .*round\(t_s \* 1e9\)"):
+            log.write(cid, 0.5, 0, b"{}")  # type: ignore[arg-type]
+        with pytest.raises(McapLogError, match=r"\[0, 2\*\*64\)"):
+            log.write(cid, -1, 0, b"{}")
+        with pytest.raises(McapLogError, match="not JSON-serialisable"):
+            log.write(cid, 0, 0, {"p_pu": float("nan")})
+        with pytest.raises(McapLogError, match=r"must map str to str.*'seed': int"):
+            log.add_metadata("run", {"seed": 42})  # type: ignore[dict-item]
+        with pytest.raises(McapLogError, match="not object-typed"):
+            log.register_channel("c", "Num", {"type": "number"})
+        log.write(cid, 5, 6, Setpoint(p_pu=1.0))
+    with pytest.raises(McapLogError, match="closed"):
+        log.write(cid, 0, 0, b"{}")
+    log.close()  # idempotent
+    assert [m.log_time_ns for m in read_messages(path)] == [5]  # failed writes left no trace
+    assert validate(path) == []
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        McapLog(path)
+    with pytest.raises(McapLogError, match="compression must be one of"):
+        McapLog(tmp_path / "x.mcap", compression="gzip")  # type: ignore[arg-type]
+
+
+def test_reader_rejects_non_mcap(tmp_path: Path) -> None:
+    path = tmp_path / "notes.mcap"
+    path.write_bytes(b"hello, this is not an mcap file")
+    with pytest.raises(McapLogError, match="not an MCAP file"):
+        summarize(path)
+
+
+def test_exception_inside_with_block_still_finalises(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with pytest.raises(KeyboardInterrupt), McapLog(path) as log:
+        log.register_model("a", Setpoint)
+        log.write("a", 1, 2, Setpoint(p_pu=0.5))
+        raise KeyboardInterrupt  # SIGINT during a run
+    assert summarize(path).finalized
+    assert read_messages(path, tolerate_truncation=False) == [LogMessage("a", 1, 2, {"p_pu": 0.5})]
+
+
+def test_flush_interval_bounds_time_in_open_chunk(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    now = [0]
+    log = McapLog(path, chunk_size=10**9, flush_interval_s=1.0, clock=lambda: now[0])
+    log.register_model("a", Setpoint)
+    sizes = []
+    for k in range(6):
+        now[0] = k * 400_000_000  # 0.4 s per message
+        log.write("a", k, 0, Setpoint(p_pu=k))
+        sizes.append(path.stat().st_size)
+    # chunk opened at t=0 closes with the message at 1.2 s; the next opens at 1.6 s and is still open at 2.0 s
+    assert [s > sizes[0] for s in sizes] == [False, False, False, True, True, True]
+    assert sizes[3] == sizes[4] == sizes[5]
+    assert [m.data["p_pu"] for m in read_messages(path)] == [0, 1, 2, 3]
+    with pytest.raises(TruncatedLogError, match="tolerate_truncation=True"):
+        read_messages(path, tolerate_truncation=False)
+    log.close()
+    assert len(read_messages(path, tolerate_truncation=False)) == 6
