@@ -112,7 +112,7 @@ def test_sigkill_keeps_every_flushed_message(tmp_path: Path, compression: str) -
 
 
 def test_sigkill_while_writing(tmp_path: Path) -> None:
-    """Killed at an arbitrary moment in a write loop: what was reported flushed is there, nothing is garbled."""
+    """Killed at an arbitrary moment in a write loop: every reported message is there, nothing garbled."""
     path = tmp_path / "run.mcap"
     proc = _spawn(path, 10**7, 50, 0, "zstd")
     assert proc.stdout is not None

@@ -1,0 +1,54 @@
+"""Write throughput: the recorder must sustain > 100 k msg/s (issue 5's 10 % overhead budget rests on it)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+from mcap.writer import CompressionType, Writer
+
+from federates.mcaplog import McapLog, read_messages
+from federates.messages import GfmMeasurement
+
+N = 200_000
+PAYLOAD = GfmMeasurement(
+    f_hz=59.98123, p_pu=0.51234, q_pu=0.1, s_pu=0.52, v_pu=1.01, pset_pu=0.5
+).model_dump_json()
+
+
+def _ours(path: Path) -> float:
+    with McapLog(path, compression="zstd") as log:
+        ids = [log.register_model(f"grid/gfm/gfm{i}", GfmMeasurement) for i in range(10)]
+        data = PAYLOAD.encode()
+        t0 = time.perf_counter()
+        for k in range(N):
+            log.write(ids[k % 10], k * 1000, k, data)
+        log.flush()
+        return N / (time.perf_counter() - t0)
+
+
+def _bare(path: Path) -> float:
+    """The mcap library alone, same data: the floor our wrapper is measured against."""
+    with path.open("wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, chunk_size=64 * 1024)
+        w.start()
+        sid = w.register_schema("GfmMeasurement", "jsonschema", b"{}")
+        ids = [w.register_channel(f"grid/gfm/gfm{i}", "json", sid) for i in range(10)]
+        data = PAYLOAD.encode()
+        t0 = time.perf_counter()
+        for k in range(N):
+            w.add_message(ids[k % 10], k * 1000, data, k)
+        w.flush()
+        rate = N / (time.perf_counter() - t0)
+        w.finish()
+    return rate
+
+
+@pytest.mark.slow
+def test_write_throughput(tmp_path: Path) -> None:
+    ours = max(_ours(tmp_path / f"ours{i}.mcap") for i in range(2))  # best of 2: the machine is shared
+    bare = max(_bare(tmp_path / f"bare{i}.mcap") for i in range(2))
+    print(f"\ncosim McapLog {ours / 1e3:.0f} k msg/s, bare mcap Writer {bare / 1e3:.0f} k msg/s")
+    assert ours > 100_000
+    assert len(read_messages(tmp_path / "ours0.mcap")) == N
