@@ -1,0 +1,226 @@
+"""Figures from recorded runs: built from synthetic logs that use the topic conventions of the federates."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from federates.mcaplog import McapLog
+from federates.messages import (
+    AttackRecord,
+    BusMeasurement,
+    CollapseEvent,
+    DieselMeasurement,
+    GflMeasurement,
+    GfmMeasurement,
+    Setpoint,
+    TripEvent,
+)
+from federates.plotting import PlotError, plot_compare, plot_run, plot_sweep
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+MIN_PNG_BYTES = 20_000  # a blank 4-panel figure at 150 dpi is ~10 kB; curves, legends and text add more
+DT_NS = 10_000_000  # 10 ms steps
+STEPS = 2000  # 20 s
+
+
+def freq(t: float, dac: bool) -> float:
+    """Islanding over-frequency at 1 s, load pick-up dip at 12 s (deeper without DAC)."""
+    f = 60.0 + (0.3 if t >= 1 else 0.0) * math.exp(-max(t - 1, 0) / 2)
+    if t >= 12:
+        f -= (2.5 if dac else 4.0) * math.exp(-(t - 12) / 1.5) * min((t - 12) * 5, 1)
+    return f
+
+
+def write_log(
+    path: Path,
+    *,
+    dac: bool = True,
+    attack: bool = True,
+    trips: bool = True,
+    events: bool = True,
+    close: bool = True,
+) -> None:
+    log = McapLog(path)
+    for g in ("gfm1", "gfm2"):
+        log.register_model(f"grid/gfm/{g}", GfmMeasurement)
+        log.register_model(f"secondary/pset/{g}", Setpoint)
+        if dac:
+            log.register_model(f"dac-{g}/pset", Setpoint)
+        if attack:
+            log.register_model(f"attacker/pset/{g}", Setpoint)
+    for name, model in (
+        ("grid/gfl/pv1", GflMeasurement),
+        ("grid/gfl/pv2", GflMeasurement),
+        ("grid/diesel/dg1", DieselMeasurement),
+        ("grid/bus/b57", BusMeasurement),
+        ("grid/events/trip", TripEvent),
+        ("grid/events/collapse", CollapseEvent),
+        ("attacker/record", AttackRecord),
+    ):
+        log.register_model(name, model)
+    tripped_at = None if dac else 13.0
+    for k in range(STEPS):
+        t_ns, t = k * DT_NS, k * DT_NS / 1e9
+        f = freq(t, dac)
+        for j, g in enumerate(("gfm1", "gfm2")):
+            p_star = 0.5 + 0.1 * j + (0.2 if attack and t >= 5 else 0.0)
+            p_dac = min(1.0, p_star + max(0.0, 59.9 - f) * 0.8)
+            log.write(f"grid/gfm/{g}", t_ns, k, GfmMeasurement(
+                f_hz=f + 0.01 * j, p_pu=p_dac * 0.95, q_pu=0.1, s_pu=p_dac, v_pu=1.0, pset_pu=p_dac))  # fmt: skip
+            if k % 100 == 0:  # secondary at 1 Hz
+                log.write(f"secondary/pset/{g}", t_ns, k, Setpoint(p_pu=0.5 + 0.1 * j))
+                if attack:
+                    log.write(f"attacker/pset/{g}", t_ns, k, Setpoint(p_pu=p_star))
+                    log.write("attacker/record", t_ns, k, AttackRecord(
+                        target=f"secondary/pset/{g}", mode="bias", original_pu=0.5 + 0.1 * j,
+                        forged_pu=p_star if t < 15 else None))  # fmt: skip
+            if dac:
+                log.write(f"dac-{g}/pset", t_ns, k, Setpoint(p_pu=p_dac))
+        for name in ("pv1", "pv2"):
+            off = tripped_at is not None and t >= tripped_at and (trips or name == "pv1")
+            log.write(f"grid/gfl/{name}", t_ns, k, GflMeasurement(
+                f_hz=f, p_pu=0.0 if off else 0.8, q_pu=0.0, v_pu=1.0, tripped=off))  # fmt: skip
+        log.write(
+            "grid/diesel/dg1", t_ns, k, DieselMeasurement(f_hz=f - 0.02, p_pu=0.6, q_pu=0.2, pref_pu=0.6)
+        )
+        log.write("grid/bus/b57", t_ns, k, BusMeasurement(f_hz=f + 0.005, v_pu=0.99))
+        if events and tripped_at is not None and k == round(tripped_at * 100):
+            for name in ("pv1", "pv2") if trips else ("pv1",):
+                log.write(
+                    "grid/events/trip",
+                    t_ns,
+                    k,
+                    TripEvent(device=name, t_s=t, reason="UF2 f<56.5 Hz for 0.16 s"),
+                )
+        if events and not dac and k == 1900:
+            log.write("grid/events/collapse", t_ns, k, CollapseEvent(t_s=t, reason="no convergence"))
+    if close:
+        log.close()
+
+
+def check_png(path: Path) -> None:
+    assert path.read_bytes()[:8] == PNG_MAGIC
+    assert path.stat().st_size > MIN_PNG_BYTES
+
+
+def test_full_run_has_four_panels(tmp_path: Path) -> None:
+    log = tmp_path / "attack" / "run.mcap"
+    log.parent.mkdir()
+    write_log(log, dac=False)
+    result = plot_run(log, tmp_path / "fig.png", band_hz=(59.9, 60.1))
+    check_png(result.path)
+    assert result.n_axes == 4
+    assert result.panels == ("frequency", "gfm", "gfl", "attack")
+    assert result.runs == ("attack",)  # run.mcap is labelled by its run directory
+    freq_legend, gfm_legend, gfl_legend, attack_legend = result.legends
+    assert {"GFM · gfm1", "diesel · dg1", "bus · b57", "safe band 59.9–60.1 Hz", "UF2 trip 56.5 Hz (IEEE 1547)",
+            "collapse"} <= set(freq_legend)  # fmt: skip
+    assert {"gfm1 · P output", "gfm1 · P* from secondary", "gfm2 · P_set applied"} <= set(gfm_legend)
+    assert gfl_legend == ("GFL · pv1", "GFL · pv2", "trip (IEEE 1547)")
+    assert set(attack_legend) == {
+        "gfm1 · original P*",
+        "gfm1 · forged P*",
+        "gfm2 · original P*",
+        "gfm2 · forged P*",
+    }
+
+
+def test_panels_follow_topics(tmp_path: Path) -> None:
+    log = tmp_path / "dac.mcap"
+    write_log(log, dac=True, attack=False)
+    result = plot_run(log, tmp_path / "fig.png")
+    check_png(result.path)
+    assert (result.n_axes, result.panels) == (3, ("frequency", "gfm", "gfl"))
+    assert "gfm1 · P_set from DAC" in result.legends[1]
+    assert "gfm1 · P_set applied" not in result.legends[1]  # the DAC output is the applied set-point
+    assert "trip (IEEE 1547)" not in result.legends[2]  # nothing tripped with the DAC
+
+
+def test_trip_markers_from_tripped_flag_without_event_channel(tmp_path: Path) -> None:
+    log = tmp_path / "nodac.mcap"
+    write_log(log, dac=False, attack=False, trips=False, events=False)
+    result = plot_run(log, tmp_path / "fig.png")
+    assert result.panels == ("frequency", "gfm", "gfl")
+    assert "trip (IEEE 1547)" in result.legends[2]
+    assert "collapse" not in result.legends[0]
+
+
+def test_compare_overlays_both_runs(tmp_path: Path) -> None:
+    with_dac, without_dac = tmp_path / "with.mcap", tmp_path / "without.mcap"
+    write_log(with_dac, dac=True, attack=False)
+    write_log(without_dac, dac=False, attack=False)
+    result = plot_compare(with_dac, without_dac, tmp_path / "compare.png")
+    check_png(result.path)
+    assert result.n_axes == 3
+    assert result.runs == ("with DAC", "without DAC")
+    assert result.title == "With and without DAC"
+    freq_legend = set(result.legends[0])
+    assert {"with DAC · GFM · gfm1", "without DAC · GFM · gfm1", "without DAC · collapse"} <= freq_legend
+    assert "without DAC · trip (IEEE 1547)" in result.legends[2]
+    assert "with DAC · trip (IEEE 1547)" not in result.legends[2]
+
+
+def test_incomplete_recording_is_flagged(tmp_path: Path) -> None:
+    log = tmp_path / "crashed.mcap"
+    write_log(log, close=False)  # as if SIGKILLed: only complete chunks are in the file
+    result = plot_run(log, tmp_path / "fig.png", title="Crashed run")
+    check_png(result.path)
+    assert result.title == "Crashed run  [recording incomplete: crashed]"
+
+
+def test_nothing_to_plot(tmp_path: Path) -> None:
+    log = tmp_path / "toy.mcap"
+    with McapLog(log) as w:
+        w.register_model("toy/value", Setpoint)
+        w.write("toy/value", 0, 0, Setpoint(p_pu=1.0))
+    with pytest.raises(PlotError, match=r"nothing to plot in toy: expected grid/gfm/\*"):
+        plot_run(log, tmp_path / "fig.png")
+    assert not (tmp_path / "fig.png").exists()
+
+
+def test_bad_band(tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    write_log(log, attack=False)
+    with pytest.raises(PlotError, match="low < high"):
+        plot_run(log, tmp_path / "fig.png", band_hz=(60.1, 59.9))
+
+
+def test_sweep(tmp_path: Path) -> None:
+    csv_path = tmp_path / "sweep.csv"
+    lines = ["rating_kva,dac,uf2_violation_s,collapsed"]
+    for r in range(55, 80, 3):
+        lines.append(f"{r},true,{max(0.0, (70 - r) * 0.03):.3f},{str(r < 62).lower()}")
+        lines.append(f"{r},false,{max(0.0, (73 - r) * 0.04):.3f},{str(r < 65).lower()}")
+    csv_path.write_text("\n".join(lines) + "\n")
+    result = plot_sweep(csv_path, tmp_path / "sweep.png")
+    assert result.path.read_bytes()[:8] == PNG_MAGIC and result.path.stat().st_size > 15_000
+    assert result.n_axes == 1
+    assert result.legends == (
+        ("with DAC", "with DAC: collapsed (unstable)", "without DAC", "without DAC: collapsed (unstable)"),
+    )
+    assert "56.5 Hz" in result.title
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("rating_kva,dac,uf2_violation_s\n70,true,0.1\n", r"missing columns \['collapsed'\]"),
+        (
+            "rating_kva,dac,uf2_violation_s,collapsed\n70,maybe,0.1,false\n",
+            r"sweep\.csv:2: 'maybe' is not a boolean",
+        ),
+        (
+            "rating_kva,dac,uf2_violation_s,collapsed\n70,true,0.1,false\nx,true,0,false\n",
+            r":3: 'x' is not a number",
+        ),
+        ("rating_kva,dac,uf2_violation_s,collapsed\n", "no sweep rows"),
+    ],
+)
+def test_sweep_errors(tmp_path: Path, text: str, match: str) -> None:
+    csv_path = tmp_path / "sweep.csv"
+    csv_path.write_text(text)
+    with pytest.raises(PlotError, match=match):
+        plot_sweep(csv_path, tmp_path / "sweep.png")
