@@ -68,21 +68,39 @@ def write_log(
         for j, g in enumerate(("gfm1", "gfm2")):
             p_star = 0.5 + 0.1 * j + (0.2 if attack and t >= 5 else 0.0)
             p_dac = min(1.0, p_star + max(0.0, 59.9 - f) * 0.8)
-            log.write(f"grid/gfm/{g}", t_ns, k, GfmMeasurement(
-                f_hz=f + 0.01 * j, p_pu=p_dac * 0.95, q_pu=0.1, s_pu=p_dac, v_pu=1.0, pset_pu=p_dac))  # fmt: skip
+            log.write(
+                f"grid/gfm/{g}",
+                t_ns,
+                k,
+                GfmMeasurement(
+                    f_hz=f + 0.01 * j, p_pu=p_dac * 0.95, q_pu=0.1, s_pu=p_dac, v_pu=1.0, pset_pu=p_dac
+                ),
+            )
             if k % 100 == 0:  # secondary at 1 Hz
                 log.write(f"secondary/pset/{g}", t_ns, k, Setpoint(p_pu=0.5 + 0.1 * j))
                 if attack:
                     log.write(f"attacker/pset/{g}", t_ns, k, Setpoint(p_pu=p_star))
-                    log.write("attacker/record", t_ns, k, AttackRecord(
-                        target=f"secondary/pset/{g}", mode="bias", original_pu=0.5 + 0.1 * j,
-                        forged_pu=p_star if t < 15 else None))  # fmt: skip
+                    log.write(
+                        "attacker/record",
+                        t_ns,
+                        k,
+                        AttackRecord(
+                            target=f"secondary/pset/{g}",
+                            mode="bias",
+                            original_pu=0.5 + 0.1 * j,
+                            forged_pu=p_star if t < 15 else None,
+                        ),
+                    )
             if dac:
                 log.write(f"dac-{g}/pset", t_ns, k, Setpoint(p_pu=p_dac))
         for name in ("pv1", "pv2"):
             off = tripped_at is not None and t >= tripped_at and (trips or name == "pv1")
-            log.write(f"grid/gfl/{name}", t_ns, k, GflMeasurement(
-                f_hz=f, p_pu=0.0 if off else 0.8, q_pu=0.0, v_pu=1.0, tripped=off))  # fmt: skip
+            log.write(
+                f"grid/gfl/{name}",
+                t_ns,
+                k,
+                GflMeasurement(f_hz=f, p_pu=0.0 if off else 0.8, q_pu=0.0, v_pu=1.0, tripped=off),
+            )
         log.write(
             "grid/diesel/dg1", t_ns, k, DieselMeasurement(f_hz=f - 0.02, p_pu=0.6, q_pu=0.2, pref_pu=0.6)
         )
@@ -116,8 +134,14 @@ def test_full_run_has_four_panels(tmp_path: Path) -> None:
     assert result.panels == ("frequency", "gfm", "gfl", "attack")
     assert result.runs == ("attack",)  # run.mcap is labelled by its run directory
     freq_legend, gfm_legend, gfl_legend, attack_legend = result.legends
-    assert {"GFM · gfm1", "diesel · dg1", "bus · b57", "safe band 59.9–60.1 Hz", "UF2 trip 56.5 Hz (IEEE 1547)",
-            "collapse"} <= set(freq_legend)  # fmt: skip
+    assert {
+        "GFM · gfm1",
+        "diesel · dg1",
+        "bus · b57",
+        "safe band 59.9–60.1 Hz",
+        "UF2 trip 56.5 Hz (IEEE 1547)",
+        "collapse",
+    } <= set(freq_legend)
     assert {"gfm1 · P output", "gfm1 · P* from secondary", "gfm2 · P_set applied"} <= set(gfm_legend)
     assert gfl_legend == ("GFL · pv1", "GFL · pv2", "trip (IEEE 1547)")
     assert set(attack_legend) == {
