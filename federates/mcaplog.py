@@ -50,9 +50,11 @@ __all__ = [
     "McapLog",
     "McapLogError",
     "MetadataRecord",
+    "RawLogMessage",
     "TruncatedLogError",
     "export_csv",
     "iter_messages",
+    "iter_raw_messages",
     "read_messages",
     "schema_errors",
     "schema_for",
@@ -195,6 +197,10 @@ class McapLog:
         self._chunk_size = chunk_size
         self._interval_ns = None if flush_interval_s is None else int(flush_interval_s * 1e9)
         self._clock = clock
+        if not callable(getattr(Writer, "flush", None)):  # added in mcap 1.6 (foxglove/mcap#1839)
+            raise McapLogError(
+                f"{self.path}: the installed mcap package lacks Writer.flush; pip install 'mcap>=1.6'"
+            )
         self._file = _WriteThroughFile(self.path, overwrite=overwrite)
         # The chunk size is enforced here (we need to know when a chunk closes); the writer never closes one.
         self._writer = Writer(self._file, chunk_size=2**62, compression=_COMPRESSION[compression])
@@ -407,6 +413,18 @@ class LogMessage:
 
 
 @dataclass(frozen=True, slots=True)
+class RawLogMessage:
+    """One recorded message as stored: the JSON bytes exactly as published (for replay, byte comparison)."""
+
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    schema_name: str
+    sequence: int
+
+
+@dataclass(frozen=True, slots=True)
 class ChannelInfo:
     topic: str
     schema_name: str
@@ -574,6 +592,24 @@ def iter_messages(
         p, topics, tolerate_truncation=tolerate_truncation, time_order=True
     ):
         yield LogMessage(channel.topic, message.log_time, message.publish_time, _decode(p, channel, message))
+
+
+def iter_raw_messages(
+    path: PathLike, topics: Iterable[str] | None = None, *, tolerate_truncation: bool = True
+) -> Iterator[RawLogMessage]:
+    """Like `iter_messages` but undecoded: replay republishes these bytes without re-serialising them."""
+    p = Path(path)
+    for channel, schema, message in _raw_messages(
+        p, topics, tolerate_truncation=tolerate_truncation, time_order=True
+    ):
+        yield RawLogMessage(
+            channel.topic,
+            message.log_time,
+            message.publish_time,
+            message.data,
+            "" if schema is None else schema.name,
+            message.sequence,
+        )
 
 
 def read_messages(

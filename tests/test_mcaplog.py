@@ -18,6 +18,7 @@ from federates.mcaplog import (
     TruncatedLogError,
     export_csv,
     iter_messages,
+    iter_raw_messages,
     read_messages,
     schema_errors,
     schema_for,
@@ -116,6 +117,19 @@ def test_round_trip_through_mcap_reader(tmp_path: Path, compression: str) -> Non
         decoded = [MODELS[topic].model_validate_json(r[2]) for r in rows]
         assert decoded == written[topic]
     assert validate(path) == []
+
+
+def test_raw_messages_are_the_published_bytes(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    payloads = [b'{"p_pu":0.1}', b'{"p_pu": 1e-7 }', b'{"p_pu":-0.0}']  # odd spellings survive as bytes
+    with McapLog(path) as log:
+        log.register_model("secondary/pset/gfm1", Setpoint)
+        for k, data in enumerate(payloads):
+            log.write("secondary/pset/gfm1", k, T0, data, sequence=10 + k)
+    raw = list(iter_raw_messages(path))
+    assert [(r.data, r.sequence, r.schema_name) for r in raw] == [
+        (d, 10 + k, "Setpoint") for k, d in enumerate(payloads)
+    ]
 
 
 def test_schema_is_object_typed_with_units_and_self_contained() -> None:
