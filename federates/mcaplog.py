@@ -67,6 +67,7 @@ SCHEMA_ENCODING = "jsonschema"
 PROFILE = ""  # no ROS profile: plain JSON
 _MESSAGE_RECORD_OVERHEAD = 31  # opcode 1 + length 8 + channel 2 + sequence 4 + log/publish time 8 + 8
 _U64 = 2**64
+_U32 = 2**32
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _MAGIC = b"\x89MCAP0\r\n"
 
@@ -163,10 +164,12 @@ class _WriteThroughFile:
 class McapLog:
     """Writer of one run's MCAP log; use as a context manager so that the file is finalised on any exit.
 
+    Not thread-safe: write from one thread (the recorder's receive loop).
+
     Args:
         path: output file (``<out>/run.mcap``); an existing file is an error unless ``overwrite``.
         chunk_size: message-record bytes per chunk, uncompressed. Bounds what a SIGKILL can lose (module doc).
-        compression: chunk compression; zstd is smallest (35 B/msg), none fastest.
+        compression: chunk compression; zstd is smallest (22-35 B per ~100 B JSON message), none fastest.
         flush_interval_s: also close a chunk once it is this old (wall time), so a slow run loses little
             on a crash; ``None`` disables it.
         overwrite: replace an existing file.
@@ -205,9 +208,8 @@ class McapLog:
         # The chunk size is enforced here (we need to know when a chunk closes); the writer never closes one.
         self._writer = Writer(self._file, chunk_size=2**62, compression=_COMPRESSION[compression])
         self._writer.start(profile=PROFILE, library="cosim")
-        self._topics: dict[
-            str, tuple[int, str, bytes]
-        ] = {}  # topic -> (channel id, schema name, schema bytes)
+        # topic -> (channel id, schema name, schema bytes)
+        self._topics: dict[str, tuple[int, str, bytes]] = {}
         self._channel_ids: set[int] = set()
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._pending_bytes = 0
@@ -306,12 +308,18 @@ class McapLog:
             )
         if data.__class__ is not bytes:
             data = self._encode(channel, data)
-        if log_time_ns.__class__ is not int or publish_time_ns.__class__ is not int:
+        # checked before the mcap writer sees them: a struct error inside it would leave a half-added message
+        if (
+            log_time_ns.__class__ is not int
+            or publish_time_ns.__class__ is not int
+            or sequence.__class__ is not int
+        ):
             log_time_ns, publish_time_ns = self._as_ns(log_time_ns), self._as_ns(publish_time_ns)
-        if not (0 <= log_time_ns < _U64 and 0 <= publish_time_ns < _U64):
+            sequence = self._as_ns(sequence)
+        if not (0 <= log_time_ns < _U64 and 0 <= publish_time_ns < _U64 and 0 <= sequence < _U32):
             raise McapLogError(
-                f"{self.path}: times must be integer ns in [0, 2**64), got log_time_ns={log_time_ns}, "
-                f"publish_time_ns={publish_time_ns}"
+                f"{self.path}: times must be integer ns in [0, 2**64) and sequence in [0, 2**32), got "
+                f"log_time_ns={log_time_ns}, publish_time_ns={publish_time_ns}, sequence={sequence}"
             )
         if self._pending_bytes == 0:
             self._chunk_started_ns = self._clock()

@@ -316,6 +316,8 @@ def test_writer_errors_name_the_file_and_the_fix(tmp_path: Path) -> None:
             log.write(cid, 0.5, 0, b"{}")  # type: ignore[arg-type]
         with pytest.raises(McapLogError, match=r"\[0, 2\*\*64\)"):
             log.write(cid, -1, 0, b"{}")
+        with pytest.raises(McapLogError, match=r"sequence in \[0, 2\*\*32\).*sequence=4294967296"):
+            log.write(cid, 0, 0, b"{}", sequence=2**32)
         with pytest.raises(McapLogError, match="not JSON-serialisable"):
             log.write(cid, 0, 0, {"p_pu": float("nan")})
         with pytest.raises(McapLogError, match=r"must map str to str.*'seed': int"):
