@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from pydantic import BaseModel, Field
 
@@ -117,6 +119,32 @@ def test_round_trip_through_mcap_reader(tmp_path: Path, compression: str) -> Non
         decoded = [MODELS[topic].model_validate_json(r[2]) for r in rows]
         assert decoded == written[topic]
     assert validate(path) == []
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    rows=st.lists(
+        st.tuples(
+            st.integers(0, 2), st.integers(0, 2**64 - 1), st.integers(0, 2**64 - 1), st.integers(0, 2**32 - 1)
+        ),
+        max_size=60,
+    )
+)
+def test_times_round_trip_exactly(
+    tmp_path_factory: pytest.TempPathFactory, rows: list[tuple[int, ...]]
+) -> None:
+    path = tmp_path_factory.mktemp("rt") / "run.mcap"
+    with McapLog(path, chunk_size=256) as log:
+        ids = [log.register_model(f"t{i}", Setpoint) for i in range(3)]
+        for ch, t, pub, seq in rows:
+            log.write(ids[ch], t, pub, Setpoint(p_pu=ch), sequence=seq)
+    with path.open("rb") as f:
+        got = [
+            (int(c.topic[1:]), m.log_time, m.publish_time, m.sequence)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
+    assert got == rows
+    assert summarize(path).message_count == len(rows)
 
 
 def test_raw_messages_are_the_published_bytes(tmp_path: Path) -> None:

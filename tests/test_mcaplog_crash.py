@@ -28,21 +28,21 @@ CHILD = textwrap.dedent(
     from federates.messages import Scalar
 
     path, batches, per_batch, unflushed, compression = sys.argv[1:]
-    log = McapLog(path, chunk_size=10**9, flush_interval_s=None, compression=compression)
-    cid = log.register_model("toy/value", Scalar)
-    k = 0
-    for _ in range(int(batches)):
-        for _ in range(int(per_batch)):
+    with McapLog(path, chunk_size=10**9, flush_interval_s=None, compression=compression) as log:
+        cid = log.register_model("toy/value", Scalar)
+        k = 0
+        for _ in range(int(batches)):
+            for _ in range(int(per_batch)):
+                log.write(cid, k * 1_000_000, k, Scalar(value=k))
+                k += 1
+            log.flush()
+            print(f"flushed {k}", flush=True)  # only after the chunk reached the kernel
+        for _ in range(int(unflushed)):  # left in the open chunk: lost on SIGKILL, kept on SIGINT
             log.write(cid, k * 1_000_000, k, Scalar(value=k))
             k += 1
-        log.flush()
-        print(f"flushed {k}", flush=True)  # only after the chunk reached the kernel
-    for _ in range(int(unflushed)):  # left in the open chunk: the documented loss
-        log.write(cid, k * 1_000_000, k, Scalar(value=k))
-        k += 1
-    print(f"pending {k}", flush=True)
-    if int(batches) < 10**6:
-        sys.stdin.read()  # wait to be killed
+        print(f"pending {k}", flush=True)
+        if int(batches) < 10**6:
+            sys.stdin.read()  # wait for the signal
     """
 )
 
@@ -109,6 +109,27 @@ def test_sigkill_keeps_every_flushed_message(tmp_path: Path, compression: str) -
     assert validate(path, require_finalized=False) == []
     with pytest.raises(TruncatedLogError, match=str(path)):
         read_messages(path, tolerate_truncation=False)
+
+
+def test_sigint_finalises_with_everything(tmp_path: Path) -> None:
+    """An aborted run (SIGINT -> KeyboardInterrupt through the with block) keeps even the open chunk."""
+    path = tmp_path / "run.mcap"
+    batches, per_batch, unflushed = 3, 100, 77
+    proc = _spawn(path, batches, per_batch, unflushed, "zstd")
+    try:
+        assert _lines(proc)[-1] == f"pending {batches * per_batch + unflushed}"
+        os.kill(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=TIMEOUT_S) != 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for stream in (proc.stdin, proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()
+    assert summarize(path).finalized
+    msgs = read_messages(path, tolerate_truncation=False)
+    assert [m.data["value"] for m in msgs] == list(range(batches * per_batch + unflushed))
+    assert validate(path) == []
 
 
 def test_sigkill_while_writing(tmp_path: Path) -> None:
