@@ -269,9 +269,11 @@ class McapLog:
         self._channel_ids.add(channel_id)
         return channel_id
 
-    def register_model(self, topic: str, model_cls: type[BaseModel]) -> int:
+    def register_model(
+        self, topic: str, model_cls: type[BaseModel], *, metadata: Mapping[str, str] | None = None
+    ) -> int:
         """Declare a channel carrying ``model_cls`` messages (schema name = class name)."""
-        return self.register_channel(topic, model_cls.__name__, schema_for(model_cls))
+        return self.register_channel(topic, model_cls.__name__, schema_for(model_cls), metadata=metadata)
 
     def channel_id(self, topic: str) -> int:
         """Id of a registered topic; cache it for the hot path."""
@@ -438,6 +440,7 @@ class ChannelInfo:
     schema_name: str
     message_encoding: str
     message_count: int
+    metadata: Mapping[str, str] = field(default_factory=dict)  # as given to register_channel
 
 
 @dataclass(frozen=True, slots=True)
@@ -642,6 +645,7 @@ def summarize(path: PathLike) -> LogSummary:
                         summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "",
                         ch.message_encoding,
                         stats.channel_message_counts.get(ch.id, 0),
+                        dict(ch.metadata),
                     )
                     for ch in summary.channels.values()
                 )
@@ -694,6 +698,7 @@ def _summarize_by_streaming(path: Path, finalized: bool) -> LogSummary:
                     schemas[ch.schema_id].name if ch.schema_id in schemas else "",
                     ch.message_encoding,
                     counts.get(ch.id, 0),
+                    dict(ch.metadata),
                 )
                 for ch in channels.values()
             ),

@@ -6,7 +6,8 @@ Panels are chosen by the topics a log contains (topic = ``<federate>/<name>``):
     and the UF2 trip threshold (IEEE 1547-2018: 56.5 Hz for 0.16 s) drawn;
 (b) GFM active power ``p_pu`` with the secondary's set-point ``secondary/pset/<gfm>`` and the DAC output
     ``dac-<gfm>/pset`` (or, without a DAC channel, the set-point the inverter reports applying);
-(c) GFL active power with trip markers (``grid/events/trip``, else ``tripped`` transitions);
+(c) GFL active power with trip markers (``grid/events/trip``, else ``tripped`` transitions), in kW with the
+    GFL total when the channels carry their rating (`RATING_KEY` in the channel metadata);
 (d) attacked vs original set-points (``attacker/record``, else ``attacker/pset/<gfm>`` against the secondary).
 
 Empty panels are left out; ``grid/events/collapse`` is a vertical line on every panel. Several runs are
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import csv
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,12 +34,24 @@ from matplotlib.gridspec import GridSpec
 
 from federates.mcaplog import LogMessage, iter_messages, summarize
 
-__all__ = ["DEFAULT_BAND_HZ", "PlotError", "PlotResult", "plot_compare", "plot_run", "plot_sweep"]
+__all__ = [
+    "DEFAULT_BAND_HZ",
+    "RATING_KEY",
+    "UF2_HZ",
+    "PlotError",
+    "PlotResult",
+    "plot_compare",
+    "plot_run",
+    "plot_sweep",
+]
 
 PathLike = str | os.PathLike[str]
 
 DEFAULT_BAND_HZ = (59.9, 60.1)
 """Safe frequency limits of the paper's Section IV case study; pass the scenario's own limits."""
+RATING_KEY = "rating_kva"
+"""Channel-metadata key for a device's rating in kVA; with it on every ``grid/gfl/*`` channel, panel (c) is
+drawn in kW with the GFL total (the paper's figure), else per device in pu."""
 UF2_HZ = 56.5
 """IEEE 1547-2018 UF2 must-trip threshold (0.16 s), the GFL ride-through limit in the paper."""
 
@@ -71,6 +84,22 @@ class _Run:
     label: str
     finalized: bool
     topics: dict[str, list[LogMessage]]
+    channel_metadata: dict[str, Mapping[str, str]]
+
+    def rating_kva(self, topic: str) -> float | None:
+        """The device rating recorded in the channel metadata (key `RATING_KEY`), if any."""
+        text = self.channel_metadata.get(topic, {}).get(RATING_KEY)
+        if text is None:
+            return None
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not value > 0:
+            raise PlotError(
+                f"{self.label}: channel {topic} has {RATING_KEY}={text!r}; record the rating as kVA > 0"
+            )
+        return value
 
     def named(self, prefix: str) -> dict[str, list[LogMessage]]:
         """Channels ``<prefix><name>`` (name without further slashes), by name."""
@@ -106,7 +135,7 @@ def _load(path: Path, label: str) -> _Run:
     if topics:
         for msg in iter_messages(path, topics):
             by_topic[msg.topic].append(msg)
-    return _Run(label, summary.finalized, by_topic)
+    return _Run(label, summary.finalized, by_topic, {c.topic: c.metadata for c in summary.channels})
 
 
 def _series(msgs: Sequence[LogMessage], name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -225,18 +254,29 @@ def _event_time(m: LogMessage) -> float:
 
 
 def _draw_gfl(ax: Axes, runs: Sequence[_Run], style: _Style) -> bool:
+    """Per-GFL output; in kW with the total when every GFL channel carries its rating, else in pu."""
+    ratings = [{n: run.rating_kva(f"grid/gfl/{n}") for n in run.named("grid/gfl/")} for run in runs]
+    in_kw = any(ratings) and all(r is not None for rs in ratings for r in rs.values())
     drawn = False
     for i, run in enumerate(runs):
-        gfl = run.named("grid/gfl/")
-        for name, msgs in sorted(gfl.items()):
+        gfl = {}
+        for name, msgs in sorted(run.named("grid/gfl/").items()):
             t, p = _series(msgs, "p_pu")
-            ax.plot(t, p, color=style.color(i, f"GFL {name}"), lw=1.2, label=style.label(run, "GFL", name))
+            gfl[name] = (t, p * (ratings[i][name] or 1.0) if in_kw else p)
+            ax.plot(
+                *gfl[name], color=style.color(i, f"GFL {name}"), lw=1.2, label=style.label(run, "GFL", name)
+            )
             drawn = True
-        trips = _trip_times(run)
+        if in_kw and len(gfl) > 1:
+            t_all = np.unique(np.concatenate([t for t, _ in gfl.values()]))
+            total = sum(np.interp(t_all, t, p) for t, p in gfl.values())
+            ax.plot(
+                t_all, total, color=style.color(i, "GFL total"), lw=2.0, label=style.label(run, "GFL total")
+            )
         label = style.label(run, "trip (IEEE 1547)")
-        for device, t_trip in trips:
+        for device, t_trip in _trip_times(run):
             if device in gfl:
-                t, p = _series(gfl[device], "p_pu")
+                t, p = gfl[device]
                 y = float(np.interp(t_trip, t, p)) if len(t) else 0.0
                 ax.plot([t_trip], [y], marker="X", ms=9, ls="none", mec="black",
                         color=style.color(i, f"GFL {device}"), label=label)  # fmt: skip
@@ -245,7 +285,7 @@ def _draw_gfl(ax: Axes, runs: Sequence[_Run], style: _Style) -> bool:
             label = "_nolegend_"
             drawn = True
     if drawn:
-        ax.set_ylabel("GFL active power (pu of rating)")
+        ax.set_ylabel("GFL active power (kW)" if in_kw else "GFL active power (pu of rating)")
     return drawn
 
 

@@ -70,7 +70,9 @@ def write_run(path: Path, n: int, **options: Any) -> dict[str, list[BaseModel]]:
             "grid/gfl/pv1": log.register_model("grid/gfl/pv1", GflMeasurement),
             "attacker/record": log.register_model("attacker/record", AttackRecord),
         }
-        log.register_channel("secondary/pset/gfm1", "Setpoint", schema_for(Setpoint))
+        log.register_channel(
+            "secondary/pset/gfm1", "Setpoint", schema_for(Setpoint), metadata={"rate_hz": "1"}
+        )
         for i in range(n):
             a, b, c, d = gfm(i), gfl(i), attack(i), Setpoint(p_pu=i / 13)
             log.write(ids["grid/gfm/gfm1"], sim_ns(i), T0 + i, a.model_dump_json().encode())
@@ -279,6 +281,7 @@ def test_summarize_finalized(tmp_path: Path) -> None:
         ("grid/gfm/gfm1", "GfmMeasurement", 25),
         ("secondary/pset/gfm1", "Setpoint", 25),
     ]
+    assert [dict(c.metadata) for c in s.channels] == [{}, {}, {}, {"rate_hz": "1"}]
     assert [(m.name, dict(m.data)) for m in s.metadata] == [("run", {"run_id": "r1", "seed": "42"})]
     assert [(a.name, a.media_type, a.size_bytes) for a in s.attachments] == [
         ("scenario.yaml", "application/yaml", 14)

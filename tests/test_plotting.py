@@ -37,6 +37,7 @@ def freq(t: float, dac: bool) -> float:
 def write_log(
     path: Path,
     *,
+    ratings_kva: dict[str, str] | None = None,
     dac: bool = True,
     attack: bool = True,
     trips: bool = True,
@@ -51,9 +52,12 @@ def write_log(
             log.register_model(f"dac-{g}/pset", Setpoint)
         if attack:
             log.register_model(f"attacker/pset/{g}", Setpoint)
+    for name in ("pv1", "pv2"):
+        rating = (ratings_kva or {}).get(name)
+        log.register_model(
+            f"grid/gfl/{name}", GflMeasurement, metadata=None if rating is None else {"rating_kva": rating}
+        )
     for name, model in (
-        ("grid/gfl/pv1", GflMeasurement),
-        ("grid/gfl/pv2", GflMeasurement),
         ("grid/diesel/dg1", DieselMeasurement),
         ("grid/bus/b57", BusMeasurement),
         ("grid/events/trip", TripEvent),
@@ -185,6 +189,25 @@ def test_compare_overlays_both_runs(tmp_path: Path) -> None:
     assert {"with DAC · GFM · gfm1", "without DAC · GFM · gfm1", "without DAC · collapse"} <= freq_legend
     assert "without DAC · trip (IEEE 1547)" in result.legends[2]
     assert "with DAC · trip (IEEE 1547)" not in result.legends[2]
+
+
+def test_gfl_panel_in_kw_with_total_when_rated(tmp_path: Path) -> None:
+    log = tmp_path / "rated.mcap"
+    write_log(log, dac=False, attack=False, ratings_kva={"pv1": "30", "pv2": "20.5"})
+    result = plot_run(log, tmp_path / "fig.png")
+    assert result.legends[2] == ("GFL · pv1", "GFL · pv2", "GFL total", "trip (IEEE 1547)")
+
+
+def test_gfl_panel_in_pu_unless_every_gfl_is_rated(tmp_path: Path) -> None:
+    log = tmp_path / "half.mcap"
+    write_log(log, dac=False, attack=False, ratings_kva={"pv1": "30"})
+    assert "GFL total" not in plot_run(log, tmp_path / "fig.png").legends[2]
+    bad = tmp_path / "bad.mcap"
+    write_log(bad, attack=False, ratings_kva={"pv1": "30 kVA", "pv2": "1"})
+    with pytest.raises(
+        PlotError, match=r"grid/gfl/pv1 has rating_kva='30 kVA'; record the rating as kVA > 0"
+    ):
+        plot_run(bad, tmp_path / "fig.png")
 
 
 def test_incomplete_recording_is_flagged(tmp_path: Path) -> None:
