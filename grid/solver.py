@@ -1,0 +1,312 @@
+"""Fixed-point current-injection solver for the three-phase network (runs twice per 1 ms step).
+
+The system matrix holds everything linear: Ybus of the closed elements, device Norton admittances
+(`NetworkSolver.set_shunt`), constant-Z loads and, as OpenDSS does, the nominal admittance of every
+constant-PQ/I load. Each iteration then only corrects the PQ/I loads with a compensation current
+``I_load(V) - Y_nom V`` and back-substitutes with the cached sparse LU. With the nominal admittance in the
+matrix the iteration contracts fast (2–4 iterations from a warm start), and nothing in `solve` loops over
+loads in Python: all load branches are evaluated as numpy arrays.
+
+The LU is rebuilt only when the topology (switches), the energised set, a shunt or a constant-Z load scale
+changes; `NetworkSolver.factorizations` counts the factorisations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from grid.network import Network
+
+__all__ = ["ANTIFLOAT_SIEMENS", "NetworkSolver", "SolveResult"]
+
+#: Conductance (S) from every node to ground in the system matrix. It pins otherwise floating modes
+#: (the zero sequence behind a delta-delta transformer such as XFM1 at 61s-610) at 0 V, which is what
+#: OpenDSS reports, and perturbs currents by ~1e-9 S x 2.4 kV = 2.4 uA per node.
+ANTIFLOAT_SIEMENS = 1e-9
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Outcome of `NetworkSolver.solve`.
+
+    ``v``: node voltages (V, LN phasors; 0 where de-energised). ``residual``: largest voltage update of the
+    last iteration in pu of the node base (the fixed-point mismatch). The caller decides what
+    non-convergence means.
+    """
+
+    v: np.ndarray
+    iterations: int
+    residual: float
+    converged: bool
+
+
+def _incidence(a: np.ndarray, b: np.ndarray, n: int) -> sp.csr_matrix:
+    """Node injection of branch currents flowing a -> b: -1 at a, +1 at b (ground row n dropped)."""
+    m = a.size
+    inc = sp.coo_matrix(
+        (np.concatenate([-np.ones(m), np.ones(m)]), (np.concatenate([a, b]), np.tile(np.arange(m), 2))),
+        shape=(n + 1, m),
+    ).tocsr()
+    return inc[:n]
+
+
+class NetworkSolver:
+    """Solves ``Y V = I_norton + I_loads(V)`` on the energised part of a `Network`."""
+
+    def __init__(
+        self,
+        network: Network,
+        *,
+        tol: float = 1e-9,
+        max_iter: int = 50,
+        antifloat_s: float = ANTIFLOAT_SIEMENS,
+    ) -> None:
+        """``tol``: convergence threshold on the per-unit voltage update; ``max_iter`` caps the iterations."""
+        if not (math.isfinite(tol) and tol > 0):
+            raise ValueError(f"tol must be > 0, got {tol}")
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+        if not (math.isfinite(antifloat_s) and antifloat_s >= 0):
+            raise ValueError(f"antifloat_s must be >= 0 S, got {antifloat_s}")
+        self.network = network
+        self.tol = float(tol)
+        self.max_iter = int(max_iter)
+        self.antifloat_s = float(antifloat_s)
+        n = network.n_nodes
+        self.n_nodes = n
+        #: Number of LU factorisations so far (cache diagnostics; tests use it).
+        self.factorizations = 0
+        self._shunts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._shunt_version = 0
+        self._zload_version = 0
+        self._factor_key: tuple[object, ...] | None = None
+        self._lu: object = None
+        self._en_f = np.ones(n)
+
+        vb = network.v_base.copy()
+        fallback = vb.max() if vb.size and vb.max() > 0 else 1.0
+        vb[vb <= 0] = fallback
+        self._inv_vbase = 1.0 / vb
+
+        # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
+        a, b, s, vr, model, vmin, vmax, owner = [], [], [], [], [], [], [], []
+        self._load_index: dict[str, int] = {}
+        for k, ld in enumerate(network.loads):
+            self._load_index[ld.name.lower()] = k
+            nb = len(ld.branches)
+            for na, nbb in ld.branches:
+                a.append(n if na < 0 else na)
+                b.append(n if nbb < 0 else nbb)
+                s.append(complex(ld.p_w, ld.q_var) / nb)
+                vr.append(ld.v_rated)
+                model.append(ld.model)
+                vmin.append(ld.vminpu)
+                vmax.append(ld.vmaxpu)
+                owner.append(k)
+        self._p_scale = np.ones(len(network.loads))
+        self._q_scale = np.ones(len(network.loads))
+        s_arr = np.asarray(s, dtype=complex)
+        vr_arr = np.asarray(vr, dtype=float)
+        model_arr = np.asarray(model, dtype=np.int64)
+        a_arr = np.asarray(a, dtype=np.int64)
+        b_arr = np.asarray(b, dtype=np.int64)
+        owner_arr = np.asarray(owner, dtype=np.int64)
+        y_nom = np.conj(s_arr) / vr_arr**2 if s_arr.size else np.zeros(0, complex)
+
+        z = model_arr == 2
+        self._z = {"a": a_arr[z], "b": b_arr[z], "y": y_nom[z], "owner": owner_arr[z]}
+        nz = ~z
+        self._c_a = a_arr[nz]
+        self._c_b = b_arr[nz]
+        self._c_owner = owner_arr[nz]
+        self._c_snom = s_arr[nz]
+        self._c_vr = vr_arr[nz]
+        self._c_inv_vr = 1.0 / vr_arr[nz]
+        self._c_ynom = y_nom[nz]
+        self._c_vmin = np.asarray(vmin, dtype=float)[nz]
+        self._c_vmax = np.asarray(vmax, dtype=float)[nz]
+        self._c_beta = (model_arr[nz] == 1).astype(float)  # 1: PQ (|V|^2 law), 0: const I (|V| law)
+        self._update_c_k()
+        # node injection of the branch currents: -I at a, +I at b (ground row n dropped)
+        self._c_inject = _incidence(self._c_a, self._c_b, n)
+        self._z_inject = _incidence(self._z["a"], self._z["b"], n)
+        self._vpad = np.zeros(n + 1, dtype=complex)
+
+    # ----- configuration
+    def set_shunt(self, key: str, nodes: np.ndarray, y: np.ndarray) -> None:
+        """Stamp (or replace) a device's Norton admittance ``y`` (S, k×k) on node indices ``nodes``."""
+        idx = np.asarray(nodes, dtype=np.int64).ravel()
+        ym = np.asarray(y, dtype=complex)
+        k = idx.size
+        if ym.shape != (k, k):
+            raise ValueError(f"shunt {key!r}: y must be {k}x{k} for {k} nodes, got shape {ym.shape}")
+        if np.any((idx < 0) | (idx >= self.n_nodes)) or np.unique(idx).size != k:
+            raise ValueError(f"shunt {key!r}: nodes must be distinct indices in 0..{self.n_nodes - 1}")
+        if not np.all(np.isfinite(ym)):
+            raise ValueError(f"shunt {key!r}: admittance must be finite")
+        old = self._shunts.get(key)
+        if old is not None and np.array_equal(old[0], idx) and np.array_equal(old[1], ym):
+            return
+        self._shunts[key] = (idx.copy(), ym.copy())
+        self._shunt_version += 1
+
+    def remove_shunt(self, key: str) -> None:
+        """Remove a stamped shunt (a tripped or disconnected device)."""
+        if key not in self._shunts:
+            raise KeyError(f"no shunt {key!r}")
+        del self._shunts[key]
+        self._shunt_version += 1
+
+    def set_load_scale(self, name: str | None, p_scale: float, q_scale: float | None = None) -> None:
+        """Scale one load (``name``) or all (``None``): P by ``p_scale``, Q by ``q_scale`` (default: same)."""
+        qs = p_scale if q_scale is None else q_scale
+        for val, what in ((p_scale, "p_scale"), (qs, "q_scale")):
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"{what} must be finite and >= 0, got {val}")
+        if name is None:
+            sel: slice | list[int] = slice(None)
+        else:
+            try:
+                sel = [self._load_index[name.lower()]]
+            except KeyError:
+                raise KeyError(f"unknown load {name!r}") from None
+        self._p_scale[sel] = p_scale
+        self._q_scale[sel] = qs
+        if np.isin(self._z["owner"], np.arange(len(self._p_scale))[sel]).any():
+            self._zload_version += 1
+        self._update_c_k()
+
+    def _update_c_k(self) -> None:
+        s = self._c_snom
+        ps = self._p_scale[self._c_owner]
+        qs = self._q_scale[self._c_owner]
+        s_scaled = s.real * ps + 1j * s.imag * qs
+        self._c_k = np.conj(s_scaled) * self._c_inv_vr**2
+
+    # ----- matrix
+    def _system_matrix(self, energized: np.ndarray) -> sp.csc_matrix:
+        n = self.n_nodes
+        net = self.network
+        rows = [net._y_rows]
+        cols = [net._y_cols]
+        closed = net._closed_mask()[net._y_owner]
+        rows[0] = rows[0][closed]
+        cols[0] = cols[0][closed]
+        vals = [net._y_vals[closed]]
+        for idx, ym in self._shunts.values():
+            r, c = np.meshgrid(idx, idx, indexing="ij")
+            rows.append(r.ravel())
+            cols.append(c.ravel())
+            vals.append(ym.ravel())
+        # load admittances: constant-Z loads scaled, nominal admittance of PQ/I loads
+        zs = self._z
+        zp = self._p_scale[zs["owner"]]
+        zq = self._q_scale[zs["owner"]]
+        yz = zs["y"].real * zp + 1j * zs["y"].imag * zq
+        for aa, bb, yy in ((zs["a"], zs["b"], yz), (self._c_a, self._c_b, self._c_ynom)):
+            rows += [aa, bb, aa, bb]
+            cols += [aa, bb, bb, aa]
+            vals += [yy, yy, -yy, -yy]
+        rows.append(np.arange(n))
+        cols.append(np.arange(n))
+        vals.append(np.full(n, self.antifloat_s, dtype=complex))
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        v = np.concatenate(vals)
+        keep = (r < n) & (c < n)
+        r, c, v = r[keep], c[keep], v[keep]
+        # de-energised nodes: decoupled identity rows so the same factorisation returns V = 0 there
+        live = energized[r] & energized[c]
+        dead = np.flatnonzero(~energized)
+        r = np.concatenate([r[live], dead])
+        c = np.concatenate([c[live], dead])
+        v = np.concatenate([v[live], np.ones(dead.size, dtype=complex)])
+        return sp.csc_matrix((v, (r, c)), shape=(n, n))
+
+    def _ensure_factor(self, energized: np.ndarray) -> bool:
+        key = (self.network.version, self._shunt_version, self._zload_version, energized.tobytes())
+        if key == self._factor_key:
+            return True
+        self._factor_key = None
+        self._en_f = energized.astype(float)
+        try:
+            self._lu = splu(self._system_matrix(energized))
+        except RuntimeError:  # exactly singular
+            self._lu = None
+            return False
+        self.factorizations += 1
+        self._factor_key = key
+        return True
+
+    # ----- solve
+    def load_injections(self, v: np.ndarray) -> np.ndarray:
+        """Current (A) the loads inject into each node at voltages ``v`` (negative where they consume)."""
+        n = self.n_nodes
+        vp = np.zeros(n + 1, dtype=complex)
+        vp[:n] = v
+        out = self._c_inject @ self._branch_current(vp) if self._c_a.size else np.zeros(n, dtype=complex)
+        zs = self._z
+        if zs["a"].size:
+            yz = zs["y"].real * self._p_scale[zs["owner"]] + 1j * zs["y"].imag * self._q_scale[zs["owner"]]
+            out = out + self._z_inject @ (yz * (vp[zs["a"]] - vp[zs["b"]]))
+        return out
+
+    def _branch_current(self, vp: np.ndarray) -> np.ndarray:
+        vb = vp[self._c_a] - vp[self._c_b]
+        m = np.abs(vb) * self._c_inv_vr
+        mc = np.minimum(np.maximum(m, self._c_vmin), self._c_vmax)
+        denom = mc * (1.0 + self._c_beta * (mc - 1.0))
+        return self._c_k / denom * vb
+
+    def solve(
+        self, injections: np.ndarray, *, energized: np.ndarray, v0: np.ndarray | None = None
+    ) -> SolveResult:
+        """Node voltages for Norton source currents ``injections`` (A per node) on the ``energized`` nodes.
+
+        ``v0`` warm-starts the iteration (e.g. the previous step's voltages); without it the first iterate is
+        the linear solution with every load at its nominal admittance.
+        """
+        n = self.n_nodes
+        if injections.shape != (n,) or energized.shape != (n,):
+            raise ValueError(f"injections and energized must have shape ({n},)")
+        if not self._ensure_factor(energized):
+            return SolveResult(np.zeros(n, dtype=complex), 0, math.inf, False)
+        en = self._en_f
+        rhs0 = injections * en
+        vp = self._vpad
+        if v0 is None:
+            vp[:n] = 0.0
+        else:
+            vp[:n] = v0 * en
+        lu_solve = self._lu.solve  # type: ignore[attr-defined]
+        inj = self._c_inject
+        ynom = self._c_ynom
+        ca, cb = self._c_a, self._c_b
+        inv_vb = self._inv_vbase
+        residual = math.inf
+        converged = False
+        it = 0
+        with np.errstate(all="ignore"):
+            for it in range(1, self.max_iter + 1):  # noqa: B007
+                vb = vp[ca] - vp[cb]
+                m = np.abs(vb) * self._c_inv_vr
+                mc = np.minimum(np.maximum(m, self._c_vmin), self._c_vmax)
+                denom = mc * (1.0 + self._c_beta * (mc - 1.0))
+                comp = (self._c_k / denom - ynom) * vb
+                v_new = lu_solve(rhs0 + inj @ comp) if comp.size else lu_solve(rhs0)
+                residual = float(np.max(np.abs(v_new - vp[:n]) * inv_vb))
+                vp[:n] = v_new
+                if not math.isfinite(residual):
+                    break
+                if residual < self.tol:
+                    converged = True
+                    break
+        v = vp[:n] * en
+        if not np.all(np.isfinite(v)):
+            converged = False
+        return SolveResult(v, it, residual, converged)
