@@ -1,0 +1,38 @@
+"""Shared constants and helpers for the device banks (internal)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+F_NOMINAL_HZ = 60.0
+W_REF = 2.0 * math.pi * F_NOMINAL_HZ
+"""Rotating-frame speed (rad/s): every network phasor is expressed in a frame turning at 2π·60."""
+
+PHASE_SHIFT = np.exp(-2j * np.pi / 3 * np.arange(3))
+"""Balanced a, b, c rotation (1, a², a) so that a positive-sequence quantity x maps to x·PHASE_SHIFT."""
+
+A_OP = np.exp(2j * np.pi / 3)
+
+
+def positive_sequence(x: np.ndarray) -> np.ndarray:
+    """Positive-sequence component of (n, 3) abc phasors (phase-a referred)."""
+    return (x[:, 0] + A_OP * x[:, 1] + A_OP * A_OP * x[:, 2]) / 3.0
+
+
+def as_nodes(nodes: np.ndarray | list[int] | tuple[int, ...]) -> np.ndarray:
+    """Validate a device's three terminal node indices (phases a, b, c of its bus)."""
+    arr = np.asarray(nodes, dtype=np.int64)
+    if arr.shape != (3,):
+        raise ValueError(f"a three-phase device needs exactly 3 terminal nodes, got shape {arr.shape}")
+    if len(set(arr.tolist())) != 3 or (arr < 0).any():
+        raise ValueError(f"terminal nodes must be 3 distinct non-negative indices, got {arr.tolist()}")
+    return arr
+
+
+def check_v_base(v_base: float) -> float:
+    """Nominal line-to-neutral voltage of the device's bus (V); must be positive and finite."""
+    if not (math.isfinite(v_base) and v_base > 0.0):
+        raise ValueError(f"v_base (line-to-neutral V) must be positive and finite, got {v_base}")
+    return float(v_base)

@@ -1,0 +1,393 @@
+"""Diesel generator: 6th-order subtransient synchronous machine + GGOV1-type governor + SEXS exciter.
+
+Machine (GridLAB-D ``diesel_dg``, physics.md §2.1; per unit on the rating and the bus L-N voltage):
+
+- swing (2H/ω_ref)·dω/dt = Tm − Te − D·(ω − ω_ref)/ω_ref, dδ/dt = ω − ω_ref, Te = Re(E''·conj(I))
+  (subtransient air-gap power; GridLAB-D's negative-sequence loss term 0.5·Rr·|I₂|² is *not* modelled);
+- E'q, E'd, ψ1d, ψ2q as in physics.md §2.1; E'' from them, with q axis at angle δ in the network frame
+  (X_net = (x_d + j·x_q)·e^{j(δ − π/2)}).
+- Network interface: Norton I_N = Y1·E''·(ω/ω_ref) in positive sequence, with the 3×3 abc admittance built
+  from Y1 = 1/(Ra + jX''d), Y2 = 1/X2, Y0 = 1/X0 stamped on the bus (constant, so the LU is reused).
+  The saliency term (X''q − X''d)·i_q of E''_d is dropped, i.e. X''q = X''d is required.
+
+Governor ("GGOV1 core"): err = clip(Pref − R·sel − (ω_pu − w_ref), minerr, maxerr) → PI (Kpgov, Kigov) →
+actuator lag Tact with rate limits ropen/rclose and limits [vmin, vmax] → turbine Kturb·(valve − wfnl) with
+lead-lag (1 + Tc·s)/(1 + Tb·s), capped at ``overload_limit``.  ``sel`` is 0 (isochronous), the filtered
+electrical power (Rselect 1, "droop") or the valve stroke (Rselect −1, "valve_droop").  The GGOV1 load
+limiter, acceleration limiter, Kimw loop, Teng delay and Dm term are not modelled.
+
+Exciter SEXS in CV mode: lead-lag (1 + TC·s)/(1 + TB·s) on (vset − mean|V_abc|), then KA/(1 + TA·s) limited
+to [EMIN, EMAX]; vset is initialised so the power flow is an equilibrium.
+
+Stepping: forward-Euler predictor, trapezoidal corrector (as ``diesel_dg``), all machines at once.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from grid.devices._common import (
+    A_OP,
+    F_NOMINAL_HZ,
+    PHASE_SHIFT,
+    W_REF,
+    as_nodes,
+    check_v_base,
+    positive_sequence,
+)
+
+__all__ = ["Diesel", "DieselBank", "DieselMeasurement", "DieselParams", "GovernorMode"]
+
+
+class GovernorMode(enum.Enum):
+    """Which signal the GGOV1 droop feeds back (GGOV1 ``Rselect``)."""
+
+    ISOCHRONOUS = "isochronous"  # Rselect 0
+    DROOP = "droop"  # Rselect 1: filtered electrical power
+    VALVE_DROOP = "valve_droop"  # Rselect -1: valve stroke
+
+
+class DieselParams(BaseModel):
+    """Machine, governor and exciter parameters; defaults are GridLAB-D ``diesel_dg::create`` values."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    rated_power_va: float = Field(gt=0, description="three-phase rating (VA)")
+    h: float = Field(0.7, gt=0, description="inertia constant (s)")
+    d: float = Field(0.0, ge=0, description="damping (pu torque per pu speed)")
+    ra: float = Field(0.00625, ge=0, description="armature resistance (pu)")
+    xd: float = Field(2.06, gt=0, description="d-axis synchronous reactance (pu)")
+    xq: float = Field(2.5, gt=0, description="q-axis synchronous reactance (pu)")
+    xdp: float = Field(0.398, gt=0, description="X'd (pu)")
+    xqp: float = Field(0.3, gt=0, description="X'q (pu)")
+    xdpp: float = Field(0.254, gt=0, description="X''d (pu)")
+    xqpp: float = Field(0.254, gt=0, description="X''q (pu); must equal X''d in this model")
+    xl: float = Field(0.1, gt=0, description="leakage reactance (pu)")
+    tdop: float = Field(4.45075, gt=0, description="T'do (s)")
+    tqop: float = Field(3.0, gt=0, description="T'qo (s)")
+    tdopp: float = Field(0.066, gt=0, description="T''do (s)")
+    tqopp: float = Field(0.075, gt=0, description="T''qo (s)")
+    z0: complex = Field(complex(0.005, 0.05), description="zero-sequence impedance (pu)")
+    z2: complex = Field(complex(0.0072, 0.254), description="negative-sequence impedance (pu)")
+    overload_limit: float = Field(1.25, gt=0, description="cap on mechanical power (pu)")
+    # governor (GGOV1 defaults)
+    governor: GovernorMode = Field(GovernorMode.DROOP, description="isochronous, droop or valve_droop")
+    r: float = Field(0.04, gt=0, description="permanent droop R (pu speed per pu)")
+    tpelec: float = Field(1.0, gt=0, description="electrical power filter (s)")
+    maxerr: float = Field(0.05, gt=0, description="speed-error upper clamp (pu)")
+    minerr: float = Field(-0.05, lt=0, description="speed-error lower clamp (pu)")
+    kpgov: float = Field(0.8, ge=0, description="governor proportional gain")
+    kigov: float = Field(0.2, gt=0, description="governor integral gain (1/s)")
+    tact: float = Field(0.5, gt=0, description="actuator time constant (s)")
+    vmax: float = Field(1.0, gt=0, description="valve upper limit (pu)")
+    vmin: float = Field(0.15, ge=0, description="valve lower limit (pu)")
+    ropen: float = Field(0.1, gt=0, description="valve opening rate limit (pu/s)")
+    rclose: float = Field(-0.1, lt=0, description="valve closing rate limit (pu/s)")
+    kturb: float = Field(1.5, gt=0, description="turbine gain")
+    wfnl: float = Field(0.2, ge=0, description="no-load fuel flow (pu)")
+    tb: float = Field(0.1, gt=0, description="turbine lag (s)")
+    tc: float = Field(0.0, ge=0, description="turbine lead (s)")
+    # exciter (SEXS defaults)
+    ka: float = Field(50.0, gt=0, description="exciter gain")
+    ta: float = Field(0.01, gt=0, description="exciter time constant (s)")
+    tb_exc: float = Field(2.0, gt=0, description="SEXS lead-lag denominator TB (s)")
+    tc_exc: float = Field(10.0, ge=0, description="SEXS lead-lag numerator TC (s)")
+    emax: float = Field(3.0, description="field voltage upper limit (pu)")
+    emin: float = Field(-3.0, description="field voltage lower limit (pu)")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> DieselParams:
+        problems = []
+        if not self.xd > self.xdp > self.xdpp > self.xl:
+            problems.append("need Xd > X'd > X''d > Xl")
+        if not self.xq > self.xqp > self.xqpp > self.xl:
+            problems.append("need Xq > X'q > X''q > Xl")
+        if abs(self.xqpp - self.xdpp) > 1e-12:
+            problems.append("X''q must equal X''d (subtransient saliency is not modelled)")
+        if not self.vmin < self.vmax:
+            problems.append("vmin must be below vmax")
+        if not self.emin < self.emax:
+            problems.append("emin must be below emax")
+        if self.z0 == 0 or self.z2 == 0:
+            problems.append("z0 and z2 must be non-zero")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+@dataclass(frozen=True)
+class DieselMeasurement:
+    """Local measurements of one diesel generator."""
+
+    f_hz: float
+    p_pu: float
+    q_pu: float
+    v_pu: float
+    p_mech_pu: float
+    f_ref_hz: float
+
+
+# state columns
+_DELTA, _W, _EQP, _EDP, _PSI1D, _PSI2Q, _XLL, _VFD, _PEF, _XI, _VALVE, _XT = range(12)
+_NX = 12
+
+_TS = np.array([[1, 1, 1], [1, A_OP**2, A_OP], [1, A_OP, A_OP**2]])
+_TS_INV = np.linalg.inv(_TS)
+
+
+class DieselBank:
+    """All diesel generators of a simulation (vectorised)."""
+
+    def __init__(self, params: Sequence[DieselParams], nodes: Sequence[Sequence[int]] | np.ndarray,
+                 v_base: Sequence[float] | np.ndarray, names: Sequence[str] | None = None) -> None:
+        n = len(params)
+        if len(nodes) != n or len(v_base) != n:
+            raise ValueError("one node triple and one base voltage per diesel generator are required")
+        self.n = n
+        self.names = tuple(names) if names is not None else tuple(f"dg{i}" for i in range(n))
+        self.params = tuple(params)
+        self.nodes = np.array([as_nodes(nd) for nd in nodes], dtype=np.int64).reshape(n, 3)
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(p, name) for p in params], dtype=float)
+
+        for name in ("h", "d", "ra", "xd", "xq", "xdp", "xqp", "xdpp", "xqpp", "xl", "tdop", "tqop", "tdopp",
+                     "tqopp", "overload_limit", "r", "tpelec", "maxerr", "minerr", "kpgov", "kigov", "tact",
+                     "vmax", "vmin", "ropen", "rclose", "kturb", "wfnl", "tb", "tc", "ka", "ta", "tb_exc",
+                     "tc_exc", "emax", "emin"):
+            setattr(self, name, col(name))
+        self.mode = [p.governor for p in params]
+        self.sel_pe = np.array([m is GovernorMode.DROOP for m in self.mode])
+        self.sel_valve = np.array([m is GovernorMode.VALVE_DROOP for m in self.mode])
+        self.s_base = col("rated_power_va")
+        self.v_base = np.array([check_v_base(float(v)) for v in v_base], dtype=float)
+        self.i_base = self.s_base / (3.0 * self.v_base)
+        z_base = self.v_base**2 / (self.s_base / 3.0)
+        self.y1 = 1.0 / (self.ra + 1j * self.xdpp)  # pu
+        y2 = np.array([1.0 / complex(p.z2) for p in params], dtype=complex)
+        y0 = np.array([1.0 / complex(p.z0) for p in params], dtype=complex)
+        self.y_abc = np.array(
+            [_TS @ np.diag([y0[k], self.y1[k], y2[k]]) @ _TS_INV / z_base[k] for k in range(n)]
+        )
+        self.x = np.zeros((n, _NX))
+        self.pref = np.zeros(n)
+        self.wref = np.ones(n)
+        self.vset = np.ones(n)
+        self.pset = np.zeros(n)  # electrical power reference in pu (reported)
+        self.p_out, self.q_out, self.v_out = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.p_mech = np.zeros(n)
+        self.i_norton = np.zeros((n, 3), dtype=complex)
+        self._pred: tuple[np.ndarray, np.ndarray] | None = None
+
+    def admittance(self, k: int) -> np.ndarray:
+        """3×3 abc Norton admittance (S) from the sequence admittances."""
+        return self.y_abc[k].copy()
+
+    # ---- algebra ---------------------------------------------------------------------------------------
+    def _epp(self, x: np.ndarray) -> np.ndarray:
+        """Subtransient EMF in the network frame (pu, positive sequence)."""
+        kd = (self.xdpp - self.xl) / (self.xdp - self.xl)
+        kq = (self.xqpp - self.xl) / (self.xqp - self.xl)
+        e_q = kd * x[:, _EQP] + (1.0 - kd) * x[:, _PSI1D]
+        e_d = kq * x[:, _EDP] - (1.0 - kq) * x[:, _PSI2Q]
+        return (e_d + 1j * e_q) * np.exp(1j * (x[:, _DELTA] - np.pi / 2))
+
+    def _norton(self, x: np.ndarray) -> None:
+        i1 = self.y1 * self._epp(x) * (x[:, _W] / W_REF)
+        self.i_norton = (i1 * self.i_base)[:, None] * PHASE_SHIFT[None, :]
+
+    def _deriv(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """State derivatives for terminal voltages v (n, 3, V) and the Norton currents of state x."""
+        i_abc = self.i_norton - np.einsum("kij,kj->ki", self.y_abc, v)
+        s = np.einsum("ij,ij->i", v, i_abc.conj())
+        self.p_out, self.q_out = s.real / self.s_base, s.imag / self.s_base
+        self.v_out = np.abs(v).sum(axis=1) / (3.0 * self.v_base)
+        i1 = positive_sequence(i_abc) / self.i_base
+        epp = self._epp(x)
+        rot = np.exp(-1j * (x[:, _DELTA] - np.pi / 2))
+        idq = i1 * rot
+        i_d, i_q = idq.real, idq.imag
+        te = (epp * i1.conj()).real
+        w = x[:, _W]
+        dx = np.empty_like(x)
+        # governor / turbine
+        sel = np.where(self.sel_pe, self.r * x[:, _PEF], np.where(self.sel_valve, self.r * x[:, _VALVE], 0.0))
+        err = np.clip(self.pref - sel - (w / W_REF - self.wref), self.minerr, self.maxerr)
+        gov = self.kpgov * err + x[:, _XI]
+        dx[:, _XI] = self.kigov * err
+        dx[:, _VALVE] = np.clip((gov - x[:, _VALVE]) / self.tact, self.rclose, self.ropen)
+        flow = self.kturb * (x[:, _VALVE] - self.wfnl)
+        dx[:, _XT] = (-x[:, _XT] + (1.0 - self.tc / self.tb) * flow) / self.tb
+        pm = np.minimum(x[:, _XT] + self.tc / self.tb * flow, self.overload_limit)
+        self.p_mech = pm
+        dx[:, _PEF] = (self.p_out - x[:, _PEF]) / self.tpelec
+        tm = pm / (w / W_REF)
+        # swing
+        dx[:, _W] = W_REF / (2.0 * self.h) * (tm - te - self.d * (w - W_REF) / W_REF)
+        dx[:, _DELTA] = w - W_REF
+        # electrical
+        xdl, xql = self.xdp - self.xl, self.xqp - self.xl
+        eqp, edp, psi1, psi2 = x[:, _EQP], x[:, _EDP], x[:, _PSI1D], x[:, _PSI2Q]
+        dx[:, _PSI1D] = (-psi1 + eqp - xdl * i_d) / self.tdopp
+        dx[:, _PSI2Q] = (-psi2 - edp - xql * i_q) / self.tqopp
+        dx[:, _EQP] = (x[:, _VFD] - eqp - (self.xd - self.xdp)
+                       * (i_d - (self.xdp - self.xdpp) / xdl**2 * (psi1 + xdl * i_d - eqp))) / self.tdop
+        dx[:, _EDP] = (-edp + (self.xq - self.xqp)
+                       * (i_q - (self.xqp - self.xqpp) / xql**2 * (psi2 + xql * i_q + edp))) / self.tqop
+        # exciter (SEXS, CV mode)
+        u = self.vset - self.v_out
+        k_ll = self.tc_exc / self.tb_exc
+        dx[:, _XLL] = (-x[:, _XLL] + (1.0 - k_ll) * u) / self.tb_exc
+        y_ll = x[:, _XLL] + k_ll * u
+        dx[:, _VFD] = (self.ka * y_ll - x[:, _VFD]) / self.ta
+        return dx
+
+    def _clamp(self, x: np.ndarray) -> np.ndarray:
+        x[:, _VFD] = np.clip(x[:, _VFD], self.emin, self.emax)
+        x[:, _VALVE] = np.clip(x[:, _VALVE], self.vmin, self.vmax)
+        x[:, _XI] = np.clip(x[:, _XI], self.vmin, self.vmax)
+        return x
+
+    # ---- life cycle ------------------------------------------------------------------------------------
+    def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:
+        """Equilibrium states from the power-flow terminal voltages and currents (n, 3)."""
+        v = np.asarray(v, dtype=complex).reshape(self.n, 3)
+        i_term = np.asarray(i_term, dtype=complex).reshape(self.n, 3)
+        v1 = positive_sequence(v) / self.v_base
+        i1 = positive_sequence(i_term) / self.i_base
+        e_big_q = v1 + (self.ra + 1j * self.xq) * i1
+        delta = np.angle(e_big_q)  # q axis along E_Q = V + (Ra + jXq)·I
+        rot = np.exp(-1j * (delta - np.pi / 2))
+        epp = (v1 + (self.ra + 1j * self.xdpp) * i1) * rot
+        idq = i1 * rot
+        i_d, i_q = idq.real, idq.imag
+        x = np.zeros((self.n, _NX))
+        x[:, _DELTA] = delta
+        x[:, _W] = W_REF
+        x[:, _EQP] = epp.imag + (self.xdp - self.xdpp) * i_d
+        x[:, _EDP] = epp.real - (self.xqp - self.xqpp) * i_q
+        x[:, _PSI1D] = x[:, _EQP] - (self.xdp - self.xl) * i_d
+        x[:, _PSI2Q] = -x[:, _EDP] - (self.xqp - self.xl) * i_q
+        vfd = x[:, _EQP] + (self.xd - self.xdp) * i_d
+        x[:, _VFD] = vfd
+        vm = np.abs(v).mean(axis=1) / self.v_base
+        u0 = vfd / self.ka
+        self.vset = vm + u0
+        x[:, _XLL] = (1.0 - self.tc_exc / self.tb_exc) * u0
+        s = (v * i_term.conj()).sum(axis=1) / self.s_base
+        te = (epp * idq.conj()).real  # rotation-invariant: Re(E''·conj(I))
+        pm = te
+        valve = pm / self.kturb + self.wfnl
+        x[:, _XT] = (1.0 - self.tc / self.tb) * self.kturb * (valve - self.wfnl)
+        x[:, _VALVE] = valve
+        x[:, _XI] = valve
+        x[:, _PEF] = s.real
+        self.wref = np.ones(self.n)
+        self.pref = np.where(self.sel_pe, self.r * s.real, np.where(self.sel_valve, self.r * valve, 0.0))
+        self.pset = s.real.copy()
+        bad = (valve > self.vmax) | (valve < self.vmin) | (vfd > self.emax) | (vfd < self.emin)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(f"diesel {self.names[k]}: power-flow operating point needs valve {valve[k]:.3f} "
+                             f"and field voltage {vfd[k]:.3f} pu, outside the governor/exciter limits")
+        self.x = x
+        self._norton(x)
+        self._deriv(x, v)  # fills the measurements
+        self._pred = None
+
+    def predict(self, v: np.ndarray, dt: float) -> None:
+        """Forward-Euler predictor from the latest terminal voltages (n, 3, V)."""
+        d0 = self._deriv(self.x, v)
+        xh = self._clamp(self.x + dt * d0)
+        self._pred = (d0, xh)
+        self._norton(xh)
+
+    def correct(self, v: np.ndarray, dt: float) -> None:
+        """Trapezoidal corrector from the predictor solve's terminal voltages."""
+        if self._pred is None:
+            raise RuntimeError("DieselBank.correct() called without a preceding predict()")
+        d0, xh = self._pred
+        self._pred = None
+        d1 = self._deriv(xh, v)
+        self.x = self._clamp(self.x + 0.5 * dt * (d0 + d1))
+        self._norton(self.x)
+
+    # ---- set-points --------------------------------------------------------------------------------------
+    def redispatch(self, k: int, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
+        """New power reference (droop modes) and/or speed reference (``f_ref_hz=60``: back to 60 Hz).
+
+        In droop mode the unit then produces ``p_ref_pu`` at ``f_ref_hz``; an isochronous unit follows the
+        load and only accepts a speed reference.
+        """
+        if f_ref_hz is not None:
+            if not 55.0 <= f_ref_hz <= 65.0:
+                raise ValueError(f"{self.names[k]}: f_ref_hz must be within 55–65 Hz, got {f_ref_hz}")
+            self.wref[k] = f_ref_hz / F_NOMINAL_HZ
+        if p_ref_pu is not None:
+            if not (np.isfinite(p_ref_pu) and -0.5 <= p_ref_pu <= self.overload_limit[k]):
+                raise ValueError(f"{self.names[k]}: p_ref_pu must be within −0.5…{self.overload_limit[k]} pu")
+            if self.sel_pe[k]:
+                self.pref[k] = self.r[k] * p_ref_pu
+            elif self.sel_valve[k]:
+                self.pref[k] = self.r[k] * (p_ref_pu / self.kturb[k] + self.wfnl[k])
+            else:
+                raise ValueError(
+                    f"{self.names[k]} is isochronous: it follows the load, give f_ref_hz instead"
+                )
+            self.pset[k] = p_ref_pu
+
+    @property
+    def f_hz(self) -> np.ndarray:
+        """Rotor electrical frequency (Hz)."""
+        return self.x[:, _W] / (2.0 * np.pi)
+
+    def measurement(self, k: int) -> DieselMeasurement:
+        """Local measurements of machine k."""
+        return DieselMeasurement(
+            f_hz=float(self.f_hz[k]), p_pu=float(self.p_out[k]), q_pu=float(self.q_out[k]),
+            v_pu=float(self.v_out[k]), p_mech_pu=float(self.p_mech[k]),
+            f_ref_hz=float(self.wref[k] * F_NOMINAL_HZ),
+        )
+
+
+class Diesel:
+    """One diesel generator with the per-device contract of docs/grid-api.md (a bank of one)."""
+
+    def __init__(self, params: DieselParams, nodes: Sequence[int], v_base: float, name: str = "dg") -> None:
+        self.bank = DieselBank([params], [nodes], [v_base], [name])
+        self.name = name
+        self.nodes = self.bank.nodes[0]
+
+    def norton_admittance(self) -> np.ndarray:
+        """3×3 Norton admittance (S)."""
+        return self.bank.admittance(0)
+
+    def norton_current(self) -> np.ndarray:
+        """(3,) Norton current (A)."""
+        return self.bank.i_norton[0].copy()
+
+    def initialize(self, v: np.ndarray, s: complex) -> None:
+        """Initialise from a power flow: terminal voltages (3, V), output power s (VA), balanced per phase."""
+        v = np.asarray(v, dtype=complex)
+        self.bank.initialize(v[None, :], np.conj(s / 3.0 / v)[None, :])
+
+    def predict(self, v_terminal: np.ndarray, dt: float) -> None:
+        """Euler predictor."""
+        self.bank.predict(np.asarray(v_terminal, dtype=complex)[None, :], dt)
+
+    def correct(self, v_terminal: np.ndarray, dt: float) -> None:
+        """Trapezoidal corrector."""
+        self.bank.correct(np.asarray(v_terminal, dtype=complex)[None, :], dt)
+
+    def redispatch(self, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
+        """New power and/or frequency reference."""
+        self.bank.redispatch(0, p_ref_pu=p_ref_pu, f_ref_hz=f_ref_hz)
+
+    def measurement(self) -> DieselMeasurement:
+        """Local measurements."""
+        return self.bank.measurement(0)

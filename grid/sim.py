@@ -1,0 +1,547 @@
+"""Phasor-domain dynamic simulation of an islanded/networked microgrid, stepped like GridLAB-D deltamode.
+
+Per step of ``dt`` (1 ms by default), as GridLAB-D does (physics.md §3; ``gldcore/deltamode.cpp``):
+
+1. apply the events scheduled in (t − dt, t] (switching, load steps, set-points, re-dispatch); if the network
+   changed, re-solve it with the present source states, so that the predictor senses the new network (this is
+   what makes GridLAB-D's first post-event sample move, see ``tests/data/gridlabd/ref_gfm_step.csv``);
+2. predictor: every source takes a forward-Euler step from the terminal voltages of the latest solve;
+3. network solve with the predicted Norton currents;
+4. corrector: trapezoidal step using the predictor's derivatives and the new voltages;
+5. network solve with the corrected Norton currents — its voltages feed the next predictor.
+
+Sources are Norton equivalents: the GFM filter admittance and the diesel subtransient admittance are stamped
+once on the bus (``NetworkSolver.set_shunt``), so the solver's LU is reused; only the injections change.
+GFLs are current sources.  Bus frequency is GridLAB-D's FM_SIMPLE: the per-phase angle derivative of the bus
+voltage through a first-order filter (``bus_freq_tf``), averaged over the phases.
+
+The simulation is initialised from a power flow: sources given ``p0_w=None`` hold their bus at ``v_set`` pu,
+angle 0 (GridLAB-D SWING bus), the others inject (p0, q0); the device states are then set so that the Norton
+sources reproduce that solution.  Collapse (no convergence, frequency or voltage outside physical ranges,
+non-finite numbers) is reported in :class:`GridOutputs`, never raised.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from grid.devices._common import W_REF
+from grid.devices.diesel import DieselBank, DieselParams
+from grid.devices.gfl import GflBank, GflParams
+from grid.devices.gfm import GfmBank, GfmParams
+from grid.devices.ride_through import TripEvent
+
+__all__ = [
+    "DieselSource",
+    "Event",
+    "GflRefStep",
+    "GflSource",
+    "GfmSource",
+    "GridInputs",
+    "GridOutputs",
+    "GridSim",
+    "LoadStep",
+    "PowerFlowError",
+    "PsetStep",
+    "Redispatch",
+    "SwitchEvent",
+]
+
+NS_PER_S = 1_000_000_000
+
+
+class PowerFlowError(RuntimeError):
+    """The initialising power flow did not converge (raised before the run starts)."""
+
+
+# ---- source specifications ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GfmSource:
+    """A GFM at ``bus``; ``p0_w=None`` makes it a swing (V∠0) source in the initialising power flow."""
+
+    name: str
+    bus: str
+    params: GfmParams
+    p0_w: float | None = None
+    q0_var: float = 0.0
+    v_set_pu: float = 1.0
+    v_ln: float | None = None
+    """nominal L-N voltage of the bus (V); None takes the network's node voltage base"""
+
+
+@dataclass(frozen=True)
+class DieselSource:
+    """A diesel generator at ``bus``; ``p0_w=None`` makes it a swing source in the power flow."""
+
+    name: str
+    bus: str
+    params: DieselParams
+    p0_w: float | None = None
+    q0_var: float = 0.0
+    v_set_pu: float = 1.0
+    v_ln: float | None = None
+
+
+@dataclass(frozen=True)
+class GflSource:
+    """A GFL (current source) at ``bus`` following the references p_ref_pu / q_ref_pu (pu of its rating)."""
+
+    name: str
+    bus: str
+    params: GflParams
+    p_ref_pu: float
+    q_ref_pu: float = 0.0
+    v_ln: float | None = None
+
+
+Source = GfmSource | DieselSource | GflSource
+
+
+# ---- events ------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SwitchEvent:
+    """Open or close a network switch at ``t_ns``."""
+
+    t_ns: int
+    switch: str
+    closed: bool
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """Scale a load (``None``: all loads) relative to its base value at ``t_ns``."""
+
+    t_ns: int
+    load: str | None
+    p_scale: float
+    q_scale: float | None = None
+
+
+@dataclass(frozen=True)
+class PsetStep:
+    """New GFM droop set-point (pu of the GFM rating) from ``t_ns`` on."""
+
+    t_ns: int
+    device: str
+    pset_pu: float
+
+
+@dataclass(frozen=True)
+class Redispatch:
+    """Diesel re-dispatch: a new power reference and/or speed reference (``f_ref_hz=60`` restores 60 Hz)."""
+
+    t_ns: int
+    device: str
+    p_ref_pu: float | None = None
+    f_ref_hz: float | None = None
+
+
+@dataclass(frozen=True)
+class GflRefStep:
+    """New GFL references (e.g. the available PV power changed)."""
+
+    t_ns: int
+    device: str
+    p_ref_pu: float | None = None
+    q_ref_pu: float | None = None
+
+
+Event = SwitchEvent | LoadStep | PsetStep | Redispatch | GflRefStep
+
+
+@dataclass(frozen=True)
+class GridInputs:
+    """Inputs for one ``GridSim.step`` call: set-points take effect in the first sub-step of the call."""
+
+    pset_pu: Mapping[str, float] = field(default_factory=dict)
+    """GFM droop set-points (pu of each GFM's rating)"""
+    events: Sequence[Event] = ()
+    """events to schedule (must not lie in the past)"""
+
+
+@dataclass(frozen=True)
+class GridOutputs:
+    """State of the grid at ``t_ns`` (arrays are in the order of ``names``)."""
+
+    t_ns: int
+    names: tuple[str, ...]
+    kinds: tuple[str, ...]
+    f_hz: np.ndarray
+    """source frequency from its own state (GFM droop, diesel rotor speed, GFL PLL), Hz"""
+    p_w: np.ndarray
+    q_var: np.ndarray
+    p_pu: np.ndarray
+    q_pu: np.ndarray
+    s_pu: np.ndarray
+    v_pu: np.ndarray
+    pset_pu: np.ndarray
+    """GFM droop set-point / diesel power reference / GFL P reference (pu)"""
+    online: np.ndarray
+    bus_freq_hz: dict[str, float]
+    trips: tuple[TripEvent, ...]
+    """trips that happened during this call"""
+    collapsed: bool
+    collapse_t_ns: int | None
+    collapse_reason: str | None
+
+    def index(self, name: str) -> int:
+        """Position of a source in the arrays."""
+        return self.names.index(name)
+
+
+# ---- simulation --------------------------------------------------------------------------------------
+class GridSim:
+    """Fixed-step predictor–corrector simulation of sources on a network (``step(t_ns, inputs)``)."""
+
+    def __init__(
+        self,
+        network: Any,
+        sources: Sequence[Source],
+        *,
+        solver: Any | None = None,
+        dt_ns: int = 1_000_000,
+        t0_ns: int = 0,
+        events: Sequence[Event] = (),
+        monitor_buses: Sequence[str] | None = None,
+        bus_freq_tf: float = 0.01,
+        f_limits_hz: tuple[float, float] = (45.0, 75.0),
+        v_collapse_pu: float = 0.2,
+        v_max_pu: float = 2.0,
+    ) -> None:
+        if not isinstance(dt_ns, int) or dt_ns <= 0:
+            raise ValueError(f"dt_ns must be a positive integer number of nanoseconds, got {dt_ns!r}")
+        if not bus_freq_tf > 0:
+            raise ValueError(f"bus_freq_tf must be positive, got {bus_freq_tf}")
+        if not f_limits_hz[0] < 60.0 < f_limits_hz[1]:
+            raise ValueError(f"f_limits_hz must bracket 60 Hz, got {f_limits_hz}")
+        names = [s.name for s in sources]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"source names must be unique, duplicated: {dupes}")
+        if not any(isinstance(s, GfmSource | DieselSource) for s in sources):
+            raise ValueError("at least one voltage source (GFM or diesel) is needed to form the grid")
+        if solver is None:
+            from grid.solver import NetworkSolver  # noqa: PLC0415 - the network side is optional for tests
+
+            solver = NetworkSolver(network)
+        self.network = network
+        self.solver = solver
+        self.dt_ns = dt_ns
+        self.dt = dt_ns / NS_PER_S
+        self.t0_ns = t0_ns
+        self.t_ns = t0_ns
+        self.f_limits_hz = f_limits_hz
+        self.v_collapse_pu = v_collapse_pu
+        self.v_max_pu = v_max_pu
+        self.n_nodes = int(network.n_nodes)
+
+        gfms = [s for s in sources if isinstance(s, GfmSource)]
+        dgs = [s for s in sources if isinstance(s, DieselSource)]
+        gfls = [s for s in sources if isinstance(s, GflSource)]
+        self._specs: list[Source] = [*gfms, *dgs, *gfls]
+        self.names = tuple(s.name for s in self._specs)
+        self.kinds = tuple("gfm" if isinstance(s, GfmSource) else "diesel" if isinstance(s, DieselSource)
+                           else "gfl" for s in self._specs)
+        self.gfm = GfmBank([s.params for s in gfms], [self._nodes(s.bus) for s in gfms],
+                           [self._v_ln(s) for s in gfms], [s.name for s in gfms])
+        self.diesel = DieselBank([s.params for s in dgs], [self._nodes(s.bus) for s in dgs],
+                                 [self._v_ln(s) for s in dgs], [s.name for s in dgs])
+        self.gfl = GflBank([s.params for s in gfls], [self._nodes(s.bus) for s in gfls],
+                           [self._v_ln(s) for s in gfls], [s.name for s in gfls])
+        self._banks = [b for b in (self.gfm, self.diesel, self.gfl) if b.n]
+        self._where: dict[str, tuple[Any, int]] = {}
+        for bank in (self.gfm, self.diesel, self.gfl):
+            for k, name in enumerate(bank.names):
+                self._where[name] = (bank, k)
+        self._src_nodes = np.concatenate([b.nodes.ravel() for b in self._banks])
+        self._unique_nodes = len(set(self._src_nodes.tolist())) == self._src_nodes.size
+        self._vs_nodes = np.concatenate([b.nodes.ravel() for b in (self.gfm, self.diesel) if b.n])
+
+        self.monitor_buses = tuple(monitor_buses) if monitor_buses is not None else tuple(
+            dict.fromkeys(s.bus for s in self._specs))
+        self._mon_nodes = [np.asarray(network.bus_nodes(b), dtype=np.int64) for b in self.monitor_buses]
+        self._bus_freq_tf = bus_freq_tf
+        self._events: list[Event] = []
+        for ev in events:
+            self._schedule(ev)
+        self._pending_trips: list[TripEvent] = []
+        self._dirty = False
+        self.collapsed = False
+        self.collapse_t_ns: int | None = None
+        self.collapse_reason: str | None = None
+
+        self._energized = np.asarray(network.energized(self._vs_nodes), dtype=bool)
+        self._v = self._initialize(gfms, dgs, gfls)
+        self._init_bus_freq()
+        self._outputs = self._make_outputs()
+
+    # ---- set-up helpers ------------------------------------------------------------------------------
+    def _nodes(self, bus: str) -> np.ndarray:
+        nodes = np.asarray(self.network.bus_nodes(bus), dtype=np.int64)
+        if nodes.shape != (3,):
+            raise ValueError(f"source bus {bus!r} must have three phases, has nodes {nodes.tolist()}")
+        return nodes
+
+    def _v_ln(self, spec: Source) -> float:
+        """Nominal L-N voltage of the source bus: the spec's, else the network's node voltage base."""
+        if spec.v_ln is not None:
+            return spec.v_ln
+        v_base = getattr(self.network, "v_base", None)
+        v = float(np.asarray(v_base)[self._nodes(spec.bus)].mean()) if v_base is not None else 0.0
+        if not v > 0:
+            raise ValueError(f"source {spec.name!r}: bus {spec.bus!r} has no voltage base; give v_ln")
+        return v
+
+    def _schedule(self, ev: Event) -> None:
+        if not isinstance(ev.t_ns, int):
+            raise ValueError(f"event times are integer nanoseconds, got {ev!r}")
+        if ev.t_ns <= self.t_ns and self.t_ns != self.t0_ns:
+            raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
+        dev = getattr(ev, "device", None)
+        if dev is not None:
+            bank, _ = self._where.get(dev, (None, 0))
+            want = {PsetStep: self.gfm, Redispatch: self.diesel, GflRefStep: self.gfl}[type(ev)]
+            if bank is not want:
+                raise ValueError(f"event {ev!r}: no {type(ev).__name__} target named {dev!r}")
+        self._events.append(ev)
+        self._events.sort(key=lambda e: e.t_ns)
+
+    def _initialize(
+        self, gfms: list[GfmSource], dgs: list[DieselSource], gfls: list[GflSource]
+    ) -> np.ndarray:
+        """Power flow with swing/PQ sources, then device states consistent with it; returns V (n_nodes,)."""
+        solver = self.solver
+        big = 1e6
+        swing: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # nodes, Ytot, V target
+        pq: list[tuple[np.ndarray, np.ndarray | None, complex, float]] = []  # nodes, Y, s, v_ln
+        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs)):
+            for k, s in enumerate(specs):
+                y = bank.admittance(k)
+                v_ln = bank.v_base[k]
+                if s.p0_w is None:
+                    ytot = y + np.eye(3) * big * np.abs(np.diag(y)).max()
+                    solver.set_shunt(s.name, bank.nodes[k], ytot)
+                    swing.append((bank.nodes[k], ytot, s.v_set_pu * v_ln * _BAL))
+                else:
+                    solver.set_shunt(s.name, bank.nodes[k], y)
+                    pq.append((bank.nodes[k], y, complex(s.p0_w, s.q0_var), v_ln))
+        for k, s in enumerate(gfls):
+            p = s.params.rated_power_va
+            self.gfl.set_refs(k, s.p_ref_pu, s.q_ref_pu)
+            pq.append((self.gfl.nodes[k], None, complex(s.p_ref_pu * p, s.q_ref_pu * p), self.gfl.v_base[k]))
+        v = np.zeros(self.n_nodes, dtype=complex)
+        for nodes, _, vt in swing:
+            v[nodes] = vt
+        for nodes, _, _, v_ln in pq:
+            v[nodes] = v_ln * _BAL
+        ok = False
+        for _ in range(100):
+            inj = np.zeros(self.n_nodes, dtype=complex)
+            for nodes, ytot, vt in swing:
+                inj[nodes] += ytot @ vt
+            for nodes, y, s, _ in pq:
+                vn = v[nodes]
+                i_t = np.conj(s / 3.0 / np.where(np.abs(vn) > 0, vn, 1.0))
+                inj[nodes] += i_t + (y @ vn if y is not None else 0.0)
+            res = solver.solve(inj, energized=self._energized, v0=v)
+            if not res.converged or not np.all(np.isfinite(res.v)):
+                raise PowerFlowError(f"initial power flow: network solve failed (residual {res.residual:g})")
+            dv = np.abs(res.v - v).max() / max(np.abs(res.v).max(), 1.0)
+            v = res.v
+            if dv < 1e-11:
+                ok = True
+                break
+        if not ok:
+            raise PowerFlowError("initial power flow did not converge in 100 source iterations")
+        # states from the solution
+        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs)):
+            if not bank.n:
+                continue
+            i_term = np.zeros((bank.n, 3), dtype=complex)
+            for k, s in enumerate(specs):
+                vn = v[bank.nodes[k]]
+                if s.p0_w is None:
+                    ytot = bank.admittance(k) + np.eye(3) * big * np.abs(np.diag(bank.admittance(k))).max()
+                    i_term[k] = ytot @ (s.v_set_pu * bank.v_base[k] * _BAL - vn)
+                    solver.set_shunt(s.name, bank.nodes[k], bank.admittance(k))
+                else:
+                    i_term[k] = np.conj(complex(s.p0_w, s.q0_var) / 3.0 / vn)
+            bank.initialize(v[bank.nodes], i_term)
+        if self.gfl.n:
+            self.gfl.initialize(v[self.gfl.nodes])
+        res = solver.solve(self._injections(), energized=self._energized, v0=v)
+        if not res.converged:
+            raise PowerFlowError("network solve with the initialised Norton sources failed")
+        return res.v
+
+    # ---- stepping ------------------------------------------------------------------------------------
+    def _injections(self) -> np.ndarray:
+        inj = np.zeros(self.n_nodes, dtype=complex)
+        if self._unique_nodes:
+            for b in self._banks:
+                inj[b.nodes] = b.i_norton
+        else:
+            for b in self._banks:
+                np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
+        return inj
+
+    def _solve(self) -> np.ndarray | None:
+        res = self.solver.solve(self._injections(), energized=self._energized, v0=self._v)
+        if not res.converged:
+            self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
+            return None
+        if not np.all(np.isfinite(res.v)):
+            self._collapse("network solve returned non-finite voltages")
+            return None
+        return res.v
+
+    def _collapse(self, reason: str) -> None:
+        if not self.collapsed:
+            self.collapsed = True
+            self.collapse_t_ns = self.t_ns + self.dt_ns
+            self.collapse_reason = reason
+
+    def _apply_events(self, t_end: int) -> bool:
+        """Apply events due in (t − dt, t_end]; True if the network itself changed."""
+        changed = False
+        while self._events and self._events[0].t_ns <= t_end:
+            ev = self._events.pop(0)
+            if isinstance(ev, SwitchEvent):
+                self.network.set_switch(ev.switch, ev.closed)
+                self._energized = np.asarray(self.network.energized(self._vs_nodes), dtype=bool)
+                changed = True
+            elif isinstance(ev, LoadStep):
+                self.solver.set_load_scale(ev.load, ev.p_scale, ev.q_scale)
+                changed = True
+            elif isinstance(ev, PsetStep):
+                self.gfm.set_pset(self._where[ev.device][1], ev.pset_pu)
+            elif isinstance(ev, Redispatch):
+                self.diesel.redispatch(self._where[ev.device][1], p_ref_pu=ev.p_ref_pu, f_ref_hz=ev.f_ref_hz)
+            else:
+                self.gfl.set_refs(self._where[ev.device][1], ev.p_ref_pu, ev.q_ref_pu)
+        return changed
+
+    def step(self, t_ns: int, inputs: GridInputs | None = None) -> GridOutputs:
+        """Advance to ``t_ns`` (a whole number of steps ahead) and return the state there."""
+        if not isinstance(t_ns, int):
+            raise TypeError(f"t_ns must be an int (nanoseconds), got {type(t_ns).__name__}")
+        if t_ns < self.t_ns or (t_ns - self.t_ns) % self.dt_ns:
+            raise ValueError(f"t_ns={t_ns} must be ≥ now ({self.t_ns}) by a multiple of dt ({self.dt_ns} ns)")
+        if inputs is not None:
+            for name, value in inputs.pset_pu.items():
+                bank, k = self._where.get(name, (None, 0))
+                if bank is not self.gfm:
+                    raise ValueError(f"Pset given for {name!r}, which is not a GFM of this grid")
+                self.gfm.set_pset(k, float(value))
+            for ev in inputs.events:
+                self._schedule(ev)
+        self._pending_trips = []
+        while self.t_ns < t_ns and not self.collapsed:
+            self._one_step()
+        self._outputs = self._make_outputs()
+        return self._outputs
+
+    def _one_step(self) -> None:
+        dt = self.dt
+        t_end = self.t_ns + self.dt_ns
+        v = self._v
+        if self._apply_events(t_end) or self._dirty:
+            self._dirty = False
+            v = self._solve()
+            if v is None:
+                return
+        for b in self._banks:
+            b.predict(v[b.nodes], dt)
+        v = self._solve()
+        if v is None:
+            return
+        for b in self._banks:
+            b.correct(v[b.nodes], dt)
+        v = self._solve()
+        if v is None:
+            return
+        self._v = v
+        if self.gfl.n:
+            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, v[self.gfl.nodes])
+            if trips:
+                self._pending_trips.extend(trips)
+                self._dirty = True  # injections changed: re-solve before the next predictor
+        self._update_bus_freq(v)
+        self._check_collapse(v)
+        self.t_ns = t_end
+
+    def _check_collapse(self, v: np.ndarray) -> None:
+        lo, hi = self.f_limits_hz
+        for b in (self.gfm, self.diesel):
+            if not b.n:
+                continue
+            f = b.f_hz
+            bad = ~((f > lo) & (f < hi))
+            if bad.any():
+                k = int(np.argmax(bad))
+                self._collapse(f"frequency of {b.names[k]} is {f[k]:.3f} Hz, outside [{lo}, {hi}] Hz")
+                return
+            vm = np.abs(v[b.nodes]).mean(axis=1) / b.v_base
+            bad = (vm < self.v_collapse_pu) | (vm > self.v_max_pu)
+            if bad.any():
+                k = int(np.argmax(bad))
+                self._collapse(f"voltage at {b.names[k]} is {vm[k]:.3f} pu (collapse limits "
+                               f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
+                return
+
+    # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
+    def _init_bus_freq(self) -> None:
+        self._mon_all = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, dtype=np.int64)
+        self._mon_split = np.cumsum([len(n) for n in self._mon_nodes])[:-1]
+        self._prev_angle = np.angle(self._v[self._mon_all])
+        self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
+
+    def _update_bus_freq(self, v: np.ndarray) -> None:
+        if not self._mon_all.size:
+            return
+        vm = v[self._mon_all]
+        ang = np.angle(vm)
+        d = np.angle(np.exp(1j * (ang - self._prev_angle)))
+        live = np.abs(vm) > 0
+        f_raw = (d / self.dt + W_REF) / (2 * math.pi)
+        a = self.dt / self._bus_freq_tf
+        self._f_node = np.where(live, self._f_node + a * (f_raw - self._f_node), self._f_node)
+        self._prev_angle = ang
+
+    # ---- outputs -------------------------------------------------------------------------------------
+    def _make_outputs(self) -> GridOutputs:
+        banks = [b for b in (self.gfm, self.diesel, self.gfl) if b.n]
+        f = np.concatenate([b.f_hz for b in banks])
+        p_pu = np.concatenate([b.p_out for b in banks])
+        q_pu = np.concatenate([b.q_out for b in banks])
+        s_base = np.concatenate([b.s_base for b in banks])
+        setp = np.concatenate([b.pset for b in banks])
+        online = np.concatenate([b.online if hasattr(b, "online") else np.ones(b.n, bool) for b in banks])
+        bus_f = {}
+        if self._mon_all.size:
+            for bus, grp in zip(self.monitor_buses, np.split(self._f_node, self._mon_split), strict=True):
+                bus_f[bus] = float(grp.mean())
+        return GridOutputs(
+            t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
+            p_w=p_pu * s_base, q_var=q_pu * s_base,
+            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=np.concatenate([b.v_out for b in banks]),
+            pset_pu=setp, online=online, bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
+            collapsed=self.collapsed, collapse_t_ns=self.collapse_t_ns, collapse_reason=self.collapse_reason,
+        )
+
+    @property
+    def outputs(self) -> GridOutputs:
+        """Outputs of the latest step (or of the initial state)."""
+        return self._outputs
+
+    def voltages(self) -> np.ndarray:
+        """Node voltages (V) of the latest solve."""
+        return self._v.copy()
+
+
+_BAL = np.exp(-2j * np.pi / 3 * np.arange(3))
