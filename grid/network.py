@@ -186,6 +186,7 @@ class Network:
         if problems:
             raise ValueError("invalid network: " + "; ".join(problems))
         self.version: int = 0
+        self._islands_cache: tuple[int, np.ndarray] | None = None
         self._build_patterns()
 
     # ----- construction helpers
@@ -306,12 +307,16 @@ class Network:
 
     def islands(self) -> np.ndarray:
         """Island label of every node (connected components over the closed elements)."""
+        if self._islands_cache is not None and self._islands_cache[0] == self.version:
+            return self._islands_cache[1]
         keep = self._closed_mask()[self._e_owner]
         adj = sp.coo_matrix(
             (np.ones(int(keep.sum())), (self._e_rows[keep], self._e_cols[keep])),
             shape=(self.n_nodes, self.n_nodes),
         )
         _, labels = connected_components(adj, directed=False)
+        labels.setflags(write=False)
+        self._islands_cache = (self.version, labels)
         return labels
 
     def energized(self, source_nodes: Iterable[int] | np.ndarray) -> np.ndarray:

@@ -34,9 +34,9 @@ ANTIFLOAT_SIEMENS = 1e-9
 class SolveResult:
     """Outcome of `NetworkSolver.solve`.
 
-    ``v``: node voltages (V, LN phasors; 0 where de-energised). ``residual``: largest voltage update of the
-    last iteration in pu of the node base (the fixed-point mismatch). The caller decides what
-    non-convergence means.
+    ``v``: node voltages (V, LN phasors; 0 where de-energised). ``residual``: largest update of a PQ/I load's
+    terminal voltage in the last iteration, in pu of its rating (the fixed-point mismatch; all other node
+    voltages are linear in the load currents). The caller decides what non-convergence means.
     """
 
     v: np.ndarray
@@ -62,7 +62,7 @@ class NetworkSolver:
         self,
         network: Network,
         *,
-        tol: float = 1e-9,
+        tol: float = 1e-8,
         max_iter: int = 50,
         antifloat_s: float = ANTIFLOAT_SIEMENS,
     ) -> None:
@@ -87,11 +87,6 @@ class NetworkSolver:
         self._factor_key: tuple[object, ...] | None = None
         self._lu: object = None
         self._en_f = np.ones(n)
-
-        vb = network.v_base.copy()
-        fallback = vb.max() if vb.size and vb.max() > 0 else 1.0
-        vb[vb <= 0] = fallback
-        self._inv_vbase = 1.0 / vb
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, owner = [], [], [], [], [], [], [], []
@@ -120,7 +115,9 @@ class NetworkSolver:
 
         z = model_arr == 2
         self._z = {"a": a_arr[z], "b": b_arr[z], "y": y_nom[z], "owner": owner_arr[z]}
-        nz = ~z
+        # PQ branches first, then constant-I ones: the iteration squares the magnitude of the first slice only
+        nz = np.concatenate([np.flatnonzero(model_arr == 1), np.flatnonzero(model_arr == 5)])
+        self._c_npq = int(np.count_nonzero(model_arr == 1))
         self._c_a = a_arr[nz]
         self._c_b = b_arr[nz]
         self._c_owner = owner_arr[nz]
@@ -130,7 +127,6 @@ class NetworkSolver:
         self._c_ynom = y_nom[nz]
         self._c_vmin = np.asarray(vmin, dtype=float)[nz]
         self._c_vmax = np.asarray(vmax, dtype=float)[nz]
-        self._c_beta = (model_arr[nz] == 1).astype(float)  # 1: PQ (|V|^2 law), 0: const I (|V| law)
         self._update_c_k()
         # node injection of the branch currents: -I at a, +I at b (ground row n dropped)
         self._c_inject = _incidence(self._c_a, self._c_b, n)
@@ -233,13 +229,34 @@ class NetworkSolver:
         if key == self._factor_key:
             return True
         self._factor_key = None
+        n = self.n_nodes
         self._en_f = energized.astype(float)
         try:
-            self._lu = splu(self._system_matrix(energized))
+            lu = splu(self._system_matrix(energized))
         except RuntimeError:  # exactly singular
             self._lu = None
             return False
         self.factorizations += 1
+        # Precomputed responses so that `solve` iterates in the (small) space of PQ/I load branches:
+        #   V = Z rhs + W comp,  W = Z C  (C: branch incidence),  vb = vb(Z rhs) + M comp,  M = W[a] - W[b]
+        inc = self._c_inject.toarray().astype(complex)
+        w = lu.solve(inc) if inc.shape[1] else np.zeros((n, 0), dtype=complex)
+        wp = np.vstack([w, np.zeros((1, w.shape[1]), dtype=complex)])
+        self._w = w
+        self._m = wp[self._c_a] - wp[self._c_b]
+        s_nodes = (
+            np.unique(np.concatenate([idx for idx, _ in self._shunts.values()]))
+            if self._shunts
+            else np.zeros(0, dtype=np.int64)
+        )
+        eye = np.zeros((n, s_nodes.size), dtype=complex)
+        eye[s_nodes, np.arange(s_nodes.size)] = 1.0
+        self._zs = lu.solve(eye) if s_nodes.size else np.zeros((n, 0), dtype=complex)
+        self._s_nodes = s_nodes
+        outside = np.ones(n, dtype=bool)
+        outside[s_nodes] = False
+        self._outside_s = np.flatnonzero(outside)
+        self._lu = lu
         self._factor_key = key
         return True
 
@@ -260,8 +277,8 @@ class NetworkSolver:
         vb = vp[self._c_a] - vp[self._c_b]
         m = np.abs(vb) * self._c_inv_vr
         mc = np.minimum(np.maximum(m, self._c_vmin), self._c_vmax)
-        denom = mc * (1.0 + self._c_beta * (mc - 1.0))
-        return self._c_k / denom * vb
+        mc[: self._c_npq] *= mc[: self._c_npq]
+        return self._c_k / mc * vb
 
     def solve(
         self, injections: np.ndarray, *, energized: np.ndarray, v0: np.ndarray | None = None
@@ -277,36 +294,54 @@ class NetworkSolver:
         if not self._ensure_factor(energized):
             return SolveResult(np.zeros(n, dtype=complex), 0, math.inf, False)
         en = self._en_f
-        rhs0 = injections * en
-        vp = self._vpad
-        if v0 is None:
-            vp[:n] = 0.0
-        else:
-            vp[:n] = v0 * en
-        lu_solve = self._lu.solve  # type: ignore[attr-defined]
-        inj = self._c_inject
-        ynom = self._c_ynom
         ca, cb = self._c_a, self._c_b
-        inv_vb = self._inv_vbase
-        residual = math.inf
-        converged = False
-        it = 0
         with np.errstate(all="ignore"):
-            for it in range(1, self.max_iter + 1):  # noqa: B007
+            # linear response to the Norton currents: cheap when they sit on shunt nodes (devices, source)
+            if self._outside_s.size and np.any(injections[self._outside_s]):
+                v_lin = self._lu.solve(injections * en)  # type: ignore[attr-defined]
+            else:
+                s_nodes = self._s_nodes
+                v_lin = self._zs @ (injections[s_nodes] * en[s_nodes])
+            vp = self._vpad
+            vp[:n] = v_lin
+            vb_lin = vp[ca] - vp[cb]
+            if v0 is None:
+                vb = np.zeros_like(vb_lin)
+            else:
+                vp[:n] = v0 * en
                 vb = vp[ca] - vp[cb]
-                m = np.abs(vb) * self._c_inv_vr
-                mc = np.minimum(np.maximum(m, self._c_vmin), self._c_vmax)
-                denom = mc * (1.0 + self._c_beta * (mc - 1.0))
-                comp = (self._c_k / denom - ynom) * vb
-                v_new = lu_solve(rhs0 + inj @ comp) if comp.size else lu_solve(rhs0)
-                residual = float(np.max(np.abs(v_new - vp[:n]) * inv_vb))
-                vp[:n] = v_new
+            m_mat = self._m
+            k, ynom = self._c_k, self._c_ynom
+            inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
+            comp = np.zeros_like(vb)
+            residual = 0.0 if vb.size == 0 else math.inf
+            converged = vb.size == 0
+            it = 0
+            for it in range(1, self.max_iter + 1):  # noqa: B007
+                if converged:
+                    break
+                # OpenDSS load laws on |V| clipped to [vminpu, vmaxpu] (constant Z outside):
+                # PQ: I = conj(S) V / |V|^2, const I: I = conj(S) V / (|V| Vrated); comp = I - Y_nom V
+                mc = np.abs(vb)
+                mc *= inv_vr
+                np.maximum(mc, vmin, out=mc)
+                np.minimum(mc, vmax, out=mc)
+                mc[:npq] *= mc[:npq]
+                comp = k / mc
+                comp -= ynom
+                comp *= vb
+                vb_new = m_mat @ comp
+                vb_new += vb_lin
+                dv = np.abs(vb_new - vb)
+                dv *= inv_vr
+                residual = float(dv.max())
+                vb = vb_new
                 if not math.isfinite(residual):
                     break
                 if residual < self.tol:
                     converged = True
                     break
-        v = vp[:n] * en
-        if not np.all(np.isfinite(v)):
+            v = (v_lin + self._w @ comp) * en if comp.size else v_lin * en
+        if converged and not np.all(np.isfinite(v)):
             converged = False
         return SolveResult(v, it, residual, converged)
