@@ -254,6 +254,8 @@ class GridSim:
         self.gfl = GflBank([s.params for s in gfls], [self._nodes(s.bus) for s in gfls],
                            [self._v_ln(s) for s in gfls], [s.name for s in gfls])
         self._banks = [b for b in (self.gfm, self.diesel, self.gfl) if b.n]
+        self._vs_banks = [b for b in (self.gfm, self.diesel) if b.n]
+        self._s_base = np.concatenate([b.s_base for b in self._banks])
         self._where: dict[str, tuple[Any, int]] = {}
         for bank in (self.gfm, self.diesel, self.gfl):
             for k, name in enumerate(bank.names):
@@ -476,20 +478,17 @@ class GridSim:
         self.t_ns = t_end
 
     def _check_collapse(self, v: np.ndarray) -> None:
+        """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included)."""
         lo, hi = self.f_limits_hz
-        for b in (self.gfm, self.diesel):
-            if not b.n:
-                continue
+        for b in self._vs_banks:
             f = b.f_hz
-            bad = ~((f > lo) & (f < hi))
-            if bad.any():
-                k = int(np.argmax(bad))
+            if not (lo < f.min() and f.max() < hi):
+                k = int(np.argmax(~((f > lo) & (f < hi))))
                 self._collapse(f"frequency of {b.names[k]} is {f[k]:.3f} Hz, outside [{lo}, {hi}] Hz")
                 return
-            vm = np.abs(v[b.nodes]).mean(axis=1) / b.v_base
-            bad = (vm < self.v_collapse_pu) | (vm > self.v_max_pu)
-            if bad.any():
-                k = int(np.argmax(bad))
+            vm = b.v_out
+            if not (self.v_collapse_pu < vm.min() and vm.max() < self.v_max_pu):
+                k = int(np.argmax(~((vm > self.v_collapse_pu) & (vm < self.v_max_pu))))
                 self._collapse(f"voltage at {b.names[k]} is {vm[k]:.3f} pu (collapse limits "
                                f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
                 return
@@ -497,42 +496,46 @@ class GridSim:
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:
         self._mon_all = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, dtype=np.int64)
-        self._mon_split = np.cumsum([len(n) for n in self._mon_nodes])[:-1]
-        self._prev_angle = np.angle(self._v[self._mon_all])
+        avg = np.zeros((len(self._mon_nodes), self._mon_all.size))
+        col = 0
+        for i, nodes in enumerate(self._mon_nodes):
+            avg[i, col:col + len(nodes)] = 1.0 / len(nodes)
+            col += len(nodes)
+        self._mon_avg = avg  # phase average per monitored bus
+        self._prev_v = self._v[self._mon_all]
         self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
 
     def _update_bus_freq(self, v: np.ndarray) -> None:
+        """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler)."""
         if not self._mon_all.size:
             return
         vm = v[self._mon_all]
-        ang = np.angle(vm)
-        d = np.angle(np.exp(1j * (ang - self._prev_angle)))
-        live = np.abs(vm) > 0
-        f_raw = (d / self.dt + W_REF) / (2 * math.pi)
+        d = np.angle(vm * self._prev_v.conj())  # wrapped angle change over the step; 0 on dead nodes
         a = self.dt / self._bus_freq_tf
-        self._f_node = np.where(live, self._f_node + a * (f_raw - self._f_node), self._f_node)
-        self._prev_angle = ang
+        f_raw = d * (1.0 / (2 * math.pi * self.dt)) + W_REF / (2 * math.pi)
+        self._f_node += a * (f_raw - self._f_node)
+        self._prev_v = vm
 
     # ---- outputs -------------------------------------------------------------------------------------
     def _make_outputs(self) -> GridOutputs:
-        banks = [b for b in (self.gfm, self.diesel, self.gfl) if b.n]
-        f = np.concatenate([b.f_hz for b in banks])
-        p_pu = np.concatenate([b.p_out for b in banks])
-        q_pu = np.concatenate([b.q_out for b in banks])
-        s_base = np.concatenate([b.s_base for b in banks])
-        setp = np.concatenate([b.pset for b in banks])
-        online = np.concatenate([b.online if hasattr(b, "online") else np.ones(b.n, bool) for b in banks])
-        bus_f = {}
-        if self._mon_all.size:
-            for bus, grp in zip(self.monitor_buses, np.split(self._f_node, self._mon_split), strict=True):
-                bus_f[bus] = float(grp.mean())
+        banks = self._banks
+        cat = np.concatenate
+        f = cat([b.f_hz for b in banks])
+        p_pu = cat([b.p_out for b in banks])
+        q_pu = cat([b.q_out for b in banks])
+        bus_f = dict(zip(self.monitor_buses, (self._mon_avg @ self._f_node).tolist(), strict=True))
         return GridOutputs(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
-            p_w=p_pu * s_base, q_var=q_pu * s_base,
-            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=np.concatenate([b.v_out for b in banks]),
-            pset_pu=setp, online=online, bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
+            p_w=p_pu * self._s_base, q_var=q_pu * self._s_base,
+            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=cat([b.v_out for b in banks]),
+            pset_pu=cat([b.pset for b in banks]), online=cat([self._online(b) for b in banks]),
+            bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
             collapsed=self.collapsed, collapse_t_ns=self.collapse_t_ns, collapse_reason=self.collapse_reason,
         )
+
+    @staticmethod
+    def _online(bank: Any) -> np.ndarray:
+        return bank.online if isinstance(bank, GflBank) else np.ones(bank.n, dtype=bool)
 
     @property
     def outputs(self) -> GridOutputs:

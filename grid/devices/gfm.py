@@ -123,22 +123,50 @@ class GfmBank:
         for name in ("tp", "tq", "tv", "mp", "mq", "kpv", "kiv", "e_max", "e_min", "kppmax", "kipmax",
                      "w_lim", "pmax", "pmin", "kpqmax", "kiqmax", "qmax", "qmin", "v_lim", "imax"):
             setattr(self, name, col(name))
-        z = np.zeros(n)
+        # stacked parameters so that one numpy call covers every device and block
+        self._tau = np.vstack([self.tp, self.tq, self.tv])  # P, Q, V filters
+        # PI blocks (rows): Qmax, Qmin (ΔV, driven by q) and Pmax, Pmin (Δω, driven by p)
+        self._pi_thr = np.vstack([self.qmax, self.qmin, self.pmax, self.pmin])
+        self._pi_kp = np.vstack([self.kpqmax, self.kpqmax, self.kppmax, self.kppmax])
+        self._pi_ki = np.vstack([self.kiqmax, self.kiqmax, self.kipmax, self.kipmax])
+        zero = np.zeros(n)
+        self._pi_lo = np.vstack([-self.v_lim, zero, -self.w_lim, zero])
+        self._pi_hi = np.vstack([zero, self.v_lim, zero, self.w_lim])
+        self._pi_src = np.array([1, 1, 0, 0])  # which filter output drives each PI row
+        self._e_scale = self.i_base / self.zf_pu  # A per pu of EMF
+        self._inv_s = 1.0 / self.s_base
+        self._v_avg = np.ones(3) / 3.0  # mean over phases, then / v_base below
+        self._i_lim = (self.imax * self.i_base)[:, None]
         # states (corrected values at the end of the last step)
-        self.p, self.q, self.v = z.copy(), z.copy(), z.copy()
-        self.x_v = z.copy()  # voltage-loop integrator
-        self.x_pmax, self.x_pmin, self.x_qmax, self.x_qmin = z.copy(), z.copy(), z.copy(), z.copy()
+        self.filt = np.zeros((3, n))  # filtered p, q, v (pu)
+        self.x_pi = np.zeros((4, n))  # PI integrators
+        self.x_v = zero.copy()  # voltage-loop integrator
         self.theta = np.zeros((n, 3))
-        self.pset = z.copy()
+        self.pset = zero.copy()
         self.vset = np.ones(n)
         # outputs of the latest pass
         self.e_mag = np.ones(n)
-        self.dw = z.copy()
+        self.dw = zero.copy()
         self.i_norton = np.zeros((n, 3), dtype=complex)
         self.limited = np.zeros(n, dtype=bool)
-        self.p_out, self.q_out, self.v_out = z.copy(), z.copy(), z.copy()
+        self.meas = np.zeros((3, n))  # unfiltered P, Q (pu) and mean |V| (pu) at the terminal
         self._pred: tuple[np.ndarray, ...] | None = None
         self.initialized = False
+
+    @property
+    def p_out(self) -> np.ndarray:
+        """Terminal active power of the latest pass (pu)."""
+        return self.meas[0]
+
+    @property
+    def q_out(self) -> np.ndarray:
+        """Terminal reactive power of the latest pass (pu)."""
+        return self.meas[1]
+
+    @property
+    def v_out(self) -> np.ndarray:
+        """Mean terminal phase-voltage magnitude of the latest pass (pu)."""
+        return self.meas[2]
 
     # ---- network interface -------------------------------------------------------------------------
     def admittance(self, k: int) -> np.ndarray:
@@ -159,101 +187,92 @@ class GfmBank:
         i_term = np.asarray(i_term, dtype=complex).reshape(self.n, 3)
         e = v / self.v_base[:, None] + self.zf_pu[:, None] * i_term / self.i_base[:, None]
         s = (v * i_term.conj()).sum(axis=1)
-        self.p = s.real / self.s_base
-        self.q = s.imag / self.s_base
-        self.v = np.abs(v).mean(axis=1) / self.v_base
-        self.pset = self.p.copy()
-        self.vset = self.v + self.mq * self.q
+        p0, q0 = s.real / self.s_base, s.imag / self.s_base
+        v0 = np.abs(v).mean(axis=1) / self.v_base
+        self.filt = np.vstack([p0, q0, v0])
+        self.meas = self.filt.copy()
+        self.pset = p0.copy()
+        self.vset = v0 + self.mq * q0
         self.e_mag = np.abs(e).mean(axis=1)
         self.x_v = self.e_mag.copy()
         self.theta = np.angle(e)
-        self.x_pmax[:] = self.x_pmin[:] = self.x_qmax[:] = self.x_qmin[:] = 0.0
+        self.x_pi = np.zeros((4, self.n))
         self.dw = np.zeros(self.n)
-        self.p_out, self.q_out, self.v_out = self.p.copy(), self.q.copy(), self.v.copy()
-        self.i_norton = (self.e_mag / self.zf_pu * self.i_base)[:, None] * np.exp(1j * self.theta)
+        self.i_norton = self._e_scale[:, None] * self.e_mag[:, None] * np.exp(1j * self.theta)
         self._limit_current(v)
         self._pred = None
         self.initialized = True
 
     # ---- integration ---------------------------------------------------------------------------------
-    def _measure(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        i_term = self.i_norton - self.yf[:, None] * v
-        s = np.einsum("ij,ij->i", v, i_term.conj())
-        self.p_out = s.real / self.s_base
-        self.q_out = s.imag / self.s_base
-        self.v_out = np.abs(v).sum(axis=1) / (3.0 * self.v_base)
-        return self.p_out, self.q_out, self.v_out
+    def _measure(self, v: np.ndarray) -> np.ndarray:
+        """Unfiltered P, Q (pu) and mean |V| (pu) for terminal voltages v (n, 3) and the present source."""
+        s = v * (self.i_norton - self.yf[:, None] * v).conj()
+        s = s[:, 0] + s[:, 1] + s[:, 2]
+        m = self.meas
+        m[0] = s.real
+        m[1] = s.imag
+        m[:2] *= self._inv_s
+        m[2] = (np.abs(v) @ self._v_avg) / self.v_base
+        return m
 
     def predict(self, v: np.ndarray, dt: float) -> None:
-        """Forward-Euler predictor from the terminal voltages v (n, 3, V) of the latest network solve."""
-        P, Q, V = self._measure(v)
-        dp, dq, dvv = (P - self.p) / self.tp, (Q - self.q) / self.tq, (V - self.v) / self.tv
-        ph, qh, vh = self.p + dt * dp, self.q + dt * dq, self.v + dt * dvv
-        # PI integrators: derivative from the inputs computed with this pass's filter outputs (Cblock order)
-        u_qmax, u_qmin = self.qmax - qh, self.qmin - qh
-        d_qmax, d_qmin = self.kiqmax * u_qmax, self.kiqmax * u_qmin
-        xqmax_h = np.clip(self.x_qmax + dt * d_qmax, -self.v_lim, 0.0)
-        xqmin_h = np.clip(self.x_qmin + dt * d_qmin, 0.0, self.v_lim)
-        dvq = (np.clip(xqmax_h + self.kpqmax * u_qmax, -self.v_lim, 0.0)
-               + np.clip(xqmin_h + self.kpqmax * u_qmin, 0.0, self.v_lim))
-        u_v = self.vset - self.mq * qh + dvq - vh
+        """Forward-Euler predictor from the terminal voltages v (n, 3, V) of the latest network solve.
+
+        As in GridLAB-D's Cblock, the integrators downstream of the filters are driven by the *predicted*
+        filter outputs, and E and Δω are the block outputs at the predicted states.
+        """
+        d_f = (self._measure(v) - self.filt) / self._tau
+        f_h = self.filt + dt * d_f
+        u_pi = self._pi_thr - f_h[self._pi_src]
+        d_pi = self._pi_ki * u_pi
+        x_pi_h = np.minimum(np.maximum(self.x_pi + dt * d_pi, self._pi_lo), self._pi_hi)
+        y = np.minimum(np.maximum(x_pi_h + self._pi_kp * u_pi, self._pi_lo), self._pi_hi)
+        u_v = self.vset - self.mq * f_h[1] + (y[0] + y[1]) - f_h[2]
         d_v = self.kiv * u_v
-        xv_h = np.clip(self.x_v + dt * d_v, self.e_min, self.e_max)
-        u_pmax, u_pmin = self.pmax - ph, self.pmin - ph
-        d_pmax, d_pmin = self.kipmax * u_pmax, self.kipmax * u_pmin
-        xpmax_h = np.clip(self.x_pmax + dt * d_pmax, -self.w_lim, 0.0)
-        xpmin_h = np.clip(self.x_pmin + dt * d_pmin, 0.0, self.w_lim)
-        e_mag = np.clip(xv_h + self.kpv * u_v, self.e_min, self.e_max)
-        dw = (self.mp * (self.pset - ph) + np.clip(xpmax_h + self.kppmax * u_pmax, -self.w_lim, 0.0)
-              + np.clip(xpmin_h + self.kppmax * u_pmin, 0.0, self.w_lim))
-        theta_h = self.theta + dt * dw[:, None]
-        self._pred = (dp, dq, dvv, ph, qh, vh, d_qmax, d_qmin, d_v, d_pmax, d_pmin, dw)
+        x_v_h = np.minimum(np.maximum(self.x_v + dt * d_v, self.e_min), self.e_max)
+        e_mag = np.minimum(np.maximum(x_v_h + self.kpv * u_v, self.e_min), self.e_max)
+        dw = self.mp * (self.pset - f_h[0]) + (y[2] + y[3])
+        self._pred = (d_f, f_h, d_pi, d_v, dw)
         self.e_mag, self.dw = e_mag, dw
-        self._set_source(e_mag, theta_h, v)
+        self._set_source(e_mag, self.theta + dt * dw[:, None], v)
 
     def correct(self, v: np.ndarray, dt: float) -> None:
         """Trapezoidal corrector from the terminal voltages v (n, 3, V) of the predictor's network solve."""
         if self._pred is None:
             raise RuntimeError("GfmBank.correct() called without a preceding predict()")
-        (dp0, dq0, dv0, ph, qh, vh, d_qmax0, d_qmin0, d_v0, d_pmax0, d_pmin0, dw0) = self._pred
+        d_f0, f_h, d_pi0, d_v0, dw0 = self._pred
         self._pred = None
-        P, Q, V = self._measure(v)
         h = 0.5 * dt
-        self.p = self.p + h * (dp0 + (P - ph) / self.tp)
-        self.q = self.q + h * (dq0 + (Q - qh) / self.tq)
-        self.v = self.v + h * (dv0 + (V - vh) / self.tv)
-        u_qmax, u_qmin = self.qmax - self.q, self.qmin - self.q
-        self.x_qmax = np.clip(self.x_qmax + h * (d_qmax0 + self.kiqmax * u_qmax), -self.v_lim, 0.0)
-        self.x_qmin = np.clip(self.x_qmin + h * (d_qmin0 + self.kiqmax * u_qmin), 0.0, self.v_lim)
-        dvq = (np.clip(self.x_qmax + self.kpqmax * u_qmax, -self.v_lim, 0.0)
-               + np.clip(self.x_qmin + self.kpqmax * u_qmin, 0.0, self.v_lim))
-        u_v = self.vset - self.mq * self.q + dvq - self.v
-        self.x_v = np.clip(self.x_v + h * (d_v0 + self.kiv * u_v), self.e_min, self.e_max)
-        u_pmax, u_pmin = self.pmax - self.p, self.pmin - self.p
-        self.x_pmax = np.clip(self.x_pmax + h * (d_pmax0 + self.kipmax * u_pmax), -self.w_lim, 0.0)
-        self.x_pmin = np.clip(self.x_pmin + h * (d_pmin0 + self.kipmax * u_pmin), 0.0, self.w_lim)
-        e_mag = np.clip(self.x_v + self.kpv * u_v, self.e_min, self.e_max)
-        dw = (self.mp * (self.pset - self.p) + np.clip(self.x_pmax + self.kppmax * u_pmax, -self.w_lim, 0.0)
-              + np.clip(self.x_pmin + self.kppmax * u_pmin, 0.0, self.w_lim))
+        self.filt = self.filt + h * (d_f0 + (self._measure(v) - f_h) / self._tau)
+        f = self.filt
+        u_pi = self._pi_thr - f[self._pi_src]
+        self.x_pi = np.minimum(np.maximum(self.x_pi + h * (d_pi0 + self._pi_ki * u_pi), self._pi_lo),
+                               self._pi_hi)
+        y = np.minimum(np.maximum(self.x_pi + self._pi_kp * u_pi, self._pi_lo), self._pi_hi)
+        u_v = self.vset - self.mq * f[1] + (y[0] + y[1]) - f[2]
+        self.x_v = np.minimum(np.maximum(self.x_v + h * (d_v0 + self.kiv * u_v), self.e_min), self.e_max)
+        e_mag = np.minimum(np.maximum(self.x_v + self.kpv * u_v, self.e_min), self.e_max)
+        dw = self.mp * (self.pset - f[0]) + (y[2] + y[3])
         self.theta = self.theta + h * (dw0 + dw)[:, None]
         self.e_mag, self.dw = e_mag, dw
         self._set_source(e_mag, self.theta, v)
 
     def _set_source(self, e_mag: np.ndarray, theta: np.ndarray, v: np.ndarray) -> None:
-        self.i_norton = (e_mag / self.zf_pu * self.i_base)[:, None] * np.exp(1j * theta)
+        self.i_norton = (self._e_scale * e_mag)[:, None] * np.exp(1j * theta)
         self._limit_current(v)
 
     def _limit_current(self, v: np.ndarray) -> None:
         """Imax: scale a phase current above the limit back to Imax at the same angle (as GridLAB-D)."""
         i_term = self.i_norton - self.yf[:, None] * v
-        mag = np.abs(i_term) / self.i_base[:, None]
-        over = mag > self.imax[:, None]
-        self.limited = over.any(axis=1)
-        if self.limited.any():
-            scale = np.where(over, self.imax[:, None] / np.maximum(mag, 1e-300), 1.0)
+        mag = np.abs(i_term)
+        if (mag > self._i_lim).any():
+            over = mag > self._i_lim
+            self.limited = over.any(axis=1)
+            scale = np.where(over, self._i_lim / np.maximum(mag, 1e-300), 1.0)
             self.i_norton = i_term * scale + self.yf[:, None] * v
+        elif self.limited.any():
+            self.limited = np.zeros(self.n, dtype=bool)
 
-    # ---- outputs -----------------------------------------------------------------------------------
     @property
     def f_hz(self) -> np.ndarray:
         """Droop frequency of each GFM (Hz)."""
