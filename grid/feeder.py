@@ -93,6 +93,7 @@ class FeederLoad:
     kv: float
     vminpu: float
     vmaxpu: float
+    vlowpu: float
 
     @property
     def v_rated(self) -> float:
@@ -141,6 +142,11 @@ def _conductors(dss: object) -> tuple[tuple[str, int], ...]:
     for k, node in enumerate(order):
         out.append((buses[k // ncond], int(node)))
     return tuple(out)
+
+
+def _property_float(dss: object, prop: str) -> float:
+    dss.Text.Command(f"? {prop}")  # type: ignore[attr-defined]
+    return float(dss.Text.Result())  # type: ignore[attr-defined]
 
 
 def _load_terminals(
@@ -270,6 +276,7 @@ def load_feeder(master_dss: Path | str | None = None, *, taps: dict[str, float] 
                     kv=float(dss.Loads.kV()),
                     vminpu=float(dss.Loads.Vminpu()),
                     vmaxpu=float(dss.Loads.Vmaxpu()),
+                    vlowpu=_property_float(dss, f"load.{name}.vlowpu"),
                 )
             )
         elif cls == "vsource":

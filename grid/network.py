@@ -42,8 +42,9 @@ class Load:
 
     ``branches`` are node-index pairs (-1 = ground); the load's power is shared equally between them and each
     branch is rated ``v_rated`` volts. ``model``: 1 constant PQ, 2 constant Z, 5 constant current magnitude.
-    Between ``vminpu`` and ``vmaxpu`` the model holds; outside it a model 1/5 load becomes the constant
-    impedance that matches it at the limit (OpenDSS's behaviour above Vlowpu).
+    Between ``vminpu`` and ``vmaxpu`` the model holds; above, a model 1/5 load becomes the constant impedance
+    that matches it at the limit; below, its current falls linearly to the nominal-Z current at ``vlowpu``
+    and is nominal Z under it (OpenDSS's load behaviour, reproduced so results match OpenDSS).
     """
 
     name: str
@@ -56,6 +57,7 @@ class Load:
     conn: str = "wye"
     vminpu: float = 0.95
     vmaxpu: float = 1.05
+    vlowpu: float = 0.50
 
     def __post_init__(self) -> None:
         problems = []
@@ -65,8 +67,10 @@ class Load:
             problems.append(f"non-finite power {self.p_w} W, {self.q_var} var")
         if not (math.isfinite(self.v_rated) and self.v_rated > 0):
             problems.append(f"rated voltage {self.v_rated} V must be > 0")
-        if not (0.0 < self.vminpu < self.vmaxpu) or not math.isfinite(self.vmaxpu):
-            problems.append(f"need 0 < vminpu < vmaxpu, got {self.vminpu}, {self.vmaxpu}")
+        if not (0.0 <= self.vlowpu < self.vminpu < self.vmaxpu) or not math.isfinite(self.vmaxpu):
+            problems.append(
+                f"need 0 <= vlowpu < vminpu < vmaxpu, got {self.vlowpu}, {self.vminpu}, {self.vmaxpu}"
+            )
         if self.conn not in ("wye", "delta"):
             problems.append(f"conn {self.conn!r} (use 'wye' or 'delta')")
         if not self.branches:
@@ -258,6 +262,7 @@ class Network:
                 conn=ld.conn,
                 vminpu=ld.vminpu,
                 vmaxpu=ld.vmaxpu,
+                vlowpu=ld.vlowpu,
             )
             for ld in feeder.loads
         ]

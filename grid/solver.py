@@ -28,6 +28,9 @@ __all__ = ["ANTIFLOAT_SIEMENS", "NetworkSolver", "SolveResult"]
 #: (the zero sequence behind a delta-delta transformer such as XFM1 at 61s-610) at 0 V, which is what
 #: OpenDSS reports, and perturbs currents by ~1e-9 S x 2.4 kV = 2.4 uA per node.
 ANTIFLOAT_SIEMENS = 1e-9
+# smallest |U_ii| / max |U_ii| accepted from the LU: the antifloat conductance sits ~1e-15 below the
+# 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
+_SINGULAR_PIVOT_RATIO = 1e-18
 
 
 @dataclass(frozen=True)
@@ -89,7 +92,7 @@ class NetworkSolver:
         self._en_f = np.ones(n)
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
-        a, b, s, vr, model, vmin, vmax, owner = [], [], [], [], [], [], [], []
+        a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
         self._load_index: dict[str, int] = {}
         for k, ld in enumerate(network.loads):
             self._load_index[ld.name.lower()] = k
@@ -102,6 +105,7 @@ class NetworkSolver:
                 model.append(ld.model)
                 vmin.append(ld.vminpu)
                 vmax.append(ld.vmaxpu)
+                vlow.append(ld.vlowpu)
                 owner.append(k)
         self._p_scale = np.ones(len(network.loads))
         self._q_scale = np.ones(len(network.loads))
@@ -127,6 +131,10 @@ class NetworkSolver:
         self._c_ynom = y_nom[nz]
         self._c_vmin = np.asarray(vmin, dtype=float)[nz]
         self._c_vmax = np.asarray(vmax, dtype=float)[nz]
+        vlow_c = np.asarray(vlow, dtype=float)[nz]
+        g_min = np.where(model_arr[nz] == 1, 1.0 / self._c_vmin, 1.0)  # |I| (pu of nominal) at vminpu
+        self._c_vlow = vlow_c
+        self._c_slope = (g_min - vlow_c) / (self._c_vmin - vlow_c)
         self._update_c_k()
         # node injection of the branch currents: -I at a, +I at b (ground row n dropped)
         self._c_inject = _incidence(self._c_a, self._c_b, n)
@@ -236,6 +244,10 @@ class NetworkSolver:
         except RuntimeError:  # exactly singular
             self._lu = None
             return False
+        pivots = np.abs(lu.U.diagonal())
+        if not np.all(np.isfinite(pivots)) or pivots.min() <= _SINGULAR_PIVOT_RATIO * pivots.max():
+            self._lu = None  # numerically singular: an energised island without any ground reference
+            return False
         self.factorizations += 1
         # Precomputed responses so that `solve` iterates in the (small) space of PQ/I load branches:
         #   V = Z rhs + W comp,  W = Z C  (C: branch incidence),  vb = vb(Z rhs) + M comp,  M = W[a] - W[b]
@@ -273,12 +285,31 @@ class NetworkSolver:
             out = out + self._z_inject @ (yz * (vp[zs["a"]] - vp[zs["b"]]))
         return out
 
+    def _admittance_factor(self, m: np.ndarray) -> np.ndarray:
+        """Load current over ``Y_nom V`` as a function of ``m = |V| / V_rated`` (OpenDSS's load laws).
+
+        Between vminpu and vmaxpu: 1/m^2 (PQ) or 1/m (const I); above vmaxpu the constant Z matching the
+        limit; between vlowpu and vminpu the current magnitude is interpolated linearly from its vminpu value
+        down to the nominal-Z current at vlowpu; below vlowpu the nominal Z.
+        """
+        mc = np.minimum(np.maximum(m, self._c_vmin), self._c_vmax)
+        npq = self._c_npq
+        mc[:npq] *= mc[:npq]
+        f = 1.0 / mc
+        low = m < self._c_vmin
+        if low.any():
+            f[low] = self._low_factor(m[low], low)
+        return f
+
+    def _low_factor(self, m: np.ndarray, low: np.ndarray) -> np.ndarray:
+        vlow = self._c_vlow[low]
+        g = vlow + self._c_slope[low] * (m - vlow)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(m <= vlow, 1.0, g / m)
+
     def _branch_current(self, vp: np.ndarray) -> np.ndarray:
         vb = vp[self._c_a] - vp[self._c_b]
-        m = np.abs(vb) * self._c_inv_vr
-        mc = np.minimum(np.maximum(m, self._c_vmin), self._c_vmax)
-        mc[: self._c_npq] *= mc[: self._c_npq]
-        return self._c_k / mc * vb
+        return self._c_k * self._admittance_factor(np.abs(vb) * self._c_inv_vr) * vb
 
     def solve(
         self, injections: np.ndarray, *, energized: np.ndarray, v0: np.ndarray | None = None
@@ -320,14 +351,17 @@ class NetworkSolver:
             for it in range(1, self.max_iter + 1):  # noqa: B007
                 if converged:
                     break
-                # OpenDSS load laws on |V| clipped to [vminpu, vmaxpu] (constant Z outside):
-                # PQ: I = conj(S) V / |V|^2, const I: I = conj(S) V / (|V| Vrated); comp = I - Y_nom V
-                mc = np.abs(vb)
-                mc *= inv_vr
-                np.maximum(mc, vmin, out=mc)
+                # OpenDSS load laws (see _admittance_factor, inlined for speed); comp = I - Y_nom V
+                m = np.abs(vb)
+                m *= inv_vr
+                mc = np.maximum(m, vmin)
                 np.minimum(mc, vmax, out=mc)
                 mc[:npq] *= mc[:npq]
-                comp = k / mc
+                f = 1.0 / mc
+                low = m < vmin
+                if low.any():
+                    f[low] = self._low_factor(m[low], low)
+                comp = k * f
                 comp -= ynom
                 comp *= vb
                 vb_new = m_mat @ comp
