@@ -363,10 +363,10 @@ class NetworkBuilder:
         self._names: set[str] = set()
 
     def _new_name(self, name: str) -> str:
+        """Check that ``name`` is free (it is registered once the element is valid)."""
         key = name.lower()
         if key in self._names:
             raise ValueError(f"duplicate element name {name!r}")
-        self._names.add(key)
         return key
 
     def _phases(self, bus: str, phases: Sequence[int] | None) -> tuple[int, ...]:
@@ -429,6 +429,7 @@ class NetworkBuilder:
             if ysh.shape != (k, k) or not np.all(np.isfinite(ysh)):
                 raise ValueError(f"line {name!r}: y_shunt must be a finite {k}x{k} matrix")
         self._elements.append((key, "line", bus1.lower(), bus2.lower(), ph, z, ysh))
+        self._names.add(key)
         return self
 
     def add_switch(
@@ -452,6 +453,7 @@ class NetworkBuilder:
         z = np.eye(len(ph), dtype=complex) * r_ohm
         self._elements.append((key, "switch", bus1.lower(), bus2.lower(), ph, z, None))
         self._switch_closed[key] = bool(closed)
+        self._names.add(key)
         return self
 
     def add_load(  # noqa: PLR0917 -- positional order fixed by docs/grid-api.md
@@ -478,6 +480,7 @@ class NetworkBuilder:
         if conn == "delta" and len(ph) not in (2, 3):
             raise ValueError(f"load {name!r}: a delta load needs 2 or 3 phases, got {ph}")
         self._loads.append((key, bus.lower(), float(p_w), float(q_var), int(model), conn, ph, v_rated))
+        self._names.add(key)
         return self
 
     def build(self) -> Network:

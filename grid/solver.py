@@ -89,6 +89,7 @@ class NetworkSolver:
         self._zload_version = 0
         self._factor_key: tuple[object, ...] | None = None
         self._lu: object = None
+        self._inj_nodes = np.zeros(0, dtype=np.int64)  # nodes that ever received a Norton current
         self._en_f = np.ones(n)
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
@@ -256,21 +257,24 @@ class NetworkSolver:
         wp = np.vstack([w, np.zeros((1, w.shape[1]), dtype=complex)])
         self._w = w
         self._m = wp[self._c_a] - wp[self._c_b]
-        s_nodes = (
-            np.unique(np.concatenate([idx for idx, _ in self._shunts.values()]))
-            if self._shunts
-            else np.zeros(0, dtype=np.int64)
-        )
-        eye = np.zeros((n, s_nodes.size), dtype=complex)
-        eye[s_nodes, np.arange(s_nodes.size)] = 1.0
-        self._zs = lu.solve(eye) if s_nodes.size else np.zeros((n, 0), dtype=complex)
-        self._s_nodes = s_nodes
-        outside = np.ones(n, dtype=bool)
-        outside[s_nodes] = False
-        self._outside_s = np.flatnonzero(outside)
+        self._lu = lu
+        self._set_injection_nodes(np.concatenate([self._inj_nodes, *[i for i, _ in self._shunts.values()]]))
         self._lu = lu
         self._factor_key = key
         return True
+
+    def _set_injection_nodes(self, nodes: np.ndarray) -> None:
+        """Precompute the LU response to unit currents at ``nodes`` (where Norton currents are injected)."""
+        n = self.n_nodes
+        s_nodes = np.unique(nodes.astype(np.int64))
+        eye = np.zeros((n, s_nodes.size), dtype=complex)
+        eye[s_nodes, np.arange(s_nodes.size)] = 1.0
+        self._zs = self._lu.solve(eye) if s_nodes.size else np.zeros((n, 0), dtype=complex)  # type: ignore[attr-defined]
+        self._s_nodes = s_nodes
+        self._inj_nodes = s_nodes
+        outside = np.ones(n, dtype=bool)
+        outside[s_nodes] = False
+        self._outside_s = np.flatnonzero(outside)
 
     # ----- solve
     def load_injections(self, v: np.ndarray) -> np.ndarray:
@@ -329,10 +333,11 @@ class NetworkSolver:
         with np.errstate(all="ignore"):
             # linear response to the Norton currents: cheap when they sit on shunt nodes (devices, source)
             if self._outside_s.size and np.any(injections[self._outside_s]):
-                v_lin = self._lu.solve(injections * en)  # type: ignore[attr-defined]
-            else:
-                s_nodes = self._s_nodes
-                v_lin = self._zs @ (injections[s_nodes] * en[s_nodes])
+                # currents at new nodes (e.g. a grid-following inverter without a shunt): remember them
+                new = self._outside_s[injections[self._outside_s] != 0]
+                self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
+            s_nodes = self._s_nodes
+            v_lin = self._zs @ (injections[s_nodes] * en[s_nodes])
             vp = self._vpad
             vp[:n] = v_lin
             vb_lin = vp[ca] - vp[cb]
