@@ -268,3 +268,38 @@ def test_user_feeder_matches_opendss_including_vminpu_switching(tmp_path: Path) 
         assert math.remainder(ours[key][1] - a, 360.0) == pytest.approx(0.0, abs=1e-2), key
     assert res.p_kw == pytest.approx(p_ref, rel=2e-3)
     assert res.q_kvar == pytest.approx(q_ref, rel=2e-3)
+
+
+def test_switch_opened_in_the_dss_file_starts_open() -> None:
+    """IEEE123Switches.dss wires Sw7/Sw8 to the real buses 300/94 and opens them (`open ... terminal=2`)."""
+    path = DATA / "IEEE123Switches.dss"
+    net = Network.from_feeder(load_feeder(path, taps=KERSTING_TAPS))
+    assert net.switches["Sw7"] is False and net.switches["Sw8"] is False
+    assert net.switches["Sw3"] is True
+    res = powerflow(path, taps=KERSTING_TAPS)
+    p_ref, q_ref = REF_SUMMARY["feeder_input_source_total"]
+    # the normally open ties carry nothing in either variant, so the feeder input is the reference (0.2 %)
+    assert res.p_kw == pytest.approx(p_ref, rel=2e-3)
+    assert res.q_kvar == pytest.approx(q_ref, rel=2e-3)
+
+
+def test_injection_at_a_node_without_shunt_is_exact(grid123) -> None:
+    """A Norton current where no admittance is stamped (a grid-following inverter) still satisfies the full
+    nodal equations, without a new factorisation."""
+    net, solver = grid123
+    base, _ = solve_grid_connected(net, solver)
+    src = net.source
+    inj = np.zeros(net.n_nodes, dtype=complex)
+    inj[src.nodes] = src.norton_current()
+    gfl = net.bus_nodes("48")
+    inj[gfl] = 50.0 * np.exp(-2j * np.pi / 3 * np.arange(3)) * np.exp(-0.3j)  # 50 A per phase into bus 48
+    res = solver.solve(inj, energized=net.energized(src.nodes), v0=base.v)
+    assert res.converged
+    assert solver.factorizations == 1  # remembering the new injection nodes does not re-factorise
+    # check the solution satisfies the network equations: Y V + (source) = injections + load currents
+    ysys = net.ybus().toarray()
+    ysys[np.ix_(src.nodes, src.nodes)] += src.y
+    mismatch = ysys @ res.v - inj - solver.load_injections(res.v)
+    # amperes; the antifloat conductance (1e-9 S) and the 1e-8 pu tolerance leave well under 1 mA
+    assert np.abs(mismatch).max() < 1e-3
+    assert abs(res.v[gfl[0]]) > abs(base.v[gfl[0]])  # injecting current raises the local voltage
