@@ -319,27 +319,31 @@ class DieselBank:
 
     # ---- set-points --------------------------------------------------------------------------------------
     def redispatch(self, k: int, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
-        """New power reference (droop modes) and/or speed reference (``f_ref_hz=60``: back to 60 Hz).
+        """Move the governor set-points of machine k.
 
-        In droop mode the unit then produces ``p_ref_pu`` at ``f_ref_hz``; an isochronous unit follows the
-        load and only accepts a speed reference.
+        Droop modes: the droop line is moved through (``p_ref_pu``, ``f_ref_hz``); a missing ``p_ref_pu``
+        means the present (filtered) electrical power, so ``redispatch(f_ref_hz=60)`` is the "re-dispatch to
+        60 Hz" action: the unit keeps its output and the frequency returns to 60 Hz.  A missing ``f_ref_hz``
+        keeps the present speed reference.  Isochronous: only ``f_ref_hz`` is meaningful (it follows the
+        load).
         """
+        if p_ref_pu is None and f_ref_hz is None:
+            raise ValueError(f"{self.names[k]}: give p_ref_pu and/or f_ref_hz")
+        if f_ref_hz is not None and not (np.isfinite(f_ref_hz) and 55.0 <= f_ref_hz <= 65.0):
+            raise ValueError(f"{self.names[k]}: f_ref_hz must be within 55–65 Hz, got {f_ref_hz}")
+        p_max = self.overload_limit[k]
+        if p_ref_pu is not None and not (np.isfinite(p_ref_pu) and -0.5 <= p_ref_pu <= p_max):
+            raise ValueError(f"{self.names[k]}: p_ref_pu must be within −0.5…{self.overload_limit[k]} pu")
+        droop = self.sel_pe[k] or self.sel_valve[k]
+        if p_ref_pu is not None and not droop:
+            raise ValueError(f"{self.names[k]} is isochronous: it follows the load, give f_ref_hz only")
         if f_ref_hz is not None:
-            if not 55.0 <= f_ref_hz <= 65.0:
-                raise ValueError(f"{self.names[k]}: f_ref_hz must be within 55–65 Hz, got {f_ref_hz}")
             self.wref[k] = f_ref_hz / F_NOMINAL_HZ
-        if p_ref_pu is not None:
-            if not (np.isfinite(p_ref_pu) and -0.5 <= p_ref_pu <= self.overload_limit[k]):
-                raise ValueError(f"{self.names[k]}: p_ref_pu must be within −0.5…{self.overload_limit[k]} pu")
-            if self.sel_pe[k]:
-                self.pref[k] = self.r[k] * p_ref_pu
-            elif self.sel_valve[k]:
-                self.pref[k] = self.r[k] * (p_ref_pu / self.kturb[k] + self.wfnl[k])
-            else:
-                raise ValueError(
-                    f"{self.names[k]} is isochronous: it follows the load, give f_ref_hz instead"
-                )
-            self.pset[k] = p_ref_pu
+        if droop:
+            p = float(self.x[k, _PEF]) if p_ref_pu is None else p_ref_pu
+            sel = p if self.sel_pe[k] else p / self.kturb[k] + self.wfnl[k]
+            self.pref[k] = self.r[k] * sel
+            self.pset[k] = p
 
     @property
     def f_hz(self) -> np.ndarray:
