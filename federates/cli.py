@@ -217,7 +217,53 @@ def kinds() -> None:
         typer.echo(f"{k:22s} {doc[0] if doc else ''}")
 
 
+@app.command()
+def powerflow(
+    feeder: Annotated[
+        Path | None, typer.Argument(help="OpenDSS master file (default: the shipped IEEE 123-node feeder)")
+    ] = None,
+    load_scale: Annotated[float, typer.Option(help="multiply every load by this factor")] = 1.0,
+    csv: Annotated[Path | None, typer.Option(help="write bus,phase,v_pu,angle_deg rows to this CSV")] = None,
+) -> None:
+    """Static power flow of the grid-connected feeder (source at its Vsource bus, regulators at fixed taps)."""
+    _guard(_powerflow)(feeder, load_scale, csv)
+
+
+def _powerflow(feeder: Path | None, load_scale: float, csv: Path | None) -> None:
+    from .errors import ScenarioError, SimulationError
+
+    if feeder is not None and not feeder.exists():
+        raise ScenarioError(f"feeder file {feeder} does not exist (give an OpenDSS master .dss file)")
+    if not load_scale > 0:
+        raise ScenarioError(f"--load-scale must be > 0, got {load_scale}")
+    from grid.powerflow import powerflow as pf
+    from grid.powerflow import write_powerflow_csv
+
+    try:
+        res = pf(feeder, load_scale=load_scale)
+    except (ValueError, RuntimeError) as exc:
+        raise ScenarioError(f"cannot solve {feeder or 'the IEEE 123-node feeder'}: {exc}") from exc
+    if not res.converged:
+        raise SimulationError(f"power flow did not converge after {res.iterations} iterations")
+    if csv is not None:
+        write_powerflow_csv(res, csv)
+    vs = [r.v_pu for r in res.rows if r.v_pu > 0]
+    typer.echo(f"converged in {res.iterations} iterations: {len(res.rows)} bus-phases, "
+               f"V {min(vs):.4f}..{max(vs):.4f} pu")
+    typer.echo(f"feeder input: P = {res.p_kw:.1f} kW, Q = {res.q_kvar:.1f} kvar")
+    if csv is None:
+        typer.echo("bus,phase,v_pu,angle_deg")
+        for r in res.rows:
+            typer.echo(f"{r.bus},{r.phase},{r.v_pu:.6f},{r.angle_deg:.4f}")
+
+
 def main() -> None:
+    import os
+
+    # One BLAS thread per process: our matrices are small and every federate is its own process; threaded
+    # OpenBLAS on a 2-core machine made the grid step 25x slower under load.
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     try:
         app()
     except KeyboardInterrupt:

@@ -216,7 +216,8 @@ def launch(
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     base = [python, "-m", "federates.cli"]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **os.environ,
+           "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
     coord = subprocess.Popen(
         [

@@ -14,6 +14,7 @@ _KINDS: dict[str, str] = {
     "toy.area": "federates.apps.toy:Area",
     "toy.counter": "federates.apps.toy:Counter",
     "recorder": "federates.apps.recorder:Recorder",
+    "grid": "federates.apps.grid_app:GridApp",
     "bench.hub": "federates.apps.bench:Hub",
     "bench.agent": "federates.apps.bench:Agent",
 }

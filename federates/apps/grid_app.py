@@ -1,0 +1,280 @@
+"""The grid federate: wraps ``grid.sim.GridSim`` (pure) for the bus. No physics here, only I/O.
+
+Publishes, every ``publish_every`` steps, the local measurements of each source (``gfm/<name>``,
+``gfl/<name>``, ``diesel/<name>``), the frequency and voltage of monitored buses (``bus/<bus>``), and as
+they happen trips (``events/trip``) and a collapse (``events/collapse``). Subscribes to one set-point key per
+GFM (default ``dac-<gfm>/pset``; ``none`` keeps the GFM at its initial set-point). The set-point visible at
+a grant is applied to the step that starts there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ..federate import Federate, Grant, Input, Publication
+from ..messages import (
+    BusMeasurement,
+    CollapseEvent,
+    DieselMeasurement,
+    GflMeasurement,
+    GfmMeasurement,
+    Setpoint,
+    TripEvent,
+)
+from ..timing import parse_duration
+from .base import App
+
+__all__ = ["GridApp", "GridParams"]
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class GfmSpec(_Spec):
+    bus: str = Field(description="three-phase bus of the inverter")
+    rating_kva: float = Field(gt=0, description="inverter rating, kVA")
+    p0_kw: float | None = Field(None, description="initial output, kW (None: swing source in the power flow)")
+    q0_kvar: float = Field(0.0, description="initial reactive output, kvar")
+    v_set_pu: float = Field(1.0, gt=0, description="voltage set-point, pu")
+    pset_key: str | None = Field(
+        "", description="key of its set-point input; '' means dac-<name>/pset, null keeps the initial set-point"
+    )
+    params: dict[str, Any] = Field(default_factory=dict, description="grid.devices.gfm.GfmParams overrides")
+
+
+class DieselSpec(_Spec):
+    bus: str = Field(description="three-phase bus of the generator")
+    rating_kva: float = Field(gt=0, description="generator rating, kVA")
+    p0_kw: float | None = Field(None, description="initial output, kW (None: swing source)")
+    q0_kvar: float = Field(0.0, description="initial reactive output, kvar")
+    v_set_pu: float = Field(1.0, gt=0, description="voltage set-point, pu")
+    params: dict[str, Any] = Field(default_factory=dict, description="grid.devices.diesel.DieselParams overrides")
+
+
+class GflSpec(_Spec):
+    bus: str = Field(description="three-phase bus of the inverter")
+    rating_kva: float = Field(gt=0, description="inverter rating, kVA")
+    p_ref_pu: float = Field(1.0, description="active power reference (available PV), pu of rating")
+    q_ref_pu: float = Field(0.0, description="reactive power reference, pu of rating")
+    params: dict[str, Any] = Field(default_factory=dict, description="grid.devices.gfl.GflParams overrides")
+
+
+class EventSpec(_Spec):
+    """One scheduled event. Give ``at`` and exactly one of switch / load / redispatch / gfl_ref / pset."""
+
+    at: str = Field(description="simulated time, e.g. '1s'")
+    switch: str | None = Field(None, description="switch name (OpenDSS line with switch=yes, e.g. Sw3)")
+    closed: bool | None = Field(None, description="with switch: new state")
+    load: str | None = Field(None, description="load name, or 'all'")
+    p_scale: float | None = Field(None, ge=0, description="with load: P relative to its base value")
+    q_scale: float | None = Field(None, ge=0, description="with load: Q relative to its base (default p_scale)")
+    redispatch: str | None = Field(None, description="diesel name")
+    p_ref_pu: float | None = Field(None, description="with redispatch or gfl_ref: new P reference, pu")
+    f_ref_hz: float | None = Field(None, gt=0, description="with redispatch: new speed reference, Hz")
+    gfl_ref: str | None = Field(None, description="GFL name whose references change")
+    pset: str | None = Field(None, description="GFM name whose set-point is stepped (overrides its input)")
+    pset_pu: float | None = Field(None, description="with pset: new set-point, pu")
+    note: str = Field("", description="free text shown in logs")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> EventSpec:
+        kinds = [k for k in ("switch", "load", "redispatch", "gfl_ref", "pset") if getattr(self, k) is not None]
+        if len(kinds) != 1:
+            raise ValueError(f"an event needs exactly one of switch, load, redispatch, gfl_ref, pset (got {kinds})")
+        need = {"switch": ["closed"], "load": ["p_scale"], "pset": ["pset_pu"]}.get(kinds[0], [])
+        missing = [n for n in need if getattr(self, n) is None]
+        if missing:
+            raise ValueError(f"a {kinds[0]} event needs {', '.join(missing)}")
+        parse_duration(self.at)
+        return self
+
+
+class GridParams(_Spec):
+    feeder: str = Field("ieee123", description="'ieee123' (shipped) or a path to an OpenDSS master file")
+    load_scale: float = Field(1.0, gt=0, description="multiply every load by this factor")
+    switches: dict[str, bool] = Field(default_factory=dict, description="initial switch states (true = closed)")
+    gfm: dict[str, GfmSpec] = Field(default_factory=dict)
+    diesel: dict[str, DieselSpec] = Field(default_factory=dict)
+    gfl: dict[str, GflSpec] = Field(default_factory=dict)
+    events: list[EventSpec] = Field(default_factory=list)
+    monitor_buses: list[str] = Field(default_factory=list, description="buses whose frequency is published")
+    publish_every: int = Field(1, ge=1, description="publish measurements every N steps")
+    f_limits_hz: tuple[float, float] = Field((45.0, 75.0), description="collapse outside this frequency range")
+    stop_on_collapse: bool = Field(False, description="finish the federate at a collapse instead of idling")
+
+
+_SHIPPED = Path(__file__).resolve().parents[2] / "grid" / "data" / "ieee123"
+
+
+def _feeder_path(feeder: str) -> Path | None:
+    """'ieee123': the shipped feeder with its tie switches Sw7 (151-300) and Sw8 (54-94) on the real buses."""
+    if feeder == "ieee123":
+        return _SHIPPED / "IEEE123Switches.dss"
+    if feeder == "ieee123-master":
+        return None
+    return Path(feeder)
+
+
+class GridApp(App):
+    """Three-phase phasor grid (grid.sim.GridSim): sources, network, events; publishes local measurements."""
+
+    Params = GridParams
+
+    @classmethod
+    def check(cls, name: str, params: Any, scenario: Any) -> list[str]:
+        p: GridParams = params
+        problems = []
+        path = _feeder_path(p.feeder)
+        if path is not None and not path.exists():
+            problems.append(f"params.feeder: {path} does not exist (use 'ieee123' or an OpenDSS master file)")
+        names = [*p.gfm, *p.diesel, *p.gfl]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            problems.append(f"params: device names must be unique across gfm/diesel/gfl, repeated: {dup}")
+        if not p.gfm and not p.diesel:
+            problems.append("params: at least one GFM or diesel is needed to form the grid")
+        for i, ev in enumerate(p.events):
+            t = parse_duration(ev.at)
+            if t > scenario.stop_time:
+                problems.append(f"params.events.{i}: at {ev.at} is after the stop time; remove it or extend stop_time")
+            if ev.redispatch is not None and ev.redispatch not in p.diesel:
+                problems.append(f"params.events.{i}.redispatch: no diesel named {ev.redispatch!r}")
+            if ev.gfl_ref is not None and ev.gfl_ref not in p.gfl:
+                problems.append(f"params.events.{i}.gfl_ref: no GFL named {ev.gfl_ref!r}")
+            if ev.pset is not None and ev.pset not in p.gfm:
+                problems.append(f"params.events.{i}.pset: no GFM named {ev.pset!r}")
+        spec = scenario.federates[name]
+        if problems:
+            return problems
+        try:
+            cls._build(p, spec.period)
+        except (ValueError, KeyError, RuntimeError) as exc:
+            problems.append(f"params: the grid cannot be built: {exc}")
+        return problems
+
+    @staticmethod
+    def _build(p: GridParams, dt_ns: int) -> Any:
+        from grid.devices.diesel import DieselParams
+        from grid.devices.gfl import GflParams
+        from grid.devices.gfm import GfmParams
+        from grid.feeder import load_feeder
+        from grid.network import Network
+        from grid.sim import (
+            DieselSource,
+            GflRefStep,
+            GflSource,
+            GfmSource,
+            GridSim,
+            LoadStep,
+            PsetStep,
+            Redispatch,
+            SwitchEvent,
+        )
+
+        network = Network.from_feeder(load_feeder(_feeder_path(p.feeder)))
+        for sw, closed in p.switches.items():
+            network.set_switch(sw.lower(), closed)
+        sources: list[Any] = []
+        for n, g in p.gfm.items():
+            sources.append(GfmSource(n, g.bus, GfmParams(rated_power_va=g.rating_kva * 1e3, **g.params),
+                                     None if g.p0_kw is None else g.p0_kw * 1e3, g.q0_kvar * 1e3, g.v_set_pu))
+        for n, d in p.diesel.items():
+            sources.append(DieselSource(n, d.bus, DieselParams(rated_power_va=d.rating_kva * 1e3, **d.params),
+                                        None if d.p0_kw is None else d.p0_kw * 1e3, d.q0_kvar * 1e3, d.v_set_pu))
+        for n, f in p.gfl.items():
+            sources.append(GflSource(n, f.bus, GflParams(rated_power_va=f.rating_kva * 1e3, **f.params),
+                                     f.p_ref_pu, f.q_ref_pu))
+        events: list[Any] = []
+        if p.load_scale != 1.0:
+            events.append(LoadStep(0, None, p.load_scale))
+        for ev in p.events:
+            t = parse_duration(ev.at)
+            if ev.switch is not None:
+                assert ev.closed is not None
+                events.append(SwitchEvent(t, ev.switch.lower(), ev.closed))
+            elif ev.load is not None:
+                assert ev.p_scale is not None
+                events.append(LoadStep(t, None if ev.load == "all" else ev.load, ev.p_scale, ev.q_scale))
+            elif ev.redispatch is not None:
+                events.append(Redispatch(t, ev.redispatch, ev.p_ref_pu, ev.f_ref_hz))
+            elif ev.gfl_ref is not None:
+                events.append(GflRefStep(t, ev.gfl_ref, ev.p_ref_pu))
+            elif ev.pset is not None:
+                assert ev.pset_pu is not None
+                events.append(PsetStep(t, ev.pset, ev.pset_pu))
+        return GridSim(network, sources, dt_ns=dt_ns, events=events,
+                       monitor_buses=p.monitor_buses or None, f_limits_hz=p.f_limits_hz)
+
+    def setup(self, fed: Federate) -> None:
+        p: GridParams = self.params
+        self.sim = self._build(p, fed.grid.period)
+        self.pub_gfm: dict[str, Publication[GfmMeasurement]] = {
+            n: fed.publish(f"gfm/{n}", GfmMeasurement, description=f"local measurements of GFM {n}") for n in p.gfm
+        }
+        self.pub_gfl: dict[str, Publication[GflMeasurement]] = {
+            n: fed.publish(f"gfl/{n}", GflMeasurement, description=f"output of GFL {n}") for n in p.gfl
+        }
+        self.pub_dg: dict[str, Publication[DieselMeasurement]] = {
+            n: fed.publish(f"diesel/{n}", DieselMeasurement, description=f"diesel {n}") for n in p.diesel
+        }
+        self.pub_bus: dict[str, Publication[BusMeasurement]] = {
+            b: fed.publish(f"bus/{b}", BusMeasurement, description=f"bus {b} frequency and voltage")
+            for b in self.sim.monitor_buses
+        }
+        net = self.sim.network
+        self._bus_nodes = {b: np.asarray(net.bus_nodes(b), dtype=np.int64) for b in self.sim.monitor_buses}
+        self._vbase = np.where(np.asarray(net.v_base) > 0, np.asarray(net.v_base), 1.0)
+        self.pub_trip: Publication[TripEvent] = fed.publish("events/trip", TripEvent)
+        self.pub_collapse: Publication[CollapseEvent] = fed.publish("events/collapse", CollapseEvent)
+        self.inputs: dict[str, Input[Setpoint]] = {}
+        for n, g in p.gfm.items():
+            key = f"dac-{n}/pset" if g.pset_key == "" else g.pset_key
+            if key:
+                self.inputs[n] = fed.subscribe(key, Setpoint)
+        self.steps = 0
+        self.collapse_sent = False
+        self.done_early = False
+
+    def initialize(self, fed: Federate) -> None:
+        self._publish(self.sim.outputs)
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        from grid.sim import GridInputs
+
+        if fed.time == 0:
+            return  # outputs at t = 0 were published while initialising
+        psets = {n: inp.value.p_pu for n, inp in self.inputs.items() if inp.value is not None}
+        out = self.sim.step(fed.time, GridInputs(pset_pu=psets))
+        self.steps += 1
+        for trip in out.trips:
+            self.pub_trip.publish(TripEvent(device=trip.device, t_s=trip.t_s, reason=trip.reason))
+        if out.collapsed and not self.collapse_sent:
+            self.collapse_sent = True
+            self.pub_collapse.publish(CollapseEvent(t_s=(out.collapse_t_ns or fed.time) / 1e9,
+                                                    reason=out.collapse_reason or "collapse"))
+        if self.steps % self.params.publish_every == 0 and not out.collapsed:
+            self._publish(out)
+
+    def _publish(self, out: Any) -> None:
+        for i, (name, kind) in enumerate(zip(out.names, out.kinds, strict=True)):
+            f, p, q, s, v, ps = (float(out.f_hz[i]), float(out.p_pu[i]), float(out.q_pu[i]), float(out.s_pu[i]),
+                                 float(out.v_pu[i]), float(out.pset_pu[i]))
+            if kind == "gfm":
+                self.pub_gfm[name].publish(GfmMeasurement(f_hz=f, p_pu=p, q_pu=q, s_pu=s, v_pu=v, pset_pu=ps))
+            elif kind == "gfl":
+                self.pub_gfl[name].publish(
+                    GflMeasurement(f_hz=f, p_pu=p, q_pu=q, v_pu=v, tripped=not bool(out.online[i])))
+            else:
+                self.pub_dg[name].publish(DieselMeasurement(f_hz=f, p_pu=p, q_pu=q, pref_pu=ps))
+        if self.pub_bus:
+            v = np.abs(self.sim.voltages())
+            for b, pub in self.pub_bus.items():
+                nodes = self._bus_nodes[b]
+                vpu = float(np.mean(v[nodes] / self._vbase[nodes])) if nodes.size else 0.0
+                pub.publish(BusMeasurement(f_hz=float(out.bus_freq_hz[b]), v_pu=vpu))
