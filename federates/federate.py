@@ -141,6 +141,7 @@ class _Out:
     sender: Any
     values: frozenset[str] | None  # None: every publication (the recorder)
     seq: int = 0
+    wanted: tuple[str, ...] = ()
 
 
 class Federate:
@@ -180,6 +181,8 @@ class Federate:
         self._inputs: dict[str, Input[Any]] = {}
         self._endpoints: dict[str, Endpoint[Any]] = {}
         self._streams: dict[str, _Stream] = {}
+        self._sorted_streams: list[_Stream] = []
+        self._updated_inputs: list[Input[Any]] = []
         self._outs: list[_Out] = []
         self._recorder: _Out | None = None
         self._rec_batch: list[str] = []
@@ -260,11 +263,13 @@ class Federate:
         me = plan["federates"][self.name]
         for src in me["publishers"]:
             self._streams[src] = _Stream(src, self.same_time and not plan["federates"][src]["same_time"])
+        self._sorted_streams = [self._streams[k] for k in sorted(self._streams)]
         for dst, wanted in sorted(me["subscribers"].items()):
             out = _Out(
                 dst,
                 self._t.sender(frame_key(self.run_id, self.name, dst)),
                 None if wanted is None else frozenset(wanted),
+                wanted=tuple(sorted(wanted or ())),
             )
             if wanted is None:
                 self._recorder = out
@@ -473,12 +478,24 @@ class Federate:
 
     def _send_step(self, promise: int, *, final: bool) -> None:
         staged, msgs = self._staged, self._staged_msgs
-        self._staged, self._staged_msgs = {}, []
+        if staged:
+            self._staged = {}
+        if msgs:
+            self._staged_msgs = []
         t = self.time
+        head_tail = f',"t":{t},"next":{promise}'
+        fin = ',"fin":true' if final else ""
         for out in self._outs:
-            vals = [f'"{n}":{raw}' for n, raw in staged.items() if n in out.values]  # type: ignore[operator]
-            ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs if dst.partition("/")[0] == out.dst]
-            out.sender.put(_frame_bytes(self.name, out.seq, t, promise, vals, ms, final))
+            body = ""
+            if staged:
+                vals = [f'"{n}":{staged[n]}' for n in out.wanted if n in staged]
+                if vals:
+                    body = ',"v":{' + ",".join(vals) + "}"
+            if msgs:
+                ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs if dst.partition("/")[0] == out.dst]
+                if ms:
+                    body += ',"m":[' + ",".join(ms) + "]"
+            out.sender.put(f'{{"k":"f","src":"{self.name}","seq":{out.seq}{head_tail}{body}{fin}}}'.encode())
             out.seq += 1
         if self._recorder is not None:
             vals = [f'"{n}":{raw}' for n, raw in staged.items()]
@@ -584,16 +601,24 @@ class Federate:
     def _take_visible(self, g: int) -> Grant:
         updates: list[Update] = []
         messages: list[Message] = []
-        for inp in self._inputs.values():
+        for inp in self._updated_inputs:
             inp.updated = False
+        self._updated_inputs = []
         for ep in self._endpoints.values():
-            ep.inbox = []
-        for s in sorted(self._streams.values(), key=lambda s: s.src):
-            while s.frames and (s.frames[0].t <= g if s.same_time_edge else s.frames[0].t < g):
-                fr = s.frames.popleft()
+            if ep.inbox:
+                ep.inbox = []
+        inputs = self._inputs
+        for s in self._sorted_streams:
+            frames = s.frames
+            if not frames:
+                continue
+            edge = s.same_time_edge
+            prefix = s.src + "/"
+            while frames and (frames[0].t <= g if edge else frames[0].t < g):
+                fr = frames.popleft()
                 for name, raw in fr.values.items():
-                    key = f"{s.src}/{name}"
-                    inp = self._inputs.get(key)
+                    key = prefix + name
+                    inp = inputs.get(key)
                     if inp is None:
                         continue
                     try:
@@ -608,12 +633,19 @@ class Federate:
                     ep = self._endpoints.get(dst.partition("/")[2])
                     if ep is None:
                         continue
-                    messages.append(Message(f"{s.src}/{ep_name}", dst, fr.t, ep.model.model_validate(raw)))
-        updates.sort(key=lambda u: (u.t, u.key))
-        messages.sort(key=lambda m: (m.t, m.source))
+                    try:
+                        value = ep.model.model_validate(raw)
+                    except ValidationError as exc:
+                        raise TransportError(f"{self.name}: message to {dst} does not fit {ep.model.__name__}") from exc
+                    messages.append(Message(f"{s.src}/{ep_name}", dst, fr.t, value))
+        if len(updates) > 1:
+            updates.sort(key=_update_order)
+        if len(messages) > 1:
+            messages.sort(key=_message_order)
         for u in updates:
-            inp = self._inputs[u.key]
+            inp = inputs[u.key]
             inp.value, inp.updated, inp.last_time = u.value, True, u.t
+            self._updated_inputs.append(inp)
         for m in messages:
             self._endpoints[m.destination.partition("/")[2]].inbox.append(m)
         return Grant(time=g, updates=tuple(updates), messages=tuple(messages))
@@ -658,6 +690,14 @@ class Federate:
         elif not self._closed:
             with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "lost"}))
+
+
+def _update_order(u: Update) -> tuple[int, str]:
+    return (u.t, u.key)
+
+
+def _message_order(m: Message) -> tuple[int, str]:
+    return (m.t, m.source)
 
 
 def _frame_bytes(

@@ -14,10 +14,11 @@ values will carry a timestamp below it. Frames of one sender to one receiver are
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass
 from typing import Any
+
+import orjson
 
 from .errors import TransportError
 
@@ -61,7 +62,7 @@ def alive_key(run_id: str, name: str) -> str:
 
 
 def encode(msg: dict[str, Any]) -> bytes:
-    return json.dumps(msg, separators=(",", ":")).encode()
+    return orjson.dumps(msg)
 
 
 def decode(payload: bytes, key: str) -> dict[str, Any]:
@@ -69,8 +70,8 @@ def decode(payload: bytes, key: str) -> dict[str, Any]:
     if len(payload) > MAX_WIRE_BYTES:
         raise TransportError(f"message on {key} is {len(payload)} bytes (limit {MAX_WIRE_BYTES})")
     try:
-        msg = json.loads(payload)
-    except (ValueError, UnicodeDecodeError) as exc:
+        msg = orjson.loads(payload)
+    except orjson.JSONDecodeError as exc:
         raise TransportError(f"undecodable message on {key}: {exc}") from exc
     if not isinstance(msg, dict) or not isinstance(msg.get("k"), str):
         raise TransportError(f"message on {key} is not a cosim message object")
@@ -93,16 +94,18 @@ class Frame:
     def parse(msg: dict[str, Any], key: str) -> Frame:
         try:
             src, seq, t, nxt = msg["src"], msg["seq"], msg["t"], msg["next"]
-            values = msg.get("v") or {}
-            messages = msg.get("m") or []
-            final = bool(msg.get("fin", False))
         except KeyError as exc:
             raise TransportError(f"frame on {key} lacks field {exc}") from exc
+        values = msg.get("v") or {}
+        messages = msg.get("m") or []
+        final = msg.get("fin") is True
         if not (
-            isinstance(src, str)
-            and all(isinstance(x, int) and not isinstance(x, bool) for x in (seq, t, nxt))
-            and isinstance(values, dict)
-            and isinstance(messages, list)
+            type(src) is str
+            and type(seq) is int
+            and type(t) is int
+            and type(nxt) is int
+            and type(values) is dict
+            and type(messages) is list
         ):
             raise TransportError(f"frame on {key} has fields of the wrong type")
         if nxt < t:

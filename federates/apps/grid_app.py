@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..federate import Federate, Grant, Input, Publication
@@ -182,14 +181,31 @@ class GridApp(App):
             network.set_switch(sw.lower(), closed)
         sources: list[Any] = []
         for n, g in p.gfm.items():
-            sources.append(GfmSource(n, g.bus, GfmParams(rated_power_va=g.rating_kva * 1e3, **g.params),
-                                     None if g.p0_kw is None else g.p0_kw * 1e3, g.q0_kvar * 1e3, g.v_set_pu))
+            sources.append(
+                GfmSource(
+                    n,
+                    g.bus,
+                    GfmParams(rated_power_va=g.rating_kva * 1e3, **g.params),
+                    None if g.p0_kw is None else g.p0_kw * 1e3,
+                    g.q0_kvar * 1e3,
+                    g.v_set_pu,
+                )
+            )
         for n, d in p.diesel.items():
-            sources.append(DieselSource(n, d.bus, DieselParams(rated_power_va=d.rating_kva * 1e3, **d.params),
-                                        None if d.p0_kw is None else d.p0_kw * 1e3, d.q0_kvar * 1e3, d.v_set_pu))
+            sources.append(
+                DieselSource(
+                    n,
+                    d.bus,
+                    DieselParams(rated_power_va=d.rating_kva * 1e3, **d.params),
+                    None if d.p0_kw is None else d.p0_kw * 1e3,
+                    d.q0_kvar * 1e3,
+                    d.v_set_pu,
+                )
+            )
         for n, f in p.gfl.items():
-            sources.append(GflSource(n, f.bus, GflParams(rated_power_va=f.rating_kva * 1e3, **f.params),
-                                     f.p_ref_pu, f.q_ref_pu))
+            sources.append(
+                GflSource(n, f.bus, GflParams(rated_power_va=f.rating_kva * 1e3, **f.params), f.p_ref_pu, f.q_ref_pu)
+            )
         events: list[Any] = []
         if p.load_scale != 1.0:
             events.append(LoadStep(0, None, p.load_scale))
@@ -208,8 +224,14 @@ class GridApp(App):
             elif ev.pset is not None:
                 assert ev.pset_pu is not None
                 events.append(PsetStep(t, ev.pset, ev.pset_pu))
-        return GridSim(network, sources, dt_ns=dt_ns, events=events,
-                       monitor_buses=p.monitor_buses or None, f_limits_hz=p.f_limits_hz)
+        return GridSim(
+            network,
+            sources,
+            dt_ns=dt_ns,
+            events=events,
+            monitor_buses=p.monitor_buses or None,
+            f_limits_hz=p.f_limits_hz,
+        )
 
     def setup(self, fed: Federate) -> None:
         p: GridParams = self.params
@@ -256,20 +278,28 @@ class GridApp(App):
             self.pub_trip.publish(TripEvent(device=trip.device, t_s=trip.t_s, reason=trip.reason))
         if out.collapsed and not self.collapse_sent:
             self.collapse_sent = True
-            self.pub_collapse.publish(CollapseEvent(t_s=(out.collapse_t_ns or fed.time) / 1e9,
-                                                    reason=out.collapse_reason or "collapse"))
+            self.pub_collapse.publish(
+                CollapseEvent(t_s=(out.collapse_t_ns or fed.time) / 1e9, reason=out.collapse_reason or "collapse")
+            )
         if self.steps % self.params.publish_every == 0 and not out.collapsed:
             self._publish(out)
 
     def _publish(self, out: Any) -> None:
         for i, (name, kind) in enumerate(zip(out.names, out.kinds, strict=True)):
-            f, p, q, s, v, ps = (float(out.f_hz[i]), float(out.p_pu[i]), float(out.q_pu[i]), float(out.s_pu[i]),
-                                 float(out.v_pu[i]), float(out.pset_pu[i]))
+            f, p, q, s, v, ps = (
+                float(out.f_hz[i]),
+                float(out.p_pu[i]),
+                float(out.q_pu[i]),
+                float(out.s_pu[i]),
+                float(out.v_pu[i]),
+                float(out.pset_pu[i]),
+            )
             if kind == "gfm":
                 self.pub_gfm[name].publish(GfmMeasurement(f_hz=f, p_pu=p, q_pu=q, s_pu=s, v_pu=v, pset_pu=ps))
             elif kind == "gfl":
                 self.pub_gfl[name].publish(
-                    GflMeasurement(f_hz=f, p_pu=p, q_pu=q, v_pu=v, tripped=not bool(out.online[i])))
+                    GflMeasurement(f_hz=f, p_pu=p, q_pu=q, v_pu=v, tripped=not bool(out.online[i]))
+                )
             else:
                 self.pub_dg[name].publish(DieselMeasurement(f_hz=f, p_pu=p, q_pu=q, pref_pu=ps))
         if self.pub_bus:
