@@ -121,7 +121,7 @@ def _federate(
 
     if not valid_name(run_id):
         raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
-    sc, doc = load_scenario(scenario, sets)
+    sc, doc = load_scenario(scenario, sets, deep=name)
     build_app(sc, name, out)
     try:
         ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()

@@ -85,7 +85,7 @@ def run_federate(
     from .federate import Federate
     from .zenoh_transport import ZenohConfig, ZenohTransport
 
-    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     app = build_app(scenario, name, out_dir)
     spec = _spec_for(scenario, name)
     _install_signal_handlers()
@@ -138,7 +138,7 @@ def run_coordinator(
     from .coordinator import Coordinator
     from .zenoh_transport import ZenohConfig, ZenohTransport
 
-    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, listen=tuple(listen), connect=tuple(connect)))
 

@@ -107,8 +107,13 @@ def _hint(err: dict[str, Any]) -> str:
     return ""
 
 
-def parse_scenario(data: Any, *, source: str = "scenario") -> Scenario:
-    """Validate a raw scenario document; raise one ``ScenarioError`` listing every problem."""
+def parse_scenario(data: Any, *, source: str = "scenario", deep: bool | str = True) -> Scenario:
+    """Validate a raw scenario document; raise one ``ScenarioError`` listing every problem.
+
+    ``deep`` runs each app's cross-checks (which may build the grid model): ``True`` for all federates,
+    a federate name for that one only (a federate process re-reading a scenario `cosim run` already
+    checked), ``False`` for none.
+    """
     if not isinstance(data, dict):
         raise ScenarioError("the scenario must be a YAML mapping with name, stop_time and federates", source=source)
     problems: list[str] = []
@@ -136,8 +141,10 @@ def parse_scenario(data: Any, *, source: str = "scenario") -> Scenario:
         except ValidationError as exc:
             for err in exc.errors():
                 problems.append(f"federates.{name}.params.{_loc(err['loc'])}: {err['msg']}{_hint(err)}")
-    if scenario is not None and not problems:
+    if scenario is not None and not problems and deep is not False:
         for name, spec in scenario.active().items():
+            if deep is not True and name != deep:
+                continue
             app = get_kind(spec.kind)
             check = getattr(app, "check", None)
             if check is not None:
@@ -194,9 +201,11 @@ def read_document(path: Path) -> dict[str, Any]:
     return data
 
 
-def load_scenario(path: Path, overrides: list[str] | None = None) -> tuple[Scenario, dict[str, Any]]:
+def load_scenario(
+    path: Path, overrides: list[str] | None = None, *, deep: bool | str = True
+) -> tuple[Scenario, dict[str, Any]]:
     """Read, override and validate a scenario; returns it and the resolved raw document."""
     data = read_document(path)
     if overrides:
         data = apply_overrides(data, overrides)
-    return parse_scenario(data, source=str(path)), data
+    return parse_scenario(data, source=str(path), deep=deep), data
