@@ -120,6 +120,9 @@ def _feeder_path(feeder: str) -> Path | None:
     return Path(feeder)
 
 
+_BUILT: dict[tuple[str, int], Any] = {}
+
+
 class GridApp(App):
     """Three-phase phasor grid (grid.sim.GridSim): sources, network, events; publishes local measurements."""
 
@@ -152,7 +155,7 @@ class GridApp(App):
         if problems:
             return problems
         try:
-            cls._build(p, spec.period)
+            _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
         except (ValueError, KeyError, RuntimeError) as exc:
             problems.append(f"params: the grid cannot be built: {exc}")
         return problems
@@ -235,7 +238,8 @@ class GridApp(App):
 
     def setup(self, fed: Federate) -> None:
         p: GridParams = self.params
-        self.sim = self._build(p, fed.grid.period)
+        built = _BUILT.pop((p.model_dump_json(), fed.grid.period), None)  # checked (and built) just before
+        self.sim = built if built is not None else self._build(p, fed.grid.period)
         self.pub_gfm: dict[str, Publication[GfmMeasurement]] = {
             n: fed.publish(f"gfm/{n}", GfmMeasurement, description=f"local measurements of GFM {n}") for n in p.gfm
         }
