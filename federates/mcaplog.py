@@ -50,9 +50,11 @@ __all__ = [
     "McapLog",
     "McapLogError",
     "MetadataRecord",
+    "RawLogMessage",
     "TruncatedLogError",
     "export_csv",
     "iter_messages",
+    "iter_raw_messages",
     "read_messages",
     "schema_errors",
     "schema_for",
@@ -65,6 +67,7 @@ SCHEMA_ENCODING = "jsonschema"
 PROFILE = ""  # no ROS profile: plain JSON
 _MESSAGE_RECORD_OVERHEAD = 31  # opcode 1 + length 8 + channel 2 + sequence 4 + log/publish time 8 + 8
 _U64 = 2**64
+_U32 = 2**32
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _MAGIC = b"\x89MCAP0\r\n"
 
@@ -161,10 +164,12 @@ class _WriteThroughFile:
 class McapLog:
     """Writer of one run's MCAP log; use as a context manager so that the file is finalised on any exit.
 
+    Not thread-safe: write from one thread (the recorder's receive loop).
+
     Args:
         path: output file (``<out>/run.mcap``); an existing file is an error unless ``overwrite``.
         chunk_size: message-record bytes per chunk, uncompressed. Bounds what a SIGKILL can lose (module doc).
-        compression: chunk compression; zstd is smallest (35 B/msg), none fastest.
+        compression: chunk compression; zstd is smallest (22-35 B per ~100 B JSON message), none fastest.
         flush_interval_s: also close a chunk once it is this old (wall time), so a slow run loses little
             on a crash; ``None`` disables it.
         overwrite: replace an existing file.
@@ -195,13 +200,16 @@ class McapLog:
         self._chunk_size = chunk_size
         self._interval_ns = None if flush_interval_s is None else int(flush_interval_s * 1e9)
         self._clock = clock
+        if not callable(getattr(Writer, "flush", None)):  # added in mcap 1.6 (foxglove/mcap#1839)
+            raise McapLogError(
+                f"{self.path}: the installed mcap package lacks Writer.flush; pip install 'mcap>=1.6'"
+            )
         self._file = _WriteThroughFile(self.path, overwrite=overwrite)
         # The chunk size is enforced here (we need to know when a chunk closes); the writer never closes one.
         self._writer = Writer(self._file, chunk_size=2**62, compression=_COMPRESSION[compression])
         self._writer.start(profile=PROFILE, library="cosim")
-        self._topics: dict[
-            str, tuple[int, str, bytes]
-        ] = {}  # topic -> (channel id, schema name, schema bytes)
+        # topic -> (channel id, schema name, schema bytes)
+        self._topics: dict[str, tuple[int, str, bytes]] = {}
         self._channel_ids: set[int] = set()
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._pending_bytes = 0
@@ -261,9 +269,11 @@ class McapLog:
         self._channel_ids.add(channel_id)
         return channel_id
 
-    def register_model(self, topic: str, model_cls: type[BaseModel]) -> int:
+    def register_model(
+        self, topic: str, model_cls: type[BaseModel], *, metadata: Mapping[str, str] | None = None
+    ) -> int:
         """Declare a channel carrying ``model_cls`` messages (schema name = class name)."""
-        return self.register_channel(topic, model_cls.__name__, schema_for(model_cls))
+        return self.register_channel(topic, model_cls.__name__, schema_for(model_cls), metadata=metadata)
 
     def channel_id(self, topic: str) -> int:
         """Id of a registered topic; cache it for the hot path."""
@@ -300,12 +310,18 @@ class McapLog:
             )
         if data.__class__ is not bytes:
             data = self._encode(channel, data)
-        if log_time_ns.__class__ is not int or publish_time_ns.__class__ is not int:
+        # checked before the mcap writer sees them: a struct error inside it would leave a half-added message
+        if (
+            log_time_ns.__class__ is not int
+            or publish_time_ns.__class__ is not int
+            or sequence.__class__ is not int
+        ):
             log_time_ns, publish_time_ns = self._as_ns(log_time_ns), self._as_ns(publish_time_ns)
-        if not (0 <= log_time_ns < _U64 and 0 <= publish_time_ns < _U64):
+            sequence = self._as_ns(sequence)
+        if not (0 <= log_time_ns < _U64 and 0 <= publish_time_ns < _U64 and 0 <= sequence < _U32):
             raise McapLogError(
-                f"{self.path}: times must be integer ns in [0, 2**64), got log_time_ns={log_time_ns}, "
-                f"publish_time_ns={publish_time_ns}"
+                f"{self.path}: times must be integer ns in [0, 2**64) and sequence in [0, 2**32), got "
+                f"log_time_ns={log_time_ns}, publish_time_ns={publish_time_ns}, sequence={sequence}"
             )
         if self._pending_bytes == 0:
             self._chunk_started_ns = self._clock()
@@ -407,11 +423,24 @@ class LogMessage:
 
 
 @dataclass(frozen=True, slots=True)
+class RawLogMessage:
+    """One recorded message as stored: the JSON bytes exactly as published (for replay, byte comparison)."""
+
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    schema_name: str
+    sequence: int
+
+
+@dataclass(frozen=True, slots=True)
 class ChannelInfo:
     topic: str
     schema_name: str
     message_encoding: str
     message_count: int
+    metadata: Mapping[str, str] = field(default_factory=dict)  # as given to register_channel
 
 
 @dataclass(frozen=True, slots=True)
@@ -576,6 +605,24 @@ def iter_messages(
         yield LogMessage(channel.topic, message.log_time, message.publish_time, _decode(p, channel, message))
 
 
+def iter_raw_messages(
+    path: PathLike, topics: Iterable[str] | None = None, *, tolerate_truncation: bool = True
+) -> Iterator[RawLogMessage]:
+    """Like `iter_messages` but undecoded: replay republishes these bytes without re-serialising them."""
+    p = Path(path)
+    for channel, schema, message in _raw_messages(
+        p, topics, tolerate_truncation=tolerate_truncation, time_order=True
+    ):
+        yield RawLogMessage(
+            channel.topic,
+            message.log_time,
+            message.publish_time,
+            message.data,
+            "" if schema is None else schema.name,
+            message.sequence,
+        )
+
+
 def read_messages(
     path: PathLike, *, topics: Iterable[str] | None = None, tolerate_truncation: bool = True
 ) -> list[LogMessage]:
@@ -598,6 +645,7 @@ def summarize(path: PathLike) -> LogSummary:
                         summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else "",
                         ch.message_encoding,
                         stats.channel_message_counts.get(ch.id, 0),
+                        dict(ch.metadata),
                     )
                     for ch in summary.channels.values()
                 )
@@ -650,6 +698,7 @@ def _summarize_by_streaming(path: Path, finalized: bool) -> LogSummary:
                     schemas[ch.schema_id].name if ch.schema_id in schemas else "",
                     ch.message_encoding,
                     counts.get(ch.id, 0),
+                    dict(ch.metadata),
                 )
                 for ch in channels.values()
             ),
@@ -846,9 +895,9 @@ def schema_errors(
     if schema is True:
         return []
     if schema is False:
-        return [f"{where or '<root>'}: no value is allowed here"]
+        return [f"{where}: no value is allowed here" if where else "no value is allowed here"]
     root = schema if root is None else root
-    at = where or "<root>"
+    at = f"{where}: " if where else ""  # error prefix: where in the instance
     errors: list[str] = []
     if "$ref" in schema:
         errors += schema_errors(_resolve(schema["$ref"], root), instance, root, where)
@@ -858,25 +907,25 @@ def schema_errors(
         if not any(_JSON_TYPES[k](instance) for k in kinds if k in _JSON_TYPES):
             return [
                 *errors,
-                f"{at}: expected {' or '.join(kinds)}, got {_json_type(instance)} {instance!r:.60}",
+                f"{at}expected {' or '.join(kinds)}, got {_json_type(instance)} {instance!r:.60}",
             ]
     if "enum" in schema and not any(_json_equal(instance, e) for e in schema["enum"]):
-        errors.append(f"{at}: {instance!r:.60} is not one of {schema['enum']!r}")
+        errors.append(f"{at}{instance!r:.60} is not one of {schema['enum']!r}")
     if "const" in schema and not _json_equal(instance, schema["const"]):
-        errors.append(f"{at}: {instance!r:.60} is not {schema['const']!r}")
+        errors.append(f"{at}{instance!r:.60} is not {schema['const']!r}")
     for key in ("anyOf", "oneOf"):
         if key in schema:
             matching = sum(not schema_errors(s, instance, root, where) for s in schema[key])
             if matching == 0 or (key == "oneOf" and matching > 1):
-                errors.append(f"{at}: {instance!r:.60} matches {matching} of the {key} alternatives")
+                errors.append(f"{at}{instance!r:.60} matches {matching} of the {key} alternatives")
     for sub in schema.get("allOf", ()):
         errors += schema_errors(sub, instance, root, where)
     if "not" in schema and not schema_errors(schema["not"], instance, root, where):
-        errors.append(f"{at}: {instance!r:.60} matches a schema it must not match")
+        errors.append(f"{at}{instance!r:.60} matches a schema it must not match")
     if isinstance(instance, dict):
         props = schema.get("properties", {})
         errors += [
-            f"{at}: missing required field {k!r}" for k in schema.get("required", ()) if k not in instance
+            f"{at}missing required field {k!r}" for k in schema.get("required", ()) if k not in instance
         ]
         extra = schema.get("additionalProperties", True)
         for k, v in instance.items():
@@ -884,7 +933,7 @@ def schema_errors(
             if k in props:
                 errors += schema_errors(props[k], v, root, sub_where)
             elif extra is False:
-                errors.append(f"{at}: unexpected field {k!r}")
+                errors.append(f"{at}unexpected field {k!r}")
             elif extra is not True:
                 errors += schema_errors(extra, v, root, sub_where)
     elif isinstance(instance, list):
@@ -893,20 +942,20 @@ def schema_errors(
             sub = prefix[i] if i < len(prefix) else schema.get("items", True)
             errors += schema_errors(sub, v, root, f"{where}[{i}]")
         if len(instance) < schema.get("minItems", 0):
-            errors.append(f"{at}: fewer than {schema['minItems']} items")
+            errors.append(f"{at}fewer than {schema['minItems']} items")
         if "maxItems" in schema and len(instance) > schema["maxItems"]:
-            errors.append(f"{at}: more than {schema['maxItems']} items")
+            errors.append(f"{at}more than {schema['maxItems']} items")
         if schema.get("uniqueItems") and any(
             _json_equal(a, b) for i, a in enumerate(instance) for b in instance[i + 1 :]
         ):
-            errors.append(f"{at}: items are not unique")
+            errors.append(f"{at}items are not unique")
     elif isinstance(instance, str):
         if len(instance) < schema.get("minLength", 0):
-            errors.append(f"{at}: shorter than {schema['minLength']} characters")
+            errors.append(f"{at}shorter than {schema['minLength']} characters")
         if "maxLength" in schema and len(instance) > schema["maxLength"]:
-            errors.append(f"{at}: longer than {schema['maxLength']} characters")
+            errors.append(f"{at}longer than {schema['maxLength']} characters")
         if "pattern" in schema and not re.search(schema["pattern"], instance):
-            errors.append(f"{at}: {instance!r:.60} does not match pattern {schema['pattern']!r}")
+            errors.append(f"{at}{instance!r:.60} does not match pattern {schema['pattern']!r}")
     elif isinstance(instance, int | float) and not isinstance(instance, bool):
         errors += _number_errors(schema, instance, at)
     return errors
@@ -915,17 +964,17 @@ def schema_errors(
 def _number_errors(schema: Mapping[str, Any], x: float, at: str) -> list[str]:
     errors = []
     if "minimum" in schema and x < schema["minimum"]:
-        errors.append(f"{at}: {x!r} < minimum {schema['minimum']!r}")
+        errors.append(f"{at}{x!r} < minimum {schema['minimum']!r}")
     if "maximum" in schema and x > schema["maximum"]:
-        errors.append(f"{at}: {x!r} > maximum {schema['maximum']!r}")
+        errors.append(f"{at}{x!r} > maximum {schema['maximum']!r}")
     if "exclusiveMinimum" in schema and x <= schema["exclusiveMinimum"]:
-        errors.append(f"{at}: {x!r} <= exclusiveMinimum {schema['exclusiveMinimum']!r}")
+        errors.append(f"{at}{x!r} <= exclusiveMinimum {schema['exclusiveMinimum']!r}")
     if "exclusiveMaximum" in schema and x >= schema["exclusiveMaximum"]:
-        errors.append(f"{at}: {x!r} >= exclusiveMaximum {schema['exclusiveMaximum']!r}")
+        errors.append(f"{at}{x!r} >= exclusiveMaximum {schema['exclusiveMaximum']!r}")
     if "multipleOf" in schema:
         q = x / schema["multipleOf"]
         if not (math.isfinite(q) and math.isclose(q, round(q), rel_tol=0, abs_tol=1e-9)):
-            errors.append(f"{at}: {x!r} is not a multiple of {schema['multipleOf']!r}")
+            errors.append(f"{at}{x!r} is not a multiple of {schema['multipleOf']!r}")
     return errors
 
 

@@ -36,7 +36,7 @@ def prepare_router(
     if scenario_path is not None:
         from .scenario import load_scenario
 
-        sc, _ = load_scenario(scenario_path)
+        sc, _ = load_scenario(scenario_path, deep=False)
         os.environ.update(bus_env(sc.bus, user="router", login=False))
         acl = os.environ.get(ENV_ACL, "") not in ("", "0")
         if acl:

@@ -85,7 +85,7 @@ def run_federate(
     from .federate import Federate
     from .zenoh_transport import ZenohConfig, ZenohTransport
 
-    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     app = build_app(scenario, name, out_dir)
     spec = _spec_for(scenario, name)
     _install_signal_handlers()
@@ -138,7 +138,7 @@ def run_coordinator(
     from .coordinator import Coordinator
     from .zenoh_transport import ZenohConfig, ZenohTransport
 
-    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, listen=tuple(listen), connect=tuple(connect)))
 
@@ -216,7 +216,8 @@ def launch(
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     base = [python, "-m", "federates.cli"]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **os.environ,
+           "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
     coord = subprocess.Popen(
         [
