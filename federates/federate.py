@@ -417,6 +417,7 @@ class Federate:
         heads: dict[str, deque[dict[str, Any]]] = {s: deque() for s in self._streams}
         promise: dict[str, int] = dict.fromkeys(self._streams, INIT - 1)
         nxt: dict[str, int] = dict.fromkeys(self._streams, 0)
+        recent: dict[str, dict[int, dict[str, Any]]] = {s: {} for s in self._streams}
         finished: set[str] = set()
         ended: set[str] = set()
         abort: FederateFailed | None = None
@@ -455,7 +456,15 @@ class Federate:
             if msg["k"] == "fb":
                 src = msg["src"]
                 if msg["seq"] < nxt[src]:
-                    self._security(key, src, f"replayed or restarted batch #{msg['seq']} (expected #{nxt[src]})")
+                    seen = recent[src].get(msg["seq"])
+                    if seen is not None and seen != msg:
+                        raise TransportError(
+                            f"recorder: two different batches #{msg['seq']} from {src} ({key}): another process "
+                            "is forging its frames and the one already recorded may be the forgery; enable bus "
+                            "access control (scenario bus.acl) and rerun"
+                        )
+                    what = "replayed" if seen is not None else "stale (restarted or second stream?)"
+                    self._security(key, src, f"{what} batch #{msg['seq']}, expected #{nxt[src]}")
                     continue
                 if msg["seq"] != nxt[src]:
                     raise TransportError(
@@ -463,6 +472,8 @@ class Federate:
                         "a forged batch? enable bus access control)"
                     )
                 nxt[src] += 1
+                recent[src][msg["seq"]] = msg
+                recent[src].pop(msg["seq"] - _RECENT_FRAMES, None)
                 if msg.get("end"):
                     ended.add(src)
                 for fr in msg["frames"]:
