@@ -231,3 +231,81 @@ def test_conflicting_duplicate_aborts_naming_the_forgery() -> None:
 
     _, _, err = run_pair(inject)
     assert "two different frames" in err and "access control" in err, err
+
+
+def run_with_recorder(
+    inject: Callable[[int, MemoryTransport, list[bytes]], None] | None, monkeypatch: pytest.MonkeyPatch
+) -> tuple[list[tuple[str, int, Any]], str]:
+    """a → b plus a recorder; ``inject(step, rogue, batches_a_sent_the_recorder)`` runs in a's loop."""
+    import federates.federate as fmod
+
+    monkeypatch.setattr(fmod, "RECORDER_BATCH_FRAMES", 4)  # a batch every 4 frames: several per run
+    hub = MemoryHub()
+    rogue = hub.transport()
+    tap = rogue.inbox(frame_key(RUN, "a", "rec"))
+    captured: list[bytes] = []
+    recorded: list[tuple[str, int, Any]] = []
+    errors: list[str] = []
+
+    def fed_a() -> None:
+        try:
+            with Federate("a", run_id=RUN, transport=hub.transport(), timeout=10) as fed:
+                pub = fed.publish("x", Scalar)
+                fed.enter_initializing_mode()
+                grant = fed.enter_executing_mode()
+                k = 0
+                while not grant.done:
+                    pub.publish(Scalar(value=float(k)))
+                    grant = fed.request_time(grant.time + MS)
+                    while (got := tap.recv(0.0)) is not None:
+                        captured.append(got[1])
+                    if inject is not None:
+                        inject(k, rogue, captured)
+                    k += 1
+        except BaseException as exc:
+            errors.append(f"a: {exc}")
+
+    def fed_rec() -> None:
+        try:
+            with Federate("rec", run_id=RUN, transport=hub.transport(), timeout=10, role="recorder") as fed:
+                fed.enter_initializing_mode()
+                recorded.extend((src, fr["t"], fr.get("v")) for src, fr in fed.records())
+        except BaseException as exc:
+            errors.append(f"rec: {exc}")
+
+    coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", "rec"], stop_time=40 * MS)
+    threads = [threading.Thread(target=f) for f in (fed_a, fed_rec)]
+    for t in threads:
+        t.start()
+    outcome = coord.run()
+    for t in threads:
+        t.join(timeout=30)
+        assert not t.is_alive()
+    rogue.close()
+    return recorded, (errors[0] if errors else ("" if outcome.ok else outcome.reason))
+
+
+def test_recorder_drops_a_replayed_batch_and_records_everything(monkeypatch: pytest.MonkeyPatch) -> None:
+    clean, err = run_with_recorder(None, monkeypatch)
+    assert not err and len(clean) == 42  # the initialisation frame and 41 grants (0..40 ms)
+
+    def inject(k: int, rogue: MemoryTransport, batches: list[bytes]) -> None:
+        if k == 20:
+            assert len(batches) >= 3
+            rogue.put(frame_key(RUN, "a", "rec"), batches[1])  # exact replay
+            rogue.put(frame_key(RUN, "a", "rec"), b'{"k":"fb","src":"a","seq":"x","frames":[]}')  # malformed
+
+    attacked, err = run_with_recorder(inject, monkeypatch)
+    assert not err, err
+    assert attacked == clean
+
+
+def test_recorder_aborts_on_a_conflicting_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    def inject(k: int, rogue: MemoryTransport, batches: list[bytes]) -> None:
+        if k == 20:
+            forged = json.loads(batches[-1])
+            forged["frames"] = []
+            rogue.put(frame_key(RUN, "a", "rec"), encode(forged))
+
+    _, err = run_with_recorder(inject, monkeypatch)
+    assert "two different batches" in err and "access control" in err, err
