@@ -3,9 +3,14 @@
 The system matrix holds everything linear: Ybus of the closed elements, device Norton admittances
 (`NetworkSolver.set_shunt`), constant-Z loads and, as OpenDSS does, the nominal admittance of every
 constant-PQ/I load. Each iteration then only corrects the PQ/I loads with a compensation current
-``I_load(V) - Y_nom V`` and back-substitutes with the cached sparse LU. With the nominal admittance in the
-matrix the iteration contracts fast (2–4 iterations from a warm start), and nothing in `solve` loops over
-loads in Python: all load branches are evaluated as numpy arrays.
+``I_load(V) - Y_nom V``; the cached sparse LU supplies the network's response to it. With the nominal
+admittance in the matrix the plain iteration contracts by ~5x per step; a chord (frozen-Jacobian
+Newton) step takes over near the solution. Nothing in `solve` loops over loads in Python, and the
+iteration runs in the space of the PQ/I load branches only (76 on the IEEE 123 feeder), using responses
+precomputed with the LU.
+
+Performance note: small complex matrix-vector products stall in multi-threaded OpenBLAS when the CPU is
+contended; run the grid federate with ``OPENBLAS_NUM_THREADS=1``.
 
 The LU is rebuilt only when the topology (switches), the energised set, a shunt or a constant-Z load scale
 changes; `NetworkSolver.factorizations` counts the factorisations.
@@ -31,6 +36,8 @@ ANTIFLOAT_SIEMENS = 1e-9
 # smallest |U_ii| / max |U_ii| accepted from the LU: the antifloat conductance sits ~1e-15 below the
 # 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
 _SINGULAR_PIVOT_RATIO = 1e-18
+# build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
+_CHORD_BUILD_PU = 1e-2
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,16 @@ class SolveResult:
     iterations: int
     residual: float
     converged: bool
+
+
+def _interleaved(a: np.ndarray) -> np.ndarray:
+    """Real matrix acting on interleaved (re, im) vectors as the complex matrix ``a`` acts on complex ones."""
+    r = np.empty((2 * a.shape[0], 2 * a.shape[1]))
+    r[0::2, 0::2] = a.real
+    r[0::2, 1::2] = -a.imag
+    r[1::2, 0::2] = a.imag
+    r[1::2, 1::2] = a.real
+    return r
 
 
 def _incidence(a: np.ndarray, b: np.ndarray, n: int) -> sp.csr_matrix:
@@ -68,8 +85,13 @@ class NetworkSolver:
         tol: float = 1e-8,
         max_iter: int = 50,
         antifloat_s: float = ANTIFLOAT_SIEMENS,
+        chord: bool = True,
     ) -> None:
-        """``tol``: convergence threshold on the per-unit voltage update; ``max_iter`` caps the iterations."""
+        """``tol``: convergence threshold on the per-unit voltage update; ``max_iter`` caps the iterations.
+
+        ``chord``: accelerate the fixed point with a frozen-Jacobian Newton (chord) step once it is near the
+        solution (2-3 instead of 5-9 iterations); it falls back to the plain fixed point if not contracting.
+        """
         if not (math.isfinite(tol) and tol > 0):
             raise ValueError(f"tol must be > 0, got {tol}")
         if max_iter < 1:
@@ -80,6 +102,7 @@ class NetworkSolver:
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.antifloat_s = float(antifloat_s)
+        self.use_chord = bool(chord)
         n = network.n_nodes
         self.n_nodes = n
         #: Number of LU factorisations so far (cache diagnostics; tests use it).
@@ -89,6 +112,7 @@ class NetworkSolver:
         self._zload_version = 0
         self._factor_key: tuple[object, ...] | None = None
         self._lu: object = None
+        self._chord: np.ndarray | None = None
         self._inj_nodes = np.zeros(0, dtype=np.int64)  # nodes that ever received a Norton current
         self._en_f = np.ones(n)
 
@@ -185,6 +209,7 @@ class NetworkSolver:
         if np.isin(self._z["owner"], np.arange(len(self._p_scale))[sel]).any():
             self._zload_version += 1
         self._update_c_k()
+        self._chord = None  # its Jacobian depends on the load powers
 
     def _update_c_k(self) -> None:
         s = self._c_snom
@@ -257,6 +282,8 @@ class NetworkSolver:
         wp = np.vstack([w, np.zeros((1, w.shape[1]), dtype=complex)])
         self._w = w
         self._m = wp[self._c_a] - wp[self._c_b]
+        self._m_real = _interleaved(self._m)
+        self._chord = None
         self._lu = lu
         self._set_injection_nodes(np.concatenate([self._inj_nodes, *[i for i, _ in self._shunts.values()]]))
         self._lu = lu
@@ -275,6 +302,44 @@ class NetworkSolver:
         outside = np.ones(n, dtype=bool)
         outside[s_nodes] = False
         self._outside_s = np.flatnonzero(outside)
+
+    def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
+        """Inverse Jacobian of F(vb) = vb - G(vb) at ``vb`` in interleaved real form (re, im per branch).
+
+        The load laws are not complex-differentiable (they depend on |V|), so d comp = A dV + B conj(dV);
+        a step is then ``vb -= K F`` with K = (I - M J)^-1, reused while it keeps contracting.
+        """
+        nb = vb.size
+        mag = np.abs(vb)
+        m = mag * self._c_inv_vr
+        vmin, vmax, vlow = self._c_vmin, self._c_vmax, self._c_vlow
+        beta = np.zeros(nb)
+        beta[: self._c_npq] = 1.0
+        band = (m >= vmin) & (m <= vmax)
+        f = self._admittance_factor(m.copy())
+        fp = np.zeros(nb)
+        fp[band] = -(1.0 + beta[band]) * m[band] ** (-2.0 - beta[band])
+        mid = (m < vmin) & (m > vlow)
+        gm = vlow[mid] + self._c_slope[mid] * (m[mid] - vlow[mid])
+        fp[mid] = self._c_slope[mid] / m[mid] - gm / m[mid] ** 2
+        u = np.divide(vb, mag, out=np.zeros_like(vb), where=mag > 0)
+        k = self._c_k
+        a = k * (f + fp * m / 2.0) - self._c_ynom
+        b = k * fp * m * u**2 / 2.0
+        jb = np.empty((nb, 2, 2))
+        jb[:, 0, 0] = a.real + b.real
+        jb[:, 0, 1] = b.imag - a.imag
+        jb[:, 1, 0] = a.imag + b.imag
+        jb[:, 1, 1] = a.real - b.real
+        mj = np.einsum("rjk,jkl->rjl", self._m_real.reshape(2 * nb, nb, 2), jb).reshape(2 * nb, 2 * nb)
+        try:
+            kmat = np.linalg.inv(np.eye(2 * nb) - mj)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(kmat)):
+            return None
+        self._chord = kmat
+        return kmat
 
     # ----- solve
     def load_injections(self, v: np.ndarray) -> np.ndarray:
@@ -352,6 +417,8 @@ class NetworkSolver:
             comp = np.zeros_like(vb)
             residual = 0.0 if vb.size == 0 else math.inf
             converged = vb.size == 0
+            chord = self._chord
+            built = False
             it = 0
             for it in range(1, self.max_iter + 1):  # noqa: B007
                 if converged:
@@ -369,17 +436,28 @@ class NetworkSolver:
                 comp = k * f
                 comp -= ynom
                 comp *= vb
-                vb_new = m_mat @ comp
-                vb_new += vb_lin
-                dv = np.abs(vb_new - vb)
+                g = m_mat @ comp  # fixed-point image G(vb) = vb_lin + M comp(vb)
+                g += vb_lin
+                fx = vb - g
+                dv = np.abs(fx)
                 dv *= inv_vr
-                residual = float(dv.max())
-                vb = vb_new
+                prev, residual = residual, float(dv.max())
                 if not math.isfinite(residual):
                     break
                 if residual < self.tol:
                     converged = True
                     break
+                if chord is not None and residual < prev:
+                    # chord (frozen-Jacobian Newton) step on F(vb) = vb - G(vb)
+                    vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
+                    continue
+                if chord is not None:  # not contracting: finish with the plain fixed point
+                    chord = None
+                    self._chord = None
+                vb = g
+                if self.use_chord and self._chord is None and not built and residual < _CHORD_BUILD_PU:
+                    chord = self._build_chord(vb)
+                    built = True
             v = (v_lin + self._w @ comp) * en if comp.size else v_lin * en
         if converged and not np.all(np.isfinite(v)):
             converged = False

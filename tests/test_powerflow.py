@@ -303,3 +303,20 @@ def test_injection_at_a_node_without_shunt_is_exact(grid123) -> None:
     # amperes; the antifloat conductance (1e-9 S) and the 1e-8 pu tolerance leave well under 1 mA
     assert np.abs(mismatch).max() < 1e-3
     assert abs(res.v[gfl[0]]) > abs(base.v[gfl[0]])  # injecting current raises the local voltage
+
+
+def test_chord_acceleration_gives_the_same_answer_in_fewer_iterations(grid123) -> None:
+    net, fast = grid123
+    plain = NetworkSolver(net, chord=False)
+    base, _ = solve_grid_connected(net, fast)
+    solve_grid_connected(net, plain)
+    src = net.source
+    inj = np.zeros(net.n_nodes, dtype=complex)
+    inj[src.nodes] = src.norton_current() * (1.0 + 2e-3j)  # a small step, as between two 1 ms steps
+    en = net.energized(src.nodes)
+    r_fast = fast.solve(inj, energized=en, v0=base.v)
+    r_plain = plain.solve(inj, energized=en, v0=base.v)
+    assert r_fast.converged and r_plain.converged
+    # both meet the 1e-8 pu tolerance, so they agree to a few times that
+    np.testing.assert_allclose(r_fast.v, r_plain.v, rtol=0, atol=1e-7 * net.v_base.max())
+    assert r_fast.iterations < r_plain.iterations
