@@ -335,6 +335,9 @@ class GridSim:
         for k, s in enumerate(gfls):
             p = s.params.rated_power_va
             self.gfl.set_refs(k, s.p_ref_pu, s.q_ref_pu)
+            # a zero "shunt" registers the GFL's nodes as injection nodes with the solver, whose fast path
+            # (precomputed responses) covers only nodes that carry a shunt; electrically it changes nothing
+            solver.set_shunt(s.name, self.gfl.nodes[k], np.zeros((3, 3), dtype=complex))
             pq.append((self.gfl.nodes[k], None, complex(s.p_ref_pu * p, s.q_ref_pu * p), self.gfl.v_base[k]))
         v = np.zeros(self.n_nodes, dtype=complex)
         for nodes, _, vt in swing:
@@ -496,12 +499,8 @@ class GridSim:
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:
         self._mon_all = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, dtype=np.int64)
-        avg = np.zeros((len(self._mon_nodes), self._mon_all.size))
-        col = 0
-        for i, nodes in enumerate(self._mon_nodes):
-            avg[i, col:col + len(nodes)] = 1.0 / len(nodes)
-            col += len(nodes)
-        self._mon_avg = avg  # phase average per monitored bus
+        self._mon_bus = np.repeat(np.arange(len(self._mon_nodes)), [len(n) for n in self._mon_nodes])
+        self._mon_inv = 1.0 / np.maximum(np.array([len(n) for n in self._mon_nodes], dtype=float), 1.0)
         self._prev_v = self._v[self._mon_all]
         self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
 
@@ -523,7 +522,8 @@ class GridSim:
         f = cat([b.f_hz for b in banks])
         p_pu = cat([b.p_out for b in banks])
         q_pu = cat([b.q_out for b in banks])
-        bus_f = dict(zip(self.monitor_buses, (self._mon_avg @ self._f_node).tolist(), strict=True))
+        f_bus = np.bincount(self._mon_bus, weights=self._f_node, minlength=len(self.monitor_buses))
+        bus_f = dict(zip(self.monitor_buses, (f_bus * self._mon_inv).tolist(), strict=True))
         return GridOutputs(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
             p_w=p_pu * self._s_base, q_var=q_pu * self._s_base,

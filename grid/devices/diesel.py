@@ -174,6 +174,7 @@ class DieselBank:
         self.y_abc = np.array(
             [_TS @ np.diag([y0[k], self.y1[k], y2[k]]) @ _TS_INV / z_base[k] for k in range(n)]
         )
+        self._build_linear_part()
         self.x = np.zeros((n, _NX))
         self.pref = np.zeros(n)
         self.wref = np.ones(n)
@@ -188,14 +189,54 @@ class DieselBank:
         """3×3 abc Norton admittance (S) from the sequence admittances."""
         return self.y_abc[k].copy()
 
+    def _build_linear_part(self) -> None:
+        """Precompute the linear maps of the flux/EMF and exciter equations (one einsum per pass).
+
+        Electrical + exciter states z = [E'q, E'd, ψ1d, ψ2q, x_ll, Vfd] evolve as dz/dt = M·[z, i_d, i_q, u]
+        with u = vset − |V|; the subtransient EMF e''_d + j·e''_q = C·[E'q, E'd, ψ1d, ψ2q].
+        """
+        n = self.n
+        xdl, xql = self.xdp - self.xl, self.xqp - self.xl
+        bd = (self.xdp - self.xdpp) / xdl**2
+        bq = (self.xqp - self.xqpp) / xql**2
+        xx = self.xd - self.xdp
+        yy = self.xq - self.xqp
+        k_ll = self.tc_exc / self.tb_exc
+        m = np.zeros((n, 6, 9))
+        # columns: 0 E'q, 1 E'd, 2 ψ1d, 3 ψ2q, 4 x_ll, 5 Vfd, 6 i_d, 7 i_q, 8 u
+        m[:, 0, 0] = (-1.0 - xx * bd) / self.tdop
+        m[:, 0, 2] = xx * bd / self.tdop
+        m[:, 0, 5] = 1.0 / self.tdop
+        m[:, 0, 6] = -xx * (1.0 - bd * xdl) / self.tdop
+        m[:, 1, 1] = (-1.0 - yy * bq) / self.tqop
+        m[:, 1, 3] = -yy * bq / self.tqop
+        m[:, 1, 7] = yy * (1.0 - bq * xql) / self.tqop
+        m[:, 2, 0] = 1.0 / self.tdopp
+        m[:, 2, 2] = -1.0 / self.tdopp
+        m[:, 2, 6] = -xdl / self.tdopp
+        m[:, 3, 1] = -1.0 / self.tqopp
+        m[:, 3, 3] = -1.0 / self.tqopp
+        m[:, 3, 7] = -xql / self.tqopp
+        m[:, 4, 4] = -1.0 / self.tb_exc
+        m[:, 4, 8] = (1.0 - k_ll) / self.tb_exc
+        m[:, 5, 4] = self.ka / self.ta
+        m[:, 5, 5] = -1.0 / self.ta
+        m[:, 5, 8] = self.ka * k_ll / self.ta
+        self._m_lin = m
+        kd = (self.xdpp - self.xl) / xdl
+        kq = (self.xqpp - self.xl) / xql
+        c = np.zeros((n, 4), dtype=complex)
+        c[:, 0] = 1j * kd  # E'q → e''_q
+        c[:, 1] = kq  # E'd → e''_d
+        c[:, 2] = 1j * (1.0 - kd)  # ψ1d → e''_q
+        c[:, 3] = -(1.0 - kq)  # ψ2q → e''_d
+        self._c_epp = c * -1j  # include the e^{−jπ/2} of the q-axis convention
+        self._z = np.zeros((n, 9))
+
     # ---- algebra ---------------------------------------------------------------------------------------
     def _epp(self, x: np.ndarray) -> np.ndarray:
         """Subtransient EMF in the network frame (pu, positive sequence)."""
-        kd = (self.xdpp - self.xl) / (self.xdp - self.xl)
-        kq = (self.xqpp - self.xl) / (self.xqp - self.xl)
-        e_q = kd * x[:, _EQP] + (1.0 - kd) * x[:, _PSI1D]
-        e_d = kq * x[:, _EDP] - (1.0 - kq) * x[:, _PSI2Q]
-        return (e_d + 1j * e_q) * np.exp(1j * (x[:, _DELTA] - np.pi / 2))
+        return np.einsum("ki,ki->k", x[:, _EQP:_XLL], self._c_epp) * np.exp(1j * x[:, _DELTA])
 
     def _norton(self, x: np.ndarray) -> None:
         i1 = self.y1 * self._epp(x) * (x[:, _W] / W_REF)
@@ -206,45 +247,35 @@ class DieselBank:
         i_abc = self.i_norton - np.einsum("kij,kj->ki", self.y_abc, v)
         s = np.einsum("ij,ij->i", v, i_abc.conj())
         self.p_out, self.q_out = s.real / self.s_base, s.imag / self.s_base
-        self.v_out = np.abs(v).sum(axis=1) / (3.0 * self.v_base)
+        av = np.abs(v)
+        self.v_out = (av[:, 0] + av[:, 1] + av[:, 2]) / (3.0 * self.v_base)
         i1 = positive_sequence(i_abc) / self.i_base
         epp = self._epp(x)
-        rot = np.exp(-1j * (x[:, _DELTA] - np.pi / 2))
-        idq = i1 * rot
-        i_d, i_q = idq.real, idq.imag
+        idq = i1 * (1j * np.exp(-1j * x[:, _DELTA]))  # network → dq: × e^{−j(δ − π/2)}
         te = (epp * i1.conj()).real
         w = x[:, _W]
         dx = np.empty_like(x)
         # governor / turbine
         sel = np.where(self.sel_pe, self.r * x[:, _PEF], np.where(self.sel_valve, self.r * x[:, _VALVE], 0.0))
-        err = np.clip(self.pref - sel - (w / W_REF - self.wref), self.minerr, self.maxerr)
+        err = np.minimum(np.maximum(self.pref - sel - (w / W_REF - self.wref), self.minerr), self.maxerr)
         gov = self.kpgov * err + x[:, _XI]
         dx[:, _XI] = self.kigov * err
-        dx[:, _VALVE] = np.clip((gov - x[:, _VALVE]) / self.tact, self.rclose, self.ropen)
+        dx[:, _VALVE] = np.minimum(np.maximum((gov - x[:, _VALVE]) / self.tact, self.rclose), self.ropen)
         flow = self.kturb * (x[:, _VALVE] - self.wfnl)
         dx[:, _XT] = (-x[:, _XT] + (1.0 - self.tc / self.tb) * flow) / self.tb
         pm = np.minimum(x[:, _XT] + self.tc / self.tb * flow, self.overload_limit)
         self.p_mech = pm
         dx[:, _PEF] = (self.p_out - x[:, _PEF]) / self.tpelec
-        tm = pm / (w / W_REF)
         # swing
-        dx[:, _W] = W_REF / (2.0 * self.h) * (tm - te - self.d * (w - W_REF) / W_REF)
+        dx[:, _W] = W_REF / (2.0 * self.h) * (pm * W_REF / w - te - self.d * (w - W_REF) / W_REF)
         dx[:, _DELTA] = w - W_REF
-        # electrical
-        xdl, xql = self.xdp - self.xl, self.xqp - self.xl
-        eqp, edp, psi1, psi2 = x[:, _EQP], x[:, _EDP], x[:, _PSI1D], x[:, _PSI2Q]
-        dx[:, _PSI1D] = (-psi1 + eqp - xdl * i_d) / self.tdopp
-        dx[:, _PSI2Q] = (-psi2 - edp - xql * i_q) / self.tqopp
-        dx[:, _EQP] = (x[:, _VFD] - eqp - (self.xd - self.xdp)
-                       * (i_d - (self.xdp - self.xdpp) / xdl**2 * (psi1 + xdl * i_d - eqp))) / self.tdop
-        dx[:, _EDP] = (-edp + (self.xq - self.xqp)
-                       * (i_q - (self.xqp - self.xqpp) / xql**2 * (psi2 + xql * i_q + edp))) / self.tqop
-        # exciter (SEXS, CV mode)
-        u = self.vset - self.v_out
-        k_ll = self.tc_exc / self.tb_exc
-        dx[:, _XLL] = (-x[:, _XLL] + (1.0 - k_ll) * u) / self.tb_exc
-        y_ll = x[:, _XLL] + k_ll * u
-        dx[:, _VFD] = (self.ka * y_ll - x[:, _VFD]) / self.ta
+        # fluxes, EMFs and the SEXS exciter (CV mode): linear in [z, i_d, i_q, u]
+        z = self._z
+        z[:, :6] = x[:, _EQP:_PEF]
+        z[:, 6] = idq.real
+        z[:, 7] = idq.imag
+        z[:, 8] = self.vset - self.v_out
+        dx[:, _EQP:_PEF] = np.einsum("kij,kj->ki", self._m_lin, z)
         return dx
 
     def _clamp(self, x: np.ndarray) -> np.ndarray:

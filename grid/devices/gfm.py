@@ -135,7 +135,7 @@ class GfmBank:
         self._pi_src = np.array([1, 1, 0, 0])  # which filter output drives each PI row
         self._e_scale = self.i_base / self.zf_pu  # A per pu of EMF
         self._inv_s = 1.0 / self.s_base
-        self._v_avg = np.ones(3) / 3.0  # mean over phases, then / v_base below
+        self._inv_3vb = 1.0 / (3.0 * self.v_base)
         self._i_lim = (self.imax * self.i_base)[:, None]
         # states (corrected values at the end of the last step)
         self.filt = np.zeros((3, n))  # filtered p, q, v (pu)
@@ -212,7 +212,8 @@ class GfmBank:
         m[0] = s.real
         m[1] = s.imag
         m[:2] *= self._inv_s
-        m[2] = (np.abs(v) @ self._v_avg) / self.v_base
+        av = np.abs(v)  # (no matmul here: BLAS threading costs more than the sum on a busy machine)
+        m[2] = (av[:, 0] + av[:, 1] + av[:, 2]) * self._inv_3vb
         return m
 
     def predict(self, v: np.ndarray, dt: float) -> None:
