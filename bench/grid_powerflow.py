@@ -8,6 +8,11 @@ estimate on a shared machine) for: reading the feeder with OpenDSS, a full power
 
 from __future__ import annotations
 
+import os
+
+# before numpy loads OpenBLAS: threaded BLAS stalls on these small mat-vecs (see grid/solver.py)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import time
 from collections.abc import Callable
 
@@ -47,7 +52,10 @@ def main() -> None:
         net.set_switch("Sw8", not net.switches["Sw8"])
         solver.solve(inj, energized=net.energized(src.nodes), v0=base.v)
 
-    print(f"IEEE 123: {net.n_nodes} nodes, {len(net.loads)} loads, tol {solver.tol:g} pu")
+    print(
+        f"IEEE 123: {net.n_nodes} nodes, {len(net.loads)} loads, tol {solver.tol:g} pu, "
+        f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}"
+    )
     print(f"load_feeder (OpenDSS compile + Yprims)   {best_us(load_feeder, 3, 3):10.0f} us")
     print(f"powerflow() end to end                   {best_us(powerflow, 3, 3):10.0f} us")
     print(f"switch change + solve (re-factorisation) {best_us(refactor, 20):10.0f} us")
