@@ -2,8 +2,8 @@
 
 Topology (the PROPOSED partition of ``grid/data/ieee123/region_partition_proposed.csv``): the substation
 switch Sw1 and the region cuts Sw3 (18–135), Sw4 (60–160), Sw5 (97–197) are open, so MG1, MG2 and MG3 run
-islanded and region R4 is de-energised.  Sources: MG1 a diesel (swing) + 2 GFMs + 1 GFL, MG2 2 GFMs (one swing)
-+ 1 GFL, MG3 1 GFM (swing) + 1 GFL — 9 sources.  A load step in the middle keeps the solver honest.
+islanded and region R4 is de-energised.  Sources: MG1 a diesel (swing) + 2 GFMs + 1 GFL, MG2 2 GFMs (one
+swing) + 1 GFL, MG3 1 GFM (swing) + 1 GFL — 9 sources.  A load step in the middle keeps the solver honest.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python bench/grid_step.py [--steps N]`` from the repository root; prints µs per
 step (target ≤ 150 µs) and a breakdown.  On a busy 2-core machine OpenBLAS threads (used by the solver's small
@@ -75,7 +75,7 @@ def main() -> None:
     n_solve = 500
     t0 = time.perf_counter()
     for _ in range(n_solve):
-        sim._solve()  # noqa: SLF001 - benchmark introspection
+        sim._solve()  # benchmark introspection
     t_solve = (time.perf_counter() - t0) / n_solve
 
     us = wall / n * 1e6
