@@ -115,6 +115,7 @@ class NetworkSolver:
         self._chord: np.ndarray | None = None
         self._inj_nodes = np.zeros(0, dtype=np.int64)  # nodes that ever received a Norton current
         self._en_f = np.ones(n)
+        self._all_live = True
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
@@ -265,6 +266,7 @@ class NetworkSolver:
         self._factor_key = None
         n = self.n_nodes
         self._en_f = energized.astype(float)
+        self._all_live = bool(energized.all())
         try:
             lu = splu(self._system_matrix(energized))
         except RuntimeError:  # exactly singular
@@ -393,23 +395,26 @@ class NetworkSolver:
             raise ValueError(f"injections and energized must have shape ({n},)")
         if not self._ensure_factor(energized):
             return SolveResult(np.zeros(n, dtype=complex), 0, math.inf, False)
-        en = self._en_f
+        en = None if self._all_live else self._en_f
         ca, cb = self._c_a, self._c_b
         with np.errstate(all="ignore"):
             # linear response to the Norton currents: cheap when they sit on shunt nodes (devices, source)
-            if self._outside_s.size and np.any(injections[self._outside_s]):
+            s_nodes = self._s_nodes
+            inj_s = injections[s_nodes]
+            if np.count_nonzero(injections) > np.count_nonzero(inj_s):
                 # currents at new nodes (e.g. a grid-following inverter without a shunt): remember them
                 new = self._outside_s[injections[self._outside_s] != 0]
                 self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
-            s_nodes = self._s_nodes
-            v_lin = self._zs @ (injections[s_nodes] * en[s_nodes])
+                s_nodes = self._s_nodes
+                inj_s = injections[s_nodes]
+            v_lin = self._zs @ (inj_s if en is None else inj_s * en[s_nodes])
             vp = self._vpad
             vp[:n] = v_lin
             vb_lin = vp[ca] - vp[cb]
             if v0 is None:
                 vb = np.zeros_like(vb_lin)
             else:
-                vp[:n] = v0 * en
+                vp[:n] = v0 if en is None else v0 * en
                 vb = vp[ca] - vp[cb]
             m_mat = self._m
             k, ynom = self._c_k, self._c_ynom
@@ -458,7 +463,9 @@ class NetworkSolver:
                 if self.use_chord and self._chord is None and not built and residual < _CHORD_BUILD_PU:
                     chord = self._build_chord(vb)
                     built = True
-            v = (v_lin + self._w @ comp) * en if comp.size else v_lin * en
+            v = v_lin + self._w @ comp if comp.size else v_lin
+            if en is not None:
+                v *= en
         if converged and not np.all(np.isfinite(v)):
             converged = False
         return SolveResult(v, it, residual, converged)
