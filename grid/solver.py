@@ -222,13 +222,10 @@ class NetworkSolver:
     # ----- matrix
     def _system_matrix(self, energized: np.ndarray) -> sp.csc_matrix:
         n = self.n_nodes
-        net = self.network
-        rows = [net._y_rows]
-        cols = [net._y_cols]
-        closed = net._closed_mask()[net._y_owner]
-        rows[0] = rows[0][closed]
-        cols[0] = cols[0][closed]
-        vals = [net._y_vals[closed]]
+        ybus = self.network.ybus().tocoo()
+        rows = [ybus.row.astype(np.int64)]
+        cols = [ybus.col.astype(np.int64)]
+        vals = [ybus.data]
         for idx, ym in self._shunts.values():
             r, c = np.meshgrid(idx, idx, indexing="ij")
             rows.append(r.ravel())
@@ -288,7 +285,6 @@ class NetworkSolver:
         self._chord = None
         self._lu = lu
         self._set_injection_nodes(np.concatenate([self._inj_nodes, *[i for i, _ in self._shunts.values()]]))
-        self._lu = lu
         self._factor_key = key
         return True
 
@@ -391,6 +387,8 @@ class NetworkSolver:
         the linear solution with every load at its nominal admittance.
         """
         n = self.n_nodes
+        energized = np.asarray(energized, dtype=bool)
+        injections = np.asarray(injections)
         if injections.shape != (n,) or energized.shape != (n,):
             raise ValueError(f"injections and energized must have shape ({n},)")
         if not self._ensure_factor(energized):

@@ -188,6 +188,27 @@ def ieee123() -> Network:
     return Network.from_feeder(load_feeder())
 
 
+def test_ieee123_feeder_contents() -> None:
+    feeder = load_feeder()
+    kinds = [e.kind for e in feeder.elements]
+    assert len(feeder.loads) == 91  # 85 spot loads, three of them split into 3 single-phase loads
+    assert sum(ld.kw for ld in feeder.loads) == pytest.approx(3490.0)
+    assert sum(ld.kvar for ld in feeder.loads) == pytest.approx(1920.0)
+    assert kinds.count("capacitor") == 4
+    assert kinds.count("transformer") == 8  # reg1a, reg2a, reg3a/c, reg4a/b/c, XFM1
+    assert sum(e.is_switch for e in feeder.elements) == 8
+    vs = feeder.vsource
+    assert vs.bus == "150"
+    # Thevenin impedance R1=0, X1=0.0001 ohm (Z0 = Z1): admittance -j1e4 S on the diagonal
+    np.testing.assert_allclose(vs.y, -1e4j * np.eye(3), rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(np.abs(vs.e), 4160 / math.sqrt(3))
+    s76a = next(ld for ld in feeder.loads if ld.name == "s76a")
+    assert (s76a.conn, s76a.model, s76a.terminals, s76a.v_rated) == ("delta", 5, ((1, 2),), 4160.0)
+    s47 = next(ld for ld in feeder.loads if ld.name == "s47")
+    assert s47.terminals == ((1, 0), (2, 0), (3, 0))
+    assert s47.v_rated == pytest.approx(4160 / math.sqrt(3))
+
+
 def test_ieee123_nodes_and_switches(ieee123: Network) -> None:
     net = ieee123
     assert net.n_nodes == 278
