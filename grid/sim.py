@@ -396,7 +396,11 @@ class GridSim:
         return inj
 
     def _solve(self) -> np.ndarray | None:
-        res = self.solver.solve(self._injections(), energized=self._energized, v0=self._v)
+        try:
+            res = self.solver.solve(self._injections(), energized=self._energized, v0=self._v)
+        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
+            self._collapse(f"network solve failed: {exc}")
+            return None
         if not res.converged:
             self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
             return None
@@ -446,8 +450,10 @@ class GridSim:
             for ev in inputs.events:
                 self._schedule(ev)
         self._pending_trips = []
-        while self.t_ns < t_ns and not self.collapsed:
-            self._one_step()
+        # overflow/invalid values during a collapse become NaN and are reported by _check_collapse
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            while self.t_ns < t_ns and not self.collapsed:
+                self._one_step()
         self._outputs = self._make_outputs()
         return self._outputs
 

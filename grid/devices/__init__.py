@@ -6,7 +6,7 @@ instead of a Python loop per device.  The single-device classes (``Gfm``, ``Dies
 one and implement the per-device contract of ``docs/grid-api.md``.
 """
 
-from grid.devices.diesel import Diesel, DieselBank, DieselMeasurement, DieselParams
+from grid.devices.diesel import Diesel, DieselBank, DieselMeasurement, DieselParams, GovernorMode
 from grid.devices.gfl import Gfl, GflBank, GflMeasurement, GflParams
 from grid.devices.gfm import Gfm, GfmBank, GfmMeasurement, GfmParams
 from grid.devices.ride_through import Category, RideThrough, RideThroughSettings, TripEvent
@@ -25,6 +25,7 @@ __all__ = [
     "GfmBank",
     "GfmMeasurement",
     "GfmParams",
+    "GovernorMode",
     "RideThrough",
     "RideThroughSettings",
     "TripEvent",

@@ -175,6 +175,13 @@ class DieselBank:
             [_TS @ np.diag([y0[k], self.y1[k], y2[k]]) @ _TS_INV / z_base[k] for k in range(n)]
         )
         self._build_linear_part()
+        self._r_pe = self.r * self.sel_pe
+        self._r_valve = self.r * self.sel_valve
+        self._x_lo = np.full((n, _NX), -np.inf)
+        self._x_hi = np.full((n, _NX), np.inf)
+        for col, lo, hi in ((_VFD, self.emin, self.emax), (_VALVE, self.vmin, self.vmax),
+                            (_XI, self.vmin, self.vmax)):
+            self._x_lo[:, col], self._x_hi[:, col] = lo, hi
         self.x = np.zeros((n, _NX))
         self.pref = np.zeros(n)
         self.wref = np.ones(n)
@@ -256,7 +263,7 @@ class DieselBank:
         w = x[:, _W]
         dx = np.empty_like(x)
         # governor / turbine
-        sel = np.where(self.sel_pe, self.r * x[:, _PEF], np.where(self.sel_valve, self.r * x[:, _VALVE], 0.0))
+        sel = self._r_pe * x[:, _PEF] + self._r_valve * x[:, _VALVE]  # GGOV1 Rselect 1 / −1 / 0
         err = np.minimum(np.maximum(self.pref - sel - (w / W_REF - self.wref), self.minerr), self.maxerr)
         gov = self.kpgov * err + x[:, _XI]
         dx[:, _XI] = self.kigov * err
@@ -279,10 +286,8 @@ class DieselBank:
         return dx
 
     def _clamp(self, x: np.ndarray) -> np.ndarray:
-        x[:, _VFD] = np.clip(x[:, _VFD], self.emin, self.emax)
-        x[:, _VALVE] = np.clip(x[:, _VALVE], self.vmin, self.vmax)
-        x[:, _XI] = np.clip(x[:, _XI], self.vmin, self.vmax)
-        return x
+        """State limits: field voltage [EMIN, EMAX], valve and governor integrator [vmin, vmax]."""
+        return np.minimum(np.maximum(x, self._x_lo), self._x_hi)
 
     # ---- life cycle ------------------------------------------------------------------------------------
     def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:

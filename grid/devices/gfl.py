@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from grid.devices._common import PHASE_SHIFT, W_REF, as_nodes, check_v_base, positive_sequence
+from grid.devices._common import A_OP, PHASE_SHIFT, W_REF, as_nodes, check_v_base, positive_sequence
 from grid.devices.ride_through import RideThrough, RideThroughSettings, TripEvent
 
 __all__ = ["Gfl", "GflBank", "GflMeasurement", "GflParams"]
@@ -79,11 +79,24 @@ class GflBank:
         self.ride = RideThrough([p.ride_through for p in params], self.names)
         z = np.zeros(n)
         self.theta, self.x_pll, self.dw = z.copy(), z.copy(), z.copy()
-        self.i_d, self.i_q = z.copy(), z.copy()
+        self.i_dq = np.zeros(n, dtype=complex)  # i_d + j·i_q (pu)
         self.pset, self.q_ref = z.copy(), z.copy()  # pset = P reference (available power), pu
+        self._pq = np.zeros(n, dtype=complex)  # P_ref − j·Q_ref: i_ref = _pq / u_d
         self.p_out, self.q_out, self.v_out = z.copy(), z.copy(), z.copy()
         self.i_norton = np.zeros((n, 3), dtype=complex)
+        self._inv_s = 1.0 / self.s_base
+        self._inv_3vb = 1.0 / (3.0 * self.v_base)
         self._pred: tuple[np.ndarray, ...] | None = None
+
+    @property
+    def i_d(self) -> np.ndarray:
+        """d-axis current (pu)."""
+        return self.i_dq.real
+
+    @property
+    def i_q(self) -> np.ndarray:
+        """q-axis current (pu)."""
+        return self.i_dq.imag
 
     @property
     def online(self) -> np.ndarray:
@@ -103,72 +116,72 @@ class GflBank:
             self.pset[k] = p_ref_pu
         if q_ref_pu is not None:
             self.q_ref[k] = q_ref_pu
+        self._pq = self.pset - 1j * self.q_ref
 
     def initialize(self, v: np.ndarray) -> None:
         """Lock the PLL on the power-flow voltage and start the currents at their references."""
-        vp = positive_sequence(np.asarray(v, dtype=complex).reshape(self.n, 3)) / self.v_base
+        v = np.asarray(v, dtype=complex).reshape(self.n, 3)
+        vp = positive_sequence(v) / self.v_base
         self.theta = np.angle(vp)
         self.x_pll[:] = 0.0
         self.dw[:] = 0.0
-        self.i_d, self.i_q = self._refs(np.abs(vp))
-        self._inject(self.i_d, self.i_q, self.theta)
-        self._measure(np.asarray(v, dtype=complex).reshape(self.n, 3))
+        self.i_dq = self._refs(np.abs(vp) + 0j, np.abs(vp) > self.v_block)
+        self._inject(self.i_dq, self.theta)
+        self._measure(v)
 
-    def _refs(self, u_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ok = u_d > self.v_block
-        ud = np.where(ok, u_d, 1.0)
-        i_d = np.where(ok, np.clip(self.pset / ud, -self.i_max, self.i_max), 0.0)
-        i_q = np.where(ok, np.clip(-self.q_ref / ud, -self.i_max, self.i_max), 0.0)
-        return i_d, i_q
+    def _refs(self, u: np.ndarray, live: np.ndarray) -> np.ndarray:
+        """Current references i_d + j·i_q = (P − jQ)/u_d, each part limited to ±i_max; 0 without voltage."""
+        i_ref = self._pq / np.maximum(u.real, self.v_block)
+        lim = self.i_max
+        if (np.abs(i_ref.real) > lim).any() or (np.abs(i_ref.imag) > lim).any():
+            i_ref = (np.minimum(np.maximum(i_ref.real, -lim), lim)
+                     + 1j * np.minimum(np.maximum(i_ref.imag, -lim), lim))
+        return i_ref * live
 
-    def _inject(self, i_d: np.ndarray, i_q: np.ndarray, theta: np.ndarray) -> None:
-        ia = (i_d + 1j * i_q) * np.exp(1j * theta) * self.i_base * self.online
+    def _inject(self, i_dq: np.ndarray, theta: np.ndarray) -> None:
+        ia = i_dq * np.exp(1j * theta) * (self.i_base * self.online)
         self.i_norton = ia[:, None] * PHASE_SHIFT[None, :]
 
     def _measure(self, v: np.ndarray) -> np.ndarray:
-        s = np.einsum("ij,ij->i", v, self.i_norton.conj())
-        self.p_out, self.q_out = s.real / self.s_base, s.imag / self.s_base
-        self.v_out = np.abs(v).sum(axis=1) / (3.0 * self.v_base)
-        return positive_sequence(v) / self.v_base
-
-    def _pll_inputs(self, vp: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        u = vp * np.exp(-1j * theta)
-        return u.real, u.imag
+        """Terminal P, Q, mean |V| (stored) and the positive-sequence voltage (pu, returned)."""
+        s = v * self.i_norton.conj()
+        s = s[:, 0] + s[:, 1] + s[:, 2]
+        self.p_out, self.q_out = s.real * self._inv_s, s.imag * self._inv_s
+        av = np.abs(v)
+        self.v_out = (av[:, 0] + av[:, 1] + av[:, 2]) * self._inv_3vb
+        return (v[:, 0] + A_OP * v[:, 1] + (A_OP * A_OP) * v[:, 2]) * self._inv_3vb
 
     def predict(self, v: np.ndarray, dt: float) -> None:
         """Euler predictor from the terminal voltages (n, 3, V) of the latest solve."""
         vp = self._measure(v)
-        u_d, u_q = self._pll_inputs(vp, self.theta)
+        u = vp * np.exp(-1j * self.theta)  # u_d + j·u_q in the PLL frame
         live = np.abs(vp) > self.v_block
-        u_q = np.where(live, u_q, 0.0)
+        u_q = u.imag * live
         d_x = self.ki * u_q
         dw = self.kp * u_q + self.x_pll
-        id_ref, iq_ref = self._refs(u_d)
-        d_id, d_iq = (id_ref - self.i_d) / self.tif, (iq_ref - self.i_q) / self.tif
-        self._pred = (d_x, dw, d_id, d_iq, self.x_pll + dt * d_x, self.theta + dt * dw)
+        d_i = (self._refs(u, live) - self.i_dq) / self.tif
+        th_h = self.theta + dt * dw
+        i_h = self.i_dq + dt * d_i
+        self._pred = (d_x, dw, d_i, self.x_pll + dt * d_x, th_h, i_h)
         self.dw = dw
-        self._inject(self.i_d + dt * d_id, self.i_q + dt * d_iq, self._pred[5])
+        self._inject(i_h, th_h)
 
     def correct(self, v: np.ndarray, dt: float) -> None:
         """Trapezoidal corrector from the predictor solve's terminal voltages."""
         if self._pred is None:
             raise RuntimeError("GflBank.correct() called without a preceding predict()")
-        d_x0, dw0, d_id0, d_iq0, x_h, th_h = self._pred
+        d_x0, dw0, d_i0, x_h, th_h, i_h = self._pred
         self._pred = None
         vp = self._measure(v)
-        u_d, u_q = self._pll_inputs(vp, th_h)
+        u = vp * np.exp(-1j * th_h)
         live = np.abs(vp) > self.v_block
-        u_q = np.where(live, u_q, 0.0)
-        dw1 = self.kp * u_q + x_h
-        id_h, iq_h = self.i_d + dt * d_id0, self.i_q + dt * d_iq0
-        id_ref, iq_ref = self._refs(u_d)
+        u_q = u.imag * live
         h = 0.5 * dt
         self.x_pll = self.x_pll + h * (d_x0 + self.ki * u_q)
-        self.theta = self.theta + h * (dw0 + dw1)
-        self.i_d = self.i_d + h * (d_id0 + (id_ref - id_h) / self.tif)
-        self.i_q = self.i_q + h * (d_iq0 + (iq_ref - iq_h) / self.tif)
+        self.theta = self.theta + h * (dw0 + self.kp * u_q + x_h)
+        self.i_dq = self.i_dq + h * (d_i0 + (self._refs(u, live) - i_h) / self.tif)
         self.dw = self.kp * u_q + self.x_pll
-        self._inject(self.i_d, self.i_q, self.theta)
+        self._inject(self.i_dq, self.theta)
 
     @property
     def f_hz(self) -> np.ndarray:
@@ -186,10 +199,9 @@ class GflBank:
         was = self.online.copy()
         events = self.ride.update(t_s, dt, self.f_hz, vm.min(axis=1), vm.max(axis=1))
         if events:
-            self._inject(self.i_d, self.i_q, self.theta)
             back = self.online & ~was
-            self.i_d = np.where(back, 0.0, self.i_d)  # restart from zero current on reconnection
-            self.i_q = np.where(back, 0.0, self.i_q)
+            self.i_dq = np.where(back, 0.0, self.i_dq)  # restart from zero current on reconnection
+            self._inject(self.i_dq, self.theta)
         return events
 
     def measurement(self, k: int) -> GflMeasurement:
