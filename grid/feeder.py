@@ -46,7 +46,18 @@ KERSTING_TAPS: dict[str, float] = {
 }
 
 _BRANCH_CLASSES = {"line", "transformer", "capacitor", "reactor"}
-_IGNORED_CLASSES = {"regcontrol", "capcontrol", "energymeter", "monitor", "swtcontrol"}
+# controls and meters: taps and capacitor states stay as compiled/set, meters measure nothing we need
+_IGNORED_CLASSES = {
+    "regcontrol",
+    "capcontrol",
+    "swtcontrol",
+    "fuse",
+    "relay",
+    "recloser",
+    "energymeter",
+    "monitor",
+    "sensor",
+}
 _LOAD_MODELS = {1, 2, 5}
 
 

@@ -95,6 +95,45 @@ def test_below_vminpu_pq_and_i_loads_follow_opendss_interpolation(model: int, ra
     assert p == pytest.approx(900.0 * g * m, rel=1e-6)
 
 
+load_spec = st.tuples(
+    st.floats(0.0, 40e3),  # W
+    st.floats(-10e3, 20e3),  # var
+    st.sampled_from([1, 2, 5]),
+    st.sampled_from(["wye", "delta"]),
+)
+
+
+@given(
+    n_bus=st.integers(2, 5),
+    r_ohm=st.floats(0.005, 0.05),
+    x_over_r=st.floats(0.5, 3.0),
+    loads=st.lists(load_spec, min_size=1, max_size=6),
+)
+@settings(max_examples=30, deadline=None)
+def test_random_radial_feeders_satisfy_kirchhoff(n_bus, r_ohm, x_over_r, loads) -> None:
+    """Whatever the loads, the solution satisfies the nodal equations Y V = I_source + I_loads(V)."""
+    z = (r_ohm + 1j * r_ohm * x_over_r) * (np.eye(3) + 0.3 * (np.ones((3, 3)) - np.eye(3)))  # coupled
+    b = NetworkBuilder()
+    for k in range(n_bus):
+        b.add_bus(f"n{k}", V_LN)
+    for k in range(1, n_bus):
+        b.add_line(f"l{k}", f"n{k - 1}", f"n{k}", z, y_shunt_3x3=1e-6j * np.eye(3))
+    for j, (p, q, model, conn) in enumerate(loads):
+        b.add_load(f"ld{j}", f"n{1 + j % (n_bus - 1)}", p, q, model=model, conn=conn)
+    net = b.build()
+    solver = NetworkSolver(net)
+    res = _feed(net, solver, bus="n0")
+    assert res.converged
+    src = net.bus_nodes("n0")
+    y = net.ybus().toarray()
+    y[np.ix_(src, src)] += np.eye(3) * Y_SRC
+    inj = np.zeros(net.n_nodes, dtype=complex)
+    inj[src] = Y_SRC * V_LN * BAL
+    mismatch = y @ res.v - inj - solver.load_injections(res.v)
+    # amperes: the 1e-8 pu tolerance on ~100 A load currents leaves far below a milliampere
+    assert np.abs(mismatch).max() < 1e-3
+
+
 def test_open_switch_deenergises_and_closing_picks_up() -> None:
     net = (
         NetworkBuilder()
