@@ -283,3 +283,14 @@ def test_ieee123_region4_island_matches_the_partition() -> None:
     live = net.energized(net.source.nodes)
     dead_buses = {net.node_bus[i] for i in np.flatnonzero(~live)}
     assert dead_buses == r4 | {"300_open"}  # the Sw7 stub is cut off as well
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_injections_are_reported_not_raised(bad: float) -> None:
+    net = _three_bus()
+    solver = NetworkSolver(net)
+    assert _feed(net, solver).converged
+    inj = np.zeros(net.n_nodes, dtype=complex)
+    inj[net.bus_nodes("bus1")] = bad
+    res = solver.solve(inj, energized=np.ones(net.n_nodes, dtype=bool))  # warnings are errors in pytest
+    assert not res.converged
