@@ -164,9 +164,9 @@ class Network:
 
         names: set[str] = set()
         for br in branches:
-            if br.name in names:
+            if br.name.lower() in names:
                 problems.append(f"duplicate element name {br.name!r}")
-            names.add(br.name)
+            names.add(br.name.lower())
             m = len(br.nodes)
             if br.yprim.shape != (m, m):
                 problems.append(f"{br.name}: yprim shape {br.yprim.shape} does not match {m} nodes")
@@ -175,7 +175,7 @@ class Network:
             if np.any((br.nodes < -1) | (br.nodes >= self.n_nodes)):
                 problems.append(f"{br.name}: node index out of range")
         self.branches: tuple[Branch, ...] = tuple(branches)
-        self._states: dict[str, bool] = {b.name: True for b in branches if b.is_switch}
+        self._states: dict[str, bool] = {b.name.lower(): True for b in branches if b.is_switch}
         for name, closed in (switch_states or {}).items():
             if name.lower() not in self._states:
                 problems.append(f"unknown switch {name!r}")
@@ -223,19 +223,17 @@ class Network:
         self._e_rows = cat(erow, np.int64)
         self._e_cols = cat(ecol, np.int64)
         self._e_owner = cat(eowner, np.int64)
-        self._switch_index = {b.name: k for k, b in enumerate(self.branches) if b.is_switch}
+        self._switch_index = {b.name.lower(): k for k, b in enumerate(self.branches) if b.is_switch}
 
     @classmethod
     def from_feeder(cls, feeder: Feeder) -> Network:
         """Build the network of an OpenDSS feeder read by `grid.feeder.load_feeder`."""
-        buses = [(b.name, b.kv_base_ln * 1000.0, b.nodes) for b in feeder.buses]
+        # same ordering rule as __init__: buses in feeder order, phases sorted; node 0 is ground
+        buses = [(b.name, b.kv_base_ln * 1000.0, sorted({n for n in b.nodes if n > 0})) for b in feeder.buses]
         index: dict[tuple[str, int], int] = {}
-        k = 0
-        for b in feeder.buses:
-            for ph in sorted(set(b.nodes)):
-                if ph > 0:
-                    index[(b.name, ph)] = k
-                    k += 1
+        for name, _, phases in buses:
+            for ph in phases:
+                index[(name, ph)] = len(index)
 
         def idx(bus: str, node: int) -> int:
             return -1 if node == 0 else index[(bus, node)]
