@@ -91,7 +91,7 @@ class FeederLoad:
 
     ``terminals`` lists the elementary load branches as (node_a, node_b) on ``bus`` (0 = ground): one per
     phase for wye, one per phase pair for delta. ``kv`` is the OpenDSS rated kV (LN for 1-phase wye, LL
-    otherwise).
+    otherwise). ``kw``/``kvar`` include the circuit's ``LoadMult``, as an OpenDSS snapshot solve uses them.
     """
 
     name: str
@@ -236,6 +236,7 @@ def load_feeder(master_dss: Path | str | None = None, *, taps: dict[str, float] 
     elements: list[Element] = []
     loads: list[FeederLoad] = []
     sources: list[VSource] = []
+    load_mult = float(dss.Solution.LoadMult())  # a snapshot solve scales every load by it
     for full in dss.Circuit.AllElementNames():
         cls, _, name = full.partition(".")
         cls = cls.lower()
@@ -281,8 +282,8 @@ def load_feeder(master_dss: Path | str | None = None, *, taps: dict[str, float] 
                     bus=cond[0][0],
                     terminals=terms,
                     conn="delta" if delta else "wye",
-                    kw=float(dss.Loads.kW()),
-                    kvar=float(dss.Loads.kvar()),
+                    kw=float(dss.Loads.kW()) * load_mult,
+                    kvar=float(dss.Loads.kvar()) * load_mult,
                     model=model,
                     kv=float(dss.Loads.kV()),
                     vminpu=float(dss.Loads.Vminpu()),

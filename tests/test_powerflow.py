@@ -235,6 +235,7 @@ New Load.z   bus1=a.1.2 phases=1 conn=delta model=2 kV=12.47 kW=600 kvar=300
 New Load.i   bus1=b phases=3 conn=delta model=5 kV=12.47 kW=900 kvar=500
 New Load.low bus1=c.2 phases=1 conn=wye model=1 kV=7.2 kW=1200 kvar=600
 New Capacitor.cap bus1=a phases=3 kvar=600 kV=12.47
+Set LoadMult=0.9
 Set VoltageBases=[12.47]
 CalcVoltageBases
 """
