@@ -172,12 +172,14 @@ FAST_GOV = {"kpgov": 5.0, "kigov": 10.0, "tact": 0.05, "tb": 0.01, "tc": 0.2, "r
 def _dg_sim(mode: GovernorMode, events, **params: float) -> GridSim:
     net = NetworkBuilder().add_bus("g", V_DG).add_load("ld", "g", 500e3, 100e3, model=1).build()
     par = DieselParams(rated_power_va=1e6, governor=mode, **(FAST_GOV | params))
-    return _sim(net, [DieselSource("dg", "g", par)], events=events)
+    # 5 ms steps: the stiffest constant here is the exciter's TA = 10 ms (GridLAB-D's diesel autotests run
+    # deltamode at 10 ms); keeps these multi-second governor tests fast
+    return _sim(net, [DieselSource("dg", "g", par)], events=events, dt_ns=5 * MS)
 
 
 def test_isochronous_diesel_returns_to_60hz() -> None:
     sim = _dg_sim(GovernorMode.ISOCHRONOUS, [LoadStep(100 * MS, "ld", 1.4, 1.0)])
-    nadir = min(_run(sim, t).f_hz[0] for t in np.arange(0.2, 1.5, 0.05))
+    nadir = min(_run(sim, t).f_hz[0] for t in np.arange(0.2, 1.5, 0.05).round(2))
     out = _run(sim, 6.0)
     assert nadir < 59.5  # H = 0.7 s: +0.2 pu is a real disturbance
     assert out.f_hz[0] == pytest.approx(60.0, abs=1e-3)  # integral action restores 60 Hz (1 mHz)
@@ -188,7 +190,7 @@ def test_droop_diesel_settles_on_its_droop_line_then_redispatch_restores_60hz() 
     # Tpelec 0.2 s instead of 1 s so that the droop settles (to 1 mHz) within the test's 5 s
     events = [LoadStep(100 * MS, "ld", 1.4, 1.0), Redispatch(5 * NS, "dg", f_ref_hz=60.0)]
     sim = _dg_sim(GovernorMode.DROOP, events, tpelec=0.2)
-    out = _run(sim, 4.999)
+    out = _run(sim, 4.995)
     # steady state of GGOV1 with Rselect = 1: ω_pu − 1 = −R·ΔPe, R = 0.04, ΔPe = 0.2 pu → −0.48 Hz (1 mHz)
     assert out.f_hz[0] == pytest.approx(60.0 * (1 - 0.04 * 0.2), abs=1e-3)
     out = _run(sim, 10.0)
@@ -201,7 +203,7 @@ def test_gfm_and_diesel_together() -> None:
            .add_load("ld", "d", 150e3, 30e3, model=1).build())
     sim = _sim(net, [GfmSource("inv", "g", GfmParams(rated_power_va=200e3), p0_w=50e3),
                      DieselSource("dg", "d", DieselParams(rated_power_va=300e3, **FAST_GOV))],
-               events=[LoadStep(100 * MS, "ld", 1.3, 1.0)])
+               events=[LoadStep(100 * MS, "ld", 1.3, 1.0)], dt_ns=2 * MS)  # 2 ms as GridLAB-D's GFM autotest
     p0 = sim.outputs.p_pu.copy()
     out = _run(sim, 5.0)
     assert not out.collapsed
