@@ -321,3 +321,18 @@ def test_chord_acceleration_gives_the_same_answer_in_fewer_iterations(grid123) -
     # both meet the 1e-8 pu tolerance, so they agree to a few times that
     np.testing.assert_allclose(r_fast.v, r_plain.v, rtol=0, atol=1e-7 * net.v_base.max())
     assert r_fast.iterations < r_plain.iterations
+
+
+def test_independent_cross_check_against_gridlabd_fbs(base) -> None:
+    """GridLAB-D's FBS solver on the same feeder (53 asserted voltages): a second, independent reference."""
+    with (DATA / "gridlabd_fbs_assert_voltages.csv").open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    assert len(rows) == 53
+    net = base.network
+    idx = [net.node(r["bus"], int(r["phase"])) for r in rows]
+    v = base.v[idx]
+    gld = np.array([float(r["gld_v_mag_v"]) for r in rows])
+    gld_ang = np.array([float(r["gld_angle_deg"]) for r in rows])
+    # GridLAB-D and OpenDSS differ by up to 5.33 V and 0.106 deg (PROVENANCE.md): 6 V / 0.15 deg here
+    np.testing.assert_allclose(np.abs(v), gld, rtol=0, atol=6.0)
+    np.testing.assert_allclose(np.angle(v, deg=True), gld_ang, rtol=0, atol=0.15)
