@@ -160,6 +160,12 @@ class GridInputs:
 
     pset_pu: Mapping[str, float] = field(default_factory=dict)
     """GFM droop set-points (pu of each GFM's rating)"""
+    diesel_p_ref_pu: Mapping[str, float] = field(default_factory=dict)
+    """diesel re-dispatch: power at the speed reference (droop governors), pu of the rating"""
+    diesel_f_ref_hz: Mapping[str, float] = field(default_factory=dict)
+    """diesel re-dispatch: speed reference; 60.0 is the "re-dispatch to 60 Hz" action"""
+    gfl_p_ref_pu: Mapping[str, float] = field(default_factory=dict)
+    """GFL active-power references (available PV power), pu of each GFL's rating"""
     events: Sequence[Event] = ()
     """events to schedule (must not lie in the past)"""
 
@@ -395,9 +401,11 @@ class GridSim:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
 
-    def _solve(self) -> np.ndarray | None:
+    def _solve(self, v0: np.ndarray | None = None) -> np.ndarray | None:
+        """Network solve with the present Norton currents, warm-started from v0 (default: last step)."""
         try:
-            res = self.solver.solve(self._injections(), energized=self._energized, v0=self._v)
+            res = self.solver.solve(self._injections(), energized=self._energized,
+                                    v0=self._v if v0 is None else v0)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
@@ -447,6 +455,17 @@ class GridSim:
                 if bank is not self.gfm:
                     raise ValueError(f"Pset given for {name!r}, which is not a GFM of this grid")
                 self.gfm.set_pset(k, float(value))
+            for name in {*inputs.diesel_p_ref_pu, *inputs.diesel_f_ref_hz}:
+                bank, k = self._where.get(name, (None, 0))
+                if bank is not self.diesel:
+                    raise ValueError(f"re-dispatch given for {name!r}, which is not a diesel of this grid")
+                self.diesel.redispatch(k, p_ref_pu=inputs.diesel_p_ref_pu.get(name),
+                                       f_ref_hz=inputs.diesel_f_ref_hz.get(name))
+            for name, value in inputs.gfl_p_ref_pu.items():
+                bank, k = self._where.get(name, (None, 0))
+                if bank is not self.gfl:
+                    raise ValueError(f"P reference given for {name!r}, which is not a GFL of this grid")
+                self.gfl.set_refs(k, float(value))
             for ev in inputs.events:
                 self._schedule(ev)
         self._pending_trips = []
@@ -473,7 +492,7 @@ class GridSim:
             return
         for b in self._banks:
             b.correct(v[b.nodes], dt)
-        v = self._solve()
+        v = self._solve(v)  # warm start from the predictor's solution
         if v is None:
             return
         self._v = v

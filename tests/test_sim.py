@@ -237,3 +237,20 @@ def test_grid_needs_a_voltage_source() -> None:
     net = NetworkBuilder().add_bus("b", V_LN).build()
     with pytest.raises(ValueError, match="voltage source"):
         _sim(net, [GflSource("pv", "b", GflParams(rated_power_va=1e4), 0.5)])
+
+
+def test_inputs_redispatch_gfl_and_diesel() -> None:
+    net = (NetworkBuilder().add_bus("g", V_LN).add_bus("p", V_LN).add_line("l", "g", "p", Z_LINE)
+           .add_load("ld", "p", 100e3, 20e3, model=1).build())
+    sim = _sim(net, [DieselSource("dg", "g", DieselParams(rated_power_va=300e3, **FAST_GOV)),
+                     GflSource("pv", "p", GflParams(rated_power_va=50e3), 0.8)])
+    sim.step(10 * MS, GridInputs(gfl_p_ref_pu={"pv": 0.2}, diesel_f_ref_hz={"dg": 60.5}))
+    out = _run(sim, 0.3)
+    i = out.index("pv")
+    assert out.p_pu[i] == pytest.approx(0.2, abs=2e-3)  # current loop Tif = 5 ms, PLL settled
+    assert out.pset_pu[i] == 0.2
+    assert sim.diesel.measurement(0).f_ref_hz == pytest.approx(60.5)
+    with pytest.raises(ValueError, match="not a diesel"):
+        sim.step(310 * MS, GridInputs(diesel_f_ref_hz={"pv": 60.0}))
+    with pytest.raises(ValueError, match="not a GFL"):
+        sim.step(310 * MS, GridInputs(gfl_p_ref_pu={"dg": 0.1}))
