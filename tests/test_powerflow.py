@@ -18,13 +18,17 @@ from grid.solver import NetworkSolver
 DATA = IEEE123_MASTER.parent
 
 
-def _reference() -> tuple[dict[tuple[str, int], tuple[float, float]], dict[str, tuple[float, float]]]:
+def _reference(
+    name: str = "reference_solution.csv",
+) -> tuple[dict[tuple[str, int], tuple[float, float]], dict[str, tuple[float, float]]]:
     volts: dict[tuple[str, int], tuple[float, float]] = {}
     summary: dict[str, tuple[float, float]] = {}
-    with (DATA / "reference_solution.csv").open(encoding="utf-8") as f:
+    with (DATA / name).open(encoding="utf-8") as f:
         for row in csv.DictReader(line for line in f if not line.startswith("#")):
             if row["record"] == "bus_voltage":
                 volts[(row["bus"], int(row["phase"]))] = (float(row["v_pu"]), float(row["angle_deg"]))
+            elif row["record"] == "regulator_tap":
+                summary[f"tap:{row['bus']}"] = (float(row["v_pu"]), 0.0)
             elif row["p_kw"]:
                 summary.setdefault(row["record"], (float(row["p_kw"]), float(row["q_kvar"])))
     return volts, summary
@@ -336,3 +340,20 @@ def test_independent_cross_check_against_gridlabd_fbs(base) -> None:
     # GridLAB-D and OpenDSS differ by up to 5.33 V and 0.106 deg (PROVENANCE.md): 6 V / 0.15 deg here
     np.testing.assert_allclose(np.abs(v), gld, rtol=0, atol=6.0)
     np.testing.assert_allclose(np.angle(v, deg=True), gld_ang, rtol=0, atol=0.15)
+
+
+def test_other_taps_match_the_regcontrol_reference() -> None:
+    """User-given taps: OpenDSS's own settled regulator taps (reference_solution_regcontrol.csv)."""
+    volts, summary = _reference("reference_solution_regcontrol.csv")
+    taps = {k.removeprefix("tap:"): v[0] for k, v in summary.items() if k.startswith("tap:")}
+    assert taps != pytest.approx(KERSTING_TAPS)  # a genuinely different operating point
+    res = powerflow(taps=taps)
+    got = {(r.bus, r.phase): (r.v_pu, r.angle_deg) for r in res.rows}
+    assert set(got) == set(volts)
+    for key, (v, a) in volts.items():
+        # same acceptance tolerances as the fixed-tap reference: 0.001 pu, 0.1 degree
+        assert got[key][0] == pytest.approx(v, abs=1e-3), key
+        assert math.remainder(got[key][1] - a, 360.0) == pytest.approx(0.0, abs=0.1), key
+    p_ref, q_ref = summary["feeder_input_source_total"]
+    assert res.p_kw == pytest.approx(p_ref, rel=2e-3)  # 0.2 %
+    assert res.q_kvar == pytest.approx(q_ref, rel=2e-3)
