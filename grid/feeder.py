@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -137,15 +138,15 @@ class Feeder:
     taps: dict[str, float] = field(default_factory=dict)
 
 
-def _yprim(dss: object) -> np.ndarray:
-    raw = np.asarray(dss.CktElement.YPrim(), dtype=float)  # type: ignore[attr-defined]
+def _yprim(dss: Any) -> np.ndarray:
+    raw = np.asarray(dss.CktElement.YPrim(), dtype=np.float64)
     n = math.isqrt(raw.size // 2)
     return (raw[0::2] + 1j * raw[1::2]).reshape(n, n)
 
 
-def _conductors(dss: object) -> tuple[tuple[str, int], ...]:
+def _conductors(dss: Any) -> tuple[tuple[str, int], ...]:
     """(bus, node) per Yprim row, from the element's bus names and node order."""
-    ce = dss.CktElement  # type: ignore[attr-defined]
+    ce = dss.CktElement
     buses = [b.split(".")[0].lower() for b in ce.BusNames()]
     order = list(ce.NodeOrder())
     ncond = ce.NumConductors()
@@ -155,9 +156,9 @@ def _conductors(dss: object) -> tuple[tuple[str, int], ...]:
     return tuple(out)
 
 
-def _property_float(dss: object, prop: str) -> float:
-    dss.Text.Command(f"? {prop}")  # type: ignore[attr-defined]
-    return float(dss.Text.Result())  # type: ignore[attr-defined]
+def _property_float(dss: Any, prop: str) -> float:
+    dss.Text.Command(f"? {prop}")
+    return float(dss.Text.Result())
 
 
 def _load_terminals(
@@ -174,12 +175,12 @@ def _load_terminals(
     return tuple((nodes[k], neutral) for k in range(phases))
 
 
-def _set_taps(dss: object, taps: dict[str, float]) -> list[str]:
+def _set_taps(dss: Any, taps: dict[str, float]) -> list[str]:
     problems: list[str] = []
-    tr = dss.Transformers  # type: ignore[attr-defined]
+    tr = dss.Transformers
     names = set(tr.AllNames())
     winding = {}
-    rc = dss.RegControls  # type: ignore[attr-defined]
+    rc = dss.RegControls
     for reg in rc.AllNames():
         rc.Name(reg)
         winding[rc.Transformer().lower()] = rc.Winding()
