@@ -24,6 +24,7 @@ Stepping: forward-Euler predictor, trapezoidal corrector (as ``diesel_dg``), all
 
 from __future__ import annotations
 
+import cmath
 import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,7 +35,6 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from grid.devices._common import (
     A_OP,
     F_NOMINAL_HZ,
-    PHASE_SHIFT,
     W_REF,
     as_nodes,
     check_v_base,
@@ -138,6 +138,8 @@ _NX = 12
 
 _TS = np.array([[1, 1, 1], [1, A_OP**2, A_OP], [1, A_OP, A_OP**2]])
 _TS_INV = np.linalg.inv(_TS)
+_A1 = complex(A_OP)
+_A2 = complex(A_OP * A_OP)
 
 
 class DieselBank:
@@ -182,6 +184,7 @@ class DieselBank:
         for col, lo, hi in ((_VFD, self.emin, self.emax), (_VALVE, self.vmin, self.vmax),
                             (_XI, self.vmin, self.vmax)):
             self._x_lo[:, col], self._x_hi[:, col] = lo, hi
+        self._static_params()
         self.x = np.zeros((n, _NX))
         self.pref = np.zeros(n)
         self.wref = np.ones(n)
@@ -237,53 +240,94 @@ class DieselBank:
         c[:, 1] = kq  # E'd → e''_d
         c[:, 2] = 1j * (1.0 - kd)  # ψ1d → e''_q
         c[:, 3] = -(1.0 - kq)  # ψ2q → e''_d
-        self._c_epp = c * -1j  # include the e^{−jπ/2} of the q-axis convention
-        self._z = np.zeros((n, 9))
+        # per-machine constants as Python floats for the scalar kernel below
+        self._k = [
+            (float(m[k, 0, 0]), float(m[k, 0, 2]), float(m[k, 0, 5]), float(m[k, 0, 6]),
+             float(m[k, 1, 1]), float(m[k, 1, 3]), float(m[k, 1, 7]),
+             float(m[k, 2, 0]), float(m[k, 2, 2]), float(m[k, 2, 6]),
+             float(m[k, 3, 1]), float(m[k, 3, 3]), float(m[k, 3, 7]),
+             float(m[k, 4, 4]), float(m[k, 4, 8]), float(m[k, 5, 4]), float(m[k, 5, 5]), float(m[k, 5, 8]),
+             complex(c[k, 0]), complex(c[k, 1]), complex(c[k, 2]), complex(c[k, 3]))
+            for k in range(n)
+        ]
 
-    # ---- algebra ---------------------------------------------------------------------------------------
-    def _epp(self, x: np.ndarray) -> np.ndarray:
-        """Subtransient EMF in the network frame (pu, positive sequence)."""
-        return np.einsum("ki,ki->k", x[:, _EQP:_XLL], self._c_epp) * np.exp(1j * x[:, _DELTA])
+    def _static_params(self) -> None:
+        """Governor/swing constants per machine as Python floats (see the scalar kernel)."""
+        self._g = [
+            tuple(float(a) for a in (
+                self.s_base[k], 3.0 * self.v_base[k], 3.0 * self.i_base[k], self._r_pe[k], self._r_valve[k],
+                self.minerr[k], self.maxerr[k], self.kpgov[k], self.kigov[k], self.tact[k], self.rclose[k],
+                self.ropen[k], self.tc[k] / self.tb[k], self.kturb[k], self.wfnl[k], self.overload_limit[k],
+                self.tb[k], W_REF / (2.0 * self.h[k]), self.d[k], self.tpelec[k]))
+            for k in range(self.n)
+        ]
+
+    # ---- algebra (scalar kernel) -------------------------------------------------------------------------
+    # Diesel units are few (one or two per microgrid).  At that size numpy's per-call overhead (~0.5 µs per
+    # operation, ~60 operations per pass) costs ~5× more than plain float arithmetic, so the machine
+    # equations run as a scalar loop over machines; the rest of the bank interface stays array-based.
+    def _epp_k(self, k: int, xk: list[float]) -> complex:
+        """Subtransient EMF of machine k in the network frame (pu, positive sequence)."""
+        kc = self._k[k]
+        e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
+        return e_dq * -1j * cmath.exp(1j * xk[_DELTA])
 
     def _norton(self, x: np.ndarray) -> None:
-        i1 = self.y1 * self._epp(x) * (x[:, _W] / W_REF)
-        self.i_norton = (i1 * self.i_base)[:, None] * PHASE_SHIFT[None, :]
+        rows = []
+        for k, xk in enumerate(x.tolist()):
+            i1 = complex(self.y1[k]) * self._epp_k(k, xk) * (xk[_W] / W_REF) * float(self.i_base[k])
+            rows.append((i1, i1 * _A2, i1 * _A1))
+        self.i_norton = np.array(rows, dtype=complex)
 
     def _deriv(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """State derivatives for terminal voltages v (n, 3, V) and the Norton currents of state x."""
-        i_abc = self.i_norton - np.einsum("kij,kj->ki", self.y_abc, v)
-        s = np.einsum("ij,ij->i", v, i_abc.conj())
-        self.p_out, self.q_out = s.real / self.s_base, s.imag / self.s_base
-        av = np.abs(v)
-        self.v_out = (av[:, 0] + av[:, 1] + av[:, 2]) / (3.0 * self.v_base)
-        i1 = positive_sequence(i_abc) / self.i_base
-        epp = self._epp(x)
-        idq = i1 * (1j * np.exp(-1j * x[:, _DELTA]))  # network → dq: × e^{−j(δ − π/2)}
-        te = (epp * i1.conj()).real
-        w = x[:, _W]
-        dx = np.empty_like(x)
-        # governor / turbine
-        sel = self._r_pe * x[:, _PEF] + self._r_valve * x[:, _VALVE]  # GGOV1 Rselect 1 / −1 / 0
-        err = np.minimum(np.maximum(self.pref - sel - (w / W_REF - self.wref), self.minerr), self.maxerr)
-        gov = self.kpgov * err + x[:, _XI]
-        dx[:, _XI] = self.kigov * err
-        dx[:, _VALVE] = np.minimum(np.maximum((gov - x[:, _VALVE]) / self.tact, self.rclose), self.ropen)
-        flow = self.kturb * (x[:, _VALVE] - self.wfnl)
-        dx[:, _XT] = (-x[:, _XT] + (1.0 - self.tc / self.tb) * flow) / self.tb
-        pm = np.minimum(x[:, _XT] + self.tc / self.tb * flow, self.overload_limit)
-        self.p_mech = pm
-        dx[:, _PEF] = (self.p_out - x[:, _PEF]) / self.tpelec
-        # swing
-        dx[:, _W] = W_REF / (2.0 * self.h) * (pm * W_REF / w - te - self.d * (w - W_REF) / W_REF)
-        dx[:, _DELTA] = w - W_REF
-        # fluxes, EMFs and the SEXS exciter (CV mode): linear in [z, i_d, i_q, u]
-        z = self._z
-        z[:, :6] = x[:, _EQP:_PEF]
-        z[:, 6] = idq.real
-        z[:, 7] = idq.imag
-        z[:, 8] = self.vset - self.v_out
-        dx[:, _EQP:_PEF] = np.einsum("kij,kj->ki", self._m_lin, z)
-        return dx
+        i_abc = (self.i_norton - np.einsum("kij,kj->ki", self.y_abc, v)).tolist()
+        out = []
+        p_out, q_out, v_out, p_mech = [], [], [], []
+        pref, wref, vset = self.pref.tolist(), self.wref.tolist(), self.vset.tolist()
+        for k, (xk, (va, vb, vc), (ia, ib, ic)) in enumerate(zip(x.tolist(), v.tolist(), i_abc, strict=True)):
+            kc = self._k[k]
+            (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
+             wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
+            s_out = (va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()) / sb
+            pe = s_out.real
+            vm = (abs(va) + abs(vb) + abs(vc)) / vb3
+            i1 = (ia + _A1 * ib + _A2 * ic) / ib3
+            rot = cmath.exp(1j * xk[_DELTA])
+            e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
+            te = (e_dq * -1j * rot * i1.conjugate()).real
+            idq = i1 * 1j * rot.conjugate()  # network → dq: × e^{−j(δ − π/2)}
+            i_d, i_q = idq.real, idq.imag
+            w = xk[_W]
+            # governor / turbine (GGOV1 core)
+            err = pref[k] - (r_pe * xk[_PEF] + r_valve * xk[_VALVE]) - (w / W_REF - wref[k])
+            err = min(max(err, minerr), maxerr)
+            d_valve = min(max((kpgov * err + xk[_XI] - xk[_VALVE]) / tact, rclose), ropen)
+            flow = kturb * (xk[_VALVE] - wfnl)
+            pm = min(xk[_XT] + tc_tb * flow, ovl)
+            d_xt = (-xk[_XT] + (1.0 - tc_tb) * flow) / tb
+            # swing
+            d_w = h2 * (pm * W_REF / w - te - d * (w - W_REF) / W_REF)
+            # fluxes, EMFs and the SEXS exciter (CV mode): linear, coefficients from _build_linear_part
+            eqp, edp, psi1, psi2, xll, vfd = xk[_EQP:_PEF]
+            u = vset[k] - vm
+            out.append((
+                w - W_REF, d_w,
+                kc[0] * eqp + kc[1] * psi1 + kc[2] * vfd + kc[3] * i_d,
+                kc[4] * edp + kc[5] * psi2 + kc[6] * i_q,
+                kc[7] * eqp + kc[8] * psi1 + kc[9] * i_d,
+                kc[10] * edp + kc[11] * psi2 + kc[12] * i_q,
+                kc[13] * xll + kc[14] * u,
+                kc[15] * xll + kc[16] * vfd + kc[17] * u,
+                (pe - xk[_PEF]) / tpelec, kigov * err, d_valve, d_xt,
+            ))
+            p_out.append(pe)
+            q_out.append(s_out.imag)
+            v_out.append(vm)
+            p_mech.append(pm)
+        self.p_out, self.q_out = np.array(p_out), np.array(q_out)
+        self.v_out, self.p_mech = np.array(v_out), np.array(p_mech)
+        return np.array(out).reshape(self.n, _NX)
 
     def _clamp(self, x: np.ndarray) -> np.ndarray:
         """State limits: field voltage [EMIN, EMAX], valve and governor integrator [vmin, vmax]."""
