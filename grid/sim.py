@@ -285,6 +285,7 @@ class GridSim:
 
         self._energized = np.asarray(network.energized(self._vs_nodes), dtype=bool)
         self._v = self._initialize(gfms, dgs, gfls)
+        self._v_prev = self._v
         self._init_bus_freq()
         self._outputs = self._make_outputs()
 
@@ -485,9 +486,12 @@ class GridSim:
             v = self._solve()
             if v is None:
                 return
+            self._v_prev = v  # no extrapolation across a discontinuity
         for b in self._banks:
             b.predict(v[b.nodes], dt)
-        v = self._solve()
+        # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
+        # fewer iterations than from V(t))
+        v = self._solve(2.0 * v - self._v_prev)
         if v is None:
             return
         for b in self._banks:
@@ -495,6 +499,7 @@ class GridSim:
         v = self._solve(v)  # warm start from the predictor's solution
         if v is None:
             return
+        self._v_prev = self._v
         self._v = v
         if self.gfl.n:
             trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, v[self.gfl.nodes])
