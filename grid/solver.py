@@ -38,6 +38,8 @@ ANTIFLOAT_SIEMENS = 1e-9
 _SINGULAR_PIVOT_RATIO = 1e-18
 # build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
 _CHORD_BUILD_PU = 1e-2
+# the chord matrix is (2 x branches)^2 real numbers: beyond this many PQ/I branches, plain fixed point only
+_CHORD_BRANCH_LIMIT = 400
 
 
 @dataclass(frozen=True)
@@ -86,11 +88,15 @@ class NetworkSolver:
         max_iter: int = 50,
         antifloat_s: float = ANTIFLOAT_SIEMENS,
         chord: bool = True,
+        dense_limit: int = 800,
     ) -> None:
         """``tol``: convergence threshold on the per-unit voltage update; ``max_iter`` caps the iterations.
 
         ``chord``: accelerate the fixed point with a frozen-Jacobian Newton (chord) step once it is near the
         solution (2-3 instead of 5-9 iterations); it falls back to the plain fixed point if not contracting.
+        ``dense_limit``: with at most this many PQ/I load branches the iteration uses dense responses
+        precomputed from the LU (fast, memory ~ branches x nodes); beyond, it back-substitutes with the sparse
+        LU in every iteration (large user feeders).
         """
         if not (math.isfinite(tol) and tol > 0):
             raise ValueError(f"tol must be > 0, got {tol}")
@@ -103,6 +109,9 @@ class NetworkSolver:
         self.max_iter = int(max_iter)
         self.antifloat_s = float(antifloat_s)
         self.use_chord = bool(chord)
+        if dense_limit < 0:
+            raise ValueError(f"dense_limit must be >= 0, got {dense_limit}")
+        self.dense_limit = int(dense_limit)
         n = network.n_nodes
         self.n_nodes = n
         #: Number of LU factorisations so far (cache diagnostics; tests use it).
@@ -113,6 +122,8 @@ class NetworkSolver:
         self._factor_key: tuple[object, ...] | None = None
         self._lu: object = None
         self._chord: np.ndarray | None = None
+        self._m_real: np.ndarray | None = None
+        self._dense = True
         self._inj_nodes = np.zeros(0, dtype=np.int64)  # nodes that ever received a Norton current
         self._en_f = np.ones(n)
         self._all_live = True
@@ -274,6 +285,12 @@ class NetworkSolver:
             self._lu = None  # numerically singular: an energised island without any ground reference
             return False
         self.factorizations += 1
+        self._lu = lu
+        self._chord = None
+        self._dense = self._c_a.size <= self.dense_limit
+        if not self._dense:
+            self._factor_key = key
+            return True
         # Precomputed responses so that `solve` iterates in the (small) space of PQ/I load branches:
         #   V = Z rhs + W comp,  W = Z C  (C: branch incidence),  vb = vb(Z rhs) + M comp,  M = W[a] - W[b]
         inc = self._c_inject.toarray().astype(complex)
@@ -281,9 +298,7 @@ class NetworkSolver:
         wp = np.vstack([w, np.zeros((1, w.shape[1]), dtype=complex)])
         self._w = w
         self._m = wp[self._c_a] - wp[self._c_b]
-        self._m_real = _interleaved(self._m)
-        self._chord = None
-        self._lu = lu
+        self._m_real = _interleaved(self._m) if self._c_a.size <= _CHORD_BRANCH_LIMIT else None
         self._set_injection_nodes(np.concatenate([self._inj_nodes, *[i for i, _ in self._shunts.values()]]))
         self._factor_key = key
         return True
@@ -307,6 +322,8 @@ class NetworkSolver:
         The load laws are not complex-differentiable (they depend on |V|), so d comp = A dV + B conj(dV);
         a step is then ``vb -= K F`` with K = (I - M J)^-1, reused while it keeps contracting.
         """
+        if self._m_real is None:
+            return None
         nb = vb.size
         mag = np.abs(vb)
         m = mag * self._c_inv_vr
@@ -394,6 +411,8 @@ class NetworkSolver:
         if not self._ensure_factor(energized):
             return SolveResult(np.zeros(n, dtype=complex), 0, math.inf, False)
         en = None if self._all_live else self._en_f
+        if not self._dense:
+            return self._solve_sparse(injections, en, v0)
         ca, cb = self._c_a, self._c_b
         with np.errstate(all="ignore"):
             # linear response to the Norton currents: cheap when they sit on shunt nodes (devices, source)
@@ -458,12 +477,53 @@ class NetworkSolver:
                     chord = None
                     self._chord = None
                 vb = g
-                if self.use_chord and self._chord is None and not built and residual < _CHORD_BUILD_PU:
+                if (
+                    self._m_real is not None
+                    and self.use_chord
+                    and self._chord is None
+                    and not built
+                    and residual < _CHORD_BUILD_PU
+                ):
                     chord = self._build_chord(vb)
                     built = True
             v = v_lin + self._w @ comp if comp.size else v_lin
             if en is not None:
                 v *= en
+        if converged and not np.all(np.isfinite(v)):
+            converged = False
+        return SolveResult(v, it, residual, converged)
+
+    def _solve_sparse(
+        self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None
+    ) -> SolveResult:
+        """The same fixed point, back-substituting with the sparse LU each iteration (many load branches)."""
+        n = self.n_nodes
+        lu_solve = self._lu.solve  # type: ignore[attr-defined]
+        ca, cb, inv_vr = self._c_a, self._c_b, self._c_inv_vr
+        with np.errstate(all="ignore"):
+            rhs0 = injections.astype(complex) if en is None else injections * en
+            vp = np.zeros(n + 1, dtype=complex)
+            if v0 is not None:
+                vp[:n] = v0 if en is None else v0 * en
+            vb = vp[ca] - vp[cb]
+            residual = math.inf
+            converged = False
+            it = 0
+            v = vp[:n].copy()
+            for it in range(1, self.max_iter + 1):  # noqa: B007
+                comp = (self._c_k * self._admittance_factor(np.abs(vb) * inv_vr) - self._c_ynom) * vb
+                v = lu_solve(rhs0 + self._c_inject @ comp) if comp.size else lu_solve(rhs0)
+                vp[:n] = v
+                vb_new = vp[ca] - vp[cb]
+                residual = float(np.max(np.abs(vb_new - vb) * inv_vr)) if vb.size else 0.0
+                vb = vb_new
+                if not math.isfinite(residual):
+                    break
+                if residual < self.tol:
+                    converged = True
+                    break
+            if en is not None:
+                v = v * en
         if converged and not np.all(np.isfinite(v)):
             converged = False
         return SolveResult(v, it, residual, converged)

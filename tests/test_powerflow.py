@@ -357,3 +357,18 @@ def test_other_taps_match_the_regcontrol_reference() -> None:
     p_ref, q_ref = summary["feeder_input_source_total"]
     assert res.p_kw == pytest.approx(p_ref, rel=2e-3)  # 0.2 %
     assert res.q_kvar == pytest.approx(q_ref, rel=2e-3)
+
+
+def test_sparse_iteration_for_large_feeders_gives_the_same_answer(grid123, base) -> None:
+    """With more load branches than `dense_limit` the solver back-substitutes with the sparse LU instead."""
+    net, _ = grid123
+    solver = NetworkSolver(net, dense_limit=0)
+    res, s = solve_grid_connected(net, solver)
+    assert res.converged
+    # both solved to 1e-8 pu
+    np.testing.assert_allclose(np.abs(res.v) / net.v_base, np.abs(base.v) / net.v_base, atol=1e-7)
+    assert s.real / 1e3 == pytest.approx(base.p_kw, rel=1e-6)
+    net.set_switch("Sw3", False)
+    island, _ = solve_grid_connected(net, solver)
+    assert island.converged
+    assert np.all(island.v[_region4_nodes(net)] == 0)
