@@ -166,6 +166,7 @@ def test_ybus_of_builder_line_and_switch() -> None:
     net = _three_bus()
     y = net.ybus().toarray()
     a, b, c = (net.bus_nodes(x) for x in ("bus1", "bus2", "bus3"))
+    # exact construction: only floating-point rounding (default rtol 1e-7)
     np.testing.assert_allclose(y[np.ix_(a, b)], -np.eye(3) / Z_LINE)
     np.testing.assert_allclose(y[np.ix_(b, c)], -np.eye(3) / 1e-3)  # default 1 mOhm switch
     net.set_switch("sw23", False)
@@ -231,6 +232,7 @@ def test_ieee123_feeder_contents() -> None:
     feeder = load_feeder()
     kinds = [e.kind for e in feeder.elements]
     assert len(feeder.loads) == 91  # 85 spot loads, three of them split into 3 single-phase loads
+    # nominal totals of IEEE123Loads.DSS (ieee123-microgrids.md), rounding only
     assert sum(ld.kw for ld in feeder.loads) == pytest.approx(3490.0)
     assert sum(ld.kvar for ld in feeder.loads) == pytest.approx(1920.0)
     assert kinds.count("capacitor") == 4
@@ -270,6 +272,7 @@ def test_ieee123_ybus_is_symmetric_and_drops_open_switches() -> None:
     diff = (y - net.ybus()).toarray()
     expected = np.zeros_like(diff)
     expected[np.ix_(sw3.nodes, sw3.nodes)] = sw3.yprim
+    # rounding of the 1e6 S switch entries in the subtraction: 1e-6 S absolute
     np.testing.assert_allclose(diff, expected, atol=1e-6)
 
 
