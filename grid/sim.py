@@ -323,67 +323,76 @@ class GridSim:
     def _initialize(
         self, gfms: list[GfmSource], dgs: list[DieselSource], gfls: list[GflSource]
     ) -> np.ndarray:
-        """Power flow with swing/PQ sources, then device states consistent with it; returns V (n_nodes,)."""
+        """Power flow with the sources' own Norton admittances, then states consistent with it.
+
+        Every source is a *balanced* Norton current J·(1, a², a) behind its admittance Y (as the dynamic
+        models are), so the solution is an exact equilibrium of the dynamics even on an unbalanced feeder:
+
+        - PQ sources (``p0_w`` given, and every GFL): S = Σ V·conj(J·a − Y·V) fixes
+          conj(J) = (S + Σ V·conj(Y·V)) / (3·V₁);
+        - swing sources: J is corrected by Y₁·(V_set − V₁) until the terminal positive-sequence voltage V₁ is
+          ``v_set_pu``∠0 (GridLAB-D's SWING bus, seen through the source impedance).
+
+        Returns the node voltages (V).
+        """
         solver = self.solver
-        big = 1e6
-        swing: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # nodes, Ytot, V target
-        pq: list[tuple[np.ndarray, np.ndarray | None, complex, float]] = []  # nodes, Y, s, v_ln
-        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs)):
-            for k, s in enumerate(specs):
-                y = bank.admittance(k)
-                v_ln = bank.v_base[k]
-                if s.p0_w is None:
-                    ytot = y + np.eye(3) * big * np.abs(np.diag(y)).max()
-                    solver.set_shunt(s.name, bank.nodes[k], ytot)
-                    swing.append((bank.nodes[k], ytot, s.v_set_pu * v_ln * _BAL))
-                else:
-                    solver.set_shunt(s.name, bank.nodes[k], y)
-                    pq.append((bank.nodes[k], y, complex(s.p0_w, s.q0_var), v_ln))
-        for k, s in enumerate(gfls):
-            p = s.params.rated_power_va
-            self.gfl.set_refs(k, s.p_ref_pu, s.q_ref_pu)
-            # a zero "shunt" registers the GFL's nodes as injection nodes with the solver, whose fast path
-            # (precomputed responses) covers only nodes that carry a shunt; electrically it changes nothing
-            solver.set_shunt(s.name, self.gfl.nodes[k], np.zeros((3, 3), dtype=complex))
-            pq.append((self.gfl.nodes[k], None, complex(s.p_ref_pu * p, s.q_ref_pu * p), self.gfl.v_base[k]))
+        entries: list[tuple[Any, int, Source]] = []  # bank, index, spec
+        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs), (self.gfl, gfls)):
+            for k, spec in enumerate(specs):
+                entries.append((bank, k, spec))
+        for bank, k, spec in entries:
+            if isinstance(spec, GflSource):
+                bank.set_refs(k, spec.p_ref_pu, spec.q_ref_pu)
+            # (a zero "shunt" for a GFL registers its nodes as injection nodes with the solver, whose fast
+            # path covers only nodes that carry a shunt; electrically it changes nothing)
+            solver.set_shunt(spec.name, bank.nodes[k], bank.admittance(k))
+        y_dev = [bank.admittance(k) for bank, k, _ in entries]
+        y1 = [complex((y @ _BAL)[0]) for y in y_dev]  # positive-sequence admittance (phase-a referred)
+        s_pq: list[complex | None] = []
+        for _, _, spec in entries:
+            if isinstance(spec, GflSource):
+                rating = spec.params.rated_power_va
+                s_pq.append(complex(spec.p_ref_pu * rating, spec.q_ref_pu * rating))
+            else:
+                s_pq.append(None if spec.p0_w is None else complex(spec.p0_w, spec.q0_var))
         v = np.zeros(self.n_nodes, dtype=complex)
-        for nodes, _, vt in swing:
-            v[nodes] = vt
-        for nodes, _, _, v_ln in pq:
-            v[nodes] = v_ln * _BAL
+        j = np.zeros(len(entries), dtype=complex)
+        for e, (bank, k, spec) in enumerate(entries):
+            v_t = bank.v_base[k] * getattr(spec, "v_set_pu", 1.0)
+            v[bank.nodes[k]] = v_t * _BAL
+            j[e] = y1[e] * v_t  # no-load EMF (swing) / first guess
         ok = False
-        for _ in range(100):
+        for _ in range(300):
+            j_old = j.copy()
+            for e, (bank, k, spec) in enumerate(entries):
+                vn = v[bank.nodes[k]]
+                v1 = (vn @ _BAL.conj()) / 3.0
+                if s_pq[e] is None:
+                    j[e] += y1[e] * (bank.v_base[k] * spec.v_set_pu - v1)
+                elif abs(v1) > 0:
+                    j[e] = np.conj((s_pq[e] + vn @ np.conj(y_dev[e] @ vn)) / (3.0 * v1))
             inj = np.zeros(self.n_nodes, dtype=complex)
-            for nodes, ytot, vt in swing:
-                inj[nodes] += ytot @ vt
-            for nodes, y, s, _ in pq:
-                vn = v[nodes]
-                i_t = np.conj(s / 3.0 / np.where(np.abs(vn) > 0, vn, 1.0))
-                inj[nodes] += i_t + (y @ vn if y is not None else 0.0)
+            for e, (bank, k, _) in enumerate(entries):
+                inj[bank.nodes[k]] += j[e] * _BAL
             res = solver.solve(inj, energized=self._energized, v0=v)
             if not res.converged or not np.all(np.isfinite(res.v)):
                 raise PowerFlowError(f"initial power flow: network solve failed (residual {res.residual:g})")
             dv = np.abs(res.v - v).max() / max(np.abs(res.v).max(), 1.0)
+            dj = np.abs(j - j_old).max() / max(np.abs(j).max(), 1e-300)
             v = res.v
-            if dv < 1e-11:
+            if dv < 1e-12 and dj < 1e-12:
                 ok = True
                 break
         if not ok:
-            raise PowerFlowError("initial power flow did not converge in 100 source iterations")
-        # states from the solution
-        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs)):
-            if not bank.n:
-                continue
-            i_term = np.zeros((bank.n, 3), dtype=complex)
-            for k, s in enumerate(specs):
-                vn = v[bank.nodes[k]]
-                if s.p0_w is None:
-                    ytot = bank.admittance(k) + np.eye(3) * big * np.abs(np.diag(bank.admittance(k))).max()
-                    i_term[k] = ytot @ (s.v_set_pu * bank.v_base[k] * _BAL - vn)
-                    solver.set_shunt(s.name, bank.nodes[k], bank.admittance(k))
-                else:
-                    i_term[k] = np.conj(complex(s.p0_w, s.q0_var) / 3.0 / vn)
-            bank.initialize(v[bank.nodes], i_term)
+            raise PowerFlowError("initial power flow did not converge in 300 source iterations")
+        # device states from the solution (terminal current = J·a − Y·V)
+        for bank in (self.gfm, self.diesel):
+            if bank.n:
+                i_term = np.zeros((bank.n, 3), dtype=complex)
+                for e, (b, k, _) in enumerate(entries):
+                    if b is bank:
+                        i_term[k] = j[e] * _BAL - y_dev[e] @ v[bank.nodes[k]]
+                bank.initialize(v[bank.nodes], i_term)
         if self.gfl.n:
             self.gfl.initialize(v[self.gfl.nodes])
         res = solver.solve(self._injections(), energized=self._energized, v0=v)

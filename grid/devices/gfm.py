@@ -24,7 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from grid.devices._common import W_REF, as_nodes, check_v_base
+from grid.devices._common import W_REF, as_nodes, check_v_base, positive_sequence
+
+_BAL_ANGLES = np.array([0.0, -2.0 * np.pi / 3.0, 2.0 * np.pi / 3.0])
 
 __all__ = ["Gfm", "GfmBank", "GfmMeasurement", "GfmParams"]
 
@@ -195,7 +197,9 @@ class GfmBank:
         self.vset = v0 + self.mq * q0
         self.e_mag = np.abs(e).mean(axis=1)
         self.x_v = self.e_mag.copy()
-        self.theta = np.angle(e)
+        # balanced internal EMF (GridLAB-D: angles 120° apart from the power flow): anchored at the angle of
+        # the positive-sequence EMF, so on an unbalanced bus the source's positive sequence matches the flow
+        self.theta = np.angle(positive_sequence(e))[:, None] + _BAL_ANGLES[None, :]
         self.x_pi = np.zeros((4, self.n))
         self.dw = np.zeros(self.n)
         self.i_norton = self._e_scale[:, None] * self.e_mag[:, None] * np.exp(1j * self.theta)
