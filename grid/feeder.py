@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +47,18 @@ KERSTING_TAPS: dict[str, float] = {
 }
 
 _BRANCH_CLASSES = {"line", "transformer", "capacitor", "reactor"}
-_IGNORED_CLASSES = {"regcontrol", "capcontrol", "energymeter", "monitor", "swtcontrol"}
+# controls and meters: taps and capacitor states stay as compiled/set, meters measure nothing we need
+_IGNORED_CLASSES = {
+    "regcontrol",
+    "capcontrol",
+    "swtcontrol",
+    "fuse",
+    "relay",
+    "recloser",
+    "energymeter",
+    "monitor",
+    "sensor",
+}
 _LOAD_MODELS = {1, 2, 5}
 
 
@@ -80,7 +92,7 @@ class FeederLoad:
 
     ``terminals`` lists the elementary load branches as (node_a, node_b) on ``bus`` (0 = ground): one per
     phase for wye, one per phase pair for delta. ``kv`` is the OpenDSS rated kV (LN for 1-phase wye, LL
-    otherwise).
+    otherwise). ``kw``/``kvar`` include the circuit's ``LoadMult``, as an OpenDSS snapshot solve uses them.
     """
 
     name: str
@@ -126,15 +138,15 @@ class Feeder:
     taps: dict[str, float] = field(default_factory=dict)
 
 
-def _yprim(dss: object) -> np.ndarray:
-    raw = np.asarray(dss.CktElement.YPrim(), dtype=float)  # type: ignore[attr-defined]
+def _yprim(dss: Any) -> np.ndarray:
+    raw = np.asarray(dss.CktElement.YPrim(), dtype=np.float64)
     n = math.isqrt(raw.size // 2)
     return (raw[0::2] + 1j * raw[1::2]).reshape(n, n)
 
 
-def _conductors(dss: object) -> tuple[tuple[str, int], ...]:
+def _conductors(dss: Any) -> tuple[tuple[str, int], ...]:
     """(bus, node) per Yprim row, from the element's bus names and node order."""
-    ce = dss.CktElement  # type: ignore[attr-defined]
+    ce = dss.CktElement
     buses = [b.split(".")[0].lower() for b in ce.BusNames()]
     order = list(ce.NodeOrder())
     ncond = ce.NumConductors()
@@ -144,9 +156,9 @@ def _conductors(dss: object) -> tuple[tuple[str, int], ...]:
     return tuple(out)
 
 
-def _property_float(dss: object, prop: str) -> float:
-    dss.Text.Command(f"? {prop}")  # type: ignore[attr-defined]
-    return float(dss.Text.Result())  # type: ignore[attr-defined]
+def _property_float(dss: Any, prop: str) -> float:
+    dss.Text.Command(f"? {prop}")
+    return float(dss.Text.Result())
 
 
 def _load_terminals(
@@ -163,12 +175,12 @@ def _load_terminals(
     return tuple((nodes[k], neutral) for k in range(phases))
 
 
-def _set_taps(dss: object, taps: dict[str, float]) -> list[str]:
+def _set_taps(dss: Any, taps: dict[str, float]) -> list[str]:
     problems: list[str] = []
-    tr = dss.Transformers  # type: ignore[attr-defined]
+    tr = dss.Transformers
     names = set(tr.AllNames())
     winding = {}
-    rc = dss.RegControls  # type: ignore[attr-defined]
+    rc = dss.RegControls
     for reg in rc.AllNames():
         rc.Name(reg)
         winding[rc.Transformer().lower()] = rc.Winding()
@@ -225,6 +237,7 @@ def load_feeder(master_dss: Path | str | None = None, *, taps: dict[str, float] 
     elements: list[Element] = []
     loads: list[FeederLoad] = []
     sources: list[VSource] = []
+    load_mult = float(dss.Solution.LoadMult())  # a snapshot solve scales every load by it
     for full in dss.Circuit.AllElementNames():
         cls, _, name = full.partition(".")
         cls = cls.lower()
@@ -270,8 +283,8 @@ def load_feeder(master_dss: Path | str | None = None, *, taps: dict[str, float] 
                     bus=cond[0][0],
                     terminals=terms,
                     conn="delta" if delta else "wye",
-                    kw=float(dss.Loads.kW()),
-                    kvar=float(dss.Loads.kvar()),
+                    kw=float(dss.Loads.kW()) * load_mult,
+                    kvar=float(dss.Loads.kvar()) * load_mult,
                     model=model,
                     kv=float(dss.Loads.kV()),
                     vminpu=float(dss.Loads.Vminpu()),

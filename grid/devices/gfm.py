@@ -24,7 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from grid.devices._common import W_REF, as_nodes, check_v_base
+from grid.devices._common import W_REF, as_nodes, check_v_base, positive_sequence
+
+_BAL_ANGLES = np.array([0.0, -2.0 * np.pi / 3.0, 2.0 * np.pi / 3.0])
 
 __all__ = ["Gfm", "GfmBank", "GfmMeasurement", "GfmParams"]
 
@@ -135,7 +137,7 @@ class GfmBank:
         self._pi_src = np.array([1, 1, 0, 0])  # which filter output drives each PI row
         self._e_scale = self.i_base / self.zf_pu  # A per pu of EMF
         self._inv_s = 1.0 / self.s_base
-        self._v_avg = np.ones(3) / 3.0  # mean over phases, then / v_base below
+        self._inv_3vb = 1.0 / (3.0 * self.v_base)
         self._i_lim = (self.imax * self.i_base)[:, None]
         # states (corrected values at the end of the last step)
         self.filt = np.zeros((3, n))  # filtered p, q, v (pu)
@@ -195,7 +197,9 @@ class GfmBank:
         self.vset = v0 + self.mq * q0
         self.e_mag = np.abs(e).mean(axis=1)
         self.x_v = self.e_mag.copy()
-        self.theta = np.angle(e)
+        # balanced internal EMF (GridLAB-D: angles 120° apart from the power flow): anchored at the angle of
+        # the positive-sequence EMF, so on an unbalanced bus the source's positive sequence matches the flow
+        self.theta = np.angle(positive_sequence(e))[:, None] + _BAL_ANGLES[None, :]
         self.x_pi = np.zeros((4, self.n))
         self.dw = np.zeros(self.n)
         self.i_norton = self._e_scale[:, None] * self.e_mag[:, None] * np.exp(1j * self.theta)
@@ -212,7 +216,8 @@ class GfmBank:
         m[0] = s.real
         m[1] = s.imag
         m[:2] *= self._inv_s
-        m[2] = (np.abs(v) @ self._v_avg) / self.v_base
+        av = np.abs(v)  # (no matmul here: BLAS threading costs more than the sum on a busy machine)
+        m[2] = (av[:, 0] + av[:, 1] + av[:, 2]) * self._inv_3vb
         return m
 
     def predict(self, v: np.ndarray, dt: float) -> None:
