@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -120,27 +121,42 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--vs-helics", action="store_true")
     ap.add_argument("--record", action="store_true", help="include the MCAP recorder")
+    ap.add_argument("--repeat", type=int, default=1, help="alternate cosim/HELICS runs R times, report medians")
     a = ap.parse_args()
     if a.federates < 2 or a.steps < 1:
         ap.error("--federates must be >= 2 and --steps >= 1")
-    result: dict[str, object] = {"federates": a.federates, "steps": a.steps, "record": a.record}
-    c = run_cosim(a.federates, a.steps, a.record)
-    result["steps_per_s"] = round(c["steps_per_s"], 1)
-    print(f"cosim   N={a.federates}: {c['steps_per_s']:8.0f} steps/s ({c['wall_s']:.2f} s)")
-    if a.vs_helics:
-        best = 0.0
-        for core in ("zmq", "tcp"):
-            try:
-                r = run_helics(a.federates, a.steps, core)
-            except Exception as exc:  # report, do not hide, a failing peer
-                print(f"helics {core}: failed: {exc}")
-                continue
-            result[f"helics_{core}_steps_per_s"] = round(r["steps_per_s"], 1)
-            best = max(best, r["steps_per_s"])
-            print(f"helics {core:4s} N={a.federates}: {r['steps_per_s']:8.0f} steps/s ({r['wall_s']:.2f} s)")
-        if best:
-            result["ratio_vs_best_helics"] = round(c["steps_per_s"] / best, 2)
-            print(f"ratio cosim / best HELICS: {c['steps_per_s'] / best:.2f}")
+    result: dict[str, object] = {"federates": a.federates, "steps": a.steps, "record": a.record, "repeat": a.repeat}
+    cosim_runs: list[float] = []
+    helics_runs: dict[str, list[float]] = {"zmq": [], "tcp": []}
+    for _ in range(max(1, a.repeat)):
+        c = run_cosim(a.federates, a.steps, a.record)
+        cosim_runs.append(c["steps_per_s"])
+        print(f"cosim   N={a.federates}: {c['steps_per_s']:8.0f} steps/s ({c['wall_s']:.2f} s)", flush=True)
+        if a.vs_helics:
+            for core in ("zmq", "tcp"):
+                try:
+                    r = run_helics(a.federates, a.steps, core)
+                except Exception as exc:  # report, do not hide, a failing peer
+                    print(f"helics {core}: failed: {exc}")
+                    continue
+                helics_runs[core].append(r["steps_per_s"])
+                print(
+                    f"helics {core:4s} N={a.federates}: {r['steps_per_s']:8.0f} steps/s ({r['wall_s']:.2f} s)",
+                    flush=True,
+                )
+    med = statistics.median(cosim_runs)
+    result["steps_per_s"] = round(med, 1)
+    print(f"cosim median: {med:.0f} steps/s")
+    best = 0.0
+    for core, runs in helics_runs.items():
+        if runs:
+            m = statistics.median(runs)
+            result[f"helics_{core}_steps_per_s"] = round(m, 1)
+            best = max(best, m)
+            print(f"helics {core} median: {m:.0f} steps/s")
+    if best:
+        result["ratio_vs_best_helics"] = round(med / best, 2)
+        print(f"ratio cosim / best HELICS (medians): {med / best:.2f}")
     if a.json:
         print(json.dumps(result))
 
