@@ -16,6 +16,10 @@ _KINDS: dict[str, str] = {
     "recorder": "federates.apps.recorder:Recorder",
     "bench.hub": "federates.apps.bench:Hub",
     "bench.agent": "federates.apps.bench:Agent",
+    "dac": "federates.apps.dac_agent:DacAgent",
+    "secondary": "federates.apps.secondary:Secondary",
+    "attacker": "federates.apps.attacker:Attacker",
+    "toy.plant": "federates.apps.plant:Plant",
 }
 
 

@@ -1,0 +1,120 @@
+"""``dac``: one safety-promoting DAC agent per grid-forming inverter (paper Algorithm 1), as a federate.
+
+The agent is decentralised on purpose: it subscribes to its own inverter's local measurements (f, P, Q) and to
+the set-point P* addressed to that inverter (from the secondary controller, or the attacker in between), and
+nothing else. Each step it publishes the set-point the inverter applies (``pset``) and a ``status`` record
+saying whether the barrier acted, so the log shows when and how the DAC overrode P*. The algebra is
+``dac.setpoint`` (pure); this module only does the I/O.
+
+With ``enabled: false`` it forwards P* unchanged (the paper's "without DAC" case), keeping the same keys so
+the two cases differ in one parameter only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
+
+from dac import DacController, DacParams
+
+from ..federate import Federate, Grant, Input, Publication
+from ..messages import GfmMeasurement, Setpoint
+from .base import App
+
+__all__ = ["DacAgent", "DacAgentParams", "DacStatus"]
+
+
+class DacStatus(BaseModel):
+    """What one DAC agent decided at one step."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    acted: bool = Field(description="the set-point sent differs from P* (barrier or capacity clip)")
+    barrier: str = Field(description="bound that replaced P*: none, lower or upper")
+    p_star_pu: float = Field(description="incoming set-point P*, pu of rating")
+    p_set_pu: float = Field(description="set-point forwarded to the inverter, pu of rating")
+
+
+class DacAgentParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    gfm: str = Field(min_length=1, description="name of the grid-forming inverter this agent guards")
+    grid: str = Field("grid", description="federate that publishes the measurements (for the default key)")
+    meas_key: str | None = Field(None, description="its measurements; default '<grid>/gfm/<gfm>'")
+    pstar_key: str | None = Field(
+        None, description="where P* comes from, e.g. 'secondary/pset/gfm1'; none: P* is p_star0 throughout"
+    )
+    p_star0: float = Field(0.5, allow_inf_nan=False, description="P* until one arrives, pu of rating")
+    enabled: bool = Field(True, description="false: forward P* unchanged (the no-DAC case)")
+    f0: float = Field(60.0, description="nominal frequency, Hz")
+    f_min: float = Field(59.9, description="lower safe-frequency limit, Hz")
+    f_max: float = Field(60.1, description="upper safe-frequency limit, Hz")
+    alpha: float = Field(50.0, description="barrier gain, Hz^(1-q)")
+    q: int = Field(3, description="barrier exponent (odd)")
+    m_p: float = Field(0.6, description="the inverter's P-f droop gain, Hz/pu (GridLAB-D mp / 2π)")
+    p_min: float = Field(0.0, description="lowest set-point, pu of rating")
+    s_rated: float = Field(1.0, description="apparent-power capacity, pu of rating")
+
+    _dac: DacParams = PrivateAttr()
+
+    @model_validator(mode="after")
+    def _dac_params(self) -> DacAgentParams:
+        # DacParams owns the physics validation; its ValueError becomes a field error with the YAML path.
+        self._dac = DacParams(f0=self.f0, f_min=self.f_min, f_max=self.f_max, alpha=self.alpha, q=self.q,
+                              m_p=self.m_p, p_min=self.p_min, s_rated=self.s_rated)
+        return self
+
+    @property
+    def dac(self) -> DacParams:
+        return self._dac
+
+    @property
+    def measurement_key(self) -> str:
+        return self.meas_key or f"{self.grid}/gfm/{self.gfm}"
+
+
+class DacAgent(App):
+    """Reads its own inverter's (f, P, Q) and P*, publishes ``pset`` and ``status`` every step."""
+
+    Params = DacAgentParams
+
+    @classmethod
+    def check(cls, name: str, params: Any, scenario: Any) -> list[str]:
+        p: DacAgentParams = params
+        problems = []
+        for field, key in (("meas_key", p.measurement_key), ("pstar_key", p.pstar_key)):
+            if key is None:
+                continue
+            src = key.partition("/")[0]
+            if src not in scenario.active():
+                problems.append(f"params.{field}: {key!r} names federate {src!r}, which is not in the run; "
+                                f"use one of {sorted(scenario.active())}")
+        return problems
+
+    def setup(self, fed: Federate) -> None:
+        p: DacAgentParams = self.params
+        self.ctl = DacController(p.dac)
+        self.meas: Input[GfmMeasurement] = fed.subscribe(p.measurement_key, GfmMeasurement)
+        self.pstar: Input[Setpoint] | None = (
+            fed.subscribe(p.pstar_key, Setpoint, default=Setpoint(p_pu=p.p_star0)) if p.pstar_key else None
+        )
+        self.out_pset: Publication[Setpoint] = fed.publish(
+            "pset", Setpoint, description=f"set-point applied by {p.gfm}, pu of its rating")
+        self.out_status: Publication[DacStatus] = fed.publish(
+            "status", DacStatus, description=f"DAC decision for {p.gfm}")
+
+    def initialize(self, fed: Federate) -> None:
+        self.out_pset.publish(Setpoint(p_pu=self.params.p_star0))
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        p: DacAgentParams = self.params
+        p_star = self.pstar.get().p_pu if self.pstar is not None else p.p_star0
+        m = self.meas.value
+        if not p.enabled or m is None:  # disabled, or no measurement yet: nothing to guard with
+            self.out_pset.publish(Setpoint(p_pu=p_star))
+            self.out_status.publish(DacStatus(acted=False, barrier="none", p_star_pu=p_star, p_set_pu=p_star))
+            return
+        r = self.ctl.step(m.f_hz, m.p_pu, m.q_pu, p_star)
+        self.out_pset.publish(Setpoint(p_pu=r.p_set))
+        self.out_status.publish(DacStatus(acted=r.acted, barrier=r.barrier, p_star_pu=p_star, p_set_pu=r.p_set))
