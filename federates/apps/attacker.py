@@ -96,7 +96,7 @@ class Attacker(App):
                 problems.append(f"params: input {p.in_key(a)!r} names federate {src!r}, not in the run; "
                                 "set params.source or params.in_keys")
         if p.spec.t_start_ns >= scenario.stop_time:
-            problems.append(f"params.start: the window starts at or after stop_time; the attack never runs")
+            problems.append("params.start: the window starts at or after stop_time; the attack never runs")
         return problems
 
     def setup(self, fed: Federate) -> None:

@@ -117,4 +117,5 @@ class DacAgent(App):
             return
         r = self.ctl.step(m.f_hz, m.p_pu, m.q_pu, p_star)
         self.out_pset.publish(Setpoint(p_pu=r.p_set))
-        self.out_status.publish(DacStatus(acted=r.acted, barrier=r.barrier, p_star_pu=p_star, p_set_pu=r.p_set))
+        self.out_status.publish(
+            DacStatus(acted=r.acted, barrier=r.barrier, p_star_pu=p_star, p_set_pu=r.p_set))

@@ -2,7 +2,8 @@
 
 Runs at its own period Ts (the federate's ``period``, default 100 ms, which is also the controller's Ts). Each
 step it reads the latest measurement of every agent (f and P in pu), runs one consensus update and publishes
-``pset/<agent>`` for every agent, plus ``live_links`` (the number of live links, so a loss shows in the log). Equations, gains and their validation: ``docs/secondary-control.md``.
+``pset/<agent>`` for every agent, plus ``live_links`` (the number of live links, so a loss shows in
+the log). Equations, gains and their validation: ``docs/secondary-control.md``.
 
 A scheduled communication-link loss (``link_loss``) removes a link at a given time, as a real outage would;
 whether the graph stays connected is checked before the run (``cosim validate``) unless ``allow_partition``.
@@ -10,9 +11,9 @@ whether the graph stays connected is checked before the run (``cosim validate``)
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from dac.consensus import (
     AgentMeasurement,
@@ -88,8 +89,9 @@ class Secondary(App):
         spec = scenario.federates[name]
         try:
             ctl = ConsensusController(p.consensus(spec.period))
-        except ValueError as exc:
-            return [f"params: {exc} (Ts is the federate's period, {format_time(spec.period)})"]
+        except ValidationError as exc:  # the pure library's checks, one problem each
+            ts = f"(Ts is the federate's period, {format_time(spec.period)})"
+            return [f"params: {e['msg'].removeprefix('Value error, ')} {ts}" for e in exc.errors()]
         problems = []
         names = {a.name for a in p.agents}
         stray = sorted(set(p.meas_keys) - names)

@@ -1,0 +1,170 @@
+"""Controller federates as real processes over zenoh on 127.0.0.1, checked from the recorded ``run.mcap``.
+
+Three runs (about 10 s each on the 2-core machine, mostly process start-up):
+
+- ``dac_demo`` shortened (mask on gfm2, gfm3 from 0.5 s; 550 kW load step at 1 s; stop at 4 s), with DAC;
+- the same with ``enabled: false`` on every DAC agent;
+- toy plant + secondary only, with a communication-link loss and a load step.
+
+Everything is lockstep and deterministic, so the numbers quoted in comments are what every run gives; the
+tolerances are margins for model changes, stated next to each assertion.
+"""
+
+from __future__ import annotations
+
+import bisect
+import copy
+import gc
+import warnings
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from federates.mcaplog import iter_messages
+from federates.runner import describe_failure, launch
+from federates.scenario import parse_scenario, read_document
+from federates.timing import MS, SECOND
+
+pytestmark = pytest.mark.integration
+
+ROOT = Path(__file__).resolve().parents[1]
+GFMS = ("gfm1", "gfm2", "gfm3")
+F_MIN = 59.9
+T_ATTACK, T_STEP, T_STOP = 0.5 * SECOND, 1 * SECOND, 4 * SECOND
+T_EVAL = 2 * SECOND  # judge the frequency from 1 s after the load step to the end of the window
+
+
+Series = dict[str, list[tuple[int, dict[str, Any]]]]
+
+
+def _run(doc: dict[str, Any], out: Path, monkeypatch: pytest.MonkeyPatch) -> Series:
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the child processes must import this worktree
+    with warnings.catch_warnings():
+        # runner.launch leaves its children's stdout/stderr pipes for the garbage collector (a core fix,
+        # reported); collect them here so the ResourceWarning does not surface as an error in a later test.
+        warnings.simplefilter("ignore", ResourceWarning)
+        res = launch(parse_scenario(doc), doc, out)
+        gc.collect()
+    assert res.ok, describe_failure(res)
+    series: Series = defaultdict(list)
+    for m in iter_messages(out / "run.mcap"):
+        if "/@" not in m.topic:
+            series[m.topic].append((m.log_time_ns, m.data))
+    return series
+
+
+def _at(series: list[tuple[int, dict[str, Any]]], t: int, field: str, default: float) -> float:
+    """The value in force at t: the last one published at or before t."""
+    i = bisect.bisect_right([s[0] for s in series], t)
+    return float(series[i - 1][1][field]) if i else default
+
+
+def _demo(dac: bool) -> dict[str, Any]:
+    doc = copy.deepcopy(read_document(ROOT / "scenarios" / "dac_demo.yaml"))
+    doc["stop_time"] = T_STOP
+    feds = doc["federates"]
+    feds["grid"]["params"]["load_steps"] = [{"at": "1s", "load_kw": 1200}]
+    feds["attacker"]["params"].update(start="0.5s", end="4s")
+    for g in GFMS:
+        feds[f"dac-{g}"]["params"] = {**feds[f"dac-{g}"]["params"], "enabled": dac}
+    return doc
+
+
+@pytest.fixture(scope="module")
+def demo_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, Series]:
+    with pytest.MonkeyPatch.context() as mp:
+        return {dac: _run(_demo(dac), tmp_path_factory.mktemp(f"dac_{dac}"), mp) for dac in (True, False)}
+
+
+def test_dac_overrides_the_masked_setpoint_and_holds_the_band(demo_runs: dict[bool, Series]) -> None:
+    with_dac, without = demo_runs[True], demo_runs[False]
+    for g in GFMS:
+        f_dac = [d["f_hz"] for t, d in with_dac[f"grid/gfm/{g}"] if T_EVAL <= t < T_STOP]
+        f_off = [d["f_hz"] for t, d in without[f"grid/gfm/{g}"] if T_EVAL <= t < T_STOP]
+        assert len(f_dac) == len(f_off) == 2000
+        # With DAC: measured min 59.8924 Hz. The q = 3 barrier approaches f_min algebraically
+        # (dB/dt = -αB³ gives B ~ 1/sqrt(2αt)), so "back to the band" is judged within 10 mHz of f_min.
+        assert min(f_dac) >= F_MIN - 0.010, (g, min(f_dac))
+        # Without DAC the droop settles at 59.794 Hz (analytic: gfm1 at 0.706 pu, gfm2/3 masked at 0.5):
+        # more than 50 mHz outside the band for the whole interval.
+        assert max(f_off) <= F_MIN - 0.050, (g, max(f_off))
+    # The masked inverter: the attacker forwards the pre-attack 0.5 pu, the DAC sends far more.
+    status = [d for t, d in with_dac["dac-gfm2/status"] if T_EVAL <= t < T_STOP]
+    assert {d["p_star_pu"] for d in status} == {0.5}
+    assert all(d["acted"] and d["barrier"] == "lower" for d in status)
+    assert min(d["p_set_pu"] - d["p_star_pu"] for d in status) >= 0.1  # measured ≥ 0.20 pu
+    applied = [d["pset_pu"] for t, d in with_dac["grid/gfm/gfm2"] if T_EVAL <= t < T_STOP]
+    assert min(applied) >= 0.6  # the plant applies the DAC's value, not the forged 0.5
+
+
+def test_without_dac_the_incoming_setpoint_reaches_the_inverter_unchanged(
+    demo_runs: dict[bool, Series],
+) -> None:
+    """Exactly, 2 ms later (one hop through the DAC agent, one into the plant), at every plant step."""
+    run = demo_runs[False]
+    for g in GFMS:
+        incoming = run[f"attacker/pset/{g}"]
+        if g == "gfm1":  # not attacked: the secondary really moved it (gfm2, gfm3 stay masked at 0.5)
+            assert len({d["p_pu"] for _, d in incoming}) > 3
+        for t, d in run[f"grid/gfm/{g}"]:
+            if t >= 2 * MS:
+                assert d["pset_pu"] == _at(incoming, t - 2 * MS, "p_pu", 0.5), (g, t)
+
+
+def test_attacker_logs_every_attacked_message_and_relays_the_rest(demo_runs: dict[bool, Series]) -> None:
+    run = demo_runs[True]
+    for g in GFMS:
+        # the secondary's initial value (logged at 0) is relayed at the attacker's first grant (0); each later
+        # message at t at the attacker's next grant, t + 1 ms (the one at the stop time is never relayed)
+        (_, init), *steps = [(t, d["p_pu"]) for t, d in run[f"secondary/pset/{g}"]]
+        steps = [(t, v) for t, v in steps if t < T_STOP]
+        relayed = [(t, d["p_pu"]) for t, d in run[f"attacker/pset/{g}"]]
+        records = [(t, d) for t, d in run.get(f"attacker/record/{g}", [])]
+        if g == "gfm1":  # not a target: every message relayed unchanged, nothing logged
+            assert relayed == [(0, init)] + [(t + MS, v) for t, v in steps]
+            assert records == []
+            continue
+        before = [(t, v) for t, v in steps if t < T_ATTACK]
+        inside = [(t, v) for t, v in steps if t >= T_ATTACK]
+        assert len(before) == 5 and len(inside) == 35  # messages at 0, 0.1, ..., 0.4 s and 0.5, ..., 3.9 s
+        pre = before[-1][1]
+        # outside the window: relayed unchanged and unlogged; inside: the pre-attack value, each one logged
+        assert relayed == [(0, init)] + [(t + MS, v) for t, v in before] + [(t + MS, pre) for t, _ in inside]
+        assert records == [(t + MS, {"target": f"secondary/pset/{g}", "mode": "mask", "original_pu": v,
+                                     "forged_pu": pre}) for t, v in inside]
+        assert max(v for _, v in inside) - pre > 0.3  # the mask hid a real change (measured 0.5 -> 1.0)
+
+
+def test_secondary_restores_frequency_and_sharing_after_a_link_loss(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Plant + secondary only: ring gfm1-gfm2-gfm3, gfm1-gfm2 lost at 0.5 s, +250 kW at 1 s."""
+    doc = copy.deepcopy(read_document(ROOT / "scenarios" / "dac_demo.yaml"))
+    doc["stop_time"] = "8s"
+    feds = doc["federates"]
+    doc["federates"] = {"grid": feds["grid"], "secondary": feds["secondary"]}
+    plant = feds["grid"]["params"]
+    plant["load_steps"] = [{"at": "1s", "load_kw": 900}]
+    for gfm in plant["gfms"]:
+        gfm["pset_key"] = f"secondary/pset/{gfm['name']}"
+    feds["secondary"]["params"]["link_loss"] = [{"at": "0.5s", "a": "gfm1", "b": "gfm2"}]
+    run = _run(doc, tmp_path, monkeypatch)
+
+    links = [(t, d["value"]) for t, d in run["secondary/live_links"] if t >= 0]
+    assert {v for t, v in links if t < SECOND // 2} == {3.0}
+    assert {v for t, v in links if t >= SECOND // 2} == {2.0}
+    f = {g: run[f"grid/gfm/{g}"] for g in GFMS}
+    dip = min(d["f_hz"] for d in (x for _, x in f["gfm1"]))
+    assert dip < 59.9  # the step is a real disturbance: primary-only deviation -0.115 Hz (measured 59.885)
+    # restoration: |f - 60| < 5 mHz for good within 5 s of the step (measured 4.0 s)
+    for g in GFMS:
+        assert max(abs(d["f_hz"] - 60.0) for t, d in f[g] if t >= 6 * SECOND) < 0.005
+    # sharing in proportion to ratings: per-unit loadings within 1 % of their mean from 6 s after the step
+    # (measured 5.1 s), heading to the analytic 900/1300 = 0.692 pu
+    for i in range(6000, 8001):
+        rho = [f[g][i][1]["p_pu"] for g in GFMS]
+        mean = sum(rho) / 3
+        assert max(abs(r - mean) for r in rho) < 0.01 * mean, (f["gfm1"][i][0], rho)
+    assert abs(mean - 900 / 1300) < 0.002
