@@ -1,9 +1,9 @@
 """Controller federates as real processes over zenoh on 127.0.0.1, checked from the recorded ``run.mcap``.
 
-Three runs (about 10 s each on the 2-core machine, mostly process start-up):
+Three runs (about 10-15 s each on the 2-core machine, much of it process start-up):
 
 - ``dac_demo`` shortened (mask on gfm2, gfm3 from 0.5 s; 550 kW load step at 1 s; stop at 4 s), with DAC;
-- the same with ``enabled: false`` on every DAC agent;
+- the same with ``enabled: false`` on every DAC agent, plus a listen-only second attacker in ``delay`` mode;
 - toy plant + secondary only, with a communication-link loss and a load step.
 
 Everything is lockstep and deterministic, so the numbers quoted in comments are what every run gives; the
@@ -69,6 +69,10 @@ def _demo(dac: bool) -> dict[str, Any]:
     feds["attacker"]["params"].update(start="0.5s", end="4s")
     for g in GFMS:
         feds[f"dac-{g}"]["params"] = {**feds[f"dac-{g}"]["params"], "enabled": dac}
+    if not dac:  # a second, listen-only attacker exercises the next-event path (delay), read from the log
+        feds["attacker-delay"] = {"kind": "attacker", "params": {
+            "agents": ["gfm1"], "targets": ["gfm1"], "mode": "delay", "delay": "250ms",
+            "start": "1s", "end": "2s"}}
     return doc
 
 
@@ -135,6 +139,26 @@ def test_attacker_logs_every_attacked_message_and_relays_the_rest(demo_runs: dic
         assert records == [(t + MS, {"target": f"secondary/pset/{g}", "mode": "mask", "original_pu": v,
                                      "forged_pu": pre}) for t, v in inside]
         assert max(v for _, v in inside) - pre > 0.3  # the mask hid a real change (measured 0.5 -> 1.0)
+
+
+def test_delay_attack_holds_messages_and_keeps_their_order(demo_runs: dict[bool, Series]) -> None:
+    """Inside [1 s, 2 s) each message leaves 250 ms late (a next-event wake-up, no message arrives then);
+    the two after the window queue behind the last held one (due 2.15 s) and only the newest is published
+    then (a set-point is a level); from 2.2 s messages pass 1 ms late again. Every affected one is logged."""
+    run = demo_runs[False]
+    (_, init), *steps = [(t, d["p_pu"]) for t, d in run["secondary/pset/gfm1"]]
+    steps = [(t, v) for t, v in steps if t < T_STOP]
+    value = dict(steps)
+    ms100 = 100 * MS
+    expected = [(0, init)]
+    expected += [(t + MS, v) for t, v in steps if t < SECOND]
+    expected += [(t + 250 * MS, v) for t, v in steps if SECOND <= t < 2 * SECOND]
+    expected[-1:] = [(2150 * MS, value[21 * ms100])]  # 1.9 s's, 2.0 s's and 2.1 s's all due at 2.15 s
+    expected += [(t + MS, v) for t, v in steps if t >= 22 * ms100]
+    assert [(t, d["p_pu"]) for t, d in run["attacker-delay/pset/gfm1"]] == expected
+    records = run["attacker-delay/record/gfm1"]
+    assert [t for t, _ in records] == [t + MS for t, _ in steps if SECOND <= t <= 21 * ms100]
+    assert all(d["mode"] == "delay" and d["original_pu"] == d["forged_pu"] for _, d in records)
 
 
 def test_secondary_restores_frequency_and_sharing_after_a_link_loss(
