@@ -2,10 +2,12 @@
 #
 # Signal chain per GFM: secondary/pset/<gfm> -> attacker/pset/<gfm> -> dac-<gfm>/pset -> grid (the plant).
 # The attacker masks gfm2's and gfm3's set-points from 2 s to 8 s (forwards the pre-attack 0.5 pu). At 3 s the
-# load steps from 650 kW to 1200 kW. The secondary can only move gfm1, which saturates at 1 pu; the primary
-# droop alone leaves the island near 59.8 Hz, below the 59.9 Hz safe limit (the paper's IV-D band, 59.9-60.1).
-# With the DACs the masked inverters raise their own set-points from local measurements and hold the frequency
-# at the band edge. Run without DAC: --set federates.dac-gfm1.params.enabled=false (and gfm2, gfm3).
+# load steps from 650 kW to 1200 kW. The secondary can only move gfm1, and its power-sharing term holds gfm1 near
+# 0.71 pu against the leader's pull, so the island settles at 59.79 Hz, below the 59.9 Hz safe limit (the
+# paper's IV-D band, 59.9-60.1 Hz). With the DACs the inverters raise their own set-points from local
+# measurements and hold the frequency just below the band edge (59.89 Hz at 3.5 s, 59.898 Hz at 8 s: the q = 3
+# barrier approaches f_min algebraically). After 8 s the secondary restores 60 Hz (60.002 Hz at 10 s). Run without DAC: `cosim run scenarios/dac_demo.yaml --no-dac` (sets enabled: false on
+# every DAC agent, which then forwards P* unchanged).
 #
 # Assumptions (toy plant, not the paper's grid; see federates/apps/plant.py):
 # - one islanded bus, no diesels and no GFLs (the paper's case has 2 MVA of DGs and 220 kVA of GFLs);

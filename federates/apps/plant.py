@@ -21,6 +21,7 @@ frequency deviation a DAC or secondary controller must correct. The run starts i
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -30,6 +31,9 @@ from ..federate import Federate, Grant, Input, Publication
 from ..messages import GflMeasurement, GfmMeasurement, Setpoint
 from ..timing import SECOND, parse_duration
 from .base import App
+
+if TYPE_CHECKING:
+    from ..scenario import Scenario
 
 __all__ = ["Plant", "PlantParams"]
 
@@ -90,6 +94,18 @@ class Plant(App):
     """One islanded bus; see the module docstring for the equations and why this is only test physics."""
 
     Params = PlantParams
+
+    @classmethod
+    def check(cls, name: str, params: Any, scenario: Scenario) -> list[str]:
+        p: PlantParams = params
+        problems = []
+        for i, g in enumerate(p.gfms):
+            key = g.pset_key or f"dac-{g.name}/pset"
+            src = key.partition("/")[0]
+            if src not in scenario.active():
+                problems.append(f"params.gfms[{i}].pset_key: {key!r} names federate {src!r}, which is not in "
+                                f"the run; add it or set pset_key (e.g. 'secondary/pset/{g.name}')")
+        return problems
 
     def setup(self, fed: Federate) -> None:
         p: PlantParams = self.params
