@@ -1,6 +1,6 @@
 """Controller federates as real processes over zenoh on 127.0.0.1, checked from the recorded ``run.mcap``.
 
-Three runs (about 10-15 s each on the 2-core machine, much of it process start-up):
+Three runs (the two demo runs side by side; about 30 s in all on the 2-core machine, much of it start-up):
 
 - ``dac_demo`` shortened (mask on gfm2, gfm3 from 0.5 s; 550 kW load step at 1 s; stop at 4 s), with DAC;
 - the same with ``enabled: false`` on every DAC agent, plus a listen-only second attacker in ``delay`` mode;
@@ -17,6 +17,7 @@ import copy
 import gc
 import warnings
 from collections import defaultdict
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -39,20 +40,27 @@ T_EVAL = 2 * SECOND  # judge the frequency from 1 s after the load step to the e
 Series = dict[str, list[tuple[int, dict[str, Any]]]]
 
 
-def _run(doc: dict[str, Any], out: Path, monkeypatch: pytest.MonkeyPatch) -> Series:
-    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the child processes must import this worktree
-    with warnings.catch_warnings():
-        # runner.launch leaves its children's stdout/stderr pipes for the garbage collector (a core fix,
-        # reported); collect them here so the ResourceWarning does not surface as an error in a later test.
-        warnings.simplefilter("ignore", ResourceWarning)
-        res = launch(parse_scenario(doc), doc, out)
-        gc.collect()
-    assert res.ok, describe_failure(res)
+def _read(out: Path) -> Series:
     series: Series = defaultdict(list)
     for m in iter_messages(out / "run.mcap"):
         if "/@" not in m.topic:
             series[m.topic].append((m.log_time_ns, m.data))
     return series
+
+
+def _run(docs: list[dict[str, Any]], outs: list[Path], monkeypatch: pytest.MonkeyPatch) -> list[Series]:
+    """Launch the runs side by side (start-up is latency, not CPU) and read each log back."""
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the child processes must import this worktree
+    with warnings.catch_warnings():
+        # runner.launch leaves its children's stdout/stderr pipes for the garbage collector (a core fix,
+        # reported); collect them here so the ResourceWarning does not surface as an error in a later test.
+        warnings.simplefilter("ignore", ResourceWarning)
+        with ThreadPoolExecutor(len(docs)) as pool:
+            results = list(pool.map(lambda d, o: launch(parse_scenario(d), d, o), docs, outs))
+        gc.collect()
+    for res in results:
+        assert res.ok, describe_failure(res)
+    return [_read(o) for o in outs]
 
 
 def _at(series: list[tuple[int, dict[str, Any]]], t: int, field: str, default: float) -> float:
@@ -79,7 +87,9 @@ def _demo(dac: bool) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def demo_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, Series]:
     with pytest.MonkeyPatch.context() as mp:
-        return {dac: _run(_demo(dac), tmp_path_factory.mktemp(f"dac_{dac}"), mp) for dac in (True, False)}
+        outs = [tmp_path_factory.mktemp("dac_on"), tmp_path_factory.mktemp("dac_off")]
+        on, off = _run([_demo(True), _demo(False)], outs, mp)
+    return {True: on, False: off}
 
 
 def test_dac_overrides_the_masked_setpoint_and_holds_the_band(demo_runs: dict[bool, Series]) -> None:
@@ -115,6 +125,16 @@ def test_without_dac_the_incoming_setpoint_reaches_the_inverter_unchanged(
         for t, d in run[f"grid/gfm/{g}"]:
             if t >= 2 * MS:
                 assert d["pset_pu"] == _at(incoming, t - 2 * MS, "p_pu", 0.5), (g, t)
+    # and the plant's quasi-static steady state is the analytic droop balance (the last 5 ms, settled):
+    # f = f0 + mp·(Σ S_i·Pset_i − P_load)/Σ S_i with mp = 0.6 Hz/pu for all; 0.1 mHz covers the residual drift
+    ratings = {"gfm1": 500.0, "gfm2": 400.0, "gfm3": 400.0}
+    for k in range(-5, 0):
+        t = run["grid/gfm/gfm1"][k][0]
+        dispatch = sum(ratings[g] * run[f"grid/gfm/{g}"][k][1]["pset_pu"] for g in GFMS)
+        analytic = 60.0 + 0.6 * (dispatch - 1200.0) / 1300.0
+        for g in GFMS:
+            assert run[f"grid/gfm/{g}"][k][0] == t
+            assert abs(run[f"grid/gfm/{g}"][k][1]["f_hz"] - analytic) < 1e-4, (g, t, analytic)
 
 
 def test_attacker_logs_every_attacked_message_and_relays_the_rest(demo_runs: dict[bool, Series]) -> None:
@@ -174,7 +194,7 @@ def test_secondary_restores_frequency_and_sharing_after_a_link_loss(
     for gfm in plant["gfms"]:
         gfm["pset_key"] = f"secondary/pset/{gfm['name']}"
     feds["secondary"]["params"]["link_loss"] = [{"at": "0.5s", "a": "gfm1", "b": "gfm2"}]
-    run = _run(doc, tmp_path, monkeypatch)
+    (run,) = _run([doc], [tmp_path], monkeypatch)
 
     links = [(t, d["value"]) for t, d in run["secondary/live_links"] if t >= 0]
     assert {v for t, v in links if t < SECOND // 2} == {3.0}
