@@ -184,31 +184,40 @@ def test_delay_attack_holds_messages_and_keeps_their_order(demo_runs: dict[bool,
 def test_secondary_restores_frequency_and_sharing_after_a_link_loss(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Plant + secondary only: ring gfm1-gfm2-gfm3, gfm1-gfm2 lost at 0.5 s, +250 kW at 1 s."""
+    """Plant + secondary only: ring gfm1-gfm2-gfm3-gfl1 with a dispatchable 100 kVA GFL, gfm1 pinned;
+    the gfm1-gfm2 link is lost at 0.5 s (the ring becomes a path), then +250 kW at 1 s."""
     doc = copy.deepcopy(read_document(ROOT / "scenarios" / "dac_demo.yaml"))
     doc["stop_time"] = "8s"
     feds = doc["federates"]
     doc["federates"] = {"grid": feds["grid"], "secondary": feds["secondary"]}
     plant = feds["grid"]["params"]
-    plant["load_steps"] = [{"at": "1s", "load_kw": 900}]
+    plant.update(load_kw=700, load_steps=[{"at": "1s", "load_kw": 950}],
+                 gfls=[{"name": "gfl1", "rating_kva": 100, "p_pu": 0.5, "pset_key": "secondary/pset/gfl1"}])
     for gfm in plant["gfms"]:
         gfm["pset_key"] = f"secondary/pset/{gfm['name']}"
-    feds["secondary"]["params"]["link_loss"] = [{"at": "0.5s", "a": "gfm1", "b": "gfm2"}]
+    sec = feds["secondary"]["params"]
+    sec["agents"].append({"name": "gfl1", "rating_kva": 100, "kind": "gfl", "p_star0": 0.5})
+    sec["edges"] = [["gfm1", "gfm2"], ["gfm2", "gfm3"], ["gfm3", "gfl1"], ["gfl1", "gfm1"]]
+    sec["link_loss"] = [{"at": "0.5s", "a": "gfm1", "b": "gfm2"}]
     (run,) = _run([doc], [tmp_path], monkeypatch)
 
-    links = [(t, d["value"]) for t, d in run["secondary/live_links"] if t >= 0]
-    assert {v for t, v in links if t < SECOND // 2} == {3.0}
-    assert {v for t, v in links if t >= SECOND // 2} == {2.0}
-    f = {g: run[f"grid/gfm/{g}"] for g in GFMS}
-    dip = min(d["f_hz"] for d in (x for _, x in f["gfm1"]))
-    assert dip < 59.9  # the step is a real disturbance: primary-only deviation -0.115 Hz (measured 59.885)
-    # restoration: |f - 60| < 5 mHz for good within 5 s of the step (measured 4.0 s)
+    links = [(t, d["value"]) for t, d in run["secondary/live_links"]]
+    assert {v for t, v in links if t < SECOND // 2} == {4.0}
+    assert {v for t, v in links if t >= SECOND // 2} == {3.0}
+    meas = {g: run[f"grid/gfm/{g}"] for g in GFMS} | {"gfl1": run["grid/gfl/gfl1"]}
+    # the step is a real disturbance: primary-only deviation -0.115 Hz (measured minimum 59.883 Hz)
+    assert min(d["f_hz"] for _, d in meas["gfm1"]) < 59.9
+    # restoration: |f - 60| < 5 mHz for good within 5 s of the step (measured 4.3 s)
     for g in GFMS:
-        assert max(abs(d["f_hz"] - 60.0) for t, d in f[g] if t >= 6 * SECOND) < 0.005
-    # sharing in proportion to ratings: per-unit loadings within 1 % of their mean from 6 s after the step
-    # (measured 5.1 s), heading to the analytic 900/1300 = 0.692 pu
-    for i in range(6000, 8001):
-        rho = [f[g][i][1]["p_pu"] for g in GFMS]
-        mean = sum(rho) / 3
-        assert max(abs(r - mean) for r in rho) < 0.01 * mean, (f["gfm1"][i][0], rho)
-    assert abs(mean - 900 / 1300) < 0.002
+        assert max(abs(d["f_hz"] - 60.0) for t, d in meas[g] if t >= 6 * SECOND) < 0.005
+    # sharing in proportion to ratings, GFL included: per-unit loadings within 1 % of their mean from 6.5 s
+    # after the step (measured 5.7 s), at the analytic 950/1400 = 0.679 pu (0.002: the last 1 mHz of f)
+    n = len(meas["gfm1"])
+    assert all(len(v) == n for v in meas.values())
+    for i in range(n):
+        t = meas["gfm1"][i][0]
+        if t >= 7.5 * SECOND:
+            rho = [meas[g][i][1]["p_pu"] for g in meas]
+            mean = sum(rho) / len(rho)
+            assert max(abs(r - mean) for r in rho) < 0.01 * mean, (t, rho)
+    assert abs(mean - 950 / 1400) < 0.002

@@ -1,10 +1,11 @@
 """``toy.plant``: a quasi-static islanded bus with droop GFMs, for testing the controllers without ``grid/``.
 
-This is *test physics*, not a grid model: one bus, no network, no voltages (Q = 0, V = 1 pu), no
-protection. It exists so the DAC agents, the secondary controller and the attacker can be integration-tested
-over the bus before the phasor solver in ``grid/`` is available. It publishes exactly the keys the real
-``grid`` federate publishes (``<self>/gfm/<gfm>``, ``<self>/gfl/<gfl>``) and subscribes to each GFM's
-set-point from a configurable key, so a scenario can swap one for the other.
+This is *test physics*, not a grid model: one bus, no network, no voltages (Q = 0, V = 1 pu), no protection.
+A GFL is a power source at fixed P or, with a ``pset_key``, one that follows its set-point with lag Tp. The
+plant exists so that the DAC agents, the secondary controller and the attacker can be integration-tested over
+the bus before the phasor solver in ``grid/`` is available. It publishes exactly the keys the real ``grid``
+federate publishes (``<self>/gfm/<gfm>``, ``<self>/gfl/<gfl>``) and subscribes to each GFM's set-point from a
+configurable key, so a scenario can swap one for the other.
 
 Per GFM i (GridLAB-D ``inverter_dyn`` droop form, frequencies in Hz, powers in pu of the rating S_i)::
 
@@ -54,7 +55,9 @@ class PlantGfl(BaseModel):
 
     name: str = Field(min_length=1, description="inverter name; publishes <plant>/gfl/<name>")
     rating_kva: float = Field(gt=0, allow_inf_nan=False, description="rating, kVA")
-    p_pu: float = Field(0.5, allow_inf_nan=False, description="fixed active power, pu of its rating")
+    p_pu: float = Field(0.5, allow_inf_nan=False, description="initial (or fixed) active power, pu")
+    pset_key: str | None = Field(
+        None, description="dispatchable: follow this set-point key (clipped to [0, 1] pu, lag Tp)")
 
 
 class LoadStep(BaseModel):
@@ -91,7 +94,7 @@ class PlantParams(BaseModel):
 
 
 class Plant(App):
-    """One islanded bus; see the module docstring for the equations and why this is only test physics."""
+    """Test physics: one islanded bus, droop GFMs, fixed or dispatchable GFLs; publishes the grid's keys."""
 
     Params = PlantParams
 
@@ -105,6 +108,11 @@ class Plant(App):
             if src not in scenario.active():
                 problems.append(f"params.gfms[{i}].pset_key: {key!r} names federate {src!r}, which is not in "
                                 f"the run; add it or set pset_key (e.g. 'secondary/pset/{g.name}')")
+        for i, gl in enumerate(p.gfls):
+            src = (gl.pset_key or "").partition("/")[0]
+            if gl.pset_key and src not in scenario.active():
+                problems.append(f"params.gfls[{i}].pset_key: {gl.pset_key!r} names federate {src!r}, "
+                                "which is not in the run")
         return problems
 
     def setup(self, fed: Federate) -> None:
@@ -112,7 +120,12 @@ class Plant(App):
         self.s = np.array([g.rating_kva for g in p.gfms])
         self.mp = np.array([g.mp_hz_per_pu for g in p.gfms])
         self.b = np.array([g.b_pu_per_rad for g in p.gfms])
-        self.p_gfl_kw = sum(g.rating_kva * g.p_pu for g in p.gfls)
+        self.s_gfl = np.array([g.rating_kva for g in p.gfls])
+        self.p_gfl = np.array([g.p_pu for g in p.gfls])
+        self.gfl_psets: list[Input[Setpoint] | None] = [
+            fed.subscribe(g.pset_key, Setpoint, default=Setpoint(p_pu=g.p_pu)) if g.pset_key else None
+            for g in p.gfls
+        ]
         self.steps = [(parse_duration(s.at), s.load_kw) for s in p.load_steps]
         self.out_gfm: list[Publication[GfmMeasurement]] = [
             fed.publish(f"gfm/{g.name}", GfmMeasurement, description=f"{g.name} local measurements")
@@ -127,7 +140,7 @@ class Plant(App):
         ]
         # Start in the primary-control steady state of the initial load and set-points.
         pset = np.array([g.pset0_pu for g in p.gfms])
-        df = (self.s @ pset - (p.load_kw - self.p_gfl_kw)) / float(self.s @ (1.0 / self.mp))
+        df = (self.s @ pset - (p.load_kw - self.s_gfl @ self.p_gfl)) / float(self.s @ (1.0 / self.mp))
         self.pf = pset - df / self.mp
         self.theta = self.pf / self.b  # θ_bus = 0 at the start
         self.p_elec = self.pf.copy()
@@ -141,14 +154,14 @@ class Plant(App):
         return float(load)
 
     def _publish(self, pset: np.ndarray) -> None:
-        p: PlantParams = self.params
         for i, pub in enumerate(self.out_gfm):
             pf = float(self.pf[i])
             pub.publish(GfmMeasurement(f_hz=float(self.f[i]), p_pu=pf, q_pu=0.0, s_pu=abs(pf), v_pu=1.0,
                                        pset_pu=float(pset[i])))
         f_bus = float(self.s @ self.f / self.s.sum())  # GFLs' PLLs track the common (rating-weighted) f
-        for g, pub in zip(p.gfls, self.out_gfl, strict=True):
-            pub.publish(GflMeasurement(f_hz=f_bus, p_pu=g.p_pu, q_pu=0.0, v_pu=1.0, tripped=False))
+        for i, pub in enumerate(self.out_gfl):
+            pub.publish(
+                GflMeasurement(f_hz=f_bus, p_pu=float(self.p_gfl[i]), q_pu=0.0, v_pu=1.0, tripped=False))
 
     def initialize(self, fed: Federate) -> None:
         self._publish(np.array([i.get().p_pu for i in self.psets]))
@@ -161,8 +174,13 @@ class Plant(App):
         if fed.time > 0:  # advance the state from the previous step to this one
             dt = fed.grid.period / SECOND
             self.theta += dt * 2.0 * math.pi * (self.f - p.f0_hz)
-            self.pf += (self.p_elec - self.pf) * (1.0 - math.exp(-dt / p.tp_s))
-        p_net = self._load_kw(fed.time) - self.p_gfl_kw
+            lag = 1.0 - math.exp(-dt / p.tp_s)
+            self.pf += (self.p_elec - self.pf) * lag
+            for i, inp in enumerate(self.gfl_psets):
+                if inp is not None:  # a dispatchable GFL follows its set-point with the same lag
+                    target = min(1.0, max(0.0, inp.get().p_pu))
+                    self.p_gfl[i] += (target - self.p_gfl[i]) * lag
+        p_net = self._load_kw(fed.time) - float(self.s_gfl @ self.p_gfl)
         sb = self.s * self.b
         theta_bus = (sb @ self.theta - p_net) / sb.sum()
         self.p_elec = self.b * (self.theta - theta_bus)
