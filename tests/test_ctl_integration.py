@@ -33,7 +33,7 @@ pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
 GFMS = ("gfm1", "gfm2", "gfm3")
 F_MIN = 59.9
-T_ATTACK, T_STEP, T_STOP = 0.5 * SECOND, 1 * SECOND, 4 * SECOND
+T_ATTACK, T_STOP = SECOND // 2, 4 * SECOND  # the shortened demo: attack from 0.5 s, load step at 1 s
 T_EVAL = 2 * SECOND  # judge the frequency from 1 s after the load step to the end of the window
 
 
@@ -55,8 +55,10 @@ def _run(docs: list[dict[str, Any]], outs: list[Path], monkeypatch: pytest.Monke
         # runner.launch leaves its children's stdout/stderr pipes for the garbage collector (a core fix,
         # reported); collect them here so the ResourceWarning does not surface as an error in a later test.
         warnings.simplefilter("ignore", ResourceWarning)
+        # grace_s: on this shared 2-core machine (load average up to 18 measured) closing zenoh sessions and
+        # finalising a 90k-message MCAP can take longer than launch's default 5 s before a child is killed
         with ThreadPoolExecutor(len(docs)) as pool:
-            results = list(pool.map(lambda d, o: launch(parse_scenario(d), d, o), docs, outs))
+            results = list(pool.map(lambda d, o: launch(parse_scenario(d), d, o, grace_s=30.0), docs, outs))
         gc.collect()
     for res in results:
         assert res.ok, describe_failure(res)
@@ -216,7 +218,7 @@ def test_secondary_restores_frequency_and_sharing_after_a_link_loss(
     assert all(len(v) == n for v in meas.values())
     for i in range(n):
         t = meas["gfm1"][i][0]
-        if t >= 7.5 * SECOND:
+        if t >= 7500 * MS:
             rho = [meas[g][i][1]["p_pu"] for g in meas]
             mean = sum(rho) / len(rho)
             assert max(abs(r - mean) for r in rho) < 0.01 * mean, (t, rho)
