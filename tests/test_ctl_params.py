@@ -44,16 +44,16 @@ def test_bad_controller_params_are_reported_with_paths_and_fixes() -> None:
     feds["dac-gfm1"]["params"] = {**feds["dac-gfm1"]["params"], "f_min": 60.2}  # f_min above f0
     feds["secondary"]["params"]["link_loss"] = [{"at": "1s", "a": "gfm1", "b": "gfm2"},
                                                 {"at": "2s", "a": "gfm3", "b": "gfm1"}]  # cuts gfm1 off
-    feds["attacker"]["params"]["targets"] = ["gfm2", "gfm9"]  # not relayed
+    feds["attacker"]["params"].update(targets=["gfm2", "gfm9"], end="1s")  # gfm9 not relayed; end < start
     with pytest.raises(ScenarioError) as info:
         parse_scenario(doc)
     problems = info.value.problems
     assert any(p.startswith("federates.dac-gfm1.params") and "f_min < f0 < f_max" in p for p in problems)
     assert any(p.startswith("federates.attacker.params") and "gfm9" in p and "add them to agents" in p
-               for p in problems)
+               and "need start < end, got start='2s', end='1s'" in p for p in problems)
     # the secondary's graph check runs only once the per-kind params are valid: fix the other two first
     feds["dac-gfm1"]["params"]["f_min"] = 59.9
-    feds["attacker"]["params"]["targets"] = ["gfm2"]
+    feds["attacker"]["params"].update(targets=["gfm2"], end="8s")
     cut = r"federates\.secondary: params\.link_loss\[1\]: dropping gfm3-gfm1 leaves \['gfm2', 'gfm3'\]"
     with pytest.raises(ScenarioError, match=cut):
         parse_scenario(doc)

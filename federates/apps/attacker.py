@@ -31,6 +31,10 @@ if TYPE_CHECKING:
 __all__ = ["Attacker", "AttackerParams"]
 
 
+_MODE_PARAM: dict[str, str | None] = {"mask": None, "freeze": None, "drop": None, "bias": "bias_pu",
+                                      "scale": "scale", "replay": "replay_offset", "delay": "delay"}
+
+
 def _ns(v: str | None) -> int | None:
     return None if v is None else parse_duration(v)
 
@@ -64,6 +68,21 @@ class AttackerParams(BaseModel):
         stray = sorted(set(self.in_keys) - set(self.agents))
         if stray:
             problems.append(f"in_keys {stray} are not agents")
+        try:
+            start, end = parse_duration(self.start), parse_duration(self.end)
+            if end <= start:
+                problems.append(f"need start < end, got start={self.start!r}, end={self.end!r}")
+            _ns(self.replay_offset), _ns(self.delay)
+        except ValueError as exc:
+            problems.append(str(exc))
+        # the mode's parameter, named as in the scenario (AttackSpec would name its own ns fields)
+        needed = _MODE_PARAM[self.mode]
+        if needed is not None and getattr(self, needed) is None:
+            problems.append(f"mode {self.mode!r} needs {needed}")
+        unused = set(_MODE_PARAM.values()) - {None, needed}
+        stray = sorted(str(n) for n in unused if getattr(self, str(n)) is not None)
+        if stray:
+            problems.append(f"mode {self.mode!r} does not use {stray}; remove them")
         if problems:
             raise ValueError("; ".join(problems))
         self._spec = AttackSpec(
