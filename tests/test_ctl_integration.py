@@ -51,6 +51,8 @@ def _read(out: Path) -> Series:
 def _run(docs: list[dict[str, Any]], outs: list[Path], monkeypatch: pytest.MonkeyPatch) -> list[Series]:
     """Launch the runs side by side (start-up is latency, not CPU) and read each log back."""
     monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the child processes must import this worktree
+    for d in docs:  # joining is slow when 17 processes start at once on 2 shared cores: 60 s, not 30 s
+        d["timeout"] = "60s"
     with warnings.catch_warnings():
         # runner.launch leaves its children's stdout/stderr pipes for the garbage collector (a core fix,
         # reported); collect them here so the ResourceWarning does not surface as an error in a later test.
@@ -61,7 +63,8 @@ def _run(docs: list[dict[str, Any]], outs: list[Path], monkeypatch: pytest.Monke
             results = list(pool.map(lambda d, o: launch(parse_scenario(d), d, o, grace_s=30.0), docs, outs))
         gc.collect()
     for res in results:
-        assert res.ok, describe_failure(res)
+        assert res.ok, describe_failure(res) + "".join(
+            f"\n--- {n}: {e.strip().splitlines()[-1]}" for n, e in res.stderr.items() if e.strip())
     return [_read(o) for o in outs]
 
 
