@@ -72,7 +72,8 @@ class AttackerParams(BaseModel):
             start, end = parse_duration(self.start), parse_duration(self.end)
             if end <= start:
                 problems.append(f"need start < end, got start={self.start!r}, end={self.end!r}")
-            _ns(self.replay_offset), _ns(self.delay)
+            for optional in (self.replay_offset, self.delay):
+                _ns(optional)
         except ValueError as exc:
             problems.append(str(exc))
         # the mode's parameter, named as in the scenario (AttackSpec would name its own ns fields)
