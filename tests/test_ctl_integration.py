@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 
 from federates.mcaplog import iter_messages
-from federates.runner import describe_failure, launch
+from federates.runner import LaunchResult, describe_failure, launch
 from federates.scenario import parse_scenario, read_document
 from federates.timing import MS, SECOND
 
@@ -48,8 +48,20 @@ def _read(out: Path) -> Series:
     return series
 
 
+def _launch(doc: dict[str, Any], out: Path) -> tuple[LaunchResult, Path]:
+    # grace_s: on this shared 2-core machine (load average up to 20 measured) closing the zenoh sessions and
+    # finalising a 90k-message MCAP can take longer than launch's default 5 s before a child is killed
+    res = launch(parse_scenario(doc), doc, out, grace_s=20.0)
+    if not res.ok and "Address already in use" in res.reason:
+        # launch picks a free port, closes it and lets the coordinator bind it; another process on this shared
+        # machine can take it in between (a core race, reported): one retry on a new port
+        out = out / "retry"
+        res = launch(parse_scenario(doc), doc, out, grace_s=20.0)
+    return res, out
+
+
 def _run(docs: list[dict[str, Any]], outs: list[Path], monkeypatch: pytest.MonkeyPatch) -> list[Series]:
-    """Launch the runs side by side (start-up is latency, not CPU) and read each log back."""
+    """Launch the runs side by side (start-up is mostly latency) and read each log back."""
     monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the child processes must import this worktree
     for d in docs:  # joining is slow when 17 processes start at once on 2 shared cores: 60 s, not 30 s
         d["timeout"] = "60s"
@@ -57,15 +69,13 @@ def _run(docs: list[dict[str, Any]], outs: list[Path], monkeypatch: pytest.Monke
         # runner.launch leaves its children's stdout/stderr pipes for the garbage collector (a core fix,
         # reported); collect them here so the ResourceWarning does not surface as an error in a later test.
         warnings.simplefilter("ignore", ResourceWarning)
-        # grace_s: on this shared 2-core machine (load average up to 18 measured) closing zenoh sessions and
-        # finalising a 90k-message MCAP can take longer than launch's default 5 s before a child is killed
         with ThreadPoolExecutor(len(docs)) as pool:
-            results = list(pool.map(lambda d, o: launch(parse_scenario(d), d, o, grace_s=30.0), docs, outs))
+            results = list(pool.map(_launch, docs, outs))
         gc.collect()
-    for res in results:
+    for res, _ in results:
         assert res.ok, describe_failure(res) + "".join(
             f"\n--- {n}: {e.strip().splitlines()[-1]}" for n, e in res.stderr.items() if e.strip())
-    return [_read(o) for o in outs]
+    return [_read(out) for _, out in results]
 
 
 def _at(series: list[tuple[int, dict[str, Any]]], t: int, field: str, default: float) -> float:
