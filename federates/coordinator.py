@@ -137,6 +137,7 @@ class Coordinator:
         )
 
     def _next(self, deadline: float | None) -> dict[str, Any] | None:
+        """Next decodable message; None once ``deadline`` passed (with no deadline: only after 1 s idle)."""
         while True:
             left = 1.0 if deadline is None else deadline - time.monotonic()
             if left <= 0:
@@ -144,8 +145,8 @@ class Coordinator:
             got = self._inbox.recv(min(left, 1.0))
             if got is None:
                 if deadline is None:
-                    continue
-                return None
+                    return None
+                continue
             key, payload = got
             try:
                 return decode(payload, key)

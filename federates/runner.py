@@ -140,11 +140,16 @@ def run_coordinator(
 
     scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     _install_signal_handlers()
-    transport = ZenohTransport(ZenohConfig(mode=mode, listen=tuple(listen), connect=tuple(connect)))
-
     def report(event: dict[str, Any]) -> None:
         if progress:
             print(json.dumps(event), flush=True)
+
+    try:
+        transport = ZenohTransport(ZenohConfig(mode=mode, listen=tuple(listen), connect=tuple(connect)))
+    except CosimError as exc:
+        report({"event": "bind_failed", "reason": str(exc)})
+        raise
+    report({"event": "listening", "endpoints": listen})
 
     coord = Coordinator(
         run_id=run_id,
@@ -205,7 +210,7 @@ def launch(
     *,
     run_id: str | None = None,
     on_progress: Callable[[int, int, float], None] | None = None,
-    grace_s: float = 5.0,
+    grace_s: float = 10.0,
     python: str = sys.executable,
 ) -> LaunchResult:
     """Start the coordinator and all federates as processes and wait for the run to finish."""
@@ -213,31 +218,30 @@ def launch(
     run_id = run_id or f"{scenario.name}-{secrets.token_hex(4)}".replace("_", "-")
     resolved = out_dir / "scenario.resolved.json"
     resolved.write_text(json.dumps(document, indent=1, sort_keys=False))
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
     base = [python, "-m", "federates.cli"]
     env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **os.environ,
            "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
-    coord = subprocess.Popen(
-        [
-            *base,
-            "coordinator",
-            "--scenario",
-            str(resolved),
-            "--run-id",
-            run_id,
-            "--listen",
-            endpoint,
-            "--progress",
-            "--join-timeout",
-            str(max(30.0, scenario.timeout / SECOND)),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    join_timeout = max(60.0, scenario.timeout / SECOND)
+    for _attempt in range(5):
+        # free_port() releases the port before the coordinator binds it, so another process may take it in
+        # between; the coordinator reports "listening" or "bind_failed", and we retry with a new port.
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        coord = subprocess.Popen(
+            [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, "--listen", endpoint,
+             "--progress", "--join-timeout", str(join_timeout)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        )
+        assert coord.stdout is not None
+        first = coord.stdout.readline()
+        try:
+            if json.loads(first).get("event") == "listening":
+                break
+        except ValueError:
+            pass
+        coord.communicate(timeout=30)
+    else:
+        raise CosimError(f"the coordinator could not bind a loopback port (last tried {endpoint})")
     procs: dict[str, subprocess.Popen[str]] = {}
     for name in participants(scenario):
         procs[name] = subprocess.Popen(

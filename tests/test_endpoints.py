@@ -94,3 +94,27 @@ def test_a_target_that_does_not_exist_fails_the_plan() -> None:
     th.join(10)
     assert not outcome.ok and "nobody/in, which is no declared endpoint" in outcome.reason
     assert errors and "aborted" in str(errors[0])
+
+
+def test_coordinator_join_wait_outlasts_quiet_periods() -> None:
+    """Regression: a quiet second during joining must not count as the join timeout."""
+    import time
+
+    from federates.protocol import encode
+
+    hub = MemoryHub()
+    coord = Coordinator(run_id="q", transport=hub.transport(), expected=["a"], stop_time=MS, join_timeout=30)
+
+    class SlowInbox:
+        def __init__(self) -> None:
+            self.calls = 0
+
+        def recv(self, timeout: float) -> tuple[str, bytes] | None:
+            self.calls += 1
+            return None if self.calls < 4 else ("k", encode({"k": "reg", "name": "a"}))
+
+    coord._inbox = SlowInbox()  # type: ignore[assignment]
+    t0 = time.monotonic()
+    msg = coord._next(time.monotonic() + 30)
+    assert msg == {"k": "reg", "name": "a"}
+    assert time.monotonic() - t0 < 5
