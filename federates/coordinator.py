@@ -137,13 +137,16 @@ class Coordinator:
         )
 
     def _next(self, deadline: float | None) -> dict[str, Any] | None:
+        """Next decodable message; None once ``deadline`` passed (with no deadline: only after 1 s idle)."""
         while True:
             left = 1.0 if deadline is None else deadline - time.monotonic()
             if left <= 0:
                 return None
             got = self._inbox.recv(min(left, 1.0))
             if got is None:
-                continue  # the deadline check above ends the wait, not a 1 s lull between messages
+                if deadline is None:
+                    return None
+                continue
             key, payload = got
             try:
                 msg = decode(payload, key)

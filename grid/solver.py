@@ -3,9 +3,14 @@
 The system matrix holds everything linear: Ybus of the closed elements, device Norton admittances
 (`NetworkSolver.set_shunt`), constant-Z loads and, as OpenDSS does, the nominal admittance of every
 constant-PQ/I load. Each iteration then only corrects the PQ/I loads with a compensation current
-``I_load(V) - Y_nom V`` and back-substitutes with the cached sparse LU. With the nominal admittance in the
-matrix the iteration contracts fast (2–4 iterations from a warm start), and nothing in `solve` loops over
-loads in Python: all load branches are evaluated as numpy arrays.
+``I_load(V) - Y_nom V``; the cached sparse LU supplies the network's response to it. With the nominal
+admittance in the matrix the plain iteration contracts by ~5x per step; a chord (frozen-Jacobian
+Newton) step takes over near the solution. Nothing in `solve` loops over loads in Python, and the
+iteration runs in the space of the PQ/I load branches only (76 on the IEEE 123 feeder), using responses
+precomputed with the LU.
+
+Performance note: small complex matrix-vector products stall in multi-threaded OpenBLAS when the CPU is
+contended; run the grid federate with ``OPENBLAS_NUM_THREADS=1``.
 
 The LU is rebuilt only when the topology (switches), the energised set, a shunt or a constant-Z load scale
 changes; `NetworkSolver.factorizations` counts the factorisations.
@@ -31,6 +36,10 @@ ANTIFLOAT_SIEMENS = 1e-9
 # smallest |U_ii| / max |U_ii| accepted from the LU: the antifloat conductance sits ~1e-15 below the
 # 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
 _SINGULAR_PIVOT_RATIO = 1e-18
+# build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
+_CHORD_BUILD_PU = 1e-2
+# the chord matrix is (2 x branches)^2 real numbers: beyond this many PQ/I branches, plain fixed point only
+_CHORD_BRANCH_LIMIT = 400
 
 
 @dataclass(frozen=True)
@@ -46,6 +55,16 @@ class SolveResult:
     iterations: int
     residual: float
     converged: bool
+
+
+def _interleaved(a: np.ndarray) -> np.ndarray:
+    """Real matrix acting on interleaved (re, im) vectors as the complex matrix ``a`` acts on complex ones."""
+    r = np.empty((2 * a.shape[0], 2 * a.shape[1]))
+    r[0::2, 0::2] = a.real
+    r[0::2, 1::2] = -a.imag
+    r[1::2, 0::2] = a.imag
+    r[1::2, 1::2] = a.real
+    return r
 
 
 def _incidence(a: np.ndarray, b: np.ndarray, n: int) -> sp.csr_matrix:
@@ -68,8 +87,17 @@ class NetworkSolver:
         tol: float = 1e-8,
         max_iter: int = 50,
         antifloat_s: float = ANTIFLOAT_SIEMENS,
+        chord: bool = True,
+        dense_limit: int = 800,
     ) -> None:
-        """``tol``: convergence threshold on the per-unit voltage update; ``max_iter`` caps the iterations."""
+        """``tol``: convergence threshold on the per-unit voltage update; ``max_iter`` caps the iterations.
+
+        ``chord``: accelerate the fixed point with a frozen-Jacobian Newton (chord) step once it is near the
+        solution (2-3 instead of 5-9 iterations); it falls back to the plain fixed point if not contracting.
+        ``dense_limit``: with at most this many PQ/I load branches the iteration uses dense responses
+        precomputed from the LU (fast, memory ~ branches x nodes); beyond, it back-substitutes with the sparse
+        LU in every iteration (large user feeders).
+        """
         if not (math.isfinite(tol) and tol > 0):
             raise ValueError(f"tol must be > 0, got {tol}")
         if max_iter < 1:
@@ -80,6 +108,10 @@ class NetworkSolver:
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.antifloat_s = float(antifloat_s)
+        self.use_chord = bool(chord)
+        if dense_limit < 0:
+            raise ValueError(f"dense_limit must be >= 0, got {dense_limit}")
+        self.dense_limit = int(dense_limit)
         n = network.n_nodes
         self.n_nodes = n
         #: Number of LU factorisations so far (cache diagnostics; tests use it).
@@ -89,8 +121,12 @@ class NetworkSolver:
         self._zload_version = 0
         self._factor_key: tuple[object, ...] | None = None
         self._lu: object = None
+        self._chord: np.ndarray | None = None
+        self._m_real: np.ndarray | None = None
+        self._dense = True
         self._inj_nodes = np.zeros(0, dtype=np.int64)  # nodes that ever received a Norton current
         self._en_f = np.ones(n)
+        self._all_live = True
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
@@ -185,6 +221,7 @@ class NetworkSolver:
         if np.isin(self._z["owner"], np.arange(len(self._p_scale))[sel]).any():
             self._zload_version += 1
         self._update_c_k()
+        self._chord = None  # its Jacobian depends on the load powers
 
     def _update_c_k(self) -> None:
         s = self._c_snom
@@ -196,13 +233,10 @@ class NetworkSolver:
     # ----- matrix
     def _system_matrix(self, energized: np.ndarray) -> sp.csc_matrix:
         n = self.n_nodes
-        net = self.network
-        rows = [net._y_rows]
-        cols = [net._y_cols]
-        closed = net._closed_mask()[net._y_owner]
-        rows[0] = rows[0][closed]
-        cols[0] = cols[0][closed]
-        vals = [net._y_vals[closed]]
+        ybus = self.network.ybus().tocoo()
+        rows = [ybus.row.astype(np.int64)]
+        cols = [ybus.col.astype(np.int64)]
+        vals = [ybus.data]
         for idx, ym in self._shunts.values():
             r, c = np.meshgrid(idx, idx, indexing="ij")
             rows.append(r.ravel())
@@ -240,6 +274,7 @@ class NetworkSolver:
         self._factor_key = None
         n = self.n_nodes
         self._en_f = energized.astype(float)
+        self._all_live = bool(energized.all())
         try:
             lu = splu(self._system_matrix(energized))
         except RuntimeError:  # exactly singular
@@ -250,6 +285,12 @@ class NetworkSolver:
             self._lu = None  # numerically singular: an energised island without any ground reference
             return False
         self.factorizations += 1
+        self._lu = lu
+        self._chord = None
+        self._dense = self._c_a.size <= self.dense_limit
+        if not self._dense:
+            self._factor_key = key
+            return True
         # Precomputed responses so that `solve` iterates in the (small) space of PQ/I load branches:
         #   V = Z rhs + W comp,  W = Z C  (C: branch incidence),  vb = vb(Z rhs) + M comp,  M = W[a] - W[b]
         inc = self._c_inject.toarray().astype(complex)
@@ -257,9 +298,8 @@ class NetworkSolver:
         wp = np.vstack([w, np.zeros((1, w.shape[1]), dtype=complex)])
         self._w = w
         self._m = wp[self._c_a] - wp[self._c_b]
-        self._lu = lu
+        self._m_real = _interleaved(self._m) if self._c_a.size <= _CHORD_BRANCH_LIMIT else None
         self._set_injection_nodes(np.concatenate([self._inj_nodes, *[i for i, _ in self._shunts.values()]]))
-        self._lu = lu
         self._factor_key = key
         return True
 
@@ -275,6 +315,46 @@ class NetworkSolver:
         outside = np.ones(n, dtype=bool)
         outside[s_nodes] = False
         self._outside_s = np.flatnonzero(outside)
+
+    def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
+        """Inverse Jacobian of F(vb) = vb - G(vb) at ``vb`` in interleaved real form (re, im per branch).
+
+        The load laws are not complex-differentiable (they depend on |V|), so d comp = A dV + B conj(dV);
+        a step is then ``vb -= K F`` with K = (I - M J)^-1, reused while it keeps contracting.
+        """
+        if self._m_real is None:
+            return None
+        nb = vb.size
+        mag = np.abs(vb)
+        m = mag * self._c_inv_vr
+        vmin, vmax, vlow = self._c_vmin, self._c_vmax, self._c_vlow
+        beta = np.zeros(nb)
+        beta[: self._c_npq] = 1.0
+        band = (m >= vmin) & (m <= vmax)
+        f = self._admittance_factor(m.copy())
+        fp = np.zeros(nb)
+        fp[band] = -(1.0 + beta[band]) * m[band] ** (-2.0 - beta[band])
+        mid = (m < vmin) & (m > vlow)
+        gm = vlow[mid] + self._c_slope[mid] * (m[mid] - vlow[mid])
+        fp[mid] = self._c_slope[mid] / m[mid] - gm / m[mid] ** 2
+        u = np.divide(vb, mag, out=np.zeros_like(vb), where=mag > 0)
+        k = self._c_k
+        a = k * (f + fp * m / 2.0) - self._c_ynom
+        b = k * fp * m * u**2 / 2.0
+        jb = np.empty((nb, 2, 2))
+        jb[:, 0, 0] = a.real + b.real
+        jb[:, 0, 1] = b.imag - a.imag
+        jb[:, 1, 0] = a.imag + b.imag
+        jb[:, 1, 1] = a.real - b.real
+        mj = np.einsum("rjk,jkl->rjl", self._m_real.reshape(2 * nb, nb, 2), jb).reshape(2 * nb, 2 * nb)
+        try:
+            kmat = np.linalg.inv(np.eye(2 * nb) - mj)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(kmat)):
+            return None
+        self._chord = kmat
+        return kmat
 
     # ----- solve
     def load_injections(self, v: np.ndarray) -> np.ndarray:
@@ -324,27 +404,34 @@ class NetworkSolver:
         the linear solution with every load at its nominal admittance.
         """
         n = self.n_nodes
+        energized = np.asarray(energized, dtype=bool)
+        injections = np.asarray(injections)
         if injections.shape != (n,) or energized.shape != (n,):
             raise ValueError(f"injections and energized must have shape ({n},)")
         if not self._ensure_factor(energized):
             return SolveResult(np.zeros(n, dtype=complex), 0, math.inf, False)
-        en = self._en_f
+        en = None if self._all_live else self._en_f
+        if not self._dense:
+            return self._solve_sparse(injections, en, v0)
         ca, cb = self._c_a, self._c_b
         with np.errstate(all="ignore"):
             # linear response to the Norton currents: cheap when they sit on shunt nodes (devices, source)
-            if self._outside_s.size and np.any(injections[self._outside_s]):
+            s_nodes = self._s_nodes
+            inj_s = injections[s_nodes]
+            if np.count_nonzero(injections) > np.count_nonzero(inj_s):
                 # currents at new nodes (e.g. a grid-following inverter without a shunt): remember them
                 new = self._outside_s[injections[self._outside_s] != 0]
                 self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
-            s_nodes = self._s_nodes
-            v_lin = self._zs @ (injections[s_nodes] * en[s_nodes])
+                s_nodes = self._s_nodes
+                inj_s = injections[s_nodes]
+            v_lin = self._zs @ (inj_s if en is None else inj_s * en[s_nodes])
             vp = self._vpad
             vp[:n] = v_lin
             vb_lin = vp[ca] - vp[cb]
             if v0 is None:
                 vb = np.zeros_like(vb_lin)
             else:
-                vp[:n] = v0 * en
+                vp[:n] = v0 if en is None else v0 * en
                 vb = vp[ca] - vp[cb]
             m_mat = self._m
             k, ynom = self._c_k, self._c_ynom
@@ -352,6 +439,8 @@ class NetworkSolver:
             comp = np.zeros_like(vb)
             residual = 0.0 if vb.size == 0 else math.inf
             converged = vb.size == 0
+            chord = self._chord
+            built = False
             it = 0
             for it in range(1, self.max_iter + 1):  # noqa: B007
                 if converged:
@@ -369,18 +458,72 @@ class NetworkSolver:
                 comp = k * f
                 comp -= ynom
                 comp *= vb
-                vb_new = m_mat @ comp
-                vb_new += vb_lin
-                dv = np.abs(vb_new - vb)
+                g = m_mat @ comp  # fixed-point image G(vb) = vb_lin + M comp(vb)
+                g += vb_lin
+                fx = vb - g
+                dv = np.abs(fx)
                 dv *= inv_vr
-                residual = float(dv.max())
+                prev, residual = residual, float(dv.max())
+                if not math.isfinite(residual):
+                    break
+                if residual < self.tol:
+                    converged = True
+                    break
+                if chord is not None and residual < prev:
+                    # chord (frozen-Jacobian Newton) step on F(vb) = vb - G(vb)
+                    vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
+                    continue
+                if chord is not None:  # not contracting: finish with the plain fixed point
+                    chord = None
+                    self._chord = None
+                vb = g
+                if (
+                    self._m_real is not None
+                    and self.use_chord
+                    and self._chord is None
+                    and not built
+                    and residual < _CHORD_BUILD_PU
+                ):
+                    chord = self._build_chord(vb)
+                    built = True
+            v = v_lin + self._w @ comp if comp.size else v_lin
+            if en is not None:
+                v *= en
+        if converged and not np.all(np.isfinite(v)):
+            converged = False
+        return SolveResult(v, it, residual, converged)
+
+    def _solve_sparse(
+        self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None
+    ) -> SolveResult:
+        """The same fixed point, back-substituting with the sparse LU each iteration (many load branches)."""
+        n = self.n_nodes
+        lu_solve = self._lu.solve  # type: ignore[attr-defined]
+        ca, cb, inv_vr = self._c_a, self._c_b, self._c_inv_vr
+        with np.errstate(all="ignore"):
+            rhs0 = injections.astype(complex) if en is None else injections * en
+            vp = np.zeros(n + 1, dtype=complex)
+            if v0 is not None:
+                vp[:n] = v0 if en is None else v0 * en
+            vb = vp[ca] - vp[cb]
+            residual = math.inf
+            converged = False
+            it = 0
+            v = vp[:n].copy()
+            for it in range(1, self.max_iter + 1):  # noqa: B007
+                comp = (self._c_k * self._admittance_factor(np.abs(vb) * inv_vr) - self._c_ynom) * vb
+                v = lu_solve(rhs0 + self._c_inject @ comp) if comp.size else lu_solve(rhs0)
+                vp[:n] = v
+                vb_new = vp[ca] - vp[cb]
+                residual = float(np.max(np.abs(vb_new - vb) * inv_vr)) if vb.size else 0.0
                 vb = vb_new
                 if not math.isfinite(residual):
                     break
                 if residual < self.tol:
                     converged = True
                     break
-            v = (v_lin + self._w @ comp) * en if comp.size else v_lin * en
+            if en is not None:
+                v = v * en
         if converged and not np.all(np.isfinite(v)):
             converged = False
         return SolveResult(v, it, residual, converged)

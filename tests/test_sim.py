@@ -172,12 +172,14 @@ FAST_GOV = {"kpgov": 5.0, "kigov": 10.0, "tact": 0.05, "tb": 0.01, "tc": 0.2, "r
 def _dg_sim(mode: GovernorMode, events, **params: float) -> GridSim:
     net = NetworkBuilder().add_bus("g", V_DG).add_load("ld", "g", 500e3, 100e3, model=1).build()
     par = DieselParams(rated_power_va=1e6, governor=mode, **(FAST_GOV | params))
-    return _sim(net, [DieselSource("dg", "g", par)], events=events)
+    # 5 ms steps: the stiffest constant here is the exciter's TA = 10 ms (GridLAB-D's diesel autotests run
+    # deltamode at 10 ms); keeps these multi-second governor tests fast
+    return _sim(net, [DieselSource("dg", "g", par)], events=events, dt_ns=5 * MS)
 
 
 def test_isochronous_diesel_returns_to_60hz() -> None:
     sim = _dg_sim(GovernorMode.ISOCHRONOUS, [LoadStep(100 * MS, "ld", 1.4, 1.0)])
-    nadir = min(_run(sim, t).f_hz[0] for t in np.arange(0.2, 1.5, 0.05))
+    nadir = min(_run(sim, t).f_hz[0] for t in np.arange(0.2, 1.5, 0.05).round(2))
     out = _run(sim, 6.0)
     assert nadir < 59.5  # H = 0.7 s: +0.2 pu is a real disturbance
     assert out.f_hz[0] == pytest.approx(60.0, abs=1e-3)  # integral action restores 60 Hz (1 mHz)
@@ -188,7 +190,7 @@ def test_droop_diesel_settles_on_its_droop_line_then_redispatch_restores_60hz() 
     # Tpelec 0.2 s instead of 1 s so that the droop settles (to 1 mHz) within the test's 5 s
     events = [LoadStep(100 * MS, "ld", 1.4, 1.0), Redispatch(5 * NS, "dg", f_ref_hz=60.0)]
     sim = _dg_sim(GovernorMode.DROOP, events, tpelec=0.2)
-    out = _run(sim, 4.999)
+    out = _run(sim, 4.995)
     # steady state of GGOV1 with Rselect = 1: ω_pu − 1 = −R·ΔPe, R = 0.04, ΔPe = 0.2 pu → −0.48 Hz (1 mHz)
     assert out.f_hz[0] == pytest.approx(60.0 * (1 - 0.04 * 0.2), abs=1e-3)
     out = _run(sim, 10.0)
@@ -201,7 +203,7 @@ def test_gfm_and_diesel_together() -> None:
            .add_load("ld", "d", 150e3, 30e3, model=1).build())
     sim = _sim(net, [GfmSource("inv", "g", GfmParams(rated_power_va=200e3), p0_w=50e3),
                      DieselSource("dg", "d", DieselParams(rated_power_va=300e3, **FAST_GOV))],
-               events=[LoadStep(100 * MS, "ld", 1.3, 1.0)])
+               events=[LoadStep(100 * MS, "ld", 1.3, 1.0)], dt_ns=2 * MS)  # 2 ms as GridLAB-D's GFM autotest
     p0 = sim.outputs.p_pu.copy()
     out = _run(sim, 5.0)
     assert not out.collapsed
@@ -235,3 +237,20 @@ def test_grid_needs_a_voltage_source() -> None:
     net = NetworkBuilder().add_bus("b", V_LN).build()
     with pytest.raises(ValueError, match="voltage source"):
         _sim(net, [GflSource("pv", "b", GflParams(rated_power_va=1e4), 0.5)])
+
+
+def test_inputs_redispatch_gfl_and_diesel() -> None:
+    net = (NetworkBuilder().add_bus("g", V_LN).add_bus("p", V_LN).add_line("l", "g", "p", Z_LINE)
+           .add_load("ld", "p", 100e3, 20e3, model=1).build())
+    sim = _sim(net, [DieselSource("dg", "g", DieselParams(rated_power_va=300e3, **FAST_GOV)),
+                     GflSource("pv", "p", GflParams(rated_power_va=50e3), 0.8)])
+    sim.step(10 * MS, GridInputs(gfl_p_ref_pu={"pv": 0.2}, diesel_f_ref_hz={"dg": 60.5}))
+    out = _run(sim, 0.3)
+    i = out.index("pv")
+    assert out.p_pu[i] == pytest.approx(0.2, abs=2e-3)  # current loop Tif = 5 ms, PLL settled
+    assert out.pset_pu[i] == 0.2
+    assert sim.diesel.measurement(0).f_ref_hz == pytest.approx(60.5)
+    with pytest.raises(ValueError, match="not a diesel"):
+        sim.step(310 * MS, GridInputs(diesel_f_ref_hz={"pv": 60.0}))
+    with pytest.raises(ValueError, match="not a GFL"):
+        sim.step(310 * MS, GridInputs(gfl_p_ref_pu={"dg": 0.1}))
