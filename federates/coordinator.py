@@ -153,9 +153,10 @@ class Coordinator:
             except TransportError as exc:
                 self._report({"event": "bad_message", "key": key, "error": str(exc)})
                 continue
-            sender = key.split("/")[3] if key.count("/") == 4 else "?"
+            parts = key.split("/")  # cosim/<run>/f/<sender>/_coord
+            sender = parts[3] if len(parts) == 5 else None
             claimed = msg.get("who") if msg.get("k") == "gone" else msg.get("name")
-            forged = sender != _LOCAL if msg.get("k") == "gone" else sender != claimed
+            forged = sender is not None and (sender != _LOCAL if msg.get("k") == "gone" else sender != claimed)
             if forged:
                 # a message on another federate's key (or a forged liveliness loss): drop, never act on it
                 self._report({"event": "security", "key": key, "sender": sender, "claimed": str(claimed)})
