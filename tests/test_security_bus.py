@@ -42,6 +42,7 @@ USERS = {
     "area1": "a1-pw",
     "area2": "a2-pw",
     "mallory": "m-pw",
+    **{n: f"{n}-pw" for n in ("grid", "secondary", "attacker", "dac-gfm1", "dac-gfm2", "dac-gfm3")},
 }
 
 
@@ -197,9 +198,20 @@ class Rogue(threading.Thread):
     ``report`` says whether the run was still going after the injection (so a quiet result is meaningful).
     """
 
-    def __init__(self, ep: str, run: str, logins: list[tuple[str, str]], *, deadly: bool) -> None:
+    def __init__(
+        self,
+        ep: str,
+        run: str,
+        logins: list[tuple[str, str]],
+        *,
+        deadly: bool,
+        victim: str = "area1",
+        source: str = "area2",
+        value: tuple[str, dict[str, float]] = ("delta_rad", {"value": 9.9}),
+    ) -> None:
         super().__init__(daemon=True)
         self.ep, self.run_id, self.logins, self.deadly = ep, run, logins, deadly
+        self.victim, self.source, self.value = victim, source, value
         self.report: dict[str, Any] = {}
         self.error: BaseException | None = None
         self.sessions = [client(ep, u, p, **self._tls()) for u, p in logins]
@@ -219,8 +231,9 @@ class Rogue(threading.Thread):
                 s.close()
 
     def _run(self) -> None:
-        spy = self.sessions[0].inbox(frame_key(self.run_id, "area2", "area1"))
-        batches = self.sessions[0].inbox(frame_key(self.run_id, "area2", "recorder"))
+        victim, source = self.victim, self.source
+        spy = self.sessions[0].inbox(frame_key(self.run_id, source, victim))
+        batches = self.sessions[0].inbox(frame_key(self.run_id, source, "recorder"))
         deadline = time.monotonic() + 60
         last = -1
         while last < 40:
@@ -232,22 +245,23 @@ class Rogue(threading.Thread):
         first_batch = batches.recv(max(0.0, deadline - time.monotonic()))
         assert first_batch is not None, "the rogue never saw a recorder batch"
         f = lambda src, seq, t: encode(  # noqa: E731
-            {"k": "f", "src": src, "seq": seq, "t": t, "next": t + 10**7, "v": {"delta_rad": {"value": 9.9}}}
+            {"k": "f", "src": src, "seq": seq, "t": t, "next": t + 10**7, "v": {self.value[0]: self.value[1]}}
         )
+        on_victim = frame_key(self.run_id, source, victim)
         forged = [
-            (frame_key(self.run_id, "mallory", "area1"), f("mallory", 0, 0)),  # unknown sender
-            (frame_key(self.run_id, "mallory", "area1"), f("area2", last + 1, 0)),  # claims to be area2
-            (frame_key(self.run_id, "area2", "area1"), f("area2", 0, 0)),  # restarted stream of area2
-            (frame_key(self.run_id, "area2", "area1"), encode({"k": "abort", "reason": "forged"})),  # wrong key
-            (frame_key(self.run_id, "area2", "area1"), b"\x00garbage"),
-            (frame_key(self.run_id, "area2", "recorder"), first_batch[1]),  # replayed recorder batch
-            (frame_key(self.run_id, "mallory", "_coord"), encode({"k": "done", "name": "area1", "t": 0})),
+            (frame_key(self.run_id, "mallory", victim), f("mallory", 0, 0)),  # unknown sender
+            (frame_key(self.run_id, "mallory", victim), f(source, last + 1, 0)),  # claims to be the source
+            (on_victim, f(source, 0, 0)),  # restarted stream of the source
+            (on_victim, encode({"k": "abort", "reason": "forged"})),  # control message on a federate's key
+            (on_victim, b"\x00garbage"),
+            (frame_key(self.run_id, source, "recorder"), first_batch[1]),  # replayed recorder batch
+            (frame_key(self.run_id, "mallory", "_coord"), encode({"k": "done", "name": victim, "t": 0})),
         ]
         if self.deadly:  # each of these would end or corrupt the run if it got through
             forged += [
-                (frame_key(self.run_id, "_coord", "area1"), encode({"k": "abort", "federate": "area2", "reason": "x"})),
-                (frame_key(self.run_id, "area2", "area1"), f("area2", last + 1, 0)),  # takes the next number
-                (frame_key(self.run_id, "area2", "area1"), f("area2", last + 10**6, 0)),  # a gap
+                (frame_key(self.run_id, "_coord", victim), encode({"k": "abort", "federate": source, "reason": "x"})),
+                (on_victim, f(source, last + 1, 0)),  # takes the next number
+                (on_victim, f(source, last + 10**6, 0)),  # a gap
             ]
         mine = {payload for _, payload in forged}
         for session in self.sessions:
@@ -261,43 +275,57 @@ class Rogue(threading.Thread):
             if got[1] in mine:
                 continue  # zenoh delivers a session's own puts back to it
             msg = json.loads(got[1])
-            if msg.get("src") == "area2" and msg.get("seq", -1) > after:
+            if msg.get("src") == source and msg.get("seq", -1) > after:
                 after = msg["seq"]
                 if msg.get("fin"):
                     break
         self.report = {"injected_at": last, "last_seen": after, "messages": len(forged) * len(self.sessions)}
 
 
-def run_with_rogue(tmp_path: Path, *, acl: bool, tls: bool) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
+def run_with_rogue(
+    tmp_path: Path,
+    *,
+    acl: bool,
+    tls: bool,
+    doc: dict[str, Any] | None = None,
+    stolen: str = "area1",
+    **rogue_kw: Any,
+) -> tuple[dict[str, Any], dict[str, str], dict[str, Any]]:
+    """One run through a router (``doc``: default the two-area toy) with a rogue attacking it."""
     users = users_file(tmp_path)
     certs = make_certs(tmp_path) if tls else None
     proto = "tls" if tls else "tcp"
     ep = f"{proto}/127.0.0.1:{free_port()}"
     run = "sec1"
     sc = tmp_path / "s.json"
-    sc.write_text(json.dumps(scenario_doc(users, acl=acl, tls=certs)))
+    doc = scenario_doc() if doc is None else json.loads(json.dumps(doc))
+    doc["bus"] = {"users_file": str(users), "acl": acl} | ({"tls": {"ca": certs["ca"]}} if certs else {})
+    sc.write_text(json.dumps(doc))
     router_env = clean_env()
     if certs:
         router_env |= {"COSIM_ZENOH_TLS_CERT": certs["cert"], "COSIM_ZENOH_TLS_KEY": certs["key"]}
     router = Router(["--listen", ep, "--scenario", str(sc), "--run-id", run], env=router_env)
     procs: dict[str, subprocess.Popen[str]] = {}
     try:
-        logins = [("mallory", USERS["mallory"]), ("area1", USERS["area1"])]  # its own, and a stolen one
+        logins = [("mallory", USERS["mallory"]), (stolen, USERS[stolen])]  # its own, and a stolen one
         Rogue.tls_ca = certs["ca"] if certs else None
-        rogue = Rogue(ep, run, logins, deadly=acl)
+        rogue = Rogue(ep, run, logins, deadly=acl, **rogue_kw)
         rogue.start()
         common = ["--scenario", str(sc), "--run-id", run, "--mode", "client", "--connect", ep]
         procs["coordinator"] = subprocess.Popen(
             [*CLI, "coordinator", *common], stderr=subprocess.PIPE, text=True, env=clean_env()
         )
-        for name in ("area1", "area2", "recorder"):
+        from federates.runner import participants
+        from federates.scenario import parse_scenario
+
+        for name in participants(parse_scenario(doc)):
             procs[name] = subprocess.Popen(
                 [*CLI, "federate", name, *common, "--out", str(tmp_path)],
                 stderr=subprocess.PIPE,
                 text=True,
                 env=clean_env(),
             )
-        errs = {n: p.communicate(timeout=120)[1] for n, p in procs.items()}
+        errs = {n: p.communicate(timeout=180)[1] for n, p in procs.items()}
         codes = {n: p.returncode for n, p in procs.items()}
         rogue.join(timeout=60)
         assert not rogue.is_alive() and rogue.error is None, rogue.error
@@ -383,3 +411,43 @@ def test_acl_lets_only_the_owner_declare_its_liveliness_token(tmp_path: Path) ->
         watcher.close()
         owner.close()
         router.stop()
+
+
+def dac_doc() -> dict[str, Any]:
+    """The DAC demo (plant, secondary, attacker, three DAC agents) compressed into 1 s."""
+    import yaml
+
+    doc = yaml.safe_load((Path(__file__).resolve().parents[1] / "scenarios" / "dac_demo.yaml").read_text())
+    doc["stop_time"] = "1s"
+    doc["federates"]["attacker"]["params"].update(start="0.4s", end="0.8s")  # the mask attack inside 1 s
+    doc["federates"]["grid"]["params"]["load_steps"] = [{"at": "0.3s", "load_kw": 1200}]
+    return doc
+
+
+def test_forged_setpoints_to_the_plant_are_dropped_without_acl(tmp_path: Path) -> None:
+    """Forged set-points in the DAC loop: frames 'from dac-gfm2' to the plant ('grid'), by a rogue with its own
+    login and with the stolen login of another DAC agent. The plant drops and records them; same content."""
+    ref_out = tmp_path / "reference"
+    res = launch_doc(dac_doc(), ref_out)
+    assert res.ok, (res.reason, res.stderr)
+    reference = content(ref_out / "run.mcap")
+    assert len(reference["dac-gfm2/pset"]) == 1002  # initial value, then grants 0..1000 ms
+    attacked_out = tmp_path / "attacked"
+    attacked_out.mkdir()
+    recorded, errs, report = run_with_rogue(
+        attacked_out,
+        acl=False,
+        tls=False,
+        doc=dac_doc(),
+        stolen="dac-gfm1",
+        victim="grid",
+        source="dac-gfm2",
+        value=("pset", {"p_pu": 5.0}),
+    )
+    assert report["last_seen"] > report["injected_at"], report
+    assert without_security(recorded) == reference
+    issues = [json.loads(v)["issue"] for _, v in recorded.get("grid/@security", [])]
+    assert 4 <= len(issues) <= 8, issues
+    for kind in ("not one of this federate's publishers", "claims sender 'dac-gfm2'", "stale", "not from the"):
+        assert any(kind in i for i in issues), (kind, issues)
+    assert "grid: security event: " in errs["grid"]
