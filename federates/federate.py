@@ -206,6 +206,8 @@ class Federate:
         self._coordinator_seen = False
         self._closed = False
         self.dropped = 0
+        # frame_key(run, <sender>, name) == prefix + sender + suffix: slicing is cheaper than splitting
+        self._key_affixes = (f"cosim/{run_id}/f/", f"/{name}")
         self.security_events: list[dict[str, Any]] = []
         self._sec_unrecorded: list[str] = []
 
@@ -629,7 +631,8 @@ class Federate:
         whose claimed sender differs from their key's sender chunk or is not one of our publishers cannot
         belong to a legitimate stream: they are dropped, counted and logged, never fatal.
         """
-        sender = _key_sender(key)
+        pre, post = self._key_affixes
+        sender = key[len(pre) : -len(post)] if key.startswith(pre) and key.endswith(post) else _key_sender(key)
         try:
             msg = decode(payload, key)
         except TransportError as exc:
