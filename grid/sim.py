@@ -309,7 +309,10 @@ class GridSim:
     def _schedule(self, ev: Event) -> None:
         if not isinstance(ev.t_ns, int):
             raise ValueError(f"event times are integer nanoseconds, got {ev!r}")
-        if ev.t_ns <= self.t_ns and self.t_ns != self.t0_ns:
+        # an event due at t acts in the step that ends at the first grid time ≥ t (GridLAB-D: the sample
+        # at t already shows it); before the run, events at t0 are allowed and act in the first step
+        started = self.t_ns != self.t0_ns or getattr(self, "_outputs", None) is not None
+        if ev.t_ns < self.t0_ns or (started and ev.t_ns <= self.t_ns):
             raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
         dev = getattr(ev, "device", None)
         if dev is not None:

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from grid.devices import (
@@ -225,6 +227,18 @@ def test_uf2_trips_at_exactly_the_clearing_time(n_below: int) -> None:
     # the 160th sample below 56.5 Hz trips: t = 0.100 + 0.160 s (to within one step by construction)
     assert trips[0].t_s == pytest.approx(0.100 + 0.160, abs=1e-9)
     assert "UF2" in trips[0].reason
+
+
+@settings(max_examples=40, deadline=None)
+@given(lead=st.integers(0, 50), below=st.integers(1, 300), f_low=st.floats(50.0, 56.49))
+def test_uf2_trips_iff_the_excursion_reaches_the_clearing_time(lead: int, below: int, f_low: float) -> None:
+    rt = _timers()
+    trips = _feed(rt, [60.0] * lead + [f_low] * below + [60.0] * 5)
+    if below >= 160:  # 160 samples of 1 ms = the 0.16 s clearing time
+        assert len(trips) == 1
+        assert trips[0].t_s == pytest.approx((lead + 160) * DT, abs=1e-9)
+    else:
+        assert trips == []
 
 
 def test_uf2_excursion_one_step_short_does_not_trip() -> None:
