@@ -15,10 +15,15 @@ once on the bus (``NetworkSolver.set_shunt``), so the solver's LU is reused; onl
 GFLs are current sources.  Bus frequency is GridLAB-D's FM_SIMPLE: the per-phase angle derivative of the bus
 voltage through a first-order filter (``bus_freq_tf``), averaged over the phases.
 
-The simulation is initialised from a power flow: sources given ``p0_w=None`` hold their bus at ``v_set`` pu,
-angle 0 (GridLAB-D SWING bus), the others inject (p0, q0); the device states are then set so that the Norton
-sources reproduce that solution.  Collapse (no convergence, frequency or voltage outside physical ranges,
+The simulation is initialised from a power flow in which every source already is its dynamic Norton model
+(balanced current behind its own admittance): sources given ``p0_w=None`` hold the positive-sequence voltage
+of their bus at ``v_set`` pu, angle 0 (GridLAB-D SWING bus), the others (and all GFLs) deliver (p0, q0); the
+device states are then set from that solution, which is therefore an exact equilibrium even on an unbalanced
+feeder.  Collapse (no convergence, a solver exception, frequency or voltage outside physical ranges,
 non-finite numbers) is reported in :class:`GridOutputs`, never raised.
+
+Events due at t act in the step that ends at the first grid time ≥ t, so the sample at t already shows them
+(as GridLAB-D's players do); GFM set-points given as ``GridInputs`` act from the first step of the call.
 """
 
 from __future__ import annotations
