@@ -344,6 +344,7 @@ class GridSim:
         Returns the node voltages (V).
         """
         solver = self.solver
+        self._check_swing_per_island([*gfms, *dgs])
         entries: list[tuple[Any, int, Source]] = []  # bank, index, spec
         for bank, specs in ((self.gfm, gfms), (self.diesel, dgs), (self.gfl, gfls)):
             for k, spec in enumerate(specs):
@@ -407,6 +408,19 @@ class GridSim:
         if not res.converged:
             raise PowerFlowError("network solve with the initialised Norton sources failed")
         return res.v
+
+    def _check_swing_per_island(self, vsources: list[GfmSource | DieselSource]) -> None:
+        """Every island with sources needs a swing source (``p0_w=None``) to fix its voltage and angle."""
+        islands = getattr(self.network, "islands", None)
+        if islands is None:
+            return
+        label = np.asarray(islands())
+        swing = {int(label[self._nodes(s.bus)[0]]) for s in vsources if s.p0_w is None}
+        # (a GFL in an island without any voltage source is fine: that island is simply de-energised)
+        bad = sorted({s.name for s in vsources if int(label[self._nodes(s.bus)[0]]) not in swing})
+        if bad:
+            raise ValueError(f"sources {bad} are in an island without a swing source: give one GFM or diesel "
+                             "of each island p0_w=None")
 
     # ---- stepping ------------------------------------------------------------------------------------
     def _injections(self) -> np.ndarray:

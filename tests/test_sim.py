@@ -233,6 +233,14 @@ def test_step_api_validation() -> None:
     assert sim.step(2 * MS).t_ns == 2 * MS  # zero-length step: outputs at the present time
 
 
+def test_each_island_needs_a_swing_source() -> None:
+    net = _two_region_net()
+    net.set_switch("sw", False)
+    gfm = GfmParams(rated_power_va=200e3)
+    with pytest.raises(ValueError, match=r"\['g2'\] are in an island without a swing source"):
+        _sim(net, [GfmSource("g1", "a", gfm), GfmSource("g2", "b", gfm, p0_w=10e3)])
+
+
 def test_grid_needs_a_voltage_source() -> None:
     net = NetworkBuilder().add_bus("b", V_LN).build()
     with pytest.raises(ValueError, match="voltage source"):
