@@ -37,7 +37,7 @@ def _feeder():
 
 @pytest.fixture(scope="module")
 def run() -> tuple[np.ndarray, np.ndarray]:
-    """Our trace (t, f1, f2, P1, P2) on the reference's time grid, and the reference itself."""
+    """Our trace (t, f1, f2, P1, P2, Q1, Q2) on the reference's time grid, and the reference itself."""
     ref = np.genfromtxt(DATA / "ref_gfm_step.csv", delimiter=",", names=True)
     net = _feeder()
     par = GfmParams(rated_power_va=S_INV, rfilter=0.01, xfilter=0.15, mp=3.77, mq=0.05,
@@ -51,11 +51,11 @@ def run() -> tuple[np.ndarray, np.ndarray]:
         events=[LoadStep(2 * NS, "load3", 150.0 / 90.0, 30.0 / 15.0),  # 90+j15 → 150+j30 kVA at 2 s
                 PsetStep(5 * NS, "inv2", 0.40)],  # inv2 Pset 0.25 → 0.40 pu at 5 s
     )
-    mine = [(1.0, *sim.outputs.f_hz, *sim.outputs.p_w)]
+    mine = [(1.0, *sim.outputs.f_hz, *sim.outputs.p_w, *sim.outputs.q_var)]
     for k in range(1, 19_001):
         out = sim.step(1 * NS + k * MS)
         assert not out.collapsed, out.collapse_reason
-        mine.append((out.t_ns / NS, *out.f_hz, *out.p_w))
+        mine.append((out.t_ns / NS, *out.f_hz, *out.p_w, *out.q_var))
     ref = ref[ref["t_s"] >= 1.0]
     return np.array(mine), ref
 
@@ -91,6 +91,14 @@ def test_frequency_trace(run) -> None:
     # after each step, where a one-step misalignment of the event would show as ~9 mHz
     dev = np.abs(mine[:, 1:3] - np.column_stack([ref["f_inv1_Hz"], ref["f_inv2_Hz"]]))
     assert dev.max() < 5e-3, f"max deviation {dev.max() * 1e3:.3f} mHz at t = {mine[dev.argmax() // 2, 0]} s"
+
+
+def test_power_traces(run) -> None:
+    """P and Q of both inverters along the whole run (this checks the Q–V droop and voltage loop too)."""
+    mine, ref = run
+    theirs = np.column_stack([ref["P_inv1_W"], ref["P_inv2_W"], ref["Q_inv1_VAr"], ref["Q_inv2_VAr"]])
+    # 0.1 % of the 200 kVA rating at every sample; a wrong voltage loop or filter would miss by kvar
+    np.testing.assert_allclose(mine[:, 3:7], theirs, rtol=0, atol=1e-3 * S_INV)
 
 
 def test_droop_prediction(run) -> None:
