@@ -131,6 +131,11 @@ class RideThrough:
         self.timers = np.zeros((n, len(BANDS)))
         self.clean_s = np.zeros(n)
         self.online = np.ones(n, dtype=bool)
+        # mildest thresholds (UF1, OF1, UV1, OV1) bound the continuous range; disabled devices: unbounded
+        en = self.enabled
+        self._in_lo = np.vstack([np.where(en, thr[:, 1], -np.inf), np.where(en, thr[:, 5], -np.inf)])
+        self._in_hi = np.vstack([np.where(en, thr[:, 2], np.inf), np.where(en, thr[:, 6], np.inf)])
+        self._quiet = True
 
     def update(self, t_s: float, dt: float, f_hz: np.ndarray, v_min_pu: np.ndarray,
                v_max_pu: np.ndarray) -> list[TripEvent]:
@@ -141,6 +146,10 @@ class RideThrough:
         """
         n = len(self.names)
         if not n:
+            return []
+        # fast path: everything inside the continuous range, no timer running, everybody online
+        if self._quiet and ((f_hz > self._in_lo[0]) & (f_hz < self._in_hi[0]) & (v_min_pu > self._in_lo[1])
+                            & (v_max_pu < self._in_hi[1])).all():
             return []
         sig = np.where(_IS_F, f_hz[:, None], np.where(_UNDER, v_min_pu[:, None], v_max_pu[:, None]))
         beyond = np.where(_UNDER, sig < self.threshold, sig > self.threshold) & self.enabled[:, None]
@@ -170,4 +179,5 @@ class RideThrough:
                 events.append(TripEvent(self.names[k], float(t_s), msg))
                 self.online[k] = True
                 self.clean_s[k] = 0.0
+        self._quiet = bool(self.online.all() and not self.timers.any())
         return events
