@@ -182,8 +182,10 @@ class GfmBank:
     def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:
         """Set states consistent with a power-flow solution (GridLAB-D first deltamode entry).
 
-        The EMF per phase is V + Z_f·I; E is its mean magnitude and θ its phase angles, so the Norton source
-        reproduces the power flow.  Pset = P0, Vset = v0 + mq·q0 and all PI integrators start at zero.
+        The EMF per phase is V + Z_f·I; E is its mean magnitude and θ balanced (120° apart) at the angle of
+        its positive sequence.  When the power flow already modelled the source as a balanced EMF behind Z_f
+        (as ``GridSim`` does) this reproduces it exactly.  Pset = P0, Vset = v0 + mq·q0 and all PI integrators
+        start at zero.
         """
         v = np.asarray(v, dtype=complex).reshape(self.n, 3)
         i_term = np.asarray(i_term, dtype=complex).reshape(self.n, 3)
