@@ -262,3 +262,19 @@ def test_inputs_redispatch_gfl_and_diesel() -> None:
         sim.step(310 * MS, GridInputs(diesel_f_ref_hz={"pv": 60.0}))
     with pytest.raises(ValueError, match="not a GFL"):
         sim.step(310 * MS, GridInputs(gfl_p_ref_pu={"dg": 0.1}))
+
+
+def test_pmax_overload_mitigation_holds_the_limit() -> None:
+    """CERTS Pmax loop (kppmax 3, kipmax 30 defaults): its integral pushes the overloaded GFM's frequency down
+    until it delivers exactly Pmax; the other GFM picks up the rest."""
+    net = (NetworkBuilder().add_bus("b1", V_LN).add_bus("b2", V_LN).add_line("l", "b1", "b2", Z_LINE)
+           .add_load("ld", "b2", 140e3, 20e3, model=1).build())
+    g1 = GfmParams(rated_power_va=100e3, pmax=0.8)  # without the loop droop would load it to ~1.17 pu
+    g2 = GfmParams(rated_power_va=200e3)
+    sim = _sim(net, [GfmSource("g1", "b1", g1, p0_w=70e3), GfmSource("g2", "b2", g2)],
+               events=[LoadStep(100 * MS, "ld", 2.0, 1.0)])
+    out = _run(sim, 3.0)
+    assert not out.collapsed
+    assert out.p_pu[0] == pytest.approx(0.8, abs=1e-3)  # held at Pmax by the integral (1e-3 pu: settling)
+    assert out.f_hz[0] == pytest.approx(out.f_hz[1], abs=1e-4)
+    assert out.p_w.sum() == pytest.approx(280e3, rel=5e-3)  # the load is served (plus line losses)
