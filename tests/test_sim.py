@@ -278,3 +278,25 @@ def test_pmax_overload_mitigation_holds_the_limit() -> None:
     assert out.p_pu[0] == pytest.approx(0.8, abs=1e-3)  # held at Pmax by the integral (1e-3 pu: settling)
     assert out.f_hz[0] == pytest.approx(out.f_hz[1], abs=1e-4)
     assert out.p_w.sum() == pytest.approx(280e3, rel=5e-3)  # the load is served (plus line losses)
+
+
+@pytest.mark.parametrize("failure", ["not_converged", "exception"])
+def test_solver_failure_during_the_run_is_a_collapse(failure: str) -> None:
+    class FailsLater(NetworkSolver):
+        calls = 0
+
+        def solve(self, injections, *, energized, v0=None):
+            FailsLater.calls += 1
+            res = super().solve(injections, energized=energized, v0=v0)
+            if FailsLater.calls < 50:
+                return res
+            if failure == "exception":
+                raise RuntimeError("Factor is exactly singular")
+            return type(res)(res.v, res.iterations, 1.0, False)
+
+    net = NetworkBuilder().add_bus("b", V_LN).add_load("ld", "b", 60e3, 10e3).build()
+    sim = GridSim(net, [GfmSource("g", "b", GfmParams(rated_power_va=200e3))], solver=FailsLater(net))
+    out = _run(sim, 0.1)
+    assert out.collapsed
+    assert ("did not converge" if failure == "not_converged" else "singular") in out.collapse_reason
+    assert 0 < out.collapse_t_ns < 100 * MS
