@@ -177,7 +177,11 @@ class GridInputs:
 
 @dataclass(frozen=True)
 class GridOutputs:
-    """State of the grid at ``t_ns`` (arrays are in the order of ``names``)."""
+    """State of the grid at ``t_ns``.
+
+    Arrays are in the order of ``names``: the GFMs, then the diesels, then the GFLs, each group in the order
+    the sources were given (``index(name)`` finds one).
+    """
 
     t_ns: int
     names: tuple[str, ...]
@@ -228,8 +232,12 @@ class GridSim:
             raise ValueError(f"dt_ns must be a positive integer number of nanoseconds, got {dt_ns!r}")
         if not bus_freq_tf > 0:
             raise ValueError(f"bus_freq_tf must be positive, got {bus_freq_tf}")
+        if not isinstance(t0_ns, int):
+            raise ValueError(f"t0_ns must be an integer number of nanoseconds, got {t0_ns!r}")
         if not f_limits_hz[0] < 60.0 < f_limits_hz[1]:
             raise ValueError(f"f_limits_hz must bracket 60 Hz, got {f_limits_hz}")
+        if not 0.0 < v_collapse_pu < 1.0 < v_max_pu:
+            raise ValueError(f"need 0 < v_collapse_pu < 1 < v_max_pu, got {v_collapse_pu}, {v_max_pu}")
         names = [s.name for s in sources]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
@@ -237,7 +245,7 @@ class GridSim:
         if not any(isinstance(s, GfmSource | DieselSource) for s in sources):
             raise ValueError("at least one voltage source (GFM or diesel) is needed to form the grid")
         if solver is None:
-            from grid.solver import NetworkSolver  # noqa: PLC0415 - the network side is optional for tests
+            from grid.solver import NetworkSolver  # noqa: PLC0415 - only when no solver is injected
 
             solver = NetworkSolver(network)
         self.network = network
