@@ -354,7 +354,8 @@ class GridSim:
         solver = self.solver
         self._check_swing_per_island([*gfms, *dgs])
         entries: list[tuple[Any, int, Source]] = []  # bank, index, spec
-        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs), (self.gfl, gfls)):
+        groups: list[tuple[Any, Sequence[Source]]] = [(self.gfm, gfms), (self.diesel, dgs), (self.gfl, gfls)]
+        for bank, specs in groups:
             for k, spec in enumerate(specs):
                 entries.append((bank, k, spec))
         for bank, k, spec in entries:
@@ -384,7 +385,7 @@ class GridSim:
             for e, (bank, k, spec) in enumerate(entries):
                 vn = v[bank.nodes[k]]
                 v1 = (vn @ _BAL.conj()) / 3.0
-                if s_pq[e] is None:
+                if s_pq[e] is None and not isinstance(spec, GflSource):
                     j[e] += y1[e] * (bank.v_base[k] * spec.v_set_pu - v1)
                 elif abs(v1) > 0:
                     j[e] = np.conj((s_pq[e] + vn @ np.conj(y_dev[e] @ vn)) / (3.0 * v1))
@@ -522,22 +523,23 @@ class GridSim:
         v = self._v
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
-            v = self._solve()
-            if v is None:
+            v_ev = self._solve()
+            if v_ev is None:
                 return
-            self._v_prev = v  # no extrapolation across a discontinuity
+            v = self._v_prev = v_ev  # (no extrapolation across a discontinuity)
         for b in self._banks:
             b.predict(v[b.nodes], dt)
         # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
         # fewer iterations than from V(t))
-        v = self._solve(2.0 * v - self._v_prev)
-        if v is None:
+        v_pred = self._solve(2.0 * v - self._v_prev)
+        if v_pred is None:
             return
         for b in self._banks:
-            b.correct(v[b.nodes], dt)
-        v = self._solve(v)  # warm start from the predictor's solution
-        if v is None:
+            b.correct(v_pred[b.nodes], dt)
+        v_corr = self._solve(v_pred)  # warm start from the predictor's solution
+        if v_corr is None:
             return
+        v = v_corr
         self._v_prev = self._v
         self._v = v
         if self.gfl.n:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -21,7 +22,7 @@ def positive_sequence(x: np.ndarray) -> np.ndarray:
     return (x[:, 0] + A_OP * x[:, 1] + A_OP * A_OP * x[:, 2]) / 3.0
 
 
-def as_nodes(nodes: np.ndarray | list[int] | tuple[int, ...]) -> np.ndarray:
+def as_nodes(nodes: Sequence[int] | np.ndarray) -> np.ndarray:
     """Validate a device's three terminal node indices (phases a, b, c of its bus)."""
     arr = np.asarray(nodes, dtype=np.int64)
     if arr.shape != (3,):

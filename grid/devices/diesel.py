@@ -145,8 +145,13 @@ _A2 = complex(A_OP * A_OP)
 class DieselBank:
     """All diesel generators of a simulation (vectorised)."""
 
-    def __init__(self, params: Sequence[DieselParams], nodes: Sequence[Sequence[int]] | np.ndarray,
-                 v_base: Sequence[float] | np.ndarray, names: Sequence[str] | None = None) -> None:
+    def __init__(
+        self,
+        params: Sequence[DieselParams],
+        nodes: Sequence[Sequence[int] | np.ndarray] | np.ndarray,
+        v_base: Sequence[float] | np.ndarray,
+        names: Sequence[str] | None = None,
+    ) -> None:
         n = len(params)
         if len(nodes) != n or len(v_base) != n:
             raise ValueError("one node triple and one base voltage per diesel generator are required")
@@ -158,11 +163,19 @@ class DieselBank:
         def col(name: str) -> np.ndarray:
             return np.array([getattr(p, name) for p in params], dtype=float)
 
-        for name in ("h", "d", "ra", "xd", "xq", "xdp", "xqp", "xdpp", "xqpp", "xl", "tdop", "tqop", "tdopp",
-                     "tqopp", "overload_limit", "r", "tpelec", "maxerr", "minerr", "kpgov", "kigov", "tact",
-                     "vmax", "vmin", "ropen", "rclose", "kturb", "wfnl", "tb", "tc", "ka", "ta", "tb_exc",
-                     "tc_exc", "emax", "emin"):
-            setattr(self, name, col(name))
+        # parameter columns (one value per device)
+        self.h, self.d, self.ra = col("h"), col("d"), col("ra")
+        self.xd, self.xq, self.xdp = col("xd"), col("xq"), col("xdp")
+        self.xqp, self.xdpp, self.xqpp = col("xqp"), col("xdpp"), col("xqpp")
+        self.xl, self.tdop, self.tqop = col("xl"), col("tdop"), col("tqop")
+        self.tdopp, self.tqopp, self.overload_limit = col("tdopp"), col("tqopp"), col("overload_limit")
+        self.r, self.tpelec, self.maxerr = col("r"), col("tpelec"), col("maxerr")
+        self.minerr, self.kpgov, self.kigov = col("minerr"), col("kpgov"), col("kigov")
+        self.tact, self.vmax, self.vmin = col("tact"), col("vmax"), col("vmin")
+        self.ropen, self.rclose, self.kturb = col("ropen"), col("rclose"), col("kturb")
+        self.wfnl, self.tb, self.tc = col("wfnl"), col("tb"), col("tc")
+        self.ka, self.ta, self.tb_exc = col("ka"), col("ta"), col("tb_exc")
+        self.tc_exc, self.emax, self.emin = col("tc_exc"), col("emax"), col("emin")
         self.mode = [p.governor for p in params]
         self.sel_pe = np.array([m is GovernorMode.DROOP for m in self.mode])
         self.sel_valve = np.array([m is GovernorMode.VALVE_DROOP for m in self.mode])
@@ -181,9 +194,9 @@ class DieselBank:
         self._r_valve = self.r * self.sel_valve
         self._x_lo = np.full((n, _NX), -np.inf)
         self._x_hi = np.full((n, _NX), np.inf)
-        for col, lo, hi in ((_VFD, self.emin, self.emax), (_VALVE, self.vmin, self.vmax),
+        for c_x, lo, hi in ((_VFD, self.emin, self.emax), (_VALVE, self.vmin, self.vmax),
                             (_XI, self.vmin, self.vmax)):
-            self._x_lo[:, col], self._x_hi[:, col] = lo, hi
+            self._x_lo[:, c_x], self._x_hi[:, c_x] = lo, hi
         self._static_params()
         self.x = np.zeros((n, _NX))
         self.pref = np.zeros(n)

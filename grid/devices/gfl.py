@@ -40,7 +40,9 @@ class GflParams(BaseModel):
     i_max: float = Field(1.0, gt=0, description="limit on each of i_d, i_q (pu)")
     v_block_pu: float = Field(0.05, gt=0, lt=1, description="no current below this terminal voltage (pu)")
     ride_through: RideThroughSettings | None = Field(
-        default_factory=RideThroughSettings, description="IEEE 1547-2018 trip settings; None disables trips")
+        default_factory=RideThroughSettings,  # type: ignore[arg-type]  # (mypy without the pydantic plugin)
+        description="IEEE 1547-2018 trip settings (Category II defaults); None disables trips",
+    )
 
 
 @dataclass(frozen=True)
@@ -58,8 +60,13 @@ class GflMeasurement:
 class GflBank:
     """All GFLs of a simulation (vectorised)."""
 
-    def __init__(self, params: Sequence[GflParams], nodes: Sequence[Sequence[int]] | np.ndarray,
-                 v_base: Sequence[float] | np.ndarray, names: Sequence[str] | None = None) -> None:
+    def __init__(
+        self,
+        params: Sequence[GflParams],
+        nodes: Sequence[Sequence[int] | np.ndarray] | np.ndarray,
+        v_base: Sequence[float] | np.ndarray,
+        names: Sequence[str] | None = None,
+    ) -> None:
         n = len(params)
         if len(nodes) != n or len(v_base) != n:
             raise ValueError("one node triple and one base voltage per GFL are required")

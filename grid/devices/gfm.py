@@ -97,7 +97,7 @@ class GfmBank:
     def __init__(
         self,
         params: Sequence[GfmParams],
-        nodes: Sequence[Sequence[int]] | np.ndarray,
+        nodes: Sequence[Sequence[int] | np.ndarray] | np.ndarray,
         v_base: Sequence[float] | np.ndarray,
         names: Sequence[str] | None = None,
     ) -> None:
@@ -122,9 +122,14 @@ class GfmBank:
         z_base = self.v_base**2 / (self.s_base / 3.0)
         self.zf_pu = col("rfilter") + 1j * col("xfilter")
         self.yf = 1.0 / (self.zf_pu * z_base)  # S, per phase
-        for name in ("tp", "tq", "tv", "mp", "mq", "kpv", "kiv", "e_max", "e_min", "kppmax", "kipmax",
-                     "w_lim", "pmax", "pmin", "kpqmax", "kiqmax", "qmax", "qmin", "v_lim", "imax"):
-            setattr(self, name, col(name))
+        # parameter columns (one value per device)
+        self.tp, self.tq, self.tv = col("tp"), col("tq"), col("tv")
+        self.mp, self.mq, self.kpv = col("mp"), col("mq"), col("kpv")
+        self.kiv, self.e_max, self.e_min = col("kiv"), col("e_max"), col("e_min")
+        self.kppmax, self.kipmax, self.w_lim = col("kppmax"), col("kipmax"), col("w_lim")
+        self.pmax, self.pmin, self.kpqmax = col("pmax"), col("pmin"), col("kpqmax")
+        self.kiqmax, self.qmax, self.qmin = col("kiqmax"), col("qmax"), col("qmin")
+        self.v_lim, self.imax = col("v_lim"), col("imax")
         # stacked parameters so that one numpy call covers every device and block
         self._tau = np.vstack([self.tp, self.tq, self.tv])  # P, Q, V filters
         # PI blocks (rows): Qmax, Qmin (ΔV, driven by q) and Pmax, Pmin (Δω, driven by p)
