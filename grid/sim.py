@@ -556,12 +556,13 @@ class GridSim:
         lo, hi = self.f_limits_hz
         for b in self._vs_banks:
             f = b.f_hz
-            if not (lo < f.min() and f.max() < hi):
+            # (a Python loop beats numpy reductions on a handful of values; NaN fails the comparison)
+            if not all(lo < x < hi for x in f.tolist()):
                 k = int(np.argmax(~((f > lo) & (f < hi))))
                 self._collapse(f"frequency of {b.names[k]} is {f[k]:.3f} Hz, outside [{lo}, {hi}] Hz")
                 return
             vm = b.v_out
-            if not (self.v_collapse_pu < vm.min() and vm.max() < self.v_max_pu):
+            if not all(self.v_collapse_pu < x < self.v_max_pu for x in vm.tolist()):
                 k = int(np.argmax(~((vm > self.v_collapse_pu) & (vm < self.v_max_pu))))
                 self._collapse(f"voltage at {b.names[k]} is {vm[k]:.3f} pu (collapse limits "
                                f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
