@@ -26,12 +26,25 @@ from grid.solver import NetworkSolver
 MS = 1_000_000
 
 
-def build() -> GridSim:
-    """The islanded IEEE 123 microgrids with 9 sources, initialised from their power flow."""
+def build(config: str = "9") -> GridSim:
+    """The islanded IEEE 123 microgrids, initialised from their power flow.
+
+    ``config`` "9": the 9 sources listed in the module docstring; "paper": 3 GFMs (one per microgrid) and
+    2 GFLs, the resource mix of the DAC paper's scenario.
+    """
     net = Network.from_feeder(load_feeder())
     for sw in ("sw1", "sw3", "sw4", "sw5"):
         net.set_switch(sw, False)
     gfm = GfmParams(rated_power_va=1.0e6)
+    if config == "paper":
+        paper = [
+            GfmSource("gfm1", "13", GfmParams(rated_power_va=2.5e6)),
+            GflSource("pv1", "28", GflParams(rated_power_va=300e3), p_ref_pu=0.8),
+            GfmSource("gfm2", "76", gfm),
+            GflSource("pv2", "82", GflParams(rated_power_va=200e3), p_ref_pu=0.8),
+            GfmSource("gfm3", "105", gfm),
+        ]
+        return GridSim(net, paper, solver=NetworkSolver(net), events=[LoadStep(500 * MS, None, 1.1, 1.1)])
     sources = [
         # MG1 (~1.9 MW of load): diesel swing at 13, GFMs at 54 and 60, PV at 28
         DieselSource("dg1", "13", DieselParams(rated_power_va=1.5e6)),
@@ -52,10 +65,12 @@ def build() -> GridSim:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="1 ms steps to time (default 3000)")
+    ap.add_argument("--config", choices=["9", "paper"], default="9",
+                    help="9 sources (default) or the paper's 3 GFM + 2 GFL")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
-    sim = build()
+    sim = build(args.config)
     t_init = time.perf_counter() - t0
     out = sim.outputs
     print(f"feeder + power flow + initialisation: {t_init * 1e3:.0f} ms; {len(out.names)} sources, "
