@@ -49,7 +49,7 @@ def test_single_gfm_frequency_after_load_step_equals_droop() -> None:
     dp = 30e3 / 200e3  # +30 kW on 200 kVA
     # settled (Tp = 10 ms, 0.9 s after the step); 1e-6 Hz covers the solver tolerance (1e-9 pu)
     assert out.f_hz[0] == pytest.approx(60.0 - 3.77 / (2 * math.pi) * dp, abs=1e-6)
-    assert out.p_w[0] == pytest.approx(90e3, rel=1e-6)
+    assert out.p_w[0] == pytest.approx(90e3, rel=1e-6)  # constant PQ on the GFM's bus; solver tol 1e-9 pu
     assert out.bus_freq_hz["b"] == pytest.approx(out.f_hz[0], abs=1e-5)  # FM_SIMPLE agrees when settled
 
 
@@ -111,6 +111,7 @@ def test_island_without_sources_carries_no_power() -> None:
     trips = [t for t in out.trips]
     assert [t.device for t in trips] == ["pv"]  # UV2 (0.45 pu, 0.16 s) after the island went dead
     assert trips[0].reason.startswith("UV2")
+    # clearing time 0.16 s after the opening, to within two 1 ms steps (the timer starts in the opening step)
     assert trips[0].t_s == pytest.approx(0.1 + 0.16, abs=2e-3)
 
 
@@ -276,7 +277,7 @@ def test_pmax_overload_mitigation_holds_the_limit() -> None:
     out = _run(sim, 3.0)
     assert not out.collapsed
     assert out.p_pu[0] == pytest.approx(0.8, abs=1e-3)  # held at Pmax by the integral (1e-3 pu: settling)
-    assert out.f_hz[0] == pytest.approx(out.f_hz[1], abs=1e-4)
+    assert out.f_hz[0] == pytest.approx(out.f_hz[1], abs=1e-4)  # synchronised (0.1 mHz: settling)
     assert out.p_w.sum() == pytest.approx(280e3, rel=5e-3)  # the load is served (plus line losses)
 
 
