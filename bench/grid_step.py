@@ -79,9 +79,17 @@ def main() -> None:
     # warm-up (first factorisation, caches)
     sim.step(50 * MS)
     n = args.steps
+    batch = 100
+    batches: list[float] = []
     t0, c0 = time.perf_counter(), time.process_time()
-    for k in range(51, 51 + n):
-        out = sim.step(k * MS)
+    k = 51
+    while k < 51 + n:
+        tb = time.perf_counter()
+        for _ in range(batch):
+            out = sim.step(k * MS)
+            k += 1
+        batches.append((time.perf_counter() - tb) / batch)
+    n = k - 51
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if out.collapsed:
         raise SystemExit(f"collapsed: {out.collapse_reason}")
@@ -96,6 +104,10 @@ def main() -> None:
     us = wall / n * 1e6
     print(f"GridSim.step (1 ms): {us:.1f} µs/step wall, {cpu / n * 1e6:.1f} µs/step CPU, over {n} steps "
           "(target ≤ 150 µs)")
+    batches.sort()
+    print(f"  per {batch}-step batch: best {batches[0] * 1e6:.1f} µs/step, median "
+          f"{batches[len(batches) // 2] * 1e6:.1f} µs/step (the best batch is the least disturbed by other "
+          "load on the machine)")
     print(f"  network solve: {t_solve * 1e6:.1f} µs × 2 per step; devices + bookkeeping: "
           f"{us - 2 * t_solve * 1e6:.1f} µs")
     print(f"  20 s scenario at this rate: {us * 20_000 / 1e6:.2f} s")
