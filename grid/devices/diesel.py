@@ -213,10 +213,11 @@ class DieselBank:
         return self.y_abc[k].copy()
 
     def _build_linear_part(self) -> None:
-        """Precompute the linear maps of the flux/EMF and exciter equations (one einsum per pass).
+        """Precompute the linear maps of the flux/EMF and exciter equations for the scalar kernel.
 
         Electrical + exciter states z = [E'q, E'd, ψ1d, ψ2q, x_ll, Vfd] evolve as dz/dt = M·[z, i_d, i_q, u]
-        with u = vset − |V|; the subtransient EMF e''_d + j·e''_q = C·[E'q, E'd, ψ1d, ψ2q].
+        with u = vset − |V| (physics.md §2.1 and §2.4 expanded); the subtransient EMF is
+        e''_d + j·e''_q = C·[E'q, E'd, ψ1d, ψ2q].
         """
         n = self.n
         xdl, xql = self.xdp - self.xl, self.xqp - self.xl
@@ -245,7 +246,6 @@ class DieselBank:
         m[:, 5, 4] = self.ka / self.ta
         m[:, 5, 5] = -1.0 / self.ta
         m[:, 5, 8] = self.ka * k_ll / self.ta
-        self._m_lin = m
         kd = (self.xdpp - self.xl) / xdl
         kq = (self.xqpp - self.xl) / xql
         c = np.zeros((n, 4), dtype=complex)
