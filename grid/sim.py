@@ -327,14 +327,46 @@ class GridSim:
         started = self.t_ns != self.t0_ns or getattr(self, "_outputs", None) is not None
         if ev.t_ns < self.t0_ns or (started and ev.t_ns <= self.t_ns):
             raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
+        self._validate_event(ev)
+        self._events.append(ev)
+        self._events.sort(key=lambda e: e.t_ns)
+
+    def _validate_event(self, ev: Event) -> None:
+        """Reject an event now rather than fail in the middle of the run when it falls due."""
+        problems = []
         dev = getattr(ev, "device", None)
         if dev is not None:
-            bank, _ = self._where.get(dev, (None, 0))
+            bank, k = self._where.get(dev, (None, 0))
             want = {PsetStep: self.gfm, Redispatch: self.diesel, GflRefStep: self.gfl}[type(ev)]
             if bank is not want:
                 raise ValueError(f"event {ev!r}: no {type(ev).__name__} target named {dev!r}")
-        self._events.append(ev)
-        self._events.sort(key=lambda e: e.t_ns)
+            if isinstance(ev, PsetStep) and not (math.isfinite(ev.pset_pu) and abs(ev.pset_pu) <= 10.0):
+                problems.append("pset_pu must be finite and within ±10 pu")
+            if isinstance(ev, GflRefStep):
+                for val in (ev.p_ref_pu, ev.q_ref_pu):
+                    if val is not None and not (math.isfinite(val) and abs(val) <= 1.0):
+                        problems.append("GFL references must be within ±1 pu")
+            if isinstance(ev, Redispatch):
+                if ev.p_ref_pu is None and ev.f_ref_hz is None:
+                    problems.append("give p_ref_pu and/or f_ref_hz")
+                if ev.f_ref_hz is not None and not 55.0 <= ev.f_ref_hz <= 65.0:
+                    problems.append("f_ref_hz must be within 55–65 Hz")
+                if ev.p_ref_pu is not None and not (self.diesel.sel_pe[k] or self.diesel.sel_valve[k]):
+                    problems.append(f"{dev} is isochronous: it follows the load, give f_ref_hz only")
+        elif isinstance(ev, SwitchEvent):
+            known = getattr(self.network, "switches", None)
+            if known is not None and ev.switch.lower() not in known:
+                problems.append(f"unknown switch {ev.switch!r}")
+        elif isinstance(ev, LoadStep):
+            scales = (ev.p_scale, ev.p_scale if ev.q_scale is None else ev.q_scale)
+            if not all(math.isfinite(x) and x >= 0 for x in scales):
+                problems.append("load scales must be finite and ≥ 0")
+            loads = getattr(self.network, "loads", None)
+            if ev.load is not None and loads is not None and ev.load.lower() not in {
+                    ld.name.lower() for ld in loads}:
+                problems.append(f"unknown load {ev.load!r}")
+        if problems:
+            raise ValueError(f"event {ev!r}: " + "; ".join(problems))
 
     def _initialize(
         self, gfms: list[GfmSource], dgs: list[DieselSource], gfls: list[GflSource]
@@ -491,6 +523,10 @@ class GridSim:
         if t_ns < self.t_ns or (t_ns - self.t_ns) % self.dt_ns:
             raise ValueError(f"t_ns={t_ns} must be ≥ now ({self.t_ns}) by a multiple of dt ({self.dt_ns} ns)")
         if inputs is not None:
+            for ev in inputs.events:  # all-or-nothing: reject bad events before applying anything
+                self._validate_event(ev)
+                if ev.t_ns <= self.t_ns:
+                    raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
             for name, value in inputs.pset_pu.items():
                 bank, k = self._where.get(name, (None, 0))
                 if bank is not self.gfm:

@@ -231,6 +231,12 @@ def test_step_api_validation() -> None:
         sim.step(3 * MS, GridInputs(pset_pu={"nope": 0.1}))
     with pytest.raises(ValueError, match="PsetStep target"):
         sim.step(3 * MS, GridInputs(events=[PsetStep(5 * MS, "nope", 0.1)]))
+    for bad, match in [(SwitchEvent(5 * MS, "nosuch", closed=False), "unknown switch"),
+                       (LoadStep(5 * MS, "nosuch", 2.0), "unknown load"),
+                       (LoadStep(5 * MS, "ld", -1.0), "finite and ≥ 0"),
+                       (PsetStep(5 * MS, "g", float("nan")), "pset_pu")]:
+        with pytest.raises(ValueError, match=match):  # rejected when scheduled, not when due
+            sim.step(3 * MS, GridInputs(events=[bad]))
     assert sim.step(2 * MS).t_ns == 2 * MS  # zero-length step: outputs at the present time
 
 
