@@ -304,8 +304,10 @@ def launch(
     codes: dict[str, int] = {}
     deadline = time.monotonic() + grace_s
     for name, p in [("coordinator", coord), *procs.items()]:
+        # the recorder may still be writing what it buffered (everything up to an abort): give it longer
+        extra = 20.0 if name == RECORDER else 0.0
         try:
-            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            codes[name] = p.wait(timeout=max(0.1, deadline + extra - time.monotonic()))
         except subprocess.TimeoutExpired:
             p.kill()
             codes[name] = p.wait()
