@@ -4,7 +4,7 @@ Facts this relies on (measured, docs/zenoh-notes in the design doc): one FIFO su
 called from the main thread is the fast, ordered way to receive (it releases the GIL); ``recv()`` has no
 timeout, so a small watchdog thread puts a session-local wake-up message on the inbox when a wait overruns;
 congestion control BLOCK never loses a message; a liveliness token disappears ~ms after its process dies and
-after the transport lease when a process is stopped (we lower the lease to 1 s so stalls are seen within 2 s);
+after the transport lease when a process is stopped (we lower the lease to 1.5 s so stalls are seen within 2 s);
 sessions must be closed explicitly or a process holding callback subscribers can hang at exit.
 """
 
@@ -33,7 +33,7 @@ class ZenohConfig:
     mode: str = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
-    lease_ms: int = 1000
+    lease_ms: int = 1500
     extra: dict[str, object] = field(default_factory=dict)
 
     def to_zenoh(self) -> zenoh.Config:
@@ -49,7 +49,7 @@ class ZenohConfig:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen) if self.mode != "client" else []))
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
             conf.insert_json5("transport/link/tx/lease", str(self.lease_ms))
-            conf.insert_json5("transport/link/tx/keep_alive", "4")
+            conf.insert_json5("transport/link/tx/keep_alive", "5")
             for key, value in self.extra.items():
                 conf.insert_json5(key, json.dumps(value))
         except Exception as exc:  # zenoh raises its own error types for bad config

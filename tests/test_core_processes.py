@@ -125,7 +125,7 @@ def test_failing_federate_is_named_within_two_seconds(tmp_path: Path, how: str) 
     t0 = time.monotonic()
     res = launch_doc(doc, tmp_path, grace_s=3.0)
     assert not res.ok
-    assert res.federate == "b", (res.reason, res.federate)
+    assert res.federate == "b", (res.reason, res.federate, res.stderr)
     crashed = int((tmp_path / "b.crash").read_text())
     assert res.end_wall_ns - crashed < 2_000_000_000, (res.end_wall_ns - crashed) / 1e9
     assert all(code != 0 for code in res.exit_codes.values()), res.exit_codes
