@@ -15,10 +15,15 @@ once on the bus (``NetworkSolver.set_shunt``), so the solver's LU is reused; onl
 GFLs are current sources.  Bus frequency is GridLAB-D's FM_SIMPLE: the per-phase angle derivative of the bus
 voltage through a first-order filter (``bus_freq_tf``), averaged over the phases.
 
-The simulation is initialised from a power flow: sources given ``p0_w=None`` hold their bus at ``v_set`` pu,
-angle 0 (GridLAB-D SWING bus), the others inject (p0, q0); the device states are then set so that the Norton
-sources reproduce that solution.  Collapse (no convergence, frequency or voltage outside physical ranges,
+The simulation is initialised from a power flow in which every source already is its dynamic Norton model
+(balanced current behind its own admittance): sources given ``p0_w=None`` hold the positive-sequence voltage
+of their bus at ``v_set`` pu, angle 0 (GridLAB-D SWING bus), the others (and all GFLs) deliver (p0, q0); the
+device states are then set from that solution, which is therefore an exact equilibrium even on an unbalanced
+feeder.  Collapse (no convergence, a solver exception, frequency or voltage outside physical ranges,
 non-finite numbers) is reported in :class:`GridOutputs`, never raised.
+
+Events due at t act in the step that ends at the first grid time ≥ t, so the sample at t already shows them
+(as GridLAB-D's players do); GFM set-points given as ``GridInputs`` act from the first step of the call.
 """
 
 from __future__ import annotations
@@ -172,7 +177,11 @@ class GridInputs:
 
 @dataclass(frozen=True)
 class GridOutputs:
-    """State of the grid at ``t_ns`` (arrays are in the order of ``names``)."""
+    """State of the grid at ``t_ns``.
+
+    Arrays are in the order of ``names``: the GFMs, then the diesels, then the GFLs, each group in the order
+    the sources were given (``index(name)`` finds one).
+    """
 
     t_ns: int
     names: tuple[str, ...]
@@ -223,8 +232,12 @@ class GridSim:
             raise ValueError(f"dt_ns must be a positive integer number of nanoseconds, got {dt_ns!r}")
         if not bus_freq_tf > 0:
             raise ValueError(f"bus_freq_tf must be positive, got {bus_freq_tf}")
+        if not isinstance(t0_ns, int):
+            raise ValueError(f"t0_ns must be an integer number of nanoseconds, got {t0_ns!r}")
         if not f_limits_hz[0] < 60.0 < f_limits_hz[1]:
             raise ValueError(f"f_limits_hz must bracket 60 Hz, got {f_limits_hz}")
+        if not 0.0 < v_collapse_pu < 1.0 < v_max_pu:
+            raise ValueError(f"need 0 < v_collapse_pu < 1 < v_max_pu, got {v_collapse_pu}, {v_max_pu}")
         names = [s.name for s in sources]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
@@ -232,7 +245,7 @@ class GridSim:
         if not any(isinstance(s, GfmSource | DieselSource) for s in sources):
             raise ValueError("at least one voltage source (GFM or diesel) is needed to form the grid")
         if solver is None:
-            from grid.solver import NetworkSolver  # noqa: PLC0415 - the network side is optional for tests
+            from grid.solver import NetworkSolver  # noqa: PLC0415 - only when no solver is injected
 
             solver = NetworkSolver(network)
         self.network = network
@@ -309,16 +322,51 @@ class GridSim:
     def _schedule(self, ev: Event) -> None:
         if not isinstance(ev.t_ns, int):
             raise ValueError(f"event times are integer nanoseconds, got {ev!r}")
-        if ev.t_ns <= self.t_ns and self.t_ns != self.t0_ns:
+        # an event due at t acts in the step that ends at the first grid time ≥ t (GridLAB-D: the sample
+        # at t already shows it); before the run, events at t0 are allowed and act in the first step
+        started = self.t_ns != self.t0_ns or getattr(self, "_outputs", None) is not None
+        if ev.t_ns < self.t0_ns or (started and ev.t_ns <= self.t_ns):
             raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
+        self._validate_event(ev)
+        self._events.append(ev)
+        self._events.sort(key=lambda e: e.t_ns)
+
+    def _validate_event(self, ev: Event) -> None:
+        """Reject an event now rather than fail in the middle of the run when it falls due."""
+        problems = []
         dev = getattr(ev, "device", None)
         if dev is not None:
-            bank, _ = self._where.get(dev, (None, 0))
+            bank, k = self._where.get(dev, (None, 0))
             want = {PsetStep: self.gfm, Redispatch: self.diesel, GflRefStep: self.gfl}[type(ev)]
             if bank is not want:
                 raise ValueError(f"event {ev!r}: no {type(ev).__name__} target named {dev!r}")
-        self._events.append(ev)
-        self._events.sort(key=lambda e: e.t_ns)
+            if isinstance(ev, PsetStep) and not (math.isfinite(ev.pset_pu) and abs(ev.pset_pu) <= 10.0):
+                problems.append("pset_pu must be finite and within ±10 pu")
+            if isinstance(ev, GflRefStep):
+                for val in (ev.p_ref_pu, ev.q_ref_pu):
+                    if val is not None and not (math.isfinite(val) and abs(val) <= 1.0):
+                        problems.append("GFL references must be within ±1 pu")
+            if isinstance(ev, Redispatch):
+                if ev.p_ref_pu is None and ev.f_ref_hz is None:
+                    problems.append("give p_ref_pu and/or f_ref_hz")
+                if ev.f_ref_hz is not None and not 55.0 <= ev.f_ref_hz <= 65.0:
+                    problems.append("f_ref_hz must be within 55–65 Hz")
+                if ev.p_ref_pu is not None and not (self.diesel.sel_pe[k] or self.diesel.sel_valve[k]):
+                    problems.append(f"{dev} is isochronous: it follows the load, give f_ref_hz only")
+        elif isinstance(ev, SwitchEvent):
+            known = getattr(self.network, "switches", None)
+            if known is not None and ev.switch.lower() not in known:
+                problems.append(f"unknown switch {ev.switch!r}")
+        elif isinstance(ev, LoadStep):
+            scales = (ev.p_scale, ev.p_scale if ev.q_scale is None else ev.q_scale)
+            if not all(math.isfinite(x) and x >= 0 for x in scales):
+                problems.append("load scales must be finite and ≥ 0")
+            loads = getattr(self.network, "loads", None)
+            if ev.load is not None and loads is not None and ev.load.lower() not in {
+                    ld.name.lower() for ld in loads}:
+                problems.append(f"unknown load {ev.load!r}")
+        if problems:
+            raise ValueError(f"event {ev!r}: " + "; ".join(problems))
 
     def _initialize(
         self, gfms: list[GfmSource], dgs: list[DieselSource], gfls: list[GflSource]
@@ -336,8 +384,10 @@ class GridSim:
         Returns the node voltages (V).
         """
         solver = self.solver
+        self._check_swing_per_island([*gfms, *dgs])
         entries: list[tuple[Any, int, Source]] = []  # bank, index, spec
-        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs), (self.gfl, gfls)):
+        groups: list[tuple[Any, Sequence[Source]]] = [(self.gfm, gfms), (self.diesel, dgs), (self.gfl, gfls)]
+        for bank, specs in groups:
             for k, spec in enumerate(specs):
                 entries.append((bank, k, spec))
         for bank, k, spec in entries:
@@ -367,7 +417,7 @@ class GridSim:
             for e, (bank, k, spec) in enumerate(entries):
                 vn = v[bank.nodes[k]]
                 v1 = (vn @ _BAL.conj()) / 3.0
-                if s_pq[e] is None:
+                if s_pq[e] is None and not isinstance(spec, GflSource):
                     j[e] += y1[e] * (bank.v_base[k] * spec.v_set_pu - v1)
                 elif abs(v1) > 0:
                     j[e] = np.conj((s_pq[e] + vn @ np.conj(y_dev[e] @ vn)) / (3.0 * v1))
@@ -399,6 +449,19 @@ class GridSim:
         if not res.converged:
             raise PowerFlowError("network solve with the initialised Norton sources failed")
         return res.v
+
+    def _check_swing_per_island(self, vsources: list[GfmSource | DieselSource]) -> None:
+        """Every island with sources needs a swing source (``p0_w=None``) to fix its voltage and angle."""
+        islands = getattr(self.network, "islands", None)
+        if islands is None:
+            return
+        label = np.asarray(islands())
+        swing = {int(label[self._nodes(s.bus)[0]]) for s in vsources if s.p0_w is None}
+        # (a GFL in an island without any voltage source is fine: that island is simply de-energised)
+        bad = sorted({s.name for s in vsources if int(label[self._nodes(s.bus)[0]]) not in swing})
+        if bad:
+            raise ValueError(f"sources {bad} are in an island without a swing source: give one GFM or diesel "
+                             "of each island p0_w=None")
 
     # ---- stepping ------------------------------------------------------------------------------------
     def _injections(self) -> np.ndarray:
@@ -460,6 +523,10 @@ class GridSim:
         if t_ns < self.t_ns or (t_ns - self.t_ns) % self.dt_ns:
             raise ValueError(f"t_ns={t_ns} must be ≥ now ({self.t_ns}) by a multiple of dt ({self.dt_ns} ns)")
         if inputs is not None:
+            for ev in inputs.events:  # all-or-nothing: reject bad events before applying anything
+                self._validate_event(ev)
+                if ev.t_ns <= self.t_ns:
+                    raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
             for name, value in inputs.pset_pu.items():
                 bank, k = self._where.get(name, (None, 0))
                 if bank is not self.gfm:
@@ -492,22 +559,23 @@ class GridSim:
         v = self._v
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
-            v = self._solve()
-            if v is None:
+            v_ev = self._solve()
+            if v_ev is None:
                 return
-            self._v_prev = v  # no extrapolation across a discontinuity
+            v = self._v_prev = v_ev  # (no extrapolation across a discontinuity)
         for b in self._banks:
             b.predict(v[b.nodes], dt)
         # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
         # fewer iterations than from V(t))
-        v = self._solve(2.0 * v - self._v_prev)
-        if v is None:
+        v_pred = self._solve(2.0 * v - self._v_prev)
+        if v_pred is None:
             return
         for b in self._banks:
-            b.correct(v[b.nodes], dt)
-        v = self._solve(v)  # warm start from the predictor's solution
-        if v is None:
+            b.correct(v_pred[b.nodes], dt)
+        v_corr = self._solve(v_pred)  # warm start from the predictor's solution
+        if v_corr is None:
             return
+        v = v_corr
         self._v_prev = self._v
         self._v = v
         if self.gfl.n:
@@ -524,12 +592,13 @@ class GridSim:
         lo, hi = self.f_limits_hz
         for b in self._vs_banks:
             f = b.f_hz
-            if not (lo < f.min() and f.max() < hi):
+            # (a Python loop beats numpy reductions on a handful of values; NaN fails the comparison)
+            if not all(lo < x < hi for x in f.tolist()):
                 k = int(np.argmax(~((f > lo) & (f < hi))))
                 self._collapse(f"frequency of {b.names[k]} is {f[k]:.3f} Hz, outside [{lo}, {hi}] Hz")
                 return
             vm = b.v_out
-            if not (self.v_collapse_pu < vm.min() and vm.max() < self.v_max_pu):
+            if not all(self.v_collapse_pu < x < self.v_max_pu for x in vm.tolist()):
                 k = int(np.argmax(~((vm > self.v_collapse_pu) & (vm < self.v_max_pu))))
                 self._collapse(f"voltage at {b.names[k]} is {vm[k]:.3f} pu (collapse limits "
                                f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
