@@ -22,10 +22,13 @@ _PROBE = f"import socket; socket.create_connection(('localhost', {ROUTER_PORT}),
 
 
 def compose_for(
-    scenario: Scenario, scenario_file: str, *, run_id: str = "compose", image: str = "cosim:latest"
+    scenario: Scenario, scenario_file: str | None = None, *, run_id: str = "compose", image: str = "cosim:latest"
 ) -> dict[str, Any]:
-    """The compose document (a dict) for ``scenario`` as found at ``/scenarios/<scenario_file>``."""
-    path = f"/scenarios/{scenario_file}"
+    """The compose document (a dict) for ``scenario`` as found at ``/scenarios/<scenario_file>``.
+
+    ``scenario_file`` defaults to ``<scenario name>.yaml`` (the layout of ``scenarios/``).
+    """
+    path = f"/scenarios/{scenario_file or scenario.name + '.yaml'}"
     connect = f"tcp/router:{ROUTER_PORT}"
 
     def common() -> dict[str, Any]:
