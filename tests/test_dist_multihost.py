@@ -67,6 +67,9 @@ class Topology:
     def destroy(self) -> None:
         for ns in self.created:
             _ip("netns", "del", ns)  # deleting a namespace deletes its veth legs too
+        for host in (self.a, self.b):  # a pair left in the root namespace by a half-finished build
+            if _ip("link", "show", f"{host}r").returncode == 0:
+                _ip("link", "del", f"{host}r")
 
     def popen(self, ns: str, args: list[str], **kw: Any) -> subprocess.Popen[str]:
         return subprocess.Popen(["ip", "netns", "exec", ns, *args], text=True, **kw)
