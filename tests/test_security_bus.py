@@ -17,6 +17,7 @@ import datetime
 import ipaddress
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -101,8 +102,8 @@ class Router:
         )
         wait_for_line(self.proc, "router listening", timeout=30)
 
-    def stop(self) -> str:
-        self.proc.terminate()
+    def stop(self, sig: int = signal.SIGTERM) -> str:
+        self.proc.send_signal(sig)
         _, err = self.proc.communicate(timeout=20)
         assert self.proc.returncode == 0, err
         return err
@@ -156,7 +157,7 @@ def test_wrong_or_missing_password_cannot_join(tmp_path: Path) -> None:
         )  # fmt: skip
         assert r.returncode == 1 and "could not open a zenoh session" in r.stderr, r.stderr
     finally:
-        router.stop()
+        router.stop(signal.SIGINT)  # Ctrl-C closes the router cleanly too
 
 
 def test_tls_only_clients_trusting_the_ca_join(tmp_path: Path) -> None:
@@ -451,3 +452,38 @@ def test_forged_setpoints_to_the_plant_are_dropped_without_acl(tmp_path: Path) -
     for kind in ("not one of this federate's publishers", "claims sender 'dac-gfm2'", "stale", "not from the"):
         assert any(kind in i for i in issues), (kind, issues)
     assert "grid: security event: " in errs["grid"]
+
+
+def test_cosim_run_with_usrpwd_peers(tmp_path: Path) -> None:
+    """`cosim run` (peers on loopback) with bus.users_file: every peer logs in, and a peer listener admits
+    only known users (probed on a coordinator started alone)."""
+    doc = scenario_doc(users_file(tmp_path))
+    doc["stop_time"] = "0.5s"
+    res = launch_doc(json.loads(json.dumps(doc)), tmp_path / "ok")
+    assert res.ok, (res.reason, res.stderr)
+    assert len(content(tmp_path / "ok" / "run.mcap")["area1/f_hz"]) == 51
+    sc = tmp_path / "s.json"
+    sc.write_text(json.dumps(doc))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    coord = subprocess.Popen(
+        [*CLI, "coordinator", "--scenario", str(sc), "--run-id", "peer", "--listen", ep, "--join-timeout", "60"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=clean_env(),
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while True:  # wait for the coordinator's listener: the right login gets in
+            try:
+                client(ep, "area1", USERS["area1"]).close()
+                break
+            except TransportError:
+                assert time.monotonic() < deadline, "the coordinator never listened"
+                time.sleep(0.1)  # polling for a process to open its port, bounded
+        with pytest.raises(TransportError):
+            client(ep, "area1", "wrong").close()
+        with pytest.raises(TransportError):
+            client(ep).close()
+    finally:
+        coord.terminate()
+        coord.communicate(timeout=20)
