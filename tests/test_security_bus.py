@@ -74,12 +74,21 @@ def make_certs(folder: Path) -> dict[str, str]:
     cert = build(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "router")]), key.public_key()).add_extension(
         san, False
     )
-    paths = {"ca": folder / "ca.pem", "cert": folder / "router.pem", "key": folder / "router.key"}
-    paths["ca"].write_bytes(ca.sign(ca_key, hashes.SHA256()).public_bytes(serialization.Encoding.PEM))
-    paths["cert"].write_bytes(cert.sign(ca_key, hashes.SHA256()).public_bytes(serialization.Encoding.PEM))
-    paths["key"].write_bytes(
-        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
-    )
+    client_key = ec.generate_private_key(ec.SECP256R1())
+    client_cert = build(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "area1")]), client_key.public_key())
+    paths = {
+        "ca": folder / "ca.pem",
+        "cert": folder / "router.pem",
+        "key": folder / "router.key",
+        "client_cert": folder / "client.pem",
+        "client_key": folder / "client.key",
+    }
+    pem, pkcs8 = serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8
+    paths["ca"].write_bytes(ca.sign(ca_key, hashes.SHA256()).public_bytes(pem))
+    paths["cert"].write_bytes(cert.sign(ca_key, hashes.SHA256()).public_bytes(pem))
+    paths["client_cert"].write_bytes(client_cert.sign(ca_key, hashes.SHA256()).public_bytes(pem))
+    for name, k in (("key", key), ("client_key", client_key)):
+        paths[name].write_bytes(k.private_bytes(pem, pkcs8, serialization.NoEncryption()))
     return {k: str(v) for k, v in paths.items()}
 
 
@@ -487,3 +496,27 @@ def test_cosim_run_with_usrpwd_peers(tmp_path: Path) -> None:
     finally:
         coord.terminate()
         coord.communicate(timeout=20)
+
+
+def test_mtls_router_demands_a_client_certificate(tmp_path: Path) -> None:
+    certs = make_certs(tmp_path)
+    ep = f"tls/127.0.0.1:{free_port()}"
+    env = clean_env() | {
+        "COSIM_ZENOH_TLS_CA": certs["ca"],
+        "COSIM_ZENOH_TLS_CERT": certs["cert"],
+        "COSIM_ZENOH_TLS_KEY": certs["key"],
+        "COSIM_ZENOH_TLS_MTLS": "1",
+    }
+    router = Router(["--listen", ep], env=env)
+    try:
+        ca = {"transport/link/tls/root_ca_certificate": certs["ca"]}
+        mine = {
+            "transport/link/tls/connect_certificate": certs["client_cert"],
+            "transport/link/tls/connect_private_key": certs["client_key"],
+            "transport/link/tls/enable_mtls": True,
+        }
+        client(ep, **ca, **mine).close()
+        with pytest.raises(TransportError):
+            client(ep, **ca).close()  # trusts the router, but shows no certificate
+    finally:
+        router.stop()
