@@ -197,6 +197,12 @@ class Coordinator:
             who = msg["who"]
             if who in self._done:
                 return None
+            check = getattr(self._t, "token_alive", None)
+            if check is not None and check(alive_key(self.run_id, who)):
+                # a token can be undeclared and redeclared while the mesh re-routes; the process is alive
+                self._report({"event": "spurious_token_loss", "federate": who})
+                self._alive.add(who)
+                return None
             return RunOutcome(False, f"{who} disappeared from the bus (process died or stalled > lease)", who)
         if kind == "progress":
             self._report(msg)

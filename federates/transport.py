@@ -169,6 +169,10 @@ class MemoryTransport:
         self._watches.append(entry)
         self._hub._watch(key_expr, callback)
 
+    def token_alive(self, key: str, timeout: float = 0.5) -> bool:
+        with self._hub._lock:
+            return key in self._hub._tokens
+
     def close(self) -> None:
         if not self._closed:
             self._closed = True

@@ -174,6 +174,14 @@ class ZenohTransport:
         sub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
         self._watches.append(sub)
 
+    def token_alive(self, key: str, timeout: float = 0.5) -> bool:
+        """Ask the bus whether a liveliness token is declared right now (a second opinion on a drop)."""
+        try:
+            replies = self.session.liveliness().get(key, timeout=timeout)
+            return any(getattr(r, "ok", None) is not None for r in replies)
+        except Exception:  # a closing session cannot vouch for anyone
+            return False
+
     def _ensure_watchdog(self) -> None:
         if self._watchdog is None:
             self._watchdog = threading.Thread(target=self._watch_loop, name="cosim-watchdog", daemon=True)
