@@ -9,6 +9,7 @@ a grant is applied to the step that starts there.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -289,6 +290,10 @@ class GridApp(App):
             self._publish(out)
 
     def _publish(self, out: Any) -> None:
+        # A GFM's local measurements are its droop's filtered p, q, v (what the DAC's algebra assumes:
+        # ω = ω0 + mp(Pset − p_filtered)); publishing the unfiltered terminal power made the DAC chatter.
+        filt = self.sim.gfm.filt if self.sim.gfm.n else None
+        k_gfm = 0
         for i, (name, kind) in enumerate(zip(out.names, out.kinds, strict=True)):
             f, p, q, s, v, ps = (
                 float(out.f_hz[i]),
@@ -299,6 +304,10 @@ class GridApp(App):
                 float(out.pset_pu[i]),
             )
             if kind == "gfm":
+                assert filt is not None
+                p, q, v = float(filt[0][k_gfm]), float(filt[1][k_gfm]), float(filt[2][k_gfm])
+                k_gfm += 1
+                s = math.hypot(p, q)
                 self.pub_gfm[name].publish(GfmMeasurement(f_hz=f, p_pu=p, q_pu=q, s_pu=s, v_pu=v, pset_pu=ps))
             elif kind == "gfl":
                 self.pub_gfl[name].publish(
