@@ -195,6 +195,43 @@ def _coordinator(
 
 
 @app.command()
+def sweep(
+    scenario: ScenarioArg,
+    param: Annotated[
+        str | None,
+        typer.Option(help="dotted.path=start:stop:step (default: the scenario's meta.sweep)"),
+    ] = None,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", help="runs in parallel (each its own run id)")] = 1,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="output folder (default runs/<scenario>-sweep)")
+    ] = None,
+    set_: SetOpt = None,
+    seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
+) -> None:
+    """Run a scenario over a range of one parameter, with and without DAC; write sweep.csv and the plot."""
+    _guard(_sweep)(scenario, param, jobs, out, set_ or [], seed)
+
+
+def _sweep(scenario: Path, param: str | None, jobs: int, out: Path | None, sets: list[str], seed: int | None) -> None:
+    from .analysis import parse_sweep, run_sweep
+    from .errors import ScenarioError
+    from .session import prepare
+
+    if jobs < 1:
+        raise ScenarioError(f"--jobs must be >= 1, got {jobs}")
+    sc, _ = prepare(scenario, sets, seed=seed)
+    if param is None:
+        m = sc.meta.get("sweep")
+        if not m:
+            raise ScenarioError(f"{scenario}: no --param given and the scenario has no meta.sweep")
+        param = f"{m['param']}={m['start']}:{m['stop']}:{m['step']}"
+    spec = parse_sweep(param)
+    folder = out or Path("runs") / f"{sc.name}-sweep"
+    csv_path = run_sweep(scenario, spec, folder, sets, jobs=jobs, seed=seed)
+    typer.echo(f"ok: {len(spec.values)} values x 2 -> {csv_path}")
+
+
+@app.command()
 def validate(scenario: ScenarioArg, set_: SetOpt = None) -> None:
     """Check a scenario file (and --set overrides) without running it."""
     _guard(_validate)(scenario, set_ or [])

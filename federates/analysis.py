@@ -1,0 +1,286 @@
+"""Summary metrics of a recorded run, with/without-DAC comparison, parameter sweeps and the results report.
+
+The log is the source of truth: every number here is computed from a run's ``run.mcap``.
+
+- `analyse` (called by ``cosim run`` when the scenario has ``meta.analysis``): frequency extremes, time
+  outside the safe band after the first event, time below the IEEE 1547-2018 UF2 threshold, GFL trips, collapse,
+  and the paper-style figure of the run.
+- `compare_runs` (``cosim run --compare``): the scenario with and without DAC, both in one figure.
+- `run_sweep` (``cosim sweep``): one run per parameter value, with and without DAC, into ``sweep.csv`` and the
+  Fig. 9-style plot.
+- ``python -m federates.analysis report``: runs every paper scenario and regenerates ``docs/results.md``.
+
+"System frequency" is the set of frequency channels selected by ``meta.analysis.freq_sources`` (``gfm``,
+``diesel``, ``bus``): at each logged instant the lowest and highest of them are compared with the band, so a
+violation anywhere in the energised network counts. Bus channels of a de-energised bus (|V| < 0.5 pu, e.g.
+Region 4 before its pick-up) are left out: their frequency is undefined.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .mcaplog import iter_messages, summarize
+from .timing import SECOND
+
+__all__ = [
+    "AnalysisConfig",
+    "SweepSpec",
+    "analyse",
+    "compare_runs",
+    "frequency_metrics",
+    "parse_sweep",
+    "run_sweep",
+]
+
+_V_ENERGISED_PU = 0.5  # below this a bus is treated as dark (its frequency is meaningless)
+_KINDS = ("gfm", "diesel", "bus")
+
+
+@dataclass(frozen=True, slots=True)
+class AnalysisConfig:
+    """What `analyse` measures, from ``scenario.meta.analysis``."""
+
+    band_hz: tuple[float, float] = (59.9, 60.1)
+    first_event_s: float = 0.0
+    uf2_hz: float = 56.5
+    freq_sources: tuple[str, ...] = _KINDS
+    grid: str = "grid"
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any] | None) -> AnalysisConfig:
+        m = dict(meta or {})
+        lo, hi = (float(x) for x in m.get("band_hz", cls.band_hz))
+        if not lo < hi:
+            raise ValueError(f"meta.analysis.band_hz: need lo < hi, got {[lo, hi]}")
+        sources = tuple(m.get("freq_sources", _KINDS))
+        bad = [s for s in sources if s not in _KINDS]
+        if bad or not sources:
+            raise ValueError(f"meta.analysis.freq_sources: use some of {list(_KINDS)}, got {list(sources)}")
+        return cls((lo, hi), float(m.get("first_event_s", 0.0)), float(m.get("uf2_hz", 56.5)), sources,
+                   str(m.get("grid", "grid")))
+
+
+def _freq_series(log: Path, cfg: AnalysisConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time (s), lowest and highest frequency over the selected channels at every logged instant."""
+    prefixes = tuple(f"{cfg.grid}/{k}/" for k in cfg.freq_sources)
+    topics = [c.topic for c in summarize(log).channels
+              if c.message_count and c.topic.startswith(prefixes) and "/" not in c.topic.split("/", 2)[2]]
+    lo: dict[int, float] = {}
+    hi: dict[int, float] = {}
+    if not topics:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    for m in iter_messages(log, topics):
+        d = m.data
+        f = d.get("f_hz") if isinstance(d, dict) else None
+        if not isinstance(f, int | float) or not math.isfinite(f):
+            continue
+        if m.topic.startswith(f"{cfg.grid}/bus/") and float(d.get("v_pu", 1.0)) < _V_ENERGISED_PU:
+            continue
+        t = m.log_time_ns
+        lo[t] = min(lo.get(t, math.inf), f)
+        hi[t] = max(hi.get(t, -math.inf), f)
+    ts = np.array(sorted(lo), dtype=np.int64)
+    return ts / SECOND, np.array([lo[t] for t in ts]), np.array([hi[t] for t in ts])
+
+
+def _longest_run(mask: np.ndarray, dt: float) -> float:
+    best = cur = 0
+    for x in mask:
+        cur = cur + 1 if x else 0
+        best = max(best, cur)
+    return best * dt
+
+
+def frequency_metrics(t: np.ndarray, f_lo: np.ndarray, f_hi: np.ndarray, cfg: AnalysisConfig) -> dict[str, Any]:
+    """Extremes and violation times of a sampled frequency envelope (each sample stands for one step)."""
+    if t.size == 0:
+        return {"freq_min_hz": None, "freq_max_hz": None, "band_hz": list(cfg.band_hz), "band_violation_s": None,
+                "uf2_violation_s": None, "uf2_longest_s": None, "freq_final_hz": None}
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    after = t >= cfg.first_event_s
+    out_band = after & ((f_lo < cfg.band_hz[0]) | (f_hi > cfg.band_hz[1]))
+    below = f_lo < cfg.uf2_hz
+    i_min, i_max = int(np.argmin(f_lo)), int(np.argmax(f_hi))
+    return {
+        "freq_min_hz": round(float(f_lo[i_min]), 4),
+        "freq_min_t_s": round(float(t[i_min]), 3),
+        "freq_max_hz": round(float(f_hi[i_max]), 4),
+        "freq_max_t_s": round(float(t[i_max]), 3),
+        "freq_final_hz": round(float(0.5 * (f_lo[-1] + f_hi[-1])), 4),
+        "band_hz": list(cfg.band_hz),
+        "band_violation_s": round(float(out_band.sum()) * dt, 4),
+        "band_violation_above_s": round(float((after & (f_hi > cfg.band_hz[1])).sum()) * dt, 4),
+        "band_violation_below_s": round(float((after & (f_lo < cfg.band_hz[0])).sum()) * dt, 4),
+        "uf2_hz": cfg.uf2_hz,
+        "uf2_violation_s": round(float(below.sum()) * dt, 4),
+        "uf2_longest_s": round(_longest_run(below, dt), 4),
+    }
+
+
+def _events(log: Path, grid: str) -> tuple[list[dict[str, Any]], bool, float | None, str | None]:
+    trips: list[dict[str, Any]] = []
+    collapse_t: float | None = None
+    reason: str | None = None
+    topics = [f"{grid}/events/trip", f"{grid}/events/collapse"]
+    present = {c.topic for c in summarize(log).channels if c.message_count}
+    for m in iter_messages(log, [t for t in topics if t in present]):
+        d = m.data
+        if m.topic.endswith("/trip"):
+            trips.append({"name": d["device"], "t_s": round(float(d["t_s"]), 4), "reason": d["reason"]})
+        elif collapse_t is None:
+            collapse_t, reason = round(float(d["t_s"]), 4), str(d["reason"])
+    return trips, collapse_t is not None, collapse_t, reason
+
+
+def analyse(log_path: Path, scenario: Any, *, figure: bool = True) -> dict[str, Any]:
+    """Summary metrics of one recorded run (keys listed in the module docstring) and its figure."""
+    log = Path(log_path)
+    cfg = AnalysisConfig.from_meta(scenario.meta.get("analysis"))
+    t, lo, hi = _freq_series(log, cfg)
+    out = frequency_metrics(t, lo, hi, cfg)
+    trips, collapsed, collapse_t, reason = _events(log, cfg.grid)
+    out.update(gfl_trips=trips, collapsed=collapsed, collapse_t_s=collapse_t, collapse_reason=reason)
+    if figure:
+        from .plotting import plot_run
+
+        png = log.parent / "figure.png"
+        plot_run(log, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{scenario.name}: {scenario.description}")
+        out["figure"] = str(png)
+    return out
+
+
+# ------------------------------------------------------------------------------------------- comparison
+
+
+def compare_runs(path: Path, out: Path | None, sets: list[str], *, seed: int | None, quiet: bool) -> int:
+    """Run the scenario with and without DAC into ``<out>/dac`` and ``<out>/nodac``; draw both in one figure."""
+    from .plotting import plot_compare
+    from .session import prepare, run_scenario
+
+    scenario, _ = prepare(path, sets, seed=seed)
+    base = out or Path("runs") / f"{scenario.name}-compare"
+    summaries: dict[str, dict[str, Any]] = {}
+    for label, no_dac in (("dac", False), ("nodac", True)):
+        res, summary = run_scenario(path, base / label, sets, seed=seed, no_dac=no_dac, progress=not quiet)
+        summaries[label] = summary
+        if not res.ok:
+            print(f"error: the {label} run failed: {summary.get('failure')}", file=sys.stderr)
+            return 1
+    cfg = AnalysisConfig.from_meta(scenario.meta.get("analysis"))
+    png = base / "compare.png"
+    plot_compare(base / "dac" / "run.mcap", base / "nodac" / "run.mcap", png, band_hz=cfg.band_hz,
+                 uf2_hz=cfg.uf2_hz, title=f"{scenario.name}: with and without DAC")
+    (base / "compare.json").write_text(json.dumps(summaries, indent=2))
+    if not quiet:
+        for label, s in summaries.items():
+            print(f"{label:6s} " + _one_line(s))
+        print(f"figure: {png}")
+    return 0
+
+
+def _one_line(s: dict[str, Any]) -> str:
+    trips = s.get("gfl_trips") or []
+    return (f"f {s.get('freq_min_hz')}..{s.get('freq_max_hz')} Hz, outside band {s.get('band_violation_s')} s, "
+            f"below UF2 {s.get('uf2_violation_s')} s, trips {len(trips)}, collapsed {s.get('collapsed')}, "
+            f"wall {s.get('wall_s')} s")
+
+
+# ----------------------------------------------------------------------------------------------- sweeps
+
+
+@dataclass(frozen=True, slots=True)
+class SweepSpec:
+    """One swept parameter: dotted path into the scenario and its values (start..stop inclusive)."""
+
+    path: str
+    values: tuple[float, ...]
+
+    @property
+    def column(self) -> str:
+        """CSV column name: ``rating_kva`` for a rating, else the last path component."""
+        return self.path.rsplit(".", 1)[-1]
+
+
+def parse_sweep(text: str) -> SweepSpec:
+    """``dotted.path=start:stop:step`` (stop included when it lies on the grid) -> `SweepSpec`."""
+    from .errors import ScenarioError
+
+    path, eq, rng = text.partition("=")
+    parts = rng.split(":")
+    if not eq or not path or len(parts) != 3:
+        raise ScenarioError(f"--param {text!r}: write dotted.path=start:stop:step, e.g. "
+                            "federates.grid.params.gfm.gfm2.rating_kva=55:85:5")
+    try:
+        start, stop, step = (float(p) for p in parts)
+    except ValueError:
+        raise ScenarioError(f"--param {text!r}: start, stop and step must be numbers") from None
+    if not step > 0 or stop < start:
+        raise ScenarioError(f"--param {text!r}: need step > 0 and stop >= start")
+    n = math.floor((stop - start) / step + 1e-9) + 1
+    values = tuple(round(start + i * step, 10) for i in range(n))
+    return SweepSpec(path, values)
+
+
+def _fmt(v: float) -> str:
+    return str(int(v)) if float(v).is_integer() else repr(v)
+
+
+def run_sweep(
+    path: Path,
+    spec: SweepSpec,
+    out: Path,
+    sets: Sequence[str] = (),
+    *,
+    jobs: int = 1,
+    dac_cases: Iterable[bool] = (True, False),
+    seed: int | None = None,
+) -> Path:
+    """One run per (value, dac) in a thread pool of ``jobs`` launches; writes ``sweep.csv`` and ``sweep.png``.
+
+    Each run has its own run id and folder ``<out>/<column>=<value>-{dac,nodac}``. Returns the CSV path.
+    """
+    from .plotting import plot_sweep
+    from .session import run_scenario
+
+    out.mkdir(parents=True, exist_ok=True)
+    cases = [(v, d) for v in spec.values for d in dac_cases]
+
+    def one(case: tuple[float, bool]) -> dict[str, Any]:
+        value, dac = case
+        folder = out / f"{spec.column}={_fmt(value)}-{'dac' if dac else 'nodac'}"
+        res, summary = run_scenario(path, folder, [*sets, f"{spec.path}={_fmt(value)}"], seed=seed,
+                                    no_dac=not dac, progress=False)
+        return {spec.column: value, "dac": dac, "ok": res.ok, **summary}
+
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        rows = list(pool.map(one, cases))
+    metric_cols = ["uf2_violation_s", "collapsed", "collapse_t_s", "freq_min_hz", "freq_max_hz",
+                   "band_violation_s", "uf2_longest_s", "n_gfl_trips", "ok", "wall_s"]
+    csv_path = out / "sweep.csv"
+    with csv_path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow([spec.column, "dac", *metric_cols])
+        for r in rows:
+            r["n_gfl_trips"] = len(r.get("gfl_trips") or [])
+            w.writerow([_fmt(r[spec.column]), str(r["dac"]).lower(),
+                        *[_cell(r.get(c)) for c in metric_cols]])
+    if spec.column == "rating_kva":
+        plot_sweep(csv_path, out / "sweep.png", title="GFM rating sweep (black start, Fig. 9)")
+    return csv_path
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    return "" if v is None else str(v)
