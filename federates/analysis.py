@@ -284,3 +284,117 @@ def _cell(v: Any) -> str:
     if isinstance(v, bool):
         return str(v).lower()
     return "" if v is None else str(v)
+
+
+# ----------------------------------------------------------------------------------------------- report
+
+_PAPER: dict[str, tuple[str, str]] = {
+    "transients": ("IV-B", "Without DAC the frequency settles above 60.1 Hz after islanding and near 59.8 Hz after "
+                   "the Region 4 pick-up; with DAC it stays within 59.9-60.1 Hz."),
+    "black_start": ("IV-C", "Without DAC all 3 GFLs trip (below 56.5 Hz for 160 ms) and the system collapses; "
+                    "with DAC no GFL trips."),
+    "cyber_attack": ("IV-D", "Without DAC the masked set-points push the frequency out of the band (2-12 s) and "
+                     "GFM#1 goes to 0 pu; with DAC the frequency stays within the band."),
+}
+
+
+def _ours(s: dict[str, Any]) -> str:
+    trips = s.get("gfl_trips") or []
+    names = sorted({t["name"] for t in trips})
+    return (f"f {s.get('freq_min_hz')}-{s.get('freq_max_hz')} Hz (final {s.get('freq_final_hz')}), "
+            f"outside band {s.get('band_violation_s')} s, below 56.5 Hz {s.get('uf2_violation_s')} s, "
+            f"GFL trips {len(trips)}{' ' + ','.join(names) if names else ''}, "
+            f"collapsed {'yes at ' + str(s.get('collapse_t_s')) + ' s' if s.get('collapsed') else 'no'}")
+
+
+def report(
+    scenarios_dir: Path, docs_dir: Path, runs_dir: Path, *, names: Sequence[str] = tuple(_PAPER),
+    sweep: bool = False, jobs: int = 1,
+) -> Path:
+    """Run every paper scenario with and without DAC (and the sweep if asked); write ``docs/results.md``."""
+    import shutil
+
+    from .session import run_scenario
+
+    fig_dir = docs_dir / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    rows: list[str] = []
+    figures: list[str] = []
+    for name in names:
+        path = scenarios_dir / f"{name}.yaml"
+        res: dict[str, dict[str, Any]] = {}
+        for label, no_dac in (("dac", False), ("nodac", True)):
+            _, res[label] = run_scenario(path, runs_dir / name / label, [], no_dac=no_dac, progress=False)
+        from .plotting import plot_compare
+
+        cfg = AnalysisConfig.from_meta(_meta(path))
+        png = fig_dir / f"{name}_compare.png"
+        plot_compare(runs_dir / name / "dac" / "run.mcap", runs_dir / name / "nodac" / "run.mcap", png,
+                     band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{name}: with and without DAC")
+        figures.append(f"![{name}](figures/{png.name})")
+        sec, claim = _PAPER.get(name, ("", ""))
+        rows.append(f"| {sec} `{name}` | {claim} | **without DAC:** {_ours(res['nodac'])}<br>**with DAC:** "
+                    f"{_ours(res['dac'])} | {res['dac'].get('wall_s')} / {res['nodac'].get('wall_s')} |")
+        (runs_dir / name / "summaries.json").write_text(json.dumps(res, indent=2))
+    sweep_txt = ""
+    if sweep:
+        spec_path = scenarios_dir / "inverter_size_sweep.yaml"
+        m = _meta(spec_path, key="sweep")
+        spec = parse_sweep(f"{m['param']}={m['start']}:{m['stop']}:{m['step']}")
+        csv_path = run_sweep(spec_path, spec, runs_dir / "sweep", jobs=jobs)
+        shutil.copy(csv_path, fig_dir / "sweep.csv")
+        shutil.copy(csv_path.parent / "sweep.png", fig_dir / "sweep.png")
+        sweep_txt = ("\n## Fig. 9: inverter-size sweep\n\nPaper: unstable below ~62 kW even with DAC, stable without "
+                     "DAC above ~73 kW; with DAC a ~15 % smaller inverter gives the same violation time, or 21 % "
+                     "less violation time at the same size.\n\nOurs (`figures/sweep.csv`):\n\n"
+                     + _csv_table(fig_dir / "sweep.csv") + "\n![sweep](figures/sweep.png)\n")
+    text = (
+        "# Results: the paper's claims against ours\n\n"
+        "Regenerate with `python -m federates.analysis report` (add `--sweep` for Fig. 9; about "
+        "2 min per scenario run on the 2-core development machine). Every number below is computed from the "
+        "recorded `run.mcap` of a run (`federates/analysis.py`); model choices are in `docs/scenarios.md`.\n\n"
+        "| case | paper | ours | wall s (DAC / no DAC) |\n|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+        + "\n\n".join(figures) + "\n" + sweep_txt
+    )
+    out = docs_dir / "results.md"
+    out.write_text(text, encoding="utf-8")
+    return out
+
+
+def _meta(path: Path, key: str = "analysis") -> dict[str, Any]:
+    import yaml
+
+    return dict((yaml.safe_load(path.read_text(encoding="utf-8")).get("meta") or {}).get(key) or {})
+
+
+def _csv_table(path: Path) -> str:
+    with path.open(newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    keep = [i for i, c in enumerate(rows[0]) if c in
+            ("rating_kva", "dac", "uf2_violation_s", "uf2_longest_s", "n_gfl_trips", "collapsed", "freq_min_hz")]
+    lines = ["| " + " | ".join(rows[0][i] for i in keep) + " |", "|" + "---|" * len(keep)]
+    lines += ["| " + " | ".join(r[i] for i in keep) + " |" for r in rows[1:]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m federates.analysis report [--sweep] [--jobs J] [--runs DIR]``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m federates.analysis")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    rp = sub.add_parser("report", help="run the paper scenarios and regenerate docs/results.md")
+    rp.add_argument("--sweep", action="store_true", help="also run the Fig. 9 inverter-size sweep")
+    rp.add_argument("--jobs", type=int, default=1, help="parallel runs in the sweep")
+    rp.add_argument("--runs", type=Path, default=Path("runs/report"), help="where the runs go")
+    rp.add_argument("--only", nargs="*", default=list(_PAPER), help="scenario names to run")
+    root = Path(__file__).resolve().parents[1]
+    rp.add_argument("--root", type=Path, default=root, help="project root (scenarios/, docs/)")
+    a = ap.parse_args(argv)
+    out = report(a.root / "scenarios", a.root / "docs", a.runs, names=a.only, sweep=a.sweep, jobs=a.jobs)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

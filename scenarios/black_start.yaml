@@ -32,14 +32,8 @@ meta:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below
     first_event_s: 2.0        # band_violation_s counts from here (the islanding)
     uf2_hz: 56.5              # IEEE 1547-2018 UF2 threshold (0.16 s clearing)
-    freq_sources: [gfm, diesel, bus]   # which channels define "system frequency" (min/max/violations)
-  sweep:
-    # Fig. 9: violation time below 56.5 Hz vs the GFM rating, with and without DAC. The paper's axis spans
-    # roughly 55-85 kW; we sweep the kVA rating over the same range (the GFM runs near 1 pu P at the nadir).
-    param: federates.grid.params.gfm.gfm2.rating_kva
-    start: 55
-    stop: 85
-    step: 5
+    freq_sources: [gfm, diesel]   # "system frequency" = the sources' own frequencies (bus FM_SIMPLE spikes on
+                                  # the phasor jump at switching, e.g. 77 Hz at Region 4's first energised step)
 federates:
   grid:
     kind: grid

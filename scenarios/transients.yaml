@@ -25,7 +25,7 @@ meta:
     band_hz: [59.9, 60.1]     # the paper's IV-B safe limits
     first_event_s: 1.0        # band_violation_s counts from the islanding
     uf2_hz: 56.5
-    freq_sources: [gfm, diesel, bus]
+    freq_sources: [gfm, diesel]   # sources' own frequencies; bus FM_SIMPLE spikes on switching phasor jumps
 federates:
   grid:
     kind: grid

@@ -1,0 +1,111 @@
+# Paper Fig. 9, "inverter size vs violation time": the black-start case of Section IV-C
+# (scenarios/black_start.yaml, identical network, resources and events; every assumption is commented there)
+# run over a range of GFM ratings with and without DAC. Output: the time the frequency spends below the
+# IEEE 1547-2018 UF2 threshold (56.5 Hz) against the rating. The paper calls the swept unit "GFM#1"; the IV-C
+# system has a single GFM (GFM#2 in its text, the 75 kVA reserve), which is the one swept here.
+#
+# Run: `cosim sweep scenarios/inverter_size_sweep.yaml [--jobs 2]` (range from meta.sweep below), or give
+# `--param federates.grid.params.gfm.gfm2.rating_kva=55:85:5`. Writes sweep.csv and sweep.png.
+#
+# --- the black-start scenario follows (kept in sync with scenarios/black_start.yaml by
+# tests/test_scenarios.py::test_sweep_matches_black_start) ---
+# Paper Section IV-C, "black start assist": Microgrids 2 and 3 (networked) re-energise Region 4 at t = 12 s.
+# Resource mix of the paper's Table I for this case: 3 diesel generators, 1 grid-forming inverter (GFM#2, a
+# 75 kVA reserve in Microgrid 3) and 3 grid-following PV inverters complying with IEEE 1547-2018.
+#
+# Network: the shipped IEEE 123-node feeder, partition "grouping A" of ieee123-microgrids.md (a GUESS; the
+# paper does not publish its buses): MG2 = the 67-100 block behind Sw4 (60-160), MG3 = the 101-114 block
+# behind Sw5 (97-197), Region 4 = the 35-51 block behind Sw3 (18-135), picked up from MG3 through the normally
+# open tie Sw7 (151-300). Region 4 carries 755 kW / 470 kvar = 889 kVA nominal (the paper: 920 kVA).
+#
+# Islanding at t = 2 s, APPROXIMATED: GridSim has no stiff substation source yet, so the grid-connected state
+# cannot be simulated. Before 2 s the networked MG2+MG3 also supply the 52-66 block of MG1 (550 kW / 300 kvar,
+# reached through Sw4 with Sw2 13-152 and Sw1 open), standing in for the power the microgrids exported to the
+# feeder before islanding. At 2 s Sw4 opens: the microgrids lose that load (the generation-load imbalance of
+# the paper) and the frequency rises by droop. The 52-66 block is then de-energised (no source of its own).
+# Everything else of MG1 (substation side) is de-energised throughout.
+#
+# At 8 s every diesel is re-dispatched to 60 Hz (speed reference to 60 Hz, the droop line moved through the
+# present output: `grid.devices.diesel.DieselBank.redispatch`), the paper's "DGs re-dispatched to bring the
+# frequency of microgrids 2 and 3 to the nominal 60 Hz". At 12 s Sw7 closes and Region 4 is picked up in one
+# step (no cold-load inrush model: static ZIP loads).
+#
+# Without DAC the frequency dips after the pick-up; with DAC the GFM's set-point is raised as soon as the
+# frequency leaves the safe band. Run: `cosim run scenarios/black_start.yaml` (with DAC) and
+# `... --no-dac`, or `--compare` for both in one figure.
+name: inverter_size_sweep
+description: Fig. 9 sweep of the GFM rating on the black-start case; IEEE 123 networked MG2+MG3 (3 DGs, 1 GFM 75 kVA, 3 GFLs), islanding 2 s, DG re-dispatch 8 s, Region 4 pick-up 12 s.
+stop_time: 20s
+seed: 1
+timeout: 60s
+meta:
+  analysis:
+    band_hz: [59.5, 60.5]     # same as the DAC's safe band below
+    first_event_s: 2.0        # band_violation_s counts from here (the islanding)
+    uf2_hz: 56.5              # IEEE 1547-2018 UF2 threshold (0.16 s clearing)
+    freq_sources: [gfm, diesel]   # "system frequency" = the sources' own frequencies (bus FM_SIMPLE spikes on
+                                  # the phasor jump at switching, e.g. 77 Hz at Region 4's first energised step)
+  sweep:
+    # Fig. 9: violation time below 56.5 Hz vs the GFM rating, with and without DAC. The paper's axis spans
+    # roughly 55-85 kW; we sweep the kVA rating over the same range (the GFM runs near 1 pu P at the nadir).
+    param: federates.grid.params.gfm.gfm2.rating_kva
+    start: 55
+    stop: 85
+    step: 5
+federates:
+  grid:
+    kind: grid
+    period: 1ms               # GridLAB-D deltamode step used in the paper's co-simulation
+    params:
+      feeder: ieee123
+      switches:
+        Sw1: false            # substation breaker open: no stiff source in GridSim (see header)
+        Sw2: false            # 13-152: keeps the 1-34 block (rest of MG1) off; the 52-66 block hangs on MG2
+        Sw3: false            # 18-135: Region 4 separated from MG1 (the paper: "Region 4 disconnected")
+        Sw4: true             # 60-160: MG2 feeds the 52-66 block until the islanding event
+        Sw5: true             # 97-197: MG2 and MG3 networked throughout
+        Sw7: false            # 151-300 tie (MG3 - Region 4), open until the pick-up
+      diesel:
+        # 3 DGs, 2.1 MVA in all. Dispatched so that after islanding they hold about 1.0 MVA of headroom (the
+        # paper's "DGs providing an additional 997 kVA of backup"). dg1 is the swing unit of the initial power
+        # flow (takes up the balance). Governor: GGOV1 core with the gains of PNNL's IEEE-123 microgrid autotest
+        # (physics.md §2.3: Kpgov 5, Kigov 10, Tact 0.05, Tb 0.01, Tc 0.2, ropen/rclose ±50); the GridLAB-D
+        # create() defaults (ropen 0.1 pu/s) are a slow gas-turbine valve, not a diesel. Droop mode on Pelec
+        # (R = 4 %, GridLAB-D default) so that "re-dispatch to 60 Hz" is meaningful (isochronous units would
+        # return to 60 Hz by themselves). H = 0.7 s (GridLAB-D default, also used by the PNNL example).
+        dg1: {bus: "76", rating_kva: 1000, p0_kw: null,
+              params: &gov {kpgov: 5.0, kigov: 10.0, tact: 0.05, tb: 0.01, tc: 0.2, ropen: 50.0, rclose: -50.0}}
+        dg2: {bus: "86", rating_kva: 600, p0_kw: 450, params: *gov}     # MG2, mid-feeder 3-phase bus
+        dg3: {bus: "108", rating_kva: 500, p0_kw: 350, params: *gov}    # MG3, near the 151-300 tie
+      gfm:
+        # GFM#2 of the paper: a 75 kVA reserve in MG3 ("Region 3"), CERTS droop with GridLAB-D defaults
+        # (mp 3.77 rad/s/pu = 1 %, i.e. 0.6 Hz/pu), Pmax = 1 pu (a reserve inverter may not overload; the
+        # GridLAB-D default 1.5 pu overload threshold is for generic units), initial output 0.5 pu.
+        gfm2: {bus: "105", rating_kva: 75, p0_kw: 37.5, params: {pmax: 1.0}}
+      gfl:
+        # 3 PV inverters at "nearly maximum solar power output" (0.95 pu), 1547-2018 Category II ride-through
+        # (the grid's default: UF2 56.5 Hz / 0.16 s). Ratings and buses follow placement P2 of
+        # ieee123-microgrids.md plus a third unit in MG2.
+        gfl1: {bus: "89", rating_kva: 120, p_ref_pu: 0.95}
+        gfl2: {bus: "101", rating_kva: 100, p_ref_pu: 0.95}
+        gfl3: {bus: "93", rating_kva: 100, p_ref_pu: 0.95}
+      events:
+        - {at: 2s, switch: Sw4, closed: false, note: islanding - the networked MG2+MG3 lose the 52-66 block}
+        - {at: 8s, redispatch: dg1, f_ref_hz: 60.0, note: DG re-dispatch to 60 Hz}
+        - {at: 8s, redispatch: dg2, f_ref_hz: 60.0}
+        - {at: 8s, redispatch: dg3, f_ref_hz: 60.0}
+        - {at: 12s, switch: Sw7, closed: true, note: Region 4 energised from MG3}
+      monitor_buses: ["76", "105", "48"]   # MG2, MG3, and Region 4 (PV-rich region, dark until 12 s)
+      f_limits_hz: [45.0, 75.0]
+  dac-gfm2:
+    kind: dac
+    period: 1ms               # every grid step (the paper's DAC runs with the inverter)
+    params:
+      gfm: gfm2
+      p_star0: 0.5            # no secondary in IV-C: P* is the initial dispatch throughout
+      f_min: 59.5             # IV-C does not state its band; the paper's own alpha example uses 59.5-60.5 Hz
+      f_max: 60.5
+      q: 3
+      alpha: 0.1              # Hz^-2, physics.md §7(c): monotone for alpha*e^2 <= 1, i.e. excursions e <= 3.2 Hz
+                              # beyond the band (the no-DAC nadir is ~1-3 Hz below 59.5 Hz); docs/scenarios.md
+      m_p: 0.6                # = mp_hz_from_rad(3.77), the GFM's own droop
