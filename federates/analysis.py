@@ -60,7 +60,7 @@ class AnalysisConfig:
     @classmethod
     def from_meta(cls, meta: dict[str, Any] | None) -> AnalysisConfig:
         m = dict(meta or {})
-        lo, hi = (float(x) for x in m.get("band_hz", cls.band_hz))
+        lo, hi = (float(x) for x in m.get("band_hz", (59.9, 60.1)))
         if not lo < hi:
             raise ValueError(f"meta.analysis.band_hz: need lo < hi, got {[lo, hi]}")
         sources = tuple(m.get("freq_sources", _KINDS))

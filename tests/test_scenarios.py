@@ -1,0 +1,187 @@
+"""The paper's scenarios (Section IV): they validate, the analysis measures what it claims, and shortened runs
+over the real processes show the qualitative outcome our model gives (where it disagrees with the paper, a
+strict xfail records the paper's claim; see docs/results.md)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from federates.analysis import AnalysisConfig, frequency_metrics, parse_sweep
+from federates.errors import ScenarioError
+from federates.mcaplog import iter_messages
+from federates.scenario import load_scenario
+from federates.session import run_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+PAPER = ["transients", "black_start", "cyber_attack", "inverter_size_sweep"]
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_scenario_validates(name: str) -> None:
+    sc, _ = load_scenario(SCENARIOS / f"{name}.yaml", [])
+    assert sc.name == name
+    assert sc.meta["analysis"]["band_hz"][0] < 60.0 < sc.meta["analysis"]["band_hz"][1]
+    assert any(f.kind == "dac" for f in sc.federates.values())
+
+
+def _doc(name: str) -> dict[str, Any]:
+    return yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text(encoding="utf-8"))
+
+
+def test_sweep_matches_black_start() -> None:
+    """The Fig. 9 file is the black-start case plus meta.sweep: nothing else may drift."""
+    bs, sw = _doc("black_start"), _doc("inverter_size_sweep")
+    assert sw["federates"] == bs["federates"]
+    assert sw["meta"]["analysis"] == bs["meta"]["analysis"]
+    assert sw["stop_time"] == bs["stop_time"]
+    spec = parse_sweep("{param}={start}:{stop}:{step}".format(**sw["meta"]["sweep"]))
+    assert spec.column == "rating_kva"
+    load_scenario(SCENARIOS / "inverter_size_sweep.yaml", [f"{spec.path}={spec.values[0]}"])
+
+
+def test_resource_mix_matches_table_i() -> None:
+    """Table I of the paper: 2 DGs / 3 GFMs / 2 GFLs (IV-B, IV-D), 3 DGs / 1 GFM / 3 GFLs (IV-C)."""
+    for name, counts in (("transients", (2, 3, 2)), ("cyber_attack", (2, 3, 2)), ("black_start", (3, 1, 3))):
+        g = _doc(name)["federates"]["grid"]["params"]
+        assert (len(g["diesel"]), len(g["gfm"]), len(g["gfl"])) == counts, name
+    g = _doc("transients")["federates"]["grid"]["params"]
+    assert sum(d["rating_kva"] for d in g["diesel"].values()) == 2000
+    assert sum(d["rating_kva"] for d in g["gfm"].values()) == 1300
+    assert sum(d["rating_kva"] for d in g["gfl"].values()) == 220
+    assert _doc("black_start")["federates"]["grid"]["params"]["gfm"]["gfm2"]["rating_kva"] == 75
+
+
+def test_parse_sweep() -> None:
+    s = parse_sweep("federates.grid.params.gfm.gfm2.rating_kva=55:85:10")
+    assert s.values == (55, 65, 75, 85)
+    assert parse_sweep("a.b=0.1:0.3:0.1").values == (0.1, 0.2, 0.3)
+    with pytest.raises(ScenarioError, match="start:stop:step"):
+        parse_sweep("a.b=1:2")
+    with pytest.raises(ScenarioError, match="step > 0"):
+        parse_sweep("a.b=1:2:0")
+
+
+def test_frequency_metrics_on_a_known_trace() -> None:
+    """1 ms samples: 0.5 s at 60.2 Hz after the event, 0.2 s below 56.5 Hz: the counts must be exact."""
+    t = np.arange(0, 2000) * 1e-3
+    f = np.full_like(t, 60.0)
+    f[100:600] = 60.2  # 0.1-0.6 s: above the band, but 0.1-0.3 s is before the first event
+    f[1000:1200] = 56.0  # 0.2 s below UF2
+    f[1500:1550] = 56.4  # a separate 50 ms excursion
+    cfg = AnalysisConfig(band_hz=(59.9, 60.1), first_event_s=0.3, uf2_hz=56.5)
+    m = frequency_metrics(t, f, f, cfg)
+    assert m["freq_min_hz"] == 56.0 and m["freq_max_hz"] == 60.2
+    assert m["band_violation_above_s"] == pytest.approx(0.3)
+    assert m["band_violation_below_s"] == pytest.approx(0.25)
+    assert m["band_violation_s"] == pytest.approx(0.55)
+    assert m["uf2_violation_s"] == pytest.approx(0.25)
+    assert m["uf2_longest_s"] == pytest.approx(0.2)
+
+
+def test_analysis_config_rejects_bad_meta() -> None:
+    with pytest.raises(ValueError, match="lo < hi"):
+        AnalysisConfig.from_meta({"band_hz": [60.1, 59.9]})
+    with pytest.raises(ValueError, match="freq_sources"):
+        AnalysisConfig.from_meta({"freq_sources": ["pmu"]})
+
+
+# ------------------------------------------------------------------------- shortened runs over the bus
+
+
+def _short(tmp: Path, name: str, stop: str, events: list[dict[str, Any]], first_event_s: float) -> Path:
+    """The scenario with a compressed timeline (same network, resources and controllers)."""
+    doc = _doc(name)
+    doc["stop_time"] = stop
+    doc["federates"]["grid"]["params"]["events"] = events
+    doc["meta"]["analysis"]["first_event_s"] = first_event_s
+    if "attacker" in doc["federates"]:
+        doc["federates"]["attacker"]["params"].update(start="0.5s", end="2s")
+    path = tmp / f"{name}_short.yaml"
+    path.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    return path
+
+
+def _both(path: Path, tmp: Path) -> dict[str, dict[str, Any]]:
+    out = {}
+    for label, no_dac in (("dac", False), ("nodac", True)):
+        res, summary = run_scenario(path, tmp / label, [], no_dac=no_dac, progress=False)
+        assert res.ok, summary.get("failure")
+        on_disk = json.loads((tmp / label / "summary.json").read_text())
+        assert on_disk["dac"] is (not no_dac)
+        assert Path(on_disk["figure"]).exists()
+        for key in ("sim_s", "wall_s", "freq_min_hz", "freq_max_hz", "band_hz", "band_violation_s",
+                    "uf2_violation_s", "gfl_trips", "collapsed", "collapse_t_s"):
+            assert key in on_disk, key
+        out[label] = on_disk
+    return out
+
+
+def _dac_acted(log: Path) -> bool:
+    return any(m.data["acted"] for m in iter_messages(log) if m.topic.endswith("/status")
+               and m.topic.startswith("dac-"))
+
+
+@pytest.fixture(scope="module")
+def transients_short(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, dict[str, Any]]]:
+    tmp = tmp_path_factory.mktemp("transients")
+    path = _short(tmp, "transients", "2s", [{"at": "0.3s", "switch": "Sw4", "closed": False}], 0.3)
+    return tmp, _both(path, tmp)
+
+
+@pytest.mark.integration
+def test_transients_islanding_overfrequency(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
+    """Losing the exported load pushes the frequency above 60.1 Hz without DAC; the DAC acts and lowers it."""
+    tmp, s = transients_short
+    assert s["nodac"]["freq_max_hz"] > 60.1
+    assert s["nodac"]["band_violation_above_s"] > 1.0
+    assert not _dac_acted(tmp / "nodac" / "run.mcap")
+    assert _dac_acted(tmp / "dac" / "run.mcap")
+    assert s["dac"]["freq_final_hz"] < s["nodac"]["freq_final_hz"]
+
+
+@pytest.mark.integration
+@pytest.mark.xfail(strict=True, reason="paper IV-B: with DAC the band holds; ours chatters at the band edge "
+                   "(the DAC reads the GFM's algebraic droop frequency, which its own set-point moves; "
+                   "docs/results.md)")
+def test_transients_dac_holds_band(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
+    _, s = transients_short
+    assert s["dac"]["band_violation_s"] < 0.1
+
+
+@pytest.mark.integration
+def test_black_start_short(tmp_path: Path) -> None:
+    """Compressed IV-C: islanding 0.3 s, re-dispatch 0.8 s, Region 4 pick-up 1.2 s. With DAC no GFL trips."""
+    events = [{"at": "0.3s", "switch": "Sw4", "closed": False},
+              *({"at": "0.8s", "redispatch": d, "f_ref_hz": 60.0} for d in ("dg1", "dg2", "dg3")),
+              {"at": "1.2s", "switch": "Sw7", "closed": True}]
+    s = _both(_short(tmp_path, "black_start", "2s", events, 0.3), tmp_path)
+    assert s["dac"]["gfl_trips"] == []
+    assert not s["dac"]["collapsed"]
+    assert s["nodac"]["freq_min_hz"] < 59.5  # the pick-up drives it out of the safe band
+    assert s["dac"]["freq_min_hz"] >= s["nodac"]["freq_min_hz"] - 0.01
+
+
+@pytest.mark.integration
+def test_cyber_attack_short(tmp_path: Path) -> None:
+    """Compressed IV-D: islanding 0.3 s, mask 0.5-2 s. The attacker's forged values reach the DAC agents."""
+    s = _both(_short(tmp_path, "cyber_attack", "2s", [{"at": "0.3s", "switch": "Sw4", "closed": False}], 0.3),
+              tmp_path)
+    assert s["nodac"]["freq_max_hz"] > 60.1
+    assert _dac_acted(tmp_path / "dac" / "run.mcap")
+    assert not _dac_acted(tmp_path / "nodac" / "run.mcap")
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.xfail(strict=True, reason="paper IV-C: without DAC the GFLs trip; in our model the pick-up nadir "
+                   "(~58.8 Hz) stays far above 56.5 Hz (docs/results.md)")
+def test_black_start_full_gfl_trips_without_dac(tmp_path: Path) -> None:
+    _, s = run_scenario(SCENARIOS / "black_start.yaml", tmp_path, [], no_dac=True, progress=False)
+    assert len(s["gfl_trips"]) >= 1
