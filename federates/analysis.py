@@ -299,6 +299,8 @@ _PAPER: dict[str, tuple[str, str]] = {
 
 
 def _ours(s: dict[str, Any]) -> str:
+    if not s.get("ok", True):
+        return f"run failed: {s.get('failure')}"
     trips = s.get("gfl_trips") or []
     names = sorted({t["name"] for t in trips})
     return (f"f {s.get('freq_min_hz')}-{s.get('freq_max_hz')} Hz (final {s.get('freq_final_hz')}), "
@@ -309,7 +311,7 @@ def _ours(s: dict[str, Any]) -> str:
 
 def report(
     scenarios_dir: Path, docs_dir: Path, runs_dir: Path, *, names: Sequence[str] = tuple(_PAPER),
-    sweep: bool = False, jobs: int = 1,
+    sweep: bool = False, jobs: int = 1, reuse: bool = False,
 ) -> Path:
     """Run every paper scenario with and without DAC (and the sweep if asked); write ``docs/results.md``."""
     import shutil
@@ -324,7 +326,11 @@ def report(
         path = scenarios_dir / f"{name}.yaml"
         res: dict[str, dict[str, Any]] = {}
         for label, no_dac in (("dac", False), ("nodac", True)):
-            _, res[label] = run_scenario(path, runs_dir / name / label, [], no_dac=no_dac, progress=False)
+            done = runs_dir / name / label / "summary.json"
+            if reuse and done.exists() and json.loads(done.read_text()).get("ok"):
+                res[label] = json.loads(done.read_text())
+            else:
+                _, res[label] = run_scenario(path, runs_dir / name / label, [], no_dac=no_dac, progress=False)
         from .plotting import plot_compare
 
         cfg = AnalysisConfig.from_meta(_meta(path))
@@ -344,21 +350,31 @@ def report(
         csv_path = run_sweep(spec_path, spec, runs_dir / "sweep", jobs=jobs)
         shutil.copy(csv_path, fig_dir / "sweep.csv")
         shutil.copy(csv_path.parent / "sweep.png", fig_dir / "sweep.png")
-        sweep_txt = ("\n## Fig. 9: inverter-size sweep\n\nPaper: unstable below ~62 kW even with DAC, stable without "
-                     "DAC above ~73 kW; with DAC a ~15 % smaller inverter gives the same violation time, or 21 % "
-                     "less violation time at the same size.\n\nOurs (`figures/sweep.csv`):\n\n"
-                     + _csv_table(fig_dir / "sweep.csv") + "\n![sweep](figures/sweep.png)\n")
-    text = (
-        "# Results: the paper's claims against ours\n\n"
-        "Regenerate with `python -m federates.analysis report` (add `--sweep` for Fig. 9; about "
-        "2 min per scenario run on the 2-core development machine). Every number below is computed from the "
-        "recorded `run.mcap` of a run (`federates/analysis.py`); model choices are in `docs/scenarios.md`.\n\n"
+        sweep_txt = _csv_table(fig_dir / "sweep.csv") + "\n![sweep](figures/sweep.png)\n"
+    generated = (
         "| case | paper | ours | wall s (DAC / no DAC) |\n|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
-        + "\n\n".join(figures) + "\n" + sweep_txt
+        + "\n\n".join(figures) + "\n"
     )
     out = docs_dir / "results.md"
+    text = out.read_text(encoding="utf-8") if out.exists() else f"# Results\n\n{_BEGIN}\n{_END}\n"
+    text = _splice(text, _BEGIN, _END, generated)
+    if sweep_txt:
+        text = _splice(text, _SWEEP_BEGIN, _SWEEP_END, sweep_txt)
     out.write_text(text, encoding="utf-8")
     return out
+
+
+_BEGIN, _END = "<!-- results:begin (generated) -->", "<!-- results:end -->"
+_SWEEP_BEGIN, _SWEEP_END = "<!-- sweep:begin (generated) -->", "<!-- sweep:end -->"
+
+
+def _splice(text: str, begin: str, end: str, body: str) -> str:
+    """Replace what lies between the two markers (appending them if absent); the rest is hand-written."""
+    if begin not in text or end not in text:
+        text = text.rstrip("\n") + f"\n\n{begin}\n{end}\n"
+    head, _, rest = text.partition(begin)
+    _, _, tail = rest.partition(end)
+    return f"{head}{begin}\n{body.strip()}\n{end}{tail}"
 
 
 def _meta(path: Path, key: str = "analysis") -> dict[str, Any]:
@@ -387,11 +403,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     rp.add_argument("--sweep", action="store_true", help="also run the Fig. 9 inverter-size sweep")
     rp.add_argument("--jobs", type=int, default=1, help="parallel runs in the sweep")
     rp.add_argument("--runs", type=Path, default=Path("runs/report"), help="where the runs go")
+    rp.add_argument("--reuse", action="store_true", help="keep runs whose summary.json exists (redraw only)")
     rp.add_argument("--only", nargs="*", default=list(_PAPER), help="scenario names to run")
     root = Path(__file__).resolve().parents[1]
     rp.add_argument("--root", type=Path, default=root, help="project root (scenarios/, docs/)")
     a = ap.parse_args(argv)
-    out = report(a.root / "scenarios", a.root / "docs", a.runs, names=a.only, sweep=a.sweep, jobs=a.jobs)
+    out = report(a.root / "scenarios", a.root / "docs", a.runs, names=a.only, sweep=a.sweep, jobs=a.jobs,
+                 reuse=a.reuse)
     print(f"wrote {out}")
     return 0
 

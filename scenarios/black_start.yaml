@@ -26,7 +26,7 @@ name: black_start
 description: IEEE 123 networked MG2+MG3 (3 DGs, 1 GFM 75 kVA, 3 GFLs), islanding 2 s, DG re-dispatch 8 s, Region 4 pick-up 12 s.
 stop_time: 20s
 seed: 1
-timeout: 60s
+timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below

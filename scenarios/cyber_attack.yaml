@@ -17,7 +17,7 @@ name: cyber_attack
 description: IV-B system with consensus secondary; GFM#2/#3 set-points masked 2-16 s; islanding 1 s, Region 4 pick-up 12 s.
 stop_time: 20s
 seed: 1
-timeout: 60s
+timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
 meta:
   analysis:
     band_hz: [59.9, 60.1]     # the paper's IV-B safe limits

@@ -37,7 +37,7 @@ name: inverter_size_sweep
 description: Fig. 9 sweep of the GFM rating on the black-start case; IEEE 123 networked MG2+MG3 (3 DGs, 1 GFM 75 kVA, 3 GFLs), islanding 2 s, DG re-dispatch 8 s, Region 4 pick-up 12 s.
 stop_time: 20s
 seed: 1
-timeout: 60s
+timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below

@@ -19,7 +19,7 @@ name: transients
 description: IEEE 123 networked MG2+MG3 (2 DGs, 3 GFMs, 2 GFLs), islanding 1 s, Region 4 pick-up 12 s.
 stop_time: 20s
 seed: 1
-timeout: 60s
+timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
 meta:
   analysis:
     band_hz: [59.9, 60.1]     # the paper's IV-B safe limits
