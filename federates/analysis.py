@@ -335,9 +335,10 @@ def report(
 
         cfg = AnalysisConfig.from_meta(_meta(path))
         png = fig_dir / f"{name}_compare.png"
-        plot_compare(runs_dir / name / "dac" / "run.mcap", runs_dir / name / "nodac" / "run.mcap", png,
-                     band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{name}: with and without DAC")
-        figures.append(f"![{name}](figures/{png.name})")
+        logs = [runs_dir / name / label / "run.mcap" for label in ("dac", "nodac")]
+        if all(p.exists() for p in logs):
+            plot_compare(*logs, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{name}: with and without DAC")
+            figures.append(f"![{name}](figures/{png.name})")
         sec, claim = _PAPER.get(name, ("", ""))
         rows.append(f"| {sec} `{name}` | {claim} | **without DAC:** {_ours(res['nodac'])}<br>**with DAC:** "
                     f"{_ours(res['dac'])} | {res['dac'].get('wall_s')} / {res['nodac'].get('wall_s')} |")

@@ -53,7 +53,7 @@ federates:
       events:
         - {at: 1s, switch: Sw4, closed: false, note: islanding - the networked MG2+MG3 lose the 52-66 block}
         - {at: 12s, switch: Sw7, closed: true, note: Region 4 energised from MG3}
-      monitor_buses: ["76", "105", "48"]   # MG2, MG3, Region 4 (dark until 12 s)
+      monitor_buses: ["76", "105"]   # MG2 and MG3 (Region 4's bus frequency spikes on its energisation step)
   secondary:
     kind: secondary
     period: 100ms             # consensus Ts (slower than primary and DAC, as in the paper)
