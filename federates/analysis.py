@@ -41,6 +41,7 @@ __all__ = [
     "frequency_metrics",
     "parse_sweep",
     "run_sweep",
+    "simulate_inprocess",
 ]
 
 _V_ENERGISED_PU = 0.5  # below this a bus is treated as dark (its frequency is meaningless)
@@ -286,8 +287,65 @@ def _cell(v: Any) -> str:
     return "" if v is None else str(v)
 
 
+# ------------------------------------------------------------------------------- in-process physics check
+
+
+def simulate_inprocess(doc: dict[str, Any], *, dac: bool, p_meas: str = "filtered") -> dict[str, Any]:
+    """Step the scenario's grid (`grid.sim.GridSim`) with its DAC agents in the same process, no bus.
+
+    For scenarios whose only controllers are DAC agents with a constant P* (IV-B, IV-C). Each step the DAC
+    sees the previous step's outputs (the one-step delay of the bus). ``p_meas`` chooses the P_inv it gets:
+    ``"filtered"`` (the droop's filtered p, what the DAC algebra assumes and `GfmMeasurement.p_pu`
+    documents) or ``"published"`` (`GridOutputs.p_pu`, the unfiltered terminal power the grid federate
+    publishes today). Returns `frequency_metrics` of the sources plus trips and collapse.
+    """
+    from dac import DacController
+    from grid.sim import GridInputs
+
+    from .apps.dac_agent import DacAgentParams
+    from .apps.grid_app import GridApp, GridParams
+    from .timing import parse_duration
+
+    if p_meas not in ("filtered", "published"):
+        raise ValueError(f"p_meas must be 'filtered' or 'published', got {p_meas!r}")
+    feds = doc["federates"]
+    sim = GridApp._build(GridParams.model_validate(feds["grid"]["params"]), parse_duration(feds["grid"].get(
+        "period", "1ms")))
+    agents = []
+    for f in feds.values():
+        if f.get("kind") == "dac" and f.get("enabled", True):
+            p = DacAgentParams.model_validate(f.get("params", {}))
+            if p.pstar_key is not None:
+                raise ValueError("simulate_inprocess: DAC agents with a P* source need the bus (cosim run)")
+            agents.append((p.gfm, sim.gfm.names.index(p.gfm), DacController(p.dac), p.p_star0))
+    cfg = AnalysisConfig.from_meta((doc.get("meta") or {}).get("analysis"))
+    kinds = [i for i, k in enumerate(sim.outputs.kinds) if k in cfg.freq_sources]
+    stop, dt = parse_duration(doc["stop_time"]), sim.dt_ns
+    n = stop // dt
+    t_s, lo, hi = np.zeros(n), np.zeros(n), np.zeros(n)
+    out, trips, k = sim.outputs, [], 0
+    for k in range(n):
+        ps = {}
+        for name, i_bank, ctl, p_star in agents:
+            i = out.index(name)
+            p_inv = float(sim.gfm.filt[0][i_bank]) if p_meas == "filtered" else float(out.p_pu[i])
+            ps[name] = ctl.step(float(out.f_hz[i]), p_inv, float(out.q_pu[i]), p_star).p_set if dac else p_star
+        out = sim.step((k + 1) * dt, GridInputs(pset_pu=ps))
+        trips += [{"name": tr.device, "t_s": round(tr.t_s, 4), "reason": tr.reason} for tr in out.trips]
+        if out.collapsed:
+            break
+        f = out.f_hz[kinds]
+        t_s[k], lo[k], hi[k] = (k + 1) * dt / SECOND, f.min(), f.max()
+    m = k + (0 if out.collapsed else 1)
+    res = frequency_metrics(t_s[:m], lo[:m], hi[:m], cfg)
+    res.update(gfl_trips=trips, collapsed=bool(out.collapsed),
+               collapse_t_s=None if out.collapse_t_ns is None else out.collapse_t_ns / SECOND)
+    return res
+
+
 # ----------------------------------------------------------------------------------------------- report
 
+_INPROCESS = ("transients", "black_start")  # only DAC agents with a constant P*: no bus needed
 _PAPER: dict[str, tuple[str, str]] = {
     "transients": ("IV-B", "Without DAC the frequency settles above 60.1 Hz after islanding and near 59.8 Hz after "
                    "the Region 4 pick-up; with DAC it stays within 59.9-60.1 Hz."),
@@ -311,7 +369,7 @@ def _ours(s: dict[str, Any]) -> str:
 
 def report(
     scenarios_dir: Path, docs_dir: Path, runs_dir: Path, *, names: Sequence[str] = tuple(_PAPER),
-    sweep: bool = False, jobs: int = 1, reuse: bool = False,
+    sweep: bool = False, jobs: int = 1, reuse: bool = False, inprocess: bool = True,
 ) -> Path:
     """Run every paper scenario with and without DAC (and the sweep if asked); write ``docs/results.md``."""
     import shutil
@@ -320,7 +378,10 @@ def report(
 
     fig_dir = docs_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
+    import yaml
+
     rows: list[str] = []
+    inproc_rows: list[str] = []
     figures: list[str] = []
     for name in names:
         path = scenarios_dir / f"{name}.yaml"
@@ -343,6 +404,12 @@ def report(
         rows.append(f"| {sec} `{name}` | {claim} | **without DAC:** {_ours(res['nodac'])}<br>**with DAC:** "
                     f"{_ours(res['dac'])} | {res['dac'].get('wall_s')} / {res['nodac'].get('wall_s')} |")
         (runs_dir / name / "summaries.json").write_text(json.dumps(res, indent=2))
+        if inprocess and name in _INPROCESS:
+            doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+            ip = {label: simulate_inprocess(doc, dac=d) for label, d in (("dac", True), ("nodac", False))}
+            (runs_dir / name / "inprocess.json").write_text(json.dumps(ip, indent=2))
+            inproc_rows.append(f"| {sec} `{name}` | **without DAC:** {_ours(ip['nodac'])}<br>**with DAC (filtered "
+                               f"P):** {_ours(ip['dac'])} |")
     sweep_txt = ""
     if sweep:
         spec_path = scenarios_dir / "inverter_size_sweep.yaml"
@@ -356,6 +423,10 @@ def report(
         "| case | paper | ours | wall s (DAC / no DAC) |\n|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
         + "\n\n".join(figures) + "\n"
     )
+    if inproc_rows:
+        generated += ("\nIn-process check (`simulate_inprocess`: same grid, DAC agents stepped in the same process "
+                      "with the droop's *filtered* P as P_inv; no bus):\n\n| case | ours, in-process |\n|---|---|\n"
+                      + "\n".join(inproc_rows) + "\n")
     out = docs_dir / "results.md"
     text = out.read_text(encoding="utf-8") if out.exists() else f"# Results\n\n{_BEGIN}\n{_END}\n"
     text = _splice(text, _BEGIN, _END, generated)
@@ -405,12 +476,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     rp.add_argument("--jobs", type=int, default=1, help="parallel runs in the sweep")
     rp.add_argument("--runs", type=Path, default=Path("runs/report"), help="where the runs go")
     rp.add_argument("--reuse", action="store_true", help="keep runs whose summary.json exists (redraw only)")
+    rp.add_argument("--no-inprocess", action="store_true", help="skip the in-process filtered-P check")
     rp.add_argument("--only", nargs="*", default=list(_PAPER), help="scenario names to run")
     root = Path(__file__).resolve().parents[1]
     rp.add_argument("--root", type=Path, default=root, help="project root (scenarios/, docs/)")
     a = ap.parse_args(argv)
     out = report(a.root / "scenarios", a.root / "docs", a.runs, names=a.only, sweep=a.sweep, jobs=a.jobs,
-                 reuse=a.reuse)
+                 reuse=a.reuse, inprocess=not a.no_inprocess)
     print(f"wrote {out}")
     return 0
 
