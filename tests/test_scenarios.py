@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from federates.analysis import AnalysisConfig, frequency_metrics, parse_sweep
+from federates.analysis import AnalysisConfig, frequency_metrics, parse_sweep, simulate_inprocess
 from federates.errors import ScenarioError
 from federates.mcaplog import iter_messages
 from federates.scenario import load_scenario
@@ -136,6 +136,15 @@ def transients_short(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, di
 
 
 @pytest.mark.integration
+def test_bus_run_matches_inprocess_physics(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
+    """Without DAC the bus only relays constant set-points: the recorded run must equal the in-process one."""
+    tmp, s = transients_short
+    ip = simulate_inprocess(yaml.safe_load((tmp / "transients_short.yaml").read_text()), dac=False)
+    for key in ("freq_min_hz", "freq_max_hz", "freq_final_hz", "band_violation_s"):
+        assert s["nodac"][key] == pytest.approx(ip[key], abs=2e-3), key
+
+
+@pytest.mark.integration
 def test_transients_islanding_overfrequency(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     """Losing the exported load pushes the frequency above 60.1 Hz without DAC; the DAC acts and lowers it."""
     tmp, s = transients_short
@@ -147,9 +156,8 @@ def test_transients_islanding_overfrequency(transients_short: tuple[Path, dict[s
 
 
 @pytest.mark.integration
-@pytest.mark.xfail(strict=True, reason="paper IV-B: with DAC the band holds; ours chatters at the band edge "
-                   "(the DAC reads the GFM's algebraic droop frequency, which its own set-point moves; "
-                   "docs/results.md)")
+@pytest.mark.xfail(strict=True, reason="paper IV-B: with DAC the band holds; over the bus ours chatters at the "
+                   "band edge because the grid publishes the unfiltered P as the GFM's p_pu (docs/results.md)")
 def test_transients_dac_holds_band(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     _, s = transients_short
     assert s["dac"]["band_violation_s"] < 0.1
