@@ -156,7 +156,7 @@ def analyse(log_path: Path, scenario: Any, *, figure: bool = True) -> dict[str, 
         from .plotting import plot_run
 
         png = log.parent / "figure.png"
-        plot_run(log, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{scenario.name}: {scenario.description}")
+        plot_run(log, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{scenario.name} ({log.parent.name})")
         out["figure"] = str(png)
     return out
 
