@@ -362,7 +362,8 @@ def _ours(s: dict[str, Any]) -> str:
     trips = s.get("gfl_trips") or []
     names = sorted({t["name"] for t in trips})
     return (f"f {s.get('freq_min_hz')}-{s.get('freq_max_hz')} Hz (final {s.get('freq_final_hz')}), "
-            f"outside band {s.get('band_violation_s')} s, below 56.5 Hz {s.get('uf2_violation_s')} s, "
+            f"outside band {s.get('band_violation_s')} s (above {s.get('band_violation_above_s')}, below "
+            f"{s.get('band_violation_below_s')}), below 56.5 Hz {s.get('uf2_violation_s')} s, "
             f"GFL trips {len(trips)}{' ' + ','.join(names) if names else ''}, "
             f"collapsed {'yes at ' + str(s.get('collapse_t_s')) + ' s' if s.get('collapsed') else 'no'}")
 
