@@ -112,7 +112,8 @@ def _both(path: Path, tmp: Path) -> dict[str, dict[str, Any]]:
     out = {}
     for label, no_dac in (("dac", False), ("nodac", True)):
         res, summary = run_scenario(path, tmp / label, [], no_dac=no_dac, progress=False)
-        assert res.ok, summary.get("failure")
+        if not res.ok:  # not an AssertionError: the xfail(raises=AssertionError) tests must not absorb it
+            raise RuntimeError(f"the {label} run failed: {summary.get('failure')}")
         on_disk = json.loads((tmp / label / "summary.json").read_text())
         assert on_disk["dac"] is (not no_dac)
         assert Path(on_disk["figure"]).exists()
@@ -156,7 +157,7 @@ def test_transients_islanding_overfrequency(transients_short: tuple[Path, dict[s
 
 
 @pytest.mark.integration
-@pytest.mark.xfail(strict=True, reason="paper IV-B: with DAC the band holds; over the bus ours chatters at the "
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="paper IV-B: with DAC the band holds; over the bus ours chatters at the "
                    "band edge because the grid publishes the unfiltered P as the GFM's p_pu (docs/results.md)")
 def test_transients_dac_holds_band(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     _, s = transients_short
@@ -164,17 +165,33 @@ def test_transients_dac_holds_band(transients_short: tuple[Path, dict[str, dict[
     assert s["dac"]["freq_final_hz"] < s["dac"]["band_hz"][1] + 0.01
 
 
-@pytest.mark.integration
-def test_black_start_short(tmp_path: Path) -> None:
-    """Compressed IV-C: islanding 0.3 s, re-dispatch 0.8 s, Region 4 pick-up 1.2 s. With DAC no GFL trips."""
+@pytest.fixture(scope="module")
+def black_start_short(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, dict[str, Any]]]:
+    """Compressed IV-C: islanding 0.3 s, re-dispatch 0.8 s, Region 4 pick-up 1.2 s."""
+    tmp = tmp_path_factory.mktemp("black_start")
     events = [{"at": "0.3s", "switch": "Sw4", "closed": False},
               *({"at": "0.8s", "redispatch": d, "f_ref_hz": 60.0} for d in ("dg1", "dg2", "dg3")),
               {"at": "1.2s", "switch": "Sw7", "closed": True}]
-    s = _both(_short(tmp_path, "black_start", "2s", events, 0.3), tmp_path)
+    return tmp, _both(_short(tmp, "black_start", "2s", events, 0.3), tmp)
+
+
+@pytest.mark.integration
+def test_black_start_short(black_start_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
+    """With DAC no GFL trips (the paper's claim); the pick-up leaves the safe band and the DAC acts on it."""
+    tmp, s = black_start_short
     assert s["dac"]["gfl_trips"] == []
     assert not s["dac"]["collapsed"]
     assert s["nodac"]["freq_min_hz"] < 59.5  # the pick-up drives it out of the safe band
-    assert s["dac"]["freq_min_hz"] >= s["nodac"]["freq_min_hz"] - 0.01
+    assert _dac_acted(tmp / "dac" / "run.mcap")
+    assert not _dac_acted(tmp / "nodac" / "run.mcap")
+
+
+@pytest.mark.integration
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="paper IV-C: the DAC minimally improves the nadir; over the bus ours is "
+                   "~16 mHz lower (set-point chatter from the unfiltered published P, docs/results.md)")
+def test_black_start_dac_raises_the_nadir(black_start_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
+    _, s = black_start_short
+    assert s["dac"]["freq_min_hz"] > s["nodac"]["freq_min_hz"]
 
 
 @pytest.mark.integration
@@ -189,7 +206,7 @@ def test_cyber_attack_short(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.integration
-@pytest.mark.xfail(strict=True, reason="paper IV-C: without DAC the GFLs trip; in our model the pick-up nadir "
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="paper IV-C: without DAC the GFLs trip; in our model the pick-up nadir "
                    "(~58.8 Hz) stays far above 56.5 Hz (docs/results.md)")
 def test_black_start_full_gfl_trips_without_dac(tmp_path: Path) -> None:
     _, s = run_scenario(SCENARIOS / "black_start.yaml", tmp_path, [], no_dac=True, progress=False)
