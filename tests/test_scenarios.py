@@ -157,8 +157,10 @@ def test_transients_islanding_overfrequency(transients_short: tuple[Path, dict[s
 
 
 @pytest.mark.integration
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="paper IV-B: with DAC the band holds; over the bus ours chatters at the "
-                   "band edge because the grid publishes the unfiltered P as the GFM's p_pu (docs/results.md)")
+@pytest.mark.xfail(
+    strict=True, raises=AssertionError,
+    reason="paper IV-B: with DAC the band holds; over the bus ours chatters at the "
+    "band edge because the grid publishes the unfiltered P as the GFM's p_pu (docs/results.md)")
 def test_transients_dac_holds_band(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     _, s = transients_short
     # the q = 3 barrier approaches the edge from outside, so "holds" = within 10 mHz of 60.1 Hz by the end
@@ -187,8 +189,10 @@ def test_black_start_short(black_start_short: tuple[Path, dict[str, dict[str, An
 
 
 @pytest.mark.integration
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="paper IV-C: the DAC minimally improves the nadir; over the bus ours is "
-                   "~16 mHz lower (set-point chatter from the unfiltered published P, docs/results.md)")
+@pytest.mark.xfail(
+    strict=True, raises=AssertionError,
+    reason="paper IV-C: the DAC minimally improves the nadir; over the bus ours is "
+    "~16 mHz lower (set-point chatter from the unfiltered published P, docs/results.md)")
 def test_black_start_dac_raises_the_nadir(black_start_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     _, s = black_start_short
     assert s["dac"]["freq_min_hz"] > s["nodac"]["freq_min_hz"]
@@ -206,8 +210,10 @@ def test_cyber_attack_short(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.integration
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="paper IV-C: without DAC the GFLs trip; in our model the pick-up nadir "
-                   "(~58.8 Hz) stays far above 56.5 Hz (docs/results.md)")
+@pytest.mark.xfail(
+    strict=True, raises=AssertionError,
+    reason="paper IV-C: without DAC the GFLs trip; in our model the pick-up nadir "
+    "(~58.8 Hz) stays far above 56.5 Hz (docs/results.md)")
 def test_black_start_full_gfl_trips_without_dac(tmp_path: Path) -> None:
     _, s = run_scenario(SCENARIOS / "black_start.yaml", tmp_path, [], no_dac=True, progress=False)
     assert len(s["gfl_trips"]) >= 1
