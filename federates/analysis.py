@@ -50,10 +50,16 @@ _KINDS = ("gfm", "diesel", "bus")
 
 @dataclass(frozen=True, slots=True)
 class AnalysisConfig:
-    """What `analyse` measures, from ``scenario.meta.analysis``."""
+    """What `analyse` measures, from ``scenario.meta.analysis``.
+
+    ``tol_hz``: ``band_violation_tol_s`` counts only excursions more than this beyond the band (default 10 mHz,
+    the IEEE 1547-2018 frequency-measurement accuracy). The q = 3 barrier approaches a band edge from outside,
+    so the strict ``band_violation_s`` alone cannot tell "held at the edge" from "left the band".
+    """
 
     band_hz: tuple[float, float] = (59.9, 60.1)
     first_event_s: float = 0.0
+    tol_hz: float = 0.01
     uf2_hz: float = 56.5
     freq_sources: tuple[str, ...] = _KINDS
     grid: str = "grid"
@@ -68,7 +74,10 @@ class AnalysisConfig:
         bad = [s for s in sources if s not in _KINDS]
         if bad or not sources:
             raise ValueError(f"meta.analysis.freq_sources: use some of {list(_KINDS)}, got {list(sources)}")
-        return cls((lo, hi), float(m.get("first_event_s", 0.0)), float(m.get("uf2_hz", 56.5)), sources,
+        tol = float(m.get("tol_hz", 0.01))
+        if not tol >= 0:
+            raise ValueError(f"meta.analysis.tol_hz must be >= 0, got {tol}")
+        return cls((lo, hi), float(m.get("first_event_s", 0.0)), tol, float(m.get("uf2_hz", 56.5)), sources,
                    str(m.get("grid", "grid")))
 
 
@@ -107,6 +116,7 @@ def frequency_metrics(t: np.ndarray, f_lo: np.ndarray, f_hi: np.ndarray, cfg: An
     """Extremes and violation times of a sampled frequency envelope (each sample stands for one step)."""
     if t.size == 0:
         return {"freq_min_hz": None, "freq_max_hz": None, "band_hz": list(cfg.band_hz), "band_violation_s": None,
+                "band_violation_tol_s": None,
                 "uf2_violation_s": None, "uf2_longest_s": None, "freq_final_hz": None}
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     after = t >= cfg.first_event_s
@@ -123,6 +133,9 @@ def frequency_metrics(t: np.ndarray, f_lo: np.ndarray, f_hi: np.ndarray, cfg: An
         "band_violation_s": round(float(out_band.sum()) * dt, 4),
         "band_violation_above_s": round(float((after & (f_hi > cfg.band_hz[1])).sum()) * dt, 4),
         "band_violation_below_s": round(float((after & (f_lo < cfg.band_hz[0])).sum()) * dt, 4),
+        "band_tol_hz": cfg.tol_hz,
+        "band_violation_tol_s": round(float((after & ((f_lo < cfg.band_hz[0] - cfg.tol_hz)
+                                                      | (f_hi > cfg.band_hz[1] + cfg.tol_hz))).sum()) * dt, 4),
         "uf2_hz": cfg.uf2_hz,
         "uf2_violation_s": round(float(below.sum()) * dt, 4),
         "uf2_longest_s": round(_longest_run(below, dt), 4),
@@ -363,7 +376,8 @@ def _ours(s: dict[str, Any]) -> str:
     names = sorted({t["name"] for t in trips})
     return (f"f {s.get('freq_min_hz')}-{s.get('freq_max_hz')} Hz (final {s.get('freq_final_hz')}), "
             f"outside band {s.get('band_violation_s')} s (above {s.get('band_violation_above_s')}, below "
-            f"{s.get('band_violation_below_s')}), below 56.5 Hz {s.get('uf2_violation_s')} s, "
+            f"{s.get('band_violation_below_s')}; more than {s.get('band_tol_hz')} Hz outside: "
+            f"{s.get('band_violation_tol_s')} s), below 56.5 Hz {s.get('uf2_violation_s')} s, "
             f"GFL trips {len(trips)}{' ' + ','.join(names) if names else ''}, "
             f"collapsed {'yes at ' + str(s.get('collapse_t_s')) + ' s' if s.get('collapsed') else 'no'}")
 
@@ -390,7 +404,11 @@ def report(
         for label, no_dac in (("dac", False), ("nodac", True)):
             done = runs_dir / name / label / "summary.json"
             if reuse and done.exists() and json.loads(done.read_text()).get("ok"):
-                res[label] = json.loads(done.read_text())
+                from .session import prepare
+
+                res[label] = json.loads(done.read_text())  # re-analysed: metrics may be newer than the run
+                res[label].update(analyse(done.parent / "run.mcap", prepare(path, [], no_dac=no_dac)[0]))
+                done.write_text(json.dumps(res[label], indent=2))
             else:
                 _, res[label] = run_scenario(path, runs_dir / name / label, [], no_dac=no_dac, progress=False)
         from .plotting import plot_compare

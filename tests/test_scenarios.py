@@ -83,6 +83,10 @@ def test_frequency_metrics_on_a_known_trace() -> None:
     assert m["band_violation_s"] == pytest.approx(0.55)
     assert m["uf2_violation_s"] == pytest.approx(0.25)
     assert m["uf2_longest_s"] == pytest.approx(0.2)
+    assert m["band_violation_tol_s"] == pytest.approx(0.55)  # every excursion is > 10 mHz beyond
+    near = f.copy()
+    near[100:600] = 60.105  # within the 10 mHz tolerance of the edge
+    assert frequency_metrics(t, near, near, cfg)["band_violation_tol_s"] == pytest.approx(0.25)
 
 
 def test_analysis_config_rejects_bad_meta() -> None:
@@ -164,7 +168,7 @@ def test_transients_islanding_overfrequency(transients_short: tuple[Path, dict[s
 def test_transients_dac_holds_band(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     _, s = transients_short
     # the q = 3 barrier approaches the edge from outside, so "holds" = within 10 mHz of 60.1 Hz by the end
-    assert s["dac"]["freq_final_hz"] < s["dac"]["band_hz"][1] + 0.01
+    assert s["dac"]["freq_final_hz"] < s["dac"]["band_hz"][1] + s["dac"]["band_tol_hz"]
 
 
 @pytest.fixture(scope="module")
