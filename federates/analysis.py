@@ -259,10 +259,13 @@ def run_sweep(
     jobs: int = 1,
     dac_cases: Iterable[bool] = (True, False),
     seed: int | None = None,
+    retries: int = 1,
 ) -> Path:
     """One run per (value, dac) in a thread pool of ``jobs`` launches; writes ``sweep.csv`` and ``sweep.png``.
 
-    Each run has its own run id and folder ``<out>/<column>=<value>-{dac,nodac}``. Returns the CSV path.
+    Each run has its own run id and folder ``<out>/<column>=<value>-{dac,nodac}``; a failed run is retried
+    ``retries`` times. Failed runs go to ``sweep_failed.csv`` and raise `SimulationError` after the CSV and
+    plot of the others are written. Returns the CSV path.
     """
     from .plotting import plot_sweep
     from .session import run_scenario
@@ -273,8 +276,11 @@ def run_sweep(
     def one(case: tuple[float, bool]) -> dict[str, Any]:
         value, dac = case
         folder = out / f"{spec.column}={_fmt(value)}-{'dac' if dac else 'nodac'}"
-        res, summary = run_scenario(path, folder, [*sets, f"{spec.path}={_fmt(value)}"], seed=seed,
-                                    no_dac=not dac, progress=False)
+        for _ in range(1 + retries):  # runs are deterministic: a retry only repeats a failed start-up
+            res, summary = run_scenario(path, folder, [*sets, f"{spec.path}={_fmt(value)}"], seed=seed,
+                                        no_dac=not dac, progress=False)
+            if res.ok:
+                break
         return {spec.column: value, "dac": dac, "ok": res.ok, **summary}
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -282,15 +288,25 @@ def run_sweep(
     metric_cols = ["uf2_violation_s", "collapsed", "collapse_t_s", "freq_min_hz", "freq_max_hz",
                    "band_violation_s", "uf2_longest_s", "n_gfl_trips", "ok", "wall_s"]
     csv_path = out / "sweep.csv"
-    with csv_path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow([spec.column, "dac", *metric_cols])
-        for r in rows:
-            r["n_gfl_trips"] = len(r.get("gfl_trips") or [])
-            w.writerow([_fmt(r[spec.column]), str(r["dac"]).lower(),
-                        *[_cell(r.get(c)) for c in metric_cols]])
-    if spec.column == "rating_kva":
+    failed = [r for r in rows if not r["ok"]]
+    for name, subset in (("sweep.csv", [r for r in rows if r["ok"]]), ("sweep_failed.csv", failed)):
+        if name == "sweep_failed.csv" and not subset:
+            (out / name).unlink(missing_ok=True)
+            continue
+        with (out / name).open("w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow([spec.column, "dac", *metric_cols, "failure"])
+            for r in subset:
+                r["n_gfl_trips"] = len(r.get("gfl_trips") or [])
+                w.writerow([_fmt(r[spec.column]), str(r["dac"]).lower(),
+                            *[_cell(r.get(c)) for c in metric_cols], _cell(r.get("failure"))])
+    if spec.column == "rating_kva" and len(failed) < len(rows):
         plot_sweep(csv_path, out / "sweep.png", title="GFM rating sweep (black start, Fig. 9)")
+    if failed:
+        from .errors import SimulationError
+
+        raise SimulationError(f"{len(failed)} of {len(rows)} sweep runs failed (listed in {out / 'sweep_failed.csv'}"
+                              f"; the others are in {csv_path})")
     return csv_path
 
 
