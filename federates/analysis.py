@@ -260,11 +260,12 @@ def run_sweep(
     dac_cases: Iterable[bool] = (True, False),
     seed: int | None = None,
     retries: int = 1,
+    resume: bool = False,
 ) -> Path:
     """One run per (value, dac) in a thread pool of ``jobs`` launches; writes ``sweep.csv`` and ``sweep.png``.
 
     Each run has its own run id and folder ``<out>/<column>=<value>-{dac,nodac}``; a failed run is retried
-    ``retries`` times. Failed runs go to ``sweep_failed.csv`` and raise `SimulationError` after the CSV and
+    ``retries`` times; ``resume`` keeps runs whose ``summary.json`` says ok. Failed runs go to ``sweep_failed.csv`` and raise `SimulationError` after the CSV and
     plot of the others are written. Returns the CSV path.
     """
     from .plotting import plot_sweep
@@ -276,6 +277,9 @@ def run_sweep(
     def one(case: tuple[float, bool]) -> dict[str, Any]:
         value, dac = case
         folder = out / f"{spec.column}={_fmt(value)}-{'dac' if dac else 'nodac'}"
+        done = folder / "summary.json"
+        if resume and done.exists() and json.loads(done.read_text()).get("ok"):
+            return {spec.column: value, "dac": dac, **json.loads(done.read_text())}
         for _ in range(1 + retries):  # runs are deterministic: a retry only repeats a failed start-up
             res, summary = run_scenario(path, folder, [*sets, f"{spec.path}={_fmt(value)}"], seed=seed,
                                         no_dac=not dac, progress=False)
@@ -450,7 +454,9 @@ def report(
         spec_path = scenarios_dir / "inverter_size_sweep.yaml"
         m = _meta(spec_path, key="sweep")
         spec = parse_sweep(f"{m['param']}={m['start']}:{m['stop']}:{m['step']}")
-        csv_path = run_sweep(spec_path, spec, runs_dir / "sweep", jobs=jobs)
+        csv_path = runs_dir / "sweep" / "sweep.csv"
+        if not (reuse and csv_path.exists()):
+            csv_path = run_sweep(spec_path, spec, runs_dir / "sweep", jobs=jobs)
         shutil.copy(csv_path, fig_dir / "sweep.csv")
         shutil.copy(csv_path.parent / "sweep.png", fig_dir / "sweep.png")
         sweep_txt = _csv_table(fig_dir / "sweep.csv") + "\n![sweep](figures/sweep.png)\n"

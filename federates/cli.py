@@ -207,12 +207,15 @@ def sweep(
     ] = None,
     set_: SetOpt = None,
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
+    resume: Annotated[bool, typer.Option(help="keep the points of an earlier sweep that finished ok")] = False,
 ) -> None:
     """Run a scenario over a range of one parameter, with and without DAC; write sweep.csv and the plot."""
-    _guard(_sweep)(scenario, param, jobs, out, set_ or [], seed)
+    _guard(_sweep)(scenario, param, jobs, out, set_ or [], seed, resume)
 
 
-def _sweep(scenario: Path, param: str | None, jobs: int, out: Path | None, sets: list[str], seed: int | None) -> None:
+def _sweep(
+    scenario: Path, param: str | None, jobs: int, out: Path | None, sets: list[str], seed: int | None, resume: bool
+) -> None:
     from .analysis import parse_sweep, run_sweep
     from .errors import ScenarioError
     from .session import prepare
@@ -227,7 +230,7 @@ def _sweep(scenario: Path, param: str | None, jobs: int, out: Path | None, sets:
         param = f"{m['param']}={m['start']}:{m['stop']}:{m['step']}"
     spec = parse_sweep(param)
     folder = out or Path("runs") / f"{sc.name}-sweep"
-    csv_path = run_sweep(scenario, spec, folder, sets, jobs=jobs, seed=seed)
+    csv_path = run_sweep(scenario, spec, folder, sets, jobs=jobs, seed=seed, resume=resume)
     typer.echo(f"ok: {len(spec.values)} values x 2 -> {csv_path}")
 
 
