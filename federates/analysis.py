@@ -265,8 +265,9 @@ def run_sweep(
     """One run per (value, dac) in a thread pool of ``jobs`` launches; writes ``sweep.csv`` and ``sweep.png``.
 
     Each run has its own run id and folder ``<out>/<column>=<value>-{dac,nodac}``; a failed run is retried
-    ``retries`` times; ``resume`` keeps runs whose ``summary.json`` says ok. Failed runs go to ``sweep_failed.csv`` and raise `SimulationError` after the CSV and
-    plot of the others are written. Returns the CSV path.
+    ``retries`` times; ``resume`` keeps runs whose ``summary.json`` says ok. Failed runs go to
+    ``sweep_failed.csv`` and raise `SimulationError` after the CSV and plot of the others are written.
+    Returns the CSV path.
     """
     from .plotting import plot_sweep
     from .session import run_scenario
