@@ -7,6 +7,10 @@
 # Run: `cosim sweep scenarios/inverter_size_sweep.yaml [--jobs 2]` (range from meta.sweep below), or give
 # `--param federates.grid.params.gfm.gfm2.rating_kva=55:85:5`. Writes sweep.csv and sweep.png.
 #
+# The swept value is the rating only: the GFM's initial output stays 37.5 kW (the power flow) while its DAC
+# forwards P* = 0.5 pu, so for ratings other than 75 kVA the set-point steps to 0.5 pu at t = 0 (at most
+# +/-10 kW); the system settles from that well before the islanding at 2 s.
+#
 # --- the black-start scenario follows (kept in sync with scenarios/black_start.yaml by
 # tests/test_scenarios.py::test_sweep_matches_black_start) ---
 # Paper Section IV-C, "black start assist": Microgrids 2 and 3 (networked) re-energise Region 4 at t = 12 s.
@@ -47,7 +51,7 @@ meta:
                                   # the phasor jump at switching, e.g. 77 Hz at Region 4's first energised step)
   sweep:
     # Fig. 9: violation time below 56.5 Hz vs the GFM rating, with and without DAC. The paper's axis spans
-    # roughly 55-85 kW; we sweep the kVA rating over the same range (the GFM runs near 1 pu P at the nadir).
+    # roughly 55-85 kW; we sweep the kVA rating over the same range (the GFM saturates near 1 pu at the nadir).
     param: federates.grid.params.gfm.gfm2.rating_kva
     start: 55
     stop: 85
