@@ -438,7 +438,8 @@ def report(
         png = fig_dir / f"{name}_compare.png"
         logs = [runs_dir / name / label / "run.mcap" for label in ("dac", "nodac")]
         if all(p.exists() for p in logs):
-            plot_compare(*logs, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{name}: with and without DAC")
+            plot_compare(logs[0], logs[1], png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz,
+                         title=f"{name}: with and without DAC")
             figures.append(f"![{name}](figures/{png.name})")
         sec, claim = _PAPER.get(name, ("", ""))
         rows.append(f"| {sec} `{name}` | {claim} | **without DAC:** {_ours(res['nodac'])}<br>**with DAC:** "
