@@ -4,7 +4,7 @@ Facts this relies on (measured, docs/zenoh-notes in the design doc): one FIFO su
 called from the main thread is the fast, ordered way to receive (it releases the GIL); ``recv()`` has no
 timeout, so a small watchdog thread puts a session-local wake-up message on the inbox when a wait overruns;
 congestion control BLOCK never loses a message; a liveliness token disappears ~ms after its process dies and
-after the transport lease when a process is stopped (we lower the lease to 1 s so stalls are seen within 2 s);
+after the transport lease when a process is stopped (we lower the lease to 1.5 s so stalls are seen within 2 s);
 sessions must be closed explicitly or a process holding callback subscribers can hang at exit.
 """
 
@@ -33,10 +33,14 @@ class ZenohConfig:
     mode: str = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
-    lease_ms: int = 1000
+    lease_ms: int = 1500
     extra: dict[str, object] = field(default_factory=dict)
 
     def to_zenoh(self) -> zenoh.Config:
+        """Build the zenoh config; bus security from ``COSIM_ZENOH_*`` (``federates.security``) comes first."""
+        from .security import env_extra
+
+        extra = {**env_extra(self.mode), **self.extra}
         if self.mode not in ("peer", "client", "router"):
             raise TransportError(f"zenoh mode must be peer, client or router, not {self.mode!r}")
         for ep in (*self.listen, *self.connect):
@@ -49,8 +53,8 @@ class ZenohConfig:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen) if self.mode != "client" else []))
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
             conf.insert_json5("transport/link/tx/lease", str(self.lease_ms))
-            conf.insert_json5("transport/link/tx/keep_alive", "4")
-            for key, value in self.extra.items():
+            conf.insert_json5("transport/link/tx/keep_alive", "5")
+            for key, value in extra.items():
                 conf.insert_json5(key, json.dumps(value))
         except Exception as exc:  # zenoh raises its own error types for bad config
             raise TransportError(f"invalid zenoh configuration: {exc}") from exc
@@ -169,6 +173,14 @@ class ZenohTransport:
 
         sub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
         self._watches.append(sub)
+
+    def token_alive(self, key: str, timeout: float = 0.5) -> bool:
+        """Ask the bus whether a liveliness token is declared right now (a second opinion on a drop)."""
+        try:
+            replies = self.session.liveliness().get(key, timeout=timeout)
+            return any(getattr(r, "ok", None) is not None for r in replies)
+        except Exception:  # a closing session cannot vouch for anyone
+            return False
 
     def _ensure_watchdog(self) -> None:
         if self._watchdog is None:

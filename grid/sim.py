@@ -15,10 +15,15 @@ once on the bus (``NetworkSolver.set_shunt``), so the solver's LU is reused; onl
 GFLs are current sources.  Bus frequency is GridLAB-D's FM_SIMPLE: the per-phase angle derivative of the bus
 voltage through a first-order filter (``bus_freq_tf``), averaged over the phases.
 
-The simulation is initialised from a power flow: sources given ``p0_w=None`` hold their bus at ``v_set`` pu,
-angle 0 (GridLAB-D SWING bus), the others inject (p0, q0); the device states are then set so that the Norton
-sources reproduce that solution.  Collapse (no convergence, frequency or voltage outside physical ranges,
+The simulation is initialised from a power flow in which every source already is its dynamic Norton model
+(balanced current behind its own admittance): sources given ``p0_w=None`` hold the positive-sequence voltage
+of their bus at ``v_set`` pu, angle 0 (GridLAB-D SWING bus), the others (and all GFLs) deliver (p0, q0); the
+device states are then set from that solution, which is therefore an exact equilibrium even on an unbalanced
+feeder.  Collapse (no convergence, a solver exception, frequency or voltage outside physical ranges,
 non-finite numbers) is reported in :class:`GridOutputs`, never raised.
+
+Events due at t act in the step that ends at the first grid time ≥ t, so the sample at t already shows them
+(as GridLAB-D's players do); GFM set-points given as ``GridInputs`` act from the first step of the call.
 """
 
 from __future__ import annotations
@@ -160,13 +165,23 @@ class GridInputs:
 
     pset_pu: Mapping[str, float] = field(default_factory=dict)
     """GFM droop set-points (pu of each GFM's rating)"""
+    diesel_p_ref_pu: Mapping[str, float] = field(default_factory=dict)
+    """diesel re-dispatch: power at the speed reference (droop governors), pu of the rating"""
+    diesel_f_ref_hz: Mapping[str, float] = field(default_factory=dict)
+    """diesel re-dispatch: speed reference; 60.0 is the "re-dispatch to 60 Hz" action"""
+    gfl_p_ref_pu: Mapping[str, float] = field(default_factory=dict)
+    """GFL active-power references (available PV power), pu of each GFL's rating"""
     events: Sequence[Event] = ()
     """events to schedule (must not lie in the past)"""
 
 
 @dataclass(frozen=True)
 class GridOutputs:
-    """State of the grid at ``t_ns`` (arrays are in the order of ``names``)."""
+    """State of the grid at ``t_ns``.
+
+    Arrays are in the order of ``names``: the GFMs, then the diesels, then the GFLs, each group in the order
+    the sources were given (``index(name)`` finds one).
+    """
 
     t_ns: int
     names: tuple[str, ...]
@@ -217,8 +232,12 @@ class GridSim:
             raise ValueError(f"dt_ns must be a positive integer number of nanoseconds, got {dt_ns!r}")
         if not bus_freq_tf > 0:
             raise ValueError(f"bus_freq_tf must be positive, got {bus_freq_tf}")
+        if not isinstance(t0_ns, int):
+            raise ValueError(f"t0_ns must be an integer number of nanoseconds, got {t0_ns!r}")
         if not f_limits_hz[0] < 60.0 < f_limits_hz[1]:
             raise ValueError(f"f_limits_hz must bracket 60 Hz, got {f_limits_hz}")
+        if not 0.0 < v_collapse_pu < 1.0 < v_max_pu:
+            raise ValueError(f"need 0 < v_collapse_pu < 1 < v_max_pu, got {v_collapse_pu}, {v_max_pu}")
         names = [s.name for s in sources]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
@@ -226,7 +245,7 @@ class GridSim:
         if not any(isinstance(s, GfmSource | DieselSource) for s in sources):
             raise ValueError("at least one voltage source (GFM or diesel) is needed to form the grid")
         if solver is None:
-            from grid.solver import NetworkSolver  # noqa: PLC0415 - the network side is optional for tests
+            from grid.solver import NetworkSolver  # noqa: PLC0415 - only when no solver is injected
 
             solver = NetworkSolver(network)
         self.network = network
@@ -279,6 +298,7 @@ class GridSim:
 
         self._energized = np.asarray(network.energized(self._vs_nodes), dtype=bool)
         self._v = self._initialize(gfms, dgs, gfls)
+        self._v_prev = self._v
         self._init_bus_freq()
         self._outputs = self._make_outputs()
 
@@ -302,84 +322,146 @@ class GridSim:
     def _schedule(self, ev: Event) -> None:
         if not isinstance(ev.t_ns, int):
             raise ValueError(f"event times are integer nanoseconds, got {ev!r}")
-        if ev.t_ns <= self.t_ns and self.t_ns != self.t0_ns:
+        # an event due at t acts in the step that ends at the first grid time ≥ t (GridLAB-D: the sample
+        # at t already shows it); before the run, events at t0 are allowed and act in the first step
+        started = self.t_ns != self.t0_ns or getattr(self, "_outputs", None) is not None
+        if ev.t_ns < self.t0_ns or (started and ev.t_ns <= self.t_ns):
             raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
+        self._validate_event(ev)
+        self._events.append(ev)
+        self._events.sort(key=lambda e: e.t_ns)
+
+    def _validate_event(self, ev: Event) -> None:
+        """Reject an event now rather than fail in the middle of the run when it falls due."""
+        problems = []
         dev = getattr(ev, "device", None)
         if dev is not None:
-            bank, _ = self._where.get(dev, (None, 0))
+            bank, k = self._where.get(dev, (None, 0))
             want = {PsetStep: self.gfm, Redispatch: self.diesel, GflRefStep: self.gfl}[type(ev)]
             if bank is not want:
                 raise ValueError(f"event {ev!r}: no {type(ev).__name__} target named {dev!r}")
-        self._events.append(ev)
-        self._events.sort(key=lambda e: e.t_ns)
+            if isinstance(ev, PsetStep) and not (math.isfinite(ev.pset_pu) and abs(ev.pset_pu) <= 10.0):
+                problems.append("pset_pu must be finite and within ±10 pu")
+            if isinstance(ev, GflRefStep):
+                for val in (ev.p_ref_pu, ev.q_ref_pu):
+                    if val is not None and not (math.isfinite(val) and abs(val) <= 1.0):
+                        problems.append("GFL references must be within ±1 pu")
+            if isinstance(ev, Redispatch):
+                if ev.p_ref_pu is None and ev.f_ref_hz is None:
+                    problems.append("give p_ref_pu and/or f_ref_hz")
+                if ev.f_ref_hz is not None and not 55.0 <= ev.f_ref_hz <= 65.0:
+                    problems.append("f_ref_hz must be within 55–65 Hz")
+                if ev.p_ref_pu is not None and not (self.diesel.sel_pe[k] or self.diesel.sel_valve[k]):
+                    problems.append(f"{dev} is isochronous: it follows the load, give f_ref_hz only")
+        elif isinstance(ev, SwitchEvent):
+            known = getattr(self.network, "switches", None)
+            if known is not None and ev.switch.lower() not in known:
+                problems.append(f"unknown switch {ev.switch!r}")
+        elif isinstance(ev, LoadStep):
+            scales = (ev.p_scale, ev.p_scale if ev.q_scale is None else ev.q_scale)
+            if not all(math.isfinite(x) and x >= 0 for x in scales):
+                problems.append("load scales must be finite and ≥ 0")
+            loads = getattr(self.network, "loads", None)
+            if ev.load is not None and loads is not None and ev.load.lower() not in {
+                    ld.name.lower() for ld in loads}:
+                problems.append(f"unknown load {ev.load!r}")
+        if problems:
+            raise ValueError(f"event {ev!r}: " + "; ".join(problems))
 
     def _initialize(
         self, gfms: list[GfmSource], dgs: list[DieselSource], gfls: list[GflSource]
     ) -> np.ndarray:
-        """Power flow with swing/PQ sources, then device states consistent with it; returns V (n_nodes,)."""
+        """Power flow with the sources' own Norton admittances, then states consistent with it.
+
+        Every source is a *balanced* Norton current J·(1, a², a) behind its admittance Y (as the dynamic
+        models are), so the solution is an exact equilibrium of the dynamics even on an unbalanced feeder:
+
+        - PQ sources (``p0_w`` given, and every GFL): S = Σ V·conj(J·a − Y·V) fixes
+          conj(J) = (S + Σ V·conj(Y·V)) / (3·V₁);
+        - swing sources: J is corrected by Y₁·(V_set − V₁) until the terminal positive-sequence voltage V₁ is
+          ``v_set_pu``∠0 (GridLAB-D's SWING bus, seen through the source impedance).
+
+        Returns the node voltages (V).
+        """
         solver = self.solver
-        big = 1e6
-        swing: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # nodes, Ytot, V target
-        pq: list[tuple[np.ndarray, np.ndarray | None, complex, float]] = []  # nodes, Y, s, v_ln
-        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs)):
-            for k, s in enumerate(specs):
-                y = bank.admittance(k)
-                v_ln = bank.v_base[k]
-                if s.p0_w is None:
-                    ytot = y + np.eye(3) * big * np.abs(np.diag(y)).max()
-                    solver.set_shunt(s.name, bank.nodes[k], ytot)
-                    swing.append((bank.nodes[k], ytot, s.v_set_pu * v_ln * _BAL))
-                else:
-                    solver.set_shunt(s.name, bank.nodes[k], y)
-                    pq.append((bank.nodes[k], y, complex(s.p0_w, s.q0_var), v_ln))
-        for k, s in enumerate(gfls):
-            p = s.params.rated_power_va
-            self.gfl.set_refs(k, s.p_ref_pu, s.q_ref_pu)
-            pq.append((self.gfl.nodes[k], None, complex(s.p_ref_pu * p, s.q_ref_pu * p), self.gfl.v_base[k]))
+        self._check_swing_per_island([*gfms, *dgs])
+        entries: list[tuple[Any, int, Source]] = []  # bank, index, spec
+        groups: list[tuple[Any, Sequence[Source]]] = [(self.gfm, gfms), (self.diesel, dgs), (self.gfl, gfls)]
+        for bank, specs in groups:
+            for k, spec in enumerate(specs):
+                entries.append((bank, k, spec))
+        for bank, k, spec in entries:
+            if isinstance(spec, GflSource):
+                bank.set_refs(k, spec.p_ref_pu, spec.q_ref_pu)
+            # (a zero "shunt" for a GFL registers its nodes as injection nodes with the solver, whose fast
+            # path covers only nodes that carry a shunt; electrically it changes nothing)
+            solver.set_shunt(spec.name, bank.nodes[k], bank.admittance(k))
+        y_dev = [bank.admittance(k) for bank, k, _ in entries]
+        y1 = [complex((y @ _BAL)[0]) for y in y_dev]  # positive-sequence admittance (phase-a referred)
+        s_pq: list[complex | None] = []
+        for _, _, spec in entries:
+            if isinstance(spec, GflSource):
+                rating = spec.params.rated_power_va
+                s_pq.append(complex(spec.p_ref_pu * rating, spec.q_ref_pu * rating))
+            else:
+                s_pq.append(None if spec.p0_w is None else complex(spec.p0_w, spec.q0_var))
         v = np.zeros(self.n_nodes, dtype=complex)
-        for nodes, _, vt in swing:
-            v[nodes] = vt
-        for nodes, _, _, v_ln in pq:
-            v[nodes] = v_ln * _BAL
+        j = np.zeros(len(entries), dtype=complex)
+        for e, (bank, k, spec) in enumerate(entries):
+            v_t = bank.v_base[k] * getattr(spec, "v_set_pu", 1.0)
+            v[bank.nodes[k]] = v_t * _BAL
+            j[e] = y1[e] * v_t  # no-load EMF (swing) / first guess
         ok = False
-        for _ in range(100):
+        for _ in range(300):
+            j_old = j.copy()
+            for e, (bank, k, spec) in enumerate(entries):
+                vn = v[bank.nodes[k]]
+                v1 = (vn @ _BAL.conj()) / 3.0
+                if s_pq[e] is None and not isinstance(spec, GflSource):
+                    j[e] += y1[e] * (bank.v_base[k] * spec.v_set_pu - v1)
+                elif abs(v1) > 0:
+                    j[e] = np.conj((s_pq[e] + vn @ np.conj(y_dev[e] @ vn)) / (3.0 * v1))
             inj = np.zeros(self.n_nodes, dtype=complex)
-            for nodes, ytot, vt in swing:
-                inj[nodes] += ytot @ vt
-            for nodes, y, s, _ in pq:
-                vn = v[nodes]
-                i_t = np.conj(s / 3.0 / np.where(np.abs(vn) > 0, vn, 1.0))
-                inj[nodes] += i_t + (y @ vn if y is not None else 0.0)
+            for e, (bank, k, _) in enumerate(entries):
+                inj[bank.nodes[k]] += j[e] * _BAL
             res = solver.solve(inj, energized=self._energized, v0=v)
             if not res.converged or not np.all(np.isfinite(res.v)):
                 raise PowerFlowError(f"initial power flow: network solve failed (residual {res.residual:g})")
             dv = np.abs(res.v - v).max() / max(np.abs(res.v).max(), 1.0)
+            dj = np.abs(j - j_old).max() / max(np.abs(j).max(), 1e-300)
             v = res.v
-            if dv < 1e-11:
+            if dv < 1e-12 and dj < 1e-12:
                 ok = True
                 break
         if not ok:
-            raise PowerFlowError("initial power flow did not converge in 100 source iterations")
-        # states from the solution
-        for bank, specs in ((self.gfm, gfms), (self.diesel, dgs)):
-            if not bank.n:
-                continue
-            i_term = np.zeros((bank.n, 3), dtype=complex)
-            for k, s in enumerate(specs):
-                vn = v[bank.nodes[k]]
-                if s.p0_w is None:
-                    ytot = bank.admittance(k) + np.eye(3) * big * np.abs(np.diag(bank.admittance(k))).max()
-                    i_term[k] = ytot @ (s.v_set_pu * bank.v_base[k] * _BAL - vn)
-                    solver.set_shunt(s.name, bank.nodes[k], bank.admittance(k))
-                else:
-                    i_term[k] = np.conj(complex(s.p0_w, s.q0_var) / 3.0 / vn)
-            bank.initialize(v[bank.nodes], i_term)
+            raise PowerFlowError("initial power flow did not converge in 300 source iterations")
+        # device states from the solution (terminal current = J·a − Y·V)
+        for bank in (self.gfm, self.diesel):
+            if bank.n:
+                i_term = np.zeros((bank.n, 3), dtype=complex)
+                for e, (b, k, _) in enumerate(entries):
+                    if b is bank:
+                        i_term[k] = j[e] * _BAL - y_dev[e] @ v[bank.nodes[k]]
+                bank.initialize(v[bank.nodes], i_term)
         if self.gfl.n:
             self.gfl.initialize(v[self.gfl.nodes])
         res = solver.solve(self._injections(), energized=self._energized, v0=v)
         if not res.converged:
             raise PowerFlowError("network solve with the initialised Norton sources failed")
         return res.v
+
+    def _check_swing_per_island(self, vsources: list[GfmSource | DieselSource]) -> None:
+        """Every island with sources needs a swing source (``p0_w=None``) to fix its voltage and angle."""
+        islands = getattr(self.network, "islands", None)
+        if islands is None:
+            return
+        label = np.asarray(islands())
+        swing = {int(label[self._nodes(s.bus)[0]]) for s in vsources if s.p0_w is None}
+        # (a GFL in an island without any voltage source is fine: that island is simply de-energised)
+        bad = sorted({s.name for s in vsources if int(label[self._nodes(s.bus)[0]]) not in swing})
+        if bad:
+            raise ValueError(f"sources {bad} are in an island without a swing source: give one GFM or diesel "
+                             "of each island p0_w=None")
 
     # ---- stepping ------------------------------------------------------------------------------------
     def _injections(self) -> np.ndarray:
@@ -392,8 +474,14 @@ class GridSim:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
 
-    def _solve(self) -> np.ndarray | None:
-        res = self.solver.solve(self._injections(), energized=self._energized, v0=self._v)
+    def _solve(self, v0: np.ndarray | None = None) -> np.ndarray | None:
+        """Network solve with the present Norton currents, warm-started from v0 (default: last step)."""
+        try:
+            res = self.solver.solve(self._injections(), energized=self._energized,
+                                    v0=self._v if v0 is None else v0)
+        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
+            self._collapse(f"network solve failed: {exc}")
+            return None
         if not res.converged:
             self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
             return None
@@ -435,16 +523,33 @@ class GridSim:
         if t_ns < self.t_ns or (t_ns - self.t_ns) % self.dt_ns:
             raise ValueError(f"t_ns={t_ns} must be ≥ now ({self.t_ns}) by a multiple of dt ({self.dt_ns} ns)")
         if inputs is not None:
+            for ev in inputs.events:  # all-or-nothing: reject bad events before applying anything
+                self._validate_event(ev)
+                if ev.t_ns <= self.t_ns:
+                    raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
             for name, value in inputs.pset_pu.items():
                 bank, k = self._where.get(name, (None, 0))
                 if bank is not self.gfm:
                     raise ValueError(f"Pset given for {name!r}, which is not a GFM of this grid")
                 self.gfm.set_pset(k, float(value))
+            for name in {*inputs.diesel_p_ref_pu, *inputs.diesel_f_ref_hz}:
+                bank, k = self._where.get(name, (None, 0))
+                if bank is not self.diesel:
+                    raise ValueError(f"re-dispatch given for {name!r}, which is not a diesel of this grid")
+                self.diesel.redispatch(k, p_ref_pu=inputs.diesel_p_ref_pu.get(name),
+                                       f_ref_hz=inputs.diesel_f_ref_hz.get(name))
+            for name, value in inputs.gfl_p_ref_pu.items():
+                bank, k = self._where.get(name, (None, 0))
+                if bank is not self.gfl:
+                    raise ValueError(f"P reference given for {name!r}, which is not a GFL of this grid")
+                self.gfl.set_refs(k, float(value))
             for ev in inputs.events:
                 self._schedule(ev)
         self._pending_trips = []
-        while self.t_ns < t_ns and not self.collapsed:
-            self._one_step()
+        # overflow/invalid values during a collapse become NaN and are reported by _check_collapse
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            while self.t_ns < t_ns and not self.collapsed:
+                self._one_step()
         self._outputs = self._make_outputs()
         return self._outputs
 
@@ -454,19 +559,24 @@ class GridSim:
         v = self._v
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
-            v = self._solve()
-            if v is None:
+            v_ev = self._solve()
+            if v_ev is None:
                 return
+            v = self._v_prev = v_ev  # (no extrapolation across a discontinuity)
         for b in self._banks:
             b.predict(v[b.nodes], dt)
-        v = self._solve()
-        if v is None:
+        # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
+        # fewer iterations than from V(t))
+        v_pred = self._solve(2.0 * v - self._v_prev)
+        if v_pred is None:
             return
         for b in self._banks:
-            b.correct(v[b.nodes], dt)
-        v = self._solve()
-        if v is None:
+            b.correct(v_pred[b.nodes], dt)
+        v_corr = self._solve(v_pred)  # warm start from the predictor's solution
+        if v_corr is None:
             return
+        v = v_corr
+        self._v_prev = self._v
         self._v = v
         if self.gfl.n:
             trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, v[self.gfl.nodes])
@@ -482,12 +592,13 @@ class GridSim:
         lo, hi = self.f_limits_hz
         for b in self._vs_banks:
             f = b.f_hz
-            if not (lo < f.min() and f.max() < hi):
+            # (a Python loop beats numpy reductions on a handful of values; NaN fails the comparison)
+            if not all(lo < x < hi for x in f.tolist()):
                 k = int(np.argmax(~((f > lo) & (f < hi))))
                 self._collapse(f"frequency of {b.names[k]} is {f[k]:.3f} Hz, outside [{lo}, {hi}] Hz")
                 return
             vm = b.v_out
-            if not (self.v_collapse_pu < vm.min() and vm.max() < self.v_max_pu):
+            if not all(self.v_collapse_pu < x < self.v_max_pu for x in vm.tolist()):
                 k = int(np.argmax(~((vm > self.v_collapse_pu) & (vm < self.v_max_pu))))
                 self._collapse(f"voltage at {b.names[k]} is {vm[k]:.3f} pu (collapse limits "
                                f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
@@ -496,12 +607,8 @@ class GridSim:
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:
         self._mon_all = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, dtype=np.int64)
-        avg = np.zeros((len(self._mon_nodes), self._mon_all.size))
-        col = 0
-        for i, nodes in enumerate(self._mon_nodes):
-            avg[i, col:col + len(nodes)] = 1.0 / len(nodes)
-            col += len(nodes)
-        self._mon_avg = avg  # phase average per monitored bus
+        self._mon_bus = np.repeat(np.arange(len(self._mon_nodes)), [len(n) for n in self._mon_nodes])
+        self._mon_inv = 1.0 / np.maximum(np.array([len(n) for n in self._mon_nodes], dtype=float), 1.0)
         self._prev_v = self._v[self._mon_all]
         self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
 
@@ -523,7 +630,8 @@ class GridSim:
         f = cat([b.f_hz for b in banks])
         p_pu = cat([b.p_out for b in banks])
         q_pu = cat([b.q_out for b in banks])
-        bus_f = dict(zip(self.monitor_buses, (self._mon_avg @ self._f_node).tolist(), strict=True))
+        f_bus = np.bincount(self._mon_bus, weights=self._f_node, minlength=len(self.monitor_buses))
+        bus_f = dict(zip(self.monitor_buses, (f_bus * self._mon_inv).tolist(), strict=True))
         return GridOutputs(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
             p_w=p_pu * self._s_base, q_var=q_pu * self._s_base,

@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 
 from federates.mcaplog import iter_messages
-from federates.runner import describe_failure, launch
+from federates.runner import LaunchResult, describe_failure, launch
 from federates.scenario import parse_scenario, read_document
 from federates.timing import MS, SECOND
 
@@ -33,7 +33,7 @@ pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[1]
 GFMS = ("gfm1", "gfm2", "gfm3")
 F_MIN = 59.9
-T_ATTACK, T_STEP, T_STOP = 0.5 * SECOND, 1 * SECOND, 4 * SECOND
+T_ATTACK, T_STOP = SECOND // 2, 4 * SECOND  # the shortened demo: attack from 0.5 s, load step at 1 s
 T_EVAL = 2 * SECOND  # judge the frequency from 1 s after the load step to the end of the window
 
 
@@ -48,19 +48,34 @@ def _read(out: Path) -> Series:
     return series
 
 
+def _launch(doc: dict[str, Any], out: Path) -> tuple[LaunchResult, Path]:
+    # grace_s: on this shared 2-core machine (load average up to 20 measured) closing the zenoh sessions and
+    # finalising a 90k-message MCAP can take longer than launch's default 5 s before a child is killed
+    res = launch(parse_scenario(doc), doc, out, grace_s=20.0)
+    if not res.ok and "Address already in use" in res.reason:
+        # launch picks a free port, closes it and lets the coordinator bind it; another process on this shared
+        # machine can take it in between (a core race, reported): one retry on a new port
+        out = out / "retry"
+        res = launch(parse_scenario(doc), doc, out, grace_s=20.0)
+    return res, out
+
+
 def _run(docs: list[dict[str, Any]], outs: list[Path], monkeypatch: pytest.MonkeyPatch) -> list[Series]:
-    """Launch the runs side by side (start-up is latency, not CPU) and read each log back."""
+    """Launch the runs side by side (start-up is mostly latency) and read each log back."""
     monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the child processes must import this worktree
+    for d in docs:  # joining is slow when 17 processes start at once on 2 shared cores: 60 s, not 30 s
+        d["timeout"] = "60s"
     with warnings.catch_warnings():
         # runner.launch leaves its children's stdout/stderr pipes for the garbage collector (a core fix,
         # reported); collect them here so the ResourceWarning does not surface as an error in a later test.
         warnings.simplefilter("ignore", ResourceWarning)
         with ThreadPoolExecutor(len(docs)) as pool:
-            results = list(pool.map(lambda d, o: launch(parse_scenario(d), d, o), docs, outs))
+            results = list(pool.map(_launch, docs, outs))
         gc.collect()
-    for res in results:
-        assert res.ok, describe_failure(res)
-    return [_read(o) for o in outs]
+    for res, _ in results:
+        assert res.ok, describe_failure(res) + "".join(
+            f"\n--- {n}: {e.strip().splitlines()[-1]}" for n, e in res.stderr.items() if e.strip())
+    return [_read(out) for _, out in results]
 
 
 def _at(series: list[tuple[int, dict[str, Any]]], t: int, field: str, default: float) -> float:
@@ -184,31 +199,40 @@ def test_delay_attack_holds_messages_and_keeps_their_order(demo_runs: dict[bool,
 def test_secondary_restores_frequency_and_sharing_after_a_link_loss(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Plant + secondary only: ring gfm1-gfm2-gfm3, gfm1-gfm2 lost at 0.5 s, +250 kW at 1 s."""
+    """Plant + secondary only: ring gfm1-gfm2-gfm3-gfl1 with a dispatchable 100 kVA GFL, gfm1 pinned;
+    the gfm1-gfm2 link is lost at 0.5 s (the ring becomes a path), then +250 kW at 1 s."""
     doc = copy.deepcopy(read_document(ROOT / "scenarios" / "dac_demo.yaml"))
     doc["stop_time"] = "8s"
     feds = doc["federates"]
     doc["federates"] = {"grid": feds["grid"], "secondary": feds["secondary"]}
     plant = feds["grid"]["params"]
-    plant["load_steps"] = [{"at": "1s", "load_kw": 900}]
+    plant.update(load_kw=700, load_steps=[{"at": "1s", "load_kw": 950}],
+                 gfls=[{"name": "gfl1", "rating_kva": 100, "p_pu": 0.5, "pset_key": "secondary/pset/gfl1"}])
     for gfm in plant["gfms"]:
         gfm["pset_key"] = f"secondary/pset/{gfm['name']}"
-    feds["secondary"]["params"]["link_loss"] = [{"at": "0.5s", "a": "gfm1", "b": "gfm2"}]
+    sec = feds["secondary"]["params"]
+    sec["agents"].append({"name": "gfl1", "rating_kva": 100, "kind": "gfl", "p_star0": 0.5})
+    sec["edges"] = [["gfm1", "gfm2"], ["gfm2", "gfm3"], ["gfm3", "gfl1"], ["gfl1", "gfm1"]]
+    sec["link_loss"] = [{"at": "0.5s", "a": "gfm1", "b": "gfm2"}]
     (run,) = _run([doc], [tmp_path], monkeypatch)
 
-    links = [(t, d["value"]) for t, d in run["secondary/live_links"] if t >= 0]
-    assert {v for t, v in links if t < SECOND // 2} == {3.0}
-    assert {v for t, v in links if t >= SECOND // 2} == {2.0}
-    f = {g: run[f"grid/gfm/{g}"] for g in GFMS}
-    dip = min(d["f_hz"] for d in (x for _, x in f["gfm1"]))
-    assert dip < 59.9  # the step is a real disturbance: primary-only deviation -0.115 Hz (measured 59.885)
-    # restoration: |f - 60| < 5 mHz for good within 5 s of the step (measured 4.0 s)
+    links = [(t, d["value"]) for t, d in run["secondary/live_links"]]
+    assert {v for t, v in links if t < SECOND // 2} == {4.0}
+    assert {v for t, v in links if t >= SECOND // 2} == {3.0}
+    meas = {g: run[f"grid/gfm/{g}"] for g in GFMS} | {"gfl1": run["grid/gfl/gfl1"]}
+    # the step is a real disturbance: primary-only deviation -0.115 Hz (measured minimum 59.883 Hz)
+    assert min(d["f_hz"] for _, d in meas["gfm1"]) < 59.9
+    # restoration: |f - 60| < 5 mHz for good within 5 s of the step (measured 4.3 s)
     for g in GFMS:
-        assert max(abs(d["f_hz"] - 60.0) for t, d in f[g] if t >= 6 * SECOND) < 0.005
-    # sharing in proportion to ratings: per-unit loadings within 1 % of their mean from 6 s after the step
-    # (measured 5.1 s), heading to the analytic 900/1300 = 0.692 pu
-    for i in range(6000, 8001):
-        rho = [f[g][i][1]["p_pu"] for g in GFMS]
-        mean = sum(rho) / 3
-        assert max(abs(r - mean) for r in rho) < 0.01 * mean, (f["gfm1"][i][0], rho)
-    assert abs(mean - 900 / 1300) < 0.002
+        assert max(abs(d["f_hz"] - 60.0) for t, d in meas[g] if t >= 6 * SECOND) < 0.005
+    # sharing in proportion to ratings, GFL included: per-unit loadings within 1 % of their mean from 6.5 s
+    # after the step (measured 5.7 s), at the analytic 950/1400 = 0.679 pu (0.002: the last 1 mHz of f)
+    n = len(meas["gfm1"])
+    assert all(len(v) == n for v in meas.values())
+    for i in range(n):
+        t = meas["gfm1"][i][0]
+        if t >= 7500 * MS:
+            rho = [meas[g][i][1]["p_pu"] for g in meas]
+            mean = sum(rho) / len(rho)
+            assert max(abs(r - mean) for r in rho) < 0.01 * mean, (t, rho)
+    assert abs(mean - 950 / 1400) < 0.002

@@ -95,6 +95,45 @@ def test_below_vminpu_pq_and_i_loads_follow_opendss_interpolation(model: int, ra
     assert p == pytest.approx(900.0 * g * m, rel=1e-6)
 
 
+load_spec = st.tuples(
+    st.floats(0.0, 40e3),  # W
+    st.floats(-10e3, 20e3),  # var
+    st.sampled_from([1, 2, 5]),
+    st.sampled_from(["wye", "delta"]),
+)
+
+
+@given(
+    n_bus=st.integers(2, 5),
+    r_ohm=st.floats(0.005, 0.05),
+    x_over_r=st.floats(0.5, 3.0),
+    loads=st.lists(load_spec, min_size=1, max_size=6),
+)
+@settings(max_examples=30, deadline=None)
+def test_random_radial_feeders_satisfy_kirchhoff(n_bus, r_ohm, x_over_r, loads) -> None:
+    """Whatever the loads, the solution satisfies the nodal equations Y V = I_source + I_loads(V)."""
+    z = (r_ohm + 1j * r_ohm * x_over_r) * (np.eye(3) + 0.3 * (np.ones((3, 3)) - np.eye(3)))  # coupled
+    b = NetworkBuilder()
+    for k in range(n_bus):
+        b.add_bus(f"n{k}", V_LN)
+    for k in range(1, n_bus):
+        b.add_line(f"l{k}", f"n{k - 1}", f"n{k}", z, y_shunt_3x3=1e-6j * np.eye(3))
+    for j, (p, q, model, conn) in enumerate(loads):
+        b.add_load(f"ld{j}", f"n{1 + j % (n_bus - 1)}", p, q, model=model, conn=conn)
+    net = b.build()
+    solver = NetworkSolver(net)
+    res = _feed(net, solver, bus="n0")
+    assert res.converged
+    src = net.bus_nodes("n0")
+    y = net.ybus().toarray()
+    y[np.ix_(src, src)] += np.eye(3) * Y_SRC
+    inj = np.zeros(net.n_nodes, dtype=complex)
+    inj[src] = Y_SRC * V_LN * BAL
+    mismatch = y @ res.v - inj - solver.load_injections(res.v)
+    # amperes: the 1e-8 pu tolerance on ~100 A load currents leaves far below a milliampere
+    assert np.abs(mismatch).max() < 1e-3
+
+
 def test_open_switch_deenergises_and_closing_picks_up() -> None:
     net = (
         NetworkBuilder()
@@ -127,6 +166,7 @@ def test_ybus_of_builder_line_and_switch() -> None:
     net = _three_bus()
     y = net.ybus().toarray()
     a, b, c = (net.bus_nodes(x) for x in ("bus1", "bus2", "bus3"))
+    # exact construction: only floating-point rounding (default rtol 1e-7)
     np.testing.assert_allclose(y[np.ix_(a, b)], -np.eye(3) / Z_LINE)
     np.testing.assert_allclose(y[np.ix_(b, c)], -np.eye(3) / 1e-3)  # default 1 mOhm switch
     net.set_switch("sw23", False)
@@ -188,6 +228,28 @@ def ieee123() -> Network:
     return Network.from_feeder(load_feeder())
 
 
+def test_ieee123_feeder_contents() -> None:
+    feeder = load_feeder()
+    kinds = [e.kind for e in feeder.elements]
+    assert len(feeder.loads) == 91  # 85 spot loads, three of them split into 3 single-phase loads
+    # nominal totals of IEEE123Loads.DSS (ieee123-microgrids.md), rounding only
+    assert sum(ld.kw for ld in feeder.loads) == pytest.approx(3490.0)
+    assert sum(ld.kvar for ld in feeder.loads) == pytest.approx(1920.0)
+    assert kinds.count("capacitor") == 4
+    assert kinds.count("transformer") == 8  # reg1a, reg2a, reg3a/c, reg4a/b/c, XFM1
+    assert sum(e.is_switch for e in feeder.elements) == 8
+    vs = feeder.vsource
+    assert vs.bus == "150"
+    # Thevenin impedance R1=0, X1=0.0001 ohm (Z0 = Z1): admittance -j1e4 S on the diagonal
+    np.testing.assert_allclose(vs.y, -1e4j * np.eye(3), rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(np.abs(vs.e), 4160 / math.sqrt(3))
+    s76a = next(ld for ld in feeder.loads if ld.name == "s76a")
+    assert (s76a.conn, s76a.model, s76a.terminals, s76a.v_rated) == ("delta", 5, ((1, 2),), 4160.0)
+    s47 = next(ld for ld in feeder.loads if ld.name == "s47")
+    assert s47.terminals == ((1, 0), (2, 0), (3, 0))
+    assert s47.v_rated == pytest.approx(4160 / math.sqrt(3))
+
+
 def test_ieee123_nodes_and_switches(ieee123: Network) -> None:
     net = ieee123
     assert net.n_nodes == 278
@@ -210,6 +272,7 @@ def test_ieee123_ybus_is_symmetric_and_drops_open_switches() -> None:
     diff = (y - net.ybus()).toarray()
     expected = np.zeros_like(diff)
     expected[np.ix_(sw3.nodes, sw3.nodes)] = sw3.yprim
+    # rounding of the 1e6 S switch entries in the subtraction: 1e-6 S absolute
     np.testing.assert_allclose(diff, expected, atol=1e-6)
 
 
@@ -223,3 +286,14 @@ def test_ieee123_region4_island_matches_the_partition() -> None:
     live = net.energized(net.source.nodes)
     dead_buses = {net.node_bus[i] for i in np.flatnonzero(~live)}
     assert dead_buses == r4 | {"300_open"}  # the Sw7 stub is cut off as well
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_injections_are_reported_not_raised(bad: float) -> None:
+    net = _three_bus()
+    solver = NetworkSolver(net)
+    assert _feed(net, solver).converged
+    inj = np.zeros(net.n_nodes, dtype=complex)
+    inj[net.bus_nodes("bus1")] = bad
+    res = solver.solve(inj, energized=np.ones(net.n_nodes, dtype=bool))  # warnings are errors in pytest
+    assert not res.converged

@@ -18,13 +18,17 @@ from grid.solver import NetworkSolver
 DATA = IEEE123_MASTER.parent
 
 
-def _reference() -> tuple[dict[tuple[str, int], tuple[float, float]], dict[str, tuple[float, float]]]:
+def _reference(
+    name: str = "reference_solution.csv",
+) -> tuple[dict[tuple[str, int], tuple[float, float]], dict[str, tuple[float, float]]]:
     volts: dict[tuple[str, int], tuple[float, float]] = {}
     summary: dict[str, tuple[float, float]] = {}
-    with (DATA / "reference_solution.csv").open(encoding="utf-8") as f:
+    with (DATA / name).open(encoding="utf-8") as f:
         for row in csv.DictReader(line for line in f if not line.startswith("#")):
             if row["record"] == "bus_voltage":
                 volts[(row["bus"], int(row["phase"]))] = (float(row["v_pu"]), float(row["angle_deg"]))
+            elif row["record"] == "regulator_tap":
+                summary[f"tap:{row['bus']}"] = (float(row["v_pu"]), 0.0)
             elif row["p_kw"]:
                 summary.setdefault(row["record"], (float(row["p_kw"]), float(row["q_kvar"])))
     return volts, summary
@@ -235,6 +239,7 @@ New Load.z   bus1=a.1.2 phases=1 conn=delta model=2 kV=12.47 kW=600 kvar=300
 New Load.i   bus1=b phases=3 conn=delta model=5 kV=12.47 kW=900 kvar=500
 New Load.low bus1=c.2 phases=1 conn=wye model=1 kV=7.2 kW=1200 kvar=600
 New Capacitor.cap bus1=a phases=3 kvar=600 kV=12.47
+Set LoadMult=0.9
 Set VoltageBases=[12.47]
 CalcVoltageBases
 """
@@ -303,3 +308,67 @@ def test_injection_at_a_node_without_shunt_is_exact(grid123) -> None:
     # amperes; the antifloat conductance (1e-9 S) and the 1e-8 pu tolerance leave well under 1 mA
     assert np.abs(mismatch).max() < 1e-3
     assert abs(res.v[gfl[0]]) > abs(base.v[gfl[0]])  # injecting current raises the local voltage
+
+
+def test_chord_acceleration_gives_the_same_answer_in_fewer_iterations(grid123) -> None:
+    net, fast = grid123
+    plain = NetworkSolver(net, chord=False)
+    base, _ = solve_grid_connected(net, fast)
+    solve_grid_connected(net, plain)
+    src = net.source
+    inj = np.zeros(net.n_nodes, dtype=complex)
+    inj[src.nodes] = src.norton_current() * (1.0 + 2e-3j)  # a small step, as between two 1 ms steps
+    en = net.energized(src.nodes)
+    r_fast = fast.solve(inj, energized=en, v0=base.v)
+    r_plain = plain.solve(inj, energized=en, v0=base.v)
+    assert r_fast.converged and r_plain.converged
+    # both meet the 1e-8 pu tolerance, so they agree to a few times that
+    np.testing.assert_allclose(r_fast.v, r_plain.v, rtol=0, atol=1e-7 * net.v_base.max())
+    assert r_fast.iterations < r_plain.iterations
+
+
+def test_independent_cross_check_against_gridlabd_fbs(base) -> None:
+    """GridLAB-D's FBS solver on the same feeder (53 asserted voltages): a second, independent reference."""
+    with (DATA / "gridlabd_fbs_assert_voltages.csv").open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    assert len(rows) == 53
+    net = base.network
+    idx = [net.node(r["bus"], int(r["phase"])) for r in rows]
+    v = base.v[idx]
+    gld = np.array([float(r["gld_v_mag_v"]) for r in rows])
+    gld_ang = np.array([float(r["gld_angle_deg"]) for r in rows])
+    # GridLAB-D and OpenDSS differ by up to 5.33 V and 0.106 deg (PROVENANCE.md): 6 V / 0.15 deg here
+    np.testing.assert_allclose(np.abs(v), gld, rtol=0, atol=6.0)
+    np.testing.assert_allclose(np.angle(v, deg=True), gld_ang, rtol=0, atol=0.15)
+
+
+def test_other_taps_match_the_regcontrol_reference() -> None:
+    """User-given taps: OpenDSS's own settled regulator taps (reference_solution_regcontrol.csv)."""
+    volts, summary = _reference("reference_solution_regcontrol.csv")
+    taps = {k.removeprefix("tap:"): v[0] for k, v in summary.items() if k.startswith("tap:")}
+    assert taps != pytest.approx(KERSTING_TAPS)  # a genuinely different operating point
+    res = powerflow(taps=taps)
+    got = {(r.bus, r.phase): (r.v_pu, r.angle_deg) for r in res.rows}
+    assert set(got) == set(volts)
+    for key, (v, a) in volts.items():
+        # same acceptance tolerances as the fixed-tap reference: 0.001 pu, 0.1 degree
+        assert got[key][0] == pytest.approx(v, abs=1e-3), key
+        assert math.remainder(got[key][1] - a, 360.0) == pytest.approx(0.0, abs=0.1), key
+    p_ref, q_ref = summary["feeder_input_source_total"]
+    assert res.p_kw == pytest.approx(p_ref, rel=2e-3)  # 0.2 %
+    assert res.q_kvar == pytest.approx(q_ref, rel=2e-3)
+
+
+def test_sparse_iteration_for_large_feeders_gives_the_same_answer(grid123, base) -> None:
+    """With more load branches than `dense_limit` the solver back-substitutes with the sparse LU instead."""
+    net, _ = grid123
+    solver = NetworkSolver(net, dense_limit=0)
+    res, s = solve_grid_connected(net, solver)
+    assert res.converged
+    # both solved to 1e-8 pu
+    np.testing.assert_allclose(np.abs(res.v) / net.v_base, np.abs(base.v) / net.v_base, atol=1e-7)
+    assert s.real / 1e3 == pytest.approx(base.p_kw, rel=1e-6)
+    net.set_switch("Sw3", False)
+    island, _ = solve_grid_connected(net, solver)
+    assert island.converged
+    assert np.all(island.v[_region4_nodes(net)] == 0)

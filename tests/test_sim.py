@@ -49,7 +49,7 @@ def test_single_gfm_frequency_after_load_step_equals_droop() -> None:
     dp = 30e3 / 200e3  # +30 kW on 200 kVA
     # settled (Tp = 10 ms, 0.9 s after the step); 1e-6 Hz covers the solver tolerance (1e-9 pu)
     assert out.f_hz[0] == pytest.approx(60.0 - 3.77 / (2 * math.pi) * dp, abs=1e-6)
-    assert out.p_w[0] == pytest.approx(90e3, rel=1e-6)
+    assert out.p_w[0] == pytest.approx(90e3, rel=1e-6)  # constant PQ on the GFM's bus; solver tol 1e-9 pu
     assert out.bus_freq_hz["b"] == pytest.approx(out.f_hz[0], abs=1e-5)  # FM_SIMPLE agrees when settled
 
 
@@ -111,6 +111,7 @@ def test_island_without_sources_carries_no_power() -> None:
     trips = [t for t in out.trips]
     assert [t.device for t in trips] == ["pv"]  # UV2 (0.45 pu, 0.16 s) after the island went dead
     assert trips[0].reason.startswith("UV2")
+    # clearing time 0.16 s after the opening, to within two 1 ms steps (the timer starts in the opening step)
     assert trips[0].t_s == pytest.approx(0.1 + 0.16, abs=2e-3)
 
 
@@ -172,12 +173,14 @@ FAST_GOV = {"kpgov": 5.0, "kigov": 10.0, "tact": 0.05, "tb": 0.01, "tc": 0.2, "r
 def _dg_sim(mode: GovernorMode, events, **params: float) -> GridSim:
     net = NetworkBuilder().add_bus("g", V_DG).add_load("ld", "g", 500e3, 100e3, model=1).build()
     par = DieselParams(rated_power_va=1e6, governor=mode, **(FAST_GOV | params))
-    return _sim(net, [DieselSource("dg", "g", par)], events=events)
+    # 5 ms steps: the stiffest constant here is the exciter's TA = 10 ms (GridLAB-D's diesel autotests run
+    # deltamode at 10 ms); keeps these multi-second governor tests fast
+    return _sim(net, [DieselSource("dg", "g", par)], events=events, dt_ns=5 * MS)
 
 
 def test_isochronous_diesel_returns_to_60hz() -> None:
     sim = _dg_sim(GovernorMode.ISOCHRONOUS, [LoadStep(100 * MS, "ld", 1.4, 1.0)])
-    nadir = min(_run(sim, t).f_hz[0] for t in np.arange(0.2, 1.5, 0.05))
+    nadir = min(_run(sim, t).f_hz[0] for t in np.arange(0.2, 1.5, 0.05).round(2))
     out = _run(sim, 6.0)
     assert nadir < 59.5  # H = 0.7 s: +0.2 pu is a real disturbance
     assert out.f_hz[0] == pytest.approx(60.0, abs=1e-3)  # integral action restores 60 Hz (1 mHz)
@@ -188,7 +191,7 @@ def test_droop_diesel_settles_on_its_droop_line_then_redispatch_restores_60hz() 
     # Tpelec 0.2 s instead of 1 s so that the droop settles (to 1 mHz) within the test's 5 s
     events = [LoadStep(100 * MS, "ld", 1.4, 1.0), Redispatch(5 * NS, "dg", f_ref_hz=60.0)]
     sim = _dg_sim(GovernorMode.DROOP, events, tpelec=0.2)
-    out = _run(sim, 4.999)
+    out = _run(sim, 4.995)
     # steady state of GGOV1 with Rselect = 1: ω_pu − 1 = −R·ΔPe, R = 0.04, ΔPe = 0.2 pu → −0.48 Hz (1 mHz)
     assert out.f_hz[0] == pytest.approx(60.0 * (1 - 0.04 * 0.2), abs=1e-3)
     out = _run(sim, 10.0)
@@ -201,7 +204,7 @@ def test_gfm_and_diesel_together() -> None:
            .add_load("ld", "d", 150e3, 30e3, model=1).build())
     sim = _sim(net, [GfmSource("inv", "g", GfmParams(rated_power_va=200e3), p0_w=50e3),
                      DieselSource("dg", "d", DieselParams(rated_power_va=300e3, **FAST_GOV))],
-               events=[LoadStep(100 * MS, "ld", 1.3, 1.0)])
+               events=[LoadStep(100 * MS, "ld", 1.3, 1.0)], dt_ns=2 * MS)  # 2 ms as GridLAB-D's GFM autotest
     p0 = sim.outputs.p_pu.copy()
     out = _run(sim, 5.0)
     assert not out.collapsed
@@ -228,10 +231,79 @@ def test_step_api_validation() -> None:
         sim.step(3 * MS, GridInputs(pset_pu={"nope": 0.1}))
     with pytest.raises(ValueError, match="PsetStep target"):
         sim.step(3 * MS, GridInputs(events=[PsetStep(5 * MS, "nope", 0.1)]))
+    for bad, match in [(SwitchEvent(5 * MS, "nosuch", closed=False), "unknown switch"),
+                       (LoadStep(5 * MS, "nosuch", 2.0), "unknown load"),
+                       (LoadStep(5 * MS, "ld", -1.0), "finite and ≥ 0"),
+                       (PsetStep(5 * MS, "g", float("nan")), "pset_pu")]:
+        with pytest.raises(ValueError, match=match):  # rejected when scheduled, not when due
+            sim.step(3 * MS, GridInputs(events=[bad]))
     assert sim.step(2 * MS).t_ns == 2 * MS  # zero-length step: outputs at the present time
+
+
+def test_each_island_needs_a_swing_source() -> None:
+    net = _two_region_net()
+    net.set_switch("sw", False)
+    gfm = GfmParams(rated_power_va=200e3)
+    with pytest.raises(ValueError, match=r"\['g2'\] are in an island without a swing source"):
+        _sim(net, [GfmSource("g1", "a", gfm), GfmSource("g2", "b", gfm, p0_w=10e3)])
 
 
 def test_grid_needs_a_voltage_source() -> None:
     net = NetworkBuilder().add_bus("b", V_LN).build()
     with pytest.raises(ValueError, match="voltage source"):
         _sim(net, [GflSource("pv", "b", GflParams(rated_power_va=1e4), 0.5)])
+
+
+def test_inputs_redispatch_gfl_and_diesel() -> None:
+    net = (NetworkBuilder().add_bus("g", V_LN).add_bus("p", V_LN).add_line("l", "g", "p", Z_LINE)
+           .add_load("ld", "p", 100e3, 20e3, model=1).build())
+    sim = _sim(net, [DieselSource("dg", "g", DieselParams(rated_power_va=300e3, **FAST_GOV)),
+                     GflSource("pv", "p", GflParams(rated_power_va=50e3), 0.8)])
+    sim.step(10 * MS, GridInputs(gfl_p_ref_pu={"pv": 0.2}, diesel_f_ref_hz={"dg": 60.5}))
+    out = _run(sim, 0.3)
+    i = out.index("pv")
+    assert out.p_pu[i] == pytest.approx(0.2, abs=2e-3)  # current loop Tif = 5 ms, PLL settled
+    assert out.pset_pu[i] == 0.2
+    assert sim.diesel.measurement(0).f_ref_hz == pytest.approx(60.5)
+    with pytest.raises(ValueError, match="not a diesel"):
+        sim.step(310 * MS, GridInputs(diesel_f_ref_hz={"pv": 60.0}))
+    with pytest.raises(ValueError, match="not a GFL"):
+        sim.step(310 * MS, GridInputs(gfl_p_ref_pu={"dg": 0.1}))
+
+
+def test_pmax_overload_mitigation_holds_the_limit() -> None:
+    """CERTS Pmax loop (kppmax 3, kipmax 30 defaults): its integral pushes the overloaded GFM's frequency down
+    until it delivers exactly Pmax; the other GFM picks up the rest."""
+    net = (NetworkBuilder().add_bus("b1", V_LN).add_bus("b2", V_LN).add_line("l", "b1", "b2", Z_LINE)
+           .add_load("ld", "b2", 140e3, 20e3, model=1).build())
+    g1 = GfmParams(rated_power_va=100e3, pmax=0.8)  # without the loop droop would load it to ~1.17 pu
+    g2 = GfmParams(rated_power_va=200e3)
+    sim = _sim(net, [GfmSource("g1", "b1", g1, p0_w=70e3), GfmSource("g2", "b2", g2)],
+               events=[LoadStep(100 * MS, "ld", 2.0, 1.0)])
+    out = _run(sim, 3.0)
+    assert not out.collapsed
+    assert out.p_pu[0] == pytest.approx(0.8, abs=1e-3)  # held at Pmax by the integral (1e-3 pu: settling)
+    assert out.f_hz[0] == pytest.approx(out.f_hz[1], abs=1e-4)  # synchronised (0.1 mHz: settling)
+    assert out.p_w.sum() == pytest.approx(280e3, rel=5e-3)  # the load is served (plus line losses)
+
+
+@pytest.mark.parametrize("failure", ["not_converged", "exception"])
+def test_solver_failure_during_the_run_is_a_collapse(failure: str) -> None:
+    class FailsLater(NetworkSolver):
+        calls = 0
+
+        def solve(self, injections, *, energized, v0=None):
+            FailsLater.calls += 1
+            res = super().solve(injections, energized=energized, v0=v0)
+            if FailsLater.calls < 50:
+                return res
+            if failure == "exception":
+                raise RuntimeError("Factor is exactly singular")
+            return type(res)(res.v, res.iterations, 1.0, False)
+
+    net = NetworkBuilder().add_bus("b", V_LN).add_load("ld", "b", 60e3, 10e3).build()
+    sim = GridSim(net, [GfmSource("g", "b", GfmParams(rated_power_va=200e3))], solver=FailsLater(net))
+    out = _run(sim, 0.1)
+    assert out.collapsed
+    assert ("did not converge" if failure == "not_converged" else "singular") in out.collapse_reason
+    assert 0 < out.collapse_t_ns < 100 * MS

@@ -24,7 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from grid.devices._common import W_REF, as_nodes, check_v_base
+from grid.devices._common import W_REF, as_nodes, check_v_base, positive_sequence
+
+_BAL_ANGLES = np.array([0.0, -2.0 * np.pi / 3.0, 2.0 * np.pi / 3.0])
 
 __all__ = ["Gfm", "GfmBank", "GfmMeasurement", "GfmParams"]
 
@@ -95,7 +97,7 @@ class GfmBank:
     def __init__(
         self,
         params: Sequence[GfmParams],
-        nodes: Sequence[Sequence[int]] | np.ndarray,
+        nodes: Sequence[Sequence[int] | np.ndarray] | np.ndarray,
         v_base: Sequence[float] | np.ndarray,
         names: Sequence[str] | None = None,
     ) -> None:
@@ -120,9 +122,14 @@ class GfmBank:
         z_base = self.v_base**2 / (self.s_base / 3.0)
         self.zf_pu = col("rfilter") + 1j * col("xfilter")
         self.yf = 1.0 / (self.zf_pu * z_base)  # S, per phase
-        for name in ("tp", "tq", "tv", "mp", "mq", "kpv", "kiv", "e_max", "e_min", "kppmax", "kipmax",
-                     "w_lim", "pmax", "pmin", "kpqmax", "kiqmax", "qmax", "qmin", "v_lim", "imax"):
-            setattr(self, name, col(name))
+        # parameter columns (one value per device)
+        self.tp, self.tq, self.tv = col("tp"), col("tq"), col("tv")
+        self.mp, self.mq, self.kpv = col("mp"), col("mq"), col("kpv")
+        self.kiv, self.e_max, self.e_min = col("kiv"), col("e_max"), col("e_min")
+        self.kppmax, self.kipmax, self.w_lim = col("kppmax"), col("kipmax"), col("w_lim")
+        self.pmax, self.pmin, self.kpqmax = col("pmax"), col("pmin"), col("kpqmax")
+        self.kiqmax, self.qmax, self.qmin = col("kiqmax"), col("qmax"), col("qmin")
+        self.v_lim, self.imax = col("v_lim"), col("imax")
         # stacked parameters so that one numpy call covers every device and block
         self._tau = np.vstack([self.tp, self.tq, self.tv])  # P, Q, V filters
         # PI blocks (rows): Qmax, Qmin (ΔV, driven by q) and Pmax, Pmin (Δω, driven by p)
@@ -135,7 +142,7 @@ class GfmBank:
         self._pi_src = np.array([1, 1, 0, 0])  # which filter output drives each PI row
         self._e_scale = self.i_base / self.zf_pu  # A per pu of EMF
         self._inv_s = 1.0 / self.s_base
-        self._v_avg = np.ones(3) / 3.0  # mean over phases, then / v_base below
+        self._inv_3vb = 1.0 / (3.0 * self.v_base)
         self._i_lim = (self.imax * self.i_base)[:, None]
         # states (corrected values at the end of the last step)
         self.filt = np.zeros((3, n))  # filtered p, q, v (pu)
@@ -180,8 +187,10 @@ class GfmBank:
     def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:
         """Set states consistent with a power-flow solution (GridLAB-D first deltamode entry).
 
-        The EMF per phase is V + Z_f·I; E is its mean magnitude and θ its phase angles, so the Norton source
-        reproduces the power flow.  Pset = P0, Vset = v0 + mq·q0 and all PI integrators start at zero.
+        The EMF per phase is V + Z_f·I; E is its mean magnitude and θ balanced (120° apart) at the angle of
+        its positive sequence.  When the power flow already modelled the source as a balanced EMF behind Z_f
+        (as ``GridSim`` does) this reproduces it exactly.  Pset = P0, Vset = v0 + mq·q0 and all PI integrators
+        start at zero.
         """
         v = np.asarray(v, dtype=complex).reshape(self.n, 3)
         i_term = np.asarray(i_term, dtype=complex).reshape(self.n, 3)
@@ -195,7 +204,9 @@ class GfmBank:
         self.vset = v0 + self.mq * q0
         self.e_mag = np.abs(e).mean(axis=1)
         self.x_v = self.e_mag.copy()
-        self.theta = np.angle(e)
+        # balanced internal EMF (GridLAB-D: angles 120° apart from the power flow): anchored at the angle of
+        # the positive-sequence EMF, so on an unbalanced bus the source's positive sequence matches the flow
+        self.theta = np.angle(positive_sequence(e))[:, None] + _BAL_ANGLES[None, :]
         self.x_pi = np.zeros((4, self.n))
         self.dw = np.zeros(self.n)
         self.i_norton = self._e_scale[:, None] * self.e_mag[:, None] * np.exp(1j * self.theta)
@@ -212,7 +223,8 @@ class GfmBank:
         m[0] = s.real
         m[1] = s.imag
         m[:2] *= self._inv_s
-        m[2] = (np.abs(v) @ self._v_avg) / self.v_base
+        av = np.abs(v)  # (no matmul here: BLAS threading costs more than the sum on a busy machine)
+        m[2] = (av[:, 0] + av[:, 1] + av[:, 2]) * self._inv_3vb
         return m
 
     def predict(self, v: np.ndarray, dt: float) -> None:
