@@ -90,5 +90,6 @@ federates:
       f_max: 60.5
       q: 3
       alpha: 0.1              # Hz^-2, physics.md §7(c): monotone for alpha*e^2 <= 1, i.e. excursions e <= 3.2 Hz
-                              # beyond the band (the no-DAC nadir is ~1-3 Hz below 59.5 Hz); docs/scenarios.md
+                              # beyond the band: sized for dips down to the UF2 threshold (56.5 Hz, e = 3 Hz), the
+                              # region this case is about; docs/scenarios.md
       m_p: 0.6                # = mp_hz_from_rad(3.77), the GFM's own droop

@@ -84,7 +84,7 @@ federates:
       f_max: 60.1
       q: 3
       alpha: 10.0             # Hz^-2, physics.md §7(c): monotone for alpha*e^2 <= 1, i.e. e <= 0.32 Hz beyond
-                              # the band (the no-DAC excursions are ~0.1-0.5 Hz); docs/scenarios.md
+                              # the band (the no-DAC run goes 0.22 Hz beyond it); docs/scenarios.md
       m_p: 0.6                # = dac.mp_hz_from_rad(3.77), the GFMs' droop
   dac-gfm2:
     kind: dac
