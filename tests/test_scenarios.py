@@ -221,3 +221,18 @@ def test_cyber_attack_short(tmp_path: Path) -> None:
 def test_black_start_full_gfl_trips_without_dac(tmp_path: Path) -> None:
     _, s = run_scenario(SCENARIOS / "black_start.yaml", tmp_path, [], no_dac=True, progress=False)
     assert len(s["gfl_trips"]) >= 1
+
+
+def test_sweep_cli_rejects_bad_input() -> None:
+    """`cosim sweep` validates before launching anything: exit 2 with a one-line reason."""
+    from typer.testing import CliRunner
+
+    from federates.cli import app
+
+    runner = CliRunner()
+    bad = runner.invoke(app, ["sweep", str(SCENARIOS / "black_start.yaml"), "--param", "a.b=1:2"])
+    assert bad.exit_code == 2 and "start:stop:step" in bad.output
+    none = runner.invoke(app, ["sweep", str(SCENARIOS / "black_start.yaml")])
+    assert none.exit_code == 2 and "meta.sweep" in none.output
+    jobs = runner.invoke(app, ["sweep", str(SCENARIOS / "inverter_size_sweep.yaml"), "--jobs", "0"])
+    assert jobs.exit_code == 2 and "--jobs" in jobs.output
