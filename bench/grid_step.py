@@ -13,9 +13,15 @@ dense products) cost 2× or more, hence the environment variable.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+# benchmark this checkout, not whatever ``grid`` the environment has installed (an editable install of another
+# worktree would otherwise be timed: running a script puts bench/, not the repository root, on sys.path)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from grid.devices import DieselParams, GflParams, GfmParams
 from grid.feeder import load_feeder
@@ -81,14 +87,16 @@ def main() -> None:
     n = args.steps
     batch = 100
     batches: list[float] = []
+    cpu_batches: list[float] = []
     t0, c0 = time.perf_counter(), time.process_time()
     k = 51
     while k < 51 + n:
-        tb = time.perf_counter()
+        tb, cb = time.perf_counter(), time.process_time()
         for _ in range(batch):
             out = sim.step(k * MS)
             k += 1
         batches.append((time.perf_counter() - tb) / batch)
+        cpu_batches.append((time.process_time() - cb) / batch)
     n = k - 51
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if out.collapsed:
@@ -96,20 +104,24 @@ def main() -> None:
 
     # breakdown: the two network solves vs everything else
     n_solve = 500
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(n_solve):
         sim._solve()  # benchmark introspection
-    t_solve = (time.perf_counter() - t0) / n_solve
+    t_solve = (time.process_time() - t0) / n_solve
 
     us = wall / n * 1e6
     print(f"GridSim.step (1 ms): {us:.1f} µs/step wall, {cpu / n * 1e6:.1f} µs/step CPU, over {n} steps "
           "(target ≤ 150 µs)")
     batches.sort()
+    cpu_batches.sort()
     print(f"  per {batch}-step batch: best {batches[0] * 1e6:.1f} µs/step, median "
           f"{batches[len(batches) // 2] * 1e6:.1f} µs/step (the best batch is the least disturbed by other "
           "load on the machine)")
-    print(f"  network solve: {t_solve * 1e6:.1f} µs × 2 per step; devices + bookkeeping: "
-          f"{us - 2 * t_solve * 1e6:.1f} µs")
+    print(f"  per {batch}-step batch, CPU time: best {cpu_batches[0] * 1e6:.1f} µs/step, median "
+          f"{cpu_batches[len(cpu_batches) // 2] * 1e6:.1f} µs/step")
+    us_cpu = cpu_batches[len(cpu_batches) // 2] * 1e6
+    print(f"  network solve (CPU): {t_solve * 1e6:.1f} µs × 2 per step; devices + bookkeeping: "
+          f"{us_cpu - 2 * t_solve * 1e6:.1f} µs (of the median CPU step)")
     print(f"  20 s scenario at this rate: {us * 20_000 / 1e6:.2f} s")
     f = dict(zip(out.names, np.round(out.f_hz, 4), strict=True))
     print(f"  t = {out.t_ns / 1e9:.3f} s, frequencies: {f}")
