@@ -209,7 +209,7 @@ def load_feeder(master_dss: Path | str | None = None, *, taps: dict[str, float] 
     Raises ``ValueError`` (all problems at once) for a missing file, OpenDSS errors, unsupported elements
     (generators, PV, storage, ...), unsupported load models or a missing/odd Vsource.
     """
-    import opendssdirect  # noqa: PLC0415 -- lazy: importing OpenDSS costs ~0.3 s, only readers need it
+    import opendssdirect  # lazy: importing OpenDSS costs ~0.3 s, only readers need it
 
     path = Path(IEEE123_MASTER if master_dss is None else master_dss).resolve()
     if not path.is_file():

@@ -454,7 +454,7 @@ class NetworkBuilder:
         self._names.add(key)
         return self
 
-    def add_load(  # noqa: PLR0917 -- positional order fixed by docs/grid-api.md
+    def add_load(  # positional order fixed by docs/grid-api.md
         self,
         name: str,
         bus: str,

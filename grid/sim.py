@@ -245,7 +245,7 @@ class GridSim:
         if not any(isinstance(s, GfmSource | DieselSource) for s in sources):
             raise ValueError("at least one voltage source (GFM or diesel) is needed to form the grid")
         if solver is None:
-            from grid.solver import NetworkSolver  # noqa: PLC0415 - only when no solver is injected
+            from grid.solver import NetworkSolver  # (lazy) only when no solver is injected
 
             solver = NetworkSolver(network)
         self.network = network
