@@ -106,7 +106,7 @@ def main() -> None:
     n_solve = 500
     t0 = time.process_time()
     for _ in range(n_solve):
-        sim._solve()  # benchmark introspection
+        sim._solve_obs(sim._vb)  # benchmark introspection
     t_solve = (time.process_time() - t0) / n_solve
 
     us = wall / n * 1e6

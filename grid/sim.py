@@ -297,8 +297,31 @@ class GridSim:
         self.collapse_reason: str | None = None
 
         self._energized = np.asarray(network.energized(self._vs_nodes), dtype=bool)
-        self._v = self._initialize(gfms, dgs, gfls)
-        self._v_prev = self._v
+        v = self._initialize(gfms, dgs, gfls)
+        # the step works on the observed nodes (sources, monitored buses) and the load-branch voltages only;
+        # the full node voltages are computed on demand (``voltages``)
+        obs = np.concatenate([self._src_nodes, *self._mon_nodes]) if self._mon_nodes else self._src_nodes
+        # (the fast path only for a solver whose ``solve`` it reproduces; a customised ``solve`` is honoured)
+        self._fast = hasattr(solver, "solve_observed") and getattr(
+            type(solver), "solve", None) is getattr(type(solver), "observed_solve_base", object())
+        pos: dict[int, int] = {}
+        for i, node in enumerate(obs.tolist()):
+            pos.setdefault(node, i)
+        for b in (self.gfm, self.diesel, self.gfl):
+            b.obs_idx = np.array([[pos[x] for x in row] for row in b.nodes.tolist()], dtype=np.int64).reshape(
+                b.n, 3) if self._fast else b.nodes
+        self._mon_obs = np.array([pos[x] for nd in self._mon_nodes for x in nd.tolist()], dtype=np.int64)
+        if self._fast:
+            solver.observe(obs)
+            self._vb = solver.branch_voltages(v)
+            self._vo = v[obs]
+        else:
+            self._vb = v
+            self._vo = v
+            self._mon_obs = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, np.int64)
+        self._vb_prev = self._vb
+        self._v_full: np.ndarray | None = v
+        self._sol: Any = None
         self._init_bus_freq()
         self._outputs = self._make_outputs()
 
@@ -474,6 +497,31 @@ class GridSim:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
 
+    @property
+    def _v(self) -> np.ndarray:
+        """Node voltages of the latest solve (computed on demand from the latest branch solution)."""
+        if self._v_full is None:
+            self._v_full = self._sol.full() if self._fast else self._sol
+        return self._v_full
+
+    def _solve_obs(self, vb0: np.ndarray) -> Any:
+        """The step's network solve: observed node voltages and branch voltages, warm-started from vb0.
+
+        Returns the solver's `BranchSolution` (or, for a solver without ``solve_observed``, the full node
+        voltages, which then serve as both), None on collapse.
+        """
+        if not self._fast:
+            return self._solve(vb0)
+        try:
+            res = self.solver.solve_observed(self._injections(), energized=self._energized, vb0=vb0)
+        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
+            self._collapse(f"network solve failed: {exc}")
+            return None
+        if not res.converged:
+            self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
+            return None
+        return res
+
     def _solve(self, v0: np.ndarray | None = None) -> np.ndarray | None:
         """Network solve with the present Norton currents, warm-started from v0 (default: last step)."""
         try:
@@ -556,38 +604,43 @@ class GridSim:
     def _one_step(self) -> None:
         dt = self.dt
         t_end = self.t_ns + self.dt_ns
-        v = self._v
+        fast = self._fast
+        vb, vb_prev, vo = self._vb, self._vb_prev, self._vo
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
-            v_ev = self._solve()
-            if v_ev is None:
+            sol = self._solve_obs(vb)
+            if sol is None:
                 return
-            v = self._v_prev = v_ev  # (no extrapolation across a discontinuity)
+            vb = vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
+            vo = sol.v_obs if fast else sol
         for b in self._banks:
-            b.predict(v[b.nodes], dt)
+            b.predict(vo[b.obs_idx], dt)
         # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
         # fewer iterations than from V(t))
-        v_pred = self._solve(2.0 * v - self._v_prev)
-        if v_pred is None:
+        sol = self._solve_obs(2.0 * vb - vb_prev)
+        if sol is None:
             return
+        vo = sol.v_obs if fast else sol
         for b in self._banks:
-            b.correct(v_pred[b.nodes], dt)
-        v_corr = self._solve(v_pred)  # warm start from the predictor's solution
-        if v_corr is None:
+            b.correct(vo[b.obs_idx], dt)
+        sol = self._solve_obs(sol.vb if fast else sol)  # warm start from the predictor's solution
+        if sol is None:
             return
-        v = v_corr
-        self._v_prev = self._v
-        self._v = v
+        self._vb_prev = self._vb
+        self._vb = sol.vb if fast else sol
+        self._vo = vo = sol.v_obs if fast else sol
+        self._sol = sol
+        self._v_full = None
         if self.gfl.n:
-            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, v[self.gfl.nodes])
+            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, vo[self.gfl.obs_idx])
             if trips:
                 self._pending_trips.extend(trips)
                 self._dirty = True  # injections changed: re-solve before the next predictor
-        self._update_bus_freq(v)
-        self._check_collapse(v)
+        self._update_bus_freq(vo)
+        self._check_collapse()
         self.t_ns = t_end
 
-    def _check_collapse(self, v: np.ndarray) -> None:
+    def _check_collapse(self) -> None:
         """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included)."""
         lo, hi = self.f_limits_hz
         for b in self._vs_banks:
@@ -609,14 +662,17 @@ class GridSim:
         self._mon_all = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, dtype=np.int64)
         self._mon_bus = np.repeat(np.arange(len(self._mon_nodes)), [len(n) for n in self._mon_nodes])
         self._mon_inv = 1.0 / np.maximum(np.array([len(n) for n in self._mon_nodes], dtype=float), 1.0)
-        self._prev_v = self._v[self._mon_all]
+        self._prev_v = self._vo[self._mon_obs]
         self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
 
-    def _update_bus_freq(self, v: np.ndarray) -> None:
-        """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler)."""
+    def _update_bus_freq(self, vo: np.ndarray) -> None:
+        """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler).
+
+        ``vo``: the observed voltages of the latest solve (``self._mon_obs`` picks the monitored nodes).
+        """
         if not self._mon_all.size:
             return
-        vm = v[self._mon_all]
+        vm = vo[self._mon_obs]
         d = np.angle(vm * self._prev_v.conj())  # wrapped angle change over the step; 0 on dead nodes
         a = self.dt / self._bus_freq_tf
         f_raw = d * (1.0 / (2 * math.pi * self.dt)) + W_REF / (2 * math.pi)

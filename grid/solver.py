@@ -27,7 +27,7 @@ from scipy.sparse.linalg import splu
 
 from grid.network import Network
 
-__all__ = ["ANTIFLOAT_SIEMENS", "NetworkSolver", "SolveResult"]
+__all__ = ["ANTIFLOAT_SIEMENS", "BranchSolution", "NetworkSolver", "SolveResult"]
 
 #: Conductance (S) from every node to ground in the system matrix. It pins otherwise floating modes
 #: (the zero sequence behind a delta-delta transformer such as XFM1 at 61s-610) at 0 V, which is what
@@ -55,6 +55,40 @@ class SolveResult:
     iterations: int
     residual: float
     converged: bool
+
+
+class BranchSolution:
+    """Outcome of `NetworkSolver.solve_observed`: voltages at the observed nodes and of the load branches.
+
+    ``v_obs``: node voltages (V) at the nodes given to `NetworkSolver.observe`, in that order; ``vb``: the PQ/I
+    load-branch voltages (the warm start of the next solve); ``full()`` computes all node voltages on demand
+    (the same numbers `NetworkSolver.solve` returns).
+    """
+
+    __slots__ = ("_comp", "_en", "_inj", "_v_full", "_w", "_zs", "converged", "iterations", "residual", "v_obs",
+                 "vb")
+
+    def __init__(self, v_obs: np.ndarray, vb: np.ndarray, iterations: int, residual: float, converged: bool,
+                 full: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
+                 v_full: np.ndarray | None = None) -> None:
+        self._v_full = v_full
+        self.v_obs = v_obs
+        self.vb = vb
+        self.iterations = iterations
+        self.residual = residual
+        self.converged = converged
+        self._zs, self._inj, self._w, self._comp, self._en = full
+
+    def full(self) -> np.ndarray:
+        """All node voltages (V; 0 where de-energised)."""
+        if self._v_full is not None:
+            return self._v_full
+        v = self._zs @ self._inj
+        if self._comp.size:
+            v = v + self._w @ self._comp
+        if self._en is not None:
+            v *= self._en
+        return v
 
 
 def _interleaved(a: np.ndarray) -> np.ndarray:
@@ -127,6 +161,8 @@ class NetworkSolver:
         self._inj_nodes = np.zeros(0, dtype=np.int64)  # nodes that ever received a Norton current
         self._en_f = np.ones(n)
         self._all_live = True
+        self._obs = np.zeros(0, dtype=np.int64)  # nodes whose voltages `solve_observed` returns
+        self._obs_ready = False
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
@@ -315,6 +351,37 @@ class NetworkSolver:
         outside = np.ones(n, dtype=bool)
         outside[s_nodes] = False
         self._outside_s = np.flatnonzero(outside)
+        self._obs_ready = False
+
+    def observe(self, nodes: np.ndarray) -> None:
+        """Nodes whose voltages `solve_observed` returns (in this order; repeats allowed)."""
+        self._obs = np.asarray(nodes, dtype=np.int64).ravel().copy()
+        if np.any((self._obs < 0) | (self._obs >= self.n_nodes)):
+            raise ValueError(f"observed nodes must lie in 0..{self.n_nodes - 1}")
+        self._obs_ready = False
+
+    def branch_voltages(self, v: np.ndarray) -> np.ndarray:
+        """Voltages of the PQ/I load branches for node voltages ``v`` (the warm start `solve_observed` takes)."""
+        vp = np.zeros(self.n_nodes + 1, dtype=complex)
+        vp[: self.n_nodes] = v
+        return vp[self._c_a] - vp[self._c_b]
+
+    def _prepare_observed(self) -> None:
+        """Responses restricted to the observed nodes and to the load branches (dense mode only)."""
+        zs = self._zs
+        zp = np.vstack([zs, np.zeros((1, zs.shape[1]), dtype=complex)])
+        self._zs_b = np.ascontiguousarray(zp[self._c_a] - zp[self._c_b])
+        self._zs_obs = np.ascontiguousarray(zs[self._obs])
+        self._w_obs = np.ascontiguousarray(self._w[self._obs])
+        if self._all_live:
+            self._en_b = None
+            self._en_obs = None
+        else:
+            en_pad = np.append(self._en_f, 0.0)
+            # both ends of a load branch lie on one bus (phase-ground or phase-phase): one energised state
+            self._en_b = np.maximum(en_pad[self._c_a], en_pad[self._c_b])
+            self._en_obs = self._en_f[self._obs]
+        self._obs_ready = True
 
     def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
         """Inverse Jacobian of F(vb) = vb - G(vb) at ``vb`` in interleaved real form (re, im per branch).
@@ -493,8 +560,110 @@ class NetworkSolver:
             converged = False
         return SolveResult(v, it, residual, converged)
 
+    def solve_observed(
+        self, injections: np.ndarray, *, energized: np.ndarray, vb0: np.ndarray | None = None
+    ) -> BranchSolution:
+        """`solve` returning only the observed node voltages and the load-branch voltages (the hot path).
+
+        The fixed point is the same as `solve`'s; ``vb0`` (branch voltages, e.g. ``BranchSolution.vb`` of the
+        previous solve) warm-starts it.  Skipping the full node-voltage product (nodes × branches) is most of
+        the saving; `BranchSolution.full` does it on demand.
+        """
+        n = self.n_nodes
+        if not self._ensure_factor(energized):
+            return BranchSolution(np.zeros(self._obs.size, dtype=complex), np.zeros(self._c_a.size, dtype=complex),
+                                  0, math.inf, False,
+                                  (np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex),
+                                   np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex), None))
+        if not self._dense:  # large feeders: the sparse iteration, then pick the observed values
+            en = None if self._all_live else self._en_f
+            res = self._solve_sparse(injections, en, None, vb0=vb0)
+            zero = np.zeros((n, 0), dtype=complex)
+            return BranchSolution(res.v[self._obs], self.branch_voltages(res.v), res.iterations, res.residual,
+                                  res.converged, (zero, np.zeros(0, dtype=complex), zero,
+                                                  np.zeros(0, dtype=complex), None), v_full=res.v)
+        with np.errstate(all="ignore"):
+            s_nodes = self._s_nodes
+            inj_s = injections[s_nodes]
+            if np.count_nonzero(injections) > np.count_nonzero(inj_s):
+                new = self._outside_s[injections[self._outside_s] != 0]
+                self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
+                s_nodes = self._s_nodes
+                inj_s = injections[s_nodes]
+            if not self._obs_ready:
+                self._prepare_observed()
+            en_b = self._en_b
+            if not self._all_live:
+                inj_s = inj_s * self._en_f[s_nodes]
+            vb_lin = self._zs_b @ inj_s
+            vb = vb0 if vb0 is not None and en_b is None else (
+                np.zeros_like(vb_lin) if vb0 is None else vb0 * en_b)
+            m_mat = self._m
+            k, ynom = self._c_k, self._c_ynom
+            inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
+            comp = np.zeros_like(vb)
+            g = vb_lin
+            residual = 0.0 if vb.size == 0 else math.inf
+            converged = vb.size == 0
+            chord = self._chord
+            built = False
+            it = 0
+            for it in range(1, self.max_iter + 1):  # noqa: B007
+                if converged:
+                    break
+                m = np.abs(vb)
+                m *= inv_vr
+                mc = np.maximum(m, vmin)
+                np.minimum(mc, vmax, out=mc)
+                mc[:npq] *= mc[:npq]
+                f = 1.0 / mc
+                low = m < vmin
+                if low.any():
+                    f[low] = self._low_factor(m[low], low)
+                comp = k * f
+                comp -= ynom
+                comp *= vb
+                g = m_mat @ comp
+                g += vb_lin
+                fx = vb - g
+                dv = np.abs(fx)
+                dv *= inv_vr
+                prev, residual = residual, float(dv.max())
+                if not math.isfinite(residual):
+                    break
+                if residual < self.tol:
+                    converged = True
+                    break
+                if chord is not None and residual < prev:
+                    vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
+                    continue
+                if chord is not None:
+                    chord = None
+                    self._chord = None
+                vb = g
+                if (
+                    self._m_real is not None
+                    and self.use_chord
+                    and self._chord is None
+                    and not built
+                    and residual < _CHORD_BUILD_PU
+                ):
+                    chord = self._build_chord(vb)
+                    built = True
+            v_obs = self._zs_obs @ inj_s
+            if comp.size:
+                v_obs += self._w_obs @ comp
+            if self._en_obs is not None:
+                v_obs *= self._en_obs
+            vb_out = g if en_b is None else g * en_b
+        if converged and not (np.all(np.isfinite(v_obs)) and np.all(np.isfinite(vb_out))):
+            converged = False
+        en = None if self._all_live else self._en_f
+        return BranchSolution(v_obs, vb_out, it, residual, converged, (self._zs, inj_s, self._w, comp, en))
+
     def _solve_sparse(
-        self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None
+        self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None,
+        vb0: np.ndarray | None = None,
     ) -> SolveResult:
         """The same fixed point, back-substituting with the sparse LU each iteration (many load branches)."""
         n = self.n_nodes
@@ -506,6 +675,11 @@ class NetworkSolver:
             if v0 is not None:
                 vp[:n] = v0 if en is None else v0 * en
             vb = vp[ca] - vp[cb]
+            if vb0 is not None:  # branch-voltage warm start (solve_observed)
+                vb = vb0.copy()
+                if en is not None:
+                    en_pad = np.append(en, 0.0)
+                    vb *= np.maximum(en_pad[ca], en_pad[cb])
             residual = math.inf
             converged = False
             it = 0
@@ -527,3 +701,8 @@ class NetworkSolver:
         if converged and not np.all(np.isfinite(v)):
             converged = False
         return SolveResult(v, it, residual, converged)
+
+
+#: `GridSim` steps with `NetworkSolver.solve_observed` only while ``solve`` is this one (a subclass that
+#: customises ``solve`` keeps being called for every step).
+NetworkSolver.observed_solve_base = NetworkSolver.solve  # type: ignore[attr-defined]
