@@ -597,7 +597,11 @@ class GridSim:
         # overflow/invalid values during a collapse become NaN and are reported by _check_collapse
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             while self.t_ns < t_ns and not self.collapsed:
-                self._one_step()
+                try:
+                    self._one_step()
+                except (OverflowError, ZeroDivisionError, ValueError) as exc:
+                    # the scalar device kernels (Python floats) raise where numpy would return inf/NaN
+                    self._collapse(f"device model failed: {exc}")
         self._outputs = self._make_outputs()
         return self._outputs
 

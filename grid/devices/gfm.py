@@ -18,6 +18,8 @@ blocks downstream of a filter are driven by the filter output *of the same pass*
 
 from __future__ import annotations
 
+import cmath
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -144,36 +146,96 @@ class GfmBank:
         self._inv_s = 1.0 / self.s_base
         self._inv_3vb = 1.0 / (3.0 * self.v_base)
         self._i_lim = (self.imax * self.i_base)[:, None]
-        # states (corrected values at the end of the last step)
-        self.filt = np.zeros((3, n))  # filtered p, q, v (pu)
-        self.x_pi = np.zeros((4, n))  # PI integrators
-        self.x_v = zero.copy()  # voltage-loop integrator
-        self.theta = np.zeros((n, 3))
-        self.pset = zero.copy()
-        self.vset = np.ones(n)
-        # outputs of the latest pass
-        self.e_mag = np.ones(n)
-        self.dw = zero.copy()
+        # per-device constants as Python numbers for the scalar kernel (see `predict`)
+        self._kc = [
+            (*(float(a) for a in (
+                self.tp[k], self.tq[k], self.tv[k], self.mp[k], self.mq[k], self.kpv[k], self.kiv[k],
+                self.e_max[k], self.e_min[k], self.kppmax[k], self.kipmax[k], self.w_lim[k], self.pmax[k],
+                self.pmin[k], self.kpqmax[k], self.kiqmax[k], self.qmax[k], self.qmin[k], self.v_lim[k],
+                self._inv_s[k], self._inv_3vb[k], self.imax[k] * self.i_base[k])),
+             complex(self._e_scale[k]), complex(self.yf[k]))
+            for k in range(n)
+        ]
+        # states (corrected values at the end of the last step), one list per device:
+        # [p̂, q̂, v̂ (filters), x_Qmax, x_Qmin, x_Pmax, x_Pmin (PI integrators), x_v, θa, θb, θc]
+        self._x = [[0.0] * 11 for _ in range(n)]
+        self._pset = [0.0] * n
+        self._vset = [1.0] * n
+        # outputs of the latest pass: E, Δω, unfiltered P, Q (pu) and mean |V| (pu) at the terminal
+        self._e_mag = [1.0] * n
+        self._dw = [0.0] * n
+        self._meas = [[0.0, 0.0, 0.0] for _ in range(n)]
+        self._limited = [False] * n
+        self._inorton = [(0j, 0j, 0j)] * n
         self.i_norton = np.zeros((n, 3), dtype=complex)
-        self.limited = np.zeros(n, dtype=bool)
-        self.meas = np.zeros((3, n))  # unfiltered P, Q (pu) and mean |V| (pu) at the terminal
-        self._pred: tuple[np.ndarray, ...] | None = None
+        self._pred: list[tuple[float, ...]] | None = None
         self.initialized = False
+
+    # ---- state views (arrays, for callers and tests; the kernel works on the lists) --------------------
+    @property
+    def filt(self) -> np.ndarray:
+        """Filtered p, q, v (3, n; pu)."""
+        return np.array([x[0:3] for x in self._x], dtype=float).reshape(self.n, 3).T.copy()
+
+    @property
+    def x_pi(self) -> np.ndarray:
+        """PI integrators (4, n): Qmax, Qmin (ΔV) and Pmax, Pmin (Δω)."""
+        return np.array([x[3:7] for x in self._x], dtype=float).reshape(self.n, 4).T.copy()
+
+    @property
+    def x_v(self) -> np.ndarray:
+        """Voltage-loop integrators (pu)."""
+        return np.array([x[7] for x in self._x], dtype=float)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """EMF phase angles (n, 3; rad, in the 60 Hz frame)."""
+        return np.array([x[8:11] for x in self._x], dtype=float).reshape(self.n, 3)
+
+    @property
+    def e_mag(self) -> np.ndarray:
+        """Internal EMF magnitude of the latest pass (pu)."""
+        return np.array(self._e_mag, dtype=float)
+
+    @property
+    def dw(self) -> np.ndarray:
+        """Droop frequency deviation of the latest pass (rad/s)."""
+        return np.array(self._dw, dtype=float)
+
+    @property
+    def pset(self) -> np.ndarray:
+        """Droop set-points (pu)."""
+        return np.array(self._pset, dtype=float)
+
+    @property
+    def vset(self) -> np.ndarray:
+        """Voltage set-points (pu)."""
+        return np.array(self._vset, dtype=float)
+
+    @property
+    def limited(self) -> np.ndarray:
+        """True where the Imax limit was active on any phase in the latest pass."""
+        return np.array(self._limited, dtype=bool)
+
+    @property
+    def meas(self) -> np.ndarray:
+        """Unfiltered P, Q (pu) and mean |V| (pu) at the terminal in the latest pass (3, n)."""
+        return np.array(self._meas, dtype=float).reshape(self.n, 3).T.copy()
 
     @property
     def p_out(self) -> np.ndarray:
         """Terminal active power of the latest pass (pu)."""
-        return self.meas[0]
+        return np.array([m[0] for m in self._meas], dtype=float)
 
     @property
     def q_out(self) -> np.ndarray:
         """Terminal reactive power of the latest pass (pu)."""
-        return self.meas[1]
+        return np.array([m[1] for m in self._meas], dtype=float)
 
     @property
     def v_out(self) -> np.ndarray:
         """Mean terminal phase-voltage magnitude of the latest pass (pu)."""
-        return self.meas[2]
+        return np.array([m[2] for m in self._meas], dtype=float)
 
     # ---- network interface -------------------------------------------------------------------------
     def admittance(self, k: int) -> np.ndarray:
@@ -198,33 +260,42 @@ class GfmBank:
         s = (v * i_term.conj()).sum(axis=1)
         p0, q0 = s.real / self.s_base, s.imag / self.s_base
         v0 = np.abs(v).mean(axis=1) / self.v_base
-        self.filt = np.vstack([p0, q0, v0])
-        self.meas = self.filt.copy()
-        self.pset = p0.copy()
-        self.vset = v0 + self.mq * q0
-        self.e_mag = np.abs(e).mean(axis=1)
-        self.x_v = self.e_mag.copy()
+        vset = v0 + self.mq * q0
+        e_mag = np.abs(e).mean(axis=1)
         # balanced internal EMF (GridLAB-D: angles 120° apart from the power flow): anchored at the angle of
         # the positive-sequence EMF, so on an unbalanced bus the source's positive sequence matches the flow
-        self.theta = np.angle(positive_sequence(e))[:, None] + _BAL_ANGLES[None, :]
-        self.x_pi = np.zeros((4, self.n))
-        self.dw = np.zeros(self.n)
-        self.i_norton = self._e_scale[:, None] * self.e_mag[:, None] * np.exp(1j * self.theta)
-        self._limit_current(v)
+        theta = np.angle(positive_sequence(e))[:, None] + _BAL_ANGLES[None, :]
+        for k in range(self.n):
+            self._x[k] = [float(p0[k]), float(q0[k]), float(v0[k]), 0.0, 0.0, 0.0, 0.0, float(e_mag[k]),
+                          *(float(t) for t in theta[k])]
+            self._meas[k] = [float(p0[k]), float(q0[k]), float(v0[k])]
+        self._pset = p0.tolist()
+        self._vset = vset.tolist()
+        self._e_mag = e_mag.tolist()
+        self._dw = [0.0] * self.n
+        i_n = self._e_scale[:, None] * e_mag[:, None] * np.exp(1j * theta)
+        self._inorton = [tuple(row) for row in i_n.tolist()]
+        vl = v.tolist()
+        for k in range(self.n):
+            self._limit_k(k, vl[k])
+        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
         self._pred = None
         self.initialized = True
 
-    # ---- integration ---------------------------------------------------------------------------------
-    def _measure(self, v: np.ndarray) -> np.ndarray:
-        """Unfiltered P, Q (pu) and mean |V| (pu) for terminal voltages v (n, 3) and the present source."""
-        s = v * (self.i_norton - self.yf[:, None] * v).conj()
-        s = s[:, 0] + s[:, 1] + s[:, 2]
-        m = self.meas
-        m[0] = s.real
-        m[1] = s.imag
-        m[:2] *= self._inv_s
-        av = np.abs(v)  # (no matmul here: BLAS threading costs more than the sum on a busy machine)
-        m[2] = (av[:, 0] + av[:, 1] + av[:, 2]) * self._inv_3vb
+    # ---- integration (scalar kernel) -------------------------------------------------------------------
+    # GFMs are few (one to a handful per microgrid).  At that size numpy's per-call overhead (~0.5 µs per
+    # operation, ~70 operations per pass) costs several times more than plain float arithmetic, so the
+    # equations run as a loop over devices on Python floats (the diesel bank does the same).
+    def _measure_k(self, k: int, vk: list[complex]) -> list[float]:
+        """Unfiltered P, Q (pu) and mean |V| (pu) of device k for terminal voltages vk and its source."""
+        kc = self._kc[k]
+        yf = kc[23]
+        ia, ib, ic = self._inorton[k]
+        va, vb, vc = vk
+        s = (va * (ia - yf * va).conjugate() + vb * (ib - yf * vb).conjugate()
+             + vc * (ic - yf * vc).conjugate())
+        m = [s.real * kc[19], s.imag * kc[19], (abs(va) + abs(vb) + abs(vc)) * kc[20]]
+        self._meas[k] = m
         return m
 
     def predict(self, v: np.ndarray, dt: float) -> None:
@@ -233,68 +304,106 @@ class GfmBank:
         As in GridLAB-D's Cblock, the integrators downstream of the filters are driven by the *predicted*
         filter outputs, and E and Δω are the block outputs at the predicted states.
         """
-        d_f = (self._measure(v) - self.filt) / self._tau
-        f_h = self.filt + dt * d_f
-        u_pi = self._pi_thr - f_h[self._pi_src]
-        d_pi = self._pi_ki * u_pi
-        x_pi_h = np.minimum(np.maximum(self.x_pi + dt * d_pi, self._pi_lo), self._pi_hi)
-        y = np.minimum(np.maximum(x_pi_h + self._pi_kp * u_pi, self._pi_lo), self._pi_hi)
-        u_v = self.vset - self.mq * f_h[1] + (y[0] + y[1]) - f_h[2]
-        d_v = self.kiv * u_v
-        x_v_h = np.minimum(np.maximum(self.x_v + dt * d_v, self.e_min), self.e_max)
-        e_mag = np.minimum(np.maximum(x_v_h + self.kpv * u_v, self.e_min), self.e_max)
-        dw = self.mp * (self.pset - f_h[0]) + (y[2] + y[3])
-        self._pred = (d_f, f_h, d_pi, d_v, dw)
-        self.e_mag, self.dw = e_mag, dw
-        self._set_source(e_mag, self.theta + dt * dw[:, None], v)
+        vl = v.tolist()
+        pred = []
+        for k in range(self.n):
+            kc = self._kc[k]
+            x = self._x[k]
+            m = self._measure_k(k, vl[k])
+            dfp = (m[0] - x[0]) / kc[0]
+            dfq = (m[1] - x[1]) / kc[1]
+            dfv = (m[2] - x[2]) / kc[2]
+            fp = x[0] + dt * dfp
+            fq = x[1] + dt * dfq
+            fv = x[2] + dt * dfv
+            v_lim, w_lim = kc[18], kc[11]
+            # PI rows: Qmax, Qmin (ΔV, driven by q), Pmax, Pmin (Δω, driven by p)
+            u0, u1, u2, u3 = kc[16] - fq, kc[17] - fq, kc[12] - fp, kc[13] - fp
+            d0, d1, d2, d3 = kc[15] * u0, kc[15] * u1, kc[10] * u2, kc[10] * u3
+            h0 = min(max(x[3] + dt * d0, -v_lim), 0.0)
+            h1 = min(max(x[4] + dt * d1, 0.0), v_lim)
+            h2 = min(max(x[5] + dt * d2, -w_lim), 0.0)
+            h3 = min(max(x[6] + dt * d3, 0.0), w_lim)
+            y01 = min(max(h0 + kc[14] * u0, -v_lim), 0.0) + min(max(h1 + kc[14] * u1, 0.0), v_lim)
+            y23 = min(max(h2 + kc[9] * u2, -w_lim), 0.0) + min(max(h3 + kc[9] * u3, 0.0), w_lim)
+            u_v = self._vset[k] - kc[4] * fq + y01 - fv
+            d_v = kc[6] * u_v
+            e_max, e_min = kc[7], kc[8]
+            x_v_h = min(max(x[7] + dt * d_v, e_min), e_max)
+            e_mag = min(max(x_v_h + kc[5] * u_v, e_min), e_max)
+            dw = kc[3] * (self._pset[k] - fp) + y23
+            pred.append((dfp, dfq, dfv, fp, fq, fv, d0, d1, d2, d3, d_v, dw))
+            self._e_mag[k] = e_mag
+            self._dw[k] = dw
+            self._set_source_k(k, e_mag, x[8] + dt * dw, x[9] + dt * dw, x[10] + dt * dw, vl[k])
+        self._pred = pred
+        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     def correct(self, v: np.ndarray, dt: float) -> None:
         """Trapezoidal corrector from the terminal voltages v (n, 3, V) of the predictor's network solve."""
         if self._pred is None:
             raise RuntimeError("GfmBank.correct() called without a preceding predict()")
-        d_f0, f_h, d_pi0, d_v0, dw0 = self._pred
+        pred = self._pred
         self._pred = None
         h = 0.5 * dt
-        self.filt = self.filt + h * (d_f0 + (self._measure(v) - f_h) / self._tau)
-        f = self.filt
-        u_pi = self._pi_thr - f[self._pi_src]
-        self.x_pi = np.minimum(np.maximum(self.x_pi + h * (d_pi0 + self._pi_ki * u_pi), self._pi_lo),
-                               self._pi_hi)
-        y = np.minimum(np.maximum(self.x_pi + self._pi_kp * u_pi, self._pi_lo), self._pi_hi)
-        u_v = self.vset - self.mq * f[1] + (y[0] + y[1]) - f[2]
-        self.x_v = np.minimum(np.maximum(self.x_v + h * (d_v0 + self.kiv * u_v), self.e_min), self.e_max)
-        e_mag = np.minimum(np.maximum(self.x_v + self.kpv * u_v, self.e_min), self.e_max)
-        dw = self.mp * (self.pset - f[0]) + (y[2] + y[3])
-        self.theta = self.theta + h * (dw0 + dw)[:, None]
-        self.e_mag, self.dw = e_mag, dw
-        self._set_source(e_mag, self.theta, v)
+        vl = v.tolist()
+        for k in range(self.n):
+            kc = self._kc[k]
+            x = self._x[k]
+            dfp0, dfq0, dfv0, fp_h, fq_h, fv_h, d00, d10, d20, d30, d_v0, dw0 = pred[k]
+            m = self._measure_k(k, vl[k])
+            fp = x[0] + h * (dfp0 + (m[0] - fp_h) / kc[0])
+            fq = x[1] + h * (dfq0 + (m[1] - fq_h) / kc[1])
+            fv = x[2] + h * (dfv0 + (m[2] - fv_h) / kc[2])
+            v_lim, w_lim = kc[18], kc[11]
+            u0, u1, u2, u3 = kc[16] - fq, kc[17] - fq, kc[12] - fp, kc[13] - fp
+            x0 = min(max(x[3] + h * (d00 + kc[15] * u0), -v_lim), 0.0)
+            x1 = min(max(x[4] + h * (d10 + kc[15] * u1), 0.0), v_lim)
+            x2 = min(max(x[5] + h * (d20 + kc[10] * u2), -w_lim), 0.0)
+            x3 = min(max(x[6] + h * (d30 + kc[10] * u3), 0.0), w_lim)
+            y01 = min(max(x0 + kc[14] * u0, -v_lim), 0.0) + min(max(x1 + kc[14] * u1, 0.0), v_lim)
+            y23 = min(max(x2 + kc[9] * u2, -w_lim), 0.0) + min(max(x3 + kc[9] * u3, 0.0), w_lim)
+            u_v = self._vset[k] - kc[4] * fq + y01 - fv
+            e_max, e_min = kc[7], kc[8]
+            x_v = min(max(x[7] + h * (d_v0 + kc[6] * u_v), e_min), e_max)
+            e_mag = min(max(x_v + kc[5] * u_v, e_min), e_max)
+            dw = kc[3] * (self._pset[k] - fp) + y23
+            dth = h * (dw0 + dw)
+            x[:] = [fp, fq, fv, x0, x1, x2, x3, x_v, x[8] + dth, x[9] + dth, x[10] + dth]
+            self._e_mag[k] = e_mag
+            self._dw[k] = dw
+            self._set_source_k(k, e_mag, x[8], x[9], x[10], vl[k])
+        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
-    def _set_source(self, e_mag: np.ndarray, theta: np.ndarray, v: np.ndarray) -> None:
-        self.i_norton = (self._e_scale * e_mag)[:, None] * np.exp(1j * theta)
-        self._limit_current(v)
+    def _set_source_k(self, k: int, e_mag: float, tha: float, thb: float, thc: float, vk: list[complex]) -> None:
+        a = self._kc[k][22] * e_mag
+        self._inorton[k] = (a * cmath.exp(1j * tha), a * cmath.exp(1j * thb), a * cmath.exp(1j * thc))
+        self._limit_k(k, vk)
 
-    def _limit_current(self, v: np.ndarray) -> None:
+    def _limit_k(self, k: int, vk: list[complex]) -> None:
         """Imax: scale a phase current above the limit back to Imax at the same angle (as GridLAB-D)."""
-        i_term = self.i_norton - self.yf[:, None] * v
-        mag = np.abs(i_term)
-        if (mag > self._i_lim).any():
-            over = mag > self._i_lim
-            self.limited = over.any(axis=1)
-            scale = np.where(over, self._i_lim / np.maximum(mag, 1e-300), 1.0)
-            self.i_norton = i_term * scale + self.yf[:, None] * v
-        elif self.limited.any():
-            self.limited = np.zeros(self.n, dtype=bool)
+        kc = self._kc[k]
+        yf, i_lim = kc[23], kc[21]
+        i_n = self._inorton[k]
+        it = [i_n[0] - yf * vk[0], i_n[1] - yf * vk[1], i_n[2] - yf * vk[2]]
+        mag = [abs(it[0]), abs(it[1]), abs(it[2])]
+        if mag[0] > i_lim or mag[1] > i_lim or mag[2] > i_lim:
+            self._limited[k] = True
+            self._inorton[k] = tuple(
+                it[j] * (i_lim / max(mag[j], 1e-300) if mag[j] > i_lim else 1.0) + yf * vk[j] for j in range(3))
+        else:
+            self._limited[k] = False
 
     @property
     def f_hz(self) -> np.ndarray:
         """Droop frequency of each GFM (Hz)."""
-        return (self.dw + W_REF) / (2.0 * np.pi)
+        return np.array([(dw + W_REF) / (2.0 * math.pi) for dw in self._dw], dtype=float)
 
     def set_pset(self, k: int, pset_pu: float) -> None:
         """Change the droop set-point of device k (pu of its rating); takes effect in the next pass."""
         if not np.isfinite(pset_pu) or abs(pset_pu) > 10.0:
             raise ValueError(f"Pset of {self.names[k]} must be finite and within ±10 pu, got {pset_pu}")
-        self.pset[k] = pset_pu
+        self._pset[k] = float(pset_pu)
 
     def measurement(self, k: int) -> GfmMeasurement:
         """Local measurements of device k after the latest pass."""
