@@ -16,6 +16,8 @@ Model (physics.md §1b):
 
 from __future__ import annotations
 
+import cmath
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -26,6 +28,10 @@ from grid.devices._common import A_OP, PHASE_SHIFT, W_REF, as_nodes, check_v_bas
 from grid.devices.ride_through import RideThrough, RideThroughSettings, TripEvent
 
 __all__ = ["Gfl", "GflBank", "GflMeasurement", "GflParams"]
+
+_PS0, _PS1, _PS2 = (complex(x) for x in PHASE_SHIFT)
+_A1 = complex(A_OP)
+_A2 = complex(A_OP * A_OP)
 
 
 class GflParams(BaseModel):
@@ -84,16 +90,78 @@ class GflBank:
         self.kp, self.ki, self.tif, self.i_max = col("kp_pll"), col("ki_pll"), col("tif"), col("i_max")
         self.v_block = col("v_block_pu")
         self.ride = RideThrough([p.ride_through for p in params], self.names)
-        z = np.zeros(n)
-        self.theta, self.x_pll, self.dw = z.copy(), z.copy(), z.copy()
-        self.i_dq = np.zeros(n, dtype=complex)  # i_d + j·i_q (pu)
-        self.pset, self.q_ref = z.copy(), z.copy()  # pset = P reference (available power), pu
-        self._pq = np.zeros(n, dtype=complex)  # P_ref − j·Q_ref: i_ref = _pq / u_d
-        self.p_out, self.q_out, self.v_out = z.copy(), z.copy(), z.copy()
-        self.i_norton = np.zeros((n, 3), dtype=complex)
         self._inv_s = 1.0 / self.s_base
         self._inv_3vb = 1.0 / (3.0 * self.v_base)
-        self._pred: tuple[np.ndarray, ...] | None = None
+        self._kc = [
+            (float(self.kp[k]), float(self.ki[k]), float(self.tif[k]), float(self.i_max[k]), float(self.v_block[k]),
+             float(self._inv_s[k]), float(self._inv_3vb[k]), float(self.i_base[k]))
+            for k in range(n)
+        ]
+        # states, one value per device (Python numbers: the scalar kernel below)
+        self._theta = [0.0] * n
+        self._x_pll = [0.0] * n
+        self._dw = [0.0] * n
+        self._i_dq = [0j] * n  # i_d + j·i_q (pu)
+        self._pset = [0.0] * n  # P reference (available power), pu
+        self._q_ref = [0.0] * n
+        self._pq = [0j] * n  # P_ref − j·Q_ref: i_ref = _pq / u_d
+        self._out = [(0.0, 0.0, 0.0)] * n  # P, Q, mean |V| (pu) of the latest pass
+        self._inorton = [(0j, 0j, 0j)] * n
+        self.i_norton = np.zeros((n, 3), dtype=complex)
+        self._pred: list[tuple[float | complex, ...]] | None = None
+        # ride-through fast path: the continuous range per device (f low/high, V low/high), V_base
+        ride = self.ride
+        self._rt_range = [
+            (float(ride._in_lo[0, k]), float(ride._in_hi[0, k]), float(ride._in_lo[1, k]),
+             float(ride._in_hi[1, k]), float(self.v_base[k]))
+            for k in range(n)
+        ]
+
+    # ---- array views of the state (the kernel works on lists) ------------------------------------------
+    @property
+    def theta(self) -> np.ndarray:
+        """PLL angle (rad, in the 60 Hz frame)."""
+        return np.array(self._theta, dtype=float)
+
+    @property
+    def x_pll(self) -> np.ndarray:
+        """PLL integrator (rad/s)."""
+        return np.array(self._x_pll, dtype=float)
+
+    @property
+    def dw(self) -> np.ndarray:
+        """PLL frequency deviation of the latest pass (rad/s)."""
+        return np.array(self._dw, dtype=float)
+
+    @property
+    def i_dq(self) -> np.ndarray:
+        """i_d + j·i_q (pu)."""
+        return np.array(self._i_dq, dtype=complex)
+
+    @property
+    def pset(self) -> np.ndarray:
+        """P references (available power), pu."""
+        return np.array(self._pset, dtype=float)
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        """Q references, pu."""
+        return np.array(self._q_ref, dtype=float)
+
+    @property
+    def p_out(self) -> np.ndarray:
+        """Terminal active power of the latest pass (pu)."""
+        return np.array([o[0] for o in self._out], dtype=float)
+
+    @property
+    def q_out(self) -> np.ndarray:
+        """Terminal reactive power of the latest pass (pu)."""
+        return np.array([o[1] for o in self._out], dtype=float)
+
+    @property
+    def v_out(self) -> np.ndarray:
+        """Mean terminal phase-voltage magnitude of the latest pass (pu)."""
+        return np.array([o[2] for o in self._out], dtype=float)
 
     @property
     def i_d(self) -> np.ndarray:
@@ -120,80 +188,100 @@ class GflBank:
             if val is not None and not (np.isfinite(val) and abs(val) <= 1.0):
                 raise ValueError(f"{self.names[k]}: {label} must be within ±1 pu, got {val}")
         if p_ref_pu is not None:
-            self.pset[k] = p_ref_pu
+            self._pset[k] = float(p_ref_pu)
         if q_ref_pu is not None:
-            self.q_ref[k] = q_ref_pu
-        self._pq = self.pset - 1j * self.q_ref
+            self._q_ref[k] = float(q_ref_pu)
+        self._pq[k] = self._pset[k] - 1j * self._q_ref[k]
 
     def initialize(self, v: np.ndarray) -> None:
         """Lock the PLL on the power-flow voltage and start the currents at their references."""
         v = np.asarray(v, dtype=complex).reshape(self.n, 3)
         vp = positive_sequence(v) / self.v_base
-        self.theta = np.angle(vp)
-        self.x_pll[:] = 0.0
-        self.dw[:] = 0.0
-        self.i_dq = self._refs(np.abs(vp) + 0j, np.abs(vp) > self.v_block)
-        self._inject(self.i_dq, self.theta)
-        self._measure(v)
+        self._theta = np.angle(vp).tolist()
+        self._x_pll = [0.0] * self.n
+        self._dw = [0.0] * self.n
+        mag = np.abs(vp).tolist()
+        self._i_dq = [self._ref_k(k, complex(mag[k]), mag[k] > self._kc[k][4]) for k in range(self.n)]
+        vl = v.tolist()
+        for k in range(self.n):
+            self._inject_k(k, self._i_dq[k], self._theta[k], bool(self.ride.online[k]))
+            self._measure_k(k, vl[k])
+        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
-    def _refs(self, u: np.ndarray, live: np.ndarray) -> np.ndarray:
-        """Current references i_d + j·i_q = (P − jQ)/u_d, each part limited to ±i_max; 0 without voltage."""
-        i_ref = self._pq / np.maximum(u.real, self.v_block)
-        lim = self.i_max
-        if (np.abs(i_ref.real) > lim).any() or (np.abs(i_ref.imag) > lim).any():
-            i_ref = (np.minimum(np.maximum(i_ref.real, -lim), lim)
-                     + 1j * np.minimum(np.maximum(i_ref.imag, -lim), lim))
-        return i_ref * live
+    # ---- scalar kernel (GFLs are few: plain floats beat numpy's per-call overhead) ---------------------
+    def _ref_k(self, k: int, u: complex, live: bool) -> complex:
+        """Current reference i_d + j·i_q = (P − jQ)/u_d, each part limited to ±i_max; 0 without voltage."""
+        kc = self._kc[k]
+        i_ref = self._pq[k] / max(u.real, kc[4])
+        lim = kc[3]
+        if abs(i_ref.real) > lim or abs(i_ref.imag) > lim:
+            i_ref = complex(min(max(i_ref.real, -lim), lim), min(max(i_ref.imag, -lim), lim))
+        return i_ref if live else 0j
 
-    def _inject(self, i_dq: np.ndarray, theta: np.ndarray) -> None:
-        ia = i_dq * np.exp(1j * theta) * (self.i_base * self.online)
-        self.i_norton = ia[:, None] * PHASE_SHIFT[None, :]
+    def _inject_k(self, k: int, i_dq: complex, theta: float, online: bool) -> None:
+        ia = i_dq * cmath.exp(1j * theta) * (self._kc[k][7] * online)
+        self._inorton[k] = (ia * _PS0, ia * _PS1, ia * _PS2)
 
-    def _measure(self, v: np.ndarray) -> np.ndarray:
+    def _measure_k(self, k: int, vk: list[complex]) -> complex:
         """Terminal P, Q, mean |V| (stored) and the positive-sequence voltage (pu, returned)."""
-        s = v * self.i_norton.conj()
-        s = s[:, 0] + s[:, 1] + s[:, 2]
-        self.p_out, self.q_out = s.real * self._inv_s, s.imag * self._inv_s
-        av = np.abs(v)
-        self.v_out = (av[:, 0] + av[:, 1] + av[:, 2]) * self._inv_3vb
-        return (v[:, 0] + A_OP * v[:, 1] + (A_OP * A_OP) * v[:, 2]) * self._inv_3vb
+        kc = self._kc[k]
+        ia, ib, ic = self._inorton[k]
+        va, vb, vc = vk
+        s = va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()
+        self._out[k] = (s.real * kc[5], s.imag * kc[5], (abs(va) + abs(vb) + abs(vc)) * kc[6])
+        return (va + _A1 * vb + _A2 * vc) * kc[6]
 
     def predict(self, v: np.ndarray, dt: float) -> None:
         """Euler predictor from the terminal voltages (n, 3, V) of the latest solve."""
-        vp = self._measure(v)
-        u = vp * np.exp(-1j * self.theta)  # u_d + j·u_q in the PLL frame
-        live = np.abs(vp) > self.v_block
-        u_q = u.imag * live
-        d_x = self.ki * u_q
-        dw = self.kp * u_q + self.x_pll
-        d_i = (self._refs(u, live) - self.i_dq) / self.tif
-        th_h = self.theta + dt * dw
-        i_h = self.i_dq + dt * d_i
-        self._pred = (d_x, dw, d_i, self.x_pll + dt * d_x, th_h, i_h)
-        self.dw = dw
-        self._inject(i_h, th_h)
+        vl = v.tolist()
+        online = self.ride.online.tolist()
+        pred = []
+        for k in range(self.n):
+            kp, ki, tif, _, v_block = self._kc[k][:5]
+            vp = self._measure_k(k, vl[k])
+            theta = self._theta[k]
+            u = vp * cmath.exp(-1j * theta)  # u_d + j·u_q in the PLL frame
+            live = abs(vp) > v_block
+            u_q = u.imag if live else 0.0
+            d_x = ki * u_q
+            dw = kp * u_q + self._x_pll[k]
+            d_i = (self._ref_k(k, u, live) - self._i_dq[k]) / tif
+            th_h = theta + dt * dw
+            i_h = self._i_dq[k] + dt * d_i
+            pred.append((d_x, dw, d_i, self._x_pll[k] + dt * d_x, th_h, i_h))
+            self._dw[k] = dw
+            self._inject_k(k, i_h, th_h, online[k])
+        self._pred = pred
+        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     def correct(self, v: np.ndarray, dt: float) -> None:
         """Trapezoidal corrector from the predictor solve's terminal voltages."""
         if self._pred is None:
             raise RuntimeError("GflBank.correct() called without a preceding predict()")
-        d_x0, dw0, d_i0, x_h, th_h, i_h = self._pred
+        pred = self._pred
         self._pred = None
-        vp = self._measure(v)
-        u = vp * np.exp(-1j * th_h)
-        live = np.abs(vp) > self.v_block
-        u_q = u.imag * live
+        vl = v.tolist()
+        online = self.ride.online.tolist()
         h = 0.5 * dt
-        self.x_pll = self.x_pll + h * (d_x0 + self.ki * u_q)
-        self.theta = self.theta + h * (dw0 + self.kp * u_q + x_h)
-        self.i_dq = self.i_dq + h * (d_i0 + (self._refs(u, live) - i_h) / self.tif)
-        self.dw = self.kp * u_q + self.x_pll
-        self._inject(self.i_dq, self.theta)
+        for k in range(self.n):
+            kp, ki, tif, _, v_block = self._kc[k][:5]
+            d_x0, dw0, d_i0, x_h, th_h, i_h = pred[k]
+            vp = self._measure_k(k, vl[k])
+            u = vp * cmath.exp(-1j * th_h)
+            live = abs(vp) > v_block
+            u_q = u.imag if live else 0.0
+            x_pll = self._x_pll[k] + h * (d_x0 + ki * u_q)
+            self._x_pll[k] = x_pll
+            self._theta[k] = theta = self._theta[k] + h * (dw0 + kp * u_q + x_h)
+            self._i_dq[k] = i_dq = self._i_dq[k] + h * (d_i0 + (self._ref_k(k, u, live) - i_h) / tif)
+            self._dw[k] = kp * u_q + x_pll
+            self._inject_k(k, i_dq, theta, online[k])
+        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     @property
     def f_hz(self) -> np.ndarray:
         """PLL frequency (Hz)."""
-        return (self.dw + W_REF) / (2.0 * np.pi)
+        return np.array([(dw + W_REF) / (2.0 * math.pi) for dw in self._dw], dtype=float)
 
     def check_ride_through(self, t_s: float, dt: float, v: np.ndarray) -> list[TripEvent]:
         """Advance the 1547 trip timers with the PLL frequency and the phase voltages v (n, 3, V).
@@ -202,13 +290,27 @@ class GflBank:
         """
         if not self.n:
             return []
+        if self.ride._quiet:  # fast path (scalar): every device inside its continuous range, no timer running
+            inside = True
+            for k, vk in enumerate(v.tolist()):
+                f_lo, f_hi, v_lo, v_hi, v_base = self._rt_range[k]
+                f = (self._dw[k] + W_REF) / (2.0 * math.pi)
+                va, vb, vc = abs(vk[0]) / v_base, abs(vk[1]) / v_base, abs(vk[2]) / v_base
+                if not (f_lo < f < f_hi and min(va, vb, vc) > v_lo and max(va, vb, vc) < v_hi):
+                    inside = False
+                    break
+            if inside:
+                return []
         vm = np.abs(v) / self.v_base[:, None]
         was = self.online.copy()
         events = self.ride.update(t_s, dt, self.f_hz, vm.min(axis=1), vm.max(axis=1))
         if events:
-            back = self.online & ~was
-            self.i_dq = np.where(back, 0.0, self.i_dq)  # restart from zero current on reconnection
-            self._inject(self.i_dq, self.theta)
+            online = self.online.tolist()
+            for k in range(self.n):
+                if online[k] and not was[k]:
+                    self._i_dq[k] = 0j  # restart from zero current on reconnection
+                self._inject_k(k, self._i_dq[k], self._theta[k], online[k])
+            self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
         return events
 
     def measurement(self, k: int) -> GflMeasurement:
