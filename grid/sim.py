@@ -647,19 +647,17 @@ class GridSim:
     def _check_collapse(self) -> None:
         """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included)."""
         lo, hi = self.f_limits_hz
+        v_lo, v_hi = self.v_collapse_pu, self.v_max_pu
         for b in self._vs_banks:
-            f = b.f_hz
             # (a Python loop beats numpy reductions on a handful of values; NaN fails the comparison)
-            if not all(lo < x < hi for x in f.tolist()):
-                k = int(np.argmax(~((f > lo) & (f < hi))))
-                self._collapse(f"frequency of {b.names[k]} is {f[k]:.3f} Hz, outside [{lo}, {hi}] Hz")
-                return
-            vm = b.v_out
-            if not all(self.v_collapse_pu < x < self.v_max_pu for x in vm.tolist()):
-                k = int(np.argmax(~((vm > self.v_collapse_pu) & (vm < self.v_max_pu))))
-                self._collapse(f"voltage at {b.names[k]} is {vm[k]:.3f} pu (collapse limits "
-                               f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
-                return
+            for k, (f, _, _, vm, _) in enumerate(b.out_rows()):
+                if not lo < f < hi:
+                    self._collapse(f"frequency of {b.names[k]} is {f:.3f} Hz, outside [{lo}, {hi}] Hz")
+                    return
+                if not v_lo < vm < v_hi:
+                    self._collapse(f"voltage at {b.names[k]} is {vm:.3f} pu (collapse limits "
+                                   f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
+                    return
 
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:
@@ -667,6 +665,9 @@ class GridSim:
         self._mon_bus = np.repeat(np.arange(len(self._mon_nodes)), [len(n) for n in self._mon_nodes])
         self._mon_inv = 1.0 / np.maximum(np.array([len(n) for n in self._mon_nodes], dtype=float), 1.0)
         self._prev_v = self._vo[self._mon_obs]
+        ends = np.cumsum([len(n) for n in self._mon_nodes]).tolist()
+        self._mon_ranges = [(name, i1 - len(nd), i1, float(inv)) for name, nd, i1, inv in zip(
+            self.monitor_buses, self._mon_nodes, ends, self._mon_inv, strict=True)]
         self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
 
     def _update_bus_freq(self, vo: np.ndarray) -> None:
@@ -685,18 +686,21 @@ class GridSim:
 
     # ---- outputs -------------------------------------------------------------------------------------
     def _make_outputs(self) -> GridOutputs:
-        banks = self._banks
-        cat = np.concatenate
-        f = cat([b.f_hz for b in banks])
-        p_pu = cat([b.p_out for b in banks])
-        q_pu = cat([b.q_out for b in banks])
-        f_bus = np.bincount(self._mon_bus, weights=self._f_node, minlength=len(self.monitor_buses))
-        bus_f = dict(zip(self.monitor_buses, (f_bus * self._mon_inv).tolist(), strict=True))
+        rows: list[tuple[float, float, float, float, float]] = []
+        for b in self._banks:
+            rows += b.out_rows()
+        # one array for all (built from Python floats: cheaper than concatenating per-bank arrays)
+        f, p_pu, q_pu, v_pu, pset = np.array(rows, dtype=float).reshape(len(rows), 5).T.copy()
+        online = np.ones(len(rows), dtype=bool)
+        if self.gfl.n:
+            online[len(rows) - self.gfl.n:] = self.gfl.online
+        fl = self._f_node.tolist()
+        bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
         return GridOutputs(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
             p_w=p_pu * self._s_base, q_var=q_pu * self._s_base,
-            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=cat([b.v_out for b in banks]),
-            pset_pu=cat([b.pset for b in banks]), online=cat([self._online(b) for b in banks]),
+            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=v_pu,
+            pset_pu=pset, online=online,
             bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
             collapsed=self.collapsed, collapse_t_ns=self.collapse_t_ns, collapse_reason=self.collapse_reason,
         )

@@ -438,6 +438,11 @@ class DieselBank:
             self.pref[k] = self.r[k] * sel
             self.pset[k] = p
 
+    def out_rows(self) -> list[tuple[float, float, float, float, float]]:
+        """(f Hz, p pu, q pu, v pu, power reference pu) per machine, as Python floats."""
+        return list(zip(self.f_hz.tolist(), self.p_out.tolist(), self.q_out.tolist(), self.v_out.tolist(),
+                        self.pset.tolist(), strict=True))
+
     @property
     def f_hz(self) -> np.ndarray:
         """Rotor electrical frequency (Hz)."""

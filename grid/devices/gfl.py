@@ -278,6 +278,12 @@ class GflBank:
             self._inject_k(k, i_dq, theta, online[k])
         self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
+    def out_rows(self) -> list[tuple[float, float, float, float, float]]:
+        """(f Hz, p pu, q pu, v pu, P reference pu) per device, as Python floats (the simulator's outputs)."""
+        c = 2.0 * math.pi
+        return [((dw + W_REF) / c, o[0], o[1], o[2], ps)
+                for dw, o, ps in zip(self._dw, self._out, self._pset, strict=True)]
+
     @property
     def f_hz(self) -> np.ndarray:
         """PLL frequency (Hz)."""

@@ -394,6 +394,12 @@ class GfmBank:
         else:
             self._limited[k] = False
 
+    def out_rows(self) -> list[tuple[float, float, float, float, float]]:
+        """(f Hz, p pu, q pu, v pu, pset pu) per device, as Python floats (the simulator's outputs)."""
+        c = 2.0 * math.pi
+        return [((dw + W_REF) / c, m[0], m[1], m[2], ps)
+                for dw, m, ps in zip(self._dw, self._meas, self._pset, strict=True)]
+
     @property
     def f_hz(self) -> np.ndarray:
         """Droop frequency of each GFM (Hz)."""
