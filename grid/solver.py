@@ -18,6 +18,7 @@ changes; `NetworkSolver.factorizations` counts the factorisations.
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 
@@ -370,8 +371,8 @@ class NetworkSolver:
         """Responses restricted to the observed nodes and to the load branches (dense mode only)."""
         zs = self._zs
         zp = np.vstack([zs, np.zeros((1, zs.shape[1]), dtype=complex)])
-        self._zs_b = np.ascontiguousarray(zp[self._c_a] - zp[self._c_b])
-        self._zs_obs = np.ascontiguousarray(zs[self._obs])
+        # branch rows and observed-node rows stacked: one product gives both linear responses
+        self._zs_bo = np.ascontiguousarray(np.vstack([zp[self._c_a] - zp[self._c_b], zs[self._obs]]))
         self._w_obs = np.ascontiguousarray(self._w[self._obs])
         if self._all_live:
             self._en_b = None
@@ -452,6 +453,19 @@ class NetworkSolver:
             f[low] = self._low_factor(m[low], low)
         return f
 
+    def _apply_low(self, m: np.ndarray, low: np.ndarray, f: np.ndarray) -> None:
+        """``f[low] = _low_factor(m[low], low)`` without fancy indexing (the iteration's hot path).
+
+        Evaluated on every branch and copied where ``low``: the same operations per element, so the same
+        numbers; the caller suppresses the floating-point warnings of the unused elements.
+        """
+        t = m - self._c_vlow
+        t *= self._c_slope
+        t += self._c_vlow
+        t /= m
+        t[m <= self._c_vlow] = 1.0
+        np.copyto(f, t, where=low)
+
     def _low_factor(self, m: np.ndarray, low: np.ndarray) -> np.ndarray:
         vlow = self._c_vlow[low]
         g = vlow + self._c_slope[low] * (m - vlow)
@@ -521,7 +535,7 @@ class NetworkSolver:
                 f = 1.0 / mc
                 low = m < vmin
                 if low.any():
-                    f[low] = self._low_factor(m[low], low)
+                    self._apply_low(m, low, f)
                 comp = k * f
                 comp -= ynom
                 comp *= vb
@@ -595,7 +609,9 @@ class NetworkSolver:
             en_b = self._en_b
             if not self._all_live:
                 inj_s = inj_s * self._en_f[s_nodes]
-            vb_lin = self._zs_b @ inj_s
+            nb = self._c_a.size
+            lin = self._zs_bo @ inj_s
+            vb_lin = lin[:nb]
             vb = vb0 if vb0 is not None and en_b is None else (
                 np.zeros_like(vb_lin) if vb0 is None else vb0 * en_b)
             m_mat = self._m
@@ -619,7 +635,7 @@ class NetworkSolver:
                 f = 1.0 / mc
                 low = m < vmin
                 if low.any():
-                    f[low] = self._low_factor(m[low], low)
+                    self._apply_low(m, low, f)
                 comp = k * f
                 comp -= ynom
                 comp *= vb
@@ -650,13 +666,14 @@ class NetworkSolver:
                 ):
                     chord = self._build_chord(vb)
                     built = True
-            v_obs = self._zs_obs @ inj_s
+            v_obs = lin[nb:]
             if comp.size:
                 v_obs += self._w_obs @ comp
             if self._en_obs is not None:
                 v_obs *= self._en_obs
             vb_out = g if en_b is None else g * en_b
-        if converged and not (np.all(np.isfinite(v_obs)) and np.all(np.isfinite(vb_out))):
+        # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse)
+        if converged and not (cmath.isfinite(v_obs.sum()) and cmath.isfinite(vb_out.sum())):
             converged = False
         en = None if self._all_live else self._en_f
         return BranchSolution(v_obs, vb_out, it, residual, converged, (self._zs, inj_s, self._w, comp, en))
