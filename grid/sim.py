@@ -54,6 +54,7 @@ __all__ = [
     "PowerFlowError",
     "PsetStep",
     "Redispatch",
+    "SubstationSource",
     "SwitchEvent",
 ]
 
@@ -105,6 +106,92 @@ class GflSource:
 
 
 Source = GfmSource | DieselSource | GflSource
+
+
+@dataclass(frozen=True)
+class SubstationSource:
+    """The feeder's stiff substation: the network's Thevenin source (the OpenDSS ``Vsource``, ``Network.source``).
+
+    Its EMF is constant in the 60 Hz frame (frequency exactly 60 Hz, the Vsource's angle, 0 on the IEEE 123
+    feeder) behind the Vsource's series admittance, stamped on its nodes.  It is a voltage source for island
+    detection (opening the switch next to it islands the feeder) and the swing of the initialising power flow
+    in its island.  In ``GridOutputs`` it comes last, kind ``"substation"``, with ``p_pu``/``q_pu`` on
+    ``s_base_va`` and ``pset_pu`` 0.
+    """
+
+    name: str | None = None
+    """output name; None takes the Vsource's name"""
+    s_base_va: float = 10e6
+    """base of the per-unit outputs (VA)"""
+
+
+class _SubstationBank:
+    """A constant EMF behind the Vsource admittance, with the device-bank interface of the step loop."""
+
+    def __init__(self, source: Any, name: str, s_base_va: float, v_base: float) -> None:
+        self.n = 1 if source is not None else 0
+        self.names = (name,) if self.n else ()
+        self.nodes = (np.asarray(source.nodes, dtype=np.int64).reshape(1, 3) if self.n
+                      else np.zeros((0, 3), dtype=np.int64))
+        self.s_base = np.full(self.n, float(s_base_va))
+        self.v_base = np.full(self.n, float(v_base))
+        self.obs_idx = self.nodes
+        if self.n:
+            self._y = np.asarray(source.y, dtype=complex)
+            self._yl = self._y.tolist()
+            self.e = np.asarray(source.e, dtype=complex)
+            self.i_norton = (self._y @ self.e).reshape(1, 3)
+            self._inorton = self.i_norton[0].tolist()
+        else:
+            self.i_norton = np.zeros((0, 3), dtype=complex)
+        self._out = (0.0, 0.0, 1.0)  # P, Q (pu), mean |V| (pu)
+        self._inv_s = 1.0 / float(s_base_va)
+        self._inv_3vb = 1.0 / (3.0 * float(v_base)) if v_base > 0 else 0.0
+
+    def admittance(self, k: int) -> np.ndarray:
+        return self._y.copy()
+
+    def initialize(self, v: np.ndarray) -> None:
+        self._measure(np.asarray(v, dtype=complex).reshape(1, 3))
+
+    def _measure(self, v: np.ndarray) -> None:
+        va, vb, vc = v.tolist()[0]
+        y = self._yl
+        ia, ib, ic = self._inorton
+        s = 0j
+        for vv, ii, row in ((va, ia, y[0]), (vb, ib, y[1]), (vc, ic, y[2])):
+            s += vv * (ii - (row[0] * va + row[1] * vb + row[2] * vc)).conjugate()
+        self._out = (s.real * self._inv_s, s.imag * self._inv_s,
+                     (abs(va) + abs(vb) + abs(vc)) * self._inv_3vb)
+
+    def predict(self, v: np.ndarray, dt: float) -> None:
+        self._measure(v)
+
+    def correct(self, v: np.ndarray, dt: float) -> None:
+        self._measure(v)
+
+    def out_rows(self) -> list[tuple[float, float, float, float, float]]:
+        return [(60.0, *self._out, 0.0)] if self.n else []
+
+    @property
+    def f_hz(self) -> np.ndarray:
+        return np.full(self.n, 60.0)
+
+    @property
+    def p_out(self) -> np.ndarray:
+        return np.full(self.n, self._out[0])
+
+    @property
+    def q_out(self) -> np.ndarray:
+        return np.full(self.n, self._out[1])
+
+    @property
+    def v_out(self) -> np.ndarray:
+        return np.full(self.n, self._out[2])
+
+    @property
+    def pset(self) -> np.ndarray:
+        return np.zeros(self.n)
 
 
 # ---- events ------------------------------------------------------------------------------------------
@@ -227,7 +314,10 @@ class GridSim:
         f_limits_hz: tuple[float, float] = (45.0, 75.0),
         v_collapse_pu: float = 0.2,
         v_max_pu: float = 2.0,
+        substation: bool | SubstationSource = False,
     ) -> None:
+        """``substation``: True (or a `SubstationSource`) connects the network's Vsource as a stiff 60 Hz source
+        (grid-connected operation until the switch next to it opens)."""
         if not isinstance(dt_ns, int) or dt_ns <= 0:
             raise ValueError(f"dt_ns must be a positive integer number of nanoseconds, got {dt_ns!r}")
         if not bus_freq_tf > 0:
@@ -242,7 +332,10 @@ class GridSim:
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
             raise ValueError(f"source names must be unique, duplicated: {dupes}")
-        if not any(isinstance(s, GfmSource | DieselSource) for s in sources):
+        sub_spec = SubstationSource() if substation is True else substation or None
+        if sub_spec is not None and getattr(network, "source", None) is None:
+            raise ValueError("substation=True needs a network with a source (the OpenDSS Vsource)")
+        if sub_spec is None and not any(isinstance(s, GfmSource | DieselSource) for s in sources):
             raise ValueError("at least one voltage source (GFM or diesel) is needed to form the grid")
         if solver is None:
             from grid.solver import NetworkSolver  # (lazy) only when no solver is injected
@@ -263,17 +356,31 @@ class GridSim:
         dgs = [s for s in sources if isinstance(s, DieselSource)]
         gfls = [s for s in sources if isinstance(s, GflSource)]
         self._specs: list[Source] = [*gfms, *dgs, *gfls]
-        self.names = tuple(s.name for s in self._specs)
+        src = network.source if sub_spec is not None else None
+        sub_name = (sub_spec.name or src.name) if sub_spec is not None else ""
+        if sub_spec is not None:
+            if not (math.isfinite(sub_spec.s_base_va) and sub_spec.s_base_va > 0):
+                raise ValueError(f"substation s_base_va must be positive, got {sub_spec.s_base_va}")
+            if sub_name in names:
+                raise ValueError(f"source names must be unique, {sub_name!r} is the substation's")
+        self.names = tuple(s.name for s in self._specs) + ((sub_name,) if src is not None else ())
         self.kinds = tuple("gfm" if isinstance(s, GfmSource) else "diesel" if isinstance(s, DieselSource)
-                           else "gfl" for s in self._specs)
+                           else "gfl" for s in self._specs) + (("substation",) if src is not None else ())
         self.gfm = GfmBank([s.params for s in gfms], [self._nodes(s.bus) for s in gfms],
                            [self._v_ln(s) for s in gfms], [s.name for s in gfms])
         self.diesel = DieselBank([s.params for s in dgs], [self._nodes(s.bus) for s in dgs],
                                  [self._v_ln(s) for s in dgs], [s.name for s in dgs])
         self.gfl = GflBank([s.params for s in gfls], [self._nodes(s.bus) for s in gfls],
                            [self._v_ln(s) for s in gfls], [s.name for s in gfls])
-        self._banks = [b for b in (self.gfm, self.diesel, self.gfl) if b.n]
-        self._vs_banks = [b for b in (self.gfm, self.diesel) if b.n]
+        v_base_src = 0.0
+        if src is not None:
+            vb_arr = getattr(network, "v_base", None)
+            v_base_src = float(np.asarray(vb_arr)[np.asarray(src.nodes)].mean()) if vb_arr is not None else 0.0
+            if not v_base_src > 0:
+                v_base_src = float(np.abs(src.e).mean())
+        self.sub = _SubstationBank(src, sub_name, sub_spec.s_base_va if sub_spec else 1.0, v_base_src)
+        self._banks = [b for b in (self.gfm, self.diesel, self.gfl, self.sub) if b.n]
+        self._vs_banks = [b for b in (self.gfm, self.diesel, self.sub) if b.n]
         self._s_base = np.concatenate([b.s_base for b in self._banks])
         self._where: dict[str, tuple[Any, int]] = {}
         for bank in (self.gfm, self.diesel, self.gfl):
@@ -281,10 +388,10 @@ class GridSim:
                 self._where[name] = (bank, k)
         self._src_nodes = np.concatenate([b.nodes.ravel() for b in self._banks])
         self._unique_nodes = len(set(self._src_nodes.tolist())) == self._src_nodes.size
-        self._vs_nodes = np.concatenate([b.nodes.ravel() for b in (self.gfm, self.diesel) if b.n])
+        self._vs_nodes = np.concatenate([b.nodes.ravel() for b in (self.gfm, self.diesel, self.sub) if b.n])
 
         self.monitor_buses = tuple(monitor_buses) if monitor_buses is not None else tuple(
-            dict.fromkeys(s.bus for s in self._specs))
+            dict.fromkeys([*(s.bus for s in self._specs), *([src.bus] if src is not None else [])]))
         self._mon_nodes = [np.asarray(network.bus_nodes(b), dtype=np.int64) for b in self.monitor_buses]
         self._bus_freq_tf = bus_freq_tf
         self._events: list[Event] = []
@@ -307,7 +414,7 @@ class GridSim:
         pos: dict[int, int] = {}
         for i, node in enumerate(obs.tolist()):
             pos.setdefault(node, i)
-        for b in (self.gfm, self.diesel, self.gfl):
+        for b in (self.gfm, self.diesel, self.gfl, self.sub):
             b.obs_idx = np.array([[pos[x] for x in row] for row in b.nodes.tolist()], dtype=np.int64).reshape(
                 b.n, 3) if self._fast else b.nodes
         self._mon_obs = np.array([pos[x] for nd in self._mon_nodes for x in nd.tolist()], dtype=np.int64)
@@ -419,6 +526,9 @@ class GridSim:
             # (a zero "shunt" for a GFL registers its nodes as injection nodes with the solver, whose fast
             # path covers only nodes that carry a shunt; electrically it changes nothing)
             solver.set_shunt(spec.name, bank.nodes[k], bank.admittance(k))
+        sub = self.sub
+        if sub.n:  # the substation: a fixed EMF behind its admittance (the power flow's swing in its island)
+            solver.set_shunt(f"substation:{sub.names[0]}", sub.nodes[0], sub.admittance(0))
         y_dev = [bank.admittance(k) for bank, k, _ in entries]
         y1 = [complex((y @ _BAL)[0]) for y in y_dev]  # positive-sequence admittance (phase-a referred)
         s_pq: list[complex | None] = []
@@ -434,6 +544,8 @@ class GridSim:
             v_t = bank.v_base[k] * getattr(spec, "v_set_pu", 1.0)
             v[bank.nodes[k]] = v_t * _BAL
             j[e] = y1[e] * v_t  # no-load EMF (swing) / first guess
+        if sub.n:
+            v[sub.nodes[0]] = sub.e
         ok = False
         for _ in range(300):
             j_old = j.copy()
@@ -447,6 +559,8 @@ class GridSim:
             inj = np.zeros(self.n_nodes, dtype=complex)
             for e, (bank, k, _) in enumerate(entries):
                 inj[bank.nodes[k]] += j[e] * _BAL
+            if sub.n:
+                inj[sub.nodes[0]] += sub.i_norton[0]
             res = solver.solve(inj, energized=self._energized, v0=v)
             if not res.converged or not np.all(np.isfinite(res.v)):
                 raise PowerFlowError(f"initial power flow: network solve failed (residual {res.residual:g})")
@@ -468,18 +582,29 @@ class GridSim:
                 bank.initialize(v[bank.nodes], i_term)
         if self.gfl.n:
             self.gfl.initialize(v[self.gfl.nodes])
+        if sub.n:
+            sub.initialize(v[sub.nodes])
         res = solver.solve(self._injections(), energized=self._energized, v0=v)
         if not res.converged:
             raise PowerFlowError("network solve with the initialised Norton sources failed")
         return res.v
 
     def _check_swing_per_island(self, vsources: list[GfmSource | DieselSource]) -> None:
-        """Every island with sources needs a swing source (``p0_w=None``) to fix its voltage and angle."""
+        """Every island with sources needs a swing source (``p0_w=None``) to fix its voltage and angle.
+
+        The substation is the swing of its island, where the GFMs and diesels must then be dispatched (p0_w).
+        """
         islands = getattr(self.network, "islands", None)
         if islands is None:
             return
         label = np.asarray(islands())
-        swing = {int(label[self._nodes(s.bus)[0]]) for s in vsources if s.p0_w is None}
+        sub_island = {int(label[self.sub.nodes[0, 0]])} if self.sub.n else set()
+        double = sorted(s.name for s in vsources if s.p0_w is None and int(label[self._nodes(s.bus)[0]])
+                        in sub_island)
+        if double:
+            raise ValueError(f"sources {double} are swing sources (p0_w=None) in the substation's island: the "
+                             "substation is its swing, give them a dispatch p0_w")
+        swing = {int(label[self._nodes(s.bus)[0]]) for s in vsources if s.p0_w is None} | sub_island
         # (a GFL in an island without any voltage source is fine: that island is simply de-energised)
         bad = sorted({s.name for s in vsources if int(label[self._nodes(s.bus)[0]]) not in swing})
         if bad:
@@ -693,7 +818,8 @@ class GridSim:
         f, p_pu, q_pu, v_pu, pset = np.array(rows, dtype=float).reshape(len(rows), 5).T.copy()
         online = np.ones(len(rows), dtype=bool)
         if self.gfl.n:
-            online[len(rows) - self.gfl.n:] = self.gfl.online
+            i0 = self.gfm.n + self.diesel.n
+            online[i0:i0 + self.gfl.n] = self.gfl.online
         fl = self._f_node.tolist()
         bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
         return GridOutputs(
