@@ -105,8 +105,9 @@ def main() -> None:
     # breakdown: the two network solves vs everything else
     n_solve = 500
     t0 = time.process_time()
-    for _ in range(n_solve):
-        sim._solve_obs(sim._vb)  # benchmark introspection
+    with np.errstate(all="ignore"):  # (as inside GridSim.step)
+        for _ in range(n_solve):
+            sim._solve_obs(sim._vb)  # benchmark introspection
     t_solve = (time.process_time() - t0) / n_solve
 
     us = wall / n * 1e6

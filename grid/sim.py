@@ -638,7 +638,9 @@ class GridSim:
         if not self._fast:
             return self._solve(vb0)
         try:
-            res = self.solver.solve_observed(self._injections(), energized=self._energized, vb0=vb0)
+            # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
+            res = self.solver.solve_observed(self._injections(), energized=self._energized, vb0=vb0,
+                                             shunt_nodes_only=True, fp_errstate=False)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
@@ -803,7 +805,8 @@ class GridSim:
         if not self._mon_all.size:
             return
         vm = vo[self._mon_obs]
-        d = np.angle(vm * self._prev_v.conj())  # wrapped angle change over the step; 0 on dead nodes
+        z = vm * self._prev_v.conj()
+        d = np.arctan2(z.imag, z.real)  # (= np.angle) wrapped angle change over the step; 0 on dead nodes
         a = self.dt / self._bus_freq_tf
         f_raw = d * (1.0 / (2 * math.pi * self.dt)) + W_REF / (2 * math.pi)
         self._f_node += a * (f_raw - self._f_node)

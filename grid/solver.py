@@ -37,6 +37,8 @@ ANTIFLOAT_SIEMENS = 1e-9
 # smallest |U_ii| / max |U_ii| accepted from the LU: the antifloat conductance sits ~1e-15 below the
 # 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
 _SINGULAR_PIVOT_RATIO = 1e-18
+_max = np.maximum.reduce
+_sum = np.add.reduce
 # build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
 _CHORD_BUILD_PU = 1e-2
 # the chord matrix is (2 x branches)^2 real numbers: beyond this many PQ/I branches, plain fixed point only
@@ -382,6 +384,7 @@ class NetworkSolver:
             # both ends of a load branch lie on one bus (phase-ground or phase-phase): one energised state
             self._en_b = np.maximum(en_pad[self._c_a], en_pad[self._c_b])
             self._en_obs = self._en_f[self._obs]
+            self._en_s = self._en_f[self._s_nodes]
         self._obs_ready = True
 
     def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
@@ -575,13 +578,16 @@ class NetworkSolver:
         return SolveResult(v, it, residual, converged)
 
     def solve_observed(
-        self, injections: np.ndarray, *, energized: np.ndarray, vb0: np.ndarray | None = None
+        self, injections: np.ndarray, *, energized: np.ndarray, vb0: np.ndarray | None = None,
+        shunt_nodes_only: bool = False, fp_errstate: bool = True,
     ) -> BranchSolution:
         """`solve` returning only the observed node voltages and the load-branch voltages (the hot path).
 
         The fixed point is the same as `solve`'s; ``vb0`` (branch voltages, e.g. ``BranchSolution.vb`` of the
         previous solve) warm-starts it.  Skipping the full node-voltage product (nodes × branches) is most of
-        the saving; `BranchSolution.full` does it on demand.
+        the saving; `BranchSolution.full` does it on demand.  ``shunt_nodes_only``: the caller guarantees
+        that currents are injected only at nodes carrying a shunt (skips the check for new injection nodes);
+        ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings.
         """
         n = self.n_nodes
         if not self._ensure_factor(energized):
@@ -596,84 +602,92 @@ class NetworkSolver:
             return BranchSolution(res.v[self._obs], self.branch_voltages(res.v), res.iterations, res.residual,
                                   res.converged, (zero, np.zeros(0, dtype=complex), zero,
                                                   np.zeros(0, dtype=complex), None), v_full=res.v)
-        with np.errstate(all="ignore"):
+        if fp_errstate:
+            with np.errstate(all="ignore"):
+                return self._solve_observed(injections, vb0, shunt_nodes_only)
+        return self._solve_observed(injections, vb0, shunt_nodes_only)
+
+    def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, shunt_nodes_only: bool
+                        ) -> BranchSolution:
+        """`solve_observed`'s fixed point (dense mode), under the caller's floating-point error state."""
+        s_nodes = self._s_nodes
+        inj_s = injections[s_nodes]
+        if not shunt_nodes_only and np.count_nonzero(injections) > np.count_nonzero(inj_s):
+            new = self._outside_s[injections[self._outside_s] != 0]
+            self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
             s_nodes = self._s_nodes
             inj_s = injections[s_nodes]
-            if np.count_nonzero(injections) > np.count_nonzero(inj_s):
-                new = self._outside_s[injections[self._outside_s] != 0]
-                self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
-                s_nodes = self._s_nodes
-                inj_s = injections[s_nodes]
-            if not self._obs_ready:
-                self._prepare_observed()
-            en_b = self._en_b
-            if not self._all_live:
-                inj_s = inj_s * self._en_f[s_nodes]
-            nb = self._c_a.size
-            lin = self._zs_bo @ inj_s
-            vb_lin = lin[:nb]
-            vb = vb0 if vb0 is not None and en_b is None else (
-                np.zeros_like(vb_lin) if vb0 is None else vb0 * en_b)
-            m_mat = self._m
-            k, ynom = self._c_k, self._c_ynom
-            inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
-            comp = np.zeros_like(vb)
-            g = vb_lin
-            residual = 0.0 if vb.size == 0 else math.inf
-            converged = vb.size == 0
-            chord = self._chord
-            built = False
-            it = 0
-            for it in range(1, self.max_iter + 1):  # noqa: B007
-                if converged:
-                    break
-                m = np.abs(vb)
-                m *= inv_vr
-                mc = np.maximum(m, vmin)
-                np.minimum(mc, vmax, out=mc)
-                mc[:npq] *= mc[:npq]
-                f = 1.0 / mc
-                low = m < vmin
-                if low.any():
-                    self._apply_low(m, low, f)
-                comp = k * f
-                comp -= ynom
-                comp *= vb
-                g = m_mat @ comp
-                g += vb_lin
-                fx = vb - g
-                dv = np.abs(fx)
-                dv *= inv_vr
-                prev, residual = residual, float(dv.max())
-                if not math.isfinite(residual):
-                    break
-                if residual < self.tol:
-                    converged = True
-                    break
-                if chord is not None and residual < prev:
-                    vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
-                    continue
-                if chord is not None:
-                    chord = None
-                    self._chord = None
-                vb = g
-                if (
-                    self._m_real is not None
-                    and self.use_chord
-                    and self._chord is None
-                    and not built
-                    and residual < _CHORD_BUILD_PU
-                ):
-                    chord = self._build_chord(vb)
-                    built = True
-            v_obs = lin[nb:]
-            if comp.size:
-                v_obs += self._w_obs @ comp
-            if self._en_obs is not None:
-                v_obs *= self._en_obs
-            vb_out = g if en_b is None else g * en_b
-        # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse)
-        if converged and not (cmath.isfinite(v_obs.sum()) and cmath.isfinite(vb_out.sum())):
+        if not self._obs_ready:
+            self._prepare_observed()
+        en_b = self._en_b
+        if not self._all_live:
+            inj_s = inj_s * self._en_s
+        nb = self._c_a.size
+        lin = self._zs_bo @ inj_s
+        vb_lin = lin[:nb]
+        vb = vb0 if vb0 is not None and en_b is None else (
+            np.zeros_like(vb_lin) if vb0 is None else vb0 * en_b)
+        m_mat = self._m
+        k, ynom = self._c_k, self._c_ynom
+        inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
+        comp = vb  # (replaced in the first iteration; stays the empty array without load branches)
+        g = vb_lin
+        residual = 0.0 if vb.size == 0 else math.inf
+        converged = vb.size == 0
+        chord = self._chord
+        built = False
+        it = 0
+        for it in range(1, self.max_iter + 1):  # noqa: B007
+            if converged:
+                break
+            m = np.abs(vb)
+            m *= inv_vr
+            mc = np.maximum(m, vmin)
+            np.minimum(mc, vmax, out=mc)
+            mc[:npq] *= mc[:npq]
+            f = 1.0 / mc
+            low = m < vmin
+            if np.count_nonzero(low):
+                self._apply_low(m, low, f)
+            comp = k * f
+            comp -= ynom
+            comp *= vb
+            g = m_mat @ comp
+            g += vb_lin
+            fx = vb - g
+            dv = np.abs(fx)
+            dv *= inv_vr
+            prev, residual = residual, float(_max(dv))
+            if not math.isfinite(residual):
+                break
+            if residual < self.tol:
+                converged = True
+                break
+            if chord is not None and residual < prev:
+                vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
+                continue
+            if chord is not None:
+                chord = None
+                self._chord = None
+            vb = g
+            if (
+                self._m_real is not None
+                and self.use_chord
+                and self._chord is None
+                and not built
+                and residual < _CHORD_BUILD_PU
+            ):
+                chord = self._build_chord(vb)
+                built = True
+        v_obs = lin[nb:]
+        if comp.size:
+            v_obs += self._w_obs @ comp
+        if self._en_obs is not None:
+            v_obs *= self._en_obs
+        vb_out = g if en_b is None else g * en_b
+        # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse; the branch
+        # voltages are finite when converged: a non-finite one makes the residual non-finite)
+        if converged and not cmath.isfinite(_sum(v_obs)):
             converged = False
         en = None if self._all_live else self._en_f
         return BranchSolution(v_obs, vb_out, it, residual, converged, (self._zs, inj_s, self._w, comp, en))
