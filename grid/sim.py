@@ -173,6 +173,9 @@ class _SubstationBank:
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         return [(60.0, *self._out, 0.0)] if self.n else []
 
+    def norton_rows(self) -> list[list[complex]]:
+        return [self._inorton] if self.n else []
+
     @property
     def f_hz(self) -> np.ndarray:
         return np.full(self.n, 60.0)
@@ -614,9 +617,11 @@ class GridSim:
     # ---- stepping ------------------------------------------------------------------------------------
     def _injections(self) -> np.ndarray:
         inj = np.zeros(self.n_nodes, dtype=complex)
-        if self._unique_nodes:
+        if self._unique_nodes:  # one gather of every bank's currents (Python numbers), one scatter
+            rows: list[Any] = []
             for b in self._banks:
-                inj[b.nodes] = b.i_norton
+                rows += b.norton_rows()
+            inj[self._src_nodes] = np.array(rows, dtype=complex).ravel()
         else:
             for b in self._banks:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())

@@ -438,6 +438,10 @@ class DieselBank:
             self.pref[k] = self.r[k] * sel
             self.pset[k] = p
 
+    def norton_rows(self) -> list[list[complex]]:
+        """The Norton currents per machine as Python complex numbers."""
+        return self.i_norton.tolist()
+
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, power reference pu) per machine, as Python floats."""
         return list(zip(self.f_hz.tolist(), self.p_out.tolist(), self.q_out.tolist(), self.v_out.tolist(),

@@ -107,7 +107,6 @@ class GflBank:
         self._pq = [0j] * n  # P_ref − j·Q_ref: i_ref = _pq / u_d
         self._out = [(0.0, 0.0, 0.0)] * n  # P, Q, mean |V| (pu) of the latest pass
         self._inorton = [(0j, 0j, 0j)] * n
-        self.i_norton = np.zeros((n, 3), dtype=complex)
         self._pred: list[tuple[float | complex, ...]] | None = None
         # ride-through fast path: the continuous range per device (f low/high, V low/high), V_base
         ride = self.ride
@@ -206,7 +205,6 @@ class GflBank:
         for k in range(self.n):
             self._inject_k(k, self._i_dq[k], self._theta[k], bool(self.ride.online[k]))
             self._measure_k(k, vl[k])
-        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     # ---- scalar kernel (GFLs are few: plain floats beat numpy's per-call overhead) ---------------------
     def _ref_k(self, k: int, u: complex, live: bool) -> complex:
@@ -252,7 +250,6 @@ class GflBank:
             self._dw[k] = dw
             self._inject_k(k, i_h, th_h, online[k])
         self._pred = pred
-        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     def correct(self, v: np.ndarray, dt: float) -> None:
         """Trapezoidal corrector from the predictor solve's terminal voltages."""
@@ -276,13 +273,21 @@ class GflBank:
             self._i_dq[k] = i_dq = self._i_dq[k] + h * (d_i0 + (self._ref_k(k, u, live) - i_h) / tif)
             self._dw[k] = kp * u_q + x_pll
             self._inject_k(k, i_dq, theta, online[k])
-        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, P reference pu) per device, as Python floats (the simulator's outputs)."""
         c = 2.0 * math.pi
         return [((dw + W_REF) / c, o[0], o[1], o[2], ps)
                 for dw, o, ps in zip(self._dw, self._out, self._pset, strict=True)]
+
+    @property
+    def i_norton(self) -> np.ndarray:
+        """Norton source currents (n, 3; A) of the latest pass."""
+        return np.array(self._inorton, dtype=complex).reshape(self.n, 3)
+
+    def norton_rows(self) -> list[tuple[complex, complex, complex]]:
+        """The Norton currents per device as Python complex numbers (the simulator's injection assembly)."""
+        return self._inorton
 
     @property
     def f_hz(self) -> np.ndarray:
@@ -316,7 +321,6 @@ class GflBank:
                 if online[k] and not was[k]:
                     self._i_dq[k] = 0j  # restart from zero current on reconnection
                 self._inject_k(k, self._i_dq[k], self._theta[k], online[k])
-            self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
         return events
 
     def measurement(self, k: int) -> GflMeasurement:

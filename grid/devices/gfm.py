@@ -167,7 +167,6 @@ class GfmBank:
         self._meas = [[0.0, 0.0, 0.0] for _ in range(n)]
         self._limited = [False] * n
         self._inorton = [(0j, 0j, 0j)] * n
-        self.i_norton = np.zeros((n, 3), dtype=complex)
         self._pred: list[tuple[float, ...]] | None = None
         self.initialized = False
 
@@ -278,7 +277,6 @@ class GfmBank:
         vl = v.tolist()
         for k in range(self.n):
             self._limit_k(k, vl[k])
-        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
         self._pred = None
         self.initialized = True
 
@@ -337,7 +335,6 @@ class GfmBank:
             self._dw[k] = dw
             self._set_source_k(k, e_mag, x[8] + dt * dw, x[9] + dt * dw, x[10] + dt * dw, vl[k])
         self._pred = pred
-        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     def correct(self, v: np.ndarray, dt: float) -> None:
         """Trapezoidal corrector from the terminal voltages v (n, 3, V) of the predictor's network solve."""
@@ -373,7 +370,6 @@ class GfmBank:
             self._e_mag[k] = e_mag
             self._dw[k] = dw
             self._set_source_k(k, e_mag, x[8], x[9], x[10], vl[k])
-        self.i_norton = np.array(self._inorton, dtype=complex).reshape(self.n, 3)
 
     def _set_source_k(self, k: int, e_mag: float, tha: float, thb: float, thc: float, vk: list[complex]) -> None:
         a = self._kc[k][22] * e_mag
@@ -399,6 +395,15 @@ class GfmBank:
         c = 2.0 * math.pi
         return [((dw + W_REF) / c, m[0], m[1], m[2], ps)
                 for dw, m, ps in zip(self._dw, self._meas, self._pset, strict=True)]
+
+    @property
+    def i_norton(self) -> np.ndarray:
+        """Norton source currents (n, 3; A) of the latest pass."""
+        return np.array(self._inorton, dtype=complex).reshape(self.n, 3)
+
+    def norton_rows(self) -> list[tuple[complex, complex, complex]]:
+        """The Norton currents per device as Python complex numbers (the simulator's injection assembly)."""
+        return self._inorton
 
     @property
     def f_hz(self) -> np.ndarray:
