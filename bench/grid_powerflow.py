@@ -13,10 +13,15 @@ import os
 # before numpy loads OpenBLAS: threaded BLAS stalls on these small mat-vecs (see grid/solver.py)
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
+
+# time this checkout's grid, not an installed one (running a script puts bench/ on sys.path, not the root)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from grid.feeder import load_feeder
 from grid.network import Network

@@ -281,6 +281,8 @@ class GfmBank:
         self.initialized = True
 
     # ---- integration (scalar kernel) -------------------------------------------------------------------
+    # Limits are inline conditionals ``lo if x < lo else hi if x > hi else x``: as np.minimum(np.maximum())
+    # they pass NaN through, at a fraction of the cost of the min()/max() builtins.
     # GFMs are few (one to a handful per microgrid).  At that size numpy's per-call overhead (~0.5 µs per
     # operation, ~70 operations per pass) costs several times more than plain float arithmetic, so the
     # equations run as a loop over devices on Python floats (the diesel bank does the same).
@@ -318,17 +320,29 @@ class GfmBank:
             # PI rows: Qmax, Qmin (ΔV, driven by q), Pmax, Pmin (Δω, driven by p)
             u0, u1, u2, u3 = kc[16] - fq, kc[17] - fq, kc[12] - fp, kc[13] - fp
             d0, d1, d2, d3 = kc[15] * u0, kc[15] * u1, kc[10] * u2, kc[10] * u3
-            h0 = min(max(x[3] + dt * d0, -v_lim), 0.0)
-            h1 = min(max(x[4] + dt * d1, 0.0), v_lim)
-            h2 = min(max(x[5] + dt * d2, -w_lim), 0.0)
-            h3 = min(max(x[6] + dt * d3, 0.0), w_lim)
-            y01 = min(max(h0 + kc[14] * u0, -v_lim), 0.0) + min(max(h1 + kc[14] * u1, 0.0), v_lim)
-            y23 = min(max(h2 + kc[9] * u2, -w_lim), 0.0) + min(max(h3 + kc[9] * u3, 0.0), w_lim)
+            h0 = x[3] + dt * d0
+            h0 = -v_lim if h0 < -v_lim else 0.0 if h0 > 0.0 else h0
+            h1 = x[4] + dt * d1
+            h1 = 0.0 if h1 < 0.0 else v_lim if h1 > v_lim else h1
+            h2 = x[5] + dt * d2
+            h2 = -w_lim if h2 < -w_lim else 0.0 if h2 > 0.0 else h2
+            h3 = x[6] + dt * d3
+            h3 = 0.0 if h3 < 0.0 else w_lim if h3 > w_lim else h3
+            ya = h0 + kc[14] * u0
+            yb = h1 + kc[14] * u1
+            y01 = ((-v_lim if ya < -v_lim else 0.0 if ya > 0.0 else ya)
+                   + (0.0 if yb < 0.0 else v_lim if yb > v_lim else yb))
+            ya = h2 + kc[9] * u2
+            yb = h3 + kc[9] * u3
+            y23 = ((-w_lim if ya < -w_lim else 0.0 if ya > 0.0 else ya)
+                   + (0.0 if yb < 0.0 else w_lim if yb > w_lim else yb))
             u_v = self._vset[k] - kc[4] * fq + y01 - fv
             d_v = kc[6] * u_v
             e_max, e_min = kc[7], kc[8]
-            x_v_h = min(max(x[7] + dt * d_v, e_min), e_max)
-            e_mag = min(max(x_v_h + kc[5] * u_v, e_min), e_max)
+            x_v_h = x[7] + dt * d_v
+            x_v_h = e_min if x_v_h < e_min else e_max if x_v_h > e_max else x_v_h
+            e_mag = x_v_h + kc[5] * u_v
+            e_mag = e_min if e_mag < e_min else e_max if e_mag > e_max else e_mag
             dw = kc[3] * (self._pset[k] - fp) + y23
             pred.append((dfp, dfq, dfv, fp, fq, fv, d0, d1, d2, d3, d_v, dw))
             self._e_mag[k] = e_mag
@@ -354,16 +368,28 @@ class GfmBank:
             fv = x[2] + h * (dfv0 + (m[2] - fv_h) / kc[2])
             v_lim, w_lim = kc[18], kc[11]
             u0, u1, u2, u3 = kc[16] - fq, kc[17] - fq, kc[12] - fp, kc[13] - fp
-            x0 = min(max(x[3] + h * (d00 + kc[15] * u0), -v_lim), 0.0)
-            x1 = min(max(x[4] + h * (d10 + kc[15] * u1), 0.0), v_lim)
-            x2 = min(max(x[5] + h * (d20 + kc[10] * u2), -w_lim), 0.0)
-            x3 = min(max(x[6] + h * (d30 + kc[10] * u3), 0.0), w_lim)
-            y01 = min(max(x0 + kc[14] * u0, -v_lim), 0.0) + min(max(x1 + kc[14] * u1, 0.0), v_lim)
-            y23 = min(max(x2 + kc[9] * u2, -w_lim), 0.0) + min(max(x3 + kc[9] * u3, 0.0), w_lim)
+            x0 = x[3] + h * (d00 + kc[15] * u0)
+            x0 = -v_lim if x0 < -v_lim else 0.0 if x0 > 0.0 else x0
+            x1 = x[4] + h * (d10 + kc[15] * u1)
+            x1 = 0.0 if x1 < 0.0 else v_lim if x1 > v_lim else x1
+            x2 = x[5] + h * (d20 + kc[10] * u2)
+            x2 = -w_lim if x2 < -w_lim else 0.0 if x2 > 0.0 else x2
+            x3 = x[6] + h * (d30 + kc[10] * u3)
+            x3 = 0.0 if x3 < 0.0 else w_lim if x3 > w_lim else x3
+            ya = x0 + kc[14] * u0
+            yb = x1 + kc[14] * u1
+            y01 = ((-v_lim if ya < -v_lim else 0.0 if ya > 0.0 else ya)
+                   + (0.0 if yb < 0.0 else v_lim if yb > v_lim else yb))
+            ya = x2 + kc[9] * u2
+            yb = x3 + kc[9] * u3
+            y23 = ((-w_lim if ya < -w_lim else 0.0 if ya > 0.0 else ya)
+                   + (0.0 if yb < 0.0 else w_lim if yb > w_lim else yb))
             u_v = self._vset[k] - kc[4] * fq + y01 - fv
             e_max, e_min = kc[7], kc[8]
-            x_v = min(max(x[7] + h * (d_v0 + kc[6] * u_v), e_min), e_max)
-            e_mag = min(max(x_v + kc[5] * u_v, e_min), e_max)
+            x_v = x[7] + h * (d_v0 + kc[6] * u_v)
+            x_v = e_min if x_v < e_min else e_max if x_v > e_max else x_v
+            e_mag = x_v + kc[5] * u_v
+            e_mag = e_min if e_mag < e_min else e_max if e_mag > e_max else e_mag
             dw = kc[3] * (self._pset[k] - fp) + y23
             dth = h * (dw0 + dw)
             x[:] = [fp, fq, fv, x0, x1, x2, x3, x_v, x[8] + dth, x[9] + dth, x[10] + dth]
