@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import cmath
 import enum
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -203,10 +204,13 @@ class DieselBank:
         self.wref = np.ones(n)
         self.vset = np.ones(n)
         self.pset = np.zeros(n)  # electrical power reference in pu (reported)
-        self.p_out, self.q_out, self.v_out = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.p_mech = np.zeros(n)
-        self.i_norton = np.zeros((n, 3), dtype=complex)
-        self._pred: tuple[np.ndarray, np.ndarray] | None = None
+        self._meas = [(0.0, 0.0, 0.0, 0.0)] * n  # P, Q, mean |V|, P_mech (pu) of the latest pass
+        self._inorton: list[tuple[complex, complex, complex]] = [(0j, 0j, 0j)] * n
+        self._xl: list[list[float]] = self.x.tolist()  # the state as Python floats (the scalar kernel's)
+        self._yl = [self.y_abc[k].tolist() for k in range(n)]
+        self._lo = self._x_lo.tolist()
+        self._hi = self._x_hi.tolist()
+        self._pred: tuple[list[tuple[float, ...]], list[list[float]]] | None = None
 
     def admittance(self, k: int) -> np.ndarray:
         """3×3 abc Norton admittance (S) from the sequence admittances."""
@@ -285,20 +289,49 @@ class DieselBank:
         e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
         return e_dq * -1j * cmath.exp(1j * xk[_DELTA])
 
-    def _norton(self, x: np.ndarray) -> None:
+    def _norton(self, x: list[list[float]]) -> None:
         rows = []
-        for k, xk in enumerate(x.tolist()):
+        for k, xk in enumerate(x):
             i1 = complex(self.y1[k]) * self._epp_k(k, xk) * (xk[_W] / W_REF) * float(self.i_base[k])
             rows.append((i1, i1 * _A2, i1 * _A1))
-        self.i_norton = np.array(rows, dtype=complex)
+        self._inorton = rows
 
-    def _deriv(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """State derivatives for terminal voltages v (n, 3, V) and the Norton currents of state x."""
-        i_abc = (self.i_norton - np.einsum("kij,kj->ki", self.y_abc, v)).tolist()
+    @property
+    def i_norton(self) -> np.ndarray:
+        """Norton source currents (n, 3; A) of the latest pass."""
+        return np.array(self._inorton, dtype=complex).reshape(self.n, 3)
+
+    @property
+    def p_out(self) -> np.ndarray:
+        """Terminal active power of the latest pass (pu)."""
+        return np.array([m[0] for m in self._meas], dtype=float)
+
+    @property
+    def q_out(self) -> np.ndarray:
+        """Terminal reactive power of the latest pass (pu)."""
+        return np.array([m[1] for m in self._meas], dtype=float)
+
+    @property
+    def v_out(self) -> np.ndarray:
+        """Mean terminal phase-voltage magnitude of the latest pass (pu)."""
+        return np.array([m[2] for m in self._meas], dtype=float)
+
+    @property
+    def p_mech(self) -> np.ndarray:
+        """Mechanical power of the latest pass (pu)."""
+        return np.array([m[3] for m in self._meas], dtype=float)
+
+    def _deriv(self, x: list[list[float]], v: list[list[complex]]) -> list[tuple[float, ...]]:
+        """State derivatives for terminal voltages v (n × 3, V) and the Norton currents of state x."""
+        i_abc = []
+        for (va, vb, vc), (y0, y1, y2), (ja, jb, jc) in zip(v, self._yl, self._inorton, strict=True):
+            i_abc.append((ja - (y0[0] * va + y0[1] * vb + y0[2] * vc),
+                          jb - (y1[0] * va + y1[1] * vb + y1[2] * vc),
+                          jc - (y2[0] * va + y2[1] * vb + y2[2] * vc)))
         out = []
-        p_out, q_out, v_out, p_mech = [], [], [], []
+        meas = []
         pref, wref, vset = self.pref.tolist(), self.wref.tolist(), self.vset.tolist()
-        for k, (xk, (va, vb, vc), (ia, ib, ic)) in enumerate(zip(x.tolist(), v.tolist(), i_abc, strict=True)):
+        for k, (xk, (va, vb, vc), (ia, ib, ic)) in enumerate(zip(x, v, i_abc, strict=True)):
             kc = self._k[k]
             (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
              wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
@@ -334,17 +367,24 @@ class DieselBank:
                 kc[15] * xll + kc[16] * vfd + kc[17] * u,
                 (pe - xk[_PEF]) / tpelec, kigov * err, d_valve, d_xt,
             ))
-            p_out.append(pe)
-            q_out.append(s_out.imag)
-            v_out.append(vm)
-            p_mech.append(pm)
-        self.p_out, self.q_out = np.array(p_out), np.array(q_out)
-        self.v_out, self.p_mech = np.array(v_out), np.array(p_mech)
-        return np.array(out).reshape(self.n, _NX)
+            meas.append((pe, s_out.imag, vm, pm))
+        self._meas = meas
+        return out
 
-    def _clamp(self, x: np.ndarray) -> np.ndarray:
-        """State limits: field voltage [EMIN, EMAX], valve and governor integrator [vmin, vmax]."""
-        return np.minimum(np.maximum(x, self._x_lo), self._x_hi)
+    def _step(self, x: list[list[float]], h: float, d: list[tuple[float, ...]],
+              d1: list[tuple[float, ...]] | None = None) -> list[list[float]]:
+        """x + h·d (or x + h·(d + d1)) within the state limits: field voltage [EMIN, EMAX], valve and governor
+        integrator [vmin, vmax] (inline conditionals; NaN passes through as with np.minimum/np.maximum)."""
+        new = []
+        for k, xk in enumerate(x):
+            lo, hi = self._lo[k], self._hi[k]
+            dk = d[k] if d1 is None else [a + b for a, b in zip(d[k], d1[k], strict=True)]
+            row = []
+            for j in range(_NX):
+                y = xk[j] + h * dk[j]
+                row.append(lo[j] if y < lo[j] else hi[j] if y > hi[j] else y)
+            new.append(row)
+        return new
 
     # ---- life cycle ------------------------------------------------------------------------------------
     def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:
@@ -389,14 +429,15 @@ class DieselBank:
             raise ValueError(f"diesel {self.names[k]}: power-flow operating point needs valve {valve[k]:.3f} "
                              f"and field voltage {vfd[k]:.3f} pu, outside the governor/exciter limits")
         self.x = x
-        self._norton(x)
-        self._deriv(x, v)  # fills the measurements
+        self._xl = x.tolist()
+        self._norton(self._xl)
+        self._deriv(self._xl, v.tolist())  # fills the measurements
         self._pred = None
 
     def predict(self, v: np.ndarray, dt: float) -> None:
         """Forward-Euler predictor from the latest terminal voltages (n, 3, V)."""
-        d0 = self._deriv(self.x, v)
-        xh = self._clamp(self.x + dt * d0)
+        d0 = self._deriv(self._xl, v.tolist())
+        xh = self._step(self._xl, dt, d0)
         self._pred = (d0, xh)
         self._norton(xh)
 
@@ -406,9 +447,10 @@ class DieselBank:
             raise RuntimeError("DieselBank.correct() called without a preceding predict()")
         d0, xh = self._pred
         self._pred = None
-        d1 = self._deriv(xh, v)
-        self.x = self._clamp(self.x + 0.5 * dt * (d0 + d1))
-        self._norton(self.x)
+        d1 = self._deriv(xh, v.tolist())
+        self._xl = self._step(self._xl, 0.5 * dt, d0, d1)
+        self.x = np.array(self._xl, dtype=float).reshape(self.n, _NX)
+        self._norton(self._xl)
 
     # ---- set-points --------------------------------------------------------------------------------------
     def redispatch(self, k: int, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
@@ -440,12 +482,12 @@ class DieselBank:
 
     def norton_rows(self) -> list[list[complex]]:
         """The Norton currents per machine as Python complex numbers."""
-        return self.i_norton.tolist()
+        return self._inorton
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, power reference pu) per machine, as Python floats."""
-        return list(zip(self.f_hz.tolist(), self.p_out.tolist(), self.q_out.tolist(), self.v_out.tolist(),
-                        self.pset.tolist(), strict=True))
+        return [(x[_W] / (2.0 * math.pi), m[0], m[1], m[2], ps)
+                for x, m, ps in zip(self._xl, self._meas, self.pset.tolist(), strict=True)]
 
     @property
     def f_hz(self) -> np.ndarray:
