@@ -22,6 +22,13 @@ device states are then set from that solution, which is therefore an exact equil
 feeder.  Collapse (no convergence, a solver exception, frequency or voltage outside physical ranges,
 non-finite numbers) is reported in :class:`GridOutputs`, never raised.
 
+With ``substation=True`` the network's Vsource is a stiff 60 Hz source (constant EMF behind its admittance),
+the swing of its island in the initialising power flow; opening the switch next to it islands the feeder.
+
+Hot path: the step solves with ``NetworkSolver.solve_observed`` (voltages at the source and monitored nodes
+and the load-branch voltages only; the full vector is built on demand by ``voltages()``), and the device banks
+run scalar kernels on Python floats (numpy's per-call overhead dominates for a handful of devices).
+
 Events due at t act in the step that ends at the first grid time ≥ t, so the sample at t already shows them
 (as GridLAB-D's players do); GFM set-points given as ``GridInputs`` act from the first step of the call.
 """
@@ -270,7 +277,7 @@ class GridOutputs:
     """State of the grid at ``t_ns``.
 
     Arrays are in the order of ``names``: the GFMs, then the diesels, then the GFLs, each group in the order
-    the sources were given (``index(name)`` finds one).
+    the sources were given, then the substation if there is one (``index(name)`` finds one).
     """
 
     t_ns: int
