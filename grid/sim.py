@@ -22,6 +22,13 @@ device states are then set from that solution, which is therefore an exact equil
 feeder.  Collapse (no convergence, a solver exception, frequency or voltage outside physical ranges,
 non-finite numbers) is reported in :class:`GridOutputs`, never raised.
 
+With ``substation=True`` the network's Vsource is a stiff 60 Hz source (constant EMF behind its admittance),
+the swing of its island in the initialising power flow; opening the switch next to it islands the feeder.
+
+Hot path: the step solves with ``NetworkSolver.solve_observed`` (voltages at the source and monitored nodes
+and the load-branch voltages only; the full vector is built on demand by ``voltages()``), and the device banks
+run scalar kernels on Python floats (numpy's per-call overhead dominates for a handful of devices).
+
 Events due at t act in the step that ends at the first grid time ≥ t, so the sample at t already shows them
 (as GridLAB-D's players do); GFM set-points given as ``GridInputs`` act from the first step of the call.
 """
@@ -54,6 +61,7 @@ __all__ = [
     "PowerFlowError",
     "PsetStep",
     "Redispatch",
+    "SubstationSource",
     "SwitchEvent",
 ]
 
@@ -105,6 +113,95 @@ class GflSource:
 
 
 Source = GfmSource | DieselSource | GflSource
+
+
+@dataclass(frozen=True)
+class SubstationSource:
+    """The feeder's stiff substation: the network's Thevenin source (the OpenDSS ``Vsource``, ``Network.source``).
+
+    Its EMF is constant in the 60 Hz frame (frequency exactly 60 Hz, the Vsource's angle, 0 on the IEEE 123
+    feeder) behind the Vsource's series admittance, stamped on its nodes.  It is a voltage source for island
+    detection (opening the switch next to it islands the feeder) and the swing of the initialising power flow
+    in its island.  In ``GridOutputs`` it comes last, kind ``"substation"``, with ``p_pu``/``q_pu`` on
+    ``s_base_va`` and ``pset_pu`` 0.
+    """
+
+    name: str | None = None
+    """output name; None takes the Vsource's name"""
+    s_base_va: float = 10e6
+    """base of the per-unit outputs (VA)"""
+
+
+class _SubstationBank:
+    """A constant EMF behind the Vsource admittance, with the device-bank interface of the step loop."""
+
+    def __init__(self, source: Any, name: str, s_base_va: float, v_base: float) -> None:
+        self.n = 1 if source is not None else 0
+        self.names = (name,) if self.n else ()
+        self.nodes = (np.asarray(source.nodes, dtype=np.int64).reshape(1, 3) if self.n
+                      else np.zeros((0, 3), dtype=np.int64))
+        self.s_base = np.full(self.n, float(s_base_va))
+        self.v_base = np.full(self.n, float(v_base))
+        self.obs_idx = self.nodes
+        if self.n:
+            self._y = np.asarray(source.y, dtype=complex)
+            self._yl = self._y.tolist()
+            self.e = np.asarray(source.e, dtype=complex)
+            self.i_norton = (self._y @ self.e).reshape(1, 3)
+            self._inorton = self.i_norton[0].tolist()
+        else:
+            self.i_norton = np.zeros((0, 3), dtype=complex)
+        self._out = (0.0, 0.0, 1.0)  # P, Q (pu), mean |V| (pu)
+        self._inv_s = 1.0 / float(s_base_va)
+        self._inv_3vb = 1.0 / (3.0 * float(v_base)) if v_base > 0 else 0.0
+
+    def admittance(self, k: int) -> np.ndarray:
+        return self._y.copy()
+
+    def initialize(self, v: np.ndarray) -> None:
+        self._measure(np.asarray(v, dtype=complex).reshape(1, 3))
+
+    def _measure(self, v: np.ndarray) -> None:
+        va, vb, vc = v.tolist()[0]
+        y = self._yl
+        ia, ib, ic = self._inorton
+        s = 0j
+        for vv, ii, row in ((va, ia, y[0]), (vb, ib, y[1]), (vc, ic, y[2])):
+            s += vv * (ii - (row[0] * va + row[1] * vb + row[2] * vc)).conjugate()
+        self._out = (s.real * self._inv_s, s.imag * self._inv_s,
+                     (abs(va) + abs(vb) + abs(vc)) * self._inv_3vb)
+
+    def predict(self, v: np.ndarray, dt: float) -> None:
+        self._measure(v)
+
+    def correct(self, v: np.ndarray, dt: float) -> None:
+        self._measure(v)
+
+    def out_rows(self) -> list[tuple[float, float, float, float, float]]:
+        return [(60.0, *self._out, 0.0)] if self.n else []
+
+    def norton_rows(self) -> list[list[complex]]:
+        return [self._inorton] if self.n else []
+
+    @property
+    def f_hz(self) -> np.ndarray:
+        return np.full(self.n, 60.0)
+
+    @property
+    def p_out(self) -> np.ndarray:
+        return np.full(self.n, self._out[0])
+
+    @property
+    def q_out(self) -> np.ndarray:
+        return np.full(self.n, self._out[1])
+
+    @property
+    def v_out(self) -> np.ndarray:
+        return np.full(self.n, self._out[2])
+
+    @property
+    def pset(self) -> np.ndarray:
+        return np.zeros(self.n)
 
 
 # ---- events ------------------------------------------------------------------------------------------
@@ -180,7 +277,7 @@ class GridOutputs:
     """State of the grid at ``t_ns``.
 
     Arrays are in the order of ``names``: the GFMs, then the diesels, then the GFLs, each group in the order
-    the sources were given (``index(name)`` finds one).
+    the sources were given, then the substation if there is one (``index(name)`` finds one).
     """
 
     t_ns: int
@@ -227,7 +324,10 @@ class GridSim:
         f_limits_hz: tuple[float, float] = (45.0, 75.0),
         v_collapse_pu: float = 0.2,
         v_max_pu: float = 2.0,
+        substation: bool | SubstationSource = False,
     ) -> None:
+        """``substation``: True (or a `SubstationSource`) connects the network's Vsource as a stiff 60 Hz source
+        (grid-connected operation until the switch next to it opens)."""
         if not isinstance(dt_ns, int) or dt_ns <= 0:
             raise ValueError(f"dt_ns must be a positive integer number of nanoseconds, got {dt_ns!r}")
         if not bus_freq_tf > 0:
@@ -242,10 +342,13 @@ class GridSim:
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
             raise ValueError(f"source names must be unique, duplicated: {dupes}")
-        if not any(isinstance(s, GfmSource | DieselSource) for s in sources):
+        sub_spec = SubstationSource() if substation is True else substation or None
+        if sub_spec is not None and getattr(network, "source", None) is None:
+            raise ValueError("substation=True needs a network with a source (the OpenDSS Vsource)")
+        if sub_spec is None and not any(isinstance(s, GfmSource | DieselSource) for s in sources):
             raise ValueError("at least one voltage source (GFM or diesel) is needed to form the grid")
         if solver is None:
-            from grid.solver import NetworkSolver  # noqa: PLC0415 - only when no solver is injected
+            from grid.solver import NetworkSolver  # (lazy) only when no solver is injected
 
             solver = NetworkSolver(network)
         self.network = network
@@ -263,17 +366,31 @@ class GridSim:
         dgs = [s for s in sources if isinstance(s, DieselSource)]
         gfls = [s for s in sources if isinstance(s, GflSource)]
         self._specs: list[Source] = [*gfms, *dgs, *gfls]
-        self.names = tuple(s.name for s in self._specs)
+        src = network.source if sub_spec is not None else None
+        sub_name = (sub_spec.name or src.name) if sub_spec is not None else ""
+        if sub_spec is not None:
+            if not (math.isfinite(sub_spec.s_base_va) and sub_spec.s_base_va > 0):
+                raise ValueError(f"substation s_base_va must be positive, got {sub_spec.s_base_va}")
+            if sub_name in names:
+                raise ValueError(f"source names must be unique, {sub_name!r} is the substation's")
+        self.names = tuple(s.name for s in self._specs) + ((sub_name,) if src is not None else ())
         self.kinds = tuple("gfm" if isinstance(s, GfmSource) else "diesel" if isinstance(s, DieselSource)
-                           else "gfl" for s in self._specs)
+                           else "gfl" for s in self._specs) + (("substation",) if src is not None else ())
         self.gfm = GfmBank([s.params for s in gfms], [self._nodes(s.bus) for s in gfms],
                            [self._v_ln(s) for s in gfms], [s.name for s in gfms])
         self.diesel = DieselBank([s.params for s in dgs], [self._nodes(s.bus) for s in dgs],
                                  [self._v_ln(s) for s in dgs], [s.name for s in dgs])
         self.gfl = GflBank([s.params for s in gfls], [self._nodes(s.bus) for s in gfls],
                            [self._v_ln(s) for s in gfls], [s.name for s in gfls])
-        self._banks = [b for b in (self.gfm, self.diesel, self.gfl) if b.n]
-        self._vs_banks = [b for b in (self.gfm, self.diesel) if b.n]
+        v_base_src = 0.0
+        if src is not None:
+            vb_arr = getattr(network, "v_base", None)
+            v_base_src = float(np.asarray(vb_arr)[np.asarray(src.nodes)].mean()) if vb_arr is not None else 0.0
+            if not v_base_src > 0:
+                v_base_src = float(np.abs(src.e).mean())
+        self.sub = _SubstationBank(src, sub_name, sub_spec.s_base_va if sub_spec else 1.0, v_base_src)
+        self._banks = [b for b in (self.gfm, self.diesel, self.gfl, self.sub) if b.n]
+        self._vs_banks = [b for b in (self.gfm, self.diesel, self.sub) if b.n]
         self._s_base = np.concatenate([b.s_base for b in self._banks])
         self._where: dict[str, tuple[Any, int]] = {}
         for bank in (self.gfm, self.diesel, self.gfl):
@@ -281,10 +398,10 @@ class GridSim:
                 self._where[name] = (bank, k)
         self._src_nodes = np.concatenate([b.nodes.ravel() for b in self._banks])
         self._unique_nodes = len(set(self._src_nodes.tolist())) == self._src_nodes.size
-        self._vs_nodes = np.concatenate([b.nodes.ravel() for b in (self.gfm, self.diesel) if b.n])
+        self._vs_nodes = np.concatenate([b.nodes.ravel() for b in (self.gfm, self.diesel, self.sub) if b.n])
 
         self.monitor_buses = tuple(monitor_buses) if monitor_buses is not None else tuple(
-            dict.fromkeys(s.bus for s in self._specs))
+            dict.fromkeys([*(s.bus for s in self._specs), *([src.bus] if src is not None else [])]))
         self._mon_nodes = [np.asarray(network.bus_nodes(b), dtype=np.int64) for b in self.monitor_buses]
         self._bus_freq_tf = bus_freq_tf
         self._events: list[Event] = []
@@ -297,8 +414,31 @@ class GridSim:
         self.collapse_reason: str | None = None
 
         self._energized = np.asarray(network.energized(self._vs_nodes), dtype=bool)
-        self._v = self._initialize(gfms, dgs, gfls)
-        self._v_prev = self._v
+        v = self._initialize(gfms, dgs, gfls)
+        # the step works on the observed nodes (sources, monitored buses) and the load-branch voltages only;
+        # the full node voltages are computed on demand (``voltages``)
+        obs = np.concatenate([self._src_nodes, *self._mon_nodes]) if self._mon_nodes else self._src_nodes
+        # (the fast path only for a solver whose ``solve`` it reproduces; a customised ``solve`` is honoured)
+        self._fast = hasattr(solver, "solve_observed") and getattr(
+            type(solver), "solve", None) is getattr(type(solver), "observed_solve_base", object())
+        pos: dict[int, int] = {}
+        for i, node in enumerate(obs.tolist()):
+            pos.setdefault(node, i)
+        for b in (self.gfm, self.diesel, self.gfl, self.sub):
+            b.obs_idx = np.array([[pos[x] for x in row] for row in b.nodes.tolist()], dtype=np.int64).reshape(
+                b.n, 3) if self._fast else b.nodes
+        self._mon_obs = np.array([pos[x] for nd in self._mon_nodes for x in nd.tolist()], dtype=np.int64)
+        if self._fast:
+            solver.observe(obs)
+            self._vb = solver.branch_voltages(v)
+            self._vo = v[obs]
+        else:
+            self._vb = v
+            self._vo = v
+            self._mon_obs = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, np.int64)
+        self._vb_prev = self._vb
+        self._v_full: np.ndarray | None = v
+        self._sol: Any = None
         self._init_bus_freq()
         self._outputs = self._make_outputs()
 
@@ -396,6 +536,9 @@ class GridSim:
             # (a zero "shunt" for a GFL registers its nodes as injection nodes with the solver, whose fast
             # path covers only nodes that carry a shunt; electrically it changes nothing)
             solver.set_shunt(spec.name, bank.nodes[k], bank.admittance(k))
+        sub = self.sub
+        if sub.n:  # the substation: a fixed EMF behind its admittance (the power flow's swing in its island)
+            solver.set_shunt(f"substation:{sub.names[0]}", sub.nodes[0], sub.admittance(0))
         y_dev = [bank.admittance(k) for bank, k, _ in entries]
         y1 = [complex((y @ _BAL)[0]) for y in y_dev]  # positive-sequence admittance (phase-a referred)
         s_pq: list[complex | None] = []
@@ -411,6 +554,8 @@ class GridSim:
             v_t = bank.v_base[k] * getattr(spec, "v_set_pu", 1.0)
             v[bank.nodes[k]] = v_t * _BAL
             j[e] = y1[e] * v_t  # no-load EMF (swing) / first guess
+        if sub.n:
+            v[sub.nodes[0]] = sub.e
         ok = False
         for _ in range(300):
             j_old = j.copy()
@@ -424,6 +569,8 @@ class GridSim:
             inj = np.zeros(self.n_nodes, dtype=complex)
             for e, (bank, k, _) in enumerate(entries):
                 inj[bank.nodes[k]] += j[e] * _BAL
+            if sub.n:
+                inj[sub.nodes[0]] += sub.i_norton[0]
             res = solver.solve(inj, energized=self._energized, v0=v)
             if not res.converged or not np.all(np.isfinite(res.v)):
                 raise PowerFlowError(f"initial power flow: network solve failed (residual {res.residual:g})")
@@ -445,18 +592,29 @@ class GridSim:
                 bank.initialize(v[bank.nodes], i_term)
         if self.gfl.n:
             self.gfl.initialize(v[self.gfl.nodes])
+        if sub.n:
+            sub.initialize(v[sub.nodes])
         res = solver.solve(self._injections(), energized=self._energized, v0=v)
         if not res.converged:
             raise PowerFlowError("network solve with the initialised Norton sources failed")
         return res.v
 
     def _check_swing_per_island(self, vsources: list[GfmSource | DieselSource]) -> None:
-        """Every island with sources needs a swing source (``p0_w=None``) to fix its voltage and angle."""
+        """Every island with sources needs a swing source (``p0_w=None``) to fix its voltage and angle.
+
+        The substation is the swing of its island, where the GFMs and diesels must then be dispatched (p0_w).
+        """
         islands = getattr(self.network, "islands", None)
         if islands is None:
             return
         label = np.asarray(islands())
-        swing = {int(label[self._nodes(s.bus)[0]]) for s in vsources if s.p0_w is None}
+        sub_island = {int(label[self.sub.nodes[0, 0]])} if self.sub.n else set()
+        double = sorted(s.name for s in vsources if s.p0_w is None and int(label[self._nodes(s.bus)[0]])
+                        in sub_island)
+        if double:
+            raise ValueError(f"sources {double} are swing sources (p0_w=None) in the substation's island: the "
+                             "substation is its swing, give them a dispatch p0_w")
+        swing = {int(label[self._nodes(s.bus)[0]]) for s in vsources if s.p0_w is None} | sub_island
         # (a GFL in an island without any voltage source is fine: that island is simply de-energised)
         bad = sorted({s.name for s in vsources if int(label[self._nodes(s.bus)[0]]) not in swing})
         if bad:
@@ -466,13 +624,42 @@ class GridSim:
     # ---- stepping ------------------------------------------------------------------------------------
     def _injections(self) -> np.ndarray:
         inj = np.zeros(self.n_nodes, dtype=complex)
-        if self._unique_nodes:
+        if self._unique_nodes:  # one gather of every bank's currents (Python numbers), one scatter
+            rows: list[Any] = []
             for b in self._banks:
-                inj[b.nodes] = b.i_norton
+                rows += b.norton_rows()
+            inj[self._src_nodes] = np.array(rows, dtype=complex).ravel()
         else:
             for b in self._banks:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
+
+    @property
+    def _v(self) -> np.ndarray:
+        """Node voltages of the latest solve (computed on demand from the latest branch solution)."""
+        if self._v_full is None:
+            self._v_full = self._sol.full() if self._fast else self._sol
+        return self._v_full
+
+    def _solve_obs(self, vb0: np.ndarray) -> Any:
+        """The step's network solve: observed node voltages and branch voltages, warm-started from vb0.
+
+        Returns the solver's `BranchSolution` (or, for a solver without ``solve_observed``, the full node
+        voltages, which then serve as both), None on collapse.
+        """
+        if not self._fast:
+            return self._solve(vb0)
+        try:
+            # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
+            res = self.solver.solve_observed(self._injections(), energized=self._energized, vb0=vb0,
+                                             shunt_nodes_only=True, fp_errstate=False)
+        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
+            self._collapse(f"network solve failed: {exc}")
+            return None
+        if not res.converged:
+            self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
+            return None
+        return res
 
     def _solve(self, v0: np.ndarray | None = None) -> np.ndarray | None:
         """Network solve with the present Norton currents, warm-started from v0 (default: last step)."""
@@ -549,75 +736,89 @@ class GridSim:
         # overflow/invalid values during a collapse become NaN and are reported by _check_collapse
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             while self.t_ns < t_ns and not self.collapsed:
-                self._one_step()
+                try:
+                    self._one_step()
+                except (OverflowError, ZeroDivisionError, ValueError) as exc:
+                    # the scalar device kernels (Python floats) raise where numpy would return inf/NaN
+                    self._collapse(f"device model failed: {exc}")
         self._outputs = self._make_outputs()
         return self._outputs
 
     def _one_step(self) -> None:
         dt = self.dt
         t_end = self.t_ns + self.dt_ns
-        v = self._v
+        fast = self._fast
+        vb, vb_prev, vo = self._vb, self._vb_prev, self._vo
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
-            v_ev = self._solve()
-            if v_ev is None:
+            sol = self._solve_obs(vb)
+            if sol is None:
                 return
-            v = self._v_prev = v_ev  # (no extrapolation across a discontinuity)
+            vb = vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
+            vo = sol.v_obs if fast else sol
         for b in self._banks:
-            b.predict(v[b.nodes], dt)
+            b.predict(vo[b.obs_idx], dt)
         # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
         # fewer iterations than from V(t))
-        v_pred = self._solve(2.0 * v - self._v_prev)
-        if v_pred is None:
+        sol = self._solve_obs(2.0 * vb - vb_prev)
+        if sol is None:
             return
+        vo = sol.v_obs if fast else sol
         for b in self._banks:
-            b.correct(v_pred[b.nodes], dt)
-        v_corr = self._solve(v_pred)  # warm start from the predictor's solution
-        if v_corr is None:
+            b.correct(vo[b.obs_idx], dt)
+        sol = self._solve_obs(sol.vb if fast else sol)  # warm start from the predictor's solution
+        if sol is None:
             return
-        v = v_corr
-        self._v_prev = self._v
-        self._v = v
+        self._vb_prev = self._vb
+        self._vb = sol.vb if fast else sol
+        self._vo = vo = sol.v_obs if fast else sol
+        self._sol = sol
+        self._v_full = None
         if self.gfl.n:
-            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, v[self.gfl.nodes])
+            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, vo[self.gfl.obs_idx])
             if trips:
                 self._pending_trips.extend(trips)
                 self._dirty = True  # injections changed: re-solve before the next predictor
-        self._update_bus_freq(v)
-        self._check_collapse(v)
+        self._update_bus_freq(vo)
+        self._check_collapse()
         self.t_ns = t_end
 
-    def _check_collapse(self, v: np.ndarray) -> None:
+    def _check_collapse(self) -> None:
         """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included)."""
         lo, hi = self.f_limits_hz
+        v_lo, v_hi = self.v_collapse_pu, self.v_max_pu
         for b in self._vs_banks:
-            f = b.f_hz
             # (a Python loop beats numpy reductions on a handful of values; NaN fails the comparison)
-            if not all(lo < x < hi for x in f.tolist()):
-                k = int(np.argmax(~((f > lo) & (f < hi))))
-                self._collapse(f"frequency of {b.names[k]} is {f[k]:.3f} Hz, outside [{lo}, {hi}] Hz")
-                return
-            vm = b.v_out
-            if not all(self.v_collapse_pu < x < self.v_max_pu for x in vm.tolist()):
-                k = int(np.argmax(~((vm > self.v_collapse_pu) & (vm < self.v_max_pu))))
-                self._collapse(f"voltage at {b.names[k]} is {vm[k]:.3f} pu (collapse limits "
-                               f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
-                return
+            for k, (f, _, _, vm, _) in enumerate(b.out_rows()):
+                if not lo < f < hi:
+                    self._collapse(f"frequency of {b.names[k]} is {f:.3f} Hz, outside [{lo}, {hi}] Hz")
+                    return
+                if not v_lo < vm < v_hi:
+                    self._collapse(f"voltage at {b.names[k]} is {vm:.3f} pu (collapse limits "
+                                   f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
+                    return
 
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:
         self._mon_all = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, dtype=np.int64)
         self._mon_bus = np.repeat(np.arange(len(self._mon_nodes)), [len(n) for n in self._mon_nodes])
         self._mon_inv = 1.0 / np.maximum(np.array([len(n) for n in self._mon_nodes], dtype=float), 1.0)
-        self._prev_v = self._v[self._mon_all]
+        self._prev_v = self._vo[self._mon_obs]
+        ends = np.cumsum([len(n) for n in self._mon_nodes]).tolist()
+        self._mon_ranges = [(name, i1 - len(nd), i1, float(inv)) for name, nd, i1, inv in zip(
+            self.monitor_buses, self._mon_nodes, ends, self._mon_inv, strict=True)]
         self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
 
-    def _update_bus_freq(self, v: np.ndarray) -> None:
-        """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler)."""
+    def _update_bus_freq(self, vo: np.ndarray) -> None:
+        """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler).
+
+        ``vo``: the observed voltages of the latest solve (``self._mon_obs`` picks the monitored nodes).
+        """
         if not self._mon_all.size:
             return
-        vm = v[self._mon_all]
-        d = np.angle(vm * self._prev_v.conj())  # wrapped angle change over the step; 0 on dead nodes
+        vm = vo[self._mon_obs]
+        z = vm * self._prev_v.conj()
+        d = np.arctan2(z.imag, z.real)  # (= np.angle) wrapped angle change over the step; 0 on dead nodes
         a = self.dt / self._bus_freq_tf
         f_raw = d * (1.0 / (2 * math.pi * self.dt)) + W_REF / (2 * math.pi)
         self._f_node += a * (f_raw - self._f_node)
@@ -625,18 +826,22 @@ class GridSim:
 
     # ---- outputs -------------------------------------------------------------------------------------
     def _make_outputs(self) -> GridOutputs:
-        banks = self._banks
-        cat = np.concatenate
-        f = cat([b.f_hz for b in banks])
-        p_pu = cat([b.p_out for b in banks])
-        q_pu = cat([b.q_out for b in banks])
-        f_bus = np.bincount(self._mon_bus, weights=self._f_node, minlength=len(self.monitor_buses))
-        bus_f = dict(zip(self.monitor_buses, (f_bus * self._mon_inv).tolist(), strict=True))
+        rows: list[tuple[float, float, float, float, float]] = []
+        for b in self._banks:
+            rows += b.out_rows()
+        # one array for all (built from Python floats: cheaper than concatenating per-bank arrays)
+        f, p_pu, q_pu, v_pu, pset = np.array(rows, dtype=float).reshape(len(rows), 5).T.copy()
+        online = np.ones(len(rows), dtype=bool)
+        if self.gfl.n:
+            i0 = self.gfm.n + self.diesel.n
+            online[i0:i0 + self.gfl.n] = self.gfl.online
+        fl = self._f_node.tolist()
+        bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
         return GridOutputs(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
             p_w=p_pu * self._s_base, q_var=q_pu * self._s_base,
-            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=cat([b.v_out for b in banks]),
-            pset_pu=cat([b.pset for b in banks]), online=cat([self._online(b) for b in banks]),
+            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=v_pu,
+            pset_pu=pset, online=online,
             bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
             collapsed=self.collapsed, collapse_t_ns=self.collapse_t_ns, collapse_reason=self.collapse_reason,
         )
