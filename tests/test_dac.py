@@ -107,7 +107,7 @@ def test_capacity_clip_always_holds(
         assert r.p_set == p_max
 
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)  # numpy dispatch timing on a loaded 2-core machine is not the point
 @given(dac_params(), st.lists(st.tuples(freq, power, reactive, pstar), min_size=1, max_size=20))
 def test_vectorised_equals_scalar(p: DacParams, rows: list[tuple[float, float, float, float]]) -> None:
     f, p_inv, q_inv, p_star = (np.array(c) for c in zip(*rows, strict=True))

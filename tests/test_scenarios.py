@@ -161,10 +161,6 @@ def test_transients_islanding_overfrequency(transients_short: tuple[Path, dict[s
 
 
 @pytest.mark.integration
-@pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="paper IV-B: with DAC the band holds; over the bus ours chatters at the "
-    "band edge because the grid publishes the unfiltered P as the GFM's p_pu (docs/results.md)")
 def test_transients_dac_holds_band(transients_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     _, s = transients_short
     # the q = 3 barrier approaches the edge from outside, so "holds" = within 10 mHz of 60.1 Hz by the end
