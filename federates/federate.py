@@ -397,9 +397,22 @@ class Federate:
 
         On an abort it keeps draining for up to 1 s, until every surviving federate has sent its last batch,
         then yields everything it holds (still in order) and raises the abort, so the log keeps all of it.
+        After `interrupt` it does the same and raises ``KeyboardInterrupt``.
         """
         if self.role != "recorder":
             raise SimulationError("records() is for the recorder federate")
+        return self._records()
+
+    def interrupt(self) -> None:
+        """For the recorder, safe in a signal handler: make `records` drain the last batches, then stop.
+
+        A ``KeyboardInterrupt`` raised into the recorder's loop could hit it between two writes and lose the
+        frames it still holds; a message to its own inbox is handled at a clean point instead.
+        """
+        with contextlib.suppress(Exception):
+            self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "interrupt"}))
+
+    def _records(self) -> Iterator[tuple[str, dict[str, Any]]]:
         heads: dict[str, deque[dict[str, Any]]] = {s: deque() for s in self._streams}
         promise: dict[str, int] = dict.fromkeys(self._streams, INIT - 1)
         nxt: dict[str, int] = dict.fromkeys(self._streams, 0)
@@ -407,6 +420,7 @@ class Federate:
         ended: set[str] = set()
         abort: FederateFailed | None = None
         abort_deadline = 0.0
+        interrupted = False
         while len(finished) < len(heads) or any(heads.values()):
             safe = min((promise[s] for s in heads if s not in finished), default=NEVER)
             ready = [(q[0]["t"], s) for s, q in heads.items() if q and q[0]["t"] < safe]
@@ -425,6 +439,8 @@ class Federate:
                     rest = sorted((fr["t"], s, i, fr) for s, q in heads.items() for i, fr in enumerate(q))
                     for _, s, _, fr in rest:
                         yield s, fr
+                    if interrupted:
+                        raise KeyboardInterrupt("interrupted (SIGINT/SIGTERM)")
                     raise abort
                 key, msg = got[0], decode(got[1], got[0])
             elif self._early_batches:
@@ -446,6 +462,10 @@ class Federate:
                     promise[src] = fr["next"]
                     if fr.get("fin"):
                         finished.add(src)
+            elif msg["k"] == "interrupt":
+                if abort is None:
+                    abort = FederateFailed(self.name, "interrupted (SIGINT/SIGTERM)")
+                    abort_deadline, interrupted = time.monotonic() + 1.0, True
             elif abort is None:
                 try:
                     self._handle_ctl(msg, key)

@@ -7,13 +7,28 @@ so the same scenario and seed give the same file content (``publish_time`` is wa
 
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
 one per step), ``<federate>/@msg`` (targeted messages it sent). Metadata: the scenario, run id, seed,
-versions, wall-clock start/stop and the exit status.
+versions, wall-clock start/stop and the exit status (``end.status``: ``ok``, ``aborted: <reason>``,
+``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and targeted messages written).
+
+Ending: when the run aborts (a federate died) or the recorder gets SIGINT/SIGTERM, it keeps draining the
+survivors' last batches for up to 1 s, writes every frame it holds and finalises the file (summary, index).
+Signals do not raise into the write loop (that could drop frames held in memory); they ask `Federate.records`
+to stop at a clean point, and are ignored while the file is being finalised.
+
+Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks, see `federates.mcaplog`).
+A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
+next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
+`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them, are
+lost — plus what had not reached the recorder yet: frames held until every federate promised past them
+and the senders' unsent batches (≤ 50 ms or 256 frames each, `federates.federate.RECORDER_BATCH_SECONDS`).
 """
 
 from __future__ import annotations
 
 import json
 import platform
+import signal
+import threading
 import time
 from importlib import metadata as md
 from typing import Any, ClassVar
@@ -24,7 +39,11 @@ from ..errors import FederateFailed
 from ..federate import Federate
 from .base import App
 
-__all__ = ["Recorder", "TimeRecord"]
+__all__ = ["CHUNK_BYTES", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord"]
+
+CHUNK_BYTES = 64 * 1024
+FLUSH_INTERVAL_S = 0.25
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class TimeRecord(BaseModel):
@@ -63,9 +82,10 @@ class Recorder(App):
 
         fed.enter_initializing_mode()
         path = self.out_dir / "run.mcap"
-        log = McapLog(path, overwrite=True)
+        log = McapLog(path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S)
         status = "ok"
         count = 0
+        previous = _route_signals(lambda signum, frame: fed.interrupt())
         try:
             chans: dict[str, int] = {}
             for name, info in sorted(fed.plan["federates"].items()):
@@ -108,9 +128,30 @@ class Recorder(App):
         except FederateFailed as exc:
             status = f"aborted: {exc}"
             raise
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
         except BaseException as exc:
             status = f"recorder failed: {exc!r}"
             raise
         finally:
-            log.add_metadata("end", {"status": status, "stop_wall_ns": str(time.time_ns()), "messages": str(count)})
-            log.close()
+            _route_signals(lambda signum, frame: None)  # finalising must not be cut short by a second Ctrl-C
+            try:
+                log.add_metadata(
+                    "end", {"status": status, "stop_wall_ns": str(time.time_ns()), "messages": str(count)}
+                )
+                log.close()
+            finally:
+                _restore_signals(previous)
+
+
+def _route_signals(handler: Any) -> dict[int, Any]:
+    """Install ``handler`` for SIGINT/SIGTERM (main thread only; elsewhere signals cannot be handled)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, handler) for sig in _SIGNALS}
+
+
+def _restore_signals(previous: dict[int, Any]) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)

@@ -125,4 +125,6 @@ class Counter(App):
     def finish(self, fed: Federate, ok: bool) -> None:
         if self.params.log:
             path = self.out_dir / f"{self.name}.seen.json"
-            path.write_text(json.dumps({"ok": ok, "final_time": fed.time, "seen": self.seen}))
+            # published: init value + one per step (the recorder's exactly-once check counts against it)
+            record = {"ok": ok, "final_time": fed.time, "published": self.n + 1, "seen": self.seen}
+            path.write_text(json.dumps(record))

@@ -1,0 +1,208 @@
+"""The recorder over real processes: exactly-once per channel, schema-valid, and crash-safe (issue 5).
+
+Exactly-once is checked against what each federate says it published (toy.counter's ``published``) and the
+known schedule of toy.area; crash safety by interrupting ``cosim run`` with SIGINT (file finalised, status
+says so) and by SIGKILLing the recorder itself (file not finalised, but its complete chunks read back).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from conftest import launch_doc
+
+from federates.mcaplog import iter_messages, read_messages, summarize, validate
+from federates.timing import MS
+
+pytestmark = pytest.mark.integration
+
+WAIT_S = 60.0  # generous bound for a loaded CI machine; every wait below polls against a deadline
+
+
+def _mixed_doc(stop: str) -> dict[str, Any]:
+    """Counters of every flavour (lockstep, same-time, slower, next-event) and the two-area toy."""
+    return {
+        "name": "rec",
+        "stop_time": stop,
+        "timeout": "20s",
+        "federates": {
+            "a": {"kind": "toy.counter", "period": "1ms"},
+            "b": {"kind": "toy.counter", "period": "1ms", "params": {"listen": ["a/count"]}},
+            "c": {"kind": "toy.counter", "period": "1ms", "same_time": True, "params": {"listen": ["a/count"]}},
+            "d": {"kind": "toy.counter", "period": "3ms", "params": {"listen": ["a/count", "b/count"]}},
+            "e": {
+                "kind": "toy.counter",
+                "period": "1ms",
+                "params": {"listen": ["d/count"], "interruptible": True, "request_every": "7ms"},
+            },
+            "area1": {
+                "kind": "toy.area",
+                "period": "10ms",
+                "params": {"neighbour": "area2", "load_step_pu": 0.1, "load_step_at": "20ms", "ki_agc": 0.3},
+            },
+            "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1", "ki_agc": 0.3}},
+        },
+    }
+
+
+def _published(out: Path, name: str) -> int:
+    return int(json.loads((out / f"{name}.seen.json").read_text())["published"])
+
+
+def _metadata(path: Path) -> dict[str, dict[str, str]]:
+    return {m.name: dict(m.data) for m in summarize(path).metadata}
+
+
+def test_every_published_message_is_recorded_exactly_once_and_valid(tmp_path: Path) -> None:
+    stop_ms = 60
+    res = launch_doc(_mixed_doc(f"{stop_ms}ms"), tmp_path)
+    assert res.ok, res.reason + str(res.stderr)
+    log = tmp_path / "run.mcap"
+    s = summarize(log)
+    assert s.finalized
+    counts = {c.topic: c.message_count for c in s.channels}
+    for name in "abcde":
+        assert counts[f"{name}/count"] == _published(tmp_path, name), name
+        assert counts[f"{name}/@msg"] == 0
+    assert _published(tmp_path, "a") == 1 + stop_ms + 1  # init + grants 0..60 ms (the count is not vacuous)
+    assert _published(tmp_path, "d") == 1 + stop_ms // 3 + 1
+    for name in "abcd":  # lockstep: one frame while initialising and one per grant
+        assert counts[f"{name}/@time"] == _published(tmp_path, name)
+    grants = stop_ms // 10 + 1  # toy.area: delta at init, then f, delta and tie at every grant
+    for area in ("area1", "area2"):
+        assert counts[f"{area}/delta_rad"] == 1 + grants
+        assert counts[f"{area}/f_hz"] == counts[f"{area}/p_tie_pu"] == grants
+        assert counts[f"{area}/@time"] == 1 + grants
+    # values in order, none duplicated or missing
+    assert [m.data["value"] for m in iter_messages(log, ["a/count"])] == [-1.0, *map(float, range(stop_ms + 1))]
+    assert validate(log) == []
+    meta = _metadata(log)
+    assert meta["end"]["status"] == "ok"
+    assert int(meta["end"]["messages"]) == sum(n for t, n in counts.items() if not t.endswith("/@time"))
+    assert json.loads(meta["scenario"]["resolved_json"])["federates"]["area1"]["period"] == 10 * MS
+
+
+# ------------------------------------------------------------------------------------------------ crashes
+
+
+def _long_scenario(tmp_path: Path) -> Path:
+    """Runs for minutes unless stopped: the crash tests cut it short once the log has data."""
+    doc = {
+        "name": "longrun",
+        "stop_time": "1000s",
+        "timeout": "20s",
+        "federates": {
+            "a": {"kind": "toy.counter", "period": "1ms"},
+            "b": {"kind": "toy.counter", "period": "1ms", "params": {"listen": ["a/count"]}},
+        },
+    }
+    path = tmp_path / "longrun.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def _start_run(cosim_cmd: list[str], scenario: Path, out: Path) -> subprocess.Popen[bytes]:
+    # own process group: SIGINT to the group is what Ctrl-C in a terminal does
+    return subprocess.Popen(
+        [*cosim_cmd, "run", str(scenario), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+
+
+def _wait_for_messages(path: Path, topic: str, at_least: int, proc: subprocess.Popen[bytes]) -> int:
+    """Poll the growing log (read by streaming, as after a crash) until ``topic`` has messages."""
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        if path.exists():
+            try:
+                n = {c.topic: c.message_count for c in summarize(path).channels}.get(topic, 0)
+            except ValueError:  # header not written yet
+                n = 0
+            if n >= at_least:
+                return n
+        time.sleep(0.05)  # polling a file that another process writes, bounded by the deadline
+    raise AssertionError(f"{path} did not get {at_least} messages on {topic} within {WAIT_S} s")
+
+
+def _finish(proc: subprocess.Popen[bytes]) -> tuple[int, str]:
+    try:
+        _, err = proc.communicate(timeout=WAIT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise AssertionError("cosim run did not exit after the signal") from None
+    return proc.returncode, err.decode()
+
+
+def _assert_consecutive(path: Path, topic: str) -> list[float]:
+    values = [m.data["value"] for m in iter_messages(path, [topic])]
+    assert values == [-1.0, *map(float, range(len(values) - 1))], f"{topic}: gap or duplicate"
+    return values
+
+
+def test_sigint_to_cosim_run_finalises_the_log_with_everything(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    out = tmp_path / "out"
+    proc = _start_run(cosim_cmd, _long_scenario(tmp_path), out)
+    log = out / "run.mcap"
+    _wait_for_messages(log, "a/count", 200, proc)
+    os.killpg(proc.pid, signal.SIGINT)
+    code, err = _finish(proc)
+    assert code != 0, err
+    s = summarize(log)
+    assert s.finalized, "SIGINT must leave a finalised file (summary and index)"
+    meta = _metadata(log)
+    assert meta["end"]["status"] == "interrupted" or meta["end"]["status"].startswith("aborted"), meta["end"]
+    counts = {c.topic: c.message_count for c in s.channels}
+    assert int(meta["end"]["messages"]) == sum(n for t, n in counts.items() if not t.endswith("/@time"))
+    assert validate(log) == []
+    for name in "ab":
+        values = _assert_consecutive(log, f"{name}/count")
+        # everything up to the abort: every step the counter finished reached the file (its frame of the
+        # step it was interrupted in may not have been sent)
+        published = _published(out, name)
+        assert published - 1 <= len(values) <= published, (name, published, len(values))
+
+
+def _recorder_pid(out: Path) -> int | None:
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            args = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"federate" in args and b"recorder" in args and str(out).encode() in args:
+            return int(entry.name)
+    return None
+
+
+def test_sigkill_of_the_recorder_leaves_a_readable_log(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    out = tmp_path / "out"
+    proc = _start_run(cosim_cmd, _long_scenario(tmp_path), out)
+    log = out / "run.mcap"
+    _wait_for_messages(log, "a/count", 200, proc)
+    pid = _recorder_pid(out)
+    assert pid is not None, "recorder process not found"
+    t_kill = time.monotonic()
+    os.kill(pid, signal.SIGKILL)
+    code, err = _finish(proc)
+    assert code == 1 and "recorder" in err, err  # the run aborts naming the recorder
+    assert time.monotonic() - t_kill < 10.0
+    s = summarize(log)
+    assert not s.finalized
+    values = _assert_consecutive(log, "a/count")
+    assert len(values) >= 200  # what was already on disk before the kill is still there
+    assert {"run", "versions", "scenario"} <= set(_metadata(log))
+    assert validate(log, require_finalized=False) == []
+    assert len(read_messages(log, topics=["b/@time"])) >= 1
