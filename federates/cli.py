@@ -217,6 +217,179 @@ def kinds() -> None:
         typer.echo(f"{k:22s} {doc[0] if doc else ''}")
 
 
+LogArg = Annotated[Path, typer.Argument(help="a run's MCAP log, e.g. runs/two_area/run.mcap")]
+
+
+def _open_log(path: Path) -> None:
+    """Missing or non-MCAP files are bad input (exit 2), reported before any work is done."""
+    from .errors import ScenarioError
+
+    if not path.exists():
+        raise ScenarioError(f"log {path} does not exist (a run writes <out>/run.mcap)")
+    if not path.is_file():
+        raise ScenarioError(f"{path} is not a file; pass the .mcap log of a run")
+    with path.open("rb") as f:
+        head = f.read(8)
+    if head != b"\x89MCAP0\r\n":
+        raise ScenarioError(f"{path} is not an MCAP file (it does not start with the MCAP magic)")
+
+
+@app.command()
+def replay(
+    log: LogArg,
+    speed: Annotated[
+        float | None, typer.Option(help="pace by the wall clock at X times real time (default: as fast as possible)")
+    ] = None,
+    as_fast_as_possible: Annotated[
+        bool, typer.Option("--as-fast-as-possible", help="do not pace: deterministic lockstep only (the default)")
+    ] = False,
+    connect: Annotated[
+        list[str] | None,
+        typer.Option(help="zenoh endpoint every replay process also connects to (router, other host)"),
+    ] = None,
+    federate_: Annotated[
+        str | None,
+        typer.Option(
+            "--federate", help="run this federate live (recorded kind and params) against everyone else's recording"
+        ),
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="override the recorded scenario, e.g. federates.area1.params.ki_agc=0.5 (repeatable)",
+        ),
+    ] = None,
+    verify: Annotated[
+        bool,
+        typer.Option(help="with --federate: compare its outputs with the recorded ones; exit 1 at a difference"),
+    ] = False,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="folder for the replay's own log (default: next to LOG)")
+    ] = None,
+) -> None:
+    """Republish a recorded run onto zenoh in time order, under a coordinator, and record the replay.
+
+    Every recorded federate becomes a replay source that publishes exactly its recorded values at their
+    recorded times. With --federate NAME, NAME runs live instead (e.g. a changed controller via --set), and
+    --verify reports the first output that differs from the recording (topic, time, both values): exit 0
+    "identical", exit 1 otherwise. The replay is recorded to OUT/run.mcap (default LOG's folder/replay[-NAME]).
+    """
+    _guard(_replay)(log, speed, as_fast_as_possible, connect or [], federate_, set_ or [], verify, out)
+
+
+def _replay(
+    log: Path,
+    speed: float | None,
+    afap: bool,
+    connect: list[str],
+    live: str | None,
+    sets: list[str],
+    verify: bool,
+    out: Path | None,
+) -> None:
+    from .errors import ScenarioError
+    from .replay import run_replay
+
+    if speed is not None and afap:
+        raise ScenarioError("--speed and --as-fast-as-possible exclude each other; choose one")
+    _open_log(log)
+    res = run_replay(log, out, live=live, sets=sets, speed=speed, verify=verify, connect=connect)
+    typer.echo(res.message, err=not res.ok)
+    if not res.ok:
+        raise typer.Exit(1)
+
+
+@app.command()
+def inspect(log: LogArg) -> None:
+    """Show a log's channels with message counts and schemas, its time range, metadata and attachments.
+
+    Also works on the log of a crashed run (then only its complete chunks are counted).
+    """
+    _guard(_inspect)(log)
+
+
+def _inspect(log: Path) -> None:
+    from .errors import ScenarioError
+    from .mcaplog import McapLogError, summarize
+
+    _open_log(log)
+    try:
+        s = summarize(log)
+    except McapLogError as exc:
+        raise ScenarioError(str(exc)) from exc
+    typer.echo(_short_metadata(s.describe()))
+
+
+def _short_metadata(text: str, width: int = 200) -> str:
+    """Keep the report readable: the resolved scenario JSON is long, so clip metadata lines."""
+    return "\n".join(
+        line if not line.startswith("metadata ") or len(line) <= width else line[: width - 3] + "..."
+        for line in text.splitlines()
+    )
+
+
+@app.command()
+def export(
+    log: LogArg,
+    csv: Annotated[Path, typer.Option("--csv", help="folder for the CSV files (created if missing)")],
+) -> None:
+    """Write one CSV per channel: t_s (simulated time, exact decimal seconds), then the flattened fields.
+
+    File names are the topics with '/' as '__' (area1/f_hz -> area1__f_hz.csv).
+    """
+    _guard(_export)(log, csv)
+
+
+def _export(log: Path, csv: Path) -> None:
+    from .errors import ScenarioError
+    from .mcaplog import McapLogError, export_csv
+
+    _open_log(log)
+    if csv.exists() and not csv.is_dir():
+        raise ScenarioError(f"--csv {csv} exists and is not a folder")
+    try:
+        files = export_csv(log, csv)
+    except McapLogError as exc:
+        raise ScenarioError(str(exc)) from exc
+    typer.echo(f"ok: {len(files)} CSV files in {csv}")
+
+
+@app.command()
+def plot(
+    logs: Annotated[list[Path], typer.Argument(help="one log, or several to overlay (labelled by folder name)")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="PNG file to write")],
+    band: Annotated[
+        tuple[float, float] | None,
+        typer.Option(help="safe frequency band LO HI in Hz, shaded on the frequency panel (default 59.9 60.1)"),
+    ] = None,
+    title: Annotated[str | None, typer.Option(help="figure title (default: from the log names)")] = None,
+) -> None:
+    """Draw the paper-style figure of a run: frequency with the safe band and the 56.5 Hz UF2 line, GFM
+    set-points and outputs, GFL outputs with trip markers, attacked vs original set-points.
+
+    Panels without data are left out; several logs are overlaid on the same panels.
+    """
+    _guard(_plot)(logs, output, band, title)
+
+
+def _plot(logs: list[Path], output: Path, band: tuple[float, float] | None, title: str | None) -> None:
+    from .errors import ScenarioError
+
+    for log in logs:
+        _open_log(log)
+    if band is not None and not band[0] < band[1]:
+        raise ScenarioError(f"--band {band[0]} {band[1]}: LO must be below HI")
+    from .mcaplog import McapLogError
+    from .plotting import DEFAULT_BAND_HZ, PlotError, plot_run
+
+    try:
+        res = plot_run(logs, output, band_hz=band or DEFAULT_BAND_HZ, title=title)
+    except (PlotError, McapLogError) as exc:
+        raise ScenarioError(str(exc)) from exc
+    typer.echo(f"ok: {res.path} ({res.n_axes} panels: {', '.join(res.panels)})")
+
+
 def main() -> None:
     try:
         app()

@@ -81,14 +81,21 @@ class Grant:
 class Publication(Generic[M]):
     """A typed output; ``publish`` stamps the value with the federate's current time."""
 
-    def __init__(self, fed: Federate, name: str, model: type[M], description: str) -> None:
+    def __init__(
+        self, fed: Federate, name: str, model: type[M], description: str, schema: dict[str, Any] | None = None
+    ) -> None:
         self.fed, self.name, self.model, self.description = fed, name, model, description
+        self.schema = schema
         self.key = f"{fed.name}/{name}"
 
     def publish(self, value: M) -> None:
         if not isinstance(value, self.model):
             raise TypeError(f"{self.key} publishes {self.model.__name__}, got {type(value).__name__}")
         self.fed._stage_value(self.name, value.model_dump_json())
+
+    def publish_raw(self, json_text: str) -> None:
+        """Publish one JSON value as given, unchecked (replay republishes recorded values byte for byte)."""
+        self.fed._stage_value(self.name, json_text)
 
 
 class Input(Generic[M]):
@@ -116,11 +123,15 @@ class Endpoint(Generic[M]):
         self.inbox: list[Message] = []
 
     def send(self, destination: str, value: M) -> None:
-        if destination not in self.targets:
-            raise ValueError(f"{self.key} may only send to its declared targets {list(self.targets)}")
         if not isinstance(value, self.model):
             raise TypeError(f"{self.key} sends {self.model.__name__}, got {type(value).__name__}")
-        self.fed._stage_message(self.name, destination, value.model_dump_json())
+        self.send_raw(destination, value.model_dump_json())
+
+    def send_raw(self, destination: str, json_text: str) -> None:
+        """Send one JSON message as given, unchecked (for replay)."""
+        if destination not in self.targets:
+            raise ValueError(f"{self.key} may only send to its declared targets {list(self.targets)}")
+        self.fed._stage_message(self.name, destination, json_text)
 
 
 @dataclass(slots=True)
@@ -198,12 +209,18 @@ class Federate:
         self._closed = False
 
     # ----------------------------------------------------------------- declarations
-    def publish(self, name: str, model: type[M], *, description: str = "") -> Publication[M]:
-        """Declare a typed publication ``<self>/<name>``."""
+    def publish(
+        self, name: str, model: type[M], *, description: str = "", schema: dict[str, Any] | None = None
+    ) -> Publication[M]:
+        """Declare a typed publication ``<self>/<name>``.
+
+        ``schema`` replaces the JSON Schema generated from ``model`` in the registration (and so in the log):
+        replay declares recorded publications with the schemas stored in the log and `Publication.publish_raw`.
+        """
         self._require_state("created", "declare publications")
         if not valid_pub_name(name) or name in self._publications:
             raise ScenarioError(f"{self.name}: publication name {name!r} is invalid or declared twice")
-        pub = Publication(self, name, model, description)
+        pub = Publication(self, name, model, description, schema)
         self._publications[name] = pub
         return pub
 
@@ -249,7 +266,10 @@ class Federate:
             "period": self.grid.period,
             "offset": self.grid.offset,
             "same_time": self.same_time,
-            "pubs": {n: _schema(p.model, p.description) for n, p in self._publications.items()},
+            "pubs": {
+                n: p.schema if p.schema is not None else _schema(p.model, p.description)
+                for n, p in self._publications.items()
+            },
             "subs": sorted(self._inputs),
             "endpoints": {n: sorted(e.targets) for n, e in self._endpoints.items()},
         }

@@ -52,6 +52,7 @@ __all__ = [
     "MetadataRecord",
     "RawLogMessage",
     "TruncatedLogError",
+    "channel_schemas",
     "export_csv",
     "iter_messages",
     "iter_raw_messages",
@@ -606,12 +607,20 @@ def iter_messages(
 
 
 def iter_raw_messages(
-    path: PathLike, topics: Iterable[str] | None = None, *, tolerate_truncation: bool = True
+    path: PathLike,
+    topics: Iterable[str] | None = None,
+    *,
+    tolerate_truncation: bool = True,
+    time_order: bool = True,
 ) -> Iterator[RawLogMessage]:
-    """Like `iter_messages` but undecoded: replay republishes these bytes without re-serialising them."""
+    """Like `iter_messages` but undecoded: replay republishes these bytes without re-serialising them.
+
+    ``time_order=False`` yields file (write) order, which keeps apart what one log time cannot: the recorder
+    writes a frame's values before its ``@time`` record, and init values share log time 0 with step 0.
+    """
     p = Path(path)
     for channel, schema, message in _raw_messages(
-        p, topics, tolerate_truncation=tolerate_truncation, time_order=True
+        p, topics, tolerate_truncation=tolerate_truncation, time_order=time_order
     ):
         yield RawLogMessage(
             channel.topic,
@@ -621,6 +630,34 @@ def iter_raw_messages(
             "" if schema is None else schema.name,
             message.sequence,
         )
+
+
+def channel_schemas(path: PathLike) -> dict[str, tuple[str, dict[str, Any]]]:
+    """``topic -> (schema name, JSON Schema)`` of every channel, also of an unfinalised log."""
+    p = Path(path)
+    out: dict[str, tuple[str, dict[str, Any]]] = {}
+    schemas: dict[int, Schema] = {}
+    channels: list[Channel] = []
+    if _is_finalized(p):
+        with p.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        if summary is not None:
+            schemas, channels = dict(summary.schemas), list(summary.channels.values())
+    else:
+        for record in _stream_records(p):
+            if isinstance(record, Channel):
+                channels.append(record)
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+    for ch in channels:
+        sc = schemas.get(ch.schema_id)
+        if sc is None or sc.encoding != SCHEMA_ENCODING:
+            continue
+        try:
+            out[ch.topic] = (sc.name, json.loads(sc.data))
+        except ValueError as exc:
+            raise McapLogError(f"{p}: schema of {ch.topic!r} is not valid JSON ({exc})") from exc
+    return out
 
 
 def read_messages(

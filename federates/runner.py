@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -207,8 +207,13 @@ def launch(
     on_progress: Callable[[int, int, float], None] | None = None,
     grace_s: float = 5.0,
     python: str = sys.executable,
+    connect: Sequence[str] = (),
 ) -> LaunchResult:
-    """Start the coordinator and all federates as processes and wait for the run to finish."""
+    """Start the coordinator and all federates as processes and wait for the run to finish.
+
+    ``connect``: extra zenoh endpoints (a router, another host) every process also connects to, so that
+    processes outside this launch can see the run's traffic (``cosim replay --connect``).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     run_id = run_id or f"{scenario.name}-{secrets.token_hex(4)}".replace("_", "-")
     resolved = out_dir / "scenario.resolved.json"
@@ -216,6 +221,7 @@ def launch(
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     base = [python, "-m", "federates.cli"]
+    extra = [arg for ep in connect for arg in ("--connect", ep)]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
     coord = subprocess.Popen(
@@ -231,6 +237,7 @@ def launch(
             "--progress",
             "--join-timeout",
             str(max(30.0, scenario.timeout / SECOND)),
+            *extra,
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -252,6 +259,7 @@ def launch(
                 endpoint,
                 "--out",
                 str(out_dir),
+                *extra,
             ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,

@@ -16,6 +16,7 @@ _KINDS: dict[str, str] = {
     "recorder": "federates.apps.recorder:Recorder",
     "bench.hub": "federates.apps.bench:Hub",
     "bench.agent": "federates.apps.bench:Agent",
+    "replay.source": "federates.apps.replay_source:ReplaySource",
 }
 
 
