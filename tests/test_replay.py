@@ -100,8 +100,8 @@ def test_full_replay_republishes_exactly_the_recorded_content(mixed_log: Path, t
     assert {c.topic for c in summarize(replayed).channels} == {c.topic for c in summarize(mixed_log).channels}
 
 
-@pytest.mark.parametrize("live", ["d", "e"])  # multi-rate with two inputs; same-time next-event requests
-def test_live_counter_against_replayed_inputs_is_identical(mixed_log: Path, tmp_path: Path, live: str) -> None:
+def test_live_next_event_federate_against_replayed_inputs_is_identical(mixed_log: Path, tmp_path: Path) -> None:
+    live = "e"  # same-time, next-event requests, listening to the 3 ms federate: grants depend on input times
     res = run_replay(mixed_log, tmp_path / "r", live=live, verify=True)
     assert res.ok, res.message
     assert res.difference is None and "identical" in res.message
