@@ -443,11 +443,17 @@ class Federate:
         interrupted = False
         while len(finished) < len(heads) or any(heads.values()):
             safe = min((promise[s] for s in heads if s not in finished), default=NEVER)
-            ready = [(q[0]["t"], s) for s, q in heads.items() if q and q[0]["t"] < safe]
+            # every frame below the safe time, at once (the promises cannot move while we yield them);
+            # sorted by (t, src), in stream order within one src
+            ready: list[tuple[int, str, int, dict[str, Any]]] = []
+            for s, q in heads.items():
+                while q and q[0]["t"] < safe:
+                    fr = q.popleft()
+                    ready.append((fr["t"], s, len(ready), fr))
             if ready:
-                ready.sort()
-                src = ready[0][1]
-                yield src, heads[src].popleft()
+                ready.sort(key=_by_time_src_seq)
+                for _, src, _, fr in ready:
+                    yield src, fr
                 continue
             if len(finished) == len(heads):
                 break
@@ -698,6 +704,10 @@ class Federate:
         elif not self._closed:
             with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "lost"}))
+
+
+def _by_time_src_seq(item: tuple[int, str, int, Any]) -> tuple[int, str, int]:
+    return item[0], item[1], item[2]
 
 
 def _frame_bytes(

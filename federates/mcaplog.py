@@ -24,11 +24,13 @@ Errors are `McapLogError` (a `ValueError`) naming the file and the fix; file-sys
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import operator
 import os
 import re
+import struct
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -162,6 +164,51 @@ class _WriteThroughFile:
         os.close(self._fd)
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
+
+
+def _fast_add_message(writer: Writer) -> Callable[[int, int, bytes, int, int], None] | None:
+    """``Writer.add_message`` without its per-message objects and five ``struct.pack`` calls (~3x faster).
+
+    The recorder's cost per message is what the 10 % overhead budget of a run is spent on. This appends the
+    Message record to the open chunk and updates the same statistics and message index the writer keeps, in
+    the mcap 1.x layout (checked here: with other internals it returns None and the public method is used;
+    tests/test_mcaplog*.py read every log back with the mcap reader). Chunks are closed by `McapLog` only.
+    """
+    stats = getattr(writer, "_Writer__statistics", None)
+    builder = getattr(writer, "_Writer__chunk_builder", None)
+    buf = getattr(getattr(builder, "record_writer", None), "_buffer", None)
+    if stats is None or builder is None or not isinstance(buf, io.BytesIO):
+        return None
+    if not all(hasattr(builder, a) for a in ("message_indices", "num_messages", "message_start_time")):
+        return None
+    from mcap.records import MessageIndex
+
+    indices = builder.message_indices
+    head = _MESSAGE_HEAD.pack
+    counts = stats.channel_message_counts
+
+    def add(channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        stats.message_end_time = max(stats.message_end_time, log_time)
+        counts[channel_id] += 1
+        stats.message_count += 1
+        out = builder.record_writer._buffer  # replaced by the builder after each chunk
+        if builder.num_messages == 0 or log_time < builder.message_start_time:
+            builder.message_start_time = log_time
+        builder.message_end_time = max(builder.message_end_time, log_time)
+        index = indices.get(channel_id)
+        if index is None:
+            index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((log_time, out.tell()))
+        builder.num_messages += 1
+        out.write(head(0x05, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        out.write(data)
+
+    return add
+
+
 class McapLog:
     """Writer of one run's MCAP log; use as a context manager so that the file is finalised on any exit.
 
@@ -209,6 +256,7 @@ class McapLog:
         # The chunk size is enforced here (we need to know when a chunk closes); the writer never closes one.
         self._writer = Writer(self._file, chunk_size=2**62, compression=_COMPRESSION[compression])
         self._writer.start(profile=PROFILE, library="cosim")
+        self._add_message = _fast_add_message(self._writer) or self._writer.add_message
         # topic -> (channel id, schema name, schema bytes)
         self._topics: dict[str, tuple[int, str, bytes]] = {}
         self._channel_ids: set[int] = set()
@@ -326,7 +374,7 @@ class McapLog:
             )
         if self._pending_bytes == 0:
             self._chunk_started_ns = self._clock()
-        self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns, sequence)  # type: ignore[arg-type]
+        self._add_message(channel_id, log_time_ns, data, publish_time_ns, sequence)  # type: ignore[arg-type]
         self._pending_bytes += _MESSAGE_RECORD_OVERHEAD + len(data)  # type: ignore[arg-type]
         if self._pending_bytes >= self._chunk_size or (
             self._interval_ns is not None and self._clock() - self._chunk_started_ns >= self._interval_ns

@@ -80,6 +80,10 @@ class Recorder(App):
     def run(self, fed: Federate) -> None:
         from ..mcaplog import McapLog, schema_for
 
+        # everything that does not need the plan is done before the run starts, not on its clock
+        versions = _versions()
+        resolved = json.dumps(self.scenario.model_dump(mode="json"), sort_keys=True)
+        time_schema, msg_schema = schema_for(TimeRecord), schema_for(MessageRecord)
         fed.enter_initializing_mode()
         path = self.out_dir / "run.mcap"
         log = McapLog(path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S)
@@ -93,8 +97,8 @@ class Recorder(App):
                     continue
                 for pub, schema in sorted(info["pubs"].items()):
                     chans[f"{name}/{pub}"] = log.register_channel(f"{name}/{pub}", schema.get("title", "Value"), schema)
-                chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord", schema_for(TimeRecord))
-                chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord", schema_for(MessageRecord))
+                chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord", time_schema)
+                chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord", msg_schema)
             log.add_metadata(
                 "run",
                 {
@@ -105,8 +109,7 @@ class Recorder(App):
                     "start_wall_ns": str(time.time_ns()),
                 },
             )
-            log.add_metadata("versions", _versions())
-            resolved = json.dumps(self.scenario.model_dump(mode="json"), sort_keys=True)
+            log.add_metadata("versions", versions)
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")
             for src, fr in fed.records():

@@ -1,0 +1,146 @@
+"""Recording overhead: the same scenario with and without the recorder, alternating runs, median wall time.
+
+    python bench/recording_overhead.py [--repeats 5] [--federates 4] [--steps 5000] [--out bench/RESULTS_recording.md]
+
+Scenarios: the lockstep benchmark (``bench.hub`` + ``bench.agent``, 1 ms, N federates) and
+``scenarios/two_area.yaml``. Each repeat runs "with recorder" and "without" (``record: false``) back to back,
+alternating which goes first, so drifting machine load hits both alike. Reported: the median execution wall
+time (coordinator's start signal to the end of the run, which includes the recorder draining and finalising
+its file) and the median total wall time (process start to exit), and the overhead of the medians in %.
+Issue 5's target: at most +10 % execution wall time. Prints a markdown table and writes it to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+TARGET_PCT = 10.0
+
+
+def bench_doc(n: int, steps: int) -> dict[str, Any]:
+    agents = [f"agent{i}" for i in range(1, n)]
+    return {
+        "name": "bench",
+        "stop_time": steps * 1_000_000,
+        "federates": {
+            "hub": {"kind": "bench.hub", "period": "1ms", "params": {"agents": agents}},
+            **{a: {"kind": "bench.agent", "period": "1ms"} for a in agents},
+        },
+    }
+
+
+def two_area_doc() -> dict[str, Any]:
+    from federates.scenario import read_document
+
+    return read_document(ROOT / "scenarios" / "two_area.yaml")
+
+
+def run_once(doc: dict[str, Any], record: bool) -> tuple[float, float, int]:
+    """One run; returns (execution wall s, total wall s, messages recorded or 0)."""
+    from federates.mcaplog import summarize
+    from federates.runner import launch
+    from federates.scenario import parse_scenario
+
+    d = copy.deepcopy(doc)
+    d["record"] = record
+    sc = parse_scenario(d)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.monotonic()
+        res = launch(sc, d, Path(tmp))
+        total = time.monotonic() - t0
+        if not res.ok:
+            raise SystemExit(f"{sc.name} (record={record}) failed: {res.reason} {res.stderr}")
+        n = summarize(Path(tmp) / "run.mcap").message_count if record else 0
+    return res.exec_wall_s, total, n
+
+
+def measure(name: str, doc: dict[str, Any], repeats: int) -> dict[str, Any]:
+    runs: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
+    messages = 0
+    for i in range(repeats):
+        for record in (True, False) if i % 2 == 0 else (False, True):
+            exec_s, total_s, n = run_once(doc, record)
+            runs[record].append((exec_s, total_s))
+            messages = max(messages, n)
+            print(f"  {name} repeat {i + 1}/{repeats} record={record!s:5}: exec {exec_s:.3f} s, total {total_s:.2f} s",
+                  file=sys.stderr)  # fmt: skip
+    med = {r: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)) for r, v in runs.items()}
+    return {
+        "scenario": name,
+        "repeats": repeats,
+        "records": messages,
+        "exec_with": med[True][0],
+        "exec_without": med[False][0],
+        "exec_pct": 100 * (med[True][0] / med[False][0] - 1),
+        "total_with": med[True][1],
+        "total_without": med[False][1],
+        "total_pct": 100 * (med[True][1] / med[False][1] - 1),
+    }
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    head = (
+        "| scenario | runs each | records in log | exec wall without | exec wall with | overhead (exec) "
+        "| total wall without | total wall with | overhead (total) |\n"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+    )
+    body = "".join(
+        f"| {r['scenario']} | {r['repeats']} | {r['records']} | {r['exec_without']:.3f} s | {r['exec_with']:.3f} s "
+        f"| **{r['exec_pct']:+.1f} %** | {r['total_without']:.2f} s | {r['total_with']:.2f} s "
+        f"| {r['total_pct']:+.1f} % |\n"
+        for r in rows
+    )
+    return head + body
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5, help="runs with and without the recorder, each")
+    ap.add_argument("--federates", type=int, default=4, help="federates of the lockstep benchmark (hub + agents)")
+    ap.add_argument("--steps", type=int, default=5000, help="steps of 1 ms of the lockstep benchmark")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "RESULTS_recording.md", help="markdown report")
+    args = ap.parse_args()
+    if args.repeats < 1 or args.federates < 2 or args.steps < 1:
+        raise SystemExit("--repeats >= 1, --federates >= 2 and --steps >= 1")
+    lockstep = f"bench hub+agents N={args.federates}, {args.steps} steps"
+    rows = [
+        measure(lockstep, bench_doc(args.federates, args.steps), args.repeats),
+        measure("two_area (scenarios/two_area.yaml)", two_area_doc(), args.repeats),
+    ]
+    cmd = (
+        f"python bench/recording_overhead.py --repeats {args.repeats} --federates {args.federates} "
+        f"--steps {args.steps}"
+    )
+    worst = max(r["exec_pct"] for r in rows)
+    verdict = "met" if worst <= TARGET_PCT else "NOT met"
+
+    text = (
+        "# Recording overhead (issue 5)\n\n"
+        f"Target: a run with recording costs at most {TARGET_PCT:.0f} % more wall time than without — **{verdict}** "
+        f"(worst median overhead {worst:+.1f} % of execution wall time).\n\n"
+        + table(rows)
+        + "\nExecution wall: coordinator's start signal to the end of the run (includes the recorder draining and "
+        "finalising run.mcap). Total wall: `launch` from process start to exit (process start-up, ~0.5 s per "
+        "process, dominates it). With and without alternate; medians.\n\n"
+        f"Command: `{cmd}`\n\n"
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
+        f"{platform.python_version()}, {time.strftime('%Y-%m-%d', time.gmtime())}.\n"
+    )
+    print(text)
+    args.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
