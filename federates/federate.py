@@ -21,6 +21,7 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from json.encoder import encode_basestring_ascii as _quote
 from typing import Any, Generic, TypeVar
 
 from pydantic import BaseModel, ValidationError
@@ -415,6 +416,8 @@ class Federate:
     def records(self) -> Iterator[tuple[str, dict[str, Any]]]:
         """For the recorder: yield ``(src, frame)`` in deterministic (t, src) order until all finish.
 
+        In these frames ``v`` maps each publication to its published JSON *text* (a string), not the value.
+
         On an abort it keeps draining for up to 1 s, until every surviving federate has sent its last batch,
         then yields everything it holds (still in order) and raises the abort, so the log keeps all of it.
         After `interrupt` it does the same and raises ``KeyboardInterrupt``.
@@ -527,7 +530,9 @@ class Federate:
             out.sender.put(_frame_bytes(self.name, out.seq, t, promise, vals, ms, final))
             out.seq += 1
         if self._recorder is not None:
-            vals = [f'"{n}":{raw}' for n, raw in staged.items()]
+            # values as JSON strings holding the raw JSON: the recorder writes them without decoding and
+            # re-encoding each one (its main cost per message), so the log holds the publisher's exact bytes
+            vals = [f'"{n}":{_quote(raw)}' for n, raw in staged.items()]
             ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
             fr = _frame_bytes(self.name, 0, t, promise, vals, ms, final, wall=time.time_ns()).decode()
             self._rec_batch.append(fr)

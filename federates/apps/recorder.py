@@ -116,8 +116,8 @@ class Recorder(App):
                 t = fr["t"]
                 log_t = max(t, 0)
                 wall = int(fr.get("w", 0))
-                for pub, value in fr.get("v", {}).items():
-                    log.write(chans[f"{src}/{pub}"], log_t, wall, json.dumps(value).encode())
+                for pub, raw in fr.get("v", {}).items():  # the published JSON text, as a string
+                    log.write(chans[f"{src}/{pub}"], log_t, wall, raw.encode())
                     count += 1
                 for ep, dst, value in fr.get("m", []):
                     log.write(
