@@ -16,6 +16,7 @@ import argparse
 import copy
 import os
 import platform
+import resource
 import statistics
 import sys
 import tempfile
@@ -41,14 +42,25 @@ def bench_doc(n: int, steps: int) -> dict[str, Any]:
     }
 
 
-def two_area_doc() -> dict[str, Any]:
+def two_area_doc(stop: str | None = None) -> dict[str, Any]:
     from federates.scenario import read_document
 
-    return read_document(ROOT / "scenarios" / "two_area.yaml")
+    doc = read_document(ROOT / "scenarios" / "two_area.yaml")
+    if stop is not None:
+        doc["stop_time"] = stop
+    return doc
 
 
-def run_once(doc: dict[str, Any], record: bool) -> tuple[float, float, int]:
-    """One run; returns (execution wall s, total wall s, messages recorded or 0)."""
+RETRIES = 2  # a run that fails to start (join timeout on an overloaded machine) is retried, and counted
+
+
+def _children_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)  # of every child waited for: launch waits for all
+    return ru.ru_utime + ru.ru_stime
+
+
+def run_once(doc: dict[str, Any], record: bool, failures: list[str]) -> tuple[float, float, float, int]:
+    """One run; returns (execution wall s, total wall s, CPU s of all its processes, messages recorded or 0)."""
     from federates.mcaplog import summarize
     from federates.runner import launch
     from federates.scenario import parse_scenario
@@ -56,28 +68,35 @@ def run_once(doc: dict[str, Any], record: bool) -> tuple[float, float, int]:
     d = copy.deepcopy(doc)
     d["record"] = record
     sc = parse_scenario(d)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.monotonic()
-        res = launch(sc, d, Path(tmp))
-        total = time.monotonic() - t0
-        if not res.ok:
-            raise SystemExit(f"{sc.name} (record={record}) failed: {res.reason} {res.stderr}")
-        n = summarize(Path(tmp) / "run.mcap").message_count if record else 0
-    return res.exec_wall_s, total, n
+    for attempt in range(RETRIES + 1):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0, cpu0 = time.monotonic(), _children_cpu_s()
+            res = launch(sc, d, Path(tmp))
+            total, cpu = time.monotonic() - t0, _children_cpu_s() - cpu0
+            if res.ok:
+                n = summarize(Path(tmp) / "run.mcap").message_count if record else 0
+                return res.exec_wall_s, total, cpu, n
+        failures.append(f"{sc.name} record={record}: {res.reason}")
+        print(f"  run failed (attempt {attempt + 1}): {res.reason}", file=sys.stderr)
+    raise SystemExit(f"{sc.name} (record={record}) failed {RETRIES + 1} times: {res.reason} {res.stderr}")
 
 
 def measure(name: str, doc: dict[str, Any], repeats: int) -> dict[str, Any]:
-    runs: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
+    runs: dict[bool, list[tuple[float, float, float]]] = {True: [], False: []}
     messages = 0
+    failures: list[str] = []
     for i in range(repeats):
         for record in (True, False) if i % 2 == 0 else (False, True):
-            exec_s, total_s, n = run_once(doc, record)
-            runs[record].append((exec_s, total_s))
+            exec_s, total_s, cpu_s, n = run_once(doc, record, failures)
+            runs[record].append((exec_s, total_s, cpu_s))
             messages = max(messages, n)
-            print(f"  {name} repeat {i + 1}/{repeats} record={record!s:5}: exec {exec_s:.3f} s, total {total_s:.2f} s",
-                  file=sys.stderr)  # fmt: skip
-    med = {r: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)) for r, v in runs.items()}
+            print(f"  {name} repeat {i + 1}/{repeats} record={record!s:5}: exec {exec_s:.3f} s, total {total_s:.2f} s, "
+                  f"cpu {cpu_s:.2f} s", file=sys.stderr)  # fmt: skip
+    med = {r: tuple(statistics.median(x[k] for x in v) for k in range(3)) for r, v in runs.items()}
+    paired = statistics.median(w[0] / wo[0] for w, wo in zip(runs[True], runs[False], strict=True))
     return {
+        "failures": len(failures),
+        "paired_pct": 100 * (paired - 1),
         "scenario": name,
         "repeats": repeats,
         "records": messages,
@@ -87,19 +106,24 @@ def measure(name: str, doc: dict[str, Any], repeats: int) -> dict[str, Any]:
         "total_with": med[True][1],
         "total_without": med[False][1],
         "total_pct": 100 * (med[True][1] / med[False][1] - 1),
+        "cpu_with": med[True][2],
+        "cpu_without": med[False][2],
+        "cpu_pct": 100 * (med[True][2] / med[False][2] - 1),
     }
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| scenario | runs each | records in log | exec wall without | exec wall with | overhead (exec) "
-        "| total wall without | total wall with | overhead (total) |\n"
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        "| paired median | total wall without | total wall with | overhead (total) | CPU without | CPU with "
+        "| overhead (CPU) |\n"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     )
     body = "".join(
         f"| {r['scenario']} | {r['repeats']} | {r['records']} | {r['exec_without']:.3f} s | {r['exec_with']:.3f} s "
-        f"| **{r['exec_pct']:+.1f} %** | {r['total_without']:.2f} s | {r['total_with']:.2f} s "
-        f"| {r['total_pct']:+.1f} % |\n"
+        f"| **{r['exec_pct']:+.1f} %** | {r['paired_pct']:+.1f} % | {r['total_without']:.2f} s "
+        f"| {r['total_with']:.2f} s | {r['total_pct']:+.1f} % | {r['cpu_without']:.2f} s | {r['cpu_with']:.2f} s "
+        f"| {r['cpu_pct']:+.1f} % |\n"
         for r in rows
     )
     return head + body
@@ -110,18 +134,24 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="runs with and without the recorder, each")
     ap.add_argument("--federates", type=int, default=4, help="federates of the lockstep benchmark (hub + agents)")
     ap.add_argument("--steps", type=int, default=5000, help="steps of 1 ms of the lockstep benchmark")
+    ap.add_argument(
+        "--two-area-stop",
+        default="20s",
+        help="stop time of two_area (its own 5 s take ~0.1 s: too short to tell a few %% from scheduling noise)",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "RESULTS_recording.md", help="markdown report")
     args = ap.parse_args()
     if args.repeats < 1 or args.federates < 2 or args.steps < 1:
         raise SystemExit("--repeats >= 1, --federates >= 2 and --steps >= 1")
     lockstep = f"bench hub+agents N={args.federates}, {args.steps} steps"
+    two_area = f"two_area (scenarios/two_area.yaml, stop_time {args.two_area_stop})"
     rows = [
         measure(lockstep, bench_doc(args.federates, args.steps), args.repeats),
-        measure("two_area (scenarios/two_area.yaml)", two_area_doc(), args.repeats),
+        measure(two_area, two_area_doc(args.two_area_stop), args.repeats),
     ]
     cmd = (
         f"python bench/recording_overhead.py --repeats {args.repeats} --federates {args.federates} "
-        f"--steps {args.steps}"
+        f"--steps {args.steps} --two-area-stop {args.two_area_stop}"
     )
     worst = max(r["exec_pct"] for r in rows)
     verdict = "met" if worst <= TARGET_PCT else "NOT met"
@@ -133,7 +163,12 @@ def main() -> None:
         + table(rows)
         + "\nExecution wall: coordinator's start signal to the end of the run (includes the recorder draining and "
         "finalising run.mcap). Total wall: `launch` from process start to exit (process start-up, ~0.5 s per "
-        "process, dominates it). With and without alternate; medians.\n\n"
+        "process, dominates it). CPU: user + system time of every process of the run (coordinator, federates, "
+        "recorder), which does not depend on how loaded the machine is; on a machine without a spare core "
+        "it is what the wall time overhead tends to. With and without alternate (the first of each pair "
+        "alternates); overhead = "
+        "ratio of the medians; paired median = median of the per-pair ratios (robust to load drifting "
+        f"between pairs). Runs that failed to start and were retried: {sum(r['failures'] for r in rows)}.\n\n"
         f"Command: `{cmd}`\n\n"
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
         f"{platform.python_version()}, {time.strftime('%Y-%m-%d', time.gmtime())}.\n"

@@ -10,6 +10,14 @@ times, periods and flags). The replay runs under a coordinator like any run and 
 ``--federate NAME`` keeps NAME live (its kind and parameters from the recorded scenario, with ``--set``
 overrides) and replays everyone else; `first_difference` then compares NAME's outputs with the recorded
 ones: how a controller change is regression-tested without re-running the grid.
+
+``--speed X`` paces every source by the wall clock (step t is published no earlier than t / X after the
+start); the default is as fast as the lockstep allows. ``--connect ENDPOINT`` makes every process of the
+replay also connect to a zenoh router or peer, so tools elsewhere see the run (its liveliness tokens
+``cosim/<run>/alive/*`` and frames ``cosim/<run>/f/<src>/<dst>``). Such a tool must not subscribe to a
+frame key before the run has started: a publisher counts any matching subscriber at the start barrier, so a
+wildcard subscriber could let a federate send before its real subscriber is there, which the receiver then
+reports as lost frames.
 """
 
 from __future__ import annotations
@@ -253,7 +261,8 @@ def run_replay(
     res = launch(scenario, doc, out_dir, connect=connect)
     if not res.ok:
         return ReplayOutcome(False, out_log, f"replay failed: {describe_failure(res)}")
-    what = f"{len(log.federates) - (live is not None)} recorded federates" + (f" around live {live}" if live else "")
+    n = len(log.federates) - (live is not None)
+    what = f"{n} recorded federate{'s' if n != 1 else ''}" + (f" around live {live}" if live else "")
     done = f"replayed {what} from {log_path} in {res.wall_s:.1f} s -> {out_log}"
     if not verify:
         return ReplayOutcome(True, out_log, done)
