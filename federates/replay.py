@@ -263,7 +263,7 @@ def run_replay(
         return ReplayOutcome(False, out_log, f"replay failed: {describe_failure(res)}")
     n = len(log.federates) - (live is not None)
     what = f"{n} recorded federate{'s' if n != 1 else ''}" + (f" around live {live}" if live else "")
-    done = f"replayed {what} from {log_path} in {res.wall_s:.1f} s -> {out_log}"
+    done = f"replayed {what} from {log_path} (run {res.run_id}) in {res.wall_s:.1f} s -> {out_log}"
     if not verify:
         return ReplayOutcome(True, out_log, done)
     assert live is not None

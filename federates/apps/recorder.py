@@ -15,6 +15,9 @@ survivors' last batches for up to 1 s, writes every frame it holds and finalises
 Signals do not raise into the write loop (that could drop frames held in memory); they ask `Federate.records`
 to stop at a clean point, and are ignored while the file is being finalised.
 
+A federate killed with SIGKILL takes its unsent batch of frames to the recorder with it (at most
+``RECORDER_BATCH_SECONDS`` = 50 ms or 256 frames); the survivors' frames are all written.
+
 Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks, see `federates.mcaplog`).
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
 next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
