@@ -154,12 +154,19 @@ def main() -> None:
         f"--steps {args.steps} --two-area-stop {args.two_area_stop}"
     )
     worst = max(r["exec_pct"] for r in rows)
-    verdict = "met" if worst <= TARGET_PCT else "NOT met"
+    worst_paired = max(r["paired_pct"] for r in rows)
+    if max(worst, worst_paired) <= TARGET_PCT:
+        verdict = "met"
+    elif min(worst, worst_paired) > TARGET_PCT:
+        verdict = "NOT met"
+    else:
+        verdict = "inconclusive: the two estimates disagree (machine too noisy; rerun with more --repeats)"
 
     text = (
         "# Recording overhead (issue 5)\n\n"
         f"Target: a run with recording costs at most {TARGET_PCT:.0f} % more wall time than without — **{verdict}** "
-        f"(worst median overhead {worst:+.1f} % of execution wall time).\n\n"
+        f"(worst overhead of execution wall time: {worst:+.1f} % by the ratio of medians, {worst_paired:+.1f} % by the "
+        "paired median).\n\n"
         + table(rows)
         + "\nExecution wall: coordinator's start signal to the end of the run (includes the recorder draining and "
         "finalising run.mcap). Total wall: `launch` from process start to exit (process start-up, ~0.5 s per "
