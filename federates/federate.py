@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import contextlib
 import json
+import signal
+import threading
 import time
 import traceback
 from collections import deque
@@ -551,10 +553,12 @@ class Federate:
         if force or len(self._rec_batch) >= RECORDER_BATCH_FRAMES or now - self._rec_last >= RECORDER_BATCH_SECONDS:
             body = ",".join(self._rec_batch)
             flag = ',"end":true' if end else ""
-            rec.sender.put(f'{{"k":"fb","src":"{self.name}","seq":{rec.seq}{flag},"frames":[{body}]}}'.encode())
-            rec.seq += 1
-            self._rec_batch = []
-            self._rec_last = now
+            payload = f'{{"k":"fb","src":"{self.name}","seq":{rec.seq}{flag},"frames":[{body}]}}'.encode()
+            with _signals_deferred():  # sent and counted, or neither: else the recorder sees a repeated batch
+                rec.sender.put(payload)
+                rec.seq += 1
+                self._rec_batch = []
+                self._rec_last = now
 
     # ----------------------------------------------------------------- internals: receiving
     def _lower_bound(self, target: int) -> int:
@@ -709,6 +713,30 @@ class Federate:
         elif not self._closed:
             with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "lost"}))
+
+
+_DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Run the block without Python signal handlers; a SIGINT/SIGTERM that came meanwhile is handled after it.
+
+    A handler that raises (``KeyboardInterrupt``) runs right after the C call in progress returns, e.g. right
+    after a ``put`` and before the bookkeeping that goes with it. Only the main thread handles signals.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum)) for sig in _DEFERRED_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if pending:
+            signal.raise_signal(pending[0])  # now to the restored handler
 
 
 def _by_time_src_seq(item: tuple[int, str, int, Any]) -> tuple[int, str, int]:

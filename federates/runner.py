@@ -62,8 +62,20 @@ def build_app(scenario: Scenario, name: str, out_dir: Path) -> Any:
     return cls(name, params, scenario, spec, out_dir)
 
 
+REPEAT_SIGNAL_S = 1.0
+
+
 def _install_signal_handlers() -> None:
+    # Ctrl-C reaches every process of the group, and `cosim run` forwards it to its children as well: the
+    # second delivery must not cut the shutdown the first one started (final batches, files). A signal more
+    # than REPEAT_SIGNAL_S later interrupts again.
+    first: list[float] = []
+
     def raise_interrupt(signum: int, frame: object) -> None:
+        now = time.monotonic()
+        if first and now - first[0] < REPEAT_SIGNAL_S:
+            return
+        first[:] = [now]
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
     signal.signal(signal.SIGTERM, raise_interrupt)

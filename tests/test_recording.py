@@ -206,3 +206,29 @@ def test_sigkill_of_the_recorder_leaves_a_readable_log(tmp_path: Path, cosim_cmd
     assert {"run", "versions", "scenario"} <= set(_metadata(log))
     assert validate(log, require_finalized=False) == []
     assert len(read_messages(log, topics=["b/@time"])) >= 1
+
+
+def test_killed_federate_the_survivors_frames_are_all_recorded(tmp_path: Path) -> None:
+    doc = {
+        "name": "crash",
+        "stop_time": "60s",
+        "timeout": "20s",
+        "federates": {
+            "a": {"kind": "toy.counter", "period": "1ms"},
+            "b": {"kind": "toy.counter", "period": "1ms", "params": {"listen": ["a/count"], "crash_at": "150ms"}},
+            "c": {"kind": "toy.counter", "period": "2ms", "params": {"listen": ["a/count"]}},
+        },
+    }
+    res = launch_doc(doc, tmp_path, grace_s=3.0)
+    assert not res.ok and res.federate == "b", (res.reason, res.federate)
+    log = tmp_path / "run.mcap"
+    assert summarize(log).finalized
+    assert _metadata(log)["end"]["status"].startswith("aborted")
+    assert validate(log) == []
+    for name in "ac":  # the survivors: nothing lost, up to the step each was in when the run aborted
+        values = _assert_consecutive(log, f"{name}/count")
+        published = _published(tmp_path, name)
+        assert published - 1 <= len(values) <= published, (name, published, len(values))
+    # the killed one: a prefix of what it published (its unsent batch, <= 50 ms of frames, died with it)
+    b = _assert_consecutive(log, "b/count")
+    assert len(b) <= 1 + 150

@@ -172,3 +172,28 @@ def test_replay_document_and_bad_requests(mixed_log: Path) -> None:
         run_replay(mixed_log, mixed_log.parent)
     with pytest.raises(ScenarioError, match="--verify"):
         run_replay(mixed_log, None, verify=True)
+
+
+def test_connect_lets_a_process_outside_the_replay_see_it(two_area_log: Path, tmp_path: Path) -> None:
+    import threading
+
+    from federates.runner import free_port
+    from federates.zenoh_transport import ZenohConfig, ZenohTransport
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    outside = ZenohTransport(ZenohConfig(listen=(endpoint,)))
+    seen: set[str] = set()
+    lock = threading.Lock()
+
+    def on_token(key: str, alive: bool) -> None:
+        if alive:
+            with lock:
+                seen.add(key.rsplit("/", 1)[-1])
+
+    try:
+        outside.watch_tokens("cosim/*/alive/*", on_token)  # liveliness only: no frame key is matched
+        res = run_replay(two_area_log, tmp_path / "c", connect=[endpoint])
+        assert res.ok, res.message
+    finally:
+        outside.close()
+    assert {"area1", "area2", "recorder", "_coord"} <= seen, seen
