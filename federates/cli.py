@@ -121,8 +121,9 @@ def _federate(
 
     if not valid_name(run_id):
         raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
-    sc, doc = load_scenario(scenario, sets)
+    sc, doc = load_scenario(scenario, sets, deep=name)
     build_app(sc, name, out)
+    _apply_bus(sc, name)
     try:
         ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
     except Exception as exc:
@@ -153,10 +154,21 @@ def coordinator(
     progress: Annotated[bool, typer.Option(help="print JSON progress events on stdout")] = False,
     join_timeout: Annotated[float, typer.Option(help="seconds to wait for every federate to join")] = 30.0,
     set_: SetOpt = None,
+    check: Annotated[
+        bool, typer.Option(help="validate the command line and scenario, then exit 0 without joining")
+    ] = False,
 ) -> None:
     """Run the time coordinator of one run: join, plan, liveliness, termination."""
     _guard(_coordinator)(
-        scenario, run_id, listen or ["tcp/127.0.0.1:7447"], connect or [], mode, progress, join_timeout, set_ or []
+        scenario,
+        run_id,
+        listen or ["tcp/127.0.0.1:7447"],
+        connect or [],
+        mode,
+        progress,
+        join_timeout,
+        set_ or [],
+        check,
     )
 
 
@@ -169,22 +181,32 @@ def _coordinator(
     progress: bool,
     join_timeout: float,
     sets: list[str],
+    check: bool = False,
 ) -> None:
     from .errors import ScenarioError
     from .protocol import valid_name
     from .runner import run_coordinator
+    from .scenario import load_scenario
+    from .security import COORDINATOR_USER
+    from .zenoh_transport import ZenohConfig
 
     if not valid_name(run_id):
         raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
     if join_timeout <= 0:
         raise ScenarioError("--join-timeout must be > 0 seconds")
+    sc, doc = load_scenario(scenario, sets, deep=False)
+    _apply_bus(sc, COORDINATOR_USER)
+    try:
+        ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
+    except Exception as exc:
+        raise ScenarioError(str(exc)) from exc
+    if check:
+        typer.echo(f"ok: coordinator of {sc.name} would run {run_id}")
+        return
     if sets:
         import json
         import tempfile
 
-        from .scenario import load_scenario
-
-        _, doc = load_scenario(scenario, sets)
         scenario = Path(tempfile.mkdtemp()) / "scenario.json"
         scenario.write_text(json.dumps(doc))
     code = run_coordinator(
@@ -192,6 +214,57 @@ def _coordinator(
     )
     if code:
         raise typer.Exit(code)
+
+
+def _apply_bus(sc: object, user: str) -> None:
+    """Hand the scenario's ``bus:`` security to this process's zenoh config (environment variables win)."""
+    import os
+
+    from .security import bus_env
+
+    os.environ.update(bus_env(getattr(sc, "bus", None), user=user))
+
+
+@app.command()
+def router(
+    listen: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to listen on (repeatable)")] = None,
+    connect: Annotated[list[str] | None, typer.Option(help="another router to mesh with")] = None,
+    scenario: Annotated[
+        Path | None, typer.Option(help="scenario whose bus: section (TLS, users, acl) the router enforces")
+    ] = None,
+    run_id: Annotated[str | None, typer.Option(help="run id the access control is generated for")] = None,
+    check: Annotated[bool, typer.Option(help="validate the configuration, then exit 0 without serving")] = False,
+) -> None:
+    """Run a zenoh router (from Python) that federates on other hosts join with --mode client --connect."""
+    _guard(_router)(listen or ["tcp/0.0.0.0:7447"], connect or [], scenario, run_id, check)
+
+
+def _router(listen: list[str], connect: list[str], scenario: Path | None, run_id: str | None, check: bool) -> None:
+    from .router import prepare_router, run_router
+
+    if check:
+        _, what = prepare_router(listen, connect, scenario, run_id)
+        typer.echo(f"ok: {what} would listen on {', '.join(listen)}")
+        return
+    code = run_router(listen, connect, scenario, run_id)
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command()
+def compose(
+    scenario: ScenarioArg,
+    run_id: Annotated[str, typer.Option(help="run id of the composed run")] = "compose",
+    image: Annotated[str, typer.Option(help="image every service runs")] = "cosim:latest",
+) -> None:
+    """Print a docker-compose.yml with a router and one service per federate of the scenario."""
+    _guard(_compose)(scenario, run_id, image)
+
+
+def _compose(scenario: Path, run_id: str, image: str) -> None:
+    from .compose import compose_yaml
+
+    typer.echo(compose_yaml(scenario, run_id=run_id, image=image), nl=False)
 
 
 @app.command()
@@ -390,7 +463,53 @@ def _plot(logs: list[Path], output: Path, band: tuple[float, float] | None, titl
     typer.echo(f"ok: {res.path} ({res.n_axes} panels: {', '.join(res.panels)})")
 
 
+@app.command()
+def powerflow(
+    feeder: Annotated[
+        Path | None, typer.Argument(help="OpenDSS master file (default: the shipped IEEE 123-node feeder)")
+    ] = None,
+    load_scale: Annotated[float, typer.Option(help="multiply every load by this factor")] = 1.0,
+    csv: Annotated[Path | None, typer.Option(help="write bus,phase,v_pu,angle_deg rows to this CSV")] = None,
+) -> None:
+    """Static power flow of the grid-connected feeder (source at its Vsource bus, regulators at fixed taps)."""
+    _guard(_powerflow)(feeder, load_scale, csv)
+
+
+def _powerflow(feeder: Path | None, load_scale: float, csv: Path | None) -> None:
+    from .errors import ScenarioError, SimulationError
+
+    if feeder is not None and not feeder.exists():
+        raise ScenarioError(f"feeder file {feeder} does not exist (give an OpenDSS master .dss file)")
+    if not load_scale > 0:
+        raise ScenarioError(f"--load-scale must be > 0, got {load_scale}")
+    from grid.powerflow import powerflow as pf
+    from grid.powerflow import write_powerflow_csv
+
+    try:
+        res = pf(feeder, load_scale=load_scale)
+    except (ValueError, RuntimeError) as exc:
+        raise ScenarioError(f"cannot solve {feeder or 'the IEEE 123-node feeder'}: {exc}") from exc
+    if not res.converged:
+        raise SimulationError(f"power flow did not converge after {res.iterations} iterations")
+    if csv is not None:
+        write_powerflow_csv(res, csv)
+    vs = [r.v_pu for r in res.rows if r.v_pu > 0]
+    typer.echo(f"converged in {res.iterations} iterations: {len(res.rows)} bus-phases, "
+               f"V {min(vs):.4f}..{max(vs):.4f} pu")
+    typer.echo(f"feeder input: P = {res.p_kw:.1f} kW, Q = {res.q_kvar:.1f} kvar")
+    if csv is None:
+        typer.echo("bus,phase,v_pu,angle_deg")
+        for r in res.rows:
+            typer.echo(f"{r.bus},{r.phase},{r.v_pu:.6f},{r.angle_deg:.4f}")
+
+
 def main() -> None:
+    import os
+
+    # One BLAS thread per process: our matrices are small and every federate is its own process; threaded
+    # OpenBLAS on a 2-core machine made the grid step 25x slower under load.
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     try:
         app()
     except KeyboardInterrupt:

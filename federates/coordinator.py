@@ -137,6 +137,7 @@ class Coordinator:
         )
 
     def _next(self, deadline: float | None) -> dict[str, Any] | None:
+        """Next decodable message; None once ``deadline`` passed (with no deadline: only after 1 s idle)."""
         while True:
             left = 1.0 if deadline is None else deadline - time.monotonic()
             if left <= 0:
@@ -144,14 +145,23 @@ class Coordinator:
             got = self._inbox.recv(min(left, 1.0))
             if got is None:
                 if deadline is None:
-                    continue
-                return None
+                    return None
+                continue
             key, payload = got
             try:
-                return decode(payload, key)
+                msg = decode(payload, key)
             except TransportError as exc:
                 self._report({"event": "bad_message", "key": key, "error": str(exc)})
                 continue
+            parts = key.split("/")  # cosim/<run>/f/<sender>/_coord
+            sender = parts[3] if len(parts) == 5 else None
+            claimed = msg.get("who") if msg.get("k") == "gone" else msg.get("name")
+            forged = sender is not None and (sender != _LOCAL if msg.get("k") == "gone" else sender != claimed)
+            if forged:
+                # a message on another federate's key (or a forged liveliness loss): drop, never act on it
+                self._report({"event": "security", "key": key, "sender": sender, "claimed": str(claimed)})
+                continue
+            return msg
 
     def _handle(self, msg: dict[str, Any], *, phase: str) -> RunOutcome | None:
         kind, name = msg.get("k"), msg.get("name")
@@ -186,6 +196,12 @@ class Coordinator:
         if kind == "gone":
             who = msg["who"]
             if who in self._done:
+                return None
+            check = getattr(self._t, "token_alive", None)
+            if check is not None and check(alive_key(self.run_id, who)):
+                # a token can be undeclared and redeclared while the mesh re-routes; the process is alive
+                self._report({"event": "spurious_token_loss", "federate": who})
+                self._alive.add(who)
                 return None
             return RunOutcome(False, f"{who} disappeared from the bus (process died or stalled > lease)", who)
         if kind == "progress":

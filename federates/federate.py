@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import signal
 import threading
 import time
@@ -37,6 +38,7 @@ from .protocol import (
     encode,
     frame_key,
     inbox_expr,
+    valid_message_item,
     valid_name,
     valid_pub_name,
 )
@@ -47,6 +49,9 @@ __all__ = ["Endpoint", "Federate", "Grant", "Input", "Message", "Publication", "
 
 M = TypeVar("M", bound=BaseModel)
 _LOCAL = "_local"
+_CTL_KINDS = frozenset({"plan", "go", "end", "ack", "abort", "lost", "reject"})
+_RECENT_FRAMES = 16  # accepted frames kept per stream to tell a harmless replay from a conflicting forgery
+_log = logging.getLogger("cosim.security")
 RECORDER_BATCH_FRAMES = 256
 RECORDER_BATCH_SECONDS = 0.05
 PROGRESS_SECONDS = 0.25
@@ -147,6 +152,7 @@ class _Stream:
     promise: int = INIT - 1
     frames: deque[Frame] = field(default_factory=deque)
     final: bool = False
+    recent: dict[int, Frame] = field(default_factory=dict)
 
 
 @dataclass(slots=True)
@@ -155,6 +161,7 @@ class _Out:
     sender: Any
     values: frozenset[str] | None  # None: every publication (the recorder)
     seq: int = 0
+    wanted: tuple[str, ...] = ()
 
 
 class Federate:
@@ -194,6 +201,8 @@ class Federate:
         self._inputs: dict[str, Input[Any]] = {}
         self._endpoints: dict[str, Endpoint[Any]] = {}
         self._streams: dict[str, _Stream] = {}
+        self._sorted_streams: list[_Stream] = []
+        self._updated_inputs: list[Input[Any]] = []
         self._outs: list[_Out] = []
         self._recorder: _Out | None = None
         self._rec_batch: list[str] = []
@@ -210,6 +219,11 @@ class Federate:
         transport.watch_tokens(alive_key(run_id, COORD), self._on_coordinator_token)
         self._coordinator_seen = False
         self._closed = False
+        self.dropped = 0
+        # frame_key(run, <sender>, name) == prefix + sender + suffix: slicing is cheaper than splitting
+        self._key_affixes = (f"cosim/{run_id}/f/", f"/{name}")
+        self.security_events: list[dict[str, Any]] = []
+        self._sec_unrecorded: list[str] = []
 
     # ----------------------------------------------------------------- declarations
     def publish(
@@ -283,11 +297,13 @@ class Federate:
         me = plan["federates"][self.name]
         for src in me["publishers"]:
             self._streams[src] = _Stream(src, self.same_time and not plan["federates"][src]["same_time"])
+        self._sorted_streams = [self._streams[k] for k in sorted(self._streams)]
         for dst, wanted in sorted(me["subscribers"].items()):
             out = _Out(
                 dst,
                 self._t.sender(frame_key(self.run_id, self.name, dst)),
                 None if wanted is None else frozenset(wanted),
+                wanted=tuple(sorted(wanted or ())),
             )
             if wanted is None:
                 self._recorder = out
@@ -386,8 +402,8 @@ class Federate:
             got = self._inbox.recv(left)
             if got is None:
                 return
-            msg = decode(got[1], got[0])
-            if msg["k"] in ("ack", "end", "abort", "lost"):
+            screened = self._screen(*got)
+            if screened is not None and screened[0]["k"] in ("ack", "end", "abort", "lost"):
                 return
 
     def close(self) -> None:
@@ -441,6 +457,7 @@ class Federate:
         heads: dict[str, deque[dict[str, Any]]] = {s: deque() for s in self._streams}
         promise: dict[str, int] = dict.fromkeys(self._streams, INIT - 1)
         nxt: dict[str, int] = dict.fromkeys(self._streams, 0)
+        recent: dict[str, dict[int, dict[str, Any]]] = {s: {} for s in self._streams}
         finished: set[str] = set()
         ended: set[str] = set()
         abort: FederateFailed | None = None
@@ -473,19 +490,39 @@ class Federate:
                     if interrupted:
                         raise KeyboardInterrupt("interrupted (SIGINT/SIGTERM)")
                     raise abort
-                key, msg = got[0], decode(got[1], got[0])
+                screened = self._screen(*got)
+                if screened is None:
+                    continue
+                key, msg = got[0], screened[0]
             elif self._early_batches:
                 key, msg = self._early_batches.pop(0)
             else:
                 key, payload = self._recv_or_timeout(f"frames from {sorted(set(heads) - finished)}")
-                msg = decode(payload, key)
+                screened = self._screen(key, payload)
+                if screened is None:
+                    continue
+                msg = screened[0]
             if msg["k"] == "fb":
                 src = msg["src"]
-                if src not in heads:
-                    raise TransportError(f"recorder: frames from unknown federate {src!r} on {key}")
+                if msg["seq"] < nxt[src]:
+                    seen = recent[src].get(msg["seq"])
+                    if seen is not None and seen != msg:
+                        raise TransportError(
+                            f"recorder: two different batches #{msg['seq']} from {src} ({key}): another process "
+                            "is forging its frames and the one already recorded may be the forgery; enable bus "
+                            "access control (scenario bus.acl) and rerun"
+                        )
+                    what = "replayed" if seen is not None else "stale (restarted or second stream?)"
+                    self._security(key, src, f"{what} batch #{msg['seq']}, expected #{nxt[src]}")
+                    continue
                 if msg["seq"] != nxt[src]:
-                    raise TransportError(f"recorder: lost frames from {src} (expected batch {nxt[src]})")
+                    raise TransportError(
+                        f"recorder: lost frames from {src} (expected batch {nxt[src]}, got {msg['seq']}; "
+                        "a forged batch? enable bus access control)"
+                    )
                 nxt[src] += 1
+                recent[src][msg["seq"]] = msg
+                recent[src].pop(msg["seq"] - _RECENT_FRAMES, None)
                 if msg.get("end"):
                     ended.add(src)
                 for fr in msg["frames"]:
@@ -524,12 +561,24 @@ class Federate:
 
     def _send_step(self, promise: int, *, final: bool) -> None:
         staged, msgs = self._staged, self._staged_msgs
-        self._staged, self._staged_msgs = {}, []
+        if staged:
+            self._staged = {}
+        if msgs:
+            self._staged_msgs = []
         t = self.time
+        head_tail = f',"t":{t},"next":{promise}'
+        fin = ',"fin":true' if final else ""
         for out in self._outs:
-            vals = [f'"{n}":{raw}' for n, raw in staged.items() if n in out.values]  # type: ignore[operator]
-            ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs if dst.partition("/")[0] == out.dst]
-            out.sender.put(_frame_bytes(self.name, out.seq, t, promise, vals, ms, final))
+            body = ""
+            if staged:
+                vals = [f'"{n}":{staged[n]}' for n in out.wanted if n in staged]
+                if vals:
+                    body = ',"v":{' + ",".join(vals) + "}"
+            if msgs:
+                ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs if dst.partition("/")[0] == out.dst]
+                if ms:
+                    body += ',"m":[' + ",".join(ms) + "]"
+            out.sender.put(f'{{"k":"f","src":"{self.name}","seq":{out.seq}{head_tail}{body}{fin}}}'.encode())
             out.seq += 1
         if self._recorder is not None:
             # values as JSON strings holding the raw JSON: the recorder writes them without decoding and
@@ -537,6 +586,9 @@ class Federate:
             vals = [f'"{n}":{_quote(raw)}' for n, raw in staged.items()]
             ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
             fr = _frame_bytes(self.name, 0, t, promise, vals, ms, final, wall=time.time_ns()).decode()
+            if self._sec_unrecorded:
+                fr = fr[:-1] + ',"s":[' + ",".join(self._sec_unrecorded) + "]}"
+                self._sec_unrecorded = []
             self._rec_batch.append(fr)
             self._flush_recorder(force=final)
 
@@ -586,11 +638,13 @@ class Federate:
 
         key, payload = self._recv_or_timeout(what)
         while True:
-            msg = decode(payload, key)
-            if msg["k"] == "f":
-                self._accept(Frame.parse(msg, key), key)
-            else:
-                self._handle_ctl(msg, key)
+            screened = self._screen(key, payload)
+            if screened is not None:
+                msg, fr = screened
+                if fr is not None:
+                    self._accept(fr, key)
+                else:
+                    self._handle_ctl(msg, key)
             got = self._inbox.recv(0.0) if self._inbox_nonblocking else None
             if got is None:
                 return
@@ -602,9 +656,12 @@ class Federate:
             return
         while (got := self._inbox.recv(0.0)) is not None:
             key, payload = got
-            msg = decode(payload, key)
-            if msg["k"] == "f":
-                self._accept(Frame.parse(msg, key), key)
+            screened = self._screen(key, payload)
+            if screened is None:
+                continue
+            msg, fr = screened
+            if fr is not None:
+                self._accept(fr, key)
             else:
                 self._handle_ctl(msg, key)
 
@@ -622,13 +679,81 @@ class Federate:
             if got is not None:
                 return got
 
+    def _screen(self, key: str, payload: bytes) -> tuple[dict[str, Any], Frame | None] | None:
+        """Decode a wire message and check who sent it; returns None for a dropped message.
+
+        Malformed, oversized or wrong-schema messages, control messages not from the coordinator, and frames
+        whose claimed sender differs from their key's sender chunk or is not one of our publishers cannot
+        belong to a legitimate stream: they are dropped, counted and logged, never fatal.
+        """
+        pre, post = self._key_affixes
+        sender = key[len(pre) : -len(post)] if key.startswith(pre) and key.endswith(post) else _key_sender(key)
+        try:
+            msg = decode(payload, key)
+        except TransportError as exc:
+            self._drop(key, sender, str(exc))
+            return None
+        kind = msg["k"]
+        if kind in _CTL_KINDS:
+            if sender not in (COORD, _LOCAL):
+                self._security(key, sender, f"control message {kind!r} not from the coordinator")
+                return None
+            return msg, None
+        if kind not in ("f", "fb") or (kind == "fb" and self.role != "recorder"):
+            self._drop(key, sender, f"unexpected message kind {kind!r}")
+            return None
+        if msg.get("src") != sender:
+            self._security(key, sender, f"frame claims sender {msg.get('src')!r} but came on {sender!r}'s key")
+            return None
+        if sender not in self._streams:
+            self._security(key, sender, f"frame from {sender!r}, which is not one of this federate's publishers")
+            return None
+        if kind == "fb":
+            problem = _batch_problem(msg)
+            if problem:
+                self._drop(key, sender, problem)
+                return None
+            return msg, None
+        try:
+            return msg, Frame.parse(msg, key)
+        except TransportError as exc:
+            self._drop(key, sender, str(exc))
+            return None
+
+    def _drop(self, key: str, sender: str, reason: str) -> None:
+        self.dropped += 1
+        _log.warning("%s: dropped a message on %s from %s: %s", self.name, key, sender, reason)
+
+    def _security(self, key: str, sender: str, issue: str) -> None:
+        """Record a security event: counted, logged with key and sender, and sent to the recorder."""
+        self.dropped += 1
+        event = {"t_ns": self.time, "key": key, "sender": sender, "issue": issue}
+        self.security_events.append(event)
+        _log.warning("%s: security event: %s (key %s, sender %s)", self.name, issue, key, sender)
+        if self._recorder is not None:
+            self._sec_unrecorded.append(json.dumps(event))
+
     def _accept(self, fr: Frame, key: str) -> None:
-        s = self._streams.get(fr.src)
-        if s is None:
-            raise TransportError(f"{self.name}: frame from {fr.src!r}, which is not one of its publishers ({key})")
+        s = self._streams[fr.src]  # _screen admits frames of known publishers only
+        if fr.seq < s.next_seq:
+            seen = s.recent.get(fr.seq)
+            if seen is not None and seen != fr:
+                raise TransportError(
+                    f"{self.name}: two different frames #{fr.seq} from {fr.src} ({key}): another process is "
+                    "forging its frames and the one already used may be the forgery; enable bus access control "
+                    "(scenario bus.acl) and rerun"
+                )
+            what = "replayed" if seen is not None else "stale (restarted or second stream?)"
+            self._security(key, fr.src, f"{what} frame #{fr.seq}, expected #{s.next_seq}")
+            return
         if fr.seq != s.next_seq:
-            raise TransportError(f"{self.name}: lost frame from {fr.src} (got #{fr.seq}, expected #{s.next_seq})")
+            raise TransportError(
+                f"{self.name}: lost frame from {fr.src} (got #{fr.seq}, expected #{s.next_seq}); zenoh does not "
+                "lose messages with congestion control BLOCK, so this is a bug or a forged frame"
+            )
         s.next_seq += 1
+        s.recent[fr.seq] = fr
+        s.recent.pop(fr.seq - _RECENT_FRAMES, None)
         if fr.next < s.promise:
             raise TransportError(f"{self.name}: {fr.src} took back its time promise ({fr.next} < {s.promise})")
         s.promise = fr.next
@@ -639,16 +764,24 @@ class Federate:
     def _take_visible(self, g: int) -> Grant:
         updates: list[Update] = []
         messages: list[Message] = []
-        for inp in self._inputs.values():
+        for inp in self._updated_inputs:
             inp.updated = False
+        self._updated_inputs = []
         for ep in self._endpoints.values():
-            ep.inbox = []
-        for s in sorted(self._streams.values(), key=lambda s: s.src):
-            while s.frames and (s.frames[0].t <= g if s.same_time_edge else s.frames[0].t < g):
-                fr = s.frames.popleft()
+            if ep.inbox:
+                ep.inbox = []
+        inputs = self._inputs
+        for s in self._sorted_streams:
+            frames = s.frames
+            if not frames:
+                continue
+            edge = s.same_time_edge
+            prefix = s.src + "/"
+            while frames and (frames[0].t <= g if edge else frames[0].t < g):
+                fr = frames.popleft()
                 for name, raw in fr.values.items():
-                    key = f"{s.src}/{name}"
-                    inp = self._inputs.get(key)
+                    key = prefix + name
+                    inp = inputs.get(key)
                     if inp is None:
                         continue
                     try:
@@ -663,12 +796,19 @@ class Federate:
                     ep = self._endpoints.get(dst.partition("/")[2])
                     if ep is None:
                         continue
-                    messages.append(Message(f"{s.src}/{ep_name}", dst, fr.t, ep.model.model_validate(raw)))
-        updates.sort(key=lambda u: (u.t, u.key))
-        messages.sort(key=lambda m: (m.t, m.source))
+                    try:
+                        value = ep.model.model_validate(raw)
+                    except ValidationError as exc:
+                        raise TransportError(f"{self.name}: message to {dst} does not fit {ep.model.__name__}") from exc
+                    messages.append(Message(f"{s.src}/{ep_name}", dst, fr.t, value))
+        if len(updates) > 1:
+            updates.sort(key=_update_order)
+        if len(messages) > 1:
+            messages.sort(key=_message_order)
         for u in updates:
-            inp = self._inputs[u.key]
+            inp = inputs[u.key]
             inp.value, inp.updated, inp.last_time = u.value, True, u.t
+            self._updated_inputs.append(inp)
         for m in messages:
             self._endpoints[m.destination.partition("/")[2]].inbox.append(m)
         return Grant(time=g, updates=tuple(updates), messages=tuple(messages))
@@ -680,17 +820,16 @@ class Federate:
                 return msg
         while True:
             key, payload = self._recv_or_timeout(what)
-            msg = decode(payload, key)
+            screened = self._screen(key, payload)
+            if screened is None:
+                continue
+            msg, fr = screened
             if msg["k"] == kind:
                 return msg
             if msg["k"] == "fb":
                 self._early_batches.append((key, msg))
-            elif msg["k"] == "f":
-                fr = Frame.parse(msg, key)
-                if fr.src in self._streams:
-                    self._accept(fr, key)
-                else:
-                    raise TransportError(f"{self.name}: frame from {fr.src} before the plan arrived")
+            elif fr is not None:
+                self._accept(fr, key)
             else:
                 self._handle_ctl(msg, key)
 
@@ -705,7 +844,8 @@ class Federate:
         if kind in ("plan", "go", "end"):
             self._pending_ctl.append(msg)
             return
-        raise TransportError(f"{self.name}: unexpected message kind {kind!r} on {key}")
+        if kind != "ack":
+            raise TransportError(f"{self.name}: unexpected message kind {kind!r} on {key}")
 
     def _on_coordinator_token(self, key: str, alive: bool) -> None:
         if alive:
@@ -741,6 +881,36 @@ def _signals_deferred() -> Iterator[None]:
 
 def _by_time_src_seq(item: tuple[int, str, int, Any]) -> tuple[int, str, int]:
     return item[0], item[1], item[2]
+def _key_sender(key: str) -> str:
+    """The ``<src>`` chunk of ``cosim/<run>/f/<src>/<dst>`` (what zenoh says, not what the payload claims)."""
+    parts = key.split("/")
+    return parts[3] if len(parts) == 5 else "?"
+
+
+def _batch_problem(msg: dict[str, Any]) -> str:
+    """Why a recorder batch is malformed ('' when it is fine); checked before the recorder trusts it."""
+    seq, frames = msg.get("seq"), msg.get("frames")
+    if not isinstance(seq, int) or isinstance(seq, bool) or not isinstance(frames, list):
+        return "recorder batch without an integer seq and a frames list"
+    for fr in frames:
+        if not (
+            isinstance(fr, dict)
+            and all(isinstance(fr.get(k), int) and not isinstance(fr.get(k), bool) for k in ("t", "next"))
+            and isinstance(fr.get("v", {}), dict)
+            and isinstance(fr.get("m", []), list)
+            and all(valid_message_item(m) for m in fr.get("m", []))
+            and isinstance(fr.get("s", []), list)
+        ):
+            return "recorder batch with a malformed frame"
+    return ""
+
+
+def _update_order(u: Update) -> tuple[int, str]:
+    return (u.t, u.key)
+
+
+def _message_order(m: Message) -> tuple[int, str]:
+    return (m.t, m.source)
 
 
 def _frame_bytes(

@@ -73,7 +73,7 @@ class RecordedLog:
         out = {}
         for topic, (_, schema) in sorted(self.schemas.items()):
             fed, _, pub = topic.partition("/")
-            if fed == federate and pub not in (TIME_TOPIC, MSG_TOPIC):
+            if fed == federate and not pub.startswith("@"):  # @time, @msg, @security: the recorder's own
                 out[pub] = schema
         return out
 
@@ -108,6 +108,8 @@ def read_frames(path: Path, federate: str, topics: Sequence[str]) -> Iterator[Re
             rec = json.loads(m.data)
             yield RecordedFrame(int(rec["t_ns"]), int(rec["next_ns"]), tuple(values), tuple(messages))
             values, messages = [], []
+        elif name.startswith("@") and name != MSG_TOPIC:  # e.g. @security: what the recorder saw, not sent
+            continue
         elif name == MSG_TOPIC:
             rec = json.loads(m.data)
             ep = rec["source"].partition("/")[2]

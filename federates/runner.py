@@ -97,7 +97,7 @@ def run_federate(
     from .federate import Federate
     from .zenoh_transport import ZenohConfig, ZenohTransport
 
-    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     app = build_app(scenario, name, out_dir)
     spec = _spec_for(scenario, name)
     _install_signal_handlers()
@@ -150,13 +150,18 @@ def run_coordinator(
     from .coordinator import Coordinator
     from .zenoh_transport import ZenohConfig, ZenohTransport
 
-    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path))
+    scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     _install_signal_handlers()
-    transport = ZenohTransport(ZenohConfig(mode=mode, listen=tuple(listen), connect=tuple(connect)))
-
     def report(event: dict[str, Any]) -> None:
         if progress:
             print(json.dumps(event), flush=True)
+
+    try:
+        transport = ZenohTransport(ZenohConfig(mode=mode, listen=tuple(listen), connect=tuple(connect)))
+    except CosimError as exc:
+        report({"event": "bind_failed", "reason": str(exc)})
+        raise
+    report({"event": "listening", "endpoints": listen})
 
     coord = Coordinator(
         run_id=run_id,
@@ -217,7 +222,7 @@ def launch(
     *,
     run_id: str | None = None,
     on_progress: Callable[[int, int, float], None] | None = None,
-    grace_s: float = 5.0,
+    grace_s: float = 10.0,
     python: str = sys.executable,
     connect: Sequence[str] = (),
 ) -> LaunchResult:
@@ -230,32 +235,31 @@ def launch(
     run_id = run_id or f"{scenario.name}-{secrets.token_hex(4)}".replace("_", "-")
     resolved = out_dir / "scenario.resolved.json"
     resolved.write_text(json.dumps(document, indent=1, sort_keys=False))
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
     base = [python, "-m", "federates.cli"]
     extra = [arg for ep in connect for arg in ("--connect", ep)]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **os.environ,
+           "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
-    coord = subprocess.Popen(
-        [
-            *base,
-            "coordinator",
-            "--scenario",
-            str(resolved),
-            "--run-id",
-            run_id,
-            "--listen",
-            endpoint,
-            "--progress",
-            "--join-timeout",
-            str(max(30.0, scenario.timeout / SECOND)),
-            *extra,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    join_timeout = max(60.0, scenario.timeout / SECOND)
+    for _attempt in range(5):
+        # free_port() releases the port before the coordinator binds it, so another process may take it in
+        # between; the coordinator reports "listening" or "bind_failed", and we retry with a new port.
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        coord = subprocess.Popen(
+            [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, "--listen", endpoint,
+             "--progress", "--join-timeout", str(join_timeout), *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        )
+        assert coord.stdout is not None
+        first = coord.stdout.readline()
+        try:
+            if json.loads(first).get("event") == "listening":
+                break
+        except ValueError:
+            pass
+        coord.communicate(timeout=30)
+    else:
+        raise CosimError(f"the coordinator could not bind a loopback port (last tried {endpoint})")
     procs: dict[str, subprocess.Popen[str]] = {}
     for name in participants(scenario):
         procs[name] = subprocess.Popen(
@@ -319,8 +323,10 @@ def launch(
     codes: dict[str, int] = {}
     deadline = time.monotonic() + grace_s
     for name, p in [("coordinator", coord), *procs.items()]:
+        # the recorder may still be writing what it buffered (everything up to an abort): give it longer
+        extra = 20.0 if name == RECORDER else 0.0
         try:
-            codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            codes[name] = p.wait(timeout=max(0.1, deadline + extra - time.monotonic()))
         except subprocess.TimeoutExpired:
             p.kill()
             codes[name] = p.wait()

@@ -14,8 +14,13 @@ _KINDS: dict[str, str] = {
     "toy.area": "federates.apps.toy:Area",
     "toy.counter": "federates.apps.toy:Counter",
     "recorder": "federates.apps.recorder:Recorder",
+    "grid": "federates.apps.grid_app:GridApp",
     "bench.hub": "federates.apps.bench:Hub",
     "bench.agent": "federates.apps.bench:Agent",
+    "dac": "federates.apps.dac_agent:DacAgent",
+    "secondary": "federates.apps.secondary:Secondary",
+    "attacker": "federates.apps.attacker:Attacker",
+    "toy.plant": "federates.apps.plant:Plant",
     "replay.source": "federates.apps.replay_source:ReplaySource",
 }
 

@@ -1,0 +1,490 @@
+"""Diesel generator: 6th-order subtransient synchronous machine + GGOV1-type governor + SEXS exciter.
+
+Machine (GridLAB-D ``diesel_dg``, physics.md §2.1; per unit on the rating and the bus L-N voltage):
+
+- swing (2H/ω_ref)·dω/dt = Tm − Te − D·(ω − ω_ref)/ω_ref, dδ/dt = ω − ω_ref, Te = Re(E''·conj(I))
+  (subtransient air-gap power; GridLAB-D's negative-sequence loss term 0.5·Rr·|I₂|² is *not* modelled);
+- E'q, E'd, ψ1d, ψ2q as in physics.md §2.1; E'' from them, with q axis at angle δ in the network frame
+  (X_net = (x_d + j·x_q)·e^{j(δ − π/2)}).
+- Network interface: Norton I_N = Y1·E''·(ω/ω_ref) in positive sequence, with the 3×3 abc admittance built
+  from Y1 = 1/(Ra + jX''d), Y2 = 1/X2, Y0 = 1/X0 stamped on the bus (constant, so the LU is reused).
+  The saliency term (X''q − X''d)·i_q of E''_d is dropped, i.e. X''q = X''d is required.
+
+Governor ("GGOV1 core"): err = clip(Pref − R·sel − (ω_pu − w_ref), minerr, maxerr) → PI (Kpgov, Kigov) →
+actuator lag Tact with rate limits ropen/rclose and limits [vmin, vmax] → turbine Kturb·(valve − wfnl) with
+lead-lag (1 + Tc·s)/(1 + Tb·s), capped at ``overload_limit``.  ``sel`` is 0 (isochronous), the filtered
+electrical power (Rselect 1, "droop") or the valve stroke (Rselect −1, "valve_droop").  The GGOV1 load
+limiter, acceleration limiter, Kimw loop, Teng delay and Dm term are not modelled.
+
+Exciter SEXS in CV mode: lead-lag (1 + TC·s)/(1 + TB·s) on (vset − mean|V_abc|), then KA/(1 + TA·s) limited
+to [EMIN, EMAX]; vset is initialised so the power flow is an equilibrium.
+
+Stepping: forward-Euler predictor, trapezoidal corrector (as ``diesel_dg``), all machines at once.
+"""
+
+from __future__ import annotations
+
+import cmath
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from grid.devices._common import (
+    A_OP,
+    F_NOMINAL_HZ,
+    W_REF,
+    as_nodes,
+    check_v_base,
+    positive_sequence,
+)
+
+__all__ = ["Diesel", "DieselBank", "DieselMeasurement", "DieselParams", "GovernorMode"]
+
+
+class GovernorMode(enum.Enum):
+    """Which signal the GGOV1 droop feeds back (GGOV1 ``Rselect``)."""
+
+    ISOCHRONOUS = "isochronous"  # Rselect 0
+    DROOP = "droop"  # Rselect 1: filtered electrical power
+    VALVE_DROOP = "valve_droop"  # Rselect -1: valve stroke
+
+
+class DieselParams(BaseModel):
+    """Machine, governor and exciter parameters; defaults are GridLAB-D ``diesel_dg::create`` values."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    rated_power_va: float = Field(gt=0, description="three-phase rating (VA)")
+    h: float = Field(0.7, gt=0, description="inertia constant (s)")
+    d: float = Field(0.0, ge=0, description="damping (pu torque per pu speed)")
+    ra: float = Field(0.00625, ge=0, description="armature resistance (pu)")
+    xd: float = Field(2.06, gt=0, description="d-axis synchronous reactance (pu)")
+    xq: float = Field(2.5, gt=0, description="q-axis synchronous reactance (pu)")
+    xdp: float = Field(0.398, gt=0, description="X'd (pu)")
+    xqp: float = Field(0.3, gt=0, description="X'q (pu)")
+    xdpp: float = Field(0.254, gt=0, description="X''d (pu)")
+    xqpp: float = Field(0.254, gt=0, description="X''q (pu); must equal X''d in this model")
+    xl: float = Field(0.1, gt=0, description="leakage reactance (pu)")
+    tdop: float = Field(4.45075, gt=0, description="T'do (s)")
+    tqop: float = Field(3.0, gt=0, description="T'qo (s)")
+    tdopp: float = Field(0.066, gt=0, description="T''do (s)")
+    tqopp: float = Field(0.075, gt=0, description="T''qo (s)")
+    z0: complex = Field(complex(0.005, 0.05), description="zero-sequence impedance (pu)")
+    z2: complex = Field(complex(0.0072, 0.254), description="negative-sequence impedance (pu)")
+    overload_limit: float = Field(1.25, gt=0, description="cap on mechanical power (pu)")
+    # governor (GGOV1 defaults)
+    governor: GovernorMode = Field(GovernorMode.DROOP, description="isochronous, droop or valve_droop")
+    r: float = Field(0.04, gt=0, description="permanent droop R (pu speed per pu)")
+    tpelec: float = Field(1.0, gt=0, description="electrical power filter (s)")
+    maxerr: float = Field(0.05, gt=0, description="speed-error upper clamp (pu)")
+    minerr: float = Field(-0.05, lt=0, description="speed-error lower clamp (pu)")
+    kpgov: float = Field(0.8, ge=0, description="governor proportional gain")
+    kigov: float = Field(0.2, gt=0, description="governor integral gain (1/s)")
+    tact: float = Field(0.5, gt=0, description="actuator time constant (s)")
+    vmax: float = Field(1.0, gt=0, description="valve upper limit (pu)")
+    vmin: float = Field(0.15, ge=0, description="valve lower limit (pu)")
+    ropen: float = Field(0.1, gt=0, description="valve opening rate limit (pu/s)")
+    rclose: float = Field(-0.1, lt=0, description="valve closing rate limit (pu/s)")
+    kturb: float = Field(1.5, gt=0, description="turbine gain")
+    wfnl: float = Field(0.2, ge=0, description="no-load fuel flow (pu)")
+    tb: float = Field(0.1, gt=0, description="turbine lag (s)")
+    tc: float = Field(0.0, ge=0, description="turbine lead (s)")
+    # exciter (SEXS defaults)
+    ka: float = Field(50.0, gt=0, description="exciter gain")
+    ta: float = Field(0.01, gt=0, description="exciter time constant (s)")
+    tb_exc: float = Field(2.0, gt=0, description="SEXS lead-lag denominator TB (s)")
+    tc_exc: float = Field(10.0, ge=0, description="SEXS lead-lag numerator TC (s)")
+    emax: float = Field(3.0, description="field voltage upper limit (pu)")
+    emin: float = Field(-3.0, description="field voltage lower limit (pu)")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> DieselParams:
+        problems = []
+        if not self.xd > self.xdp > self.xdpp > self.xl:
+            problems.append("need Xd > X'd > X''d > Xl")
+        if not self.xq > self.xqp > self.xqpp > self.xl:
+            problems.append("need Xq > X'q > X''q > Xl")
+        if abs(self.xqpp - self.xdpp) > 1e-12:
+            problems.append("X''q must equal X''d (subtransient saliency is not modelled)")
+        if not self.vmin < self.vmax:
+            problems.append("vmin must be below vmax")
+        if not self.emin < self.emax:
+            problems.append("emin must be below emax")
+        if self.z0 == 0 or self.z2 == 0:
+            problems.append("z0 and z2 must be non-zero")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+@dataclass(frozen=True)
+class DieselMeasurement:
+    """Local measurements of one diesel generator."""
+
+    f_hz: float
+    p_pu: float
+    q_pu: float
+    v_pu: float
+    p_mech_pu: float
+    f_ref_hz: float
+
+
+# state columns
+_DELTA, _W, _EQP, _EDP, _PSI1D, _PSI2Q, _XLL, _VFD, _PEF, _XI, _VALVE, _XT = range(12)
+_NX = 12
+
+_TS = np.array([[1, 1, 1], [1, A_OP**2, A_OP], [1, A_OP, A_OP**2]])
+_TS_INV = np.linalg.inv(_TS)
+_A1 = complex(A_OP)
+_A2 = complex(A_OP * A_OP)
+
+
+class DieselBank:
+    """All diesel generators of a simulation (vectorised)."""
+
+    def __init__(
+        self,
+        params: Sequence[DieselParams],
+        nodes: Sequence[Sequence[int] | np.ndarray] | np.ndarray,
+        v_base: Sequence[float] | np.ndarray,
+        names: Sequence[str] | None = None,
+    ) -> None:
+        n = len(params)
+        if len(nodes) != n or len(v_base) != n:
+            raise ValueError("one node triple and one base voltage per diesel generator are required")
+        self.n = n
+        self.names = tuple(names) if names is not None else tuple(f"dg{i}" for i in range(n))
+        self.params = tuple(params)
+        self.nodes = np.array([as_nodes(nd) for nd in nodes], dtype=np.int64).reshape(n, 3)
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(p, name) for p in params], dtype=float)
+
+        # parameter columns (one value per device)
+        self.h, self.d, self.ra = col("h"), col("d"), col("ra")
+        self.xd, self.xq, self.xdp = col("xd"), col("xq"), col("xdp")
+        self.xqp, self.xdpp, self.xqpp = col("xqp"), col("xdpp"), col("xqpp")
+        self.xl, self.tdop, self.tqop = col("xl"), col("tdop"), col("tqop")
+        self.tdopp, self.tqopp, self.overload_limit = col("tdopp"), col("tqopp"), col("overload_limit")
+        self.r, self.tpelec, self.maxerr = col("r"), col("tpelec"), col("maxerr")
+        self.minerr, self.kpgov, self.kigov = col("minerr"), col("kpgov"), col("kigov")
+        self.tact, self.vmax, self.vmin = col("tact"), col("vmax"), col("vmin")
+        self.ropen, self.rclose, self.kturb = col("ropen"), col("rclose"), col("kturb")
+        self.wfnl, self.tb, self.tc = col("wfnl"), col("tb"), col("tc")
+        self.ka, self.ta, self.tb_exc = col("ka"), col("ta"), col("tb_exc")
+        self.tc_exc, self.emax, self.emin = col("tc_exc"), col("emax"), col("emin")
+        self.mode = [p.governor for p in params]
+        self.sel_pe = np.array([m is GovernorMode.DROOP for m in self.mode])
+        self.sel_valve = np.array([m is GovernorMode.VALVE_DROOP for m in self.mode])
+        self.s_base = col("rated_power_va")
+        self.v_base = np.array([check_v_base(float(v)) for v in v_base], dtype=float)
+        self.i_base = self.s_base / (3.0 * self.v_base)
+        z_base = self.v_base**2 / (self.s_base / 3.0)
+        self.y1 = 1.0 / (self.ra + 1j * self.xdpp)  # pu
+        y2 = np.array([1.0 / complex(p.z2) for p in params], dtype=complex)
+        y0 = np.array([1.0 / complex(p.z0) for p in params], dtype=complex)
+        self.y_abc = np.array(
+            [_TS @ np.diag([y0[k], self.y1[k], y2[k]]) @ _TS_INV / z_base[k] for k in range(n)]
+        )
+        self._build_linear_part()
+        self._r_pe = self.r * self.sel_pe
+        self._r_valve = self.r * self.sel_valve
+        self._x_lo = np.full((n, _NX), -np.inf)
+        self._x_hi = np.full((n, _NX), np.inf)
+        for c_x, lo, hi in ((_VFD, self.emin, self.emax), (_VALVE, self.vmin, self.vmax),
+                            (_XI, self.vmin, self.vmax)):
+            self._x_lo[:, c_x], self._x_hi[:, c_x] = lo, hi
+        self._static_params()
+        self.x = np.zeros((n, _NX))
+        self.pref = np.zeros(n)
+        self.wref = np.ones(n)
+        self.vset = np.ones(n)
+        self.pset = np.zeros(n)  # electrical power reference in pu (reported)
+        self.p_out, self.q_out, self.v_out = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.p_mech = np.zeros(n)
+        self.i_norton = np.zeros((n, 3), dtype=complex)
+        self._pred: tuple[np.ndarray, np.ndarray] | None = None
+
+    def admittance(self, k: int) -> np.ndarray:
+        """3×3 abc Norton admittance (S) from the sequence admittances."""
+        return self.y_abc[k].copy()
+
+    def _build_linear_part(self) -> None:
+        """Precompute the linear maps of the flux/EMF and exciter equations for the scalar kernel.
+
+        Electrical + exciter states z = [E'q, E'd, ψ1d, ψ2q, x_ll, Vfd] evolve as dz/dt = M·[z, i_d, i_q, u]
+        with u = vset − |V| (physics.md §2.1 and §2.4 expanded); the subtransient EMF is
+        e''_d + j·e''_q = C·[E'q, E'd, ψ1d, ψ2q].
+        """
+        n = self.n
+        xdl, xql = self.xdp - self.xl, self.xqp - self.xl
+        bd = (self.xdp - self.xdpp) / xdl**2
+        bq = (self.xqp - self.xqpp) / xql**2
+        xx = self.xd - self.xdp
+        yy = self.xq - self.xqp
+        k_ll = self.tc_exc / self.tb_exc
+        m = np.zeros((n, 6, 9))
+        # columns: 0 E'q, 1 E'd, 2 ψ1d, 3 ψ2q, 4 x_ll, 5 Vfd, 6 i_d, 7 i_q, 8 u
+        m[:, 0, 0] = (-1.0 - xx * bd) / self.tdop
+        m[:, 0, 2] = xx * bd / self.tdop
+        m[:, 0, 5] = 1.0 / self.tdop
+        m[:, 0, 6] = -xx * (1.0 - bd * xdl) / self.tdop
+        m[:, 1, 1] = (-1.0 - yy * bq) / self.tqop
+        m[:, 1, 3] = -yy * bq / self.tqop
+        m[:, 1, 7] = yy * (1.0 - bq * xql) / self.tqop
+        m[:, 2, 0] = 1.0 / self.tdopp
+        m[:, 2, 2] = -1.0 / self.tdopp
+        m[:, 2, 6] = -xdl / self.tdopp
+        m[:, 3, 1] = -1.0 / self.tqopp
+        m[:, 3, 3] = -1.0 / self.tqopp
+        m[:, 3, 7] = -xql / self.tqopp
+        m[:, 4, 4] = -1.0 / self.tb_exc
+        m[:, 4, 8] = (1.0 - k_ll) / self.tb_exc
+        m[:, 5, 4] = self.ka / self.ta
+        m[:, 5, 5] = -1.0 / self.ta
+        m[:, 5, 8] = self.ka * k_ll / self.ta
+        kd = (self.xdpp - self.xl) / xdl
+        kq = (self.xqpp - self.xl) / xql
+        c = np.zeros((n, 4), dtype=complex)
+        c[:, 0] = 1j * kd  # E'q → e''_q
+        c[:, 1] = kq  # E'd → e''_d
+        c[:, 2] = 1j * (1.0 - kd)  # ψ1d → e''_q
+        c[:, 3] = -(1.0 - kq)  # ψ2q → e''_d
+        # per-machine constants as Python floats for the scalar kernel below
+        self._k = [
+            (float(m[k, 0, 0]), float(m[k, 0, 2]), float(m[k, 0, 5]), float(m[k, 0, 6]),
+             float(m[k, 1, 1]), float(m[k, 1, 3]), float(m[k, 1, 7]),
+             float(m[k, 2, 0]), float(m[k, 2, 2]), float(m[k, 2, 6]),
+             float(m[k, 3, 1]), float(m[k, 3, 3]), float(m[k, 3, 7]),
+             float(m[k, 4, 4]), float(m[k, 4, 8]), float(m[k, 5, 4]), float(m[k, 5, 5]), float(m[k, 5, 8]),
+             complex(c[k, 0]), complex(c[k, 1]), complex(c[k, 2]), complex(c[k, 3]))
+            for k in range(n)
+        ]
+
+    def _static_params(self) -> None:
+        """Governor/swing constants per machine as Python floats (see the scalar kernel)."""
+        self._g = [
+            tuple(float(a) for a in (
+                self.s_base[k], 3.0 * self.v_base[k], 3.0 * self.i_base[k], self._r_pe[k], self._r_valve[k],
+                self.minerr[k], self.maxerr[k], self.kpgov[k], self.kigov[k], self.tact[k], self.rclose[k],
+                self.ropen[k], self.tc[k] / self.tb[k], self.kturb[k], self.wfnl[k], self.overload_limit[k],
+                self.tb[k], W_REF / (2.0 * self.h[k]), self.d[k], self.tpelec[k]))
+            for k in range(self.n)
+        ]
+
+    # ---- algebra (scalar kernel) -------------------------------------------------------------------------
+    # Diesel units are few (one or two per microgrid).  At that size numpy's per-call overhead (~0.5 µs per
+    # operation, ~60 operations per pass) costs ~5× more than plain float arithmetic, so the machine
+    # equations run as a scalar loop over machines; the rest of the bank interface stays array-based.
+    def _epp_k(self, k: int, xk: list[float]) -> complex:
+        """Subtransient EMF of machine k in the network frame (pu, positive sequence)."""
+        kc = self._k[k]
+        e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
+        return e_dq * -1j * cmath.exp(1j * xk[_DELTA])
+
+    def _norton(self, x: np.ndarray) -> None:
+        rows = []
+        for k, xk in enumerate(x.tolist()):
+            i1 = complex(self.y1[k]) * self._epp_k(k, xk) * (xk[_W] / W_REF) * float(self.i_base[k])
+            rows.append((i1, i1 * _A2, i1 * _A1))
+        self.i_norton = np.array(rows, dtype=complex)
+
+    def _deriv(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """State derivatives for terminal voltages v (n, 3, V) and the Norton currents of state x."""
+        i_abc = (self.i_norton - np.einsum("kij,kj->ki", self.y_abc, v)).tolist()
+        out = []
+        p_out, q_out, v_out, p_mech = [], [], [], []
+        pref, wref, vset = self.pref.tolist(), self.wref.tolist(), self.vset.tolist()
+        for k, (xk, (va, vb, vc), (ia, ib, ic)) in enumerate(zip(x.tolist(), v.tolist(), i_abc, strict=True)):
+            kc = self._k[k]
+            (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
+             wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
+            s_out = (va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()) / sb
+            pe = s_out.real
+            vm = (abs(va) + abs(vb) + abs(vc)) / vb3
+            i1 = (ia + _A1 * ib + _A2 * ic) / ib3
+            rot = cmath.exp(1j * xk[_DELTA])
+            e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
+            te = (e_dq * -1j * rot * i1.conjugate()).real
+            idq = i1 * 1j * rot.conjugate()  # network → dq: × e^{−j(δ − π/2)}
+            i_d, i_q = idq.real, idq.imag
+            w = xk[_W]
+            # governor / turbine (GGOV1 core)
+            err = pref[k] - (r_pe * xk[_PEF] + r_valve * xk[_VALVE]) - (w / W_REF - wref[k])
+            err = min(max(err, minerr), maxerr)
+            d_valve = min(max((kpgov * err + xk[_XI] - xk[_VALVE]) / tact, rclose), ropen)
+            flow = kturb * (xk[_VALVE] - wfnl)
+            pm = min(xk[_XT] + tc_tb * flow, ovl)
+            d_xt = (-xk[_XT] + (1.0 - tc_tb) * flow) / tb
+            # swing
+            d_w = h2 * (pm * W_REF / w - te - d * (w - W_REF) / W_REF)
+            # fluxes, EMFs and the SEXS exciter (CV mode): linear, coefficients from _build_linear_part
+            eqp, edp, psi1, psi2, xll, vfd = xk[_EQP:_PEF]
+            u = vset[k] - vm
+            out.append((
+                w - W_REF, d_w,
+                kc[0] * eqp + kc[1] * psi1 + kc[2] * vfd + kc[3] * i_d,
+                kc[4] * edp + kc[5] * psi2 + kc[6] * i_q,
+                kc[7] * eqp + kc[8] * psi1 + kc[9] * i_d,
+                kc[10] * edp + kc[11] * psi2 + kc[12] * i_q,
+                kc[13] * xll + kc[14] * u,
+                kc[15] * xll + kc[16] * vfd + kc[17] * u,
+                (pe - xk[_PEF]) / tpelec, kigov * err, d_valve, d_xt,
+            ))
+            p_out.append(pe)
+            q_out.append(s_out.imag)
+            v_out.append(vm)
+            p_mech.append(pm)
+        self.p_out, self.q_out = np.array(p_out), np.array(q_out)
+        self.v_out, self.p_mech = np.array(v_out), np.array(p_mech)
+        return np.array(out).reshape(self.n, _NX)
+
+    def _clamp(self, x: np.ndarray) -> np.ndarray:
+        """State limits: field voltage [EMIN, EMAX], valve and governor integrator [vmin, vmax]."""
+        return np.minimum(np.maximum(x, self._x_lo), self._x_hi)
+
+    # ---- life cycle ------------------------------------------------------------------------------------
+    def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:
+        """Equilibrium states from the power-flow terminal voltages and currents (n, 3)."""
+        v = np.asarray(v, dtype=complex).reshape(self.n, 3)
+        i_term = np.asarray(i_term, dtype=complex).reshape(self.n, 3)
+        v1 = positive_sequence(v) / self.v_base
+        i1 = positive_sequence(i_term) / self.i_base
+        e_big_q = v1 + (self.ra + 1j * self.xq) * i1
+        delta = np.angle(e_big_q)  # q axis along E_Q = V + (Ra + jXq)·I
+        rot = np.exp(-1j * (delta - np.pi / 2))
+        epp = (v1 + (self.ra + 1j * self.xdpp) * i1) * rot
+        idq = i1 * rot
+        i_d, i_q = idq.real, idq.imag
+        x = np.zeros((self.n, _NX))
+        x[:, _DELTA] = delta
+        x[:, _W] = W_REF
+        x[:, _EQP] = epp.imag + (self.xdp - self.xdpp) * i_d
+        x[:, _EDP] = epp.real - (self.xqp - self.xqpp) * i_q
+        x[:, _PSI1D] = x[:, _EQP] - (self.xdp - self.xl) * i_d
+        x[:, _PSI2Q] = -x[:, _EDP] - (self.xqp - self.xl) * i_q
+        vfd = x[:, _EQP] + (self.xd - self.xdp) * i_d
+        x[:, _VFD] = vfd
+        vm = np.abs(v).mean(axis=1) / self.v_base
+        u0 = vfd / self.ka
+        self.vset = vm + u0
+        x[:, _XLL] = (1.0 - self.tc_exc / self.tb_exc) * u0
+        s = (v * i_term.conj()).sum(axis=1) / self.s_base
+        te = (epp * idq.conj()).real  # rotation-invariant: Re(E''·conj(I))
+        pm = te
+        valve = pm / self.kturb + self.wfnl
+        x[:, _XT] = (1.0 - self.tc / self.tb) * self.kturb * (valve - self.wfnl)
+        x[:, _VALVE] = valve
+        x[:, _XI] = valve
+        x[:, _PEF] = s.real
+        self.wref = np.ones(self.n)
+        self.pref = np.where(self.sel_pe, self.r * s.real, np.where(self.sel_valve, self.r * valve, 0.0))
+        self.pset = s.real.copy()
+        bad = (valve > self.vmax) | (valve < self.vmin) | (vfd > self.emax) | (vfd < self.emin)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(f"diesel {self.names[k]}: power-flow operating point needs valve {valve[k]:.3f} "
+                             f"and field voltage {vfd[k]:.3f} pu, outside the governor/exciter limits")
+        self.x = x
+        self._norton(x)
+        self._deriv(x, v)  # fills the measurements
+        self._pred = None
+
+    def predict(self, v: np.ndarray, dt: float) -> None:
+        """Forward-Euler predictor from the latest terminal voltages (n, 3, V)."""
+        d0 = self._deriv(self.x, v)
+        xh = self._clamp(self.x + dt * d0)
+        self._pred = (d0, xh)
+        self._norton(xh)
+
+    def correct(self, v: np.ndarray, dt: float) -> None:
+        """Trapezoidal corrector from the predictor solve's terminal voltages."""
+        if self._pred is None:
+            raise RuntimeError("DieselBank.correct() called without a preceding predict()")
+        d0, xh = self._pred
+        self._pred = None
+        d1 = self._deriv(xh, v)
+        self.x = self._clamp(self.x + 0.5 * dt * (d0 + d1))
+        self._norton(self.x)
+
+    # ---- set-points --------------------------------------------------------------------------------------
+    def redispatch(self, k: int, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
+        """Move the governor set-points of machine k.
+
+        Droop modes: the droop line is moved through (``p_ref_pu``, ``f_ref_hz``); a missing ``p_ref_pu``
+        means the present (filtered) electrical power, so ``redispatch(f_ref_hz=60)`` is the "re-dispatch to
+        60 Hz" action: the unit keeps its output and the frequency returns to 60 Hz.  A missing ``f_ref_hz``
+        keeps the present speed reference.  Isochronous: only ``f_ref_hz`` is meaningful (it follows the
+        load).
+        """
+        if p_ref_pu is None and f_ref_hz is None:
+            raise ValueError(f"{self.names[k]}: give p_ref_pu and/or f_ref_hz")
+        if f_ref_hz is not None and not (np.isfinite(f_ref_hz) and 55.0 <= f_ref_hz <= 65.0):
+            raise ValueError(f"{self.names[k]}: f_ref_hz must be within 55–65 Hz, got {f_ref_hz}")
+        p_max = self.overload_limit[k]
+        if p_ref_pu is not None and not (np.isfinite(p_ref_pu) and -0.5 <= p_ref_pu <= p_max):
+            raise ValueError(f"{self.names[k]}: p_ref_pu must be within −0.5…{self.overload_limit[k]} pu")
+        droop = self.sel_pe[k] or self.sel_valve[k]
+        if p_ref_pu is not None and not droop:
+            raise ValueError(f"{self.names[k]} is isochronous: it follows the load, give f_ref_hz only")
+        if f_ref_hz is not None:
+            self.wref[k] = f_ref_hz / F_NOMINAL_HZ
+        if droop:
+            p = float(self.x[k, _PEF]) if p_ref_pu is None else p_ref_pu
+            sel = p if self.sel_pe[k] else p / self.kturb[k] + self.wfnl[k]
+            self.pref[k] = self.r[k] * sel
+            self.pset[k] = p
+
+    @property
+    def f_hz(self) -> np.ndarray:
+        """Rotor electrical frequency (Hz)."""
+        return self.x[:, _W] / (2.0 * np.pi)
+
+    def measurement(self, k: int) -> DieselMeasurement:
+        """Local measurements of machine k."""
+        return DieselMeasurement(
+            f_hz=float(self.f_hz[k]), p_pu=float(self.p_out[k]), q_pu=float(self.q_out[k]),
+            v_pu=float(self.v_out[k]), p_mech_pu=float(self.p_mech[k]),
+            f_ref_hz=float(self.wref[k] * F_NOMINAL_HZ),
+        )
+
+
+class Diesel:
+    """One diesel generator with the per-device contract of docs/grid-api.md (a bank of one)."""
+
+    def __init__(self, params: DieselParams, nodes: Sequence[int], v_base: float, name: str = "dg") -> None:
+        self.bank = DieselBank([params], [nodes], [v_base], [name])
+        self.name = name
+        self.nodes = self.bank.nodes[0]
+
+    def norton_admittance(self) -> np.ndarray:
+        """3×3 Norton admittance (S)."""
+        return self.bank.admittance(0)
+
+    def norton_current(self) -> np.ndarray:
+        """(3,) Norton current (A)."""
+        return self.bank.i_norton[0].copy()
+
+    def initialize(self, v: np.ndarray, s: complex) -> None:
+        """Initialise from a power flow: terminal voltages (3, V), output power s (VA), balanced per phase."""
+        v = np.asarray(v, dtype=complex)
+        self.bank.initialize(v[None, :], np.conj(s / 3.0 / v)[None, :])
+
+    def predict(self, v_terminal: np.ndarray, dt: float) -> None:
+        """Euler predictor."""
+        self.bank.predict(np.asarray(v_terminal, dtype=complex)[None, :], dt)
+
+    def correct(self, v_terminal: np.ndarray, dt: float) -> None:
+        """Trapezoidal corrector."""
+        self.bank.correct(np.asarray(v_terminal, dtype=complex)[None, :], dt)
+
+    def redispatch(self, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
+        """New power and/or frequency reference."""
+        self.bank.redispatch(0, p_ref_pu=p_ref_pu, f_ref_hz=f_ref_hz)
+
+    def measurement(self) -> DieselMeasurement:
+        """Local measurements."""
+        return self.bank.measurement(0)

@@ -1,0 +1,529 @@
+"""Fixed-point current-injection solver for the three-phase network (runs twice per 1 ms step).
+
+The system matrix holds everything linear: Ybus of the closed elements, device Norton admittances
+(`NetworkSolver.set_shunt`), constant-Z loads and, as OpenDSS does, the nominal admittance of every
+constant-PQ/I load. Each iteration then only corrects the PQ/I loads with a compensation current
+``I_load(V) - Y_nom V``; the cached sparse LU supplies the network's response to it. With the nominal
+admittance in the matrix the plain iteration contracts by ~5x per step; a chord (frozen-Jacobian
+Newton) step takes over near the solution. Nothing in `solve` loops over loads in Python, and the
+iteration runs in the space of the PQ/I load branches only (76 on the IEEE 123 feeder), using responses
+precomputed with the LU.
+
+Performance note: small complex matrix-vector products stall in multi-threaded OpenBLAS when the CPU is
+contended; run the grid federate with ``OPENBLAS_NUM_THREADS=1``.
+
+The LU is rebuilt only when the topology (switches), the energised set, a shunt or a constant-Z load scale
+changes; `NetworkSolver.factorizations` counts the factorisations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from grid.network import Network
+
+__all__ = ["ANTIFLOAT_SIEMENS", "NetworkSolver", "SolveResult"]
+
+#: Conductance (S) from every node to ground in the system matrix. It pins otherwise floating modes
+#: (the zero sequence behind a delta-delta transformer such as XFM1 at 61s-610) at 0 V, which is what
+#: OpenDSS reports, and perturbs currents by ~1e-9 S x 2.4 kV = 2.4 uA per node.
+ANTIFLOAT_SIEMENS = 1e-9
+# smallest |U_ii| / max |U_ii| accepted from the LU: the antifloat conductance sits ~1e-15 below the
+# 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
+_SINGULAR_PIVOT_RATIO = 1e-18
+# build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
+_CHORD_BUILD_PU = 1e-2
+# the chord matrix is (2 x branches)^2 real numbers: beyond this many PQ/I branches, plain fixed point only
+_CHORD_BRANCH_LIMIT = 400
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Outcome of `NetworkSolver.solve`.
+
+    ``v``: node voltages (V, LN phasors; 0 where de-energised). ``residual``: largest update of a PQ/I load's
+    terminal voltage in the last iteration, in pu of its rating (the fixed-point mismatch; all other node
+    voltages are linear in the load currents). The caller decides what non-convergence means.
+    """
+
+    v: np.ndarray
+    iterations: int
+    residual: float
+    converged: bool
+
+
+def _interleaved(a: np.ndarray) -> np.ndarray:
+    """Real matrix acting on interleaved (re, im) vectors as the complex matrix ``a`` acts on complex ones."""
+    r = np.empty((2 * a.shape[0], 2 * a.shape[1]))
+    r[0::2, 0::2] = a.real
+    r[0::2, 1::2] = -a.imag
+    r[1::2, 0::2] = a.imag
+    r[1::2, 1::2] = a.real
+    return r
+
+
+def _incidence(a: np.ndarray, b: np.ndarray, n: int) -> sp.csr_matrix:
+    """Node injection of branch currents flowing a -> b: -1 at a, +1 at b (ground row n dropped)."""
+    m = a.size
+    inc = sp.coo_matrix(
+        (np.concatenate([-np.ones(m), np.ones(m)]), (np.concatenate([a, b]), np.tile(np.arange(m), 2))),
+        shape=(n + 1, m),
+    ).tocsr()
+    return inc[:n]
+
+
+class NetworkSolver:
+    """Solves ``Y V = I_norton + I_loads(V)`` on the energised part of a `Network`."""
+
+    def __init__(
+        self,
+        network: Network,
+        *,
+        tol: float = 1e-8,
+        max_iter: int = 50,
+        antifloat_s: float = ANTIFLOAT_SIEMENS,
+        chord: bool = True,
+        dense_limit: int = 800,
+    ) -> None:
+        """``tol``: convergence threshold on the per-unit voltage update; ``max_iter`` caps the iterations.
+
+        ``chord``: accelerate the fixed point with a frozen-Jacobian Newton (chord) step once it is near the
+        solution (2-3 instead of 5-9 iterations); it falls back to the plain fixed point if not contracting.
+        ``dense_limit``: with at most this many PQ/I load branches the iteration uses dense responses
+        precomputed from the LU (fast, memory ~ branches x nodes); beyond, it back-substitutes with the sparse
+        LU in every iteration (large user feeders).
+        """
+        if not (math.isfinite(tol) and tol > 0):
+            raise ValueError(f"tol must be > 0, got {tol}")
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+        if not (math.isfinite(antifloat_s) and antifloat_s >= 0):
+            raise ValueError(f"antifloat_s must be >= 0 S, got {antifloat_s}")
+        self.network = network
+        self.tol = float(tol)
+        self.max_iter = int(max_iter)
+        self.antifloat_s = float(antifloat_s)
+        self.use_chord = bool(chord)
+        if dense_limit < 0:
+            raise ValueError(f"dense_limit must be >= 0, got {dense_limit}")
+        self.dense_limit = int(dense_limit)
+        n = network.n_nodes
+        self.n_nodes = n
+        #: Number of LU factorisations so far (cache diagnostics; tests use it).
+        self.factorizations = 0
+        self._shunts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._shunt_version = 0
+        self._zload_version = 0
+        self._factor_key: tuple[object, ...] | None = None
+        self._lu: object = None
+        self._chord: np.ndarray | None = None
+        self._m_real: np.ndarray | None = None
+        self._dense = True
+        self._inj_nodes = np.zeros(0, dtype=np.int64)  # nodes that ever received a Norton current
+        self._en_f = np.ones(n)
+        self._all_live = True
+
+        # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
+        a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
+        self._load_index: dict[str, int] = {}
+        for k, ld in enumerate(network.loads):
+            self._load_index[ld.name.lower()] = k
+            nb = len(ld.branches)
+            for na, nbb in ld.branches:
+                a.append(n if na < 0 else na)
+                b.append(n if nbb < 0 else nbb)
+                s.append(complex(ld.p_w, ld.q_var) / nb)
+                vr.append(ld.v_rated)
+                model.append(ld.model)
+                vmin.append(ld.vminpu)
+                vmax.append(ld.vmaxpu)
+                vlow.append(ld.vlowpu)
+                owner.append(k)
+        self._p_scale = np.ones(len(network.loads))
+        self._q_scale = np.ones(len(network.loads))
+        s_arr = np.asarray(s, dtype=complex)
+        vr_arr = np.asarray(vr, dtype=float)
+        model_arr = np.asarray(model, dtype=np.int64)
+        a_arr = np.asarray(a, dtype=np.int64)
+        b_arr = np.asarray(b, dtype=np.int64)
+        owner_arr = np.asarray(owner, dtype=np.int64)
+        y_nom = np.conj(s_arr) / vr_arr**2 if s_arr.size else np.zeros(0, complex)
+
+        z = model_arr == 2
+        self._z = {"a": a_arr[z], "b": b_arr[z], "y": y_nom[z], "owner": owner_arr[z]}
+        # PQ branches first, then constant-I ones: the iteration squares the magnitude of the first slice only
+        nz = np.concatenate([np.flatnonzero(model_arr == 1), np.flatnonzero(model_arr == 5)])
+        self._c_npq = int(np.count_nonzero(model_arr == 1))
+        self._c_a = a_arr[nz]
+        self._c_b = b_arr[nz]
+        self._c_owner = owner_arr[nz]
+        self._c_snom = s_arr[nz]
+        self._c_vr = vr_arr[nz]
+        self._c_inv_vr = 1.0 / vr_arr[nz]
+        self._c_ynom = y_nom[nz]
+        self._c_vmin = np.asarray(vmin, dtype=float)[nz]
+        self._c_vmax = np.asarray(vmax, dtype=float)[nz]
+        vlow_c = np.asarray(vlow, dtype=float)[nz]
+        g_min = np.where(model_arr[nz] == 1, 1.0 / self._c_vmin, 1.0)  # |I| (pu of nominal) at vminpu
+        self._c_vlow = vlow_c
+        self._c_slope = (g_min - vlow_c) / (self._c_vmin - vlow_c)
+        self._update_c_k()
+        # node injection of the branch currents: -I at a, +I at b (ground row n dropped)
+        self._c_inject = _incidence(self._c_a, self._c_b, n)
+        self._z_inject = _incidence(self._z["a"], self._z["b"], n)
+        self._vpad = np.zeros(n + 1, dtype=complex)
+
+    # ----- configuration
+    def set_shunt(self, key: str, nodes: np.ndarray, y: np.ndarray) -> None:
+        """Stamp (or replace) a device's Norton admittance ``y`` (S, k×k) on node indices ``nodes``."""
+        idx = np.asarray(nodes, dtype=np.int64).ravel()
+        ym = np.asarray(y, dtype=complex)
+        k = idx.size
+        if ym.shape != (k, k):
+            raise ValueError(f"shunt {key!r}: y must be {k}x{k} for {k} nodes, got shape {ym.shape}")
+        if np.any((idx < 0) | (idx >= self.n_nodes)) or np.unique(idx).size != k:
+            raise ValueError(f"shunt {key!r}: nodes must be distinct indices in 0..{self.n_nodes - 1}")
+        if not np.all(np.isfinite(ym)):
+            raise ValueError(f"shunt {key!r}: admittance must be finite")
+        old = self._shunts.get(key)
+        if old is not None and np.array_equal(old[0], idx) and np.array_equal(old[1], ym):
+            return
+        self._shunts[key] = (idx.copy(), ym.copy())
+        self._shunt_version += 1
+
+    def remove_shunt(self, key: str) -> None:
+        """Remove a stamped shunt (a tripped or disconnected device)."""
+        if key not in self._shunts:
+            raise KeyError(f"no shunt {key!r}")
+        del self._shunts[key]
+        self._shunt_version += 1
+
+    def set_load_scale(self, name: str | None, p_scale: float, q_scale: float | None = None) -> None:
+        """Scale one load (``name``) or all (``None``): P by ``p_scale``, Q by ``q_scale`` (default: same)."""
+        qs = p_scale if q_scale is None else q_scale
+        for val, what in ((p_scale, "p_scale"), (qs, "q_scale")):
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"{what} must be finite and >= 0, got {val}")
+        if name is None:
+            sel: slice | list[int] = slice(None)
+        else:
+            try:
+                sel = [self._load_index[name.lower()]]
+            except KeyError:
+                raise KeyError(f"unknown load {name!r}") from None
+        self._p_scale[sel] = p_scale
+        self._q_scale[sel] = qs
+        if np.isin(self._z["owner"], np.arange(len(self._p_scale))[sel]).any():
+            self._zload_version += 1
+        self._update_c_k()
+        self._chord = None  # its Jacobian depends on the load powers
+
+    def _update_c_k(self) -> None:
+        s = self._c_snom
+        ps = self._p_scale[self._c_owner]
+        qs = self._q_scale[self._c_owner]
+        s_scaled = s.real * ps + 1j * s.imag * qs
+        self._c_k = np.conj(s_scaled) * self._c_inv_vr**2
+
+    # ----- matrix
+    def _system_matrix(self, energized: np.ndarray) -> sp.csc_matrix:
+        n = self.n_nodes
+        ybus = self.network.ybus().tocoo()
+        rows = [ybus.row.astype(np.int64)]
+        cols = [ybus.col.astype(np.int64)]
+        vals = [ybus.data]
+        for idx, ym in self._shunts.values():
+            r, c = np.meshgrid(idx, idx, indexing="ij")
+            rows.append(r.ravel())
+            cols.append(c.ravel())
+            vals.append(ym.ravel())
+        # load admittances: constant-Z loads scaled, nominal admittance of PQ/I loads
+        zs = self._z
+        zp = self._p_scale[zs["owner"]]
+        zq = self._q_scale[zs["owner"]]
+        yz = zs["y"].real * zp + 1j * zs["y"].imag * zq
+        for aa, bb, yy in ((zs["a"], zs["b"], yz), (self._c_a, self._c_b, self._c_ynom)):
+            rows += [aa, bb, aa, bb]
+            cols += [aa, bb, bb, aa]
+            vals += [yy, yy, -yy, -yy]
+        rows.append(np.arange(n))
+        cols.append(np.arange(n))
+        vals.append(np.full(n, self.antifloat_s, dtype=complex))
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        v = np.concatenate(vals)
+        keep = (r < n) & (c < n)
+        r, c, v = r[keep], c[keep], v[keep]
+        # de-energised nodes: decoupled identity rows so the same factorisation returns V = 0 there
+        live = energized[r] & energized[c]
+        dead = np.flatnonzero(~energized)
+        r = np.concatenate([r[live], dead])
+        c = np.concatenate([c[live], dead])
+        v = np.concatenate([v[live], np.ones(dead.size, dtype=complex)])
+        return sp.csc_matrix((v, (r, c)), shape=(n, n))
+
+    def _ensure_factor(self, energized: np.ndarray) -> bool:
+        key = (self.network.version, self._shunt_version, self._zload_version, energized.tobytes())
+        if key == self._factor_key:
+            return True
+        self._factor_key = None
+        n = self.n_nodes
+        self._en_f = energized.astype(float)
+        self._all_live = bool(energized.all())
+        try:
+            lu = splu(self._system_matrix(energized))
+        except RuntimeError:  # exactly singular
+            self._lu = None
+            return False
+        pivots = np.abs(lu.U.diagonal())
+        if not np.all(np.isfinite(pivots)) or pivots.min() <= _SINGULAR_PIVOT_RATIO * pivots.max():
+            self._lu = None  # numerically singular: an energised island without any ground reference
+            return False
+        self.factorizations += 1
+        self._lu = lu
+        self._chord = None
+        self._dense = self._c_a.size <= self.dense_limit
+        if not self._dense:
+            self._factor_key = key
+            return True
+        # Precomputed responses so that `solve` iterates in the (small) space of PQ/I load branches:
+        #   V = Z rhs + W comp,  W = Z C  (C: branch incidence),  vb = vb(Z rhs) + M comp,  M = W[a] - W[b]
+        inc = self._c_inject.toarray().astype(complex)
+        w = lu.solve(inc) if inc.shape[1] else np.zeros((n, 0), dtype=complex)
+        wp = np.vstack([w, np.zeros((1, w.shape[1]), dtype=complex)])
+        self._w = w
+        self._m = wp[self._c_a] - wp[self._c_b]
+        self._m_real = _interleaved(self._m) if self._c_a.size <= _CHORD_BRANCH_LIMIT else None
+        self._set_injection_nodes(np.concatenate([self._inj_nodes, *[i for i, _ in self._shunts.values()]]))
+        self._factor_key = key
+        return True
+
+    def _set_injection_nodes(self, nodes: np.ndarray) -> None:
+        """Precompute the LU response to unit currents at ``nodes`` (where Norton currents are injected)."""
+        n = self.n_nodes
+        s_nodes = np.unique(nodes.astype(np.int64))
+        eye = np.zeros((n, s_nodes.size), dtype=complex)
+        eye[s_nodes, np.arange(s_nodes.size)] = 1.0
+        self._zs = self._lu.solve(eye) if s_nodes.size else np.zeros((n, 0), dtype=complex)  # type: ignore[attr-defined]
+        self._s_nodes = s_nodes
+        self._inj_nodes = s_nodes
+        outside = np.ones(n, dtype=bool)
+        outside[s_nodes] = False
+        self._outside_s = np.flatnonzero(outside)
+
+    def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
+        """Inverse Jacobian of F(vb) = vb - G(vb) at ``vb`` in interleaved real form (re, im per branch).
+
+        The load laws are not complex-differentiable (they depend on |V|), so d comp = A dV + B conj(dV);
+        a step is then ``vb -= K F`` with K = (I - M J)^-1, reused while it keeps contracting.
+        """
+        if self._m_real is None:
+            return None
+        nb = vb.size
+        mag = np.abs(vb)
+        m = mag * self._c_inv_vr
+        vmin, vmax, vlow = self._c_vmin, self._c_vmax, self._c_vlow
+        beta = np.zeros(nb)
+        beta[: self._c_npq] = 1.0
+        band = (m >= vmin) & (m <= vmax)
+        f = self._admittance_factor(m.copy())
+        fp = np.zeros(nb)
+        fp[band] = -(1.0 + beta[band]) * m[band] ** (-2.0 - beta[band])
+        mid = (m < vmin) & (m > vlow)
+        gm = vlow[mid] + self._c_slope[mid] * (m[mid] - vlow[mid])
+        fp[mid] = self._c_slope[mid] / m[mid] - gm / m[mid] ** 2
+        u = np.divide(vb, mag, out=np.zeros_like(vb), where=mag > 0)
+        k = self._c_k
+        a = k * (f + fp * m / 2.0) - self._c_ynom
+        b = k * fp * m * u**2 / 2.0
+        jb = np.empty((nb, 2, 2))
+        jb[:, 0, 0] = a.real + b.real
+        jb[:, 0, 1] = b.imag - a.imag
+        jb[:, 1, 0] = a.imag + b.imag
+        jb[:, 1, 1] = a.real - b.real
+        mj = np.einsum("rjk,jkl->rjl", self._m_real.reshape(2 * nb, nb, 2), jb).reshape(2 * nb, 2 * nb)
+        try:
+            kmat = np.linalg.inv(np.eye(2 * nb) - mj)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(kmat)):
+            return None
+        self._chord = kmat
+        return kmat
+
+    # ----- solve
+    def load_injections(self, v: np.ndarray) -> np.ndarray:
+        """Current (A) the loads inject into each node at voltages ``v`` (negative where they consume)."""
+        n = self.n_nodes
+        vp = np.zeros(n + 1, dtype=complex)
+        vp[:n] = v
+        out = self._c_inject @ self._branch_current(vp) if self._c_a.size else np.zeros(n, dtype=complex)
+        zs = self._z
+        if zs["a"].size:
+            yz = zs["y"].real * self._p_scale[zs["owner"]] + 1j * zs["y"].imag * self._q_scale[zs["owner"]]
+            out = out + self._z_inject @ (yz * (vp[zs["a"]] - vp[zs["b"]]))
+        return out
+
+    def _admittance_factor(self, m: np.ndarray) -> np.ndarray:
+        """Load current over ``Y_nom V`` as a function of ``m = |V| / V_rated`` (OpenDSS's load laws).
+
+        Between vminpu and vmaxpu: 1/m^2 (PQ) or 1/m (const I); above vmaxpu the constant Z matching the
+        limit; between vlowpu and vminpu the current magnitude is interpolated linearly from its vminpu value
+        down to the nominal-Z current at vlowpu; below vlowpu the nominal Z.
+        """
+        mc = np.minimum(np.maximum(m, self._c_vmin), self._c_vmax)
+        npq = self._c_npq
+        mc[:npq] *= mc[:npq]
+        f = 1.0 / mc
+        low = m < self._c_vmin
+        if low.any():
+            f[low] = self._low_factor(m[low], low)
+        return f
+
+    def _low_factor(self, m: np.ndarray, low: np.ndarray) -> np.ndarray:
+        vlow = self._c_vlow[low]
+        g = vlow + self._c_slope[low] * (m - vlow)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(m <= vlow, 1.0, g / m)
+
+    def _branch_current(self, vp: np.ndarray) -> np.ndarray:
+        vb = vp[self._c_a] - vp[self._c_b]
+        return self._c_k * self._admittance_factor(np.abs(vb) * self._c_inv_vr) * vb
+
+    def solve(
+        self, injections: np.ndarray, *, energized: np.ndarray, v0: np.ndarray | None = None
+    ) -> SolveResult:
+        """Node voltages for Norton source currents ``injections`` (A per node) on the ``energized`` nodes.
+
+        ``v0`` warm-starts the iteration (e.g. the previous step's voltages); without it the first iterate is
+        the linear solution with every load at its nominal admittance.
+        """
+        n = self.n_nodes
+        energized = np.asarray(energized, dtype=bool)
+        injections = np.asarray(injections)
+        if injections.shape != (n,) or energized.shape != (n,):
+            raise ValueError(f"injections and energized must have shape ({n},)")
+        if not self._ensure_factor(energized):
+            return SolveResult(np.zeros(n, dtype=complex), 0, math.inf, False)
+        en = None if self._all_live else self._en_f
+        if not self._dense:
+            return self._solve_sparse(injections, en, v0)
+        ca, cb = self._c_a, self._c_b
+        with np.errstate(all="ignore"):
+            # linear response to the Norton currents: cheap when they sit on shunt nodes (devices, source)
+            s_nodes = self._s_nodes
+            inj_s = injections[s_nodes]
+            if np.count_nonzero(injections) > np.count_nonzero(inj_s):
+                # currents at new nodes (e.g. a grid-following inverter without a shunt): remember them
+                new = self._outside_s[injections[self._outside_s] != 0]
+                self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
+                s_nodes = self._s_nodes
+                inj_s = injections[s_nodes]
+            v_lin = self._zs @ (inj_s if en is None else inj_s * en[s_nodes])
+            vp = self._vpad
+            vp[:n] = v_lin
+            vb_lin = vp[ca] - vp[cb]
+            if v0 is None:
+                vb = np.zeros_like(vb_lin)
+            else:
+                vp[:n] = v0 if en is None else v0 * en
+                vb = vp[ca] - vp[cb]
+            m_mat = self._m
+            k, ynom = self._c_k, self._c_ynom
+            inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
+            comp = np.zeros_like(vb)
+            residual = 0.0 if vb.size == 0 else math.inf
+            converged = vb.size == 0
+            chord = self._chord
+            built = False
+            it = 0
+            for it in range(1, self.max_iter + 1):  # noqa: B007
+                if converged:
+                    break
+                # OpenDSS load laws (see _admittance_factor, inlined for speed); comp = I - Y_nom V
+                m = np.abs(vb)
+                m *= inv_vr
+                mc = np.maximum(m, vmin)
+                np.minimum(mc, vmax, out=mc)
+                mc[:npq] *= mc[:npq]
+                f = 1.0 / mc
+                low = m < vmin
+                if low.any():
+                    f[low] = self._low_factor(m[low], low)
+                comp = k * f
+                comp -= ynom
+                comp *= vb
+                g = m_mat @ comp  # fixed-point image G(vb) = vb_lin + M comp(vb)
+                g += vb_lin
+                fx = vb - g
+                dv = np.abs(fx)
+                dv *= inv_vr
+                prev, residual = residual, float(dv.max())
+                if not math.isfinite(residual):
+                    break
+                if residual < self.tol:
+                    converged = True
+                    break
+                if chord is not None and residual < prev:
+                    # chord (frozen-Jacobian Newton) step on F(vb) = vb - G(vb)
+                    vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
+                    continue
+                if chord is not None:  # not contracting: finish with the plain fixed point
+                    chord = None
+                    self._chord = None
+                vb = g
+                if (
+                    self._m_real is not None
+                    and self.use_chord
+                    and self._chord is None
+                    and not built
+                    and residual < _CHORD_BUILD_PU
+                ):
+                    chord = self._build_chord(vb)
+                    built = True
+            v = v_lin + self._w @ comp if comp.size else v_lin
+            if en is not None:
+                v *= en
+        if converged and not np.all(np.isfinite(v)):
+            converged = False
+        return SolveResult(v, it, residual, converged)
+
+    def _solve_sparse(
+        self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None
+    ) -> SolveResult:
+        """The same fixed point, back-substituting with the sparse LU each iteration (many load branches)."""
+        n = self.n_nodes
+        lu_solve = self._lu.solve  # type: ignore[attr-defined]
+        ca, cb, inv_vr = self._c_a, self._c_b, self._c_inv_vr
+        with np.errstate(all="ignore"):
+            rhs0 = injections.astype(complex) if en is None else injections * en
+            vp = np.zeros(n + 1, dtype=complex)
+            if v0 is not None:
+                vp[:n] = v0 if en is None else v0 * en
+            vb = vp[ca] - vp[cb]
+            residual = math.inf
+            converged = False
+            it = 0
+            v = vp[:n].copy()
+            for it in range(1, self.max_iter + 1):  # noqa: B007
+                comp = (self._c_k * self._admittance_factor(np.abs(vb) * inv_vr) - self._c_ynom) * vb
+                v = lu_solve(rhs0 + self._c_inject @ comp) if comp.size else lu_solve(rhs0)
+                vp[:n] = v
+                vb_new = vp[ca] - vp[cb]
+                residual = float(np.max(np.abs(vb_new - vb) * inv_vr)) if vb.size else 0.0
+                vb = vb_new
+                if not math.isfinite(residual):
+                    break
+                if residual < self.tol:
+                    converged = True
+                    break
+            if en is not None:
+                v = v * en
+        if converged and not np.all(np.isfinite(v)):
+            converged = False
+        return SolveResult(v, it, residual, converged)
