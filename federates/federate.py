@@ -17,11 +17,14 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import signal
+import threading
 import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from json.encoder import encode_basestring_ascii as _quote
 from typing import Any, Generic, TypeVar
 
 from pydantic import BaseModel, ValidationError
@@ -86,14 +89,21 @@ class Grant:
 class Publication(Generic[M]):
     """A typed output; ``publish`` stamps the value with the federate's current time."""
 
-    def __init__(self, fed: Federate, name: str, model: type[M], description: str) -> None:
+    def __init__(
+        self, fed: Federate, name: str, model: type[M], description: str, schema: dict[str, Any] | None = None
+    ) -> None:
         self.fed, self.name, self.model, self.description = fed, name, model, description
+        self.schema = schema
         self.key = f"{fed.name}/{name}"
 
     def publish(self, value: M) -> None:
         if not isinstance(value, self.model):
             raise TypeError(f"{self.key} publishes {self.model.__name__}, got {type(value).__name__}")
         self.fed._stage_value(self.name, value.model_dump_json())
+
+    def publish_raw(self, json_text: str) -> None:
+        """Publish one JSON value as given, unchecked (replay republishes recorded values byte for byte)."""
+        self.fed._stage_value(self.name, json_text)
 
 
 class Input(Generic[M]):
@@ -121,11 +131,15 @@ class Endpoint(Generic[M]):
         self.inbox: list[Message] = []
 
     def send(self, destination: str, value: M) -> None:
-        if destination not in self.targets:
-            raise ValueError(f"{self.key} may only send to its declared targets {list(self.targets)}")
         if not isinstance(value, self.model):
             raise TypeError(f"{self.key} sends {self.model.__name__}, got {type(value).__name__}")
-        self.fed._stage_message(self.name, destination, value.model_dump_json())
+        self.send_raw(destination, value.model_dump_json())
+
+    def send_raw(self, destination: str, json_text: str) -> None:
+        """Send one JSON message as given, unchecked (for replay)."""
+        if destination not in self.targets:
+            raise ValueError(f"{self.key} may only send to its declared targets {list(self.targets)}")
+        self.fed._stage_message(self.name, destination, json_text)
 
 
 @dataclass(slots=True)
@@ -212,12 +226,18 @@ class Federate:
         self._sec_unrecorded: list[str] = []
 
     # ----------------------------------------------------------------- declarations
-    def publish(self, name: str, model: type[M], *, description: str = "") -> Publication[M]:
-        """Declare a typed publication ``<self>/<name>``."""
+    def publish(
+        self, name: str, model: type[M], *, description: str = "", schema: dict[str, Any] | None = None
+    ) -> Publication[M]:
+        """Declare a typed publication ``<self>/<name>``.
+
+        ``schema`` replaces the JSON Schema generated from ``model`` in the registration (and so in the log):
+        replay declares recorded publications with the schemas stored in the log and `Publication.publish_raw`.
+        """
         self._require_state("created", "declare publications")
         if not valid_pub_name(name) or name in self._publications:
             raise ScenarioError(f"{self.name}: publication name {name!r} is invalid or declared twice")
-        pub = Publication(self, name, model, description)
+        pub = Publication(self, name, model, description, schema)
         self._publications[name] = pub
         return pub
 
@@ -263,7 +283,10 @@ class Federate:
             "period": self.grid.period,
             "offset": self.grid.offset,
             "same_time": self.same_time,
-            "pubs": {n: _schema(p.model, p.description) for n, p in self._publications.items()},
+            "pubs": {
+                n: p.schema if p.schema is not None else _schema(p.model, p.description)
+                for n, p in self._publications.items()
+            },
             "subs": sorted(self._inputs),
             "endpoints": {n: sorted(e.targets) for n, e in self._endpoints.items()},
         }
@@ -411,11 +434,26 @@ class Federate:
     def records(self) -> Iterator[tuple[str, dict[str, Any]]]:
         """For the recorder: yield ``(src, frame)`` in deterministic (t, src) order until all finish.
 
+        In these frames ``v`` maps each publication to its published JSON *text* (a string), not the value.
+
         On an abort it keeps draining for up to 1 s, until every surviving federate has sent its last batch,
         then yields everything it holds (still in order) and raises the abort, so the log keeps all of it.
+        After `interrupt` it does the same and raises ``KeyboardInterrupt``.
         """
         if self.role != "recorder":
             raise SimulationError("records() is for the recorder federate")
+        return self._records()
+
+    def interrupt(self) -> None:
+        """For the recorder, safe in a signal handler: make `records` drain the last batches, then stop.
+
+        A ``KeyboardInterrupt`` raised into the recorder's loop could hit it between two writes and lose the
+        frames it still holds; a message to its own inbox is handled at a clean point instead.
+        """
+        with contextlib.suppress(Exception):
+            self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "interrupt"}))
+
+    def _records(self) -> Iterator[tuple[str, dict[str, Any]]]:
         heads: dict[str, deque[dict[str, Any]]] = {s: deque() for s in self._streams}
         promise: dict[str, int] = dict.fromkeys(self._streams, INIT - 1)
         nxt: dict[str, int] = dict.fromkeys(self._streams, 0)
@@ -424,13 +462,20 @@ class Federate:
         ended: set[str] = set()
         abort: FederateFailed | None = None
         abort_deadline = 0.0
+        interrupted = False
         while len(finished) < len(heads) or any(heads.values()):
             safe = min((promise[s] for s in heads if s not in finished), default=NEVER)
-            ready = [(q[0]["t"], s) for s, q in heads.items() if q and q[0]["t"] < safe]
+            # every frame below the safe time, at once (the promises cannot move while we yield them);
+            # sorted by (t, src), in stream order within one src
+            ready: list[tuple[int, str, int, dict[str, Any]]] = []
+            for s, q in heads.items():
+                while q and q[0]["t"] < safe:
+                    fr = q.popleft()
+                    ready.append((fr["t"], s, len(ready), fr))
             if ready:
-                ready.sort()
-                src = ready[0][1]
-                yield src, heads[src].popleft()
+                ready.sort(key=_by_time_src_seq)
+                for _, src, _, fr in ready:
+                    yield src, fr
                 continue
             if len(finished) == len(heads):
                 break
@@ -442,6 +487,8 @@ class Federate:
                     rest = sorted((fr["t"], s, i, fr) for s, q in heads.items() for i, fr in enumerate(q))
                     for _, s, _, fr in rest:
                         yield s, fr
+                    if interrupted:
+                        raise KeyboardInterrupt("interrupted (SIGINT/SIGTERM)")
                     raise abort
                 screened = self._screen(*got)
                 if screened is None:
@@ -483,6 +530,10 @@ class Federate:
                     promise[src] = fr["next"]
                     if fr.get("fin"):
                         finished.add(src)
+            elif msg["k"] == "interrupt":
+                if abort is None:
+                    abort = FederateFailed(self.name, "interrupted (SIGINT/SIGTERM)")
+                    abort_deadline, interrupted = time.monotonic() + 1.0, True
             elif abort is None:
                 try:
                     self._handle_ctl(msg, key)
@@ -530,7 +581,9 @@ class Federate:
             out.sender.put(f'{{"k":"f","src":"{self.name}","seq":{out.seq}{head_tail}{body}{fin}}}'.encode())
             out.seq += 1
         if self._recorder is not None:
-            vals = [f'"{n}":{raw}' for n, raw in staged.items()]
+            # values as JSON strings holding the raw JSON: the recorder writes them without decoding and
+            # re-encoding each one (its main cost per message), so the log holds the publisher's exact bytes
+            vals = [f'"{n}":{_quote(raw)}' for n, raw in staged.items()]
             ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
             fr = _frame_bytes(self.name, 0, t, promise, vals, ms, final, wall=time.time_ns()).decode()
             if self._sec_unrecorded:
@@ -552,10 +605,12 @@ class Federate:
         if force or len(self._rec_batch) >= RECORDER_BATCH_FRAMES or now - self._rec_last >= RECORDER_BATCH_SECONDS:
             body = ",".join(self._rec_batch)
             flag = ',"end":true' if end else ""
-            rec.sender.put(f'{{"k":"fb","src":"{self.name}","seq":{rec.seq}{flag},"frames":[{body}]}}'.encode())
-            rec.seq += 1
-            self._rec_batch = []
-            self._rec_last = now
+            payload = f'{{"k":"fb","src":"{self.name}","seq":{rec.seq}{flag},"frames":[{body}]}}'.encode()
+            with _signals_deferred():  # sent and counted, or neither: else the recorder sees a repeated batch
+                rec.sender.put(payload)
+                rec.seq += 1
+                self._rec_batch = []
+                self._rec_last = now
 
     # ----------------------------------------------------------------- internals: receiving
     def _lower_bound(self, target: int) -> int:
@@ -800,6 +855,32 @@ class Federate:
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "lost"}))
 
 
+_DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Run the block without Python signal handlers; a SIGINT/SIGTERM that came meanwhile is handled after it.
+
+    A handler that raises (``KeyboardInterrupt``) runs right after the C call in progress returns, e.g. right
+    after a ``put`` and before the bookkeeping that goes with it. Only the main thread handles signals.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum)) for sig in _DEFERRED_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if pending:
+            signal.raise_signal(pending[0])  # now to the restored handler
+
+
+def _by_time_src_seq(item: tuple[int, str, int, Any]) -> tuple[int, str, int]:
+    return item[0], item[1], item[2]
 def _key_sender(key: str) -> str:
     """The ``<src>`` chunk of ``cosim/<run>/f/<src>/<dst>`` (what zenoh says, not what the payload claims)."""
     parts = key.split("/")

@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,8 +62,20 @@ def build_app(scenario: Scenario, name: str, out_dir: Path) -> Any:
     return cls(name, params, scenario, spec, out_dir)
 
 
+REPEAT_SIGNAL_S = 1.0
+
+
 def _install_signal_handlers() -> None:
+    # Ctrl-C reaches every process of the group, and `cosim run` forwards it to its children as well: the
+    # second delivery must not cut the shutdown the first one started (final batches, files). A signal more
+    # than REPEAT_SIGNAL_S later interrupts again.
+    first: list[float] = []
+
     def raise_interrupt(signum: int, frame: object) -> None:
+        now = time.monotonic()
+        if first and now - first[0] < REPEAT_SIGNAL_S:
+            return
+        first[:] = [now]
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
     signal.signal(signal.SIGTERM, raise_interrupt)
@@ -212,13 +224,19 @@ def launch(
     on_progress: Callable[[int, int, float], None] | None = None,
     grace_s: float = 10.0,
     python: str = sys.executable,
+    connect: Sequence[str] = (),
 ) -> LaunchResult:
-    """Start the coordinator and all federates as processes and wait for the run to finish."""
+    """Start the coordinator and all federates as processes and wait for the run to finish.
+
+    ``connect``: extra zenoh endpoints (a router, another host) every process also connects to, so that
+    processes outside this launch can see the run's traffic (``cosim replay --connect``).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     run_id = run_id or f"{scenario.name}-{secrets.token_hex(4)}".replace("_", "-")
     resolved = out_dir / "scenario.resolved.json"
     resolved.write_text(json.dumps(document, indent=1, sort_keys=False))
     base = [python, "-m", "federates.cli"]
+    extra = [arg for ep in connect for arg in ("--connect", ep)]
     env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **os.environ,
            "PYTHONUNBUFFERED": "1"}
     t0 = time.monotonic()
@@ -229,7 +247,7 @@ def launch(
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         coord = subprocess.Popen(
             [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, "--listen", endpoint,
-             "--progress", "--join-timeout", str(join_timeout)],
+             "--progress", "--join-timeout", str(join_timeout), *extra],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         )
         assert coord.stdout is not None
@@ -257,6 +275,7 @@ def launch(
                 endpoint,
                 "--out",
                 str(out_dir),
+                *extra,
             ],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,

@@ -21,6 +21,7 @@ _KINDS: dict[str, str] = {
     "secondary": "federates.apps.secondary:Secondary",
     "attacker": "federates.apps.attacker:Attacker",
     "toy.plant": "federates.apps.plant:Plant",
+    "replay.source": "federates.apps.replay_source:ReplaySource",
 }
 
 

@@ -8,13 +8,31 @@ so the same scenario and seed give the same file content (``publish_time`` is wa
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
 one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@security`` (forged or replayed
 messages it dropped). Metadata: the scenario, run id, seed,
-versions, wall-clock start/stop and the exit status.
+versions, wall-clock start/stop and the exit status (``end.status``: ``ok``, ``aborted: <reason>``,
+``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and targeted messages written).
+
+Ending: when the run aborts (a federate died) or the recorder gets SIGINT/SIGTERM, it keeps draining the
+survivors' last batches for up to 1 s, writes every frame it holds and finalises the file (summary, index).
+Signals do not raise into the write loop (that could drop frames held in memory); they ask `Federate.records`
+to stop at a clean point, and are ignored while the file is being finalised.
+
+A federate killed with SIGKILL takes its unsent batch of frames to the recorder with it (at most
+``RECORDER_BATCH_SECONDS`` = 50 ms or 256 frames); the survivors' frames are all written.
+
+Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks, see `federates.mcaplog`).
+A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
+next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
+`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them, are
+lost — plus what had not reached the recorder yet: frames held until every federate promised past them
+and the senders' unsent batches (≤ 50 ms or 256 frames each, `federates.federate.RECORDER_BATCH_SECONDS`).
 """
 
 from __future__ import annotations
 
 import json
 import platform
+import signal
+import threading
 import time
 from importlib import metadata as md
 from typing import Any, ClassVar
@@ -25,7 +43,11 @@ from ..errors import FederateFailed
 from ..federate import Federate
 from .base import App
 
-__all__ = ["Recorder", "TimeRecord"]
+__all__ = ["CHUNK_BYTES", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord"]
+
+CHUNK_BYTES = 64 * 1024
+FLUSH_INTERVAL_S = 0.25
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class TimeRecord(BaseModel):
@@ -71,11 +93,17 @@ class Recorder(App):
     def run(self, fed: Federate) -> None:
         from ..mcaplog import McapLog, schema_for
 
+        # everything that does not need the plan is done before the run starts, not on its clock
+        versions = _versions()
+        resolved = json.dumps(self.scenario.model_dump(mode="json"), sort_keys=True)
+        time_schema, msg_schema = schema_for(TimeRecord), schema_for(MessageRecord)
+        sec_schema = schema_for(SecurityEvent)
         fed.enter_initializing_mode()
         path = self.out_dir / "run.mcap"
-        log = McapLog(path, overwrite=True)
+        log = McapLog(path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S)
         status = "ok"
         count = 0
+        previous = _route_signals(lambda signum, frame: fed.interrupt())
         try:
             chans: dict[str, int] = {}
             for name, info in sorted(fed.plan["federates"].items()):
@@ -83,11 +111,9 @@ class Recorder(App):
                     continue
                 for pub, schema in sorted(info["pubs"].items()):
                     chans[f"{name}/{pub}"] = log.register_channel(f"{name}/{pub}", schema.get("title", "Value"), schema)
-                chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord", schema_for(TimeRecord))
-                chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord", schema_for(MessageRecord))
-                chans[f"{name}/@security"] = log.register_channel(
-                    f"{name}/@security", "SecurityEvent", schema_for(SecurityEvent)
-                )
+                chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord", time_schema)
+                chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord", msg_schema)
+                chans[f"{name}/@security"] = log.register_channel(f"{name}/@security", "SecurityEvent", sec_schema)
             log.add_metadata(
                 "run",
                 {
@@ -98,16 +124,15 @@ class Recorder(App):
                     "start_wall_ns": str(time.time_ns()),
                 },
             )
-            log.add_metadata("versions", _versions())
-            resolved = json.dumps(self.scenario.model_dump(mode="json"), sort_keys=True)
+            log.add_metadata("versions", versions)
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")
             for src, fr in fed.records():
                 t = fr["t"]
                 log_t = max(t, 0)
                 wall = int(fr.get("w", 0))
-                for pub, value in fr.get("v", {}).items():
-                    log.write(chans[f"{src}/{pub}"], log_t, wall, json.dumps(value).encode())
+                for pub, raw in fr.get("v", {}).items():  # the published JSON text, as a string
+                    log.write(chans[f"{src}/{pub}"], log_t, wall, raw.encode())
                     count += 1
                 for ep, dst, value in fr.get("m", []):
                     log.write(
@@ -123,9 +148,30 @@ class Recorder(App):
         except FederateFailed as exc:
             status = f"aborted: {exc}"
             raise
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
         except BaseException as exc:
             status = f"recorder failed: {exc!r}"
             raise
         finally:
-            log.add_metadata("end", {"status": status, "stop_wall_ns": str(time.time_ns()), "messages": str(count)})
-            log.close()
+            _route_signals(lambda signum, frame: None)  # finalising must not be cut short by a second Ctrl-C
+            try:
+                log.add_metadata(
+                    "end", {"status": status, "stop_wall_ns": str(time.time_ns()), "messages": str(count)}
+                )
+                log.close()
+            finally:
+                _restore_signals(previous)
+
+
+def _route_signals(handler: Any) -> dict[int, Any]:
+    """Install ``handler`` for SIGINT/SIGTERM (main thread only; elsewhere signals cannot be handled)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, handler) for sig in _SIGNALS}
+
+
+def _restore_signals(previous: dict[int, Any]) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
