@@ -106,10 +106,16 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
             )
             for i in range(1, n)
         ]
-        out, _ = procs[0].communicate(timeout=600)
-        for p in procs[1:]:
-            p.wait(timeout=60)
-        broker.wait(timeout=60)
+        try:
+            out, _ = procs[0].communicate(timeout=max(60.0, steps / 100))
+            for p in procs[1:]:
+                p.wait(timeout=60)
+            broker.wait(timeout=60)
+        except subprocess.TimeoutExpired as exc:  # a stuck peer is reported as a failed run, never a hang
+            for p in [*procs, broker]:
+                p.kill()
+                p.wait()
+            raise RuntimeError(f"HELICS {core} run did not finish (N={n})") from exc
     wall = float(out.strip().splitlines()[-1])
     return {"steps_per_s": steps / wall, "wall_s": wall}
 
