@@ -29,18 +29,22 @@ if role == "hub":
 else:
     pubs = [s.declare_publisher(f"raw/a{idx}/hub", congestion_control=zenoh.CongestionControl.BLOCK)]
 for p in pubs:
-    while not p.matching_status.matching: time.sleep(0.01)
+    while not p.matching_status.matching:
+        time.sleep(0.01)
 time.sleep(1.0)
 t0 = time.perf_counter()
 if role == "hub":
     for k in range(steps):
-        for p in pubs: p.put(b'{"k":"f","t":%d}' % k)
-        for _ in range(n - 1): sub.recv()
+        for p in pubs:
+            p.put(b'{"k":"f","t":%d}' % k)
+        for _ in range(n - 1):
+            sub.recv()
 else:
     for k in range(steps):
         sub.recv()
         pubs[0].put(b'{"k":"f","t":%d}' % k)
 wall = time.perf_counter() - t0
-if role == "hub": print(f"raw N={n}: {steps/wall:.0f} steps/s")
+if role == "hub":
+    print(f"raw N={n}: {steps / wall:.0f} steps/s")
 time.sleep(0.3)
 s.close()
