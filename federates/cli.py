@@ -117,31 +117,43 @@ def _federate(
     from .protocol import valid_name
     from .runner import build_app, run_federate
     from .scenario import load_scenario
-    from .zenoh_transport import ZenohConfig
 
     if not valid_name(run_id):
         raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
     sc, doc = load_scenario(scenario, sets, deep=name)
     build_app(sc, name, out)
     _apply_bus(sc, name)
-    try:
-        ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
-    except Exception as exc:
-        raise ScenarioError(str(exc)) from exc
+    _check_endpoints(mode, connect, listen)
     if check:
         typer.echo(f"ok: federate {name} of {sc.name} would join run {run_id}")
         return
     if sets:
-        import json
-        import tempfile
-
-        tmp = Path(tempfile.mkdtemp()) / "scenario.json"
-        tmp.write_text(json.dumps(doc))
-        scenario = tmp
+        scenario = _resolved_file(doc)
     out.mkdir(parents=True, exist_ok=True)
     code = run_federate(scenario, name, run_id, connect=connect, listen=listen, out_dir=out, mode=mode)
     if code:
         raise typer.Exit(code)
+
+
+def _check_endpoints(mode: str, connect: list[str], listen: list[str]) -> None:
+    """Validate zenoh mode and endpoints before joining (a bad endpoint is bad input: exit 2)."""
+    from .errors import ScenarioError
+    from .zenoh_transport import ZenohConfig
+
+    try:
+        ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
+    except Exception as exc:
+        raise ScenarioError(str(exc)) from exc
+
+
+def _resolved_file(doc: dict) -> Path:  # type: ignore[type-arg]
+    """Write a scenario document with --set overrides applied, for the process that runs it."""
+    import json
+    import tempfile
+
+    path = Path(tempfile.mkdtemp()) / "scenario.json"
+    path.write_text(json.dumps(doc))
+    return path
 
 
 @app.command()
@@ -188,7 +200,6 @@ def _coordinator(
     from .runner import run_coordinator
     from .scenario import load_scenario
     from .security import COORDINATOR_USER
-    from .zenoh_transport import ZenohConfig
 
     if not valid_name(run_id):
         raise ScenarioError(f"--run-id {run_id!r}: use letters, digits, '_', '.', '-'")
@@ -196,19 +207,12 @@ def _coordinator(
         raise ScenarioError("--join-timeout must be > 0 seconds")
     sc, doc = load_scenario(scenario, sets, deep=False)
     _apply_bus(sc, COORDINATOR_USER)
-    try:
-        ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)).to_zenoh()
-    except Exception as exc:
-        raise ScenarioError(str(exc)) from exc
+    _check_endpoints(mode, connect, listen)
     if check:
         typer.echo(f"ok: coordinator of {sc.name} would run {run_id}")
         return
     if sets:
-        import json
-        import tempfile
-
-        scenario = Path(tempfile.mkdtemp()) / "scenario.json"
-        scenario.write_text(json.dumps(doc))
+        scenario = _resolved_file(doc)
     code = run_coordinator(
         scenario, run_id, listen=listen, connect=connect, progress=progress, join_timeout=join_timeout, mode=mode
     )
