@@ -96,7 +96,8 @@ def run_scenario(
                 bar.update(task, completed=sim, sim=sim / SECOND, rtf=(sim / SECOND) / elapsed if elapsed else 0)
 
             res = launch(scenario, doc, out_dir, on_progress=on_progress)
-            bar.update(task, completed=scenario.stop_time if res.ok else None)
+            if res.ok:  # the last progress report is up to 0.25 s old: show the run as complete
+                bar.update(task, completed=scenario.stop_time, sim=scenario.stop_time / SECOND)
     else:
         res = launch(scenario, doc, out_dir)
     summary = summarize_run(res, scenario, dac=dac_on)
