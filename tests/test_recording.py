@@ -147,7 +147,8 @@ def _finish(proc: subprocess.Popen[bytes]) -> tuple[int, str]:
 
 def _assert_consecutive(path: Path, topic: str) -> list[float]:
     values = [m.data["value"] for m in iter_messages(path, [topic])]
-    assert values == [-1.0, *map(float, range(len(values) - 1))], f"{topic}: gap or duplicate"
+    # an empty log is a valid prefix (a federate killed before its first recorder batch left)
+    assert values == [-1.0, *map(float, range(len(values) - 1))][: len(values)], f"{topic}: gap or duplicate"
     return values
 
 
