@@ -198,7 +198,7 @@ class Coordinator:
             if who in self._done:
                 return None
             check = getattr(self._t, "token_alive", None)
-            if check is not None and check(alive_key(self.run_id, who)):
+            if check is not None and self._still_alive(check, alive_key(self.run_id, who)):
                 # a token can be undeclared and redeclared while the mesh re-routes; the process is alive
                 self._report({"event": "spurious_token_loss", "federate": who})
                 self._alive.add(who)
@@ -276,6 +276,17 @@ class Coordinator:
             self._alive.discard(name)
             with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, _LOCAL, COORD), encode({"k": "gone", "who": name}))
+
+    @staticmethod
+    def _still_alive(check: Callable[[str], bool], key: str) -> bool:
+        # While the peer mesh re-routes (a federate reached first through another peer, then directly), a
+        # token can vanish on one route before it is known on the other: ask a few times over 0.3 s.
+        for attempt in range(4):
+            if check(key):
+                return True
+            if attempt < 3:
+                time.sleep(0.1)
+        return False
 
     def _report(self, event: dict[str, Any]) -> None:
         if self._progress is not None:

@@ -54,6 +54,12 @@ class ZenohConfig:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
             conf.insert_json5("transport/link/tx/lease", str(self.lease_ms))
             conf.insert_json5("transport/link/tx/keep_alive", "5")
+            # Only the peer with the greater id opens a gossip-discovered link: two peers dialling each other
+            # at once made one of the twin links close, and the tokens declared on it vanish for a moment
+            # (seen as a federate "disappearing" from the coordinator).
+            conf.insert_json5(
+                "scouting/gossip/autoconnect_strategy", '{peer: {to_router: "always", to_peer: "greater-zid"}}'
+            )
             for key, value in extra.items():
                 conf.insert_json5(key, json.dumps(value))
         except Exception as exc:  # zenoh raises its own error types for bad config

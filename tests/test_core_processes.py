@@ -207,8 +207,8 @@ def test_two_concurrent_runs_share_one_bus(tmp_path: Path, cosim_cmd: list[str])
                     ]
                 )
             )
-    for p in procs:
-        assert p.wait(timeout=60) == 0
+    codes = [p.wait(timeout=60) for p in procs]
+    assert codes == [0] * len(procs), codes
     assert seen(tmp_path / "one", "b") == seen(tmp_path / "two", "b")
     assert len(seen(tmp_path / "one", "d")) == 31  # init + every value of a, none from the other run
 
