@@ -838,6 +838,16 @@ class Federate:
         if kind == "abort":
             raise FederateFailed(msg.get("federate", "?"), f"run aborted by the coordinator: {msg.get('reason')}")
         if kind == "lost":
+            # A coordinator that aborts the run and exits: its abort (with the reason) and the loss of its token
+            # race; look briefly for the abort so the user is told why.
+            deadline = time.monotonic() + 0.3
+            while (left := deadline - time.monotonic()) > 0:
+                got = self._inbox.recv(left)
+                if got is None:
+                    break
+                screened = self._screen(*got)
+                if screened is not None and screened[0]["k"] == "abort":
+                    self._handle_ctl(screened[0], got[0])
             raise FederateFailed(COORD, "the coordinator disappeared from the bus; aborting")
         if kind == "reject":
             raise ScenarioError(msg.get("reason", "rejected by the coordinator"))
