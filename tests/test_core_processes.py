@@ -8,6 +8,7 @@ federate named at start, two concurrent runs on one bus, bad scenarios.
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 import time
@@ -178,36 +179,39 @@ def test_missing_federate_is_named_at_start(tmp_path: Path, cosim_cmd: list[str]
 
 
 def test_two_concurrent_runs_share_one_bus(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """Two runs on one bus: a zenoh router that every process of both runs joins as a client."""
     from federates.runner import free_port
 
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([*cosim_cmd, "router", "--listen", ep])
+    deadline = time.monotonic() + 30  # clients fail at once if the router is not listening yet: poll for it
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            break
+        except OSError:
+            assert router.poll() is None and time.monotonic() < deadline, "the router did not start listening"
+            time.sleep(0.05)
     procs = []
     for run in ("one", "two"):
         out = tmp_path / run
         out.mkdir()
         sc = out / "s.json"
         sc.write_text(json.dumps(counters_doc(stop_ms=30) | {"record": False}))
-        args = ["--listen", ep] if run == "one" else ["--connect", ep]
-        procs.append(subprocess.Popen([*cosim_cmd, "coordinator", "--scenario", str(sc), "--run-id", run, *args]))
+        client = ["--mode", "client", "--connect", ep]
+        procs.append(subprocess.Popen([*cosim_cmd, "coordinator", "--scenario", str(sc), "--run-id", run, *client]))
         for n in "abcde":
             procs.append(
                 subprocess.Popen(
-                    [
-                        *cosim_cmd,
-                        "federate",
-                        n,
-                        "--scenario",
-                        str(sc),
-                        "--run-id",
-                        run,
-                        "--connect",
-                        ep,
-                        "--out",
-                        str(out),
-                    ]
+                    [*cosim_cmd, "federate", n, "--scenario", str(sc), "--run-id", run, *client, "--out", str(out)]
                 )
             )
-    codes = [p.wait(timeout=60) for p in procs]
+    try:
+        codes = [p.wait(timeout=60) for p in procs]
+    finally:
+        router.terminate()
+        router.wait(timeout=30)
     assert codes == [0] * len(procs), codes
     assert seen(tmp_path / "one", "b") == seen(tmp_path / "two", "b")
     assert len(seen(tmp_path / "one", "d")) == 31  # init + every value of a, none from the other run
