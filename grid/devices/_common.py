@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -37,3 +38,32 @@ def check_v_base(v_base: float) -> float:
     if not (math.isfinite(v_base) and v_base > 0.0):
         raise ValueError(f"v_base (line-to-neutral V) must be positive and finite, got {v_base}")
     return float(v_base)
+
+
+class SingleDevice:
+    """The per-device contract of docs/grid-api.md on top of a bank of one (shared by Gfm, Diesel, Gfl)."""
+
+    bank: Any
+    name: str
+    nodes: np.ndarray
+
+    def _attach(self, bank: Any, name: str) -> None:
+        self.bank = bank
+        self.name = name
+        self.nodes = bank.nodes[0]
+
+    def norton_admittance(self) -> np.ndarray:
+        """3×3 Norton admittance (S); zero for a current source."""
+        return self.bank.admittance(0)
+
+    def norton_current(self) -> np.ndarray:
+        """(3,) Norton source current (A) for the present state."""
+        return self.bank.i_norton[0].copy()
+
+    def predict(self, v_terminal: np.ndarray, dt: float) -> None:
+        """Euler predictor from the terminal voltages (3, V)."""
+        self.bank.predict(np.asarray(v_terminal, dtype=complex)[None, :], dt)
+
+    def correct(self, v_terminal: np.ndarray, dt: float) -> None:
+        """Trapezoidal corrector from the terminal voltages (3, V) of the predictor solve."""
+        self.bank.correct(np.asarray(v_terminal, dtype=complex)[None, :], dt)

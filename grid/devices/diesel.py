@@ -37,6 +37,7 @@ from grid.devices._common import (
     A_OP,
     F_NOMINAL_HZ,
     W_REF,
+    SingleDevice,
     as_nodes,
     check_v_base,
     positive_sequence,
@@ -503,34 +504,16 @@ class DieselBank:
         )
 
 
-class Diesel:
+class Diesel(SingleDevice):
     """One diesel generator with the per-device contract of docs/grid-api.md (a bank of one)."""
 
     def __init__(self, params: DieselParams, nodes: Sequence[int], v_base: float, name: str = "dg") -> None:
-        self.bank = DieselBank([params], [nodes], [v_base], [name])
-        self.name = name
-        self.nodes = self.bank.nodes[0]
-
-    def norton_admittance(self) -> np.ndarray:
-        """3×3 Norton admittance (S)."""
-        return self.bank.admittance(0)
-
-    def norton_current(self) -> np.ndarray:
-        """(3,) Norton current (A)."""
-        return self.bank.i_norton[0].copy()
+        self._attach(DieselBank([params], [nodes], [v_base], [name]), name)
 
     def initialize(self, v: np.ndarray, s: complex) -> None:
         """Initialise from a power flow: terminal voltages (3, V), output power s (VA), balanced per phase."""
         v = np.asarray(v, dtype=complex)
         self.bank.initialize(v[None, :], np.conj(s / 3.0 / v)[None, :])
-
-    def predict(self, v_terminal: np.ndarray, dt: float) -> None:
-        """Euler predictor."""
-        self.bank.predict(np.asarray(v_terminal, dtype=complex)[None, :], dt)
-
-    def correct(self, v_terminal: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector."""
-        self.bank.correct(np.asarray(v_terminal, dtype=complex)[None, :], dt)
 
     def redispatch(self, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
         """New power and/or frequency reference."""

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from grid.devices._common import A_OP, PHASE_SHIFT, W_REF, as_nodes, check_v_base, positive_sequence
+from grid.devices._common import A_OP, PHASE_SHIFT, W_REF, SingleDevice, as_nodes, check_v_base, positive_sequence
 from grid.devices.ride_through import RideThrough, RideThroughSettings, TripEvent
 
 __all__ = ["Gfl", "GflBank", "GflMeasurement", "GflParams"]
@@ -330,35 +330,17 @@ class GflBank:
                               online=bool(self.online[k]))
 
 
-class Gfl:
+class Gfl(SingleDevice):
     """One GFL with the per-device contract of docs/grid-api.md (a bank of one)."""
 
     def __init__(self, params: GflParams, nodes: Sequence[int], v_base: float, name: str = "gfl",
                  *, p_ref_pu: float = 0.0, q_ref_pu: float = 0.0) -> None:
-        self.bank = GflBank([params], [nodes], [v_base], [name])
+        self._attach(GflBank([params], [nodes], [v_base], [name]), name)
         self.bank.set_refs(0, p_ref_pu, q_ref_pu)
-        self.name = name
-        self.nodes = self.bank.nodes[0]
-
-    def norton_admittance(self) -> np.ndarray:
-        """Zero: a current source."""
-        return self.bank.admittance(0)
-
-    def norton_current(self) -> np.ndarray:
-        """(3,) injected current (A)."""
-        return self.bank.i_norton[0].copy()
 
     def initialize(self, v: np.ndarray, s: complex | None = None) -> None:
         """Lock on the power-flow voltage (3, V); ``s`` is implied by the references and ignored."""
         self.bank.initialize(np.asarray(v, dtype=complex)[None, :])
-
-    def predict(self, v_terminal: np.ndarray, dt: float) -> None:
-        """Euler predictor."""
-        self.bank.predict(np.asarray(v_terminal, dtype=complex)[None, :], dt)
-
-    def correct(self, v_terminal: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector."""
-        self.bank.correct(np.asarray(v_terminal, dtype=complex)[None, :], dt)
 
     def check_ride_through(self, t_s: float, dt: float, v_terminal: np.ndarray) -> list[TripEvent]:
         """Advance the trip timers one step."""

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from grid.devices._common import W_REF, as_nodes, check_v_base, positive_sequence
+from grid.devices._common import W_REF, SingleDevice, as_nodes, check_v_base, positive_sequence
 
 _BAL_ANGLES = np.array([0.0, -2.0 * np.pi / 3.0, 2.0 * np.pi / 3.0])
 
@@ -450,21 +450,11 @@ class GfmBank:
             pset_pu=float(self.pset[k]), current_limited=bool(self.limited[k]),
         )
 
-class Gfm:
+class Gfm(SingleDevice):
     """One GFM with the per-device contract of docs/grid-api.md (a bank of one)."""
 
     def __init__(self, params: GfmParams, nodes: Sequence[int], v_base: float, name: str = "gfm") -> None:
-        self.bank = GfmBank([params], [nodes], [v_base], [name])
-        self.name = name
-        self.nodes = self.bank.nodes[0]
-
-    def norton_admittance(self) -> np.ndarray:
-        """3×3 Norton admittance (S)."""
-        return self.bank.admittance(0)
-
-    def norton_current(self) -> np.ndarray:
-        """(3,) Norton source current (A) for the present state."""
-        return self.bank.i_norton[0].copy()
+        self._attach(GfmBank([params], [nodes], [v_base], [name]), name)
 
     def initialize(self, v: np.ndarray, s: complex) -> None:
         """Initialise from a power flow: terminal voltages v (3, V) and the total output power s (VA).
@@ -474,14 +464,6 @@ class Gfm:
         v = np.asarray(v, dtype=complex)
         i_term = np.conj(s / 3.0 / v)
         self.bank.initialize(v[None, :], i_term[None, :])
-
-    def predict(self, v_terminal: np.ndarray, dt: float) -> None:
-        """Euler predictor from the terminal voltages (3, V)."""
-        self.bank.predict(np.asarray(v_terminal, dtype=complex)[None, :], dt)
-
-    def correct(self, v_terminal: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector from the terminal voltages (3, V) of the predictor solve."""
-        self.bank.correct(np.asarray(v_terminal, dtype=complex)[None, :], dt)
 
     def set_pset(self, pset_pu: float) -> None:
         """New droop set-point (pu)."""
