@@ -6,12 +6,23 @@ timeout, so a small watchdog thread puts a session-local wake-up message on the 
 congestion control BLOCK never loses a message; a liveliness token disappears ~ms after its process dies and
 after the transport lease when a process is stopped (we lower the lease to 1.5 s so stalls are seen within 2 s);
 sessions must be closed explicitly or a process holding callback subscribers can hang at exit.
+
+zenoh's low-latency transport (opt-in: ``COSIM_ZENOH_LOWLATENCY=1``) writes each message on the link from the
+calling thread instead of handing it to a batching thread: measured on the 2-core machine it cuts zenoh's own
+CPU per step of the black-start grid federate by ~40 % and raises a bare zenoh lockstep's throughput by 20-30 %,
+but end to end the gain was within the noise and 3 of 86 start-ups of a six-process run hung or lost a
+federate's token (0 of 38 without it), so it is not the default. It does not fragment: a message of ~49 kB or
+more silently breaks the link (measured; zenoh issue #1087), so every payload above ``FRAGMENT_BYTES`` is sent
+here as fragments on the same key and reassembled by the receiver (in both modes). A key has a single publisher
+in cosim and one publisher's messages on one key arrive in order, so a key's fragments arrive contiguous and in
+order.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -21,9 +32,29 @@ import zenoh
 
 from .errors import TransportError
 
-__all__ = ["ZenohConfig", "ZenohTransport"]
+__all__ = ["FRAGMENT_BYTES", "ZenohConfig", "ZenohTransport"]
 
 _WAKE = b"\x00wake"
+#: payloads above this many bytes travel as fragments (the low-latency transport breaks at ~49 kB)
+FRAGMENT_BYTES = 32 * 1024
+_FRAG_MORE = b"\x01M"  # a fragment with more to come; cosim's own messages are JSON and start with "{"
+_FRAG_END = b"\x01E"  # the last fragment
+_MAX_REASSEMBLY = 64 * 1024 * 1024  # a forged endless fragment stream must not exhaust memory
+ENV_LOWLATENCY = "COSIM_ZENOH_LOWLATENCY"
+ENV_EXTRA = "COSIM_ZENOH_CONFIG"
+
+
+def _lowlatency_default() -> bool:
+    return os.environ.get(ENV_LOWLATENCY, "0").strip().lower() in ("1", "true", "yes", "on")
+
+
+def _fragments(payload: bytes) -> list[bytes]:
+    """The wire pieces of one payload: itself when small, else fragments of at most FRAGMENT_BYTES."""
+    if len(payload) <= FRAGMENT_BYTES:
+        return [payload]
+    step = FRAGMENT_BYTES - len(_FRAG_MORE)
+    pieces = [payload[i : i + step] for i in range(0, len(payload), step)]
+    return [(_FRAG_END if i == len(pieces) - 1 else _FRAG_MORE) + piece for i, piece in enumerate(pieces)]
 
 
 @dataclass(frozen=True)
@@ -34,13 +65,14 @@ class ZenohConfig:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
     lease_ms: int = 1500
+    lowlatency: bool = field(default_factory=_lowlatency_default)
     extra: dict[str, object] = field(default_factory=dict)
 
     def to_zenoh(self) -> zenoh.Config:
         """Build the zenoh config; bus security from ``COSIM_ZENOH_*`` (``federates.security``) comes first."""
         from .security import env_extra
 
-        extra = {**env_extra(self.mode), **self.extra}
+        extra = {**env_extra(self.mode), **_env_config(), **self.extra}
         if self.mode not in ("peer", "client", "router"):
             raise TransportError(f"zenoh mode must be peer, client or router, not {self.mode!r}")
         for ep in (*self.listen, *self.connect):
@@ -60,11 +92,30 @@ class ZenohConfig:
             conf.insert_json5(
                 "scouting/gossip/autoconnect_strategy", '{peer: {to_router: "always", to_peer: "greater-zid"}}'
             )
+            if self.lowlatency:  # (zenoh requires QoS off for it)
+                conf.insert_json5("transport/unicast/lowlatency", "true")
+                conf.insert_json5("transport/unicast/qos/enabled", "false")
             for key, value in extra.items():
                 conf.insert_json5(key, json.dumps(value))
         except Exception as exc:  # zenoh raises its own error types for bad config
             raise TransportError(f"invalid zenoh configuration: {exc}") from exc
         return conf
+
+
+def _env_config() -> dict[str, object]:
+    """Extra zenoh config keys from ``COSIM_ZENOH_CONFIG`` (a JSON object of key path → value)."""
+    text = os.environ.get(ENV_EXTRA, "").strip()
+    if not text:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise TransportError(
+            f"{ENV_EXTRA} is not valid JSON ({exc}); write e.g. '{{\"transport/link/tx/lease\": 3000}}'"
+        ) from exc
+    if not isinstance(value, dict):
+        raise TransportError(f"{ENV_EXTRA} must be a JSON object of zenoh config paths to values")
+    return value
 
 
 class _ZInbox:
@@ -75,11 +126,41 @@ class _ZInbox:
         self._wake_key = key_expr.replace("*", "_wake")
         self.waiting_since = 0.0
         self.deadline = 0.0
+        self._partial: dict[str, list[bytes]] = {}
+        self._partial_bytes = 0
         transport._watchdog_inboxes.append(self)
 
     nonblocking = True  # recv(0.0) is a cheap poll
 
     def recv(self, timeout: float) -> tuple[str, bytes] | None:
+        while True:
+            got = self._recv_piece(timeout)
+            if got is None or got[1][:1] != b"\x01":
+                return got
+            whole = self._reassemble(*got)
+            if whole is not None:
+                return whole
+
+    def _reassemble(self, key: str, piece: bytes) -> tuple[str, bytes] | None:
+        """Collect a fragment; the whole payload once its last fragment arrived."""
+        mark, data = piece[:2], piece[2:]
+        if mark not in (_FRAG_MORE, _FRAG_END):
+            return key, piece  # not a fragment of ours: handed on as it is, the decoder rejects it
+        parts = self._partial.setdefault(key, [])
+        parts.append(data)
+        self._partial_bytes += len(data)
+        if self._partial_bytes > _MAX_REASSEMBLY:
+            self._partial.clear()
+            self._partial_bytes = 0
+            raise TransportError(f"more than {_MAX_REASSEMBLY} bytes of unfinished fragments (last on {key})")
+        if mark == _FRAG_MORE:
+            return None
+        del self._partial[key]
+        whole = b"".join(parts)
+        self._partial_bytes -= len(whole)
+        return key, whole
+
+    def _recv_piece(self, timeout: float) -> tuple[str, bytes] | None:
         sample = self._sub.try_recv()
         if sample is None:
             if timeout <= 0:
@@ -101,7 +182,7 @@ class _ZInbox:
         else:
             payload = sample.payload.to_bytes()
             if payload == _WAKE:
-                return self.recv(timeout)
+                return self._recv_piece(timeout)
         return str(sample.key_expr), payload
 
     def wake(self, key: str, payload: bytes) -> None:
@@ -119,7 +200,11 @@ class _ZSender:
         self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def put(self, payload: bytes) -> None:
-        self._pub.put(payload)
+        if len(payload) <= FRAGMENT_BYTES:
+            self._pub.put(payload)
+            return
+        for piece in _fragments(payload):
+            self._pub.put(piece)
 
     def matched(self) -> bool:
         return bool(self._pub.matching_status.matching)
@@ -168,7 +253,8 @@ class ZenohTransport:
         return s
 
     def put(self, key: str, payload: bytes) -> None:
-        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        for piece in _fragments(payload):
+            self.session.put(key, piece, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def declare_token(self, key: str) -> None:
         self._tokens.append(self.session.liveliness().declare_token(key))

@@ -1,0 +1,127 @@
+"""The zenoh transport between two real sessions on 127.0.0.1: low-latency mode and fragmentation.
+
+zenoh's low-latency transport (opt-in) does not fragment, and a payload of ~49 kB or more silently breaks the
+link; `ZenohTransport` fragments anything above ``FRAGMENT_BYTES`` itself. These tests send payloads far above
+that limit, interleaved with small messages on another key, and check that every one arrives whole, in order.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from federates.errors import TransportError
+from federates.zenoh_transport import FRAGMENT_BYTES, ZenohConfig, ZenohTransport, _fragments
+
+pytestmark = pytest.mark.integration
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def pair(request: pytest.FixtureRequest) -> Iterator[tuple[ZenohTransport, ZenohTransport]]:
+    ll = getattr(request, "param", True)  # the low-latency transport is the one that needs the fragmentation
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    a = ZenohTransport(ZenohConfig(listen=(ep,), lowlatency=ll))
+    b = ZenohTransport(ZenohConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,), lowlatency=ll))
+    yield a, b
+    b.close()
+    a.close()
+
+
+def _payload(size: int, tag: int) -> bytes:
+    head = b'{"tag":%d,"x":"' % tag
+    return head + bytes(65 + (i % 26) for i in range(max(0, size - len(head) - 2))) + b'"}'
+
+
+def _wait_matched(sender: object) -> None:
+    deadline = time.monotonic() + 10
+    while not sender.matched():  # type: ignore[attr-defined]
+        assert time.monotonic() < deadline, "the subscriber was never matched"
+        time.sleep(0.01)
+
+
+def test_lowlatency_is_opt_in(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("COSIM_ZENOH_LOWLATENCY", raising=False)
+    assert not ZenohConfig().lowlatency
+    monkeypatch.setenv("COSIM_ZENOH_LOWLATENCY", "1")
+    assert ZenohConfig().lowlatency
+
+
+@pytest.mark.parametrize("pair", [True, False], indirect=True, ids=["lowlatency", "default"])
+def test_large_payloads_arrive_whole_and_in_order(pair: tuple[ZenohTransport, ZenohTransport]) -> None:
+    a, b = pair
+    inbox = b.inbox("t/*/b")
+    big, small = a.sender("t/big/b"), a.sender("t/small/b")
+    _wait_matched(big)
+    _wait_matched(small)
+    sizes = [100, FRAGMENT_BYTES, FRAGMENT_BYTES + 1, 49_000, 60_000, 300_000, 5_000_000, 100, 70_000]
+    sent: dict[str, list[bytes]] = {"t/big/b": [], "t/small/b": []}
+    for i, size in enumerate(sizes):
+        p = _payload(size, i)
+        big.put(p)
+        sent["t/big/b"].append(p)
+        q = _payload(50, 1000 + i)
+        small.put(q)
+        sent["t/small/b"].append(q)
+    got: dict[str, list[bytes]] = {"t/big/b": [], "t/small/b": []}
+    while sum(map(len, got.values())) < 2 * len(sizes):
+        item = inbox.recv(10.0)
+        assert item is not None, f"timed out with {[len(v) for v in got.values()]} received"
+        got[item[0]].append(item[1])
+    assert got == sent
+    assert inbox.recv(0.0) is None
+
+
+def test_session_put_fragments_too(pair: tuple[ZenohTransport, ZenohTransport]) -> None:
+    a, b = pair
+    inbox = b.inbox("u/*/b")
+    probe = a.sender("u/probe/b")
+    _wait_matched(probe)
+    p = _payload(200_000, 7)
+    a.put("u/plan/b", p)
+    item = inbox.recv(10.0)
+    assert item == ("u/plan/b", p)
+
+
+def test_fragment_pieces_are_bounded() -> None:
+    p = os.urandom(3 * FRAGMENT_BYTES + 5)
+    pieces = _fragments(p)
+    assert all(len(x) <= FRAGMENT_BYTES for x in pieces)
+    assert b"".join(x[2:] for x in pieces) == p
+    assert [x[:2] for x in pieces] == [b"\x01M"] * (len(pieces) - 1) + [b"\x01E"]
+    assert _fragments(b"{}") == [b"{}"]
+
+
+def test_unknown_binary_payload_is_handed_on_and_endless_fragments_are_refused(
+    pair: tuple[ZenohTransport, ZenohTransport], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import federates.zenoh_transport as zt
+
+    a, b = pair
+    inbox = b.inbox("v/*/b")
+    s = a.sender("v/x/b")
+    _wait_matched(s)
+    s._pub.put(b"\x01Zjunk")  # not a fragment marker: reaches the decoder, which rejects it
+    assert inbox.recv(10.0) == ("v/x/b", b"\x01Zjunk")
+    monkeypatch.setattr(zt, "_MAX_REASSEMBLY", 10_000)
+    for _ in range(3):
+        s._pub.put(b"\x01M" + b"x" * 4000)  # a forged fragment stream that never ends
+    with pytest.raises(TransportError, match="unfinished fragments"):
+        inbox.recv(10.0)
+
+
+def test_bad_extra_config_env_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("COSIM_ZENOH_CONFIG", "{not json")
+    with pytest.raises(TransportError, match="COSIM_ZENOH_CONFIG is not valid JSON"):
+        ZenohConfig().to_zenoh()
+    monkeypatch.setenv("COSIM_ZENOH_CONFIG", '{"transport/link/tx/lease": 3000}')
+    ZenohConfig().to_zenoh()
