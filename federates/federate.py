@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from json.encoder import encode_basestring_ascii as _quote
 from typing import Any, Generic, TypeVar
 
+import orjson
 from pydantic import BaseModel, ValidationError
 
 from .errors import FederateFailed, ScenarioError, SimulationError, TransportError, WaitTimeout
@@ -95,6 +96,7 @@ class Publication(Generic[M]):
         self.fed, self.name, self.model, self.description = fed, name, model, description
         self.schema = schema
         self.key = f"{fed.name}/{name}"
+        self._row: _RowEncoder | None = None
 
     def publish(self, value: M) -> None:
         if not isinstance(value, self.model):
@@ -104,6 +106,51 @@ class Publication(Generic[M]):
     def publish_raw(self, json_text: str) -> None:
         """Publish one JSON value as given, unchecked (replay republishes recorded values byte for byte)."""
         self.fed._stage_value(self.name, json_text)
+
+    def publish_row(self, *values: float | bool) -> None:
+        """Publish a flat model of float/bool fields from its field values in declaration order.
+
+        The same value as ``publish(Model(...))`` without building the model: pydantic's construct-validate-dump
+        costs ~4 µs a message and the grid federate publishes ~10 per 1 ms step. Each value must be a finite
+        float (an int is taken as a float) or, for a bool field, a bool; anything else falls back to the
+        validated path, which raises the usual error.
+        """
+        row = self._row
+        if row is None:
+            row = self._row = _RowEncoder(self.model)
+        text = row.encode(values)
+        if text is None:
+            self.publish(self.model(**dict(zip(row.names, values, strict=False))))
+            return
+        self.fed._stage_value(self.name, text)
+
+
+class _RowEncoder:
+    """JSON text of a flat float/bool model straight from its field values (see `Publication.publish_row`)."""
+
+    def __init__(self, model: type[BaseModel]) -> None:
+        self.names = tuple(model.model_fields)
+        self.bools = tuple(f.annotation is bool for f in model.model_fields.values())
+        odd = [n for n, f in model.model_fields.items() if f.annotation not in (float, bool)]
+        if odd:
+            raise TypeError(f"publish_row needs a model of float/bool fields only; {model.__name__} has {odd}")
+
+    def encode(self, values: tuple[float | bool, ...]) -> str | None:
+        if len(values) != len(self.names):
+            return None
+        for is_bool, v in zip(self.bools, values, strict=True):
+            tv = type(v)
+            if is_bool:
+                if tv is not bool:
+                    return None
+            elif tv is not float:
+                if tv is not int:
+                    return None
+                values = tuple(float(x) if type(x) is int else x for x in values)  # 1 -> 1.0, as pydantic
+                return self.encode(values)
+            elif v - v != 0.0:  # inf or NaN: not JSON; let pydantic decide
+                return None
+        return orjson.dumps(dict(zip(self.names, values, strict=True))).decode()
 
 
 class Input(Generic[M]):

@@ -808,6 +808,7 @@ class GridSim:
         self._mon_ranges = [(name, i1 - len(nd), i1, float(inv)) for name, nd, i1, inv in zip(
             self.monitor_buses, self._mon_nodes, ends, self._mon_inv, strict=True)]
         self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
+        self._mon_vbase: np.ndarray | None = None
 
     def _update_bus_freq(self, vo: np.ndarray) -> None:
         """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler).
@@ -858,6 +859,18 @@ class GridSim:
     def voltages(self) -> np.ndarray:
         """Node voltages (V) of the latest solve."""
         return self._v.copy()
+
+    def monitored_voltages_pu(self) -> dict[str, float]:
+        """Mean phase-voltage magnitude (pu of the node's base) at each monitored bus, after the latest solve.
+
+        From the solve's observed voltages, so without the full node-voltage product `voltages` needs (~17 µs
+        on the IEEE 123 islands); 0.0 for a bus without nodes.
+        """
+        if self._mon_vbase is None:
+            vb = np.asarray(self.network.v_base, dtype=float)[self._mon_all]
+            self._mon_vbase = np.where(vb > 0, vb, 1.0)
+        m = (np.abs(self._vo[self._mon_obs]) / self._mon_vbase).tolist()
+        return {name: sum(m[i0:i1]) / (i1 - i0) if i1 > i0 else 0.0 for name, i0, i1, _ in self._mon_ranges}
 
 
 _BAL = np.exp(-2j * np.pi / 3 * np.arange(3))

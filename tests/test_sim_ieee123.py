@@ -60,3 +60,18 @@ def test_energising_region_4_from_mg1() -> None:
     i = out.index("gfm1")
     assert out.f_hz[i] < 60.0 - 0.01  # MG1 took on R4's load: its droop sources slow down
     assert out.f_hz[out.index("gfm5")] == pytest.approx(60.0, abs=1e-6)  # MG3 is untouched
+
+
+def test_monitored_voltages_match_the_full_node_voltages() -> None:
+    """`monitored_voltages_pu` (from the observed voltages) equals the mean |V|/V_base of the full solution,
+    on energised and on de-energised buses (49 lies in the dead region R4 until Sw3 closes)."""
+    sim, net = _islands(events=[SwitchEvent(20 * MS, "sw3", closed=True)])
+    for t in (10 * MS, 30 * MS):
+        sim.step(t)
+        v = np.abs(sim.voltages())
+        got = sim.monitored_voltages_pu()
+        for bus in ("13", "76", "105", "49"):
+            nodes = net.bus_nodes(bus)
+            want = float(np.mean(v[nodes] / net.v_base[nodes]))
+            assert got[bus] == pytest.approx(want, rel=1e-12, abs=1e-15), (t, bus)
+    assert got["49"] > 0.8 and 0.9 < got["13"] < 1.1

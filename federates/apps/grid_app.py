@@ -13,7 +13,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..federate import Federate, Grant, Input, Publication
@@ -254,9 +253,6 @@ class GridApp(App):
             b: fed.publish(f"bus/{b}", BusMeasurement, description=f"bus {b} frequency and voltage")
             for b in self.sim.monitor_buses
         }
-        net = self.sim.network
-        self._bus_nodes = {b: np.asarray(net.bus_nodes(b), dtype=np.int64) for b in self.sim.monitor_buses}
-        self._vbase = np.where(np.asarray(net.v_base) > 0, np.asarray(net.v_base), 1.0)
         self.pub_trip: Publication[TripEvent] = fed.publish("events/trip", TripEvent)
         self.pub_collapse: Publication[CollapseEvent] = fed.publish("events/collapse", CollapseEvent)
         self.inputs: dict[str, Input[Setpoint]] = {}
@@ -295,11 +291,10 @@ class GridApp(App):
         filt = self.sim.gfm.filt if self.sim.gfm.n else None
         k_gfm = 0
         for i, (name, kind) in enumerate(zip(out.names, out.kinds, strict=True)):
-            f, p, q, s, v, ps = (
+            f, p, q, v, ps = (
                 float(out.f_hz[i]),
                 float(out.p_pu[i]),
                 float(out.q_pu[i]),
-                float(out.s_pu[i]),
                 float(out.v_pu[i]),
                 float(out.pset_pu[i]),
             )
@@ -307,17 +302,12 @@ class GridApp(App):
                 assert filt is not None
                 p, q, v = float(filt[0][k_gfm]), float(filt[1][k_gfm]), float(filt[2][k_gfm])
                 k_gfm += 1
-                s = math.hypot(p, q)
-                self.pub_gfm[name].publish(GfmMeasurement(f_hz=f, p_pu=p, q_pu=q, s_pu=s, v_pu=v, pset_pu=ps))
+                self.pub_gfm[name].publish_row(f, p, q, math.hypot(p, q), v, ps)  # GfmMeasurement fields
             elif kind == "gfl":
-                self.pub_gfl[name].publish(
-                    GflMeasurement(f_hz=f, p_pu=p, q_pu=q, v_pu=v, tripped=not bool(out.online[i]))
-                )
+                self.pub_gfl[name].publish_row(f, p, q, v, not bool(out.online[i]))  # GflMeasurement
             else:
-                self.pub_dg[name].publish(DieselMeasurement(f_hz=f, p_pu=p, q_pu=q, pref_pu=ps))
+                self.pub_dg[name].publish_row(f, p, q, ps)  # DieselMeasurement
         if self.pub_bus:
-            v = np.abs(self.sim.voltages())
+            vpu = self.sim.monitored_voltages_pu()
             for b, pub in self.pub_bus.items():
-                nodes = self._bus_nodes[b]
-                vpu = float(np.mean(v[nodes] / self._vbase[nodes])) if nodes.size else 0.0
-                pub.publish(BusMeasurement(f_hz=float(out.bus_freq_hz[b]), v_pu=vpu))
+                pub.publish_row(float(out.bus_freq_hz[b]), vpu[b])  # BusMeasurement

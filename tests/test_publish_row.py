@@ -1,0 +1,63 @@
+"""`Publication.publish_row`: the fast path gives the same JSON value as publishing the validated model."""
+
+from __future__ import annotations
+
+import math
+
+import orjson
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from federates.federate import Publication, _RowEncoder
+from federates.messages import GflMeasurement, GfmMeasurement, TripEvent
+
+
+class _Fed:
+    name = "grid"
+
+    def __init__(self) -> None:
+        self.staged: dict[str, str] = {}
+
+    def _stage_value(self, name: str, raw: str) -> None:
+        self.staged[name] = raw
+
+
+floats = st.floats(allow_nan=True, allow_infinity=True) | st.integers(-(10**6), 10**6)
+
+
+@given(st.tuples(floats, floats, floats, floats, floats, floats))
+def test_row_equals_model_for_any_numbers(vals: tuple[float, ...]) -> None:
+    fed = _Fed()
+    pub = Publication(fed, "gfm/g1", GfmMeasurement, "")  # type: ignore[arg-type]
+    pub.publish_row(*vals)
+    want = GfmMeasurement(**dict(zip(GfmMeasurement.model_fields, vals, strict=True))).model_dump_json()
+    got = fed.staged["gfm/g1"]
+    assert orjson.loads(got) == orjson.loads(want)
+    if all(math.isfinite(v) for v in vals):
+        assert all(isinstance(x, float) for x in orjson.loads(got).values())  # ints published as floats
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False), st.booleans())
+def test_bool_fields(f: float, tripped: bool) -> None:
+    enc = _RowEncoder(GflMeasurement)
+    text = enc.encode((f, 0.5, 0.0, 1.0, tripped))
+    assert text is not None
+    assert orjson.loads(text) == GflMeasurement(f_hz=f, p_pu=0.5, q_pu=0.0, v_pu=1.0, tripped=tripped).model_dump()
+
+
+def test_wrong_types_take_the_validated_path_and_fail_there() -> None:
+    fed = _Fed()
+    pub = Publication(fed, "gfl/x", GflMeasurement, "")  # type: ignore[arg-type]
+    with pytest.raises(ValidationError):
+        pub.publish_row(60.0, "a lot", 0.0, 1.0, False)
+    with pytest.raises(ValidationError):
+        pub.publish_row(60.0, 0.5, 0.0, 1.0)  # a field missing
+    assert _RowEncoder(GflMeasurement).encode((60.0, 0.5, 0.0, 1.0, 1)) is None  # 1 is not a bool
+    assert fed.staged == {}
+
+
+def test_models_with_other_field_types_are_refused() -> None:
+    with pytest.raises(TypeError, match="float/bool fields only"):
+        _RowEncoder(TripEvent)
