@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .mcaplog import iter_messages, summarize
+from .mcaplog import LogMessage, iter_messages, summarize
 from .timing import SECOND
 
 __all__ = [
@@ -81,21 +81,29 @@ class AnalysisConfig:
                    str(m.get("grid", "grid")))
 
 
+def _freq_topics(topics: Iterable[str], cfg: AnalysisConfig) -> list[str]:
+    prefixes = tuple(f"{cfg.grid}/{k}/" for k in cfg.freq_sources)
+    return [t for t in topics if t.startswith(prefixes) and "/" not in t.split("/", 2)[2]]
+
+
 def _freq_series(log: Path, cfg: AnalysisConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Time (s), lowest and highest frequency over the selected channels at every logged instant."""
-    prefixes = tuple(f"{cfg.grid}/{k}/" for k in cfg.freq_sources)
-    topics = [c.topic for c in summarize(log).channels
-              if c.message_count and c.topic.startswith(prefixes) and "/" not in c.topic.split("/", 2)[2]]
-    lo: dict[int, float] = {}
-    hi: dict[int, float] = {}
+    topics = _freq_topics((c.topic for c in summarize(log).channels if c.message_count), cfg)
     if not topics:
         return np.zeros(0), np.zeros(0), np.zeros(0)
-    for m in iter_messages(log, topics):
+    return _freq_from(iter_messages(log, topics), cfg)
+
+
+def _freq_from(msgs: Iterable[LogMessage], cfg: AnalysisConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lo: dict[int, float] = {}
+    hi: dict[int, float] = {}
+    bus = f"{cfg.grid}/bus/"
+    for m in msgs:
         d = m.data
         f = d.get("f_hz") if isinstance(d, dict) else None
         if not isinstance(f, int | float) or not math.isfinite(f):
             continue
-        if m.topic.startswith(f"{cfg.grid}/bus/") and float(d.get("v_pu", 1.0)) < _V_ENERGISED_PU:
+        if m.topic.startswith(bus) and float(d.get("v_pu", 1.0)) < _V_ENERGISED_PU:
             continue
         t = m.log_time_ns
         lo[t] = min(lo.get(t, math.inf), f)
@@ -143,12 +151,16 @@ def frequency_metrics(t: np.ndarray, f_lo: np.ndarray, f_hi: np.ndarray, cfg: An
 
 
 def _events(log: Path, grid: str) -> tuple[list[dict[str, Any]], bool, float | None, str | None]:
+    topics = [f"{grid}/events/trip", f"{grid}/events/collapse"]
+    present = {c.topic for c in summarize(log).channels if c.message_count}
+    return _events_from(iter_messages(log, [t for t in topics if t in present]))
+
+
+def _events_from(msgs: Iterable[LogMessage]) -> tuple[list[dict[str, Any]], bool, float | None, str | None]:
     trips: list[dict[str, Any]] = []
     collapse_t: float | None = None
     reason: str | None = None
-    topics = [f"{grid}/events/trip", f"{grid}/events/collapse"]
-    present = {c.topic for c in summarize(log).channels if c.message_count}
-    for m in iter_messages(log, [t for t in topics if t in present]):
+    for m in msgs:
         d = m.data
         if m.topic.endswith("/trip"):
             trips.append({"name": d["device"], "t_s": round(float(d["t_s"]), 4), "reason": d["reason"]})
@@ -161,6 +173,21 @@ def analyse(log_path: Path, scenario: Any, *, figure: bool = True) -> dict[str, 
     """Summary metrics of one recorded run (keys listed in the module docstring) and its figure."""
     log = Path(log_path)
     cfg = AnalysisConfig.from_meta(scenario.meta.get("analysis"))
+    title = f"{scenario.name} ({log.parent.name})"
+    png = log.parent / "figure.png"
+    if figure:
+        from .plotting import draw_loaded, load_run
+
+        if cfg.grid == "grid":  # (the figure loads grid/gfm|diesel|bus|events/*: all the metrics need)
+            run = load_run(log)  # one pass over the log for the metrics and the figure (reading it dominates)
+            t, lo, hi = _freq_from(_merged(run.topics, _freq_topics(run.topics, cfg)), cfg)
+            out = frequency_metrics(t, lo, hi, cfg)
+            events = [m for k, v in run.topics.items() if k.startswith(f"{cfg.grid}/events/") for m in v]
+            trips, collapsed, collapse_t, reason = _events_from(sorted(events, key=lambda m: m.log_time_ns))
+            out.update(gfl_trips=trips, collapsed=collapsed, collapse_t_s=collapse_t, collapse_reason=reason)
+            draw_loaded(run, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=title)
+            out["figure"] = str(png)
+            return out
     t, lo, hi = _freq_series(log, cfg)
     out = frequency_metrics(t, lo, hi, cfg)
     trips, collapsed, collapse_t, reason = _events(log, cfg.grid)
@@ -168,10 +195,14 @@ def analyse(log_path: Path, scenario: Any, *, figure: bool = True) -> dict[str, 
     if figure:
         from .plotting import plot_run
 
-        png = log.parent / "figure.png"
-        plot_run(log, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=f"{scenario.name} ({log.parent.name})")
+        plot_run(log, png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz, title=title)
         out["figure"] = str(png)
     return out
+
+
+def _merged(by_topic: dict[str, list[LogMessage]], topics: list[str]) -> list[LogMessage]:
+    """The messages of ``topics`` in log-time order (stable: per-topic order within one time)."""
+    return sorted((m for t in topics for m in by_topic[t]), key=lambda m: m.log_time_ns)
 
 
 # ------------------------------------------------------------------------------------------- comparison

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import orjson
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
@@ -596,12 +597,19 @@ def _raw_messages(
         with path.open("rb") as f:
             reader = make_reader(f, validate_crcs=True)
             try:
-                for schema, channel, message in reader.iter_messages(
-                    topics=None if wanted is None else sorted(wanted), log_time_order=time_order
-                ):
-                    yield channel, schema, message
+                # File order, then a stable sort by log time: the recorder writes in time order, so the sort
+                # is linear, whereas the reader's own log-time merge compares messages in Python (~5x slower:
+                # it made the analysis after a 20 s black-start run take ~7 s)
+                items = reader.iter_messages(topics=None if wanted is None else sorted(wanted), log_time_order=False)
+                if not time_order:
+                    for schema, channel, message in items:
+                        yield channel, schema, message
+                    return
+                ordered = [(channel, schema, message) for schema, channel, message in items]
             except McapError as exc:
                 raise McapLogError(f"{path}: cannot read messages ({exc}); the file is damaged") from exc
+        ordered.sort(key=lambda item: item[2].log_time)
+        yield from ordered
         return
     if not tolerate_truncation:
         raise TruncatedLogError(
@@ -632,7 +640,7 @@ def _decode(path: Path, channel: Channel, message: Message) -> Any:
             "cosim logs carry JSON"
         )
     try:
-        return json.loads(message.data)
+        return orjson.loads(message.data)
     except ValueError as exc:
         raise McapLogError(
             f"{path}: message on {channel.topic!r} at log_time {message.log_time} ns is not valid JSON: {exc}"

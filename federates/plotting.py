@@ -138,6 +138,20 @@ def _load(path: Path, label: str) -> _Run:
     return _Run(label, summary.finalized, by_topic, {c.topic: c.metadata for c in summary.channels})
 
 
+def load_run(path: PathLike, label: str | None = None) -> _Run:
+    """Read the plottable channels of one log once (`draw_loaded` draws it; analysis reuses the messages)."""
+    p = Path(path)
+    return _load(p, label if label is not None else (p.stem if p.stem != "run" else p.parent.name or p.stem))
+
+
+def draw_loaded(
+    run: _Run, out_png: PathLike, *, band_hz: tuple[float, float] = DEFAULT_BAND_HZ, uf2_hz: float = UF2_HZ,
+    title: str | None = None,
+) -> PlotResult:
+    """`plot_run` for a log already read with `load_run`."""
+    return _draw_runs([run], out_png, band_hz=band_hz, uf2_hz=uf2_hz, title=title)
+
+
 def _series(msgs: Sequence[LogMessage], name: str) -> tuple[np.ndarray, np.ndarray]:
     """Time (s) and values of one field; missing or null values become NaN (gaps in the line)."""
     t = np.fromiter((m.log_time_ns for m in msgs), dtype=np.int64, count=len(msgs)) / 1e9

@@ -232,3 +232,18 @@ def test_sweep_cli_rejects_bad_input() -> None:
     assert none.exit_code == 2 and "meta.sweep" in none.output
     jobs = runner.invoke(app, ["sweep", str(SCENARIOS / "inverter_size_sweep.yaml"), "--jobs", "0"])
     assert jobs.exit_code == 2 and "--jobs" in jobs.output
+
+
+@pytest.mark.integration
+def test_one_pass_analysis_equals_the_separate_reads(
+    black_start_short: tuple[Path, dict[str, dict[str, Any]]],
+) -> None:
+    """`analyse` reads the log once for metrics and figure; the metrics equal those read channel by channel."""
+    from federates.analysis import analyse
+
+    tmp, s = black_start_short
+    scenario = load_scenario(tmp / "black_start_short.yaml")[0]
+    separate = analyse(tmp / "nodac" / "run.mcap", scenario, figure=False)
+    one_pass = {k: v for k, v in s["nodac"].items() if k in separate}
+    assert one_pass == separate
+    assert separate["freq_min_hz"] < 59.5 and separate["band_violation_s"] > 0  # not vacuous
