@@ -142,8 +142,44 @@ _BARRIER_NAMES: dict[int, Barrier] = {0: "none", -1: "lower", 1: "upper"}
 
 
 def setpoint(params: DacParams, f: float, p_inv: float, q_inv: float, p_star: float) -> DacResult:
-    """The set-point the inverter should see, from its own measurements (f, P_inv, Q_inv) and P*."""
-    r = setpoint_array(params, f, p_inv, q_inv, p_star)
+    """The set-point the inverter should see, from its own measurements (f, P_inv, Q_inv) and P*.
+
+    Scalar fast path for one inverter (plain Python floats, ~1 µs instead of ~100 µs of numpy dispatch on
+    size-1 arrays): the same equations as :func:`setpoint_array`, which it matches to round-off (numpy's
+    vectorised ``**`` may differ from libm ``pow`` in the last bit; tests/test_dac.py checks the agreement).
+    Raises ``ValueError`` on non-finite inputs.
+    """
+    try:
+        f, p_inv, q_inv, p_star = float(f), float(p_inv), float(q_inv), float(p_star)
+    except (TypeError, ValueError):  # not a real scalar (e.g. an array): the general path explains or copes
+        return _from_array(setpoint_array(params, f, p_inv, q_inv, p_star))
+    for name, x in (("f", f), ("p_inv", p_inv), ("q_inv", q_inv), ("p_star", p_star)):
+        if not math.isfinite(x):
+            raise ValueError(f"DAC input {name} must be finite, got {x!r}")
+    pr = params
+    in_band = pr.f_min <= f <= pr.f_max
+    barrier: Barrier = "none"
+    if in_band:
+        p_dac = p_star
+    else:
+        try:
+            p_low = p_inv + (f - pr.f0 - pr.alpha * (f - pr.f_min) ** pr.q) / pr.m_p
+            p_up = p_inv + (f - pr.f0 - pr.alpha * (f - pr.f_max) ** pr.q) / pr.m_p
+        except OverflowError:  # |f - f_lim|^q beyond float range: numpy's inf arithmetic gives the answer
+            with np.errstate(over="ignore", invalid="ignore"):
+                return _from_array(setpoint_array(params, f, p_inv, q_inv, p_star))
+        if p_low > p_star:
+            barrier = "lower"
+        elif p_up < p_star:
+            barrier = "upper"
+        p_dac = min(p_up, max(p_low, p_star))
+    head = pr.s_rated * pr.s_rated - q_inv * q_inv
+    p_max = math.sqrt(head) if head > 0.0 else 0.0
+    p_set = min(p_max, max(pr.p_min, p_dac))
+    return DacResult(p_set=p_set, acted=p_set != p_star, barrier=barrier, clipped=p_set != p_dac, in_band=in_band)
+
+
+def _from_array(r: DacArrayResult) -> DacResult:
     return DacResult(
         p_set=float(r.p_set),
         acted=bool(r.acted),

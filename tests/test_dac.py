@@ -107,17 +107,103 @@ def test_capacity_clip_always_holds(
         assert r.p_set == p_max
 
 
-@settings(max_examples=100, deadline=None)  # numpy dispatch timing on a loaded 2-core machine is not the point
+_CODES = {"none": 0, "lower": -1, "upper": 1}
+
+
+def _bounds(p: DacParams, f: float, p_inv: float) -> tuple[float, float]:
+    """P_low and P_up (eqs. 9-10), computed independently of both code paths."""
+    return (p_inv + (f - p.f0 - p.alpha * (f - p.f_min) ** p.q) / p.m_p,
+            p_inv + (f - p.f0 - p.alpha * (f - p.f_max) ** p.q) / p.m_p)
+
+
+def _assert_paths_agree(p: DacParams, f: float, p_inv: float, q_inv: float, p_star: float) -> None:
+    """The scalar fast path (`setpoint`) and `setpoint_array` agree to round-off on one input.
+
+    numpy's vectorised ``**`` and libm ``pow`` may differ in the last bit, so P_low/P_up may differ by a few ulp
+    of their terms; p_set must agree to that, and a flag may differ only where its comparison is a tie to that
+    precision (P* equal to a bound, or the capacity clip equal to the unclipped value).
+    """
+    s = setpoint(p, f, p_inv, q_inv, p_star)
+    v = setpoint_array(p, np.array([f]), np.array([p_inv]), np.array([q_inv]), np.array([p_star]))
+    tol = _tol(p, f, p_inv, p_star)
+    assert s.in_band == bool(v.in_band[0])  # pure comparisons of the inputs: exact
+    assert abs(s.p_set - float(v.p_set[0])) <= tol, (s, v)
+    p_low, p_up = _bounds(p, f, p_inv)
+    if _CODES[s.barrier] != int(v.barrier[0]):
+        assert not s.in_band and min(abs(p_low - p_star), abs(p_up - p_star)) <= tol, (s, v, p_low, p_up)
+    p_dac = p_star if s.in_band else min(p_up, max(p_low, p_star))
+    if s.clipped != bool(v.clipped[0]):
+        assert abs(s.p_set - p_dac) <= tol, (s, v)
+    if s.acted != bool(v.acted[0]):
+        assert abs(s.p_set - p_star) <= tol, (s, v)
+
+
+@st.composite
+def dac_case(draw: st.DrawFn) -> tuple[DacParams, float, float, float, float]:
+    """Parameters and inputs, with f, P* and Q_inv often *on* an edge: the band limits (and one ulp either
+    side), P* equal to P_low, P_up, P_min or the capacity limit, |Q_inv| = S_rated or beyond it."""
+    p = draw(dac_params())
+    f = draw(st.one_of(
+        freq,
+        st.sampled_from([p.f_min, p.f_max]).flatmap(
+            lambda e: st.sampled_from([e, math.nextafter(e, -math.inf), math.nextafter(e, math.inf)])),
+    ))
+    p_inv = draw(power)
+    q_inv = draw(st.one_of(reactive, st.sampled_from([p.s_rated, -p.s_rated, 0.0, 1.5 * p.s_rated])))
+    p_low, p_up = _bounds(p, f, p_inv)
+    p_max = _p_max(p, q_inv)
+    edge = draw(st.sampled_from([None, p_low, p_up, p_max, p.p_min]))
+    if edge is None or not math.isfinite(edge):
+        p_star = draw(pstar)
+    else:
+        p_star = draw(st.sampled_from([edge, math.nextafter(edge, -math.inf), math.nextafter(edge, math.inf)]))
+    return p, f, p_inv, q_inv, p_star
+
+
+@settings(max_examples=3000, deadline=None)  # numpy dispatch timing on a loaded 2-core machine is not the point
+@given(dac_case())
+def test_scalar_path_agrees_with_vectorised(case: tuple[DacParams, float, float, float, float]) -> None:
+    _assert_paths_agree(*case)
+
+
+@settings(max_examples=300, deadline=None)
+@given(dac_params(), st.floats(-1e200, 1e200), st.floats(-1e200, 1e200), st.floats(-1e200, 1e200),
+       st.floats(-1e200, 1e200))
+def test_scalar_path_agrees_on_extreme_inputs(
+    p: DacParams, f: float, p_inv: float, q_inv: float, p_star: float
+) -> None:
+    """Huge finite inputs overflow (f - f_lim)^q: numpy goes to inf, Python's pow raises; results agree."""
+    s = setpoint(p, f, p_inv, q_inv, p_star)
+    with np.errstate(over="ignore", invalid="ignore"):  # numpy warns where it overflows to inf
+        v = setpoint_array(p, f, p_inv, q_inv, p_star)
+    assert s.in_band == bool(v.in_band)
+    assert s.p_set == pytest.approx(float(v.p_set), rel=1e-12, abs=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
 @given(dac_params(), st.lists(st.tuples(freq, power, reactive, pstar), min_size=1, max_size=20))
-def test_vectorised_equals_scalar(p: DacParams, rows: list[tuple[float, float, float, float]]) -> None:
+def test_vectorised_rows_equal_scalar(p: DacParams, rows: list[tuple[float, float, float, float]]) -> None:
+    """One call on a batch of rows gives, row by row, what the scalar path gives (to round-off)."""
     f, p_inv, q_inv, p_star = (np.array(c) for c in zip(*rows, strict=True))
     v = setpoint_array(p, f, p_inv, q_inv, p_star)
-    codes = {"none": 0, "lower": -1, "upper": 1}
     for i, row in enumerate(rows):
         s = setpoint(p, *row)
-        assert v.p_set[i] == s.p_set
-        assert (bool(v.acted[i]), int(v.barrier[i]), bool(v.clipped[i]), bool(v.in_band[i])) == (
-            s.acted, codes[s.barrier], s.clipped, s.in_band)
+        assert abs(float(v.p_set[i]) - s.p_set) <= _tol(p, row[0], row[1], row[3])
+        assert bool(v.in_band[i]) == s.in_band
+
+
+def test_setpoint_takes_the_scalar_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """For plain floats `setpoint` must not go through numpy (the ~100 µs per call this path removes)."""
+    import dac._barrier as barrier
+
+    def no_numpy(*args: object) -> None:
+        raise AssertionError("setpoint used the vectorised path for scalar inputs")
+
+    monkeypatch.setattr(barrier, "setpoint_array", no_numpy)
+    p = DacParams(f_min=59.5, f_max=60.5, alpha=700.0, m_p=0.6)
+    for f in (59.4, 60.0, 60.6):
+        r = setpoint(p, f, 0.5, 0.1, 0.5)
+        assert type(r.p_set) is float and isinstance(r.acted, bool)
 
 
 def test_worked_example_under_frequency() -> None:
