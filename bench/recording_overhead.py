@@ -59,8 +59,11 @@ def _children_cpu_s() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def run_once(doc: dict[str, Any], record: bool, failures: list[str]) -> tuple[float, float, float, int]:
-    """One run; returns (execution wall s, total wall s, CPU s of all its processes, messages recorded or 0)."""
+def run_once(
+    doc: dict[str, Any], record: bool, failures: list[str]
+) -> tuple[float, float, float, int, float]:
+    """One run: (execution wall s, total wall s, CPU s of all its processes, records in the log or 0, recorder CPU
+    s during execution or 0)."""
     from federates.mcaplog import summarize
     from federates.runner import launch
     from federates.scenario import parse_scenario
@@ -74,8 +77,11 @@ def run_once(doc: dict[str, Any], record: bool, failures: list[str]) -> tuple[fl
             res = launch(sc, d, Path(tmp))
             total, cpu = time.monotonic() - t0, _children_cpu_s() - cpu0
             if res.ok:
-                n = summarize(Path(tmp) / "run.mcap").message_count if record else 0
-                return res.exec_wall_s, total, cpu, n
+                if not record:
+                    return res.exec_wall_s, total, cpu, 0, 0.0
+                info = summarize(Path(tmp) / "run.mcap")
+                end = next((m.data for m in info.metadata if m.name == "end"), {})
+                return res.exec_wall_s, total, cpu, info.message_count, float(end.get("cpu_s", "nan"))
         failures.append(f"{sc.name} record={record}: {res.reason}")
         print(f"  run failed (attempt {attempt + 1}): {res.reason}", file=sys.stderr)
     raise SystemExit(f"{sc.name} (record={record}) failed {RETRIES + 1} times: {res.reason} {res.stderr}")
@@ -83,12 +89,15 @@ def run_once(doc: dict[str, Any], record: bool, failures: list[str]) -> tuple[fl
 
 def measure(name: str, doc: dict[str, Any], repeats: int) -> dict[str, Any]:
     runs: dict[bool, list[tuple[float, float, float]]] = {True: [], False: []}
+    rec_cpu: list[float] = []
     messages = 0
     failures: list[str] = []
     for i in range(repeats):
         for record in (True, False) if i % 2 == 0 else (False, True):
-            exec_s, total_s, cpu_s, n = run_once(doc, record, failures)
+            exec_s, total_s, cpu_s, n, rec_cpu_s = run_once(doc, record, failures)
             runs[record].append((exec_s, total_s, cpu_s))
+            if record:
+                rec_cpu.append(rec_cpu_s)
             messages = max(messages, n)
             print(f"  {name} repeat {i + 1}/{repeats} record={record!s:5}: exec {exec_s:.3f} s, total {total_s:.2f} s, "
                   f"cpu {cpu_s:.2f} s", file=sys.stderr)  # fmt: skip
@@ -109,6 +118,7 @@ def measure(name: str, doc: dict[str, Any], repeats: int) -> dict[str, Any]:
         "cpu_with": med[True][2],
         "cpu_without": med[False][2],
         "cpu_pct": 100 * (med[True][2] / med[False][2] - 1),
+        "rec_us": statistics.median(rec_cpu) / max(messages, 1) * 1e6,
     }
 
 
@@ -116,14 +126,14 @@ def table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| scenario | runs each | records in log | exec wall without | exec wall with | overhead (exec) "
         "| paired median | total wall without | total wall with | overhead (total) | CPU without | CPU with "
-        "| overhead (CPU) |\n"
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        "| overhead (CPU) | recorder CPU per record |\n"
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     )
     body = "".join(
         f"| {r['scenario']} | {r['repeats']} | {r['records']} | {r['exec_without']:.3f} s | {r['exec_with']:.3f} s "
         f"| **{r['exec_pct']:+.1f} %** | {r['paired_pct']:+.1f} % | {r['total_without']:.2f} s "
         f"| {r['total_with']:.2f} s | {r['total_pct']:+.1f} % | {r['cpu_without']:.2f} s | {r['cpu_with']:.2f} s "
-        f"| {r['cpu_pct']:+.1f} % |\n"
+        f"| {r['cpu_pct']:+.1f} % | {r['rec_us']:.1f} µs |\n"
         for r in rows
     )
     return head + body
@@ -172,7 +182,9 @@ def main() -> None:
         "finalising run.mcap). Total wall: `launch` from process start to exit (process start-up, ~0.5 s per "
         "process, dominates it). CPU: user + system time of every process of the run (coordinator, federates, "
         "recorder), which depends little on how loaded the machine is; it includes the recorder process's start-up "
-        "(~0.5 s of imports, most of the difference for short runs), which the execution wall does not. With and "
+        "(~0.5 s of imports, most of the difference for short runs), which the execution wall does not. Recorder CPU "
+        "per record: the recorder process's own CPU (all threads, zenoh's included) from the start signal to the "
+        "closed file (`end.cpu_s` in the log's metadata), median, divided by the records in the log. With and "
         "without alternate (the first of each pair "
         "alternates); overhead = "
         "ratio of the medians; paired median = median of the per-pair ratios (robust to load drifting "

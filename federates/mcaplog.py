@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -165,48 +166,101 @@ class _WriteThroughFile:
 
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
+_OP_MESSAGE, _OP_INDEX = int(Opcode.MESSAGE), int(Opcode.MESSAGE_INDEX)
 
 
-def _fast_add_message(writer: Writer) -> Callable[[int, int, bytes, int, int], None] | None:
-    """``Writer.add_message`` without its per-message objects and five ``struct.pack`` calls (~3x faster).
+class _PackedIndex:
+    """A chunk's Message Index record for one channel, serialised with one ``struct.pack``.
 
-    The recorder's cost per message is what the 10 % overhead budget of a run is spent on. This appends the
-    Message record to the open chunk and updates the same statistics and message index the writer keeps, in
-    the mcap 1.x layout (checked here: with other internals it returns None and the public method is used;
-    tests/test_mcaplog*.py read every log back with the mcap reader). Chunks are closed by `McapLog` only.
+    Stands in for `mcap.records.MessageIndex` in the writer's chunk builder (the writer only calls ``write``);
+    the library's version makes two ``struct.pack`` + ``BytesIO.write`` calls per message. ``flat`` holds
+    ``log_time, offset, log_time, offset, ...`` in the order the messages were added (as the library does).
     """
-    stats = getattr(writer, "_Writer__statistics", None)
-    builder = getattr(writer, "_Writer__chunk_builder", None)
-    buf = getattr(getattr(builder, "record_writer", None), "_buffer", None)
-    if stats is None or builder is None or not isinstance(buf, io.BytesIO):
-        return None
-    if not all(hasattr(builder, a) for a in ("message_indices", "num_messages", "message_start_time")):
-        return None
-    from mcap.records import MessageIndex
 
-    indices = builder.message_indices
-    head = _MESSAGE_HEAD.pack
-    counts = stats.channel_message_counts
+    __slots__ = ("channel_id", "flat")
 
-    def add(channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        if stats.message_count == 0 or log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        stats.message_end_time = max(stats.message_end_time, log_time)
-        counts[channel_id] += 1
-        stats.message_count += 1
-        out = builder.record_writer._buffer  # replaced by the builder after each chunk
-        if builder.num_messages == 0 or log_time < builder.message_start_time:
-            builder.message_start_time = log_time
-        builder.message_end_time = max(builder.message_end_time, log_time)
-        index = indices.get(channel_id)
-        if index is None:
-            index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
-        index.records.append((log_time, out.tell()))
-        builder.num_messages += 1
-        out.write(head(0x05, 22 + len(data), channel_id, sequence, log_time, publish_time))
-        out.write(data)
+    def __init__(self, channel_id: int, flat: list[int]) -> None:
+        self.channel_id, self.flat = channel_id, flat
 
-    return add
+    def write(self, stream: Any) -> None:
+        n = len(self.flat)  # opcode, record length, channel id, byte length of the entries, the entries
+        stream.write(struct.pack(f"<BQHI{n}Q", _OP_INDEX, 6 + 8 * n, self.channel_id, 8 * n, *self.flat))
+
+
+class _ChunkSink:
+    """Fast message path into the `mcap.writer.Writer`'s open chunk (mcap 1.x internals, checked on creation).
+
+    `Writer.add_message` builds a `Message` object and makes five ``struct.pack`` and six buffer writes per
+    message, and its chunk builder two more per message for the index. Here a message is one ``struct.pack``
+    of its record header appended, with its JSON bytes, to a list; its (log time, offset) goes to a flat list
+    per channel. `spill` hands the pending messages to the writer's chunk builder in one buffer write and the
+    index as `_PackedIndex` records, and updates the builder's and the writer's statistics as
+    ``add_message`` would have. The writer still does everything else: chunk records, compression, CRCs,
+    chunk indexes, summary, footer. tests/test_mcaplog_index.py checks that the file is byte for byte what
+    ``Writer.add_message`` writes for the same calls.
+    """
+
+    __slots__ = ("builder", "index", "parts", "pos", "start", "stats")
+
+    def __init__(self, builder: Any, stats: Any) -> None:
+        self.builder, self.stats = builder, stats
+        self.parts: list[bytes] = []  # header, data, header, data, ... of the pending messages
+        self.index: dict[int, list[int]] = {}  # channel id -> log_time, offset, ... of the pending messages
+        self.pos = 0  # offset in the chunk's records of the next message
+        self.start = 0  # offset of the first pending message
+
+    @staticmethod
+    def create(writer: Writer) -> _ChunkSink | None:
+        """None when the installed mcap writer's internals are not the 1.x ones this relies on."""
+        stats = getattr(writer, "_Writer__statistics", None)
+        builder = getattr(writer, "_Writer__chunk_builder", None)
+        buf = getattr(getattr(builder, "record_writer", None), "_buffer", None)
+        if stats is None or builder is None or not isinstance(buf, io.BytesIO):
+            return None
+        needed = ("message_indices", "num_messages", "message_start_time", "message_end_time", "count")
+        if not all(hasattr(builder, a) for a in needed):
+            return None
+        if not all(hasattr(stats, a) for a in ("message_count", "message_start_time", "message_end_time",
+                                               "channel_message_counts")):  # fmt: skip
+            return None
+        return _ChunkSink(builder, stats)
+
+    def begin(self) -> None:
+        """Called before the first pending message: offsets continue after what the builder holds."""
+        self.pos = self.start = self.builder.count
+
+    def spill(self) -> int:
+        """Move the pending messages into the writer's chunk builder; returns how many there were."""
+        parts = self.parts
+        if not parts:
+            return 0
+        b, st = self.builder, self.stats
+        b.record_writer._buffer.write(b"".join(parts))  # replaced by the builder after each chunk
+        n = len(parts) // 2
+        lo = hi = -1
+        counts = st.channel_message_counts
+        for ch, flat in self.index.items():
+            times = flat[0::2]
+            t_lo, t_hi = min(times), max(times)
+            lo = t_lo if lo < 0 or t_lo < lo else lo
+            hi = t_hi if t_hi > hi else hi
+            counts[ch] += len(times)
+            known = b.message_indices.get(ch)
+            if isinstance(known, _PackedIndex):
+                known.flat.extend(flat)
+            else:
+                b.message_indices[ch] = _PackedIndex(ch, flat)
+        if b.num_messages == 0 or lo < b.message_start_time:
+            b.message_start_time = lo
+        b.message_end_time = max(b.message_end_time, hi)
+        b.num_messages += n
+        if st.message_count == 0 or lo < st.message_start_time:
+            st.message_start_time = lo
+        st.message_end_time = max(st.message_end_time, hi)
+        st.message_count += n
+        self.parts = []
+        self.index = {}
+        return n
 
 
 class McapLog:
@@ -256,12 +310,12 @@ class McapLog:
         # The chunk size is enforced here (we need to know when a chunk closes); the writer never closes one.
         self._writer = Writer(self._file, chunk_size=2**62, compression=_COMPRESSION[compression])
         self._writer.start(profile=PROFILE, library="cosim")
-        self._add_message = _fast_add_message(self._writer) or self._writer.add_message
+        self._sink = _ChunkSink.create(self._writer)
         # topic -> (channel id, schema name, schema bytes)
         self._topics: dict[str, tuple[int, str, bytes]] = {}
         self._channel_ids: set[int] = set()
         self._schemas: dict[tuple[str, bytes], int] = {}
-        self._pending_bytes = 0
+        self._pending_bytes = 0  # message-record bytes in the open chunk
         self._chunk_started_ns = 0
         self._closed = False
 
@@ -309,6 +363,8 @@ class McapLog:
                     "one channel carries one message type"
                 )
             return known[0]
+        if self._sink is not None:
+            self._sink.spill()  # the schema and channel records go into the chunk after the pending messages
         schema_id = self._schemas.get((schema_name, data))
         if schema_id is None:
             schema_id = self._writer.register_schema(schema_name, SCHEMA_ENCODING, data)
@@ -372,14 +428,95 @@ class McapLog:
                 f"{self.path}: times must be integer ns in [0, 2**64) and sequence in [0, 2**32), got "
                 f"log_time_ns={log_time_ns}, publish_time_ns={publish_time_ns}, sequence={sequence}"
             )
-        if self._pending_bytes == 0:
-            self._chunk_started_ns = self._clock()
-        self._add_message(channel_id, log_time_ns, data, publish_time_ns, sequence)  # type: ignore[arg-type]
-        self._pending_bytes += _MESSAGE_RECORD_OVERHEAD + len(data)  # type: ignore[arg-type]
+        sink = self._sink
+        if sink is None:
+            if self._pending_bytes == 0:
+                self._chunk_started_ns = self._clock()
+            self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns, sequence)  # type: ignore
+            self._pending_bytes += _MESSAGE_RECORD_OVERHEAD + len(data)  # type: ignore[arg-type]
+        else:
+            if not sink.parts:
+                sink.begin()
+                if self._pending_bytes == 0:
+                    self._chunk_started_ns = self._clock()
+            pos = sink.pos
+            head = _MESSAGE_HEAD.pack(
+                _OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time_ns, publish_time_ns  # type: ignore
+            )
+            sink.parts += (head, data)  # type: ignore[arg-type]
+            sink.pos = pos + _MESSAGE_RECORD_OVERHEAD + len(data)  # type: ignore[arg-type]
+            flat = sink.index.get(channel_id)  # type: ignore[call-overload]
+            if flat is None:
+                sink.index[channel_id] = [log_time_ns, pos]  # type: ignore[index]
+            else:
+                flat += (log_time_ns, pos)
+            self._pending_bytes += _MESSAGE_RECORD_OVERHEAD + len(data)  # type: ignore[arg-type]
         if self._pending_bytes >= self._chunk_size or (
             self._interval_ns is not None and self._clock() - self._chunk_started_ns >= self._interval_ns
         ):
             self.flush()
+
+    def write_many(self, log_time_ns: int, publish_time_ns: int, messages: Iterable[tuple[int, bytes]]) -> int:
+        """Append several messages with the same times: ``(channel id, JSON bytes)`` each; returns how many.
+
+        The recorder's path (one frame of one federate): the times are checked once, each channel id and
+        payload type once per message, and the chunk size and age once per call, so a chunk may exceed
+        ``chunk_size`` by the messages of one call. Same result in the file as `write` for each message
+        (sequence 0). A bad message raises `McapLogError`; the messages before it in the call are kept.
+        """
+        if self._closed:
+            self._check_open()
+        if log_time_ns.__class__ is not int or publish_time_ns.__class__ is not int:
+            log_time_ns, publish_time_ns = self._as_ns(log_time_ns), self._as_ns(publish_time_ns)
+        if not (0 <= log_time_ns < _U64 and 0 <= publish_time_ns < _U64):
+            raise McapLogError(
+                f"{self.path}: times must be integer ns in [0, 2**64), got "
+                f"log_time_ns={log_time_ns}, publish_time_ns={publish_time_ns}"
+            )
+        sink = self._sink
+        if sink is None:
+            n = 0
+            for channel_id, data in messages:
+                if data.__class__ is not bytes:
+                    self._bad_message(channel_id, data)
+                self.write(channel_id, log_time_ns, publish_time_ns, data)
+                n += 1
+            return n
+        ids, parts, index, pack = self._channel_ids, sink.parts, sink.index, _MESSAGE_HEAD.pack
+        if not parts:
+            sink.begin()
+            if self._pending_bytes == 0:
+                self._chunk_started_ns = self._clock()
+        pos = start = sink.pos
+        n = len(parts)
+        try:
+            for channel_id, data in messages:
+                if channel_id.__class__ is not int or channel_id not in ids or data.__class__ is not bytes:
+                    self._bad_message(channel_id, data)
+                parts += (pack(_OP_MESSAGE, 22 + len(data), channel_id, 0, log_time_ns, publish_time_ns), data)
+                flat = index.get(channel_id)
+                if flat is None:
+                    index[channel_id] = [log_time_ns, pos]
+                else:
+                    flat += (log_time_ns, pos)
+                pos += _MESSAGE_RECORD_OVERHEAD + len(data)
+        finally:  # what was appended stays consistent (a bad message raises after the good ones before it)
+            sink.pos = pos
+            self._pending_bytes += pos - start
+        if self._pending_bytes >= self._chunk_size or (
+            self._interval_ns is not None and self._clock() - self._chunk_started_ns >= self._interval_ns
+        ):
+            self.flush()
+        return (len(parts) - n) // 2
+
+    def _bad_message(self, channel_id: object, data: object) -> None:
+        if channel_id.__class__ is not int or channel_id not in self._channel_ids:
+            raise McapLogError(
+                f"{self.path}: channel id {channel_id!r} is not registered; use register_channel's id"
+            )
+        raise McapLogError(
+            f"{self.path}: write_many takes JSON bytes, not {type(data).__name__}; encode it (or use write)"
+        )
 
     def _encode(self, channel: int | str, data: object) -> bytes:
         if isinstance(data, BaseModel):
@@ -410,6 +547,8 @@ class McapLog:
     def flush(self, *, fsync: bool = False) -> None:
         """Close the open chunk and hand it to the kernel; with ``fsync`` also force it to disk."""
         self._check_open()
+        if self._sink is not None:
+            self._sink.spill()
         self._writer.flush()
         self._pending_bytes = 0
         if fsync:
@@ -453,6 +592,8 @@ class McapLog:
             return
         self._closed = True
         try:
+            if self._sink is not None:
+                self._sink.spill()
             self._writer.finish()
         finally:
             self._file.close()

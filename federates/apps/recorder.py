@@ -29,13 +29,17 @@ and the senders' unsent batches (≤ 50 ms or 256 frames each, `federates.federa
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import platform
+import resource
 import signal
 import threading
 import time
+from collections.abc import Callable
 from importlib import metadata as md
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, Field
 
@@ -43,9 +47,13 @@ from ..errors import FederateFailed
 from ..federate import Federate
 from .base import App
 
-__all__ = ["CHUNK_BYTES", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord"]
+if TYPE_CHECKING:
+    from ..mcaplog import McapLog
+
+__all__ = ["CHUNK_BYTES", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord", "frame_writer"]
 
 CHUNK_BYTES = 64 * 1024
+NICE = 10  # CPU priority of the recorder process (all threads); override with COSIM_RECORDER_NICE (0: unchanged)
 FLUSH_INTERVAL_S = 0.25
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -93,12 +101,14 @@ class Recorder(App):
     def run(self, fed: Federate) -> None:
         from ..mcaplog import McapLog, schema_for
 
+        _lower_priority(int(os.environ.get("COSIM_RECORDER_NICE", NICE)))
         # everything that does not need the plan is done before the run starts, not on its clock
         versions = _versions()
         resolved = json.dumps(self.scenario.model_dump(mode="json"), sort_keys=True)
         time_schema, msg_schema = schema_for(TimeRecord), schema_for(MessageRecord)
         sec_schema = schema_for(SecurityEvent)
         fed.enter_initializing_mode()
+        cpu_start = _cpu_s()
         path = self.out_dir / "run.mcap"
         log = McapLog(path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S)
         status = "ok"
@@ -127,24 +137,9 @@ class Recorder(App):
             log.add_metadata("versions", versions)
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")
+            write_frame = frame_writer(log, chans)
             for src, fr in fed.records():
-                t = fr["t"]
-                log_t = max(t, 0)
-                wall = int(fr.get("w", 0))
-                for pub, raw in fr.get("v", {}).items():  # the published JSON text, as a string
-                    log.write(chans[f"{src}/{pub}"], log_t, wall, raw.encode())
-                    count += 1
-                for ep, dst, value in fr.get("m", []):
-                    log.write(
-                        chans[f"{src}/@msg"],
-                        log_t,
-                        wall,
-                        json.dumps({"source": f"{src}/{ep}", "destination": dst, "value": value}).encode(),
-                    )
-                    count += 1
-                log.write(chans[f"{src}/@time"], log_t, wall, f'{{"t_ns":{t},"next_ns":{fr["next"]}}}'.encode())
-                for event in fr.get("s", []):
-                    log.write(chans[f"{src}/@security"], log_t, wall, json.dumps(event).encode())
+                count += write_frame(src, fr)
         except FederateFailed as exc:
             status = f"aborted: {exc}"
             raise
@@ -157,12 +152,90 @@ class Recorder(App):
         finally:
             _route_signals(lambda signum, frame: None)  # finalising must not be cut short by a second Ctrl-C
             try:
+                cpu = _cpu_s()
                 log.add_metadata(
-                    "end", {"status": status, "stop_wall_ns": str(time.time_ns()), "messages": str(count)}
+                    "end",
+                    {
+                        "status": status,
+                        "stop_wall_ns": str(time.time_ns()),
+                        "messages": str(count),
+                        # CPU of the recorder process (all threads, zenoh's included) since the run started
+                        "cpu_s": f"{cpu - cpu_start:.3f}",
+                    },
                 )
                 log.close()
             finally:
                 _restore_signals(previous)
+
+
+def frame_writer(log: McapLog, chans: dict[str, int]) -> Callable[[str, dict[str, Any]], int]:
+    """The recorder's hot loop body: write one frame of ``src`` (values, messages, time, security events).
+
+    Returns the number of values and targeted messages written (``end.messages``). ``chans`` maps topics to
+    channel ids. One `McapLog.write_many` per frame (its messages share the times). Separate so that
+    bench/recorder_write.py times exactly this code.
+    """
+    by_src: dict[str, tuple[dict[str, int], int, int, int]] = {}  # src -> (pub -> id, @time, @msg, @security)
+    for topic, cid in chans.items():
+        src, _, pub = topic.partition("/")
+        by_src.setdefault(src, ({}, -1, -1, -1))
+        ids, t_id, m_id, s_id = by_src[src]
+        if pub == "@time":
+            t_id = cid
+        elif pub == "@msg":
+            m_id = cid
+        elif pub == "@security":
+            s_id = cid
+        else:
+            ids[pub] = cid
+        by_src[src] = (ids, t_id, m_id, s_id)
+    write_many, dumps = log.write_many, json.dumps
+
+    def write_frame(src: str, fr: dict[str, Any]) -> int:
+        ids, t_id, m_id, s_id = by_src[src]
+        t = fr["t"]
+        values = fr.get("v")
+        batch = [(ids[pub], raw.encode()) for pub, raw in values.items()] if values else []
+        msgs = fr.get("m")
+        if msgs:
+            batch += [(m_id, dumps({"source": f"{src}/{ep}", "destination": dst, "value": value}).encode())
+                      for ep, dst, value in msgs]  # fmt: skip
+        count = len(batch)
+        batch.append((t_id, f'{{"t_ns":{t},"next_ns":{fr["next"]}}}'.encode()))
+        events = fr.get("s")
+        if events:
+            batch += [(s_id, dumps(event).encode()) for event in events]
+        write_many(t if t > 0 else 0, int(fr.get("w", 0)), batch)
+        return count
+
+    return write_frame
+
+
+def _lower_priority(nice: int) -> None:
+    """Lower the CPU priority of every thread of this process to ``nice`` (never raise it).
+
+    The recorder is off the lockstep's critical path (it only consumes batches), so on a machine with fewer
+    cores than processes it should run when a core is idle instead of preempting a federate. On Linux the nice
+    value is per thread and zenoh's threads already exist, so each one in /proc/self/task is set; threads
+    created later inherit the value. Elsewhere only the process (``os.nice``) is lowered, where supported.
+    """
+    if nice <= 0:
+        return
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = []
+    for tid in tids:
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.setpriority(os.PRIO_PROCESS, tid, max(nice, os.getpriority(os.PRIO_PROCESS, tid)))
+    if not tids and hasattr(os, "nice"):
+        with contextlib.suppress(OSError):
+            os.nice(max(nice - os.nice(0), 0))
+
+
+def _cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _route_signals(handler: Any) -> dict[int, Any]:

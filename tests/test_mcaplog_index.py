@@ -1,0 +1,165 @@
+"""McapLog's fast message path writes exactly what the mcap library's own `Writer.add_message` writes.
+
+`federates.mcaplog` appends message records and their Message Index records itself (one ``struct.pack`` each)
+and hands them to the library's chunk builder. For any sequence of channel registrations, single and batched
+writes (times in any order) and chunk flushes, the file must be byte-for-byte the file the plain library
+writes for the same calls: same chunks, CRCs, message indexes, chunk indexes, statistics and summary.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zstandard
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from federates.mcaplog import PROFILE, SCHEMA_ENCODING, McapLog, McapLogError
+
+pytestmark = pytest.mark.filterwarnings("ignore:mypy_extensions.TypedDict is deprecated:DeprecationWarning")
+
+times = st.integers(0, 2**63)
+payload = st.binary(max_size=40).map(lambda b: json.dumps({"x": b.hex()}).encode())
+op = st.one_of(
+    st.just(("reg",)),
+    st.tuples(st.just("write"), st.integers(0, 20), times, times, payload, st.integers(0, 2**32 - 1)),
+    st.tuples(st.just("many"), times, times, st.lists(st.tuples(st.integers(0, 20), payload), max_size=6)),
+    st.just(("flush",)),
+)
+
+
+def _schema(i: int) -> dict[str, Any]:
+    return {"type": "object", "title": f"M{i}", "properties": {"x": {"type": "string"}}}
+
+
+def _run(ops: list[tuple[Any, ...]], ours: Path, ref: Path, compression: str) -> None:
+    kind = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+    with McapLog(ours, chunk_size=2**40, flush_interval_s=None, compression=compression) as log, \
+            ref.open("wb") as f:  # fmt: skip
+        w = Writer(f, chunk_size=2**62, compression=kind)
+        w.start(profile=PROFILE, library="cosim")
+        ids: list[tuple[int, int]] = []  # (ours, reference) per channel
+
+        def register() -> None:
+            i = len(ids)
+            mine = log.register_channel(f"fed/topic{i}", f"M{i}", _schema(i))
+            data = json.dumps(_schema(i), separators=(",", ":")).encode()
+            sid = w.register_schema(f"M{i}", SCHEMA_ENCODING, data)
+            ids.append((mine, w.register_channel(f"fed/topic{i}", "json", sid, {})))
+
+        register()
+        for o in ops:
+            if o[0] == "reg":
+                register()
+            elif o[0] == "write":
+                _, ch, t, pub, data, seq = o
+                mine, theirs = ids[ch % len(ids)]
+                log.write(mine, t, pub, data, sequence=seq)
+                w.add_message(theirs, t, data, pub, seq)
+            elif o[0] == "many":
+                _, t, pub, items = o
+                assert log.write_many(t, pub, [(ids[ch % len(ids)][0], d) for ch, d in items]) == len(items)
+                for ch, d in items:
+                    w.add_message(ids[ch % len(ids)][1], t, d, pub, 0)
+            else:
+                log.flush()
+                w.flush()
+        w.finish()
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+@settings(max_examples=60, deadline=None)
+@given(ops=st.lists(op, max_size=40))
+def test_file_is_byte_identical_to_the_mcap_library(tmp_path_factory: Any, compression: str,
+                                                     ops: list[tuple[Any, ...]]) -> None:
+    tmp = tmp_path_factory.mktemp("idx")
+    ours, ref = tmp / "ours.mcap", tmp / "ref.mcap"
+    _run(ops, ours, ref, compression)
+    assert ours.read_bytes() == ref.read_bytes()
+
+
+def test_message_indexes_point_at_their_messages(tmp_path: Path) -> None:
+    """Independently of the library: every Message Index entry names a message of its channel and log time at
+    its offset in the decompressed chunk, every message of a chunk is indexed once, and the summary agrees."""
+    path = tmp_path / "run.mcap"
+    with McapLog(path, chunk_size=4096, flush_interval_s=None, compression="zstd") as log:
+        a = log.register_channel("fed/a", "A", _schema(0))
+        for k in range(500):
+            if k == 250:
+                b = log.register_channel("fed/b", "B", _schema(1))  # mid-chunk: its record lands in the chunk
+            if k < 250:
+                log.write(a, (k * 7919) % 1000 * 1000, k, b'{"x":"a"}')
+            else:
+                log.write_many(k * 1000, k, [(a, b'{"x":"a"}'), (b, b'{"x":"b"}')])
+    chunks = 0
+    indexed = 0
+    with path.open("rb") as f:
+        records = list(StreamReader(f, skip_magic=False, emit_chunks=True).records)
+    for i, rec in enumerate(records):
+        if type(rec).__name__ != "Chunk":
+            continue
+        chunks += 1
+        data = zstandard.ZstdDecompressor().decompress(rec.data, max_output_size=rec.uncompressed_size)
+        messages = {}
+        for off, r in _records_at(data):
+            if r[0] == 0x05:
+                messages[off] = r
+        seen = set()
+        for idx in records[i + 1:]:
+            if type(idx).__name__ != "MessageIndex":
+                break
+            for t, off in idx.records:
+                op_, ch, log_time = messages[off]
+                assert (op_, ch, log_time) == (0x05, idx.channel_id, t)
+                assert off not in seen
+                seen.add(off)
+        assert seen == set(messages)
+        assert rec.message_start_time == min(m[2] for m in messages.values())
+        assert rec.message_end_time == max(m[2] for m in messages.values())
+        indexed += len(seen)
+    assert chunks > 5 and indexed == 250 + 2 * 250
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == 750 and summary.statistics.chunk_count == chunks
+    assert dict(summary.statistics.channel_message_counts) == {a: 500, b: 250}
+    end = max([(k * 7919) % 1000 * 1000 for k in range(250)] + [499_000])
+    assert summary.statistics.message_start_time == 0 and summary.statistics.message_end_time == end
+
+
+def _records_at(data: bytes) -> list[tuple[int, tuple[int, int, int]]]:
+    """(offset, (opcode, channel id, log time)) of each record in a chunk's records (non-messages: 0, 0)."""
+    out, pos = [], 0
+    while pos < len(data):
+        opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        if opcode == 0x05:
+            body = data[pos + 9:]
+            out.append((pos, (opcode, int.from_bytes(body[0:2], "little"), int.from_bytes(body[6:14], "little"))))
+        else:
+            out.append((pos, (opcode, 0, 0)))
+        pos += 9 + length
+    return out
+
+
+def test_write_many_rejects_what_write_rejects(tmp_path: Path) -> None:
+    with McapLog(tmp_path / "run.mcap") as log:
+        cid = log.register_channel("fed/a", "A", _schema(0))
+        with pytest.raises(McapLogError, match="not registered"):
+            log.write_many(0, 0, [(cid + 1, b"{}")])
+        with pytest.raises(McapLogError, match="JSON bytes"):
+            log.write_many(0, 0, [(cid, "{}")])  # type: ignore[list-item]
+        with pytest.raises(McapLogError, match=r"\[0, 2\*\*64\)"):
+            log.write_many(-1, 0, [(cid, b"{}")])
+        assert log.write_many(5, 6, [(cid, b'{"x":"1"}'), (cid, b'{"x":"2"}')]) == 2
+        with pytest.raises(McapLogError, match="not registered"):  # after one good message: that one is kept
+            log.write_many(7, 8, [(cid, b'{"x":"3"}'), (True, b"{}")])  # type: ignore[list-item]
+    from federates.mcaplog import read_messages
+
+    assert [(m.log_time_ns, m.data["x"]) for m in read_messages(tmp_path / "run.mcap")] == [
+        (5, "1"), (5, "2"), (7, "3")]
