@@ -50,9 +50,12 @@ from .base import App
 if TYPE_CHECKING:
     from ..mcaplog import McapLog
 
-__all__ = ["CHUNK_BYTES", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord", "frame_writer"]
+__all__ = ["CHUNK_BYTES", "COMPRESSION", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord", "frame_writer"]
 
 CHUNK_BYTES = 64 * 1024
+# lz4: ~0.35 µs less CPU per message than zstd (bench/recorder_write.py on black_start: 1.15 vs 1.5 µs per
+# message written) for ~45 % larger files (62 vs 43 B per message); the recorder's CPU is what a run pays for.
+COMPRESSION = "lz4"
 NICE = 10  # CPU priority of the recorder process (all threads); override with COSIM_RECORDER_NICE (0: unchanged)
 FLUSH_INTERVAL_S = 0.25
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -110,7 +113,9 @@ class Recorder(App):
         fed.enter_initializing_mode()
         cpu_start = _cpu_s()
         path = self.out_dir / "run.mcap"
-        log = McapLog(path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S)
+        log = McapLog(
+            path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S, compression=COMPRESSION
+        )
         status = "ok"
         count = 0
         previous = _route_signals(lambda signum, frame: fed.interrupt())
