@@ -56,7 +56,7 @@ CHUNK_BYTES = 64 * 1024
 # lz4: ~0.35 µs less CPU per message than zstd (bench/recorder_write.py on black_start: 1.15 vs 1.5 µs per
 # message written) for ~45 % larger files (62 vs 43 B per message); the recorder's CPU is what a run pays for.
 COMPRESSION = "lz4"
-NICE = 10  # CPU priority of the recorder process (all threads); override with COSIM_RECORDER_NICE (0: unchanged)
+NICE = 0  # CPU priority of the recorder process (all threads); override with COSIM_RECORDER_NICE (0: unchanged)
 FLUSH_INTERVAL_S = 0.25
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
