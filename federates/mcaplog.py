@@ -8,17 +8,24 @@ Crash safety
 ------------
 Messages are collected into a chunk in memory. A chunk goes to the kernel (unbuffered ``os.write``, no Python
 buffer in between) as soon as its message records reach ``chunk_size`` bytes, when it is older than
-``flush_interval_s`` (checked on each ``write``; there is no background thread), or on `McapLog.flush`.
+``flush_interval_s`` (checked on each ``write`` / ``write_many``; there is no background thread), or on
+`McapLog.flush`.
 Metadata and attachments are written through at once. After a SIGKILL of the writer the file lacks its
 summary and index, but every completed chunk is readable with `read_messages` / `iter_messages` /
 `summarize`, which fall back to streaming. **At most the open chunk is lost**: fewer than
 ``chunk_size + 31 + payload_bytes`` bytes of message records, i.e. at most
-``chunk_size // (31 + payload_bytes) + 1`` messages (501 messages of 100 B at the 64 KiB default), and, while
+``chunk_size // (31 + payload_bytes) + 1`` messages (501 messages of 100 B at the 64 KiB default) plus, with
+`McapLog.write_many`, the rest of that call's messages, and, while
 messages keep arriving, no more than ``flush_interval_s`` (1 s) of wall time. Call `McapLog.flush` at a step
 boundary to bound the loss to the current step. The data sits in the OS page cache: it survives the death of
 the process, not a power cut (use ``flush(fsync=True)`` for that).
 
 Errors are `McapLogError` (a `ValueError`) naming the file and the fix; file-system failures stay `OSError`.
+
+Speed: messages are appended to the open chunk with one ``struct.pack`` each and their Message Index records
+packed in one call per channel and chunk (`_ChunkSink`); the mcap library's `Writer` does the rest of the
+file (chunks, compression, CRCs, chunk and summary indexes). The file is byte for byte what
+``Writer.add_message`` would write (tests/test_mcaplog_index.py).
 """
 
 from __future__ import annotations

@@ -22,8 +22,8 @@ A federate killed with SIGKILL takes its unsent batch of frames to the recorder 
 Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks, see `federates.mcaplog`).
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
 next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
-`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them, are
-lost — plus what had not reached the recorder yet: frames held until every federate promised past them
+`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them plus the
+rest of one frame, are lost — plus what had not reached the recorder yet: frames held until every federate promised past them
 and the senders' unsent batches (≤ 50 ms or 256 frames each, `federates.federate.RECORDER_BATCH_SECONDS`).
 """
 
