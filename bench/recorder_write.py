@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def frames_of(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, dict[str, Any]], int]:
+def frames_of(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, tuple[str, dict[str, Any]]], int]:
     """(src, frame) in recording order, the channel schemas per topic, and the number of messages."""
     from federates.mcaplog import channel_schemas, iter_raw_messages
 
@@ -53,7 +53,9 @@ def frames_of(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, d
     return frames, schemas, n
 
 
-def write_all(frames: list[tuple[str, dict[str, Any]]], schemas: dict[str, Any], out: Path, compression: str) -> int:
+def write_all(
+    frames: list[tuple[str, dict[str, Any]]], schemas: dict[str, tuple[str, dict[str, Any]]], out: Path, compression: str
+) -> int:
     from federates.apps.recorder import CHUNK_BYTES, FLUSH_INTERVAL_S, frame_writer
     from federates.mcaplog import McapLog
 

@@ -23,8 +23,9 @@ Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks,
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
 next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
 `FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them plus the
-rest of one frame, are lost — plus what had not reached the recorder yet: frames held until every federate promised past them
-and the senders' unsent batches (≤ 50 ms or 256 frames each, `federates.federate.RECORDER_BATCH_SECONDS`).
+rest of one frame, are lost — plus what had not reached the recorder yet: frames held until every federate
+promised past them and the senders' unsent batches (≤ 50 ms or 256 frames each,
+`federates.federate.RECORDER_BATCH_SECONDS`).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ import threading
 import time
 from collections.abc import Callable
 from importlib import metadata as md
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Final
 
 from pydantic import BaseModel, Field
 
@@ -55,7 +56,7 @@ __all__ = ["CHUNK_BYTES", "COMPRESSION", "FLUSH_INTERVAL_S", "Recorder", "TimeRe
 CHUNK_BYTES = 64 * 1024
 # lz4: ~0.35 µs less CPU per message than zstd (bench/recorder_write.py on black_start: 1.15 vs 1.5 µs per
 # message written) for ~45 % larger files (62 vs 43 B per message); the recorder's CPU is what a run pays for.
-COMPRESSION = "lz4"
+COMPRESSION: Final = "lz4"
 NICE = 0  # CPU priority of the recorder process (all threads); override with COSIM_RECORDER_NICE (0: unchanged)
 FLUSH_INTERVAL_S = 0.25
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
