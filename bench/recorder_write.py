@@ -53,9 +53,10 @@ def frames_of(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, t
     return frames, schemas, n
 
 
-def write_all(
-    frames: list[tuple[str, dict[str, Any]]], schemas: dict[str, tuple[str, dict[str, Any]]], out: Path, compression: str
-) -> int:
+Schemas = dict[str, tuple[str, dict[str, Any]]]  # topic -> (schema name, JSON Schema)
+
+
+def write_all(frames: list[tuple[str, dict[str, Any]]], schemas: Schemas, out: Path, compression: str) -> int:
     from federates.apps.recorder import CHUNK_BYTES, FLUSH_INTERVAL_S, frame_writer
     from federates.mcaplog import McapLog
 
