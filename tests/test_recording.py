@@ -11,6 +11,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -233,3 +234,33 @@ def test_killed_federate_the_survivors_frames_are_all_recorded(tmp_path: Path) -
     # the killed one: a prefix of what it published (its unsent batch, <= 50 ms of frames, died with it)
     b = _assert_consecutive(log, "b/count")
     assert len(b) <= 1 + 150
+
+
+_NICE_CHILD = """
+import os, threading
+from federates.apps.recorder import _lower_priority
+stop = threading.Event()
+workers = [threading.Thread(target=stop.wait) for _ in range(3)]  # threads that exist before, like zenoh's
+for w in workers:
+    w.start()
+_lower_priority(7)
+late = threading.Thread(target=stop.wait)  # created after: inherits it
+late.start()
+prio = {int(t): os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")}
+_lower_priority(3)  # never raises the priority back
+again = {int(t): os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")}
+stop.set()
+print(len(prio), min(prio.values()), min(again.values()))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="per-thread nice values are Linux's")
+def test_lower_priority_reaches_every_thread() -> None:
+    """COSIM_RECORDER_NICE lowers every thread of the recorder, zenoh's included (nice is per thread on Linux)."""
+    root = Path(__file__).resolve().parents[1]
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    out = subprocess.run([sys.executable, "-c", _NICE_CHILD], capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "PYTHONPATH": str(root)}, check=True).stdout.split()
+    threads, lowest, after = (int(x) for x in out)
+    assert threads >= 5  # main + 3 + late
+    assert lowest == max(7, base) and after == lowest
