@@ -947,16 +947,17 @@ def _key_sender(key: str) -> str:
 def _batch_problem(msg: dict[str, Any]) -> str:
     """Why a recorder batch is malformed ('' when it is fine); checked before the recorder trusts it."""
     seq, frames = msg.get("seq"), msg.get("frames")
-    if not isinstance(seq, int) or isinstance(seq, bool) or not isinstance(frames, list):
+    # exact classes: the batch comes from orjson (dict/list/int/str only; bool is not int here)
+    if seq.__class__ is not int or frames.__class__ is not list:
         return "recorder batch without an integer seq and a frames list"
     for fr in frames:
-        if not (
-            isinstance(fr, dict)
-            and all(isinstance(fr.get(k), int) and not isinstance(fr.get(k), bool) for k in ("t", "next"))
-            and isinstance(fr.get("v", {}), dict)
-            and isinstance(fr.get("m", []), list)
-            and all(valid_message_item(m) for m in fr.get("m", []))
-            and isinstance(fr.get("s", []), list)
+        if fr.__class__ is not dict or fr.get("t").__class__ is not int or fr.get("next").__class__ is not int:
+            return "recorder batch with a malformed frame"
+        v, m, s = fr.get("v"), fr.get("m"), fr.get("s")
+        if (
+            (v is not None and (v.__class__ is not dict or not all(x.__class__ is str for x in v.values())))
+            or (s is not None and s.__class__ is not list)
+            or (m is not None and (m.__class__ is not list or not all(valid_message_item(x) for x in m)))
         ):
             return "recorder batch with a malformed frame"
     return ""

@@ -309,3 +309,16 @@ def test_recorder_aborts_on_a_conflicting_batch(monkeypatch: pytest.MonkeyPatch)
 
     _, err = run_with_recorder(inject, monkeypatch)
     assert "two different batches" in err and "access control" in err, err
+
+
+def test_recorder_batch_checks() -> None:
+    """A recorder batch is trusted only with int seq/t/next, string-valued ``v`` and list ``m``/``s``."""
+    from federates.federate import _batch_problem
+
+    good = {"k": "fb", "seq": 0, "frames": [{"t": 0, "next": 1, "v": {"x": '{"value":1.0}'}, "m": [], "s": []}]}
+    assert _batch_problem(good) == ""
+    assert _batch_problem({**good, "seq": True}) != ""
+    assert _batch_problem({**good, "frames": {}}) != ""
+    for bad in ({"t": 0, "next": 1, "v": {"x": 1.0}}, {"t": True, "next": 1}, {"t": 0, "next": 1, "m": {}},
+                {"t": 0, "next": 1, "s": "x"}, {"t": 0}, [0, 1]):
+        assert _batch_problem({**good, "frames": [bad]}) == "recorder batch with a malformed frame", bad
