@@ -428,8 +428,10 @@ class GridSim:
             b.obs_idx = np.array([[pos[x] for x in row] for row in b.nodes.tolist()], dtype=np.int64).reshape(
                 b.n, 3) if self._fast else b.nodes
         self._mon_obs = np.array([pos[x] for nd in self._mon_nodes for x in nd.tolist()], dtype=np.int64)
+        # the step hands the solver the Norton currents at the source nodes only (in ``_src_nodes`` order)
+        self._compact = self._fast and self._unique_nodes
         if self._fast:
-            solver.observe(obs)
+            solver.observe(obs, sources=self._src_nodes if self._compact else None)
             self._vb = solver.branch_voltages(v)
             self._vo = v[obs]
         else:
@@ -437,6 +439,7 @@ class GridSim:
             self._vo = v
             self._mon_obs = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, np.int64)
         self._vb_prev = self._vb
+        self._init_warm_start()
         self._v_full: np.ndarray | None = v
         self._sol: Any = None
         self._init_bus_freq()
@@ -634,6 +637,13 @@ class GridSim:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
 
+    def _injections_src(self) -> np.ndarray:
+        """The Norton currents at ``_src_nodes`` (the compact injection vector of the fast path)."""
+        rows: list[Any] = []
+        for b in self._banks:
+            rows += b.norton_rows()
+        return np.array(rows, dtype=complex).ravel()
+
     @property
     def _v(self) -> np.ndarray:
         """Node voltages of the latest solve (computed on demand from the latest branch solution)."""
@@ -641,18 +651,39 @@ class GridSim:
             self._v_full = self._sol.full() if self._fast else self._sol
         return self._v_full
 
-    def _solve_obs(self, vb0: np.ndarray) -> Any:
+    def _solve_obs(self, vb0: np.ndarray, vb_retry: np.ndarray | None = None) -> Any:
         """The step's network solve: observed node voltages and branch voltages, warm-started from vb0.
 
         Returns the solver's `BranchSolution` (or, for a solver without ``solve_observed``, the full node
-        voltages, which then serve as both), None on collapse.
+        voltages, which then serve as both), None on collapse.  ``vb_retry``: a second warm start tried if the
+        iteration from vb0 (an extrapolation) does not converge, before that counts as a collapse.
         """
         if not self._fast:
+            if vb_retry is not None:
+                try:
+                    res = self.solver.solve(self._injections(), energized=self._energized, v0=vb0)
+                except (ArithmeticError, np.linalg.LinAlgError, RuntimeError):
+                    res = None
+                if res is not None and res.converged and np.all(np.isfinite(res.v)):
+                    return res.v
+                vb0 = vb_retry
             return self._solve(vb0)
         try:
             # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
-            res = self.solver.solve_observed(self._injections(), energized=self._energized, vb0=vb0,
-                                             shunt_nodes_only=True, fp_errstate=False)
+            if self._compact:
+                inj = self._injections_src()
+                res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, fp_errstate=False,
+                                                 compact=True)
+                if not res.converged and vb_retry is not None:
+                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb_retry,
+                                                     fp_errstate=False, compact=True)
+            else:
+                inj = self._injections()
+                res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0,
+                                                 shunt_nodes_only=True, fp_errstate=False)
+                if not res.converged and vb_retry is not None:
+                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb_retry,
+                                                     shunt_nodes_only=True, fp_errstate=False)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
@@ -744,33 +775,79 @@ class GridSim:
         self._outputs = self._make_outputs()
         return self._outputs
 
+    # ---- warm starts ---------------------------------------------------------------------------------
+    # The solutions change smoothly from step to step (phasors turning at the off-nominal frequency in the
+    # 60 Hz frame), so polynomial extrapolation of the latest predictor solutions gives the next predictor
+    # solve a start within ~1e-9 pu, and the corrector solve starts from its predictor solution plus the
+    # extrapolated predictor-to-corrector difference.  The iteration still runs to the solver's tolerance:
+    # only the number of iterations changes.  Histories restart after every discontinuity (events, trips).
+    _P_COEF = ((), (1.0,), (2.0, -1.0), (3.0, -3.0, 1.0), (4.0, -6.0, 4.0, -1.0))
+    _D_COEF = ((), (1.0,), (2.0, -1.0))
+
+    def _init_warm_start(self) -> None:
+        shape = np.shape(self._vb)
+        self._hist = np.zeros((4, *shape), dtype=complex)  # predictor solutions, ring buffer
+        self._dhist = np.zeros((2, *shape), dtype=complex)  # corrector − predictor solutions, ring buffer
+        self._hn = self._hi = self._dn = self._di = 0
+        # coefficient vectors over the ring slots, per (number of points, next slot)
+        self._pcoef = [[self._ring_coef(self._P_COEF[q], 4, i) for i in range(4)] for q in range(5)]
+        self._dcoef = [[self._ring_coef(self._D_COEF[q], 2, i) for i in range(2)] for q in range(3)]
+
+    @staticmethod
+    def _ring_coef(c: Sequence[float], size: int, nxt: int) -> np.ndarray:
+        out = np.zeros(size, dtype=complex)
+        for j, cj in enumerate(c):
+            out[(nxt - 1 - j) % size] = cj
+        return out
+
     def _one_step(self) -> None:
         dt = self.dt
         t_end = self.t_ns + self.dt_ns
         fast = self._fast
-        vb, vb_prev, vo = self._vb, self._vb_prev, self._vo
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
-            sol = self._solve_obs(vb)
+            sol = self._solve_obs(self._vb)
             if sol is None:
                 return
-            vb = vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
-            vo = sol.v_obs if fast else sol
+            self._vb = self._vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
+            self._vo = sol.v_obs if fast else sol
+            self._hn = self._dn = 0
+        vo = self._vo
         for b in self._banks:
             b.predict(vo[b.obs_idx], dt)
-        # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
-        # fewer iterations than from V(t))
-        sol = self._solve_obs(2.0 * vb - vb_prev)
+        # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
+        # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions
+        hn = self._hn
+        vb_lin = 2.0 * self._vb - self._vb_prev
+        if hn >= 2:
+            sol = self._solve_obs(self._pcoef[min(hn, 4)][self._hi] @ self._hist, vb_lin)
+        else:
+            sol = self._solve_obs(vb_lin)
         if sol is None:
             return
+        vb_p = sol.vb if fast else sol
+        ref_p = sol.vb_ref if fast else sol
         vo = sol.v_obs if fast else sol
         for b in self._banks:
             b.correct(vo[b.obs_idx], dt)
-        sol = self._solve_obs(sol.vb if fast else sol)  # warm start from the predictor's solution
+        # corrector warm start: the predictor's solution plus the extrapolated corrector − predictor difference
+        dn = self._dn
+        if dn:
+            vb0 = self._dcoef[min(dn, 2)][self._di] @ self._dhist
+            vb0 += ref_p
+            sol = self._solve_obs(vb0, vb_p)
+        else:
+            sol = self._solve_obs(vb_p)
         if sol is None:
             return
+        vb_c = sol.vb if fast else sol
+        hi, di = self._hi, self._di
+        self._hist[hi] = ref_p
+        np.subtract(sol.vb_ref if fast else sol, ref_p, out=self._dhist[di])
+        self._hi, self._hn = (hi + 1) % 4, hn + 1
+        self._di, self._dn = (di + 1) % 2, dn + 1
         self._vb_prev = self._vb
-        self._vb = sol.vb if fast else sol
+        self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol
         self._sol = sol
         self._v_full = None

@@ -43,6 +43,13 @@ _sum = np.add.reduce
 _CHORD_BUILD_PU = 1e-2
 # the chord matrix is (2 x branches)^2 real numbers: beyond this many PQ/I branches, plain fixed point only
 _CHORD_BRANCH_LIMIT = 400
+# `solve_observed` rebuilds the chord Jacobian when a chord step reduces the residual by less than this factor
+# (the load voltage magnitudes moved away from where it was built; rotation is compensated, see `_build_chord`)
+_CHORD_REFRESH = 0.1
+# `BranchSolution.vb_ref` is refined by a chord step when the final residual exceeds this fraction of the tolerance
+_REFINE_ABOVE = 1e-4
+# the C function behind np.count_nonzero (numpy >= 2), without the Python dispatch wrapper
+_count_nonzero = getattr(getattr(np, "_core", np).multiarray, "count_nonzero", np.count_nonzero)
 
 
 @dataclass(frozen=True)
@@ -69,7 +76,7 @@ class BranchSolution:
     """
 
     __slots__ = ("_comp", "_en", "_inj", "_v_full", "_w", "_zs", "converged", "iterations", "residual", "v_obs",
-                 "vb")
+                 "vb", "vb_ref")
 
     def __init__(self, v_obs: np.ndarray, vb: np.ndarray, iterations: int, residual: float, converged: bool,
                  full: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
@@ -81,6 +88,10 @@ class BranchSolution:
         self.residual = residual
         self.converged = converged
         self._zs, self._inj, self._w, self._comp, self._en = full
+        #: the best estimate of the exact fixed point (``vb`` refined by one chord step where the iteration
+        #: stopped with a residual well above round-off), for extrapolating warm starts; ``vb`` is the
+        #: branch voltage consistent with ``v_obs``
+        self.vb_ref = vb
 
     def full(self) -> np.ndarray:
         """All node voltages (V; 0 where de-energised)."""
@@ -165,7 +176,9 @@ class NetworkSolver:
         self._en_f = np.ones(n)
         self._all_live = True
         self._obs = np.zeros(0, dtype=np.int64)  # nodes whose voltages `solve_observed` returns
+        self._src: np.ndarray | None = None  # nodes of the compact injection vector (`observe(sources=...)`)
         self._obs_ready = False
+        self._chord_cu = np.zeros(0, dtype=complex)  # conj(unit branch voltage) / V_rated where the chord was built
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
@@ -356,11 +369,23 @@ class NetworkSolver:
         self._outside_s = np.flatnonzero(outside)
         self._obs_ready = False
 
-    def observe(self, nodes: np.ndarray) -> None:
-        """Nodes whose voltages `solve_observed` returns (in this order; repeats allowed)."""
+    def observe(self, nodes: np.ndarray, sources: np.ndarray | None = None) -> None:
+        """Nodes whose voltages `solve_observed` returns (in this order; repeats allowed).
+
+        ``sources``: distinct nodes at which the caller injects (its Norton sources, in its own order); then
+        ``solve_observed(..., compact=True)`` takes the injections as a vector over these nodes only (saves
+        building and gathering the full vector in every solve).
+        """
         self._obs = np.asarray(nodes, dtype=np.int64).ravel().copy()
         if np.any((self._obs < 0) | (self._obs >= self.n_nodes)):
             raise ValueError(f"observed nodes must lie in 0..{self.n_nodes - 1}")
+        if sources is not None:
+            src = np.asarray(sources, dtype=np.int64).ravel().copy()
+            if np.any((src < 0) | (src >= self.n_nodes)) or np.unique(src).size != src.size:
+                raise ValueError(f"source nodes must be distinct indices in 0..{self.n_nodes - 1}")
+            self._src = src
+        else:
+            self._src = None
         self._obs_ready = False
 
     def branch_voltages(self, v: np.ndarray) -> np.ndarray:
@@ -370,12 +395,17 @@ class NetworkSolver:
         return vp[self._c_a] - vp[self._c_b]
 
     def _prepare_observed(self) -> None:
-        """Responses restricted to the observed nodes and to the load branches (dense mode only)."""
+        """Responses restricted to the observed nodes and to the load branches (dense mode only).
+
+        The energised-node masks are folded into the matrices (multiplying by 1 or 0 is exact): the observed
+        rows carry ``en`` of their node, the compact-source columns ``en`` of their source node.
+        """
+        if self._src is not None and not np.isin(self._src, self._s_nodes).all():
+            self._set_injection_nodes(np.concatenate([self._s_nodes, self._src]))  # (resets _obs_ready)
         zs = self._zs
         zp = np.vstack([zs, np.zeros((1, zs.shape[1]), dtype=complex)])
-        # branch rows and observed-node rows stacked: one product gives both linear responses
-        self._zs_bo = np.ascontiguousarray(np.vstack([zp[self._c_a] - zp[self._c_b], zs[self._obs]]))
-        self._w_obs = np.ascontiguousarray(self._w[self._obs])
+        w_obs = self._w[self._obs]
+        zs_obs = zs[self._obs]
         if self._all_live:
             self._en_b = None
             self._en_obs = None
@@ -385,6 +415,20 @@ class NetworkSolver:
             self._en_b = np.maximum(en_pad[self._c_a], en_pad[self._c_b])
             self._en_obs = self._en_f[self._obs]
             self._en_s = self._en_f[self._s_nodes]
+            w_obs = w_obs * self._en_obs[:, None]
+            zs_obs = zs_obs * self._en_obs[:, None]
+        # branch rows and observed-node rows stacked: one product gives both linear responses
+        self._zs_bo = np.ascontiguousarray(np.vstack([zp[self._c_a] - zp[self._c_b], zs_obs]))
+        self._w_obs = np.ascontiguousarray(w_obs)
+        if self._src is not None:
+            pos = np.searchsorted(self._s_nodes, self._src)
+            en_src = self._en_f[self._src]
+            self._zs_bo_src = np.ascontiguousarray(self._zs_bo[:, pos] * en_src)
+            self._zs_src = np.ascontiguousarray(zs[:, pos] * en_src)  # (for `BranchSolution.full`)
+        nb = self._c_a.size
+        self._buf = (np.empty(nb), np.empty(nb), np.empty(nb, dtype=bool), np.empty(nb), np.empty(nb, dtype=complex),
+                     np.empty(nb))
+        self._c_low_c1 = self._c_vlow * (1.0 - self._c_slope)
         self._obs_ready = True
 
     def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
@@ -417,7 +461,12 @@ class NetworkSolver:
         jb[:, 0, 1] = b.imag - a.imag
         jb[:, 1, 0] = a.imag + b.imag
         jb[:, 1, 1] = a.real - b.real
-        mj = np.einsum("rjk,jkl->rjl", self._m_real.reshape(2 * nb, nb, 2), jb).reshape(2 * nb, 2 * nb)
+        # M_real · blockdiag(jb): each 2x2 block scales a pair of columns (as einsum "rjk,jkl->rjl", faster)
+        m3 = self._m_real.reshape(2 * nb, nb, 2)
+        mj = np.empty((2 * nb, nb, 2))
+        mj[:, :, 0] = m3[:, :, 0] * jb[:, 0, 0] + m3[:, :, 1] * jb[:, 1, 0]
+        mj[:, :, 1] = m3[:, :, 0] * jb[:, 0, 1] + m3[:, :, 1] * jb[:, 1, 1]
+        mj = mj.reshape(2 * nb, 2 * nb)
         try:
             kmat = np.linalg.inv(np.eye(2 * nb) - mj)
         except np.linalg.LinAlgError:
@@ -425,6 +474,11 @@ class NetworkSolver:
         if not np.all(np.isfinite(kmat)):
             return None
         self._chord = kmat
+        # The load laws are rotation covariant (comp(v·r) = comp(v)·r for |r| = 1): at branch voltages turned
+        # by r per branch, the Jacobian is D J D^-1 (D = diag(r)), exactly so where a whole island turns
+        # (off-nominal frequency in the 60 Hz frame). `solve_observed` steps with D K D^-1, r measured against
+        # these unit phasors (divided by V_rated, as the per-unit magnitude it divides by).
+        self._chord_cu = u.conj() * self._c_inv_vr
         return kmat
 
     # ----- solve
@@ -579,7 +633,7 @@ class NetworkSolver:
 
     def solve_observed(
         self, injections: np.ndarray, *, energized: np.ndarray, vb0: np.ndarray | None = None,
-        shunt_nodes_only: bool = False, fp_errstate: bool = True,
+        shunt_nodes_only: bool = False, fp_errstate: bool = True, compact: bool = False,
     ) -> BranchSolution:
         """`solve` returning only the observed node voltages and the load-branch voltages (the hot path).
 
@@ -587,15 +641,22 @@ class NetworkSolver:
         previous solve) warm-starts it.  Skipping the full node-voltage product (nodes × branches) is most of
         the saving; `BranchSolution.full` does it on demand.  ``shunt_nodes_only``: the caller guarantees
         that currents are injected only at nodes carrying a shunt (skips the check for new injection nodes);
-        ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings.
+        ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings;
+        ``compact``: ``injections`` are given at the ``sources`` nodes of `observe` only (in that order).
         """
         n = self.n_nodes
+        if compact and self._src is None:
+            raise ValueError("compact injections need observe(..., sources=...)")
         if not self._ensure_factor(energized):
             return BranchSolution(np.zeros(self._obs.size, dtype=complex), np.zeros(self._c_a.size, dtype=complex),
                                   0, math.inf, False,
                                   (np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex),
                                    np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex), None))
         if not self._dense:  # large feeders: the sparse iteration, then pick the observed values
+            if compact:
+                full_inj = np.zeros(n, dtype=complex)
+                full_inj[self._src] = injections
+                injections = full_inj
             en = None if self._all_live else self._en_f
             res = self._solve_sparse(injections, en, None, vb0=vb0)
             zero = np.zeros((n, 0), dtype=complex)
@@ -604,69 +665,110 @@ class NetworkSolver:
                                                   np.zeros(0, dtype=complex), None), v_full=res.v)
         if fp_errstate:
             with np.errstate(all="ignore"):
-                return self._solve_observed(injections, vb0, shunt_nodes_only)
-        return self._solve_observed(injections, vb0, shunt_nodes_only)
+                return self._solve_observed(injections, vb0, shunt_nodes_only, compact)
+        return self._solve_observed(injections, vb0, shunt_nodes_only, compact)
 
-    def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, shunt_nodes_only: bool
-                        ) -> BranchSolution:
-        """`solve_observed`'s fixed point (dense mode), under the caller's floating-point error state."""
-        s_nodes = self._s_nodes
-        inj_s = injections[s_nodes]
-        if not shunt_nodes_only and np.count_nonzero(injections) > np.count_nonzero(inj_s):
-            new = self._outside_s[injections[self._outside_s] != 0]
-            self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
+    def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, shunt_nodes_only: bool,
+                        compact: bool = False) -> BranchSolution:
+        """`solve_observed`'s fixed point (dense mode), under the caller's floating-point error state.
+
+        The same iteration as `solve` (load law, fixed-point image, chord steps), written with preallocated
+        buffers to keep the number of numpy calls per iteration low (76 branches: call overhead dominates).
+        The chord steps compensate the rotation of the branch voltages since the chord was built (see
+        `_build_chord`) and rebuild it when it stops contracting well; neither changes the fixed point.
+        """
+        if compact:
+            if not self._obs_ready:
+                self._prepare_observed()
+            inj_s = injections
+            zs_bo = self._zs_bo_src
+            zs_full = self._zs_src
+        else:
             s_nodes = self._s_nodes
             inj_s = injections[s_nodes]
-        if not self._obs_ready:
-            self._prepare_observed()
+            if not shunt_nodes_only and np.count_nonzero(injections) > np.count_nonzero(inj_s):
+                new = self._outside_s[injections[self._outside_s] != 0]
+                self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
+                s_nodes = self._s_nodes
+                inj_s = injections[s_nodes]
+            if not self._obs_ready:
+                self._prepare_observed()
+            if not self._all_live:
+                inj_s = inj_s * self._en_s
+            zs_bo = self._zs_bo
+            zs_full = self._zs
         en_b = self._en_b
-        if not self._all_live:
-            inj_s = inj_s * self._en_s
         nb = self._c_a.size
-        lin = self._zs_bo @ inj_s
+        lin = zs_bo @ inj_s
         vb_lin = lin[:nb]
-        vb = vb0 if vb0 is not None and en_b is None else (
-            np.zeros_like(vb_lin) if vb0 is None else vb0 * en_b)
+        vb = np.zeros_like(vb_lin) if vb0 is None else vb0 if en_b is None else vb0 * en_b
         m_mat = self._m
         k, ynom = self._c_k, self._c_ynom
         inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
+        vlow, slope, c1 = self._c_vlow, self._c_slope, self._c_low_c1
+        m, f, low, t, fx, dv = self._buf
+        f_pq = f[:npq]
         comp = vb  # (replaced in the first iteration; stays the empty array without load branches)
         g = vb_lin
         residual = 0.0 if vb.size == 0 else math.inf
         converged = vb.size == 0
         chord = self._chord
+        rot: np.ndarray | None = None
+        stepped = False
         built = False
+        tol = self.tol
         it = 0
         for it in range(1, self.max_iter + 1):  # noqa: B007
             if converged:
                 break
-            m = np.abs(vb)
-            m *= inv_vr
-            mc = np.maximum(m, vmin)
-            np.minimum(mc, vmax, out=mc)
-            mc[:npq] *= mc[:npq]
-            f = 1.0 / mc
-            low = m < vmin
-            if np.count_nonzero(low):
-                self._apply_low(m, low, f)
-            comp = k * f
+            # OpenDSS load laws (see _admittance_factor); below vminpu f = slope + c1 / max(m, vlow), which is
+            # (vlow + slope (m - vlow)) / m above vlowpu and 1 (nominal Z) below
+            np.abs(vb, out=m)
+            np.multiply(m, inv_vr, out=m)
+            np.maximum(m, vmin, out=f)
+            np.minimum(f, vmax, out=f)
+            np.multiply(f_pq, f_pq, out=f_pq)
+            np.divide(1.0, f, out=f)
+            np.less(m, vmin, out=low)
+            if _count_nonzero(low):
+                np.maximum(m, vlow, out=t)
+                np.divide(c1, t, out=t)
+                np.add(t, slope, out=t)
+                np.copyto(f, t, where=low)
+            comp = k * f  # comp = I - Y_nom V
             comp -= ynom
             comp *= vb
-            g = m_mat @ comp
+            g = m_mat @ comp  # fixed-point image G(vb) = vb_lin + M comp(vb)
             g += vb_lin
-            fx = vb - g
-            dv = np.abs(fx)
-            dv *= inv_vr
+            np.subtract(vb, g, out=fx)
+            np.abs(fx, out=dv)
+            np.multiply(dv, inv_vr, out=dv)
             prev, residual = residual, float(_max(dv))
             if not math.isfinite(residual):
                 break
-            if residual < self.tol:
+            if residual < tol:
                 converged = True
                 break
             if chord is not None and residual < prev:
-                vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
+                if stepped and residual > _CHORD_REFRESH * prev and not built:
+                    # the last chord step contracted poorly: Jacobian at the present iterate
+                    fresh = self._build_chord(vb)
+                    built = True
+                    if fresh is not None:
+                        chord = fresh
+                        rot = None
+                if rot is None:  # per-branch rotation since the chord was built (0 on dead branches)
+                    rot = vb * self._chord_cu
+                    rot /= m + 1e-300
+                    rot_c = rot.conjugate()
+                # chord (frozen-Jacobian Newton) step on F(vb) = vb - G(vb): vb -= D K D^-1 F
+                np.multiply(fx, rot_c, out=fx)
+                dx = (chord @ fx.view(np.float64)).view(np.complex128)
+                dx *= rot
+                vb = vb - dx
+                stepped = True
                 continue
-            if chord is not None:
+            if chord is not None:  # not contracting: finish with the plain fixed point
                 chord = None
                 self._chord = None
             vb = g
@@ -679,18 +781,30 @@ class NetworkSolver:
             ):
                 chord = self._build_chord(vb)
                 built = True
+                rot = None
         v_obs = lin[nb:]
         if comp.size:
-            v_obs += self._w_obs @ comp
-        if self._en_obs is not None:
-            v_obs *= self._en_obs
+            v_obs += self._w_obs @ comp  # (the energised mask is folded into the observed rows)
         vb_out = g if en_b is None else g * en_b
         # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse; the branch
         # voltages are finite when converged: a non-finite one makes the residual non-finite)
         if converged and not cmath.isfinite(_sum(v_obs)):
             converged = False
         en = None if self._all_live else self._en_f
-        return BranchSolution(v_obs, vb_out, it, residual, converged, (self._zs, inj_s, self._w, comp, en))
+        sol = BranchSolution(v_obs, vb_out, it, residual, converged, (zs_full, inj_s, self._w, comp, en))
+        if converged and chord is not None and residual > _REFINE_ABOVE * tol:
+            # G(vb) is off the fixed point by M J (vb - vb*), a fixed fraction of the warm start's error: a
+            # caller extrapolating warm starts from such solutions would feed that error back (and a cubic
+            # extrapolation amplifies it), so it gets vb - D K D^-1 F(vb), accurate to the chord's error
+            if rot is None:
+                rot = vb * self._chord_cu
+                rot /= m + 1e-300
+                rot_c = rot.conjugate()
+            np.multiply(fx, rot_c, out=fx)
+            dx = (chord @ fx.view(np.float64)).view(np.complex128)
+            dx *= rot
+            sol.vb_ref = vb - dx if en_b is None else (vb - dx) * en_b
+        return sol
 
     def _solve_sparse(
         self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None,
