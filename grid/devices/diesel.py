@@ -200,14 +200,16 @@ class DieselBank:
                             (_XI, self.vmin, self.vmax)):
             self._x_lo[:, c_x], self._x_hi[:, c_x] = lo, hi
         self._static_params()
-        self.x = np.zeros((n, _NX))
+        self._xl: list[list[float]] = [[0.0] * _NX for _ in range(n)]  # the state as Python floats (the kernel's)
         self.pref = np.zeros(n)
         self.wref = np.ones(n)
         self.vset = np.ones(n)
         self.pset = np.zeros(n)  # electrical power reference in pu (reported)
         self._meas = [(0.0, 0.0, 0.0, 0.0)] * n  # P, Q, mean |V|, P_mech (pu) of the latest pass
         self._inorton: list[tuple[complex, complex, complex]] = [(0j, 0j, 0j)] * n
-        self._xl: list[list[float]] = self.x.tolist()  # the state as Python floats (the scalar kernel's)
+        self._rot = [1 + 0j] * n  # e^{jδ} and the dq EMF of the state behind the present Norton currents
+        self._edq = [0j] * n
+        self._refs = ([0.0] * n, [1.0] * n, [1.0] * n)  # pref, wref, vset as Python floats
         self._yl = [self.y_abc[k].tolist() for k in range(n)]
         self._lo = self._x_lo.tolist()
         self._hi = self._x_hi.tolist()
@@ -216,6 +218,17 @@ class DieselBank:
     def admittance(self, k: int) -> np.ndarray:
         """3×3 abc Norton admittance (S) from the sequence admittances."""
         return self.y_abc[k].copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """States (n, 12): δ, ω, E'q, E'd, ψ1d, ψ2q, exciter lead-lag, Vfd, filtered Pe, governor PI, valve,
+        turbine lead-lag (a copy; the kernel keeps them as Python floats)."""
+        return np.array(self._xl, dtype=float).reshape(self.n, _NX)
+
+    @x.setter
+    def x(self, value: np.ndarray) -> None:
+        self._xl = np.asarray(value, dtype=float).reshape(self.n, _NX).tolist()
+        self._norton(self._xl)
 
     def _build_linear_part(self) -> None:
         """Precompute the linear maps of the flux/EMF and exciter equations for the scalar kernel.
@@ -271,6 +284,8 @@ class DieselBank:
 
     def _static_params(self) -> None:
         """Governor/swing constants per machine as Python floats (see the scalar kernel)."""
+        # Norton constants: I1 = y1·E''·(ω/ω_ref)·I_base (Python numbers, not numpy scalars, in the kernel)
+        self._yn = [(complex(self.y1[k]), float(self.i_base[k])) for k in range(self.n)]
         self._g = [
             tuple(float(a) for a in (
                 self.s_base[k], 3.0 * self.v_base[k], 3.0 * self.i_base[k], self._r_pe[k], self._r_valve[k],
@@ -293,7 +308,13 @@ class DieselBank:
     def _norton(self, x: list[list[float]]) -> None:
         rows = []
         for k, xk in enumerate(x):
-            i1 = complex(self.y1[k]) * self._epp_k(k, xk) * (xk[_W] / W_REF) * float(self.i_base[k])
+            kc = self._k[k]
+            y1, ib = self._yn[k]
+            rot = cmath.exp(1j * xk[_DELTA])
+            e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
+            self._rot[k] = rot
+            self._edq[k] = e_dq
+            i1 = y1 * (e_dq * -1j * rot) * (xk[_W] / W_REF) * ib
             rows.append((i1, i1 * _A2, i1 * _A1))
         self._inorton = rows
 
@@ -324,41 +345,53 @@ class DieselBank:
 
     def _deriv(self, x: list[list[float]], v: list[list[complex]]) -> list[tuple[float, ...]]:
         """State derivatives for terminal voltages v (n × 3, V) and the Norton currents of state x."""
-        i_abc = []
-        for (va, vb, vc), (y0, y1, y2), (ja, jb, jc) in zip(v, self._yl, self._inorton, strict=True):
-            i_abc.append((ja - (y0[0] * va + y0[1] * vb + y0[2] * vc),
-                          jb - (y1[0] * va + y1[1] * vb + y1[2] * vc),
-                          jc - (y2[0] * va + y2[1] * vb + y2[2] * vc)))
+        return self._advance(x, x, v, 0.0, None)[0]
+
+    def _advance(self, base: list[list[float]], x: list[list[float]], v: list[list[complex]], h: float,
+                 d_prev: list[tuple[float, ...]] | None) -> tuple[list[tuple[float, ...]], list[list[float]]]:
+        """Derivatives d at state x (the state behind the present Norton currents, whose e^{jδ} and dq EMF
+        ``_norton`` cached) for terminal voltages v, and the stepped state base + h·d (Euler) or, given the
+        predictor's d_prev, base + h·(d_prev + d) (trapezoid), within the state limits: field voltage
+        [EMIN, EMAX], valve and governor integrator [vmin, vmax] (inline conditionals; NaN passes through as
+        with np.minimum/np.maximum; the other states have no limits).
+
+        One loop per machine on Python floats: diesel units are few (one or two per microgrid), and at that
+        size numpy's per-call overhead (~0.5 µs per operation, ~60 operations per pass) costs ~5× more.
+        """
         out = []
         meas = []
-        pref, wref, vset = self.pref.tolist(), self.wref.tolist(), self.vset.tolist()
-        for k, (xk, (va, vb, vc), (ia, ib, ic)) in enumerate(zip(x, v, i_abc, strict=True)):
+        new = []
+        pref, wref, vset = self._refs
+        for k, (xk, (va, vb, vc)) in enumerate(zip(x, v, strict=True)):
             kc = self._k[k]
             (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
              wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
+            y0, y1, y2 = self._yl[k]
+            ja, jb, jc = self._inorton[k]
+            ia = ja - (y0[0] * va + y0[1] * vb + y0[2] * vc)
+            ib = jb - (y1[0] * va + y1[1] * vb + y1[2] * vc)
+            ic = jc - (y2[0] * va + y2[1] * vb + y2[2] * vc)
             s_out = (va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()) / sb
             pe = s_out.real
             vm = (abs(va) + abs(vb) + abs(vc)) / vb3
             i1 = (ia + _A1 * ib + _A2 * ic) / ib3
-            rot = cmath.exp(1j * xk[_DELTA])
-            e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
-            te = (e_dq * -1j * rot * i1.conjugate()).real
+            rot = self._rot[k]
+            te = (self._edq[k] * -1j * rot * i1.conjugate()).real
             idq = i1 * 1j * rot.conjugate()  # network → dq: × e^{−j(δ − π/2)}
             i_d, i_q = idq.real, idq.imag
-            w = xk[_W]
+            (delta, w, eqp, edp, psi1, psi2, xll, vfd, pef, xi, valve, xt) = xk
             # governor / turbine (GGOV1 core)
-            err = pref[k] - (r_pe * xk[_PEF] + r_valve * xk[_VALVE]) - (w / W_REF - wref[k])
+            err = pref[k] - (r_pe * pef + r_valve * valve) - (w / W_REF - wref[k])
             err = min(max(err, minerr), maxerr)
-            d_valve = min(max((kpgov * err + xk[_XI] - xk[_VALVE]) / tact, rclose), ropen)
-            flow = kturb * (xk[_VALVE] - wfnl)
-            pm = min(xk[_XT] + tc_tb * flow, ovl)
-            d_xt = (-xk[_XT] + (1.0 - tc_tb) * flow) / tb
+            d_valve = min(max((kpgov * err + xi - valve) / tact, rclose), ropen)
+            flow = kturb * (valve - wfnl)
+            pm = min(xt + tc_tb * flow, ovl)
+            d_xt = (-xt + (1.0 - tc_tb) * flow) / tb
             # swing
             d_w = h2 * (pm * W_REF / w - te - d * (w - W_REF) / W_REF)
             # fluxes, EMFs and the SEXS exciter (CV mode): linear, coefficients from _build_linear_part
-            eqp, edp, psi1, psi2, xll, vfd = xk[_EQP:_PEF]
             u = vset[k] - vm
-            out.append((
+            dk = (
                 w - W_REF, d_w,
                 kc[0] * eqp + kc[1] * psi1 + kc[2] * vfd + kc[3] * i_d,
                 kc[4] * edp + kc[5] * psi2 + kc[6] * i_q,
@@ -366,26 +399,28 @@ class DieselBank:
                 kc[10] * edp + kc[11] * psi2 + kc[12] * i_q,
                 kc[13] * xll + kc[14] * u,
                 kc[15] * xll + kc[16] * vfd + kc[17] * u,
-                (pe - xk[_PEF]) / tpelec, kigov * err, d_valve, d_xt,
-            ))
+                (pe - pef) / tpelec, kigov * err, d_valve, d_xt,
+            )
+            out.append(dk)
             meas.append((pe, s_out.imag, vm, pm))
-        self._meas = meas
-        return out
-
-    def _step(self, x: list[list[float]], h: float, d: list[tuple[float, ...]],
-              d1: list[tuple[float, ...]] | None = None) -> list[list[float]]:
-        """x + h·d (or x + h·(d + d1)) within the state limits: field voltage [EMIN, EMAX], valve and governor
-        integrator [vmin, vmax] (inline conditionals; NaN passes through as with np.minimum/np.maximum)."""
-        new = []
-        for k, xk in enumerate(x):
+            if d_prev is not None:
+                dk = [a + b for a, b in zip(d_prev[k], dk, strict=True)]
+            (b_delta, b_w, b_eqp, b_edp, b_psi1, b_psi2, b_xll, b_vfd, b_pef, b_xi, b_valve, b_xt) = base[k]
             lo, hi = self._lo[k], self._hi[k]
-            dk = d[k] if d1 is None else [a + b for a, b in zip(d[k], d1[k], strict=True)]
-            row = []
-            for j in range(_NX):
-                y = xk[j] + h * dk[j]
-                row.append(lo[j] if y < lo[j] else hi[j] if y > hi[j] else y)
-            new.append(row)
-        return new
+            y_vfd = b_vfd + h * dk[_VFD]
+            y_xi = b_xi + h * dk[_XI]
+            y_valve = b_valve + h * dk[_VALVE]
+            new.append([
+                b_delta + h * dk[0], b_w + h * dk[1], b_eqp + h * dk[2], b_edp + h * dk[3], b_psi1 + h * dk[4],
+                b_psi2 + h * dk[5], b_xll + h * dk[6],
+                lo[_VFD] if y_vfd < lo[_VFD] else hi[_VFD] if y_vfd > hi[_VFD] else y_vfd,
+                b_pef + h * dk[8],
+                lo[_XI] if y_xi < lo[_XI] else hi[_XI] if y_xi > hi[_XI] else y_xi,
+                lo[_VALVE] if y_valve < lo[_VALVE] else hi[_VALVE] if y_valve > hi[_VALVE] else y_valve,
+                b_xt + h * dk[11],
+            ])
+        self._meas = meas
+        return out, new
 
     # ---- life cycle ------------------------------------------------------------------------------------
     def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:
@@ -429,16 +464,19 @@ class DieselBank:
             k = int(np.argmax(bad))
             raise ValueError(f"diesel {self.names[k]}: power-flow operating point needs valve {valve[k]:.3f} "
                              f"and field voltage {vfd[k]:.3f} pu, outside the governor/exciter limits")
-        self.x = x
         self._xl = x.tolist()
+        self._set_refs()
         self._norton(self._xl)
         self._deriv(self._xl, v.tolist())  # fills the measurements
         self._pred = None
 
+    def _set_refs(self) -> None:
+        self._refs = (self.pref.tolist(), self.wref.tolist(), self.vset.tolist())
+
     def predict(self, v: np.ndarray, dt: float) -> None:
         """Forward-Euler predictor from the latest terminal voltages (n, 3, V)."""
-        d0 = self._deriv(self._xl, v.tolist())
-        xh = self._step(self._xl, dt, d0)
+        xl = self._xl
+        d0, xh = self._advance(xl, xl, v.tolist(), dt, None)
         self._pred = (d0, xh)
         self._norton(xh)
 
@@ -448,9 +486,7 @@ class DieselBank:
             raise RuntimeError("DieselBank.correct() called without a preceding predict()")
         d0, xh = self._pred
         self._pred = None
-        d1 = self._deriv(xh, v.tolist())
-        self._xl = self._step(self._xl, 0.5 * dt, d0, d1)
-        self.x = np.array(self._xl, dtype=float).reshape(self.n, _NX)
+        self._xl = self._advance(self._xl, xh, v.tolist(), 0.5 * dt, d0)[1]
         self._norton(self._xl)
 
     # ---- set-points --------------------------------------------------------------------------------------
@@ -476,10 +512,11 @@ class DieselBank:
         if f_ref_hz is not None:
             self.wref[k] = f_ref_hz / F_NOMINAL_HZ
         if droop:
-            p = float(self.x[k, _PEF]) if p_ref_pu is None else p_ref_pu
+            p = float(self._xl[k][_PEF]) if p_ref_pu is None else p_ref_pu
             sel = p if self.sel_pe[k] else p / self.kturb[k] + self.wfnl[k]
             self.pref[k] = self.r[k] * sel
             self.pset[k] = p
+        self._set_refs()
 
     def norton_rows(self) -> list[list[complex]]:
         """The Norton currents per machine as Python complex numbers."""
@@ -493,7 +530,7 @@ class DieselBank:
     @property
     def f_hz(self) -> np.ndarray:
         """Rotor electrical frequency (Hz)."""
-        return self.x[:, _W] / (2.0 * np.pi)
+        return np.array([x[_W] for x in self._xl], dtype=float) / (2.0 * np.pi)
 
     def measurement(self, k: int) -> DieselMeasurement:
         """Local measurements of machine k."""
