@@ -5,9 +5,14 @@ switch Sw1 and the region cuts Sw3 (18–135), Sw4 (60–160), Sw5 (97–197) ar
 islanded and region R4 is de-energised.  Sources: MG1 a diesel (swing) + 2 GFMs + 1 GFL, MG2 2 GFMs (one
 swing) + 1 GFL, MG3 1 GFM (swing) + 1 GFL — 9 sources.  A load step in the middle keeps the solver honest.
 
-Run: ``OPENBLAS_NUM_THREADS=1 python bench/grid_step.py [--steps N]`` from the repository root; prints µs per
-step (target ≤ 150 µs) and a breakdown.  On a busy 2-core machine OpenBLAS threads (used by the solver's small
-dense products) cost 2× or more, hence the environment variable.
+``--config black_start`` builds the grid of ``scenarios/black_start.yaml`` as the co-simulation does
+(``federates.apps.grid_app.GridApp._build``: 3 diesels, 1 GFM, 3 GFLs; islanding at 2 s, re-dispatch at 8 s,
+Region 4 pick-up at 12 s) and times the whole 20 s run, reported per phase (0–2 s quiescent, 2–12 s, 12–20 s
+after the pick-up) and in total.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python bench/grid_step.py [--steps N] [--config 9|paper|black_start]`` from the
+repository root; prints µs per step (target ≤ 150 µs) and a breakdown.  On a busy 2-core machine OpenBLAS
+threads (used by the solver's small dense products) cost 2× or more, hence the environment variable.
 """
 
 from __future__ import annotations
@@ -26,10 +31,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from grid.devices import DieselParams, GflParams, GfmParams
 from grid.feeder import load_feeder
 from grid.network import Network
-from grid.sim import DieselSource, GflSource, GfmSource, GridSim, LoadStep
+from grid.sim import DieselSource, GflSource, GfmSource, GridInputs, GridSim, LoadStep
 from grid.solver import NetworkSolver
 
 MS = 1_000_000
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def build_black_start() -> tuple[GridSim, GridInputs]:
+    """The black-start scenario's grid, built by the grid federate's own builder, and the federate's inputs.
+
+    The grid federate passes the DAC's set-point of gfm2 in every step (``GridInputs(pset_pu=...)``); the
+    bench passes the constant initial dispatch (0.5 pu), i.e. the case without DAC action.
+    """
+    from federates.apps.grid_app import GridApp, GridParams
+    from federates.scenario import load_scenario
+
+    scenario = load_scenario(ROOT / "scenarios" / "black_start.yaml")[0]
+    spec = scenario.federates["grid"]
+    sim = GridApp._build(GridParams(**spec.params), spec.period)
+    return sim, GridInputs(pset_pu={"gfm2": 0.5})
 
 
 def build(config: str = "9") -> GridSim:
@@ -68,12 +89,45 @@ def build(config: str = "9") -> GridSim:
     return GridSim(net, sources, solver=NetworkSolver(net), events=[LoadStep(500 * MS, None, 1.1, 1.1)])
 
 
+def run_black_start() -> None:
+    """Time all 20 000 steps of the black-start grid in 100-step batches (CPU time), per phase and in total."""
+    t0 = time.perf_counter()
+    sim, inputs = build_black_start()
+    print(f"black_start: build + power flow + initialisation {(time.perf_counter() - t0) * 1e3:.0f} ms; "
+          f"{len(sim.names)} sources {sim.names}, {sim.n_nodes} nodes")
+    batch = 100
+    n = 20_000
+    cpu: list[float] = []
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    out = sim.outputs
+    for k0 in range(1, n + 1, batch):
+        cb = time.process_time()
+        for k in range(k0, k0 + batch):
+            out = sim.step(k * MS, inputs)
+        cpu.append((time.process_time() - cb) / batch * 1e6)
+    t_wall, t_cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
+    if out.collapsed:
+        raise SystemExit(f"collapsed: {out.collapse_reason}")
+    print(f"20 s simulated: {t_wall:.2f} s wall, {t_cpu:.2f} s CPU = {t_cpu / n * 1e6:.1f} µs/step CPU")
+    print(f"per {batch}-step batch, CPU µs/step (best / median):")
+    for label, lo, hi in (("0-2 s (quiescent)", 0, 2), ("2-12 s (islanded, re-dispatch)", 2, 12),
+                          ("12-20 s (after the Region 4 pick-up)", 12, 20), ("13-16 s", 13, 16)):
+        b = sorted(cpu[lo * 10:hi * 10])
+        print(f"  {label:38s} {b[0]:7.1f} / {b[len(b) // 2]:7.1f}")
+    f = dict(zip(out.names, np.round(out.f_hz, 4), strict=True))
+    print(f"  t = {out.t_ns / 1e9:.3f} s, frequencies: {f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="1 ms steps to time (default 3000)")
-    ap.add_argument("--config", choices=["9", "paper"], default="9",
-                    help="9 sources (default) or the paper's 3 GFM + 2 GFL")
+    ap.add_argument("--config", choices=["9", "paper", "black_start"], default="9",
+                    help="9 sources (default), the paper's 3 GFM + 2 GFL, or the black-start scenario's grid "
+                         "(times its whole 20 s run; --steps is ignored)")
     args = ap.parse_args()
+    if args.config == "black_start":
+        run_black_start()
+        return
 
     t0 = time.perf_counter()
     sim = build(args.config)

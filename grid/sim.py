@@ -161,8 +161,8 @@ class _SubstationBank:
     def initialize(self, v: np.ndarray) -> None:
         self._measure(np.asarray(v, dtype=complex).reshape(1, 3))
 
-    def _measure(self, v: np.ndarray) -> None:
-        va, vb, vc = v.tolist()[0]
+    def _measure(self, v: np.ndarray | list[list[complex]]) -> None:
+        va, vb, vc = (v if type(v) is list else v.tolist())[0]
         y = self._yl
         ia, ib, ic = self._inorton
         s = 0j
@@ -171,10 +171,10 @@ class _SubstationBank:
         self._out = (s.real * self._inv_s, s.imag * self._inv_s,
                      (abs(va) + abs(vb) + abs(vc)) * self._inv_3vb)
 
-    def predict(self, v: np.ndarray, dt: float) -> None:
+    def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         self._measure(v)
 
-    def correct(self, v: np.ndarray, dt: float) -> None:
+    def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         self._measure(v)
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
@@ -439,6 +439,9 @@ class GridSim:
             self._vo = v
             self._mon_obs = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, np.int64)
         self._vb_prev = self._vb
+        # each bank's terminal voltages as rows of Python complex numbers, picked from ``vo.tolist()``
+        self._bank_rows = [(b, [(int(i), int(j), int(k)) for i, j, k in b.obs_idx.tolist()]) for b in self._banks]
+        self._gfl_rows = [(int(i), int(j), int(k)) for i, j, k in self.gfl.obs_idx.tolist()]
         self._init_warm_start()
         self._v_full: np.ndarray | None = v
         self._sol: Any = None
@@ -651,22 +654,23 @@ class GridSim:
             self._v_full = self._sol.full() if self._fast else self._sol
         return self._v_full
 
-    def _solve_obs(self, vb0: np.ndarray, vb_retry: np.ndarray | None = None) -> Any:
+    def _solve_obs(self, vb0: np.ndarray, retry: Any = None) -> Any:
         """The step's network solve: observed node voltages and branch voltages, warm-started from vb0.
 
         Returns the solver's `BranchSolution` (or, for a solver without ``solve_observed``, the full node
-        voltages, which then serve as both), None on collapse.  ``vb_retry``: a second warm start tried if the
-        iteration from vb0 (an extrapolation) does not converge, before that counts as a collapse.
+        voltages, which then serve as both), None on collapse.  ``retry``: a function giving a second warm
+        start, tried if the iteration from vb0 (an extrapolation) does not converge, before that counts as a
+        collapse.
         """
         if not self._fast:
-            if vb_retry is not None:
+            if retry is not None:
                 try:
                     res = self.solver.solve(self._injections(), energized=self._energized, v0=vb0)
                 except (ArithmeticError, np.linalg.LinAlgError, RuntimeError):
                     res = None
                 if res is not None and res.converged and np.all(np.isfinite(res.v)):
                     return res.v
-                vb0 = vb_retry
+                vb0 = retry()
             return self._solve(vb0)
         try:
             # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
@@ -674,15 +678,15 @@ class GridSim:
                 inj = self._injections_src()
                 res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, fp_errstate=False,
                                                  compact=True)
-                if not res.converged and vb_retry is not None:
-                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb_retry,
+                if not res.converged and retry is not None:
+                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
                                                      fp_errstate=False, compact=True)
             else:
                 inj = self._injections()
                 res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0,
                                                  shunt_nodes_only=True, fp_errstate=False)
-                if not res.converged and vb_retry is not None:
-                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb_retry,
+                if not res.converged and retry is not None:
+                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
                                                      shunt_nodes_only=True, fp_errstate=False)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
@@ -691,6 +695,10 @@ class GridSim:
             self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
             return None
         return res
+
+    def _linear_start(self) -> np.ndarray:
+        """The plain predictor warm start: linear extrapolation of the last two step solutions."""
+        return 2.0 * self._vb - self._vb_prev
 
     def _solve(self, v0: np.ndarray | None = None) -> np.ndarray | None:
         """Network solve with the present Norton currents, warm-started from v0 (default: last step)."""
@@ -812,30 +820,29 @@ class GridSim:
             self._vb = self._vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
             self._vo = sol.v_obs if fast else sol
             self._hn = self._dn = 0
-        vo = self._vo
-        for b in self._banks:
-            b.predict(vo[b.obs_idx], dt)
+        vl = self._vo.tolist()
+        for b, idx in self._bank_rows:
+            b.predict([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
         # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
         # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions
         hn = self._hn
-        vb_lin = 2.0 * self._vb - self._vb_prev
         if hn >= 2:
-            sol = self._solve_obs(self._pcoef[min(hn, 4)][self._hi] @ self._hist, vb_lin)
+            sol = self._solve_obs(self._pcoef[min(hn, 4)][self._hi] @ self._hist, self._linear_start)
         else:
-            sol = self._solve_obs(vb_lin)
+            sol = self._solve_obs(self._linear_start())
         if sol is None:
             return
         vb_p = sol.vb if fast else sol
         ref_p = sol.vb_ref if fast else sol
-        vo = sol.v_obs if fast else sol
-        for b in self._banks:
-            b.correct(vo[b.obs_idx], dt)
+        vl = (sol.v_obs if fast else sol).tolist()
+        for b, idx in self._bank_rows:
+            b.correct([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
         # corrector warm start: the predictor's solution plus the extrapolated corrector − predictor difference
         dn = self._dn
         if dn:
             vb0 = self._dcoef[min(dn, 2)][self._di] @ self._dhist
             vb0 += ref_p
-            sol = self._solve_obs(vb0, vb_p)
+            sol = self._solve_obs(vb0, lambda: vb_p)
         else:
             sol = self._solve_obs(vb_p)
         if sol is None:
@@ -852,7 +859,9 @@ class GridSim:
         self._sol = sol
         self._v_full = None
         if self.gfl.n:
-            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, vo[self.gfl.obs_idx])
+            vl = vo.tolist()
+            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, [[vl[i], vl[j], vl[k]]
+                                                                       for i, j, k in self._gfl_rows])
             if trips:
                 self._pending_trips.extend(trips)
                 self._dirty = True  # injections changed: re-solve before the next predictor

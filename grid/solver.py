@@ -48,6 +48,8 @@ _CHORD_BRANCH_LIMIT = 400
 _CHORD_REFRESH = 0.1
 # `BranchSolution.vb_ref` is refined by a chord step when the final residual exceeds this fraction of the tolerance
 _REFINE_ABOVE = 1e-4
+# solves that reuse one measured rotation of the branch voltages (see `NetworkSolver._rotation`)
+_ROT_REUSE = 4
 # the C function behind np.count_nonzero (numpy >= 2), without the Python dispatch wrapper
 _count_nonzero = getattr(getattr(np, "_core", np).multiarray, "count_nonzero", np.count_nonzero)
 
@@ -179,6 +181,8 @@ class NetworkSolver:
         self._src: np.ndarray | None = None  # nodes of the compact injection vector (`observe(sources=...)`)
         self._obs_ready = False
         self._chord_cu = np.zeros(0, dtype=complex)  # conj(unit branch voltage) / V_rated where the chord was built
+        self._rot: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # see `_rotation`
+        self._rot_age = 0
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
@@ -479,6 +483,7 @@ class NetworkSolver:
         # (off-nominal frequency in the 60 Hz frame). `solve_observed` steps with D K D^-1, r measured against
         # these unit phasors (divided by V_rated, as the per-unit magnitude it divides by).
         self._chord_cu = u.conj() * self._c_inv_vr
+        self._rot = (None, None)
         return kmat
 
     # ----- solve
@@ -713,7 +718,10 @@ class NetworkSolver:
         residual = 0.0 if vb.size == 0 else math.inf
         converged = vb.size == 0
         chord = self._chord
-        rot: np.ndarray | None = None
+        rot, rot_c = self._rot
+        self._rot_age += 1
+        if self._rot_age > _ROT_REUSE:
+            rot = None
         stepped = False
         built = False
         tol = self.tol
@@ -757,10 +765,8 @@ class NetworkSolver:
                     if fresh is not None:
                         chord = fresh
                         rot = None
-                if rot is None:  # per-branch rotation since the chord was built (0 on dead branches)
-                    rot = vb * self._chord_cu
-                    rot /= m + 1e-300
-                    rot_c = rot.conjugate()
+                if rot is None:
+                    rot, rot_c = self._rotation(vb, m)
                 # chord (frozen-Jacobian Newton) step on F(vb) = vb - G(vb): vb -= D K D^-1 F
                 np.multiply(fx, rot_c, out=fx)
                 dx = (chord @ fx.view(np.float64)).view(np.complex128)
@@ -797,14 +803,23 @@ class NetworkSolver:
             # caller extrapolating warm starts from such solutions would feed that error back (and a cubic
             # extrapolation amplifies it), so it gets vb - D K D^-1 F(vb), accurate to the chord's error
             if rot is None:
-                rot = vb * self._chord_cu
-                rot /= m + 1e-300
-                rot_c = rot.conjugate()
+                rot, rot_c = self._rotation(vb, m)
             np.multiply(fx, rot_c, out=fx)
             dx = (chord @ fx.view(np.float64)).view(np.complex128)
             dx *= rot
             sol.vb_ref = vb - dx if en_b is None else (vb - dx) * en_b
         return sol
+
+    def _rotation(self, vb: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-branch rotation r of ``vb`` (per-unit magnitudes ``m``) since the chord was built, and conj(r).
+
+        0 on branches dead then or now.  Kept for the next few solves (it drifts by ~Δf·2π·dt per step).
+        """
+        rot = vb * self._chord_cu
+        rot /= m + 1e-300
+        self._rot = rot, rot.conjugate()
+        self._rot_age = 0
+        return self._rot
 
     def _solve_sparse(
         self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None,

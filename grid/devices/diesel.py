@@ -213,6 +213,11 @@ class DieselBank:
         self._yl = [self.y_abc[k].tolist() for k in range(n)]
         self._lo = self._x_lo.tolist()
         self._hi = self._x_hi.tolist()
+        # the kernel's per-machine constants as flat tuples (unpacked into locals)
+        self._kl = [kc[:18] for kc in self._k]
+        self._yf = [tuple(y for row in yk for y in row) for yk in self._yl]
+        self._lim = [(lo[_VFD], hi[_VFD], lo[_XI], hi[_XI], lo[_VALVE], hi[_VALVE])
+                     for lo, hi in zip(self._lo, self._hi, strict=True)]
         self._pred: tuple[list[tuple[float, ...]], list[list[float]]] | None = None
 
     def admittance(self, k: int) -> np.ndarray:
@@ -352,72 +357,90 @@ class DieselBank:
         """Derivatives d at state x (the state behind the present Norton currents, whose e^{jδ} and dq EMF
         ``_norton`` cached) for terminal voltages v, and the stepped state base + h·d (Euler) or, given the
         predictor's d_prev, base + h·(d_prev + d) (trapezoid), within the state limits: field voltage
-        [EMIN, EMAX], valve and governor integrator [vmin, vmax] (inline conditionals; NaN passes through as
-        with np.minimum/np.maximum; the other states have no limits).
+        [EMIN, EMAX], valve and governor integrator [vmin, vmax] (the other states have no limits).
 
         One loop per machine on Python floats: diesel units are few (one or two per microgrid), and at that
-        size numpy's per-call overhead (~0.5 µs per operation, ~60 operations per pass) costs ~5× more.
+        size numpy's per-call overhead (~0.5 µs per operation, ~60 operations per pass) costs ~5× more.  Limits
+        are inline conditionals, written as ``min``/``max`` evaluate (NaN passes through, as with
+        np.minimum/np.maximum); constants come as tuples unpacked into locals.
         """
         out = []
         meas = []
         new = []
         pref, wref, vset = self._refs
+        w_ref, a1, a2 = W_REF, _A1, _A2
         for k, (xk, (va, vb, vc)) in enumerate(zip(x, v, strict=True)):
-            kc = self._k[k]
+            (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17) = self._kl[k]
             (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
              wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
-            y0, y1, y2 = self._yl[k]
+            y00, y01, y02, y10, y11, y12, y20, y21, y22 = self._yf[k]
             ja, jb, jc = self._inorton[k]
-            ia = ja - (y0[0] * va + y0[1] * vb + y0[2] * vc)
-            ib = jb - (y1[0] * va + y1[1] * vb + y1[2] * vc)
-            ic = jc - (y2[0] * va + y2[1] * vb + y2[2] * vc)
+            ia = ja - (y00 * va + y01 * vb + y02 * vc)
+            ib = jb - (y10 * va + y11 * vb + y12 * vc)
+            ic = jc - (y20 * va + y21 * vb + y22 * vc)
             s_out = (va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()) / sb
             pe = s_out.real
             vm = (abs(va) + abs(vb) + abs(vc)) / vb3
-            i1 = (ia + _A1 * ib + _A2 * ic) / ib3
+            i1 = (ia + a1 * ib + a2 * ic) / ib3
             rot = self._rot[k]
             te = (self._edq[k] * -1j * rot * i1.conjugate()).real
             idq = i1 * 1j * rot.conjugate()  # network → dq: × e^{−j(δ − π/2)}
-            i_d, i_q = idq.real, idq.imag
-            (delta, w, eqp, edp, psi1, psi2, xll, vfd, pef, xi, valve, xt) = xk
+            i_d = idq.real
+            i_q = idq.imag
+            (_, w, eqp, edp, psi1, psi2, xll, vfd, pef, xi, valve, xt) = xk
             # governor / turbine (GGOV1 core)
-            err = pref[k] - (r_pe * pef + r_valve * valve) - (w / W_REF - wref[k])
-            err = min(max(err, minerr), maxerr)
-            d_valve = min(max((kpgov * err + xi - valve) / tact, rclose), ropen)
+            err = pref[k] - (r_pe * pef + r_valve * valve) - (w / w_ref - wref[k])
+            err = minerr if minerr > err else err
+            err = maxerr if maxerr < err else err
+            d_valve = (kpgov * err + xi - valve) / tact
+            d_valve = rclose if rclose > d_valve else d_valve
+            d_valve = ropen if ropen < d_valve else d_valve
             flow = kturb * (valve - wfnl)
-            pm = min(xt + tc_tb * flow, ovl)
+            pm = xt + tc_tb * flow
+            pm = ovl if ovl < pm else pm
             d_xt = (-xt + (1.0 - tc_tb) * flow) / tb
             # swing
-            d_w = h2 * (pm * W_REF / w - te - d * (w - W_REF) / W_REF)
+            d_w = h2 * (pm * w_ref / w - te - d * (w - w_ref) / w_ref)
             # fluxes, EMFs and the SEXS exciter (CV mode): linear, coefficients from _build_linear_part
             u = vset[k] - vm
-            dk = (
-                w - W_REF, d_w,
-                kc[0] * eqp + kc[1] * psi1 + kc[2] * vfd + kc[3] * i_d,
-                kc[4] * edp + kc[5] * psi2 + kc[6] * i_q,
-                kc[7] * eqp + kc[8] * psi1 + kc[9] * i_d,
-                kc[10] * edp + kc[11] * psi2 + kc[12] * i_q,
-                kc[13] * xll + kc[14] * u,
-                kc[15] * xll + kc[16] * vfd + kc[17] * u,
-                (pe - pef) / tpelec, kigov * err, d_valve, d_xt,
-            )
-            out.append(dk)
+            d0 = w - w_ref
+            d2 = k0 * eqp + k1 * psi1 + k2 * vfd + k3 * i_d
+            d3 = k4 * edp + k5 * psi2 + k6 * i_q
+            d4 = k7 * eqp + k8 * psi1 + k9 * i_d
+            d5 = k10 * edp + k11 * psi2 + k12 * i_q
+            d6 = k13 * xll + k14 * u
+            d7 = k15 * xll + k16 * vfd + k17 * u
+            d8 = (pe - pef) / tpelec
+            d9 = kigov * err
+            out.append((d0, d_w, d2, d3, d4, d5, d6, d7, d8, d9, d_valve, d_xt))
             meas.append((pe, s_out.imag, vm, pm))
             if d_prev is not None:
-                dk = [a + b for a, b in zip(d_prev[k], dk, strict=True)]
+                p0, p1, p2, p3, p4, p5, p6, p7, p8, p9, p10, p11 = d_prev[k]
+                d0 = p0 + d0
+                d_w = p1 + d_w
+                d2 = p2 + d2
+                d3 = p3 + d3
+                d4 = p4 + d4
+                d5 = p5 + d5
+                d6 = p6 + d6
+                d7 = p7 + d7
+                d8 = p8 + d8
+                d9 = p9 + d9
+                d_valve = p10 + d_valve
+                d_xt = p11 + d_xt
             (b_delta, b_w, b_eqp, b_edp, b_psi1, b_psi2, b_xll, b_vfd, b_pef, b_xi, b_valve, b_xt) = base[k]
-            lo, hi = self._lo[k], self._hi[k]
-            y_vfd = b_vfd + h * dk[_VFD]
-            y_xi = b_xi + h * dk[_XI]
-            y_valve = b_valve + h * dk[_VALVE]
+            vfd_lo, vfd_hi, xi_lo, xi_hi, valve_lo, valve_hi = self._lim[k]
+            y_vfd = b_vfd + h * d7
+            y_xi = b_xi + h * d9
+            y_valve = b_valve + h * d_valve
             new.append([
-                b_delta + h * dk[0], b_w + h * dk[1], b_eqp + h * dk[2], b_edp + h * dk[3], b_psi1 + h * dk[4],
-                b_psi2 + h * dk[5], b_xll + h * dk[6],
-                lo[_VFD] if y_vfd < lo[_VFD] else hi[_VFD] if y_vfd > hi[_VFD] else y_vfd,
-                b_pef + h * dk[8],
-                lo[_XI] if y_xi < lo[_XI] else hi[_XI] if y_xi > hi[_XI] else y_xi,
-                lo[_VALVE] if y_valve < lo[_VALVE] else hi[_VALVE] if y_valve > hi[_VALVE] else y_valve,
-                b_xt + h * dk[11],
+                b_delta + h * d0, b_w + h * d_w, b_eqp + h * d2, b_edp + h * d3, b_psi1 + h * d4,
+                b_psi2 + h * d5, b_xll + h * d6,
+                vfd_lo if y_vfd < vfd_lo else vfd_hi if y_vfd > vfd_hi else y_vfd,
+                b_pef + h * d8,
+                xi_lo if y_xi < xi_lo else xi_hi if y_xi > xi_hi else y_xi,
+                valve_lo if y_valve < valve_lo else valve_hi if y_valve > valve_hi else y_valve,
+                b_xt + h * d_xt,
             ])
         self._meas = meas
         return out, new
@@ -473,20 +496,20 @@ class DieselBank:
     def _set_refs(self) -> None:
         self._refs = (self.pref.tolist(), self.wref.tolist(), self.vset.tolist())
 
-    def predict(self, v: np.ndarray, dt: float) -> None:
-        """Forward-Euler predictor from the latest terminal voltages (n, 3, V)."""
+    def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Forward-Euler predictor from the latest terminal voltages (n, 3, V; or rows of Python complex)."""
         xl = self._xl
-        d0, xh = self._advance(xl, xl, v.tolist(), dt, None)
+        d0, xh = self._advance(xl, xl, v if type(v) is list else v.tolist(), dt, None)
         self._pred = (d0, xh)
         self._norton(xh)
 
-    def correct(self, v: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector from the predictor solve's terminal voltages."""
+    def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Trapezoidal corrector from the predictor solve's terminal voltages (as for `predict`)."""
         if self._pred is None:
             raise RuntimeError("DieselBank.correct() called without a preceding predict()")
         d0, xh = self._pred
         self._pred = None
-        self._xl = self._advance(self._xl, xh, v.tolist(), 0.5 * dt, d0)[1]
+        self._xl = self._advance(self._xl, xh, v if type(v) is list else v.tolist(), 0.5 * dt, d0)[1]
         self._norton(self._xl)
 
     # ---- set-points --------------------------------------------------------------------------------------

@@ -229,9 +229,9 @@ class GflBank:
         self._out[k] = (s.real * kc[5], s.imag * kc[5], (abs(va) + abs(vb) + abs(vc)) * kc[6])
         return (va + _A1 * vb + _A2 * vc) * kc[6]
 
-    def predict(self, v: np.ndarray, dt: float) -> None:
-        """Euler predictor from the terminal voltages (n, 3, V) of the latest solve."""
-        vl = v.tolist()
+    def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Euler predictor from the terminal voltages (n, 3, V; or rows of Python complex) of the latest solve."""
+        vl = v if type(v) is list else v.tolist()
         online = self.ride.online.tolist()
         pred = []
         for k in range(self.n):
@@ -251,13 +251,13 @@ class GflBank:
             self._inject_k(k, i_h, th_h, online[k])
         self._pred = pred
 
-    def correct(self, v: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector from the predictor solve's terminal voltages."""
+    def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Trapezoidal corrector from the predictor solve's terminal voltages (as for `predict`)."""
         if self._pred is None:
             raise RuntimeError("GflBank.correct() called without a preceding predict()")
         pred = self._pred
         self._pred = None
-        vl = v.tolist()
+        vl = v if type(v) is list else v.tolist()
         online = self.ride.online.tolist()
         h = 0.5 * dt
         for k in range(self.n):
@@ -294,8 +294,8 @@ class GflBank:
         """PLL frequency (Hz)."""
         return np.array([(dw + W_REF) / (2.0 * math.pi) for dw in self._dw], dtype=float)
 
-    def check_ride_through(self, t_s: float, dt: float, v: np.ndarray) -> list[TripEvent]:
-        """Advance the 1547 trip timers with the PLL frequency and the phase voltages v (n, 3, V).
+    def check_ride_through(self, t_s: float, dt: float, v: np.ndarray | list[list[complex]]) -> list[TripEvent]:
+        """Advance the 1547 trip timers with the PLL frequency and the phase voltages v (n, 3, V; or rows).
 
         A trip zeroes the injection at once; the caller re-solves the network before the next step.
         """
@@ -303,7 +303,7 @@ class GflBank:
             return []
         if self.ride._quiet:  # fast path (scalar): every device inside its continuous range, no timer running
             inside = True
-            for k, vk in enumerate(v.tolist()):
+            for k, vk in enumerate(v if type(v) is list else v.tolist()):
                 f_lo, f_hi, v_lo, v_hi, v_base = self._rt_range[k]
                 f = (self._dw[k] + W_REF) / (2.0 * math.pi)
                 va, vb, vc = abs(vk[0]) / v_base, abs(vk[1]) / v_base, abs(vk[2]) / v_base
@@ -312,7 +312,7 @@ class GflBank:
                     break
             if inside:
                 return []
-        vm = np.abs(v) / self.v_base[:, None]
+        vm = np.abs(np.asarray(v, dtype=complex).reshape(self.n, 3)) / self.v_base[:, None]
         was = self.online.copy()
         events = self.ride.update(t_s, dt, self.f_hz, vm.min(axis=1), vm.max(axis=1))
         if events:

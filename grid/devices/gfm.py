@@ -298,13 +298,14 @@ class GfmBank:
         self._meas[k] = m
         return m
 
-    def predict(self, v: np.ndarray, dt: float) -> None:
-        """Forward-Euler predictor from the terminal voltages v (n, 3, V) of the latest network solve.
+    def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Forward-Euler predictor from the terminal voltages v (n, 3, V; or rows of Python complex) of the latest
+        network solve.
 
         As in GridLAB-D's Cblock, the integrators downstream of the filters are driven by the *predicted*
         filter outputs, and E and Δω are the block outputs at the predicted states.
         """
-        vl = v.tolist()
+        vl = v if type(v) is list else v.tolist()
         pred = []
         for k in range(self.n):
             kc = self._kc[k]
@@ -350,14 +351,14 @@ class GfmBank:
             self._set_source_k(k, e_mag, x[8] + dt * dw, x[9] + dt * dw, x[10] + dt * dw, vl[k])
         self._pred = pred
 
-    def correct(self, v: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector from the terminal voltages v (n, 3, V) of the predictor's network solve."""
+    def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Trapezoidal corrector from the terminal voltages v (n, 3, V; or rows) of the predictor's network solve."""
         if self._pred is None:
             raise RuntimeError("GfmBank.correct() called without a preceding predict()")
         pred = self._pred
         self._pred = None
         h = 0.5 * dt
-        vl = v.tolist()
+        vl = v if type(v) is list else v.tolist()
         for k in range(self.n):
             kc = self._kc[k]
             x = self._x[k]
