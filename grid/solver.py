@@ -180,8 +180,9 @@ class NetworkSolver:
         self._obs = np.zeros(0, dtype=np.int64)  # nodes whose voltages `solve_observed` returns
         self._src: np.ndarray | None = None  # nodes of the compact injection vector (`observe(sources=...)`)
         self._obs_ready = False
-        self._chord_cu = np.zeros(0, dtype=complex)  # conj(unit branch voltage) / V_rated where the chord was built
+        self._chord_cu = np.zeros(0, dtype=complex)  # conj(unit branch voltage) where the chord was built
         self._rot: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # see `_rotation`
+        self._chord_pu: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # (chord, its per-unit form)
         self._rot_age = 0
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
@@ -430,6 +431,19 @@ class NetworkSolver:
             self._zs_bo_src = np.ascontiguousarray(self._zs_bo[:, pos] * en_src)
             self._zs_src = np.ascontiguousarray(zs[:, pos] * en_src)  # (for `BranchSolution.full`)
         nb = self._c_a.size
+        # `_solve_observed` iterates on per-unit branch voltages x = vb / V_rated (|x| is the load law's m and
+        # the residual directly): branch rows of the linear response scaled by 1/V_rated, M -> D M D^-1, and
+        # M stacked over the observed rows of W (one product gives the fixed-point image and the observed
+        # voltages), both acting on the per-unit compensation comp' = comp / V_rated
+        vr, ivr = self._c_vr, self._c_inv_vr
+        self._zs_bo[:nb] *= ivr[:, None]
+        if self._src is not None:
+            self._zs_bo_src[:nb] *= ivr[:, None]
+        self._mw_pu = np.ascontiguousarray(np.vstack([self._m * ivr[:, None] * vr[None, :], self._w_obs * vr[None, :]]))
+        self._w_pu = self._w * vr[None, :]  # (for `BranchSolution.full`)
+        en_b = np.ones(nb) if self._en_b is None else self._en_b
+        self._ivr_en = ivr * en_b
+        self._vr_en = vr * en_b
         self._buf = (np.empty(nb), np.empty(nb), np.empty(nb, dtype=bool), np.empty(nb), np.empty(nb, dtype=complex),
                      np.empty(nb))
         self._c_low_c1 = self._c_vlow * (1.0 - self._c_slope)
@@ -482,8 +496,11 @@ class NetworkSolver:
         # by r per branch, the Jacobian is D J D^-1 (D = diag(r)), exactly so where a whole island turns
         # (off-nominal frequency in the 60 Hz frame). `solve_observed` steps with D K D^-1, r measured against
         # these unit phasors (divided by V_rated, as the per-unit magnitude it divides by).
-        self._chord_cu = u.conj() * self._c_inv_vr
+        self._chord_cu = u.conj()
         self._rot = (None, None)
+        # the same chord for per-unit branch voltages (`_solve_observed`): D K D^-1, D = 1/V_rated per component
+        d2 = np.repeat(self._c_inv_vr, 2)
+        self._chord_pu = (kmat, kmat * d2[:, None] * (1.0 / d2)[None, :])
         return kmat
 
     # ----- solve
@@ -702,22 +719,27 @@ class NetworkSolver:
                 inj_s = inj_s * self._en_s
             zs_bo = self._zs_bo
             zs_full = self._zs
-        en_b = self._en_b
         nb = self._c_a.size
-        lin = zs_bo @ inj_s
-        vb_lin = lin[:nb]
-        vb = np.zeros_like(vb_lin) if vb0 is None else vb0 if en_b is None else vb0 * en_b
-        m_mat = self._m
+        lin = zs_bo @ inj_s  # per-unit branch rows, then the observed nodes (V)
+        x = np.zeros(nb, dtype=complex) if vb0 is None else vb0 * self._ivr_en  # (masked on dead branches)
+        x_lin = lin[:nb]
+        mw = self._mw_pu
         k, ynom = self._c_k, self._c_ynom
-        inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
+        vmin, vmax, npq = self._c_vmin, self._c_vmax, self._c_npq
         vlow, slope, c1 = self._c_vlow, self._c_slope, self._c_low_c1
         m, f, low, t, fx, dv = self._buf
         f_pq = f[:npq]
-        comp = vb  # (replaced in the first iteration; stays the empty array without load branches)
-        g = vb_lin
-        residual = 0.0 if vb.size == 0 else math.inf
-        converged = vb.size == 0
+        comp = x  # (replaced in the first iteration; stays the empty array without load branches)
+        r = lin
+        g = x_lin
+        residual = 0.0 if nb == 0 else math.inf
+        converged = nb == 0
         chord = self._chord
+        chord_pu = None
+        if chord is not None:
+            chord_pu = self._chord_pu[1] if self._chord_pu[0] is chord else None
+            if chord_pu is None:
+                chord = None
         rot, rot_c = self._rot
         self._rot_age += 1
         if self._rot_age > _ROT_REUSE:
@@ -731,8 +753,7 @@ class NetworkSolver:
                 break
             # OpenDSS load laws (see _admittance_factor); below vminpu f = slope + c1 / max(m, vlow), which is
             # (vlow + slope (m - vlow)) / m above vlowpu and 1 (nominal Z) below
-            np.abs(vb, out=m)
-            np.multiply(m, inv_vr, out=m)
+            np.abs(x, out=m)
             np.maximum(m, vmin, out=f)
             np.minimum(f, vmax, out=f)
             np.multiply(f_pq, f_pq, out=f_pq)
@@ -743,41 +764,40 @@ class NetworkSolver:
                 np.divide(c1, t, out=t)
                 np.add(t, slope, out=t)
                 np.copyto(f, t, where=low)
-            comp = k * f  # comp = I - Y_nom V
+            comp = k * f  # comp' = (I - Y_nom V) / V_rated
             comp -= ynom
-            comp *= vb
-            g = m_mat @ comp  # fixed-point image G(vb) = vb_lin + M comp(vb)
-            g += vb_lin
-            np.subtract(vb, g, out=fx)
+            comp *= x
+            r = mw @ comp  # fixed-point image G(x) = x_lin + M' comp', then the observed voltages
+            r += lin
+            g = r[:nb]
+            np.subtract(x, g, out=fx)
             np.abs(fx, out=dv)
-            np.multiply(dv, inv_vr, out=dv)
             prev, residual = residual, float(_max(dv))
             if not math.isfinite(residual):
                 break
             if residual < tol:
                 converged = True
                 break
-            if chord is not None and residual < prev:
+            if chord_pu is not None and residual < prev:
                 if stepped and residual > _CHORD_REFRESH * prev and not built:
                     # the last chord step contracted poorly: Jacobian at the present iterate
-                    fresh = self._build_chord(vb)
                     built = True
-                    if fresh is not None:
-                        chord = fresh
+                    if self._build_chord(x * self._c_vr) is not None:
+                        chord_pu = self._chord_pu[1]
                         rot = None
                 if rot is None:
-                    rot, rot_c = self._rotation(vb, m)
-                # chord (frozen-Jacobian Newton) step on F(vb) = vb - G(vb): vb -= D K D^-1 F
+                    rot, rot_c = self._rotation(x, m)
+                # chord (frozen-Jacobian Newton) step on F(x) = x - G(x): x -= D K' D^-1 F
                 np.multiply(fx, rot_c, out=fx)
-                dx = (chord @ fx.view(np.float64)).view(np.complex128)
+                dx = (chord_pu @ fx.view(np.float64)).view(np.complex128)
                 dx *= rot
-                vb = vb - dx
+                x = x - dx
                 stepped = True
                 continue
-            if chord is not None:  # not contracting: finish with the plain fixed point
-                chord = None
+            if chord_pu is not None:  # not contracting: finish with the plain fixed point
+                chord_pu = None
                 self._chord = None
-            vb = g
+            x = g
             if (
                 self._m_real is not None
                 and self.use_chord
@@ -785,38 +805,40 @@ class NetworkSolver:
                 and not built
                 and residual < _CHORD_BUILD_PU
             ):
-                chord = self._build_chord(vb)
                 built = True
-                rot = None
-        v_obs = lin[nb:]
-        if comp.size:
-            v_obs += self._w_obs @ comp  # (the energised mask is folded into the observed rows)
-        vb_out = g if en_b is None else g * en_b
+                if self._build_chord(x * self._c_vr) is not None:
+                    chord_pu = self._chord_pu[1]
+                    rot = None
+        v_obs = r[nb:]  # (the energised mask is folded into the observed rows)
+        vb_out = g * self._vr_en
         # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse; the branch
         # voltages are finite when converged: a non-finite one makes the residual non-finite)
         if converged and not cmath.isfinite(_sum(v_obs)):
             converged = False
         en = None if self._all_live else self._en_f
-        sol = BranchSolution(v_obs, vb_out, it, residual, converged, (zs_full, inj_s, self._w, comp, en))
-        if converged and chord is not None and residual > _REFINE_ABOVE * tol:
-            # G(vb) is off the fixed point by M J (vb - vb*), a fixed fraction of the warm start's error: a
+        sol = BranchSolution(v_obs, vb_out, it, residual, converged, (zs_full, inj_s, self._w_pu, comp, en))
+        if converged and chord_pu is not None and residual > _REFINE_ABOVE * tol:
+            # G(x) is off the fixed point by M J (x - x*), a fixed fraction of the warm start's error: a
             # caller extrapolating warm starts from such solutions would feed that error back (and a cubic
-            # extrapolation amplifies it), so it gets vb - D K D^-1 F(vb), accurate to the chord's error
+            # extrapolation amplifies it), so it gets x - D K D^-1 F(x), accurate to the chord's error
             if rot is None:
-                rot, rot_c = self._rotation(vb, m)
+                rot, rot_c = self._rotation(x, m)
             np.multiply(fx, rot_c, out=fx)
-            dx = (chord @ fx.view(np.float64)).view(np.complex128)
+            dx = (chord_pu @ fx.view(np.float64)).view(np.complex128)
             dx *= rot
-            sol.vb_ref = vb - dx if en_b is None else (vb - dx) * en_b
+            x = x - dx
+            x *= self._vr_en
+            sol.vb_ref = x
         return sol
 
     def _rotation(self, vb: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-branch rotation r of ``vb`` (per-unit magnitudes ``m``) since the chord was built, and conj(r).
+        """Per-branch rotation r of the per-unit branch voltages ``vb`` (magnitudes ``m``) since the chord was
+        built, and conj(r).
 
         0 on branches dead then or now.  Kept for the next few solves (it drifts by ~Δf·2π·dt per step).
         """
         rot = vb * self._chord_cu
-        rot /= m + 1e-300
+        rot /= m + 1e-300  # (vb per unit, m = |vb|)
         self._rot = rot, rot.conjugate()
         self._rot_age = 0
         return self._rot
