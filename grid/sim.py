@@ -439,6 +439,8 @@ class GridSim:
             self._vo = v
             self._mon_obs = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, np.int64)
         self._vb_prev = self._vb
+        self._vl = self._vo.tolist()
+        self._rows: list[tuple[float, float, float, float, float]] | None = None
         # each bank's terminal voltages as rows of Python complex numbers, picked from ``vo.tolist()``
         self._bank_rows = [(b, [(int(i), int(j), int(k)) for i, j, k in b.obs_idx.tolist()]) for b in self._banks]
         self._gfl_rows = [(int(i), int(j), int(k)) for i, j, k in self.gfl.obs_idx.tolist()]
@@ -654,13 +656,13 @@ class GridSim:
             self._v_full = self._sol.full() if self._fast else self._sol
         return self._v_full
 
-    def _solve_obs(self, vb0: np.ndarray, retry: Any = None) -> Any:
+    def _solve_obs(self, vb0: np.ndarray, retry: Any = None, refine: bool = True) -> Any:
         """The step's network solve: observed node voltages and branch voltages, warm-started from vb0.
 
         Returns the solver's `BranchSolution` (or, for a solver without ``solve_observed``, the full node
         voltages, which then serve as both), None on collapse.  ``retry``: a function giving a second warm
         start, tried if the iteration from vb0 (an extrapolation) does not converge, before that counts as a
-        collapse.
+        collapse; ``refine``: whether the warm-start history needs ``BranchSolution.vb_ref`` refined.
         """
         if not self._fast:
             if retry is not None:
@@ -677,17 +679,17 @@ class GridSim:
             if self._compact:
                 inj = self._injections_src()
                 res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, fp_errstate=False,
-                                                 compact=True)
+                                                 compact=True, refine=refine)
                 if not res.converged and retry is not None:
                     res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
-                                                     fp_errstate=False, compact=True)
+                                                     fp_errstate=False, compact=True, refine=refine)
             else:
                 inj = self._injections()
                 res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0,
-                                                 shunt_nodes_only=True, fp_errstate=False)
+                                                 shunt_nodes_only=True, fp_errstate=False, refine=refine)
                 if not res.converged and retry is not None:
                     res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
-                                                     shunt_nodes_only=True, fp_errstate=False)
+                                                     shunt_nodes_only=True, fp_errstate=False, refine=refine)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
@@ -812,6 +814,7 @@ class GridSim:
         dt = self.dt
         t_end = self.t_ns + self.dt_ns
         fast = self._fast
+        self._rows = None
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
             sol = self._solve_obs(self._vb)
@@ -819,8 +822,9 @@ class GridSim:
                 return
             self._vb = self._vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
             self._vo = sol.v_obs if fast else sol
+            self._vl = self._vo.tolist()
             self._hn = self._dn = 0
-        vl = self._vo.tolist()
+        vl = self._vl  # (the observed voltages of the latest solve as Python complex numbers)
         for b, idx in self._bank_rows:
             b.predict([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
         # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
@@ -838,28 +842,29 @@ class GridSim:
         for b, idx in self._bank_rows:
             b.correct([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
         # corrector warm start: the predictor's solution plus the extrapolated corrector − predictor difference
+        # (its solution needs no refinement: the difference's extrapolation damps the errors it feeds back)
         dn = self._dn
         if dn:
             vb0 = self._dcoef[min(dn, 2)][self._di] @ self._dhist
             vb0 += ref_p
-            sol = self._solve_obs(vb0, lambda: vb_p)
+            sol = self._solve_obs(vb0, lambda: vb_p, refine=False)
         else:
-            sol = self._solve_obs(vb_p)
+            sol = self._solve_obs(vb_p, refine=False)
         if sol is None:
             return
         vb_c = sol.vb if fast else sol
         hi, di = self._hi, self._di
         self._hist[hi] = ref_p
-        np.subtract(sol.vb_ref if fast else sol, ref_p, out=self._dhist[di])
+        np.subtract(vb_c, ref_p, out=self._dhist[di])
         self._hi, self._hn = (hi + 1) % 4, hn + 1
         self._di, self._dn = (di + 1) % 2, dn + 1
         self._vb_prev = self._vb
         self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol
+        self._vl = vl = vo.tolist()
         self._sol = sol
         self._v_full = None
         if self.gfl.n:
-            vl = vo.tolist()
             trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, [[vl[i], vl[j], vl[k]]
                                                                        for i, j, k in self._gfl_rows])
             if trips:
@@ -870,12 +875,21 @@ class GridSim:
         self.t_ns = t_end
 
     def _check_collapse(self) -> None:
-        """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included)."""
+        """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included).
+
+        Keeps the banks' output rows of this step for `_make_outputs`.
+        """
         lo, hi = self.f_limits_hz
         v_lo, v_hi = self.v_collapse_pu, self.v_max_pu
-        for b in self._vs_banks:
+        gfl = self.gfl
+        rows: list[tuple[float, float, float, float, float]] = []
+        for b in self._banks:
+            r = b.out_rows()
+            rows += r
+            if b is gfl:
+                continue
             # (a Python loop beats numpy reductions on a handful of values; NaN fails the comparison)
-            for k, (f, _, _, vm, _) in enumerate(b.out_rows()):
+            for k, (f, _, _, vm, _) in enumerate(r):
                 if not lo < f < hi:
                     self._collapse(f"frequency of {b.names[k]} is {f:.3f} Hz, outside [{lo}, {hi}] Hz")
                     return
@@ -883,6 +897,7 @@ class GridSim:
                     self._collapse(f"voltage at {b.names[k]} is {vm:.3f} pu (collapse limits "
                                    f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
                     return
+        self._rows = rows
 
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:
@@ -912,12 +927,20 @@ class GridSim:
 
     # ---- outputs -------------------------------------------------------------------------------------
     def _make_outputs(self) -> GridOutputs:
-        rows: list[tuple[float, float, float, float, float]] = []
-        for b in self._banks:
-            rows += b.out_rows()
-        # one array for all (built from Python floats: cheaper than concatenating per-bank arrays)
-        f, p_pu, q_pu, v_pu, pset = np.array(rows, dtype=float).reshape(len(rows), 5).T.copy()
-        online = np.ones(len(rows), dtype=bool)
+        rows = self._rows  # (the latest step's, from the collapse check)
+        if rows is None:
+            rows = []
+            for b in self._banks:
+                rows += b.out_rows()
+        n = len(rows)
+        # one block for all (built from Python floats: cheaper than concatenating per-bank arrays); the
+        # outputs are its rows
+        blk = np.empty((8, n))
+        blk[:5] = np.array(rows, dtype=float).reshape(n, 5).T
+        np.multiply(blk[1:3], self._s_base, out=blk[5:7])
+        np.hypot(blk[1], blk[2], out=blk[7])
+        f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = blk
+        online = np.ones(n, dtype=bool)
         if self.gfl.n:
             i0 = self.gfm.n + self.diesel.n
             online[i0:i0 + self.gfl.n] = self.gfl.online
@@ -925,8 +948,7 @@ class GridSim:
         bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
         return GridOutputs(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
-            p_w=p_pu * self._s_base, q_var=q_pu * self._s_base,
-            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=v_pu,
+            p_w=p_w, q_var=q_var, p_pu=p_pu, q_pu=q_pu, s_pu=s_pu, v_pu=v_pu,
             pset_pu=pset, online=online,
             bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
             collapsed=self.collapsed, collapse_t_ns=self.collapse_t_ns, collapse_reason=self.collapse_reason,

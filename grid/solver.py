@@ -655,7 +655,7 @@ class NetworkSolver:
 
     def solve_observed(
         self, injections: np.ndarray, *, energized: np.ndarray, vb0: np.ndarray | None = None,
-        shunt_nodes_only: bool = False, fp_errstate: bool = True, compact: bool = False,
+        shunt_nodes_only: bool = False, fp_errstate: bool = True, compact: bool = False, refine: bool = True,
     ) -> BranchSolution:
         """`solve` returning only the observed node voltages and the load-branch voltages (the hot path).
 
@@ -664,7 +664,8 @@ class NetworkSolver:
         the saving; `BranchSolution.full` does it on demand.  ``shunt_nodes_only``: the caller guarantees
         that currents are injected only at nodes carrying a shunt (skips the check for new injection nodes);
         ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings;
-        ``compact``: ``injections`` are given at the ``sources`` nodes of `observe` only (in that order).
+        ``compact``: ``injections`` are given at the ``sources`` nodes of `observe` only (in that order);
+        ``refine=False``: ``BranchSolution.vb_ref`` is ``vb`` (the caller does not extrapolate from it).
         """
         n = self.n_nodes
         if compact and self._src is None:
@@ -687,11 +688,11 @@ class NetworkSolver:
                                                   np.zeros(0, dtype=complex), None), v_full=res.v)
         if fp_errstate:
             with np.errstate(all="ignore"):
-                return self._solve_observed(injections, vb0, shunt_nodes_only, compact)
-        return self._solve_observed(injections, vb0, shunt_nodes_only, compact)
+                return self._solve_observed(injections, vb0, shunt_nodes_only, compact, refine)
+        return self._solve_observed(injections, vb0, shunt_nodes_only, compact, refine)
 
     def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, shunt_nodes_only: bool,
-                        compact: bool = False) -> BranchSolution:
+                        compact: bool = False, refine: bool = True) -> BranchSolution:
         """`solve_observed`'s fixed point (dense mode), under the caller's floating-point error state.
 
         The same iteration as `solve` (load law, fixed-point image, chord steps), written with preallocated
@@ -817,7 +818,7 @@ class NetworkSolver:
             converged = False
         en = None if self._all_live else self._en_f
         sol = BranchSolution(v_obs, vb_out, it, residual, converged, (zs_full, inj_s, self._w_pu, comp, en))
-        if converged and chord_pu is not None and residual > _REFINE_ABOVE * tol:
+        if refine and converged and chord_pu is not None and residual > _REFINE_ABOVE * tol:
             # G(x) is off the fixed point by M J (x - x*), a fixed fraction of the warm start's error: a
             # caller extrapolating warm starts from such solutions would feed that error back (and a cubic
             # extrapolation amplifies it), so it gets x - D K D^-1 F(x), accurate to the chord's error

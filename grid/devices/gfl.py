@@ -234,21 +234,35 @@ class GflBank:
         vl = v if type(v) is list else v.tolist()
         online = self.ride.online.tolist()
         pred = []
-        for k in range(self.n):
-            kp, ki, tif, _, v_block = self._kc[k][:5]
-            vp = self._measure_k(k, vl[k])
+        exp = cmath.exp
+        a1, a2, ps0, ps1, ps2 = _A1, _A2, _PS0, _PS1, _PS2
+        for k, ((va, vb, vc), (kp, ki, tif, lim, v_block, inv_s, inv_3vb, i_base)) in enumerate(
+                zip(vl, self._kc, strict=True)):
+            # terminal P, Q, mean |V| and the positive-sequence voltage (pu), as `_measure_k`
+            ia, ib, ic = self._inorton[k]
+            sv = va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()
+            self._out[k] = (sv.real * inv_s, sv.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb)
+            vp = (va + a1 * vb + a2 * vc) * inv_3vb
             theta = self._theta[k]
-            u = vp * cmath.exp(-1j * theta)  # u_d + j·u_q in the PLL frame
+            u = vp * exp(-1j * theta)  # u_d + j·u_q in the PLL frame
             live = abs(vp) > v_block
             u_q = u.imag if live else 0.0
             d_x = ki * u_q
-            dw = kp * u_q + self._x_pll[k]
-            d_i = (self._ref_k(k, u, live) - self._i_dq[k]) / tif
+            x_pll = self._x_pll[k]
+            dw = kp * u_q + x_pll
+            # current reference, as `_ref_k`
+            ud = u.real
+            i_ref = self._pq[k] / (v_block if v_block > ud else ud)
+            if abs(i_ref.real) > lim or abs(i_ref.imag) > lim:
+                i_ref = complex(min(max(i_ref.real, -lim), lim), min(max(i_ref.imag, -lim), lim))
+            i_dq = self._i_dq[k]
+            d_i = ((i_ref if live else 0j) - i_dq) / tif
             th_h = theta + dt * dw
-            i_h = self._i_dq[k] + dt * d_i
-            pred.append((d_x, dw, d_i, self._x_pll[k] + dt * d_x, th_h, i_h))
+            i_h = i_dq + dt * d_i
+            pred.append((d_x, dw, d_i, x_pll + dt * d_x, th_h, i_h))
             self._dw[k] = dw
-            self._inject_k(k, i_h, th_h, online[k])
+            i_a = i_h * exp(1j * th_h) * (i_base * online[k])  # as `_inject_k`
+            self._inorton[k] = (i_a * ps0, i_a * ps1, i_a * ps2)
         self._pred = pred
 
     def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
@@ -260,19 +274,29 @@ class GflBank:
         vl = v if type(v) is list else v.tolist()
         online = self.ride.online.tolist()
         h = 0.5 * dt
-        for k in range(self.n):
-            kp, ki, tif, _, v_block = self._kc[k][:5]
+        exp = cmath.exp
+        a1, a2, ps0, ps1, ps2 = _A1, _A2, _PS0, _PS1, _PS2
+        for k, ((va, vb, vc), (kp, ki, tif, lim, v_block, inv_s, inv_3vb, i_base)) in enumerate(
+                zip(vl, self._kc, strict=True)):
             d_x0, dw0, d_i0, x_h, th_h, i_h = pred[k]
-            vp = self._measure_k(k, vl[k])
-            u = vp * cmath.exp(-1j * th_h)
+            ia, ib, ic = self._inorton[k]
+            sv = va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()
+            self._out[k] = (sv.real * inv_s, sv.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb)
+            vp = (va + a1 * vb + a2 * vc) * inv_3vb
+            u = vp * exp(-1j * th_h)
             live = abs(vp) > v_block
             u_q = u.imag if live else 0.0
             x_pll = self._x_pll[k] + h * (d_x0 + ki * u_q)
             self._x_pll[k] = x_pll
             self._theta[k] = theta = self._theta[k] + h * (dw0 + kp * u_q + x_h)
-            self._i_dq[k] = i_dq = self._i_dq[k] + h * (d_i0 + (self._ref_k(k, u, live) - i_h) / tif)
+            ud = u.real
+            i_ref = self._pq[k] / (v_block if v_block > ud else ud)
+            if abs(i_ref.real) > lim or abs(i_ref.imag) > lim:
+                i_ref = complex(min(max(i_ref.real, -lim), lim), min(max(i_ref.imag, -lim), lim))
+            self._i_dq[k] = i_dq = self._i_dq[k] + h * (d_i0 + ((i_ref if live else 0j) - i_h) / tif)
             self._dw[k] = kp * u_q + x_pll
-            self._inject_k(k, i_dq, theta, online[k])
+            i_a = i_dq * exp(1j * theta) * (i_base * online[k])
+            self._inorton[k] = (i_a * ps0, i_a * ps1, i_a * ps2)
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, P reference pu) per device, as Python floats (the simulator's outputs)."""

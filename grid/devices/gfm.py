@@ -439,7 +439,7 @@ class GfmBank:
 
     def set_pset(self, k: int, pset_pu: float) -> None:
         """Change the droop set-point of device k (pu of its rating); takes effect in the next pass."""
-        if not np.isfinite(pset_pu) or abs(pset_pu) > 10.0:
+        if not math.isfinite(pset_pu) or abs(pset_pu) > 10.0:
             raise ValueError(f"Pset of {self.names[k]} must be finite and within ±10 pu, got {pset_pu}")
         self._pset[k] = float(pset_pu)
 
