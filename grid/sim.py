@@ -441,6 +441,7 @@ class GridSim:
         self._vb_prev = self._vb
         self._vl = self._vo.tolist()
         self._rows: list[tuple[float, float, float, float, float]] | None = None
+        self._all_online = np.ones(len(self.names), dtype=bool)
         # each bank's terminal voltages as rows of Python complex numbers, picked from ``vo.tolist()``
         self._bank_rows = [(b, [(int(i), int(j), int(k)) for i, j, k in b.obs_idx.tolist()]) for b in self._banks]
         self._gfl_rows = [(int(i), int(j), int(k)) for i, j, k in self.gfl.obs_idx.tolist()]
@@ -644,10 +645,11 @@ class GridSim:
 
     def _injections_src(self) -> np.ndarray:
         """The Norton currents at ``_src_nodes`` (the compact injection vector of the fast path)."""
-        rows: list[Any] = []
+        flat: list[complex] = []
         for b in self._banks:
-            rows += b.norton_rows()
-        return np.array(rows, dtype=complex).ravel()
+            for row in b.norton_rows():
+                flat += row
+        return np.array(flat, dtype=complex)  # (a flat list converts ~2x faster than nested rows)
 
     @property
     def _v(self) -> np.ndarray:
@@ -933,14 +935,17 @@ class GridSim:
             for b in self._banks:
                 rows += b.out_rows()
         n = len(rows)
-        # one block for all (built from Python floats: cheaper than concatenating per-bank arrays); the
-        # outputs are its rows
+        # one block for all (built from Python floats: cheaper than concatenating per-bank arrays, and from a
+        # flat list cheaper than from nested rows); the outputs are its rows
+        flat: list[float] = []
+        for row in rows:
+            flat += row
         blk = np.empty((8, n))
-        blk[:5] = np.array(rows, dtype=float).reshape(n, 5).T
+        blk[:5] = np.array(flat, dtype=float).reshape(n, 5).T
         np.multiply(blk[1:3], self._s_base, out=blk[5:7])
         np.hypot(blk[1], blk[2], out=blk[7])
         f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = blk
-        online = np.ones(n, dtype=bool)
+        online = self._all_online.copy()
         if self.gfl.n:
             i0 = self.gfm.n + self.diesel.n
             online[i0:i0 + self.gfl.n] = self.gfl.online
