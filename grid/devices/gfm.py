@@ -307,20 +307,28 @@ class GfmBank:
         """
         vl = v if type(v) is list else v.tolist()
         pred = []
+        exp = cmath.exp
         for k in range(self.n):
-            kc = self._kc[k]
+            (tp, tq, tv, mp, mq, kpv, kiv, e_max, e_min, kppmax, kipmax, w_lim, pmax, pmin, kpqmax, kiqmax, qmax,
+             qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = self._kc[k]
             x = self._x[k]
-            m = self._measure_k(k, vl[k])
-            dfp = (m[0] - x[0]) / kc[0]
-            dfq = (m[1] - x[1]) / kc[1]
-            dfv = (m[2] - x[2]) / kc[2]
+            # unfiltered P, Q, mean |V| at the terminal (as `_measure_k`)
+            ia, ib, ic = self._inorton[k]
+            vk = vl[k]
+            va, vb, vc = vk
+            sm = (va * (ia - yf * va).conjugate() + vb * (ib - yf * vb).conjugate()
+                  + vc * (ic - yf * vc).conjugate())
+            m0, m1, m2 = sm.real * inv_s, sm.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb
+            self._meas[k] = [m0, m1, m2]
+            dfp = (m0 - x[0]) / tp
+            dfq = (m1 - x[1]) / tq
+            dfv = (m2 - x[2]) / tv
             fp = x[0] + dt * dfp
             fq = x[1] + dt * dfq
             fv = x[2] + dt * dfv
-            v_lim, w_lim = kc[18], kc[11]
             # PI rows: Qmax, Qmin (ΔV, driven by q), Pmax, Pmin (Δω, driven by p)
-            u0, u1, u2, u3 = kc[16] - fq, kc[17] - fq, kc[12] - fp, kc[13] - fp
-            d0, d1, d2, d3 = kc[15] * u0, kc[15] * u1, kc[10] * u2, kc[10] * u3
+            u0, u1, u2, u3 = qmax - fq, qmin - fq, pmax - fp, pmin - fp
+            d0, d1, d2, d3 = kiqmax * u0, kiqmax * u1, kipmax * u2, kipmax * u3
             h0 = x[3] + dt * d0
             h0 = -v_lim if h0 < -v_lim else 0.0 if h0 > 0.0 else h0
             h1 = x[4] + dt * d1
@@ -329,26 +337,31 @@ class GfmBank:
             h2 = -w_lim if h2 < -w_lim else 0.0 if h2 > 0.0 else h2
             h3 = x[6] + dt * d3
             h3 = 0.0 if h3 < 0.0 else w_lim if h3 > w_lim else h3
-            ya = h0 + kc[14] * u0
-            yb = h1 + kc[14] * u1
+            ya = h0 + kpqmax * u0
+            yb = h1 + kpqmax * u1
             y01 = ((-v_lim if ya < -v_lim else 0.0 if ya > 0.0 else ya)
                    + (0.0 if yb < 0.0 else v_lim if yb > v_lim else yb))
-            ya = h2 + kc[9] * u2
-            yb = h3 + kc[9] * u3
+            ya = h2 + kppmax * u2
+            yb = h3 + kppmax * u3
             y23 = ((-w_lim if ya < -w_lim else 0.0 if ya > 0.0 else ya)
                    + (0.0 if yb < 0.0 else w_lim if yb > w_lim else yb))
-            u_v = self._vset[k] - kc[4] * fq + y01 - fv
-            d_v = kc[6] * u_v
-            e_max, e_min = kc[7], kc[8]
+            u_v = self._vset[k] - mq * fq + y01 - fv
+            d_v = kiv * u_v
             x_v_h = x[7] + dt * d_v
             x_v_h = e_min if x_v_h < e_min else e_max if x_v_h > e_max else x_v_h
-            e_mag = x_v_h + kc[5] * u_v
+            e_mag = x_v_h + kpv * u_v
             e_mag = e_min if e_mag < e_min else e_max if e_mag > e_max else e_mag
-            dw = kc[3] * (self._pset[k] - fp) + y23
+            dw = mp * (self._pset[k] - fp) + y23
             pred.append((dfp, dfq, dfv, fp, fq, fv, d0, d1, d2, d3, d_v, dw))
             self._e_mag[k] = e_mag
             self._dw[k] = dw
-            self._set_source_k(k, e_mag, x[8] + dt * dw, x[9] + dt * dw, x[10] + dt * dw, vl[k])
+            a = e_scale * e_mag  # (as `_set_source_k`, then the Imax check of `_limit_k`)
+            na, nb, nc = a * exp(1j * (x[8] + dt * dw)), a * exp(1j * (x[9] + dt * dw)), a * exp(1j * (x[10] + dt * dw))
+            self._inorton[k] = (na, nb, nc)
+            if abs(na - yf * va) > i_lim or abs(nb - yf * vb) > i_lim or abs(nc - yf * vc) > i_lim:
+                self._limit_k(k, vk)
+            else:
+                self._limited[k] = False
         self._pred = pred
 
     def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
@@ -359,44 +372,56 @@ class GfmBank:
         self._pred = None
         h = 0.5 * dt
         vl = v if type(v) is list else v.tolist()
+        exp = cmath.exp
         for k in range(self.n):
-            kc = self._kc[k]
+            (tp, tq, tv, mp, mq, kpv, kiv, e_max, e_min, kppmax, kipmax, w_lim, pmax, pmin, kpqmax, kiqmax, qmax,
+             qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = self._kc[k]
             x = self._x[k]
             dfp0, dfq0, dfv0, fp_h, fq_h, fv_h, d00, d10, d20, d30, d_v0, dw0 = pred[k]
-            m = self._measure_k(k, vl[k])
-            fp = x[0] + h * (dfp0 + (m[0] - fp_h) / kc[0])
-            fq = x[1] + h * (dfq0 + (m[1] - fq_h) / kc[1])
-            fv = x[2] + h * (dfv0 + (m[2] - fv_h) / kc[2])
-            v_lim, w_lim = kc[18], kc[11]
-            u0, u1, u2, u3 = kc[16] - fq, kc[17] - fq, kc[12] - fp, kc[13] - fp
-            x0 = x[3] + h * (d00 + kc[15] * u0)
+            ia, ib, ic = self._inorton[k]
+            vk = vl[k]
+            va, vb, vc = vk
+            sm = (va * (ia - yf * va).conjugate() + vb * (ib - yf * vb).conjugate()
+                  + vc * (ic - yf * vc).conjugate())
+            m0, m1, m2 = sm.real * inv_s, sm.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb
+            self._meas[k] = [m0, m1, m2]
+            fp = x[0] + h * (dfp0 + (m0 - fp_h) / tp)
+            fq = x[1] + h * (dfq0 + (m1 - fq_h) / tq)
+            fv = x[2] + h * (dfv0 + (m2 - fv_h) / tv)
+            u0, u1, u2, u3 = qmax - fq, qmin - fq, pmax - fp, pmin - fp
+            x0 = x[3] + h * (d00 + kiqmax * u0)
             x0 = -v_lim if x0 < -v_lim else 0.0 if x0 > 0.0 else x0
-            x1 = x[4] + h * (d10 + kc[15] * u1)
+            x1 = x[4] + h * (d10 + kiqmax * u1)
             x1 = 0.0 if x1 < 0.0 else v_lim if x1 > v_lim else x1
-            x2 = x[5] + h * (d20 + kc[10] * u2)
+            x2 = x[5] + h * (d20 + kipmax * u2)
             x2 = -w_lim if x2 < -w_lim else 0.0 if x2 > 0.0 else x2
-            x3 = x[6] + h * (d30 + kc[10] * u3)
+            x3 = x[6] + h * (d30 + kipmax * u3)
             x3 = 0.0 if x3 < 0.0 else w_lim if x3 > w_lim else x3
-            ya = x0 + kc[14] * u0
-            yb = x1 + kc[14] * u1
+            ya = x0 + kpqmax * u0
+            yb = x1 + kpqmax * u1
             y01 = ((-v_lim if ya < -v_lim else 0.0 if ya > 0.0 else ya)
                    + (0.0 if yb < 0.0 else v_lim if yb > v_lim else yb))
-            ya = x2 + kc[9] * u2
-            yb = x3 + kc[9] * u3
+            ya = x2 + kppmax * u2
+            yb = x3 + kppmax * u3
             y23 = ((-w_lim if ya < -w_lim else 0.0 if ya > 0.0 else ya)
                    + (0.0 if yb < 0.0 else w_lim if yb > w_lim else yb))
-            u_v = self._vset[k] - kc[4] * fq + y01 - fv
-            e_max, e_min = kc[7], kc[8]
-            x_v = x[7] + h * (d_v0 + kc[6] * u_v)
+            u_v = self._vset[k] - mq * fq + y01 - fv
+            x_v = x[7] + h * (d_v0 + kiv * u_v)
             x_v = e_min if x_v < e_min else e_max if x_v > e_max else x_v
-            e_mag = x_v + kc[5] * u_v
+            e_mag = x_v + kpv * u_v
             e_mag = e_min if e_mag < e_min else e_max if e_mag > e_max else e_mag
-            dw = kc[3] * (self._pset[k] - fp) + y23
+            dw = mp * (self._pset[k] - fp) + y23
             dth = h * (dw0 + dw)
             x[:] = [fp, fq, fv, x0, x1, x2, x3, x_v, x[8] + dth, x[9] + dth, x[10] + dth]
             self._e_mag[k] = e_mag
             self._dw[k] = dw
-            self._set_source_k(k, e_mag, x[8], x[9], x[10], vl[k])
+            a = e_scale * e_mag
+            na, nb, nc = a * exp(1j * x[8]), a * exp(1j * x[9]), a * exp(1j * x[10])
+            self._inorton[k] = (na, nb, nc)
+            if abs(na - yf * va) > i_lim or abs(nb - yf * vb) > i_lim or abs(nc - yf * vc) > i_lim:
+                self._limit_k(k, vk)
+            else:
+                self._limited[k] = False
 
     def _set_source_k(self, k: int, e_mag: float, tha: float, thb: float, thc: float, vk: list[complex]) -> None:
         a = self._kc[k][22] * e_mag
@@ -407,11 +432,13 @@ class GfmBank:
         """Imax: scale a phase current above the limit back to Imax at the same angle (as GridLAB-D)."""
         kc = self._kc[k]
         yf, i_lim = kc[23], kc[21]
-        i_n = self._inorton[k]
-        it = [i_n[0] - yf * vk[0], i_n[1] - yf * vk[1], i_n[2] - yf * vk[2]]
-        mag = [abs(it[0]), abs(it[1]), abs(it[2])]
-        if mag[0] > i_lim or mag[1] > i_lim or mag[2] > i_lim:
+        na, nb, nc = self._inorton[k]
+        va, vb, vc = vk
+        ta, tb, tc = na - yf * va, nb - yf * vb, nc - yf * vc
+        ma, mb, mc = abs(ta), abs(tb), abs(tc)
+        if ma > i_lim or mb > i_lim or mc > i_lim:
             self._limited[k] = True
+            it, mag = (ta, tb, tc), (ma, mb, mc)
             self._inorton[k] = tuple(
                 it[j] * (i_lim / max(mag[j], 1e-300) if mag[j] > i_lim else 1.0) + yf * vk[j] for j in range(3))
         else:
