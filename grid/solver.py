@@ -38,6 +38,7 @@ ANTIFLOAT_SIEMENS = 1e-9
 # 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
 _SINGULAR_PIVOT_RATIO = 1e-18
 _max = np.maximum.reduce
+_min = np.minimum.reduce
 _sum = np.add.reduce
 # build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
 _CHORD_BUILD_PU = 1e-2
@@ -439,7 +440,11 @@ class NetworkSolver:
         self._zs_bo[:nb] *= ivr[:, None]
         if self._src is not None:
             self._zs_bo_src[:nb] *= ivr[:, None]
-        self._mw_pu = np.ascontiguousarray(np.vstack([self._m * ivr[:, None] * vr[None, :], self._w_obs * vr[None, :]]))
+        mw = np.vstack([self._m * ivr[:, None] * vr[None, :], self._w_obs * vr[None, :]])
+        # [linear response | M', W_obs'] acting on [injections; comp']: one product per evaluation
+        self._big = np.ascontiguousarray(np.hstack([self._zs_bo, mw]))
+        if self._src is not None:
+            self._big_src = np.ascontiguousarray(np.hstack([self._zs_bo_src, mw]))
         self._w_pu = self._w * vr[None, :]  # (for `BranchSolution.full`)
         en_b = np.ones(nb) if self._en_b is None else self._en_b
         self._ivr_en = ivr * en_b
@@ -447,6 +452,11 @@ class NetworkSolver:
         self._buf = (np.empty(nb), np.empty(nb), np.empty(nb, dtype=bool), np.empty(nb), np.empty(nb, dtype=complex),
                      np.empty(nb))
         self._c_low_c1 = self._c_vlow * (1.0 - self._c_slope)
+        # With vminpu < 1 and vlowpu < vminpu (slope > 1) the below-vminpu factor slope + c1 / max(m, vlow)
+        # rises with m while the band factor falls, and they meet at vminpu: the load law is then the smaller
+        # of the two on every branch (no mask needed); else the masked form
+        self._low_by_min = bool(np.all(self._c_vmin < 1.0) and np.all(self._c_vlow < self._c_vmin))
+        self._vmin_max = float(self._c_vmin.max()) if nb else 0.0
         self._obs_ready = True
 
     def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
@@ -704,7 +714,7 @@ class NetworkSolver:
             if not self._obs_ready:
                 self._prepare_observed()
             inj_s = injections
-            zs_bo = self._zs_bo_src
+            big = self._big_src
             zs_full = self._zs_src
         else:
             s_nodes = self._s_nodes
@@ -718,21 +728,22 @@ class NetworkSolver:
                 self._prepare_observed()
             if not self._all_live:
                 inj_s = inj_s * self._en_s
-            zs_bo = self._zs_bo
+            big = self._big
             zs_full = self._zs
         nb = self._c_a.size
-        lin = zs_bo @ inj_s  # per-unit branch rows, then the observed nodes (V)
+        ns = inj_s.size
+        u = np.empty(ns + nb, dtype=complex)  # [injections; comp']: r = big @ u is [x_lin + M' comp'; v_obs]
+        u[:ns] = inj_s
+        comp = u[ns:]
         x = np.zeros(nb, dtype=complex) if vb0 is None else vb0 * self._ivr_en  # (masked on dead branches)
-        x_lin = lin[:nb]
-        mw = self._mw_pu
         k, ynom = self._c_k, self._c_ynom
         vmin, vmax, npq = self._c_vmin, self._c_vmax, self._c_npq
         vlow, slope, c1 = self._c_vlow, self._c_slope, self._c_low_c1
+        by_min, vmin_max = self._low_by_min, self._vmin_max
         m, f, low, t, fx, dv = self._buf
         f_pq = f[:npq]
-        comp = x  # (replaced in the first iteration; stays the empty array without load branches)
-        r = lin
-        g = x_lin
+        r = None
+        g = x
         residual = 0.0 if nb == 0 else math.inf
         converged = nb == 0
         chord = self._chord
@@ -759,17 +770,23 @@ class NetworkSolver:
             np.minimum(f, vmax, out=f)
             np.multiply(f_pq, f_pq, out=f_pq)
             np.divide(1.0, f, out=f)
-            np.less(m, vmin, out=low)
-            if _count_nonzero(low):
-                np.maximum(m, vlow, out=t)
-                np.divide(c1, t, out=t)
-                np.add(t, slope, out=t)
-                np.copyto(f, t, where=low)
-            comp = k * f  # comp' = (I - Y_nom V) / V_rated
+            if by_min:
+                if _min(m) < vmin_max:  # (some branch may be below its vminpu)
+                    np.maximum(m, vlow, out=t)
+                    np.divide(c1, t, out=t)
+                    np.add(t, slope, out=t)
+                    np.minimum(f, t, out=f)
+            else:
+                np.less(m, vmin, out=low)
+                if _count_nonzero(low):
+                    np.maximum(m, vlow, out=t)
+                    np.divide(c1, t, out=t)
+                    np.add(t, slope, out=t)
+                    np.copyto(f, t, where=low)
+            np.multiply(k, f, out=comp)  # comp' = (I - Y_nom V) / V_rated
             comp -= ynom
             comp *= x
-            r = mw @ comp  # fixed-point image G(x) = x_lin + M' comp', then the observed voltages
-            r += lin
+            r = big @ u  # fixed-point image G(x) = x_lin + M' comp', then the observed voltages
             g = r[:nb]
             np.subtract(x, g, out=fx)
             np.abs(fx, out=dv)
@@ -810,6 +827,8 @@ class NetworkSolver:
                 if self._build_chord(x * self._c_vr) is not None:
                     chord_pu = self._chord_pu[1]
                     rot = None
+        if r is None:  # (no load branches)
+            r = big @ u
         v_obs = r[nb:]  # (the energised mask is folded into the observed rows)
         vb_out = g * self._vr_en
         # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse; the branch
