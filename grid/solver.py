@@ -48,7 +48,9 @@ _CHORD_BRANCH_LIMIT = 400
 # (the load voltage magnitudes moved away from where it was built; rotation is compensated, see `_build_chord`)
 _CHORD_REFRESH = 0.1
 # `BranchSolution.vb_ref` is refined by a chord step when the final residual exceeds this fraction of the tolerance
-_REFINE_ABOVE = 1e-4
+# (below it the unrefined error fed back into the extrapolated warm starts stays well inside the tolerance: on the
+# black-start run 0.1 halves the refinements of 1e-4 with the same iteration counts)
+_REFINE_ABOVE = 0.1
 # solves that reuse one measured rotation of the branch voltages (see `NetworkSolver._rotation`)
 _ROT_REUSE = 4
 # the C function behind np.count_nonzero (numpy >= 2), without the Python dispatch wrapper

@@ -214,7 +214,6 @@ class DieselBank:
         self._lo = self._x_lo.tolist()
         self._hi = self._x_hi.tolist()
         # the kernel's per-machine constants as flat tuples (unpacked into locals)
-        self._kl = [kc[:18] for kc in self._k]
         self._yf = [tuple(y for row in yk for y in row) for yk in self._yl]
         self._lim = [(lo[_VFD], hi[_VFD], lo[_XI], hi[_XI], lo[_VALVE], hi[_VALVE])
                      for lo, hi in zip(self._lo, self._hi, strict=True)]
@@ -350,10 +349,11 @@ class DieselBank:
 
     def _deriv(self, x: list[list[float]], v: list[list[complex]]) -> list[tuple[float, ...]]:
         """State derivatives for terminal voltages v (n × 3, V) and the Norton currents of state x."""
-        return self._advance(x, x, v, 0.0, None)[0]
+        return self._advance(x, x, v, 0.0, None, norton=False)[0]
 
     def _advance(self, base: list[list[float]], x: list[list[float]], v: list[list[complex]], h: float,
-                 d_prev: list[tuple[float, ...]] | None) -> tuple[list[tuple[float, ...]], list[list[float]]]:
+                 d_prev: list[tuple[float, ...]] | None, norton: bool = True
+                 ) -> tuple[list[tuple[float, ...]], list[list[float]]]:
         """Derivatives d at state x (the state behind the present Norton currents, whose e^{jδ} and dq EMF
         ``_norton`` cached) for terminal voltages v, and the stepped state base + h·d (Euler) or, given the
         predictor's d_prev, base + h·(d_prev + d) (trapezoid), within the state limits: field voltage
@@ -362,15 +362,18 @@ class DieselBank:
         One loop per machine on Python floats: diesel units are few (one or two per microgrid), and at that
         size numpy's per-call overhead (~0.5 µs per operation, ~60 operations per pass) costs ~5× more.  Limits
         are inline conditionals, written as ``min``/``max`` evaluate (NaN passes through, as with
-        np.minimum/np.maximum); constants come as tuples unpacked into locals.
+        np.minimum/np.maximum); constants come as tuples unpacked into locals.  ``norton``: also set the Norton
+        currents (and the cached e^{jδ}, dq EMF) of the stepped state, as `_norton` does.
         """
         out = []
         meas = []
         new = []
         pref, wref, vset = self._refs
-        w_ref, a1, a2 = W_REF, _A1, _A2
+        w_ref, a1, a2, exp = W_REF, _A1, _A2, cmath.exp
+        rows = list(self._inorton)
         for k, (xk, (va, vb, vc)) in enumerate(zip(x, v, strict=True)):
-            (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17) = self._kl[k]
+            (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17, c18, c19, c20,
+             c21) = self._k[k]
             (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
              wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
             y00, y01, y02, y10, y11, y12, y20, y21, y22 = self._yf[k]
@@ -433,16 +436,27 @@ class DieselBank:
             y_vfd = b_vfd + h * d7
             y_xi = b_xi + h * d9
             y_valve = b_valve + h * d_valve
+            n_delta, n_w, n_eqp, n_edp = b_delta + h * d0, b_w + h * d_w, b_eqp + h * d2, b_edp + h * d3
+            n_psi1, n_psi2 = b_psi1 + h * d4, b_psi2 + h * d5
             new.append([
-                b_delta + h * d0, b_w + h * d_w, b_eqp + h * d2, b_edp + h * d3, b_psi1 + h * d4,
-                b_psi2 + h * d5, b_xll + h * d6,
+                n_delta, n_w, n_eqp, n_edp, n_psi1, n_psi2, b_xll + h * d6,
                 vfd_lo if y_vfd < vfd_lo else vfd_hi if y_vfd > vfd_hi else y_vfd,
                 b_pef + h * d8,
                 xi_lo if y_xi < xi_lo else xi_hi if y_xi > xi_hi else y_xi,
                 valve_lo if y_valve < valve_lo else valve_hi if y_valve > valve_hi else y_valve,
                 b_xt + h * d_xt,
             ])
+            if norton:  # (as `_norton`, for this machine's new state)
+                y1n, ibn = self._yn[k]
+                rot = exp(1j * n_delta)
+                e_dq = c18 * n_eqp + c19 * n_edp + c20 * n_psi1 + c21 * n_psi2
+                self._rot[k] = rot
+                self._edq[k] = e_dq
+                i1 = y1n * (e_dq * -1j * rot) * (n_w / w_ref) * ibn
+                rows[k] = (i1, i1 * a2, i1 * a1)
         self._meas = meas
+        if norton:
+            self._inorton = rows
         return out, new
 
     # ---- life cycle ------------------------------------------------------------------------------------
@@ -499,9 +513,7 @@ class DieselBank:
     def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         """Forward-Euler predictor from the latest terminal voltages (n, 3, V; or rows of Python complex)."""
         xl = self._xl
-        d0, xh = self._advance(xl, xl, v if type(v) is list else v.tolist(), dt, None)
-        self._pred = (d0, xh)
-        self._norton(xh)
+        self._pred = self._advance(xl, xl, v if type(v) is list else v.tolist(), dt, None)  # (d0, xh)
 
     def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         """Trapezoidal corrector from the predictor solve's terminal voltages (as for `predict`)."""
@@ -510,7 +522,6 @@ class DieselBank:
         d0, xh = self._pred
         self._pred = None
         self._xl = self._advance(self._xl, xh, v if type(v) is list else v.tolist(), 0.5 * dt, d0)[1]
-        self._norton(self._xl)
 
     # ---- set-points --------------------------------------------------------------------------------------
     def redispatch(self, k: int, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
