@@ -66,6 +66,7 @@ __all__ = [
 ]
 
 NS_PER_S = 1_000_000_000
+_BUS_FREQ_SCALAR_MAX = 12  # monitored nodes up to which the bus-frequency filter runs on Python numbers
 
 
 class PowerFlowError(RuntimeError):
@@ -872,7 +873,10 @@ class GridSim:
             if trips:
                 self._pending_trips.extend(trips)
                 self._dirty = True  # injections changed: re-solve before the next predictor
-        self._update_bus_freq(vo)
+        if self._bf_scalar:
+            self._update_bus_freq_scalar(vl)
+        else:
+            self._update_bus_freq(vo)
         self._check_collapse()
         self.t_ns = t_end
 
@@ -910,7 +914,27 @@ class GridSim:
         ends = np.cumsum([len(n) for n in self._mon_nodes]).tolist()
         self._mon_ranges = [(name, i1 - len(nd), i1, float(inv)) for name, nd, i1, inv in zip(
             self.monitor_buses, self._mon_nodes, ends, self._mon_inv, strict=True)]
-        self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
+        self._f_node: np.ndarray | list[float] = np.full(self._mon_all.size, W_REF / (2 * math.pi))
+        # a handful of monitored nodes: the filter runs on Python numbers (numpy's per-call overhead dominates)
+        self._bf_scalar = 0 < self._mon_all.size <= _BUS_FREQ_SCALAR_MAX
+        if self._bf_scalar:
+            self._f_node = self._f_node.tolist()
+            self._prev_l = self._prev_v.tolist()
+            self._mon_obs_l = self._mon_obs.tolist()
+            self._bf_c = (1.0 / (2 * math.pi * self.dt), W_REF / (2 * math.pi), self.dt / self._bus_freq_tf)
+
+    def _update_bus_freq_scalar(self, vl: list[complex]) -> None:
+        """`_update_bus_freq` on Python numbers (``vl``: the observed voltages as a list), same arithmetic."""
+        c1, c2, a = self._bf_c
+        fn: Any = self._f_node
+        prev = self._prev_l
+        atan2 = math.atan2
+        for j, i in enumerate(self._mon_obs_l):
+            v = vl[i]
+            z = v * prev[j].conjugate()
+            f = fn[j]
+            fn[j] = f + a * ((atan2(z.imag, z.real) * c1 + c2) - f)
+            prev[j] = v
 
     def _update_bus_freq(self, vo: np.ndarray) -> None:
         """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler).
@@ -949,7 +973,7 @@ class GridSim:
         if self.gfl.n:
             i0 = self.gfm.n + self.diesel.n
             online[i0:i0 + self.gfl.n] = self.gfl.online
-        fl = self._f_node.tolist()
+        fl = self._f_node if type(self._f_node) is list else self._f_node.tolist()
         bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
         return GridOutputs(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
