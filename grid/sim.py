@@ -975,13 +975,17 @@ class GridSim:
             online[i0:i0 + self.gfl.n] = self.gfl.online
         fl = self._f_node if type(self._f_node) is list else self._f_node.tolist()
         bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
-        return GridOutputs(
+        # (the frozen dataclass's __init__ sets its 17 fields one object.__setattr__ at a time; it has no
+        # validation, so the instance is filled in one dict update: the same object, ~4x cheaper)
+        out = object.__new__(GridOutputs)
+        out.__dict__.update(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
             p_w=p_w, q_var=q_var, p_pu=p_pu, q_pu=q_pu, s_pu=s_pu, v_pu=v_pu,
             pset_pu=pset, online=online,
             bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
             collapsed=self.collapsed, collapse_t_ns=self.collapse_t_ns, collapse_reason=self.collapse_reason,
         )
+        return out
 
     @staticmethod
     def _online(bank: Any) -> np.ndarray:

@@ -356,8 +356,9 @@ class DieselBank:
                  ) -> tuple[list[tuple[float, ...]], list[list[float]]]:
         """Derivatives d at state x (the state behind the present Norton currents, whose e^{jδ} and dq EMF
         ``_norton`` cached) for terminal voltages v, and the stepped state base + h·d (Euler) or, given the
-        predictor's d_prev, base + h·(d_prev + d) (trapezoid), within the state limits: field voltage
-        [EMIN, EMAX], valve and governor integrator [vmin, vmax] (the other states have no limits).
+        predictor's d_prev, base + h·(d_prev + d) (trapezoid; then no derivatives are returned), within the
+        state limits: field voltage [EMIN, EMAX], valve and governor integrator [vmin, vmax] (the other states
+        have no limits).
 
         One loop per machine on Python floats: diesel units are few (one or two per microgrid), and at that
         size numpy's per-call overhead (~0.5 µs per operation, ~60 operations per pass) costs ~5× more.  Limits
@@ -415,9 +416,10 @@ class DieselBank:
             d7 = k15 * xll + k16 * vfd + k17 * u
             d8 = (pe - pef) / tpelec
             d9 = kigov * err
-            out.append((d0, d_w, d2, d3, d4, d5, d6, d7, d8, d9, d_valve, d_xt))
             meas.append((pe, s_out.imag, vm, pm))
-            if d_prev is not None:
+            if d_prev is None:
+                out.append((d0, d_w, d2, d3, d4, d5, d6, d7, d8, d9, d_valve, d_xt))
+            else:  # (the corrector's own derivatives are not kept)
                 p0, p1, p2, p3, p4, p5, p6, p7, p8, p9, p10, p11 = d_prev[k]
                 d0 = p0 + d0
                 d_w = p1 + d_w
