@@ -38,7 +38,6 @@ ANTIFLOAT_SIEMENS = 1e-9
 # 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
 _SINGULAR_PIVOT_RATIO = 1e-18
 _max = np.maximum.reduce
-_min = np.minimum.reduce
 _sum = np.add.reduce
 # build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
 _CHORD_BUILD_PU = 1e-2
@@ -458,7 +457,6 @@ class NetworkSolver:
         # rises with m while the band factor falls, and they meet at vminpu: the load law is then the smaller
         # of the two on every branch (no mask needed); else the masked form
         self._low_by_min = bool(np.all(self._c_vmin < 1.0) and np.all(self._c_vlow < self._c_vmin))
-        self._vmin_max = float(self._c_vmin.max()) if nb else 0.0
         self._obs_ready = True
 
     def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
@@ -741,7 +739,7 @@ class NetworkSolver:
         k, ynom = self._c_k, self._c_ynom
         vmin, vmax, npq = self._c_vmin, self._c_vmax, self._c_npq
         vlow, slope, c1 = self._c_vlow, self._c_slope, self._c_low_c1
-        by_min, vmin_max = self._low_by_min, self._vmin_max
+        by_min = self._low_by_min
         m, f, low, t, fx, dv = self._buf
         f_pq = f[:npq]
         r = None
@@ -772,12 +770,11 @@ class NetworkSolver:
             np.minimum(f, vmax, out=f)
             np.multiply(f_pq, f_pq, out=f_pq)
             np.divide(1.0, f, out=f)
-            if by_min:
-                if _min(m) < vmin_max:  # (some branch may be below its vminpu)
-                    np.maximum(m, vlow, out=t)
-                    np.divide(c1, t, out=t)
-                    np.add(t, slope, out=t)
-                    np.minimum(f, t, out=f)
+            if by_min:  # (on every branch: cheaper than testing for one below its vminpu)
+                np.maximum(m, vlow, out=t)
+                np.divide(c1, t, out=t)
+                np.add(t, slope, out=t)
+                np.minimum(f, t, out=f)
             else:
                 np.less(m, vmin, out=low)
                 if _count_nonzero(low):

@@ -327,11 +327,14 @@ class GflBank:
             return []
         if self.ride._quiet:  # fast path (scalar): every device inside its continuous range, no timer running
             inside = True
-            for k, vk in enumerate(v if type(v) is list else v.tolist()):
-                f_lo, f_hi, v_lo, v_hi, v_base = self._rt_range[k]
-                f = (self._dw[k] + W_REF) / (2.0 * math.pi)
-                va, vb, vc = abs(vk[0]) / v_base, abs(vk[1]) / v_base, abs(vk[2]) / v_base
-                if not (f_lo < f < f_hi and min(va, vb, vc) > v_lo and max(va, vb, vc) < v_hi):
+            two_pi = 2.0 * math.pi
+            for (f_lo, f_hi, v_lo, v_hi, v_base), dw, (ua, ub, uc) in zip(
+                    self._rt_range, self._dw, v if type(v) is list else v.tolist(), strict=True):
+                f = (dw + W_REF) / two_pi
+                va, vb, vc = abs(ua) / v_base, abs(ub) / v_base, abs(uc) / v_base
+                # (as min(va, vb, vc) > v_lo and max(va, vb, vc) < v_hi; NaN fails every comparison)
+                if not (f_lo < f < f_hi and va > v_lo and vb > v_lo and vc > v_lo and va < v_hi and vb < v_hi
+                        and vc < v_hi):
                     inside = False
                     break
             if inside:
