@@ -83,7 +83,7 @@ class BranchSolution:
                  "vb", "vb_ref")
 
     def __init__(self, v_obs: np.ndarray, vb: np.ndarray, iterations: int, residual: float, converged: bool,
-                 full: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
+                 full: tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None],
                  v_full: np.ndarray | None = None) -> None:
         self._v_full = v_full
         self.v_obs = v_obs
@@ -102,7 +102,7 @@ class BranchSolution:
         if self._v_full is not None:
             return self._v_full
         v = self._zs @ self._inj
-        if self._comp.size:
+        if self._w is not None and self._comp.size:
             v = v + self._w @ self._comp
         if self._en is not None:
             v *= self._en
@@ -444,9 +444,12 @@ class NetworkSolver:
         mw = np.vstack([self._m * ivr[:, None] * vr[None, :], self._w_obs * vr[None, :]])
         # [linear response | M', W_obs'] acting on [injections; comp']: one product per evaluation
         self._big = np.ascontiguousarray(np.hstack([self._zs_bo, mw]))
+        # and for all node voltages (`BranchSolution.full`): [Z_s | W'] on the same vector, masked rows
+        en_rows = self._en_f[:, None]
+        self._big_full = np.ascontiguousarray(np.hstack([zs, self._w * vr[None, :]]) * en_rows)
         if self._src is not None:
             self._big_src = np.ascontiguousarray(np.hstack([self._zs_bo_src, mw]))
-        self._w_pu = self._w * vr[None, :]  # (for `BranchSolution.full`)
+            self._big_full_src = np.ascontiguousarray(np.hstack([self._zs_src, self._w * vr[None, :]]) * en_rows)
         en_b = np.ones(nb) if self._en_b is None else self._en_b
         self._ivr_en = ivr * en_b
         self._vr_en = vr * en_b
@@ -715,7 +718,7 @@ class NetworkSolver:
                 self._prepare_observed()
             inj_s = injections
             big = self._big_src
-            zs_full = self._zs_src
+            big_full = self._big_full_src
         else:
             s_nodes = self._s_nodes
             inj_s = injections[s_nodes]
@@ -729,7 +732,7 @@ class NetworkSolver:
             if not self._all_live:
                 inj_s = inj_s * self._en_s
             big = self._big
-            zs_full = self._zs
+            big_full = self._big_full
         nb = self._c_a.size
         ns = inj_s.size
         u = np.empty(ns + nb, dtype=complex)  # [injections; comp']: r = big @ u is [x_lin + M' comp'; v_obs]
@@ -834,8 +837,7 @@ class NetworkSolver:
         # voltages are finite when converged: a non-finite one makes the residual non-finite)
         if converged and not cmath.isfinite(_sum(v_obs)):
             converged = False
-        en = None if self._all_live else self._en_f
-        sol = BranchSolution(v_obs, vb_out, it, residual, converged, (zs_full, inj_s, self._w_pu, comp, en))
+        sol = BranchSolution(v_obs, vb_out, it, residual, converged, (big_full, u, None, comp, None))
         if refine and converged and chord_pu is not None and residual > _REFINE_ABOVE * tol:
             # G(x) is off the fixed point by M J (x - x*), a fixed fraction of the warm start's error: a
             # caller extrapolating warm starts from such solutions would feed that error back (and a cubic
