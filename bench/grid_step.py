@@ -10,6 +10,12 @@ swing) + 1 GFL, MG3 1 GFM (swing) + 1 GFL — 9 sources.  A load step in the mid
 Region 4 pick-up at 12 s) and times the whole 20 s run, reported per phase (0–2 s quiescent, 2–12 s, 12–20 s
 after the pick-up) and in total.
 
+``--config black_start --compare TREE`` checks the physics instead of timing: it runs the 20 s black-start trace
+with this checkout's ``grid/`` and with the ``grid/`` of another tree (e.g. ``/work/main``), each in its own
+process, and prints the largest differences of the outputs (source f, p, q, v; bus frequencies; final node
+voltages); ``--reference-tol 1e-13`` adds a run of TREE with that solver tolerance as the "exact" trajectory
+both are measured against.
+
 Run: ``OPENBLAS_NUM_THREADS=1 python bench/grid_step.py [--steps N] [--config 9|paper|black_start]`` from the
 repository root; prints µs per step (target ≤ 150 µs) and a breakdown.  On a busy 2-core machine OpenBLAS
 threads (used by the solver's small dense products) cost 2× or more, hence the environment variable.
@@ -18,7 +24,10 @@ threads (used by the solver's small dense products) cost 2× or more, hence the 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -27,6 +36,8 @@ import numpy as np
 # benchmark this checkout, not whatever ``grid`` the environment has installed (an editable install of another
 # worktree would otherwise be timed: running a script puts bench/, not the repository root, on sys.path)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+if "--trace-grid" in sys.argv:  # (internal, --compare: the ``grid`` package of another tree; federates from here)
+    sys.path.insert(0, sys.argv[sys.argv.index("--trace-grid") + 1])
 
 from grid.devices import DieselParams, GflParams, GfmParams
 from grid.feeder import load_feeder
@@ -118,13 +129,80 @@ def run_black_start() -> None:
     print(f"  t = {out.t_ns / 1e9:.3f} s, frequencies: {f}")
 
 
+def trace_black_start(out: str, tol: float | None) -> None:
+    """(Subprocess of --compare) the black-start outputs of all 20 000 steps and the final node voltages."""
+    import grid
+
+    sim, inputs = build_black_start()
+    if tol is not None:
+        sim.solver.tol = tol
+    rows = []
+    for k in range(1, 20_001):
+        o = sim.step(k * MS, inputs)
+        rows.append(np.concatenate([o.f_hz, o.p_pu, o.q_pu, o.v_pu, list(o.bus_freq_hz.values())]))
+    np.savez(out, rows=np.array(rows), v=sim.voltages(), n=len(o.names), collapsed=o.collapsed)
+    print(f"  traced {grid.__file__} (solver tol {sim.solver.tol:g}): collapsed={o.collapsed}")
+
+
+def compare_black_start(other: str, reference_tol: float | None) -> None:
+    """Black-start trace of this checkout vs the ``grid/`` of tree ``other`` (max differences per quantity)."""
+    here = str(ROOT)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    runs = [("this checkout", here, None), (f"{other}", other, None)]
+    if reference_tol is not None:
+        runs.append((f"{other}, tol {reference_tol:g}", other, reference_tol))
+    traces = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        # only the other tree's ``grid`` package goes on the path (its federates/ may be mid-edit): a link to it
+        (Path(tmp) / "other").mkdir()
+        (Path(tmp) / "other" / "grid").symlink_to(Path(other).resolve() / "grid")
+        for label, root, tol in runs:
+            out = str(Path(tmp) / f"{len(traces)}.npz")
+            path = here if root == here else str(Path(tmp) / "other")
+            cmd = [sys.executable, __file__, "--trace", out, "--trace-grid", path]
+            if tol is not None:
+                cmd += ["--trace-tol", repr(tol)]
+            subprocess.run(cmd, check=True, env=env)
+            with np.load(out) as d:
+                traces[label] = {k: d[k] for k in d.files}
+    n = int(traces["this checkout"]["n"])
+    groups = {"f_hz": slice(0, n), "p_pu": slice(n, 2 * n), "q_pu": slice(2 * n, 3 * n), "v_pu": slice(3 * n, 4 * n),
+              "bus_freq_hz": slice(4 * n, None)}
+    labels = list(traces)
+    pairs = [(labels[0], labels[1])] + [(a, labels[2]) for a in labels[:2]] if len(labels) > 2 else [
+        (labels[0], labels[1])]
+    print("max |Δ| over the 20 000 steps, relative to each output's largest |value| over the run:")
+    for a, b in pairs:
+        ra, rb = traces[a]["rows"], traces[b]["rows"]
+        scale = np.maximum(np.abs(rb).max(axis=0), 1e-300)
+        rel = np.abs(ra - rb).max(axis=0) / scale
+        parts = [f"{g} {rel[s].max():.1e}" for g, s in groups.items()]
+        va, vbb = traces[a]["v"], traces[b]["v"]
+        dv = np.abs(va - vbb).max() / np.abs(vbb).max()
+        print(f"  {a}  vs  {b}: " + ", ".join(parts) + f"; final node voltages {dv:.1e}")
+
+
 def main() -> None:
+    if "--trace" in sys.argv:
+        i = sys.argv.index("--trace")
+        tol = float(sys.argv[sys.argv.index("--trace-tol") + 1]) if "--trace-tol" in sys.argv else None
+        trace_black_start(sys.argv[i + 1], tol)
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="1 ms steps to time (default 3000)")
     ap.add_argument("--config", choices=["9", "paper", "black_start"], default="9",
                     help="9 sources (default), the paper's 3 GFM + 2 GFL, or the black-start scenario's grid "
                          "(times its whole 20 s run; --steps is ignored)")
+    ap.add_argument("--compare", metavar="TREE", default=None,
+                    help="with --config black_start: compare the 20 s trace with the grid/ of TREE (no timing)")
+    ap.add_argument("--reference-tol", type=float, default=None,
+                    help="with --compare: also run TREE with this solver tolerance as the reference")
     args = ap.parse_args()
+    if args.compare is not None:
+        if args.config != "black_start":
+            ap.error("--compare needs --config black_start")
+        compare_black_start(args.compare, args.reference_tol)
+        return
     if args.config == "black_start":
         run_black_start()
         return
