@@ -26,8 +26,10 @@ With ``substation=True`` the network's Vsource is a stiff 60 Hz source (constant
 the swing of its island in the initialising power flow; opening the switch next to it islands the feeder.
 
 Hot path: the step solves with ``NetworkSolver.solve_observed`` (voltages at the source and monitored nodes
-and the load-branch voltages only; the full vector is built on demand by ``voltages()``), and the device banks
-run scalar kernels on Python floats (numpy's per-call overhead dominates for a handful of devices).
+and the load-branch voltages only; the full vector is built on demand by ``voltages()``), warm-started by
+extrapolating the previous steps' solutions (so that most solves converge at their first evaluation; the
+tolerance is the solver's), and the device banks run scalar kernels on Python floats (numpy's per-call overhead
+dominates for a handful of devices).
 
 Events due at t act in the step that ends at the first grid time ≥ t, so the sample at t already shows them
 (as GridLAB-D's players do); GFM set-points given as ``GridInputs`` act from the first step of the call.
