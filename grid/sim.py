@@ -765,7 +765,8 @@ class GridSim:
                 if bank is not self.gfm:
                     raise ValueError(f"Pset given for {name!r}, which is not a GFM of this grid")
                 self.gfm.set_pset(k, float(value))
-            for name in {*inputs.diesel_p_ref_pu, *inputs.diesel_f_ref_hz}:
+            for name in ({*inputs.diesel_p_ref_pu, *inputs.diesel_f_ref_hz}
+                         if inputs.diesel_p_ref_pu or inputs.diesel_f_ref_hz else ()):
                 bank, k = self._where.get(name, (None, 0))
                 if bank is not self.diesel:
                     raise ValueError(f"re-dispatch given for {name!r}, which is not a diesel of this grid")

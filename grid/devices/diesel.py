@@ -217,6 +217,8 @@ class DieselBank:
         self._yf = [tuple(y for row in yk for y in row) for yk in self._yl]
         self._lim = [(lo[_VFD], hi[_VFD], lo[_XI], hi[_XI], lo[_VALVE], hi[_VALVE])
                      for lo, hi in zip(self._lo, self._hi, strict=True)]
+        self._kall: list[tuple[float | complex, ...]] = []
+        self._set_kall()
         self._pred: tuple[list[tuple[float, ...]], list[list[float]]] | None = None
 
     def admittance(self, k: int) -> np.ndarray:
@@ -372,12 +374,11 @@ class DieselBank:
         pref, wref, vset = self._refs
         w_ref, a1, a2, exp = W_REF, _A1, _A2, cmath.exp
         rows = list(self._inorton)
-        for k, (xk, (va, vb, vc)) in enumerate(zip(x, v, strict=True)):
+        for k, (xk, (va, vb, vc), consts) in enumerate(zip(x, v, self._kall, strict=True)):
             (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17, c18, c19, c20,
-             c21) = self._k[k]
-            (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
-             wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
-            y00, y01, y02, y10, y11, y12, y20, y21, y22 = self._yf[k]
+             c21, sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
+             wfnl, ovl, tb, h2, d, tpelec, y00, y01, y02, y10, y11, y12, y20, y21, y22, vfd_lo, vfd_hi, xi_lo,
+             xi_hi, valve_lo, valve_hi, y1n, ibn) = consts
             ja, jb, jc = self._inorton[k]
             ia = ja - (y00 * va + y01 * vb + y02 * vc)
             ib = jb - (y10 * va + y11 * vb + y12 * vc)
@@ -434,7 +435,6 @@ class DieselBank:
                 d_valve = p10 + d_valve
                 d_xt = p11 + d_xt
             (b_delta, b_w, b_eqp, b_edp, b_psi1, b_psi2, b_xll, b_vfd, b_pef, b_xi, b_valve, b_xt) = base[k]
-            vfd_lo, vfd_hi, xi_lo, xi_hi, valve_lo, valve_hi = self._lim[k]
             y_vfd = b_vfd + h * d7
             y_xi = b_xi + h * d9
             y_valve = b_valve + h * d_valve
@@ -449,7 +449,6 @@ class DieselBank:
                 b_xt + h * d_xt,
             ])
             if norton:  # (as `_norton`, for this machine's new state)
-                y1n, ibn = self._yn[k]
                 rot = exp(1j * n_delta)
                 e_dq = c18 * n_eqp + c19 * n_edp + c20 * n_psi1 + c21 * n_psi2
                 self._rot[k] = rot
@@ -508,6 +507,11 @@ class DieselBank:
         self._norton(self._xl)
         self._deriv(self._xl, v.tolist())  # fills the measurements
         self._pred = None
+
+    def _set_kall(self) -> None:
+        """All constants of machine k in one tuple (one unpack per machine and pass in `_advance`)."""
+        self._kall = [(*kc, *g, *yf, *lim, *yn) for kc, g, yf, lim, yn in zip(
+            self._k, self._g, self._yf, self._lim, self._yn, strict=True)]
 
     def _set_refs(self) -> None:
         self._refs = (self.pref.tolist(), self.wref.tolist(), self.vset.tolist())
