@@ -209,7 +209,8 @@ class DieselBank:
         self._inorton: list[tuple[complex, complex, complex]] = [(0j, 0j, 0j)] * n
         self._rot = [1 + 0j] * n  # e^{jδ} and the dq EMF of the state behind the present Norton currents
         self._edq = [0j] * n
-        self._refs = ([0.0] * n, [1.0] * n, [1.0] * n)  # pref, wref, vset as Python floats
+        self._refs = ([0.0] * n, [1.0] * n, [1.0] * n, [0.0] * n)  # pref, wref, vset, pset as Python floats
+        self._rows: list[tuple[float, float, float, float, float]] | None = None  # `out_rows` of the corrector
         self._yl = [self.y_abc[k].tolist() for k in range(n)]
         self._lo = self._x_lo.tolist()
         self._hi = self._x_hi.tolist()
@@ -234,6 +235,7 @@ class DieselBank:
     @x.setter
     def x(self, value: np.ndarray) -> None:
         self._xl = np.asarray(value, dtype=float).reshape(self.n, _NX).tolist()
+        self._rows = None
         self._norton(self._xl)
 
     def _build_linear_part(self) -> None:
@@ -371,9 +373,11 @@ class DieselBank:
         out = []
         meas = []
         new = []
-        pref, wref, vset = self._refs
+        pref, wref, vset, pset = self._refs
         w_ref, a1, a2, exp = W_REF, _A1, _A2, cmath.exp
         rows = list(self._inorton)
+        out_rows = []
+        c2pi = 2.0 * math.pi
         for k, (xk, (va, vb, vc), consts) in enumerate(zip(x, v, self._kall, strict=True)):
             (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17, c18, c19, c20,
              c21, sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
@@ -455,9 +459,12 @@ class DieselBank:
                 self._edq[k] = e_dq
                 i1 = y1n * (e_dq * -1j * rot) * (n_w / w_ref) * ibn
                 rows[k] = (i1, i1 * a2, i1 * a1)
+            out_rows.append((n_w / c2pi, pe, s_out.imag, vm, pset[k]))
         self._meas = meas
         if norton:
             self._inorton = rows
+        # (the output rows of the corrector's state; after a predictor pass `out_rows` computes them)
+        self._rows = out_rows if d_prev is not None else None
         return out, new
 
     # ---- life cycle ------------------------------------------------------------------------------------
@@ -514,7 +521,8 @@ class DieselBank:
             self._k, self._g, self._yf, self._lim, self._yn, strict=True)]
 
     def _set_refs(self) -> None:
-        self._refs = (self.pref.tolist(), self.wref.tolist(), self.vset.tolist())
+        self._refs = (self.pref.tolist(), self.wref.tolist(), self.vset.tolist(), self.pset.tolist())
+        self._rows = None
 
     def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         """Forward-Euler predictor from the latest terminal voltages (n, 3, V; or rows of Python complex)."""
@@ -564,6 +572,8 @@ class DieselBank:
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, power reference pu) per machine, as Python floats."""
+        if self._rows is not None:
+            return self._rows
         return [(x[_W] / (2.0 * math.pi), m[0], m[1], m[2], ps)
                 for x, m, ps in zip(self._xl, self._meas, self.pset.tolist(), strict=True)]
 

@@ -108,6 +108,7 @@ class GflBank:
         self._out = [(0.0, 0.0, 0.0)] * n  # P, Q, mean |V| (pu) of the latest pass
         self._inorton = [(0j, 0j, 0j)] * n
         self._pred: list[tuple[float | complex, ...]] | None = None
+        self._rows: list[tuple[float, float, float, float, float]] | None = None  # `out_rows` of the corrector
         # ride-through fast path: the continuous range per device (f low/high, V low/high), V_base
         ride = self.ride
         self._rt_range = [
@@ -191,9 +192,11 @@ class GflBank:
         if q_ref_pu is not None:
             self._q_ref[k] = float(q_ref_pu)
         self._pq[k] = self._pset[k] - 1j * self._q_ref[k]
+        self._rows = None
 
     def initialize(self, v: np.ndarray) -> None:
         """Lock the PLL on the power-flow voltage and start the currents at their references."""
+        self._rows = None
         v = np.asarray(v, dtype=complex).reshape(self.n, 3)
         vp = positive_sequence(v) / self.v_base
         self._theta = np.angle(vp).tolist()
@@ -234,6 +237,7 @@ class GflBank:
         vl = v if type(v) is list else v.tolist()
         online = self.ride.online.tolist()
         pred = []
+        self._rows = None
         exp = cmath.exp
         a1, a2, ps0, ps1, ps2 = _A1, _A2, _PS0, _PS1, _PS2
         for k, ((va, vb, vc), (kp, ki, tif, lim, v_block, inv_s, inv_3vb, i_base)) in enumerate(
@@ -276,6 +280,8 @@ class GflBank:
         h = 0.5 * dt
         exp = cmath.exp
         a1, a2, ps0, ps1, ps2 = _A1, _A2, _PS0, _PS1, _PS2
+        rows = []
+        c2pi = 2.0 * math.pi
         for k, ((va, vb, vc), (kp, ki, tif, lim, v_block, inv_s, inv_3vb, i_base)) in enumerate(
                 zip(vl, self._kc, strict=True)):
             d_x0, dw0, d_i0, x_h, th_h, i_h = pred[k]
@@ -294,12 +300,17 @@ class GflBank:
             if abs(i_ref.real) > lim or abs(i_ref.imag) > lim:
                 i_ref = complex(min(max(i_ref.real, -lim), lim), min(max(i_ref.imag, -lim), lim))
             self._i_dq[k] = i_dq = self._i_dq[k] + h * (d_i0 + ((i_ref if live else 0j) - i_h) / tif)
-            self._dw[k] = kp * u_q + x_pll
+            self._dw[k] = dw = kp * u_q + x_pll
             i_a = i_dq * exp(1j * theta) * (i_base * online[k])
             self._inorton[k] = (i_a * ps0, i_a * ps1, i_a * ps2)
+            o = self._out[k]
+            rows.append(((dw + W_REF) / c2pi, o[0], o[1], o[2], self._pset[k]))
+        self._rows = rows
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, P reference pu) per device, as Python floats (the simulator's outputs)."""
+        if self._rows is not None:
+            return self._rows
         c = 2.0 * math.pi
         return [((dw + W_REF) / c, o[0], o[1], o[2], ps)
                 for dw, o, ps in zip(self._dw, self._out, self._pset, strict=True)]

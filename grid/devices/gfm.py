@@ -168,6 +168,7 @@ class GfmBank:
         self._limited = [False] * n
         self._inorton = [(0j, 0j, 0j)] * n
         self._pred: list[tuple[float, ...]] | None = None
+        self._rows: list[tuple[float, float, float, float, float]] | None = None  # `out_rows` of the corrector
         self.initialized = False
 
     # ---- state views (arrays, for callers and tests; the kernel works on the lists) --------------------
@@ -278,6 +279,7 @@ class GfmBank:
         for k in range(self.n):
             self._limit_k(k, vl[k])
         self._pred = None
+        self._rows = None
         self.initialized = True
 
     # ---- integration (scalar kernel) -------------------------------------------------------------------
@@ -308,6 +310,7 @@ class GfmBank:
         vl = v if type(v) is list else v.tolist()
         pred = []
         exp = cmath.exp
+        self._rows = None
         for k in range(self.n):
             (tp, tq, tv, mp, mq, kpv, kiv, e_max, e_min, kppmax, kipmax, w_lim, pmax, pmin, kpqmax, kiqmax, qmax,
              qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = self._kc[k]
@@ -373,6 +376,8 @@ class GfmBank:
         h = 0.5 * dt
         vl = v if type(v) is list else v.tolist()
         exp = cmath.exp
+        rows = []
+        c2pi = 2.0 * math.pi
         for k in range(self.n):
             (tp, tq, tv, mp, mq, kpv, kiv, e_max, e_min, kppmax, kipmax, w_lim, pmax, pmin, kpqmax, kiqmax, qmax,
              qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = self._kc[k]
@@ -422,6 +427,8 @@ class GfmBank:
                 self._limit_k(k, vk)
             else:
                 self._limited[k] = False
+            rows.append(((dw + W_REF) / c2pi, m0, m1, m2, self._pset[k]))
+        self._rows = rows
 
     def _set_source_k(self, k: int, e_mag: float, tha: float, thb: float, thc: float, vk: list[complex]) -> None:
         a = self._kc[k][22] * e_mag
@@ -446,6 +453,8 @@ class GfmBank:
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, pset pu) per device, as Python floats (the simulator's outputs)."""
+        if self._rows is not None:
+            return self._rows
         c = 2.0 * math.pi
         return [((dw + W_REF) / c, m[0], m[1], m[2], ps)
                 for dw, m, ps in zip(self._dw, self._meas, self._pset, strict=True)]
@@ -469,6 +478,7 @@ class GfmBank:
         if not math.isfinite(pset_pu) or abs(pset_pu) > 10.0:
             raise ValueError(f"Pset of {self.names[k]} must be finite and within ±10 pu, got {pset_pu}")
         self._pset[k] = float(pset_pu)
+        self._rows = None
 
     def measurement(self, k: int) -> GfmMeasurement:
         """Local measurements of device k after the latest pass."""
