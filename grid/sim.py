@@ -26,8 +26,10 @@ With ``substation=True`` the network's Vsource is a stiff 60 Hz source (constant
 the swing of its island in the initialising power flow; opening the switch next to it islands the feeder.
 
 Hot path: the step solves with ``NetworkSolver.solve_observed`` (voltages at the source and monitored nodes
-and the load-branch voltages only; the full vector is built on demand by ``voltages()``), and the device banks
-run scalar kernels on Python floats (numpy's per-call overhead dominates for a handful of devices).
+and the load-branch voltages only; the full vector is built on demand by ``voltages()``), warm-started by
+extrapolating the previous steps' solutions (so that most solves converge at their first evaluation; the
+tolerance is the solver's), and the device banks run scalar kernels on Python floats (numpy's per-call overhead
+dominates for a handful of devices).
 
 Events due at t act in the step that ends at the first grid time ≥ t, so the sample at t already shows them
 (as GridLAB-D's players do); GFM set-points given as ``GridInputs`` act from the first step of the call.
@@ -66,6 +68,7 @@ __all__ = [
 ]
 
 NS_PER_S = 1_000_000_000
+_BUS_FREQ_SCALAR_MAX = 12  # monitored nodes up to which the bus-frequency filter runs on Python numbers
 
 
 class PowerFlowError(RuntimeError):
@@ -161,8 +164,8 @@ class _SubstationBank:
     def initialize(self, v: np.ndarray) -> None:
         self._measure(np.asarray(v, dtype=complex).reshape(1, 3))
 
-    def _measure(self, v: np.ndarray) -> None:
-        va, vb, vc = v.tolist()[0]
+    def _measure(self, v: np.ndarray | list[list[complex]]) -> None:
+        va, vb, vc = (v if type(v) is list else v.tolist())[0]
         y = self._yl
         ia, ib, ic = self._inorton
         s = 0j
@@ -171,10 +174,10 @@ class _SubstationBank:
         self._out = (s.real * self._inv_s, s.imag * self._inv_s,
                      (abs(va) + abs(vb) + abs(vc)) * self._inv_3vb)
 
-    def predict(self, v: np.ndarray, dt: float) -> None:
+    def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         self._measure(v)
 
-    def correct(self, v: np.ndarray, dt: float) -> None:
+    def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         self._measure(v)
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
@@ -428,8 +431,10 @@ class GridSim:
             b.obs_idx = np.array([[pos[x] for x in row] for row in b.nodes.tolist()], dtype=np.int64).reshape(
                 b.n, 3) if self._fast else b.nodes
         self._mon_obs = np.array([pos[x] for nd in self._mon_nodes for x in nd.tolist()], dtype=np.int64)
+        # the step hands the solver the Norton currents at the source nodes only (in ``_src_nodes`` order)
+        self._compact = self._fast and self._unique_nodes
         if self._fast:
-            solver.observe(obs)
+            solver.observe(obs, sources=self._src_nodes if self._compact else None)
             self._vb = solver.branch_voltages(v)
             self._vo = v[obs]
         else:
@@ -437,6 +442,13 @@ class GridSim:
             self._vo = v
             self._mon_obs = np.concatenate(self._mon_nodes) if self._mon_nodes else np.zeros(0, np.int64)
         self._vb_prev = self._vb
+        self._vl = self._vo.tolist()
+        self._rows: list[tuple[float, float, float, float, float]] | None = None
+        self._all_online = np.ones(len(self.names), dtype=bool)
+        # each bank's terminal voltages as rows of Python complex numbers, picked from ``vo.tolist()``
+        self._bank_rows = [(b, [(int(i), int(j), int(k)) for i, j, k in b.obs_idx.tolist()]) for b in self._banks]
+        self._gfl_rows = [(int(i), int(j), int(k)) for i, j, k in self.gfl.obs_idx.tolist()]
+        self._init_warm_start()
         self._v_full: np.ndarray | None = v
         self._sol: Any = None
         self._init_bus_freq()
@@ -634,6 +646,14 @@ class GridSim:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
 
+    def _injections_src(self) -> np.ndarray:
+        """The Norton currents at ``_src_nodes`` (the compact injection vector of the fast path)."""
+        flat: list[complex] = []
+        for b in self._banks:
+            for row in b.norton_rows():
+                flat += row
+        return np.array(flat, dtype=complex)  # (a flat list converts ~2x faster than nested rows)
+
     @property
     def _v(self) -> np.ndarray:
         """Node voltages of the latest solve (computed on demand from the latest branch solution)."""
@@ -641,18 +661,40 @@ class GridSim:
             self._v_full = self._sol.full() if self._fast else self._sol
         return self._v_full
 
-    def _solve_obs(self, vb0: np.ndarray) -> Any:
+    def _solve_obs(self, vb0: np.ndarray, retry: Any = None, refine: bool = True) -> Any:
         """The step's network solve: observed node voltages and branch voltages, warm-started from vb0.
 
         Returns the solver's `BranchSolution` (or, for a solver without ``solve_observed``, the full node
-        voltages, which then serve as both), None on collapse.
+        voltages, which then serve as both), None on collapse.  ``retry``: a function giving a second warm
+        start, tried if the iteration from vb0 (an extrapolation) does not converge, before that counts as a
+        collapse; ``refine``: whether the warm-start history needs ``BranchSolution.vb_ref`` refined.
         """
         if not self._fast:
+            if retry is not None:
+                try:
+                    res = self.solver.solve(self._injections(), energized=self._energized, v0=vb0)
+                except (ArithmeticError, np.linalg.LinAlgError, RuntimeError):
+                    res = None
+                if res is not None and res.converged and np.all(np.isfinite(res.v)):
+                    return res.v
+                vb0 = retry()
             return self._solve(vb0)
         try:
             # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
-            res = self.solver.solve_observed(self._injections(), energized=self._energized, vb0=vb0,
-                                             shunt_nodes_only=True, fp_errstate=False)
+            if self._compact:
+                inj = self._injections_src()
+                res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, fp_errstate=False,
+                                                 compact=True, refine=refine)
+                if not res.converged and retry is not None:
+                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
+                                                     fp_errstate=False, compact=True, refine=refine)
+            else:
+                inj = self._injections()
+                res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0,
+                                                 shunt_nodes_only=True, fp_errstate=False, refine=refine)
+                if not res.converged and retry is not None:
+                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
+                                                     shunt_nodes_only=True, fp_errstate=False, refine=refine)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
@@ -660,6 +702,10 @@ class GridSim:
             self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
             return None
         return res
+
+    def _linear_start(self) -> np.ndarray:
+        """The plain predictor warm start: linear extrapolation of the last two step solutions."""
+        return 2.0 * self._vb - self._vb_prev
 
     def _solve(self, v0: np.ndarray | None = None) -> np.ndarray | None:
         """Network solve with the present Norton currents, warm-started from v0 (default: last step)."""
@@ -719,7 +765,8 @@ class GridSim:
                 if bank is not self.gfm:
                     raise ValueError(f"Pset given for {name!r}, which is not a GFM of this grid")
                 self.gfm.set_pset(k, float(value))
-            for name in {*inputs.diesel_p_ref_pu, *inputs.diesel_f_ref_hz}:
+            for name in ({*inputs.diesel_p_ref_pu, *inputs.diesel_f_ref_hz}
+                         if inputs.diesel_p_ref_pu or inputs.diesel_f_ref_hz else ()):
                 bank, k = self._where.get(name, (None, 0))
                 if bank is not self.diesel:
                     raise ValueError(f"re-dispatch given for {name!r}, which is not a diesel of this grid")
@@ -744,52 +791,114 @@ class GridSim:
         self._outputs = self._make_outputs()
         return self._outputs
 
+    # ---- warm starts ---------------------------------------------------------------------------------
+    # The solutions change smoothly from step to step (phasors turning at the off-nominal frequency in the
+    # 60 Hz frame), so polynomial extrapolation of the latest predictor solutions gives the next predictor
+    # solve a start within ~1e-9 pu, and the corrector solve starts from its predictor solution plus the
+    # extrapolated predictor-to-corrector difference.  The iteration still runs to the solver's tolerance:
+    # only the number of iterations changes.  Histories restart after every discontinuity (events, trips).
+    _P_COEF = ((), (1.0,), (2.0, -1.0), (3.0, -3.0, 1.0), (4.0, -6.0, 4.0, -1.0))
+    _D_COEF = ((), (1.0,), (2.0, -1.0))
+
+    def _init_warm_start(self) -> None:
+        shape = np.shape(self._vb)
+        self._hist = np.zeros((4, *shape), dtype=complex)  # predictor solutions, ring buffer
+        self._dhist = np.zeros((2, *shape), dtype=complex)  # corrector − predictor solutions, ring buffer
+        self._hn = self._hi = self._dn = self._di = 0
+        # coefficient vectors over the ring slots, per (number of points, next slot)
+        self._pcoef = [[self._ring_coef(self._P_COEF[q], 4, i) for i in range(4)] for q in range(5)]
+        self._dcoef = [[self._ring_coef(self._D_COEF[q], 2, i) for i in range(2)] for q in range(3)]
+
+    @staticmethod
+    def _ring_coef(c: Sequence[float], size: int, nxt: int) -> np.ndarray:
+        out = np.zeros(size, dtype=complex)
+        for j, cj in enumerate(c):
+            out[(nxt - 1 - j) % size] = cj
+        return out
+
     def _one_step(self) -> None:
         dt = self.dt
         t_end = self.t_ns + self.dt_ns
         fast = self._fast
-        vb, vb_prev, vo = self._vb, self._vb_prev, self._vo
+        self._rows = None
         if self._apply_events(t_end) or self._dirty:
             self._dirty = False
-            sol = self._solve_obs(vb)
+            sol = self._solve_obs(self._vb)
             if sol is None:
                 return
-            vb = vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
-            vo = sol.v_obs if fast else sol
-        for b in self._banks:
-            b.predict(vo[b.obs_idx], dt)
-        # warm start: linear extrapolation of the last two solutions (the loads' fixed point then needs
-        # fewer iterations than from V(t))
-        sol = self._solve_obs(2.0 * vb - vb_prev)
+            self._vb = self._vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
+            self._vo = sol.v_obs if fast else sol
+            self._vl = self._vo.tolist()
+            self._hn = self._dn = 0
+        vl = self._vl  # (the observed voltages of the latest solve as Python complex numbers)
+        for b, idx in self._bank_rows:
+            b.predict([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
+        # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
+        # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions
+        hn = self._hn
+        if hn >= 2:
+            sol = self._solve_obs(self._pcoef[min(hn, 4)][self._hi] @ self._hist, self._linear_start)
+        else:
+            sol = self._solve_obs(self._linear_start())
         if sol is None:
             return
-        vo = sol.v_obs if fast else sol
-        for b in self._banks:
-            b.correct(vo[b.obs_idx], dt)
-        sol = self._solve_obs(sol.vb if fast else sol)  # warm start from the predictor's solution
+        vb_p = sol.vb if fast else sol
+        ref_p = sol.vb_ref if fast else sol
+        vl = (sol.v_obs if fast else sol).tolist()
+        for b, idx in self._bank_rows:
+            b.correct([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
+        # corrector warm start: the predictor's solution plus the extrapolated corrector − predictor difference
+        # (its solution needs no refinement: the difference's extrapolation damps the errors it feeds back)
+        dn = self._dn
+        if dn:
+            vb0 = self._dcoef[min(dn, 2)][self._di] @ self._dhist
+            vb0 += ref_p
+            sol = self._solve_obs(vb0, lambda: vb_p, refine=False)
+        else:
+            sol = self._solve_obs(vb_p, refine=False)
         if sol is None:
             return
+        vb_c = sol.vb if fast else sol
+        hi, di = self._hi, self._di
+        self._hist[hi] = ref_p
+        np.subtract(vb_c, ref_p, out=self._dhist[di])
+        self._hi, self._hn = (hi + 1) % 4, hn + 1
+        self._di, self._dn = (di + 1) % 2, dn + 1
         self._vb_prev = self._vb
-        self._vb = sol.vb if fast else sol
+        self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol
+        self._vl = vl = vo.tolist()
         self._sol = sol
         self._v_full = None
         if self.gfl.n:
-            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, vo[self.gfl.obs_idx])
+            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, [[vl[i], vl[j], vl[k]]
+                                                                       for i, j, k in self._gfl_rows])
             if trips:
                 self._pending_trips.extend(trips)
                 self._dirty = True  # injections changed: re-solve before the next predictor
-        self._update_bus_freq(vo)
+        if self._bf_scalar:
+            self._update_bus_freq_scalar(vl)
+        else:
+            self._update_bus_freq(vo)
         self._check_collapse()
         self.t_ns = t_end
 
     def _check_collapse(self) -> None:
-        """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included)."""
+        """Frequency or terminal voltage of a voltage source outside physical ranges (NaN included).
+
+        Keeps the banks' output rows of this step for `_make_outputs`.
+        """
         lo, hi = self.f_limits_hz
         v_lo, v_hi = self.v_collapse_pu, self.v_max_pu
-        for b in self._vs_banks:
+        gfl = self.gfl
+        rows: list[tuple[float, float, float, float, float]] = []
+        for b in self._banks:
+            r = b.out_rows()
+            rows += r
+            if b is gfl:
+                continue
             # (a Python loop beats numpy reductions on a handful of values; NaN fails the comparison)
-            for k, (f, _, _, vm, _) in enumerate(b.out_rows()):
+            for k, (f, _, _, vm, _) in enumerate(r):
                 if not lo < f < hi:
                     self._collapse(f"frequency of {b.names[k]} is {f:.3f} Hz, outside [{lo}, {hi}] Hz")
                     return
@@ -797,6 +906,7 @@ class GridSim:
                     self._collapse(f"voltage at {b.names[k]} is {vm:.3f} pu (collapse limits "
                                    f"{self.v_collapse_pu}–{self.v_max_pu} pu)")
                     return
+        self._rows = rows
 
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:
@@ -807,8 +917,28 @@ class GridSim:
         ends = np.cumsum([len(n) for n in self._mon_nodes]).tolist()
         self._mon_ranges = [(name, i1 - len(nd), i1, float(inv)) for name, nd, i1, inv in zip(
             self.monitor_buses, self._mon_nodes, ends, self._mon_inv, strict=True)]
-        self._f_node = np.full(self._mon_all.size, W_REF / (2 * math.pi))
+        self._f_node: np.ndarray | list[float] = np.full(self._mon_all.size, W_REF / (2 * math.pi))
         self._mon_vbase: np.ndarray | None = None
+        # a handful of monitored nodes: the filter runs on Python numbers (numpy's per-call overhead dominates)
+        self._bf_scalar = 0 < self._mon_all.size <= _BUS_FREQ_SCALAR_MAX
+        if self._bf_scalar:
+            self._f_node = self._f_node.tolist()
+            self._prev_l = self._prev_v.tolist()
+            self._mon_obs_l = self._mon_obs.tolist()
+            self._bf_c = (1.0 / (2 * math.pi * self.dt), W_REF / (2 * math.pi), self.dt / self._bus_freq_tf)
+
+    def _update_bus_freq_scalar(self, vl: list[complex]) -> None:
+        """`_update_bus_freq` on Python numbers (``vl``: the observed voltages as a list), same arithmetic."""
+        c1, c2, a = self._bf_c
+        fn: Any = self._f_node
+        prev = self._prev_l
+        atan2 = math.atan2
+        for j, i in enumerate(self._mon_obs_l):
+            v = vl[i]
+            z = v * prev[j].conjugate()
+            f = fn[j]
+            fn[j] = f + a * ((atan2(z.imag, z.real) * c1 + c2) - f)
+            prev[j] = v
 
     def _update_bus_freq(self, vo: np.ndarray) -> None:
         """FM_SIMPLE: f_raw = (Δangle/dt + ω_ref)/2π per phase, first-order filter (explicit Euler).
@@ -827,25 +957,39 @@ class GridSim:
 
     # ---- outputs -------------------------------------------------------------------------------------
     def _make_outputs(self) -> GridOutputs:
-        rows: list[tuple[float, float, float, float, float]] = []
-        for b in self._banks:
-            rows += b.out_rows()
-        # one array for all (built from Python floats: cheaper than concatenating per-bank arrays)
-        f, p_pu, q_pu, v_pu, pset = np.array(rows, dtype=float).reshape(len(rows), 5).T.copy()
-        online = np.ones(len(rows), dtype=bool)
+        rows = self._rows  # (the latest step's, from the collapse check)
+        if rows is None:
+            rows = []
+            for b in self._banks:
+                rows += b.out_rows()
+        n = len(rows)
+        # one block for all (built from Python floats: cheaper than concatenating per-bank arrays, and from a
+        # flat list cheaper than from nested rows); the outputs are its rows
+        flat: list[float] = []
+        for row in rows:
+            flat += row
+        blk = np.empty((8, n))
+        blk[:5] = np.array(flat, dtype=float).reshape(n, 5).T
+        np.multiply(blk[1:3], self._s_base, out=blk[5:7])
+        np.hypot(blk[1], blk[2], out=blk[7])
+        f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = blk
+        online = self._all_online.copy()
         if self.gfl.n:
             i0 = self.gfm.n + self.diesel.n
             online[i0:i0 + self.gfl.n] = self.gfl.online
-        fl = self._f_node.tolist()
+        fl = self._f_node if type(self._f_node) is list else self._f_node.tolist()
         bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
-        return GridOutputs(
+        # (the frozen dataclass's __init__ sets its 17 fields one object.__setattr__ at a time; it has no
+        # validation, so the instance is filled in one dict update: the same object, ~4x cheaper)
+        out = object.__new__(GridOutputs)
+        out.__dict__.update(
             t_ns=self.t_ns, names=self.names, kinds=self.kinds, f_hz=f,
-            p_w=p_pu * self._s_base, q_var=q_pu * self._s_base,
-            p_pu=p_pu, q_pu=q_pu, s_pu=np.hypot(p_pu, q_pu), v_pu=v_pu,
+            p_w=p_w, q_var=q_var, p_pu=p_pu, q_pu=q_pu, s_pu=s_pu, v_pu=v_pu,
             pset_pu=pset, online=online,
             bus_freq_hz=bus_f, trips=tuple(self._pending_trips),
             collapsed=self.collapsed, collapse_t_ns=self.collapse_t_ns, collapse_reason=self.collapse_reason,
         )
+        return out
 
     @staticmethod
     def _online(bank: Any) -> np.ndarray:

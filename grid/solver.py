@@ -7,7 +7,9 @@ constant-PQ/I load. Each iteration then only corrects the PQ/I loads with a comp
 admittance in the matrix the plain iteration contracts by ~5x per step; a chord (frozen-Jacobian
 Newton) step takes over near the solution. Nothing in `solve` loops over loads in Python, and the
 iteration runs in the space of the PQ/I load branches only (76 on the IEEE 123 feeder), using responses
-precomputed with the LU.
+precomputed with the LU. `solve_observed` (the simulation's hot path) applies the chord rotated to the present
+branch-voltage angles (at off-nominal frequency every phasor turns in the 60 Hz frame, which a frozen
+Jacobian of the |V|-dependent load laws does not follow) and rebuilds it when it stops contracting.
 
 Performance note: small complex matrix-vector products stall in multi-threaded OpenBLAS when the CPU is
 contended; run the grid federate with ``OPENBLAS_NUM_THREADS=1``.
@@ -43,6 +45,17 @@ _sum = np.add.reduce
 _CHORD_BUILD_PU = 1e-2
 # the chord matrix is (2 x branches)^2 real numbers: beyond this many PQ/I branches, plain fixed point only
 _CHORD_BRANCH_LIMIT = 400
+# `solve_observed` rebuilds the chord Jacobian when a chord step reduces the residual by less than this factor
+# (the load voltage magnitudes moved away from where it was built; rotation is compensated, see `_build_chord`)
+_CHORD_REFRESH = 0.1
+# `BranchSolution.vb_ref` is refined by a chord step when the final residual exceeds this fraction of the tolerance
+# (below it the unrefined error fed back into the extrapolated warm starts stays well inside the tolerance: on the
+# black-start run 0.1 halves the refinements of 1e-4 with the same iteration counts)
+_REFINE_ABOVE = 0.1
+# solves that reuse one measured rotation of the branch voltages (see `NetworkSolver._rotation`)
+_ROT_REUSE = 4
+# the C function behind np.count_nonzero (numpy >= 2), without the Python dispatch wrapper
+_count_nonzero = getattr(getattr(np, "_core", np).multiarray, "count_nonzero", np.count_nonzero)
 
 
 @dataclass(frozen=True)
@@ -69,10 +82,10 @@ class BranchSolution:
     """
 
     __slots__ = ("_comp", "_en", "_inj", "_v_full", "_w", "_zs", "converged", "iterations", "residual", "v_obs",
-                 "vb")
+                 "vb", "vb_ref")
 
     def __init__(self, v_obs: np.ndarray, vb: np.ndarray, iterations: int, residual: float, converged: bool,
-                 full: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
+                 full: tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None],
                  v_full: np.ndarray | None = None) -> None:
         self._v_full = v_full
         self.v_obs = v_obs
@@ -81,13 +94,17 @@ class BranchSolution:
         self.residual = residual
         self.converged = converged
         self._zs, self._inj, self._w, self._comp, self._en = full
+        #: the best estimate of the exact fixed point (``vb`` refined by one chord step where the iteration
+        #: stopped with a residual well above round-off), for extrapolating warm starts; ``vb`` is the
+        #: branch voltage consistent with ``v_obs``
+        self.vb_ref = vb
 
     def full(self) -> np.ndarray:
         """All node voltages (V; 0 where de-energised)."""
         if self._v_full is not None:
             return self._v_full
         v = self._zs @ self._inj
-        if self._comp.size:
+        if self._w is not None and self._comp.size:
             v = v + self._w @ self._comp
         if self._en is not None:
             v *= self._en
@@ -165,7 +182,12 @@ class NetworkSolver:
         self._en_f = np.ones(n)
         self._all_live = True
         self._obs = np.zeros(0, dtype=np.int64)  # nodes whose voltages `solve_observed` returns
+        self._src: np.ndarray | None = None  # nodes of the compact injection vector (`observe(sources=...)`)
         self._obs_ready = False
+        self._chord_cu = np.zeros(0, dtype=complex)  # conj(unit branch voltage) where the chord was built
+        self._rot: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # see `_rotation`
+        self._chord_pu: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # (chord, its per-unit form)
+        self._rot_age = 0
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
@@ -356,11 +378,23 @@ class NetworkSolver:
         self._outside_s = np.flatnonzero(outside)
         self._obs_ready = False
 
-    def observe(self, nodes: np.ndarray) -> None:
-        """Nodes whose voltages `solve_observed` returns (in this order; repeats allowed)."""
+    def observe(self, nodes: np.ndarray, sources: np.ndarray | None = None) -> None:
+        """Nodes whose voltages `solve_observed` returns (in this order; repeats allowed).
+
+        ``sources``: distinct nodes at which the caller injects (its Norton sources, in its own order); then
+        ``solve_observed(..., compact=True)`` takes the injections as a vector over these nodes only (saves
+        building and gathering the full vector in every solve).
+        """
         self._obs = np.asarray(nodes, dtype=np.int64).ravel().copy()
         if np.any((self._obs < 0) | (self._obs >= self.n_nodes)):
             raise ValueError(f"observed nodes must lie in 0..{self.n_nodes - 1}")
+        if sources is not None:
+            src = np.asarray(sources, dtype=np.int64).ravel().copy()
+            if np.any((src < 0) | (src >= self.n_nodes)) or np.unique(src).size != src.size:
+                raise ValueError(f"source nodes must be distinct indices in 0..{self.n_nodes - 1}")
+            self._src = src
+        else:
+            self._src = None
         self._obs_ready = False
 
     def branch_voltages(self, v: np.ndarray) -> np.ndarray:
@@ -370,12 +404,17 @@ class NetworkSolver:
         return vp[self._c_a] - vp[self._c_b]
 
     def _prepare_observed(self) -> None:
-        """Responses restricted to the observed nodes and to the load branches (dense mode only)."""
+        """Responses restricted to the observed nodes and to the load branches (dense mode only).
+
+        The energised-node masks are folded into the matrices (multiplying by 1 or 0 is exact): the observed
+        rows carry ``en`` of their node, the compact-source columns ``en`` of their source node.
+        """
+        if self._src is not None and not np.isin(self._src, self._s_nodes).all():
+            self._set_injection_nodes(np.concatenate([self._s_nodes, self._src]))  # (resets _obs_ready)
         zs = self._zs
         zp = np.vstack([zs, np.zeros((1, zs.shape[1]), dtype=complex)])
-        # branch rows and observed-node rows stacked: one product gives both linear responses
-        self._zs_bo = np.ascontiguousarray(np.vstack([zp[self._c_a] - zp[self._c_b], zs[self._obs]]))
-        self._w_obs = np.ascontiguousarray(self._w[self._obs])
+        w_obs = self._w[self._obs]
+        zs_obs = zs[self._obs]
         if self._all_live:
             self._en_b = None
             self._en_obs = None
@@ -385,6 +424,44 @@ class NetworkSolver:
             self._en_b = np.maximum(en_pad[self._c_a], en_pad[self._c_b])
             self._en_obs = self._en_f[self._obs]
             self._en_s = self._en_f[self._s_nodes]
+            w_obs = w_obs * self._en_obs[:, None]
+            zs_obs = zs_obs * self._en_obs[:, None]
+        # branch rows and observed-node rows stacked: one product gives both linear responses
+        self._zs_bo = np.ascontiguousarray(np.vstack([zp[self._c_a] - zp[self._c_b], zs_obs]))
+        self._w_obs = np.ascontiguousarray(w_obs)
+        if self._src is not None:
+            pos = np.searchsorted(self._s_nodes, self._src)
+            en_src = self._en_f[self._src]
+            self._zs_bo_src = np.ascontiguousarray(self._zs_bo[:, pos] * en_src)
+            self._zs_src = np.ascontiguousarray(zs[:, pos] * en_src)  # (for `BranchSolution.full`)
+        nb = self._c_a.size
+        # `_solve_observed` iterates on per-unit branch voltages x = vb / V_rated (|x| is the load law's m and
+        # the residual directly): branch rows of the linear response scaled by 1/V_rated, M -> D M D^-1, and
+        # M stacked over the observed rows of W (one product gives the fixed-point image and the observed
+        # voltages), both acting on the per-unit compensation comp' = comp / V_rated
+        vr, ivr = self._c_vr, self._c_inv_vr
+        self._zs_bo[:nb] *= ivr[:, None]
+        if self._src is not None:
+            self._zs_bo_src[:nb] *= ivr[:, None]
+        mw = np.vstack([self._m * ivr[:, None] * vr[None, :], self._w_obs * vr[None, :]])
+        # [linear response | M', W_obs'] acting on [injections; comp']: one product per evaluation
+        self._big = np.ascontiguousarray(np.hstack([self._zs_bo, mw]))
+        # and for all node voltages (`BranchSolution.full`): [Z_s | W'] on the same vector, masked rows
+        en_rows = self._en_f[:, None]
+        self._big_full = np.ascontiguousarray(np.hstack([zs, self._w * vr[None, :]]) * en_rows)
+        if self._src is not None:
+            self._big_src = np.ascontiguousarray(np.hstack([self._zs_bo_src, mw]))
+            self._big_full_src = np.ascontiguousarray(np.hstack([self._zs_src, self._w * vr[None, :]]) * en_rows)
+        en_b = np.ones(nb) if self._en_b is None else self._en_b
+        self._ivr_en = ivr * en_b
+        self._vr_en = vr * en_b
+        self._buf = (np.empty(nb), np.empty(nb), np.empty(nb, dtype=bool), np.empty(nb), np.empty(nb, dtype=complex),
+                     np.empty(nb))
+        self._c_low_c1 = self._c_vlow * (1.0 - self._c_slope)
+        # With vminpu < 1 and vlowpu < vminpu (slope > 1) the below-vminpu factor slope + c1 / max(m, vlow)
+        # rises with m while the band factor falls, and they meet at vminpu: the load law is then the smaller
+        # of the two on every branch (no mask needed); else the masked form
+        self._low_by_min = bool(np.all(self._c_vmin < 1.0) and np.all(self._c_vlow < self._c_vmin))
         self._obs_ready = True
 
     def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
@@ -417,7 +494,12 @@ class NetworkSolver:
         jb[:, 0, 1] = b.imag - a.imag
         jb[:, 1, 0] = a.imag + b.imag
         jb[:, 1, 1] = a.real - b.real
-        mj = np.einsum("rjk,jkl->rjl", self._m_real.reshape(2 * nb, nb, 2), jb).reshape(2 * nb, 2 * nb)
+        # M_real · blockdiag(jb): each 2x2 block scales a pair of columns (as einsum "rjk,jkl->rjl", faster)
+        m3 = self._m_real.reshape(2 * nb, nb, 2)
+        mj = np.empty((2 * nb, nb, 2))
+        mj[:, :, 0] = m3[:, :, 0] * jb[:, 0, 0] + m3[:, :, 1] * jb[:, 1, 0]
+        mj[:, :, 1] = m3[:, :, 0] * jb[:, 0, 1] + m3[:, :, 1] * jb[:, 1, 1]
+        mj = mj.reshape(2 * nb, 2 * nb)
         try:
             kmat = np.linalg.inv(np.eye(2 * nb) - mj)
         except np.linalg.LinAlgError:
@@ -425,6 +507,15 @@ class NetworkSolver:
         if not np.all(np.isfinite(kmat)):
             return None
         self._chord = kmat
+        # The load laws are rotation covariant (comp(v·r) = comp(v)·r for |r| = 1): at branch voltages turned
+        # by r per branch, the Jacobian is D J D^-1 (D = diag(r)), exactly so where a whole island turns
+        # (off-nominal frequency in the 60 Hz frame). `solve_observed` steps with D K D^-1, r measured against
+        # these unit phasors (divided by V_rated, as the per-unit magnitude it divides by).
+        self._chord_cu = u.conj()
+        self._rot = (None, None)
+        # the same chord for per-unit branch voltages (`_solve_observed`): D K D^-1, D = 1/V_rated per component
+        d2 = np.repeat(self._c_inv_vr, 2)
+        self._chord_pu = (kmat, kmat * d2[:, None] * (1.0 / d2)[None, :])
         return kmat
 
     # ----- solve
@@ -579,7 +670,7 @@ class NetworkSolver:
 
     def solve_observed(
         self, injections: np.ndarray, *, energized: np.ndarray, vb0: np.ndarray | None = None,
-        shunt_nodes_only: bool = False, fp_errstate: bool = True,
+        shunt_nodes_only: bool = False, fp_errstate: bool = True, compact: bool = False, refine: bool = True,
     ) -> BranchSolution:
         """`solve` returning only the observed node voltages and the load-branch voltages (the hot path).
 
@@ -587,15 +678,23 @@ class NetworkSolver:
         previous solve) warm-starts it.  Skipping the full node-voltage product (nodes × branches) is most of
         the saving; `BranchSolution.full` does it on demand.  ``shunt_nodes_only``: the caller guarantees
         that currents are injected only at nodes carrying a shunt (skips the check for new injection nodes);
-        ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings.
+        ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings;
+        ``compact``: ``injections`` are given at the ``sources`` nodes of `observe` only (in that order);
+        ``refine=False``: ``BranchSolution.vb_ref`` is ``vb`` (the caller does not extrapolate from it).
         """
         n = self.n_nodes
+        if compact and self._src is None:
+            raise ValueError("compact injections need observe(..., sources=...)")
         if not self._ensure_factor(energized):
             return BranchSolution(np.zeros(self._obs.size, dtype=complex), np.zeros(self._c_a.size, dtype=complex),
                                   0, math.inf, False,
                                   (np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex),
                                    np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex), None))
         if not self._dense:  # large feeders: the sparse iteration, then pick the observed values
+            if compact:
+                full_inj = np.zeros(n, dtype=complex)
+                full_inj[self._src] = injections
+                injections = full_inj
             en = None if self._all_live else self._en_f
             res = self._solve_sparse(injections, en, None, vb0=vb0)
             zero = np.zeros((n, 0), dtype=complex)
@@ -604,72 +703,123 @@ class NetworkSolver:
                                                   np.zeros(0, dtype=complex), None), v_full=res.v)
         if fp_errstate:
             with np.errstate(all="ignore"):
-                return self._solve_observed(injections, vb0, shunt_nodes_only)
-        return self._solve_observed(injections, vb0, shunt_nodes_only)
+                return self._solve_observed(injections, vb0, shunt_nodes_only, compact, refine)
+        return self._solve_observed(injections, vb0, shunt_nodes_only, compact, refine)
 
-    def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, shunt_nodes_only: bool
-                        ) -> BranchSolution:
-        """`solve_observed`'s fixed point (dense mode), under the caller's floating-point error state."""
-        s_nodes = self._s_nodes
-        inj_s = injections[s_nodes]
-        if not shunt_nodes_only and np.count_nonzero(injections) > np.count_nonzero(inj_s):
-            new = self._outside_s[injections[self._outside_s] != 0]
-            self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
+    def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, shunt_nodes_only: bool,
+                        compact: bool = False, refine: bool = True) -> BranchSolution:
+        """`solve_observed`'s fixed point (dense mode), under the caller's floating-point error state.
+
+        The same iteration as `solve` (load law, fixed-point image, chord steps), written with preallocated
+        buffers to keep the number of numpy calls per iteration low (76 branches: call overhead dominates).
+        The chord steps compensate the rotation of the branch voltages since the chord was built (see
+        `_build_chord`) and rebuild it when it stops contracting well; neither changes the fixed point.
+        """
+        if compact:
+            if not self._obs_ready:
+                self._prepare_observed()
+            inj_s = injections
+            big = self._big_src
+            big_full = self._big_full_src
+        else:
             s_nodes = self._s_nodes
             inj_s = injections[s_nodes]
-        if not self._obs_ready:
-            self._prepare_observed()
-        en_b = self._en_b
-        if not self._all_live:
-            inj_s = inj_s * self._en_s
+            if not shunt_nodes_only and np.count_nonzero(injections) > np.count_nonzero(inj_s):
+                new = self._outside_s[injections[self._outside_s] != 0]
+                self._set_injection_nodes(np.concatenate([self._s_nodes, new]))
+                s_nodes = self._s_nodes
+                inj_s = injections[s_nodes]
+            if not self._obs_ready:
+                self._prepare_observed()
+            if not self._all_live:
+                inj_s = inj_s * self._en_s
+            big = self._big
+            big_full = self._big_full
         nb = self._c_a.size
-        lin = self._zs_bo @ inj_s
-        vb_lin = lin[:nb]
-        vb = vb0 if vb0 is not None and en_b is None else (
-            np.zeros_like(vb_lin) if vb0 is None else vb0 * en_b)
-        m_mat = self._m
+        ns = inj_s.size
+        u = np.empty(ns + nb, dtype=complex)  # [injections; comp']: r = big @ u is [x_lin + M' comp'; v_obs]
+        u[:ns] = inj_s
+        comp = u[ns:]
+        x = np.zeros(nb, dtype=complex) if vb0 is None else vb0 * self._ivr_en  # (masked on dead branches)
         k, ynom = self._c_k, self._c_ynom
-        inv_vr, vmin, vmax, npq = self._c_inv_vr, self._c_vmin, self._c_vmax, self._c_npq
-        comp = vb  # (replaced in the first iteration; stays the empty array without load branches)
-        g = vb_lin
-        residual = 0.0 if vb.size == 0 else math.inf
-        converged = vb.size == 0
+        vmin, vmax, npq = self._c_vmin, self._c_vmax, self._c_npq
+        vlow, slope, c1 = self._c_vlow, self._c_slope, self._c_low_c1
+        by_min = self._low_by_min
+        m, f, low, t, fx, dv = self._buf
+        f_pq = f[:npq]
+        r = None
+        g = x
+        residual = 0.0 if nb == 0 else math.inf
+        converged = nb == 0
         chord = self._chord
+        chord_pu = None
+        if chord is not None:
+            chord_pu = self._chord_pu[1] if self._chord_pu[0] is chord else None
+            if chord_pu is None:
+                chord = None
+        rot, rot_c = self._rot
+        self._rot_age += 1
+        if self._rot_age > _ROT_REUSE:
+            rot = None
+        stepped = False
         built = False
+        tol = self.tol
         it = 0
         for it in range(1, self.max_iter + 1):  # noqa: B007
             if converged:
                 break
-            m = np.abs(vb)
-            m *= inv_vr
-            mc = np.maximum(m, vmin)
-            np.minimum(mc, vmax, out=mc)
-            mc[:npq] *= mc[:npq]
-            f = 1.0 / mc
-            low = m < vmin
-            if np.count_nonzero(low):
-                self._apply_low(m, low, f)
-            comp = k * f
+            # OpenDSS load laws (see _admittance_factor); below vminpu f = slope + c1 / max(m, vlow), which is
+            # (vlow + slope (m - vlow)) / m above vlowpu and 1 (nominal Z) below
+            np.abs(x, out=m)
+            np.maximum(m, vmin, out=f)
+            np.minimum(f, vmax, out=f)
+            np.multiply(f_pq, f_pq, out=f_pq)
+            np.divide(1.0, f, out=f)
+            if by_min:  # (on every branch: cheaper than testing for one below its vminpu)
+                np.maximum(m, vlow, out=t)
+                np.divide(c1, t, out=t)
+                np.add(t, slope, out=t)
+                np.minimum(f, t, out=f)
+            else:
+                np.less(m, vmin, out=low)
+                if _count_nonzero(low):
+                    np.maximum(m, vlow, out=t)
+                    np.divide(c1, t, out=t)
+                    np.add(t, slope, out=t)
+                    np.copyto(f, t, where=low)
+            np.multiply(k, f, out=comp)  # comp' = (I - Y_nom V) / V_rated
             comp -= ynom
-            comp *= vb
-            g = m_mat @ comp
-            g += vb_lin
-            fx = vb - g
-            dv = np.abs(fx)
-            dv *= inv_vr
+            comp *= x
+            r = big @ u  # fixed-point image G(x) = x_lin + M' comp', then the observed voltages
+            g = r[:nb]
+            np.subtract(x, g, out=fx)
+            np.abs(fx, out=dv)
             prev, residual = residual, float(_max(dv))
             if not math.isfinite(residual):
                 break
-            if residual < self.tol:
+            if residual < tol:
                 converged = True
                 break
-            if chord is not None and residual < prev:
-                vb = vb - (chord @ fx.view(np.float64)).view(np.complex128)
+            if chord_pu is not None and residual < prev:
+                if stepped and residual > _CHORD_REFRESH * prev and not built:
+                    # the last chord step contracted poorly: Jacobian at the present iterate
+                    built = True
+                    if self._build_chord(x * self._c_vr) is not None:
+                        chord_pu = self._chord_pu[1]
+                        rot = None
+                if rot is None:
+                    rot, rot_c = self._rotation(x, m)
+                # chord (frozen-Jacobian Newton) step on F(x) = x - G(x): x -= D K' D^-1 F
+                np.multiply(fx, rot_c, out=fx)
+                dx = (chord_pu @ fx.view(np.float64)).view(np.complex128)
+                dx *= rot
+                x = x - dx
+                stepped = True
                 continue
-            if chord is not None:
-                chord = None
+            if chord_pu is not None:  # not contracting: finish with the plain fixed point
+                chord_pu = None
                 self._chord = None
-            vb = g
+            x = g
             if (
                 self._m_real is not None
                 and self.use_chord
@@ -677,20 +827,44 @@ class NetworkSolver:
                 and not built
                 and residual < _CHORD_BUILD_PU
             ):
-                chord = self._build_chord(vb)
                 built = True
-        v_obs = lin[nb:]
-        if comp.size:
-            v_obs += self._w_obs @ comp
-        if self._en_obs is not None:
-            v_obs *= self._en_obs
-        vb_out = g if en_b is None else g * en_b
+                if self._build_chord(x * self._c_vr) is not None:
+                    chord_pu = self._chord_pu[1]
+                    rot = None
+        if r is None:  # (no load branches)
+            r = big @ u
+        v_obs = r[nb:]  # (the energised mask is folded into the observed rows)
+        vb_out = g * self._vr_en
         # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse; the branch
         # voltages are finite when converged: a non-finite one makes the residual non-finite)
         if converged and not cmath.isfinite(_sum(v_obs)):
             converged = False
-        en = None if self._all_live else self._en_f
-        return BranchSolution(v_obs, vb_out, it, residual, converged, (self._zs, inj_s, self._w, comp, en))
+        sol = BranchSolution(v_obs, vb_out, it, residual, converged, (big_full, u, None, comp, None))
+        if refine and converged and chord_pu is not None and residual > _REFINE_ABOVE * tol:
+            # G(x) is off the fixed point by M J (x - x*), a fixed fraction of the warm start's error: a
+            # caller extrapolating warm starts from such solutions would feed that error back (and a cubic
+            # extrapolation amplifies it), so it gets x - D K D^-1 F(x), accurate to the chord's error
+            if rot is None:
+                rot, rot_c = self._rotation(x, m)
+            np.multiply(fx, rot_c, out=fx)
+            dx = (chord_pu @ fx.view(np.float64)).view(np.complex128)
+            dx *= rot
+            x = x - dx
+            x *= self._vr_en
+            sol.vb_ref = x
+        return sol
+
+    def _rotation(self, vb: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-branch rotation r of the per-unit branch voltages ``vb`` (magnitudes ``m``) since the chord was
+        built, and conj(r).
+
+        0 on branches dead then or now.  Kept for the next few solves (it drifts by ~Δf·2π·dt per step).
+        """
+        rot = vb * self._chord_cu
+        rot /= m + 1e-300  # (vb per unit, m = |vb|)
+        self._rot = rot, rot.conjugate()
+        self._rot_age = 0
+        return self._rot
 
     def _solve_sparse(
         self, injections: np.ndarray, en: np.ndarray | None, v0: np.ndarray | None,

@@ -200,22 +200,43 @@ class DieselBank:
                             (_XI, self.vmin, self.vmax)):
             self._x_lo[:, c_x], self._x_hi[:, c_x] = lo, hi
         self._static_params()
-        self.x = np.zeros((n, _NX))
+        self._xl: list[list[float]] = [[0.0] * _NX for _ in range(n)]  # the state as Python floats (the kernel's)
         self.pref = np.zeros(n)
         self.wref = np.ones(n)
         self.vset = np.ones(n)
         self.pset = np.zeros(n)  # electrical power reference in pu (reported)
         self._meas = [(0.0, 0.0, 0.0, 0.0)] * n  # P, Q, mean |V|, P_mech (pu) of the latest pass
         self._inorton: list[tuple[complex, complex, complex]] = [(0j, 0j, 0j)] * n
-        self._xl: list[list[float]] = self.x.tolist()  # the state as Python floats (the scalar kernel's)
+        self._rot = [1 + 0j] * n  # e^{jδ} and the dq EMF of the state behind the present Norton currents
+        self._edq = [0j] * n
+        self._refs = ([0.0] * n, [1.0] * n, [1.0] * n, [0.0] * n)  # pref, wref, vset, pset as Python floats
+        self._rows: list[tuple[float, float, float, float, float]] | None = None  # `out_rows` of the corrector
         self._yl = [self.y_abc[k].tolist() for k in range(n)]
         self._lo = self._x_lo.tolist()
         self._hi = self._x_hi.tolist()
+        # the kernel's per-machine constants as flat tuples (unpacked into locals)
+        self._yf = [tuple(y for row in yk for y in row) for yk in self._yl]
+        self._lim = [(lo[_VFD], hi[_VFD], lo[_XI], hi[_XI], lo[_VALVE], hi[_VALVE])
+                     for lo, hi in zip(self._lo, self._hi, strict=True)]
+        self._kall: list[tuple[float | complex, ...]] = []
+        self._set_kall()
         self._pred: tuple[list[tuple[float, ...]], list[list[float]]] | None = None
 
     def admittance(self, k: int) -> np.ndarray:
         """3×3 abc Norton admittance (S) from the sequence admittances."""
         return self.y_abc[k].copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """States (n, 12): δ, ω, E'q, E'd, ψ1d, ψ2q, exciter lead-lag, Vfd, filtered Pe, governor PI, valve,
+        turbine lead-lag (a copy; the kernel keeps them as Python floats)."""
+        return np.array(self._xl, dtype=float).reshape(self.n, _NX)
+
+    @x.setter
+    def x(self, value: np.ndarray) -> None:
+        self._xl = np.asarray(value, dtype=float).reshape(self.n, _NX).tolist()
+        self._rows = None
+        self._norton(self._xl)
 
     def _build_linear_part(self) -> None:
         """Precompute the linear maps of the flux/EMF and exciter equations for the scalar kernel.
@@ -271,6 +292,8 @@ class DieselBank:
 
     def _static_params(self) -> None:
         """Governor/swing constants per machine as Python floats (see the scalar kernel)."""
+        # Norton constants: I1 = y1·E''·(ω/ω_ref)·I_base (Python numbers, not numpy scalars, in the kernel)
+        self._yn = [(complex(self.y1[k]), float(self.i_base[k])) for k in range(self.n)]
         self._g = [
             tuple(float(a) for a in (
                 self.s_base[k], 3.0 * self.v_base[k], 3.0 * self.i_base[k], self._r_pe[k], self._r_valve[k],
@@ -293,7 +316,13 @@ class DieselBank:
     def _norton(self, x: list[list[float]]) -> None:
         rows = []
         for k, xk in enumerate(x):
-            i1 = complex(self.y1[k]) * self._epp_k(k, xk) * (xk[_W] / W_REF) * float(self.i_base[k])
+            kc = self._k[k]
+            y1, ib = self._yn[k]
+            rot = cmath.exp(1j * xk[_DELTA])
+            e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
+            self._rot[k] = rot
+            self._edq[k] = e_dq
+            i1 = y1 * (e_dq * -1j * rot) * (xk[_W] / W_REF) * ib
             rows.append((i1, i1 * _A2, i1 * _A1))
         self._inorton = rows
 
@@ -324,68 +353,119 @@ class DieselBank:
 
     def _deriv(self, x: list[list[float]], v: list[list[complex]]) -> list[tuple[float, ...]]:
         """State derivatives for terminal voltages v (n × 3, V) and the Norton currents of state x."""
-        i_abc = []
-        for (va, vb, vc), (y0, y1, y2), (ja, jb, jc) in zip(v, self._yl, self._inorton, strict=True):
-            i_abc.append((ja - (y0[0] * va + y0[1] * vb + y0[2] * vc),
-                          jb - (y1[0] * va + y1[1] * vb + y1[2] * vc),
-                          jc - (y2[0] * va + y2[1] * vb + y2[2] * vc)))
+        return self._advance(x, x, v, 0.0, None, norton=False)[0]
+
+    def _advance(self, base: list[list[float]], x: list[list[float]], v: list[list[complex]], h: float,
+                 d_prev: list[tuple[float, ...]] | None, norton: bool = True
+                 ) -> tuple[list[tuple[float, ...]], list[list[float]]]:
+        """Derivatives d at state x (the state behind the present Norton currents, whose e^{jδ} and dq EMF
+        ``_norton`` cached) for terminal voltages v, and the stepped state base + h·d (Euler) or, given the
+        predictor's d_prev, base + h·(d_prev + d) (trapezoid; then no derivatives are returned), within the
+        state limits: field voltage [EMIN, EMAX], valve and governor integrator [vmin, vmax] (the other states
+        have no limits).
+
+        One loop per machine on Python floats: diesel units are few (one or two per microgrid), and at that
+        size numpy's per-call overhead (~0.5 µs per operation, ~60 operations per pass) costs ~5× more.  Limits
+        are inline conditionals, written as ``min``/``max`` evaluate (NaN passes through, as with
+        np.minimum/np.maximum); constants come as tuples unpacked into locals.  ``norton``: also set the Norton
+        currents (and the cached e^{jδ}, dq EMF) of the stepped state, as `_norton` does.
+        """
         out = []
         meas = []
-        pref, wref, vset = self.pref.tolist(), self.wref.tolist(), self.vset.tolist()
-        for k, (xk, (va, vb, vc), (ia, ib, ic)) in enumerate(zip(x, v, i_abc, strict=True)):
-            kc = self._k[k]
-            (sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
-             wfnl, ovl, tb, h2, d, tpelec) = self._g[k]
+        new = []
+        pref, wref, vset, pset = self._refs
+        w_ref, a1, a2, exp = W_REF, _A1, _A2, cmath.exp
+        rows = list(self._inorton)
+        out_rows = []
+        c2pi = 2.0 * math.pi
+        for k, (xk, (va, vb, vc), consts) in enumerate(zip(x, v, self._kall, strict=True)):
+            (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17, c18, c19, c20,
+             c21, sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
+             wfnl, ovl, tb, h2, d, tpelec, y00, y01, y02, y10, y11, y12, y20, y21, y22, vfd_lo, vfd_hi, xi_lo,
+             xi_hi, valve_lo, valve_hi, y1n, ibn) = consts
+            ja, jb, jc = self._inorton[k]
+            ia = ja - (y00 * va + y01 * vb + y02 * vc)
+            ib = jb - (y10 * va + y11 * vb + y12 * vc)
+            ic = jc - (y20 * va + y21 * vb + y22 * vc)
             s_out = (va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()) / sb
             pe = s_out.real
             vm = (abs(va) + abs(vb) + abs(vc)) / vb3
-            i1 = (ia + _A1 * ib + _A2 * ic) / ib3
-            rot = cmath.exp(1j * xk[_DELTA])
-            e_dq = kc[18] * xk[_EQP] + kc[19] * xk[_EDP] + kc[20] * xk[_PSI1D] + kc[21] * xk[_PSI2Q]
-            te = (e_dq * -1j * rot * i1.conjugate()).real
+            i1 = (ia + a1 * ib + a2 * ic) / ib3
+            rot = self._rot[k]
+            te = (self._edq[k] * -1j * rot * i1.conjugate()).real
             idq = i1 * 1j * rot.conjugate()  # network → dq: × e^{−j(δ − π/2)}
-            i_d, i_q = idq.real, idq.imag
-            w = xk[_W]
+            i_d = idq.real
+            i_q = idq.imag
+            (_, w, eqp, edp, psi1, psi2, xll, vfd, pef, xi, valve, xt) = xk
             # governor / turbine (GGOV1 core)
-            err = pref[k] - (r_pe * xk[_PEF] + r_valve * xk[_VALVE]) - (w / W_REF - wref[k])
-            err = min(max(err, minerr), maxerr)
-            d_valve = min(max((kpgov * err + xk[_XI] - xk[_VALVE]) / tact, rclose), ropen)
-            flow = kturb * (xk[_VALVE] - wfnl)
-            pm = min(xk[_XT] + tc_tb * flow, ovl)
-            d_xt = (-xk[_XT] + (1.0 - tc_tb) * flow) / tb
+            err = pref[k] - (r_pe * pef + r_valve * valve) - (w / w_ref - wref[k])
+            err = minerr if minerr > err else err
+            err = maxerr if maxerr < err else err
+            d_valve = (kpgov * err + xi - valve) / tact
+            d_valve = rclose if rclose > d_valve else d_valve
+            d_valve = ropen if ropen < d_valve else d_valve
+            flow = kturb * (valve - wfnl)
+            pm = xt + tc_tb * flow
+            pm = ovl if ovl < pm else pm
+            d_xt = (-xt + (1.0 - tc_tb) * flow) / tb
             # swing
-            d_w = h2 * (pm * W_REF / w - te - d * (w - W_REF) / W_REF)
+            d_w = h2 * (pm * w_ref / w - te - d * (w - w_ref) / w_ref)
             # fluxes, EMFs and the SEXS exciter (CV mode): linear, coefficients from _build_linear_part
-            eqp, edp, psi1, psi2, xll, vfd = xk[_EQP:_PEF]
             u = vset[k] - vm
-            out.append((
-                w - W_REF, d_w,
-                kc[0] * eqp + kc[1] * psi1 + kc[2] * vfd + kc[3] * i_d,
-                kc[4] * edp + kc[5] * psi2 + kc[6] * i_q,
-                kc[7] * eqp + kc[8] * psi1 + kc[9] * i_d,
-                kc[10] * edp + kc[11] * psi2 + kc[12] * i_q,
-                kc[13] * xll + kc[14] * u,
-                kc[15] * xll + kc[16] * vfd + kc[17] * u,
-                (pe - xk[_PEF]) / tpelec, kigov * err, d_valve, d_xt,
-            ))
+            d0 = w - w_ref
+            d2 = k0 * eqp + k1 * psi1 + k2 * vfd + k3 * i_d
+            d3 = k4 * edp + k5 * psi2 + k6 * i_q
+            d4 = k7 * eqp + k8 * psi1 + k9 * i_d
+            d5 = k10 * edp + k11 * psi2 + k12 * i_q
+            d6 = k13 * xll + k14 * u
+            d7 = k15 * xll + k16 * vfd + k17 * u
+            d8 = (pe - pef) / tpelec
+            d9 = kigov * err
             meas.append((pe, s_out.imag, vm, pm))
+            if d_prev is None:
+                out.append((d0, d_w, d2, d3, d4, d5, d6, d7, d8, d9, d_valve, d_xt))
+            else:  # (the corrector's own derivatives are not kept)
+                p0, p1, p2, p3, p4, p5, p6, p7, p8, p9, p10, p11 = d_prev[k]
+                d0 = p0 + d0
+                d_w = p1 + d_w
+                d2 = p2 + d2
+                d3 = p3 + d3
+                d4 = p4 + d4
+                d5 = p5 + d5
+                d6 = p6 + d6
+                d7 = p7 + d7
+                d8 = p8 + d8
+                d9 = p9 + d9
+                d_valve = p10 + d_valve
+                d_xt = p11 + d_xt
+            (b_delta, b_w, b_eqp, b_edp, b_psi1, b_psi2, b_xll, b_vfd, b_pef, b_xi, b_valve, b_xt) = base[k]
+            y_vfd = b_vfd + h * d7
+            y_xi = b_xi + h * d9
+            y_valve = b_valve + h * d_valve
+            n_delta, n_w, n_eqp, n_edp = b_delta + h * d0, b_w + h * d_w, b_eqp + h * d2, b_edp + h * d3
+            n_psi1, n_psi2 = b_psi1 + h * d4, b_psi2 + h * d5
+            new.append([
+                n_delta, n_w, n_eqp, n_edp, n_psi1, n_psi2, b_xll + h * d6,
+                vfd_lo if y_vfd < vfd_lo else vfd_hi if y_vfd > vfd_hi else y_vfd,
+                b_pef + h * d8,
+                xi_lo if y_xi < xi_lo else xi_hi if y_xi > xi_hi else y_xi,
+                valve_lo if y_valve < valve_lo else valve_hi if y_valve > valve_hi else y_valve,
+                b_xt + h * d_xt,
+            ])
+            if norton:  # (as `_norton`, for this machine's new state)
+                rot = exp(1j * n_delta)
+                e_dq = c18 * n_eqp + c19 * n_edp + c20 * n_psi1 + c21 * n_psi2
+                self._rot[k] = rot
+                self._edq[k] = e_dq
+                i1 = y1n * (e_dq * -1j * rot) * (n_w / w_ref) * ibn
+                rows[k] = (i1, i1 * a2, i1 * a1)
+            out_rows.append((n_w / c2pi, pe, s_out.imag, vm, pset[k]))
         self._meas = meas
-        return out
-
-    def _step(self, x: list[list[float]], h: float, d: list[tuple[float, ...]],
-              d1: list[tuple[float, ...]] | None = None) -> list[list[float]]:
-        """x + h·d (or x + h·(d + d1)) within the state limits: field voltage [EMIN, EMAX], valve and governor
-        integrator [vmin, vmax] (inline conditionals; NaN passes through as with np.minimum/np.maximum)."""
-        new = []
-        for k, xk in enumerate(x):
-            lo, hi = self._lo[k], self._hi[k]
-            dk = d[k] if d1 is None else [a + b for a, b in zip(d[k], d1[k], strict=True)]
-            row = []
-            for j in range(_NX):
-                y = xk[j] + h * dk[j]
-                row.append(lo[j] if y < lo[j] else hi[j] if y > hi[j] else y)
-            new.append(row)
-        return new
+        if norton:
+            self._inorton = rows
+        # (the output rows of the corrector's state; after a predictor pass `out_rows` computes them)
+        self._rows = out_rows if d_prev is not None else None
+        return out, new
 
     # ---- life cycle ------------------------------------------------------------------------------------
     def initialize(self, v: np.ndarray, i_term: np.ndarray) -> None:
@@ -429,29 +509,33 @@ class DieselBank:
             k = int(np.argmax(bad))
             raise ValueError(f"diesel {self.names[k]}: power-flow operating point needs valve {valve[k]:.3f} "
                              f"and field voltage {vfd[k]:.3f} pu, outside the governor/exciter limits")
-        self.x = x
         self._xl = x.tolist()
+        self._set_refs()
         self._norton(self._xl)
         self._deriv(self._xl, v.tolist())  # fills the measurements
         self._pred = None
 
-    def predict(self, v: np.ndarray, dt: float) -> None:
-        """Forward-Euler predictor from the latest terminal voltages (n, 3, V)."""
-        d0 = self._deriv(self._xl, v.tolist())
-        xh = self._step(self._xl, dt, d0)
-        self._pred = (d0, xh)
-        self._norton(xh)
+    def _set_kall(self) -> None:
+        """All constants of machine k in one tuple (one unpack per machine and pass in `_advance`)."""
+        self._kall = [(*kc, *g, *yf, *lim, *yn) for kc, g, yf, lim, yn in zip(
+            self._k, self._g, self._yf, self._lim, self._yn, strict=True)]
 
-    def correct(self, v: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector from the predictor solve's terminal voltages."""
+    def _set_refs(self) -> None:
+        self._refs = (self.pref.tolist(), self.wref.tolist(), self.vset.tolist(), self.pset.tolist())
+        self._rows = None
+
+    def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Forward-Euler predictor from the latest terminal voltages (n, 3, V; or rows of Python complex)."""
+        xl = self._xl
+        self._pred = self._advance(xl, xl, v if type(v) is list else v.tolist(), dt, None)  # (d0, xh)
+
+    def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Trapezoidal corrector from the predictor solve's terminal voltages (as for `predict`)."""
         if self._pred is None:
             raise RuntimeError("DieselBank.correct() called without a preceding predict()")
         d0, xh = self._pred
         self._pred = None
-        d1 = self._deriv(xh, v.tolist())
-        self._xl = self._step(self._xl, 0.5 * dt, d0, d1)
-        self.x = np.array(self._xl, dtype=float).reshape(self.n, _NX)
-        self._norton(self._xl)
+        self._xl = self._advance(self._xl, xh, v if type(v) is list else v.tolist(), 0.5 * dt, d0)[1]
 
     # ---- set-points --------------------------------------------------------------------------------------
     def redispatch(self, k: int, *, p_ref_pu: float | None = None, f_ref_hz: float | None = None) -> None:
@@ -476,10 +560,11 @@ class DieselBank:
         if f_ref_hz is not None:
             self.wref[k] = f_ref_hz / F_NOMINAL_HZ
         if droop:
-            p = float(self.x[k, _PEF]) if p_ref_pu is None else p_ref_pu
+            p = float(self._xl[k][_PEF]) if p_ref_pu is None else p_ref_pu
             sel = p if self.sel_pe[k] else p / self.kturb[k] + self.wfnl[k]
             self.pref[k] = self.r[k] * sel
             self.pset[k] = p
+        self._set_refs()
 
     def norton_rows(self) -> list[list[complex]]:
         """The Norton currents per machine as Python complex numbers."""
@@ -487,13 +572,15 @@ class DieselBank:
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, power reference pu) per machine, as Python floats."""
+        if self._rows is not None:
+            return self._rows
         return [(x[_W] / (2.0 * math.pi), m[0], m[1], m[2], ps)
                 for x, m, ps in zip(self._xl, self._meas, self.pset.tolist(), strict=True)]
 
     @property
     def f_hz(self) -> np.ndarray:
         """Rotor electrical frequency (Hz)."""
-        return self.x[:, _W] / (2.0 * np.pi)
+        return np.array([x[_W] for x in self._xl], dtype=float) / (2.0 * np.pi)
 
     def measurement(self, k: int) -> DieselMeasurement:
         """Local measurements of machine k."""

@@ -108,6 +108,7 @@ class GflBank:
         self._out = [(0.0, 0.0, 0.0)] * n  # P, Q, mean |V| (pu) of the latest pass
         self._inorton = [(0j, 0j, 0j)] * n
         self._pred: list[tuple[float | complex, ...]] | None = None
+        self._rows: list[tuple[float, float, float, float, float]] | None = None  # `out_rows` of the corrector
         # ride-through fast path: the continuous range per device (f low/high, V low/high), V_base
         ride = self.ride
         self._rt_range = [
@@ -191,9 +192,11 @@ class GflBank:
         if q_ref_pu is not None:
             self._q_ref[k] = float(q_ref_pu)
         self._pq[k] = self._pset[k] - 1j * self._q_ref[k]
+        self._rows = None
 
     def initialize(self, v: np.ndarray) -> None:
         """Lock the PLL on the power-flow voltage and start the currents at their references."""
+        self._rows = None
         v = np.asarray(v, dtype=complex).reshape(self.n, 3)
         vp = positive_sequence(v) / self.v_base
         self._theta = np.angle(vp).tolist()
@@ -229,53 +232,85 @@ class GflBank:
         self._out[k] = (s.real * kc[5], s.imag * kc[5], (abs(va) + abs(vb) + abs(vc)) * kc[6])
         return (va + _A1 * vb + _A2 * vc) * kc[6]
 
-    def predict(self, v: np.ndarray, dt: float) -> None:
-        """Euler predictor from the terminal voltages (n, 3, V) of the latest solve."""
-        vl = v.tolist()
+    def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Euler predictor from the terminal voltages (n, 3, V; or rows of Python complex) of the latest solve."""
+        vl = v if type(v) is list else v.tolist()
         online = self.ride.online.tolist()
         pred = []
-        for k in range(self.n):
-            kp, ki, tif, _, v_block = self._kc[k][:5]
-            vp = self._measure_k(k, vl[k])
+        self._rows = None
+        exp = cmath.exp
+        a1, a2, ps0, ps1, ps2 = _A1, _A2, _PS0, _PS1, _PS2
+        for k, ((va, vb, vc), (kp, ki, tif, lim, v_block, inv_s, inv_3vb, i_base)) in enumerate(
+                zip(vl, self._kc, strict=True)):
+            # terminal P, Q, mean |V| and the positive-sequence voltage (pu), as `_measure_k`
+            ia, ib, ic = self._inorton[k]
+            sv = va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()
+            self._out[k] = (sv.real * inv_s, sv.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb)
+            vp = (va + a1 * vb + a2 * vc) * inv_3vb
             theta = self._theta[k]
-            u = vp * cmath.exp(-1j * theta)  # u_d + j·u_q in the PLL frame
+            u = vp * exp(-1j * theta)  # u_d + j·u_q in the PLL frame
             live = abs(vp) > v_block
             u_q = u.imag if live else 0.0
             d_x = ki * u_q
-            dw = kp * u_q + self._x_pll[k]
-            d_i = (self._ref_k(k, u, live) - self._i_dq[k]) / tif
+            x_pll = self._x_pll[k]
+            dw = kp * u_q + x_pll
+            # current reference, as `_ref_k`
+            ud = u.real
+            i_ref = self._pq[k] / (v_block if v_block > ud else ud)
+            if abs(i_ref.real) > lim or abs(i_ref.imag) > lim:
+                i_ref = complex(min(max(i_ref.real, -lim), lim), min(max(i_ref.imag, -lim), lim))
+            i_dq = self._i_dq[k]
+            d_i = ((i_ref if live else 0j) - i_dq) / tif
             th_h = theta + dt * dw
-            i_h = self._i_dq[k] + dt * d_i
-            pred.append((d_x, dw, d_i, self._x_pll[k] + dt * d_x, th_h, i_h))
+            i_h = i_dq + dt * d_i
+            pred.append((d_x, dw, d_i, x_pll + dt * d_x, th_h, i_h))
             self._dw[k] = dw
-            self._inject_k(k, i_h, th_h, online[k])
+            i_a = i_h * exp(1j * th_h) * (i_base * online[k])  # as `_inject_k`
+            self._inorton[k] = (i_a * ps0, i_a * ps1, i_a * ps2)
         self._pred = pred
 
-    def correct(self, v: np.ndarray, dt: float) -> None:
-        """Trapezoidal corrector from the predictor solve's terminal voltages."""
+    def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
+        """Trapezoidal corrector from the predictor solve's terminal voltages (as for `predict`)."""
         if self._pred is None:
             raise RuntimeError("GflBank.correct() called without a preceding predict()")
         pred = self._pred
         self._pred = None
-        vl = v.tolist()
+        vl = v if type(v) is list else v.tolist()
         online = self.ride.online.tolist()
         h = 0.5 * dt
-        for k in range(self.n):
-            kp, ki, tif, _, v_block = self._kc[k][:5]
+        exp = cmath.exp
+        a1, a2, ps0, ps1, ps2 = _A1, _A2, _PS0, _PS1, _PS2
+        rows = []
+        c2pi = 2.0 * math.pi
+        for k, ((va, vb, vc), (kp, ki, tif, lim, v_block, inv_s, inv_3vb, i_base)) in enumerate(
+                zip(vl, self._kc, strict=True)):
             d_x0, dw0, d_i0, x_h, th_h, i_h = pred[k]
-            vp = self._measure_k(k, vl[k])
-            u = vp * cmath.exp(-1j * th_h)
+            ia, ib, ic = self._inorton[k]
+            sv = va * ia.conjugate() + vb * ib.conjugate() + vc * ic.conjugate()
+            self._out[k] = (sv.real * inv_s, sv.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb)
+            vp = (va + a1 * vb + a2 * vc) * inv_3vb
+            u = vp * exp(-1j * th_h)
             live = abs(vp) > v_block
             u_q = u.imag if live else 0.0
             x_pll = self._x_pll[k] + h * (d_x0 + ki * u_q)
             self._x_pll[k] = x_pll
             self._theta[k] = theta = self._theta[k] + h * (dw0 + kp * u_q + x_h)
-            self._i_dq[k] = i_dq = self._i_dq[k] + h * (d_i0 + (self._ref_k(k, u, live) - i_h) / tif)
-            self._dw[k] = kp * u_q + x_pll
-            self._inject_k(k, i_dq, theta, online[k])
+            ud = u.real
+            i_ref = self._pq[k] / (v_block if v_block > ud else ud)
+            if abs(i_ref.real) > lim or abs(i_ref.imag) > lim:
+                i_ref = complex(min(max(i_ref.real, -lim), lim), min(max(i_ref.imag, -lim), lim))
+            self._i_dq[k] = i_dq = self._i_dq[k] + h * (d_i0 + ((i_ref if live else 0j) - i_h) / tif)
+            self._dw[k] = dw = kp * u_q + x_pll
+            i_a = i_dq * exp(1j * theta) * (i_base * online[k])
+            self._inorton[k] = (i_a * ps0, i_a * ps1, i_a * ps2)
+            o = self._out[k]
+            rows.append(((dw + W_REF) / c2pi, o[0], o[1], o[2], self._pset[k]))
+        self._rows = rows
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, P reference pu) per device, as Python floats (the simulator's outputs)."""
+        if self._rows is not None:
+            return self._rows
         c = 2.0 * math.pi
         return [((dw + W_REF) / c, o[0], o[1], o[2], ps)
                 for dw, o, ps in zip(self._dw, self._out, self._pset, strict=True)]
@@ -294,8 +329,8 @@ class GflBank:
         """PLL frequency (Hz)."""
         return np.array([(dw + W_REF) / (2.0 * math.pi) for dw in self._dw], dtype=float)
 
-    def check_ride_through(self, t_s: float, dt: float, v: np.ndarray) -> list[TripEvent]:
-        """Advance the 1547 trip timers with the PLL frequency and the phase voltages v (n, 3, V).
+    def check_ride_through(self, t_s: float, dt: float, v: np.ndarray | list[list[complex]]) -> list[TripEvent]:
+        """Advance the 1547 trip timers with the PLL frequency and the phase voltages v (n, 3, V; or rows).
 
         A trip zeroes the injection at once; the caller re-solves the network before the next step.
         """
@@ -303,16 +338,19 @@ class GflBank:
             return []
         if self.ride._quiet:  # fast path (scalar): every device inside its continuous range, no timer running
             inside = True
-            for k, vk in enumerate(v.tolist()):
-                f_lo, f_hi, v_lo, v_hi, v_base = self._rt_range[k]
-                f = (self._dw[k] + W_REF) / (2.0 * math.pi)
-                va, vb, vc = abs(vk[0]) / v_base, abs(vk[1]) / v_base, abs(vk[2]) / v_base
-                if not (f_lo < f < f_hi and min(va, vb, vc) > v_lo and max(va, vb, vc) < v_hi):
+            two_pi = 2.0 * math.pi
+            for (f_lo, f_hi, v_lo, v_hi, v_base), dw, (ua, ub, uc) in zip(
+                    self._rt_range, self._dw, v if type(v) is list else v.tolist(), strict=True):
+                f = (dw + W_REF) / two_pi
+                va, vb, vc = abs(ua) / v_base, abs(ub) / v_base, abs(uc) / v_base
+                # (as min(va, vb, vc) > v_lo and max(va, vb, vc) < v_hi; NaN fails every comparison)
+                if not (f_lo < f < f_hi and va > v_lo and vb > v_lo and vc > v_lo and va < v_hi and vb < v_hi
+                        and vc < v_hi):
                     inside = False
                     break
             if inside:
                 return []
-        vm = np.abs(v) / self.v_base[:, None]
+        vm = np.abs(np.asarray(v, dtype=complex).reshape(self.n, 3)) / self.v_base[:, None]
         was = self.online.copy()
         events = self.ride.update(t_s, dt, self.f_hz, vm.min(axis=1), vm.max(axis=1))
         if events:
