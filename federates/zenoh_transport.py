@@ -13,7 +13,8 @@ CPU per step of the black-start grid federate by ~40 % and raises a bare zenoh l
 but end to end the gain was within the noise and 3 of 86 start-ups of a six-process run hung or lost a
 federate's token (0 of 38 without it), so it is not the default. It does not fragment: a message of ~49 kB or
 more silently breaks the link (measured; zenoh issue #1087), so every payload above ``FRAGMENT_BYTES`` is sent
-here as fragments on the same key and reassembled by the receiver (in both modes). A key has a single publisher
+here as fragments on the same key and reassembled by the receiver (receivers always reassemble; senders split
+only in low-latency mode, zenoh fragments by itself otherwise). A key has a single publisher
 in cosim and one publisher's messages on one key arrive in order, so a key's fragments arrive contiguous and in
 order.
 """
@@ -40,6 +41,7 @@ FRAGMENT_BYTES = 32 * 1024
 _FRAG_MORE = b"\x01M"  # a fragment with more to come; cosim's own messages are JSON and start with "{"
 _FRAG_END = b"\x01E"  # the last fragment
 _MAX_REASSEMBLY = 64 * 1024 * 1024  # a forged endless fragment stream must not exhaust memory
+_NO_SPLIT = 1 << 62  # sender limit when zenoh fragments by itself (the default transport)
 ENV_LOWLATENCY = "COSIM_ZENOH_LOWLATENCY"
 ENV_EXTRA = "COSIM_ZENOH_CONFIG"
 
@@ -196,11 +198,12 @@ class _ZInbox:
 
 
 class _ZSender:
-    def __init__(self, session: zenoh.Session, key: str) -> None:
+    def __init__(self, session: zenoh.Session, key: str, limit: int | None = None) -> None:
+        self._limit = FRAGMENT_BYTES if limit is None else limit
         self._pub = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def put(self, payload: bytes) -> None:
-        if len(payload) <= FRAGMENT_BYTES:
+        if len(payload) <= self._limit:
             self._pub.put(payload)
             return
         for piece in _fragments(payload):
@@ -248,12 +251,12 @@ class ZenohTransport:
         return box
 
     def sender(self, key: str) -> _ZSender:
-        s = _ZSender(self.session, key)
+        s = _ZSender(self.session, key, None if self.config.lowlatency else _NO_SPLIT)
         self._senders.append(s)
         return s
 
     def put(self, key: str, payload: bytes) -> None:
-        for piece in _fragments(payload):
+        for piece in _fragments(payload) if self.config.lowlatency else [payload]:
             self.session.put(key, piece, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def declare_token(self, key: str) -> None:
