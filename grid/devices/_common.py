@@ -40,6 +40,31 @@ def check_v_base(v_base: float) -> float:
     return float(v_base)
 
 
+class MeasuredRows:
+    """``p_out``, ``q_out``, ``v_out`` arrays from the bank's ``_meas`` rows (p, q, |v| in pu, one per device).
+
+    The diesel and GFM banks keep their latest-pass measurements as rows of Python floats (cheaper than arrays
+    for a handful of devices); these views build the arrays on demand.
+    """
+
+    _meas: list[Any]
+
+    @property
+    def p_out(self) -> np.ndarray:
+        """Terminal active power of the latest pass (pu)."""
+        return np.array([m[0] for m in self._meas], dtype=float)
+
+    @property
+    def q_out(self) -> np.ndarray:
+        """Terminal reactive power of the latest pass (pu)."""
+        return np.array([m[1] for m in self._meas], dtype=float)
+
+    @property
+    def v_out(self) -> np.ndarray:
+        """Mean terminal phase-voltage magnitude of the latest pass (pu)."""
+        return np.array([m[2] for m in self._meas], dtype=float)
+
+
 class SingleDevice:
     """The per-device contract of docs/grid-api.md on top of a bank of one (shared by Gfm, Diesel, Gfl)."""
 

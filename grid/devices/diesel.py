@@ -37,6 +37,7 @@ from grid.devices._common import (
     A_OP,
     F_NOMINAL_HZ,
     W_REF,
+    MeasuredRows,
     SingleDevice,
     as_nodes,
     check_v_base,
@@ -144,7 +145,7 @@ _A1 = complex(A_OP)
 _A2 = complex(A_OP * A_OP)
 
 
-class DieselBank:
+class DieselBank(MeasuredRows):
     """All diesel generators of a simulation (vectorised)."""
 
     def __init__(
@@ -330,21 +331,6 @@ class DieselBank:
     def i_norton(self) -> np.ndarray:
         """Norton source currents (n, 3; A) of the latest pass."""
         return np.array(self._inorton, dtype=complex).reshape(self.n, 3)
-
-    @property
-    def p_out(self) -> np.ndarray:
-        """Terminal active power of the latest pass (pu)."""
-        return np.array([m[0] for m in self._meas], dtype=float)
-
-    @property
-    def q_out(self) -> np.ndarray:
-        """Terminal reactive power of the latest pass (pu)."""
-        return np.array([m[1] for m in self._meas], dtype=float)
-
-    @property
-    def v_out(self) -> np.ndarray:
-        """Mean terminal phase-voltage magnitude of the latest pass (pu)."""
-        return np.array([m[2] for m in self._meas], dtype=float)
 
     @property
     def p_mech(self) -> np.ndarray:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from grid.devices._common import W_REF, SingleDevice, as_nodes, check_v_base, positive_sequence
+from grid.devices._common import W_REF, MeasuredRows, SingleDevice, as_nodes, check_v_base, positive_sequence
 
 _BAL_ANGLES = np.array([0.0, -2.0 * np.pi / 3.0, 2.0 * np.pi / 3.0])
 
@@ -93,7 +93,7 @@ class GfmMeasurement:
     current_limited: bool
     """True when the Imax limit is active on any phase"""
 
-class GfmBank:
+class GfmBank(MeasuredRows):
     """All GFMs of a simulation, advanced together (vectorised over devices)."""
 
     def __init__(
@@ -221,21 +221,6 @@ class GfmBank:
     def meas(self) -> np.ndarray:
         """Unfiltered P, Q (pu) and mean |V| (pu) at the terminal in the latest pass (3, n)."""
         return np.array(self._meas, dtype=float).reshape(self.n, 3).T.copy()
-
-    @property
-    def p_out(self) -> np.ndarray:
-        """Terminal active power of the latest pass (pu)."""
-        return np.array([m[0] for m in self._meas], dtype=float)
-
-    @property
-    def q_out(self) -> np.ndarray:
-        """Terminal reactive power of the latest pass (pu)."""
-        return np.array([m[1] for m in self._meas], dtype=float)
-
-    @property
-    def v_out(self) -> np.ndarray:
-        """Mean terminal phase-voltage magnitude of the latest pass (pu)."""
-        return np.array([m[2] for m in self._meas], dtype=float)
 
     # ---- network interface -------------------------------------------------------------------------
     def admittance(self, k: int) -> np.ndarray:
