@@ -61,3 +61,13 @@ def test_wrong_types_take_the_validated_path_and_fail_there() -> None:
 def test_models_with_other_field_types_are_refused() -> None:
     with pytest.raises(TypeError, match="float/bool fields only"):
         _RowEncoder(TripEvent)
+
+
+def test_field_orders_the_grid_federate_relies_on() -> None:
+    """`GridApp._publish` passes rows positionally: reordering a model's fields must fail here, not skew logs."""
+    from federates.messages import BusMeasurement, DieselMeasurement
+
+    assert tuple(GfmMeasurement.model_fields) == ("f_hz", "p_pu", "q_pu", "s_pu", "v_pu", "pset_pu")
+    assert tuple(GflMeasurement.model_fields) == ("f_hz", "p_pu", "q_pu", "v_pu", "tripped")
+    assert tuple(DieselMeasurement.model_fields) == ("f_hz", "p_pu", "q_pu", "pref_pu")
+    assert tuple(BusMeasurement.model_fields) == ("f_hz", "v_pu")
