@@ -75,6 +75,9 @@ __all__ = [
 ]
 
 MESSAGE_ENCODING = "json"
+#: metadata record by which a writer declares that file order is log-time order (cosim's recorder releases
+#: frames in (t, federate) order); readers then stream the file instead of merging chunks by time
+TIME_ORDERED = ("order", {"messages": "log_time"})
 SCHEMA_ENCODING = "jsonschema"
 PROFILE = ""  # no ROS profile: plain JSON
 _MESSAGE_RECORD_OVERHEAD = 31  # opcode 1 + length 8 + channel 2 + sequence 4 + log/publish time 8 + 8
@@ -745,19 +748,25 @@ def _raw_messages(
         with path.open("rb") as f:
             reader = make_reader(f, validate_crcs=True)
             try:
-                # File order, then a stable sort by log time: the recorder writes in time order, so the sort
-                # is linear, whereas the reader's own log-time merge compares messages in Python (~5x slower:
-                # it made the analysis after a 20 s black-start run take ~7 s)
-                items = reader.iter_messages(topics=None if wanted is None else sorted(wanted), log_time_order=False)
-                if not time_order:
-                    for schema, channel, message in items:
-                        yield channel, schema, message
-                    return
-                ordered = [(channel, schema, message) for schema, channel, message in items]
+                # A log that declares itself time-ordered (cosim's recorder) streams in file order, checked as
+                # it goes; any other log gets the reader's log-time merge (correct, ~5x slower: it compares
+                # messages in Python)
+                declared = time_order and _declares_time_order(reader)
+                items = reader.iter_messages(
+                    topics=None if wanted is None else sorted(wanted), log_time_order=time_order and not declared
+                )
+                last = 0
+                for schema, channel, message in items:
+                    if declared:
+                        if message.log_time < last:
+                            raise McapLogError(
+                                f"{path}: declares its messages in log-time order, but {channel.topic!r} at "
+                                f"{message.log_time} ns follows {last} ns; read it with time_order=False"
+                            )
+                        last = message.log_time
+                    yield channel, schema, message
             except McapError as exc:
                 raise McapLogError(f"{path}: cannot read messages ({exc}); the file is damaged") from exc
-        ordered.sort(key=lambda item: item[2].log_time)
-        yield from ordered
         return
     if not tolerate_truncation:
         raise TruncatedLogError(
@@ -779,6 +788,14 @@ def _raw_messages(
     if time_order:
         found.sort(key=lambda item: item[2].log_time)  # stable: file order within one time
     yield from found
+
+
+def _declares_time_order(reader: Any) -> bool:
+    name, data = TIME_ORDERED
+    try:
+        return any(m.name == name and dict(m.metadata) == data for m in reader.iter_metadata())
+    except McapError:
+        return False
 
 
 def _decode(path: Path, channel: Channel, message: Message) -> Any:

@@ -402,3 +402,23 @@ def test_flush_interval_bounds_time_in_open_chunk(tmp_path: Path) -> None:
         read_messages(path, tolerate_truncation=False)
     log.close()
     assert len(read_messages(path, tolerate_truncation=False)) == 6
+
+
+def test_a_declared_time_order_is_streamed_and_checked(tmp_path: Path) -> None:
+    """A log declaring `TIME_ORDERED` (the recorder's) is read in file order; a false claim is an error."""
+    from federates.mcaplog import TIME_ORDERED, McapLogError
+
+    def write(path: Path, times: list[int]) -> Path:
+        with McapLog(path, chunk_size=64) as log:
+            log.add_metadata(*TIME_ORDERED)
+            a = log.register_model("a", Setpoint)
+            for k, t in enumerate(times):
+                log.write(a, t, T0, Setpoint(p_pu=k))
+        return path
+
+    good = write(tmp_path / "good.mcap", [0, 0, 5, 10, 10, 30])
+    assert [m.data["p_pu"] for m in iter_messages(good)] == [0, 1, 2, 3, 4, 5]  # file order kept at equal times
+    bad = write(tmp_path / "bad.mcap", [0, 20, 10])
+    with pytest.raises(McapLogError, match="declares its messages in log-time order"):
+        list(iter_messages(bad))
+    assert [m.log_time_ns for m in iter_raw_messages(bad, time_order=False)] == [0, 20, 10]

@@ -103,7 +103,7 @@ class Recorder(App):
     custom_loop: ClassVar[bool] = True
 
     def run(self, fed: Federate) -> None:
-        from ..mcaplog import McapLog, schema_for
+        from ..mcaplog import TIME_ORDERED, McapLog, schema_for
 
         _lower_priority(int(os.environ.get("COSIM_RECORDER_NICE", NICE)))
         # everything that does not need the plan is done before the run starts, not on its clock
@@ -141,6 +141,7 @@ class Recorder(App):
                 },
             )
             log.add_metadata("versions", versions)
+            log.add_metadata(*TIME_ORDERED)  # frames are written as records() releases them: in (t, src) order
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")
             write_frame = frame_writer(log, chans)
