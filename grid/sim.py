@@ -433,6 +433,12 @@ class GridSim:
         self._mon_obs = np.array([pos[x] for nd in self._mon_nodes for x in nd.tolist()], dtype=np.int64)
         # the step hands the solver the Norton currents at the source nodes only (in ``_src_nodes`` order)
         self._compact = self._fast and self._unique_nodes
+        # solve_observed options of every step: compact source injections, or the full vector with the
+        # promise that currents enter only at shunt nodes; step() already suppresses fp warnings
+        self._solve_opts: dict[str, bool] = (
+            {"compact": True, "fp_errstate": False} if self._compact
+            else {"shunt_nodes_only": True, "fp_errstate": False}
+        )
         if self._fast:
             solver.observe(obs, sources=self._src_nodes if self._compact else None)
             self._vb = solver.branch_voltages(v)
@@ -681,20 +687,11 @@ class GridSim:
             return self._solve(vb0)
         try:
             # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
-            if self._compact:
-                inj = self._injections_src()
-                res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, fp_errstate=False,
-                                                 compact=True, refine=refine)
-                if not res.converged and retry is not None:
-                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
-                                                     fp_errstate=False, compact=True, refine=refine)
-            else:
-                inj = self._injections()
-                res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0,
-                                                 shunt_nodes_only=True, fp_errstate=False, refine=refine)
-                if not res.converged and retry is not None:
-                    res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(),
-                                                     shunt_nodes_only=True, fp_errstate=False, refine=refine)
+            inj = self._injections_src() if self._compact else self._injections()
+            opts = self._solve_opts
+            res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, refine=refine, **opts)
+            if not res.converged and retry is not None:
+                res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(), refine=refine, **opts)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
