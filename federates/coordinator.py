@@ -14,6 +14,7 @@ federates exchange. What it owns:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,6 +39,7 @@ class RunOutcome:
     federate: str | None = None
     wall_s: float = 0.0
     final_times: dict[str, int] = field(default_factory=dict)
+    cpu_s: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 class Coordinator:
@@ -78,7 +80,7 @@ class Coordinator:
         if not outcome.ok:
             self._broadcast({"k": "abort", "federate": outcome.federate or "?", "reason": outcome.reason})
         t_go = getattr(self, "_t_go", t0)
-        return RunOutcome(outcome.ok, outcome.reason, outcome.federate, time.monotonic() - t_go, outcome.final_times)
+        return dataclasses.replace(outcome, wall_s=time.monotonic() - t_go)
 
     def abort(self, reason: str) -> None:
         """Abort from outside (SIGINT in the coordinator process)."""
@@ -133,7 +135,10 @@ class Coordinator:
                 return failed
         self._broadcast({"k": "end"})
         return RunOutcome(
-            True, "all federates finished", final_times={n: int(d.get("t", 0)) for n, d in self._done.items()}
+            True,
+            "all federates finished",
+            final_times={n: int(d.get("t", 0)) for n, d in self._done.items()},
+            cpu_s=_cpu_report(self._done),
         )
 
     def _next(self, deadline: float | None) -> dict[str, Any] | None:
@@ -291,3 +296,14 @@ class Coordinator:
     def _report(self, event: dict[str, Any]) -> None:
         if self._progress is not None:
             self._progress(event)
+
+
+def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """CPU seconds per federate from their "done" messages (absent or malformed numbers are left out)."""
+    out: dict[str, dict[str, float]] = {}
+    for name, msg in done.items():
+        row = {k: float(msg[src]) for k, src in (("process", "cpu_s"), ("main_thread", "main_cpu_s"))
+               if isinstance(msg.get(src), int | float) and not isinstance(msg.get(src), bool)}
+        if row:
+            out[name] = row
+    return out

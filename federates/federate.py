@@ -266,6 +266,7 @@ class Federate:
         transport.watch_tokens(alive_key(run_id, COORD), self._on_coordinator_token)
         self._coordinator_seen = False
         self._closed = False
+        self._cpu0 = (time.process_time(), time.thread_time())  # reset when executing starts
         self.dropped = 0
         # frame_key(run, <sender>, name) == prefix + sender + suffix: slicing is cheaper than splitting
         self._key_affixes = (f"cosim/{run_id}/f/", f"/{name}")
@@ -372,6 +373,7 @@ class Federate:
         """Send the initial values and take the first grant, at time 0."""
         self._require_state("initializing", "enter executing mode")
         self.state = "executing"
+        self._cpu0 = (time.process_time(), time.thread_time())
         return self.request_time(0)
 
     def request_time(self, t: int, *, interruptible: bool = False) -> Grant:
@@ -436,7 +438,12 @@ class Federate:
             elif self.state == "done":
                 self._flush_recorder(force=True)
             if self.state != "created":
-                self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time}))
+                # CPU used while executing, so a run's summary shows which federate bounds its speed
+                # (process = all threads, zenoh's included; main = the thread that runs the federate's code)
+                p0, m0 = self._cpu0
+                self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time,
+                                      "cpu_s": round(time.process_time() - p0, 3),
+                                      "main_cpu_s": round(time.thread_time() - m0, 3)}))
                 self._await_ack()
             self.state = "finalized"
         finally:

@@ -186,6 +186,7 @@ def run_coordinator(
             "reason": outcome.reason,
             "wall_s": outcome.wall_s,
             "wall_ns": time.time_ns(),
+            "cpu_s": outcome.cpu_s,
         }
     )
     transport.close()
@@ -213,6 +214,7 @@ class LaunchResult:
     exit_codes: dict[str, int] = field(default_factory=dict)
     stderr: dict[str, str] = field(default_factory=dict)
     end_wall_ns: int = 0
+    cpu_s: dict[str, dict[str, float]] = field(default_factory=dict)  # per federate: process, main_thread
 
 
 def launch(
@@ -354,7 +356,8 @@ def launch(
         if culprit and not reason:
             reason = stderr.get(culprit, "").strip().splitlines()[-1:] and stderr[culprit].strip().splitlines()[-1]
     return LaunchResult(
-        ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr, int(end.get("wall_ns") or 0)
+        ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr, int(end.get("wall_ns") or 0),
+        dict(end.get("cpu_s") or {}),
     )
 
 

@@ -48,6 +48,9 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
         "total_wall_s": round(res.wall_s, 3),
         "realtime_factor": round(scenario.stop_time / SECOND / res.exec_wall_s, 2) if res.exec_wall_s else None,
     }
+    if res.cpu_s:
+        # where the CPU went: the federate with the most main-thread CPU per simulated second bounds the speed
+        summary["cpu_s"] = res.cpu_s
     log = res.out_dir / "run.mcap"
     if scenario.record and log.exists():
         from .mcaplog import summarize

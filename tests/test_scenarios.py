@@ -124,6 +124,13 @@ def _both(path: Path, tmp: Path) -> dict[str, dict[str, Any]]:
         for key in ("sim_s", "wall_s", "freq_min_hz", "freq_max_hz", "band_hz", "band_violation_s",
                     "uf2_violation_s", "gfl_trips", "collapsed", "collapse_t_s"):
             assert key in on_disk, key
+        # CPU per federate while executing (from each one's "done"): every federate of the run, the recorder
+        # included; a process's CPU includes its main thread's, and the grid did real work
+        cpu = on_disk["cpu_s"]
+        assert set(cpu) == {n for n, f in yaml.safe_load(path.read_text())["federates"].items()
+                            if f.get("enabled", True)} | {"recorder"}
+        assert all(0.0 <= c["main_thread"] <= c["process"] + 0.01 for c in cpu.values()), cpu
+        assert cpu["grid"]["main_thread"] > 0.05, cpu
         out[label] = on_disk
     return out
 
