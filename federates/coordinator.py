@@ -302,7 +302,7 @@ def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
     """CPU seconds per federate from their "done" messages (absent or malformed numbers are left out)."""
     out: dict[str, dict[str, float]] = {}
     for name, msg in done.items():
-        row = {k: float(msg[src]) for k, src in (("process", "cpu_s"), ("main_thread", "main_cpu_s"))
+        row = {k: float(msg[src]) for k, src in (("process", "cpu_s"), ("main_thread", "main_cpu_s"), ("nice", "nice"))
                if isinstance(msg.get(src), int | float) and not isinstance(msg.get(src), bool)}
         if row:
             out[name] = row

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import os
 import signal
 import threading
 import time
@@ -443,7 +444,8 @@ class Federate:
                 p0, m0 = self._cpu0
                 self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time,
                                       "cpu_s": round(time.process_time() - p0, 3),
-                                      "main_cpu_s": round(time.thread_time() - m0, 3)}))
+                                      "main_cpu_s": round(time.thread_time() - m0, 3),
+                                      "nice": _niceness()}))
                 self._await_ack()
             self.state = "finalized"
         finally:
@@ -941,6 +943,13 @@ def _signals_deferred() -> Iterator[None]:
             signal.signal(sig, handler)
         if pending:
             signal.raise_signal(pending[0])  # now to the restored handler
+
+
+def _niceness() -> int:
+    try:
+        return os.getpriority(os.PRIO_PROCESS, 0)  # this thread's on Linux
+    except (AttributeError, OSError):
+        return 0
 
 
 def _by_time_src_seq(item: tuple[int, str, int, Any]) -> tuple[int, str, int]:

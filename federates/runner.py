@@ -65,6 +65,29 @@ def build_app(scenario: Scenario, name: str, out_dir: Path) -> Any:
 REPEAT_SIGNAL_S = 1.0
 
 
+def lower_priority(nice: int) -> None:
+    """Lower the CPU priority of every thread of this process to ``nice`` (never raise it).
+
+    For federates off the critical path (scenario ``nice``, ``recorder_nice``): on a machine with fewer cores
+    than processes they should run when a core is idle instead of preempting the federate every step waits
+    for. On Linux the nice value is per thread: each one in /proc/self/task is set, and threads created later
+    (zenoh's, opened after this) inherit it. Elsewhere only the process (``os.nice``) is lowered, where
+    supported.
+    """
+    if nice <= 0:
+        return
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = []
+    for tid in tids:
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.setpriority(os.PRIO_PROCESS, tid, max(nice, os.getpriority(os.PRIO_PROCESS, tid)))
+    if not tids and hasattr(os, "nice"):
+        with contextlib.suppress(OSError):
+            os.nice(max(nice - os.nice(0), 0))
+
+
 def _install_signal_handlers() -> None:
     # Ctrl-C reaches every process of the group, and `cosim run` forwards it to its children as well: the
     # second delivery must not cut the shutdown the first one started (final batches, files). A signal more
@@ -100,6 +123,7 @@ def run_federate(
     scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     app = build_app(scenario, name, out_dir)
     spec = _spec_for(scenario, name)
+    lower_priority(scenario.recorder_nice if name == RECORDER and scenario.record else spec.nice)
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
     try:

@@ -57,6 +57,13 @@ class FederateSpec(BaseModel):
         "(HELICS wait_for_current_time_update)",
     )
     enabled: bool = Field(default=True, description="false leaves the federate out of the run")
+    nice: int = Field(
+        default=0,
+        ge=0,
+        le=19,
+        description="lower CPU priority (Unix nice, 0-19) for a federate off the critical path, so that on a "
+        "machine with fewer cores than processes it yields to the one every step waits for",
+    )
     params: dict[str, Any] = Field(default_factory=dict, description="the app's parameters")
 
 
@@ -73,6 +80,9 @@ class Scenario(BaseModel):
         default=30 * SECOND, gt=0, description="longest any federate waits for another before failing"
     )
     record: bool = Field(default=True, description="record every message to <out>/run.mcap")
+    recorder_nice: int = Field(
+        default=0, ge=0, le=19, description="CPU priority of the recorder (Unix nice, 0-19; it is never waited for)"
+    )
     federates: dict[str, FederateSpec] = Field(min_length=1)
     meta: dict[str, Any] = Field(default_factory=dict, description="free-form data for analysis and plots")
     bus: BusConfig | None = Field(None, description="optional bus security: TLS, users, access control")

@@ -119,6 +119,23 @@ def test_recorded_counts_match_published(tmp_path: Path) -> None:
     assert counts["e/@time"] >= 2
 
 
+def test_nice_and_cpu_reach_the_processes(tmp_path: Path) -> None:
+    """`nice` / `recorder_nice` lower the federate processes' priority; each reports its CPU and priority."""
+    import os
+
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    doc = counters_doc(stop_ms=20)
+    doc["federates"]["b"]["nice"] = 5
+    doc["recorder_nice"] = 7
+    res = launch_doc(doc, tmp_path)
+    assert res.ok, res.reason
+    cpu = res.cpu_s
+    assert set(cpu) == {"a", "b", "c", "d", "e", "recorder"}
+    assert cpu["b"]["nice"] == max(5, base) and cpu["recorder"]["nice"] == max(7, base)
+    assert cpu["a"]["nice"] == base
+    assert all(0.0 <= c["main_thread"] <= c["process"] + 0.01 for c in cpu.values()), cpu
+
+
 @pytest.mark.parametrize("how", ["kill", "stop", "raise"])
 def test_failing_federate_is_named_within_two_seconds(tmp_path: Path, how: str) -> None:
     doc = counters_doc(stop_ms=60_000)

@@ -239,16 +239,16 @@ def test_killed_federate_the_survivors_frames_are_all_recorded(tmp_path: Path) -
 
 _NICE_CHILD = """
 import os, threading
-from federates.apps.recorder import _lower_priority
+from federates.runner import lower_priority
 stop = threading.Event()
 workers = [threading.Thread(target=stop.wait) for _ in range(3)]  # threads that exist before, like zenoh's
 for w in workers:
     w.start()
-_lower_priority(7)
+lower_priority(7)
 late = threading.Thread(target=stop.wait)  # created after: inherits it
 late.start()
 prio = {int(t): os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")}
-_lower_priority(3)  # never raises the priority back
+lower_priority(3)  # never raises the priority back
 again = {int(t): os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")}
 stop.set()
 print(len(prio), min(prio.values()), min(again.values()))
@@ -257,7 +257,7 @@ print(len(prio), min(prio.values()), min(again.values()))
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="per-thread nice values are Linux's")
 def test_lower_priority_reaches_every_thread() -> None:
-    """COSIM_RECORDER_NICE lowers every thread of the recorder, zenoh's included (nice is per thread on Linux)."""
+    """`nice` / `recorder_nice` lower every thread of a federate process, zenoh's included (per thread on Linux)."""
     root = Path(__file__).resolve().parents[1]
     base = os.getpriority(os.PRIO_PROCESS, 0)
     out = subprocess.run([sys.executable, "-c", _NICE_CHILD], capture_output=True, text=True, timeout=60,

@@ -289,22 +289,18 @@ class GridApp(App):
         # A GFM's local measurements are its droop's filtered p, q, v (what the DAC's algebra assumes:
         # ω = ω0 + mp(Pset − p_filtered)); publishing the unfiltered terminal power made the DAC chatter.
         filt = self.sim.gfm.filt if self.sim.gfm.n else None
+        fp, fq, fv = (filt[0].tolist(), filt[1].tolist(), filt[2].tolist()) if filt is not None else ([], [], [])
+        # one tolist per array: Python floats for the rows, cheaper than a numpy scalar and float() per value
+        cols = zip(out.names, out.kinds, out.f_hz.tolist(), out.p_pu.tolist(), out.q_pu.tolist(),
+                   out.v_pu.tolist(), out.pset_pu.tolist(), out.online.tolist(), strict=True)
         k_gfm = 0
-        for i, (name, kind) in enumerate(zip(out.names, out.kinds, strict=True)):
-            f, p, q, v, ps = (
-                float(out.f_hz[i]),
-                float(out.p_pu[i]),
-                float(out.q_pu[i]),
-                float(out.v_pu[i]),
-                float(out.pset_pu[i]),
-            )
+        for name, kind, f, p, q, v, ps, online in cols:
             if kind == "gfm":
-                assert filt is not None
-                p, q, v = float(filt[0][k_gfm]), float(filt[1][k_gfm]), float(filt[2][k_gfm])
+                pf, qf, vf = fp[k_gfm], fq[k_gfm], fv[k_gfm]
                 k_gfm += 1
-                self.pub_gfm[name].publish_row(f, p, q, math.hypot(p, q), v, ps)  # GfmMeasurement fields
+                self.pub_gfm[name].publish_row(f, pf, qf, math.hypot(pf, qf), vf, ps)  # GfmMeasurement fields
             elif kind == "gfl":
-                self.pub_gfl[name].publish_row(f, p, q, v, not bool(out.online[i]))  # GflMeasurement
+                self.pub_gfl[name].publish_row(f, p, q, v, not online)  # GflMeasurement
             else:
                 self.pub_dg[name].publish_row(f, p, q, ps)  # DieselMeasurement
         if self.pub_bus:

@@ -30,9 +30,7 @@ promised past them and the senders' unsent batches (≤ 50 ms or 256 frames each
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import platform
 import resource
 import signal
@@ -57,7 +55,6 @@ CHUNK_BYTES = 64 * 1024
 # lz4: ~0.35 µs less CPU per message than zstd (bench/recorder_write.py on black_start: 1.15 vs 1.5 µs per
 # message written) for ~45 % larger files (62 vs 43 B per message); the recorder's CPU is what a run pays for.
 COMPRESSION: Final = "lz4"
-NICE = 0  # CPU priority of the recorder process (all threads); override with COSIM_RECORDER_NICE (0: unchanged)
 FLUSH_INTERVAL_S = 0.25
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -105,7 +102,6 @@ class Recorder(App):
     def run(self, fed: Federate) -> None:
         from ..mcaplog import TIME_ORDERED, McapLog, schema_for
 
-        _lower_priority(int(os.environ.get("COSIM_RECORDER_NICE", NICE)))
         # everything that does not need the plan is done before the run starts, not on its clock
         versions = _versions()
         resolved = json.dumps(self.scenario.model_dump(mode="json"), sort_keys=True)
@@ -216,28 +212,6 @@ def frame_writer(log: McapLog, chans: dict[str, int]) -> Callable[[str, dict[str
         return count
 
     return write_frame
-
-
-def _lower_priority(nice: int) -> None:
-    """Lower the CPU priority of every thread of this process to ``nice`` (never raise it).
-
-    The recorder is off the lockstep's critical path (it only consumes batches), so on a machine with fewer
-    cores than processes it should run when a core is idle instead of preempting a federate. On Linux the nice
-    value is per thread and zenoh's threads already exist, so each one in /proc/self/task is set; threads
-    created later inherit the value. Elsewhere only the process (``os.nice``) is lowered, where supported.
-    """
-    if nice <= 0:
-        return
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        tids = []
-    for tid in tids:
-        with contextlib.suppress(OSError):  # a thread that ended meanwhile
-            os.setpriority(os.PRIO_PROCESS, tid, max(nice, os.getpriority(os.PRIO_PROCESS, tid)))
-    if not tids and hasattr(os, "nice"):
-        with contextlib.suppress(OSError):
-            os.nice(max(nice - os.nice(0), 0))
 
 
 def _cpu_s() -> float:
