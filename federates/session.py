@@ -126,6 +126,11 @@ def run_scenario_cli(
     typer.echo(
         f"ok: {summary['scenario']} -> {res.out_dir}/  " + "  ".join(f"{k}={summary[k]}" for k in keys if k in summary)
     )
+    cpu = summary.get("cpu_s") or {}
+    if cpu:
+        busiest = sorted(cpu.items(), key=lambda kv: -kv[1].get("main_thread", 0.0))
+        typer.echo("cpu_s (main thread / process): " + ", ".join(
+            f"{n} {c.get('main_thread', 0.0):.2f}/{c.get('process', 0.0):.2f}" for n, c in busiest))
     if summary.get("figure"):
         typer.echo(f"figure: {summary['figure']}")
     return 0
