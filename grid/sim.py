@@ -421,6 +421,8 @@ class GridSim:
         # the step works on the observed nodes (sources, monitored buses) and the load-branch voltages only;
         # the full node voltages are computed on demand (``voltages``)
         obs = np.concatenate([self._src_nodes, *self._mon_nodes]) if self._mon_nodes else self._src_nodes
+        # (each node once: the monitored buses are mostly the source buses)
+        obs = np.array(list(dict.fromkeys(obs.tolist())), dtype=np.int64)
         # (the fast path only for a solver whose ``solve`` it reproduces; a customised ``solve`` is honoured)
         self._fast = hasattr(solver, "solve_observed") and getattr(
             type(solver), "solve", None) is getattr(type(solver), "observed_solve_base", object())
@@ -439,9 +441,14 @@ class GridSim:
             {"compact": True, "fp_errstate": False} if self._compact
             else {"shunt_nodes_only": True, "fp_errstate": False}
         )
+        # the warm starts live in the solver's coordinates (`BranchSolution.x`, `basis`): per-unit voltages of
+        # the live load branches, valid while the factorisation is (`_solve_obs` converts on a change)
+        self._basis: Any = None
         if self._fast:
             solver.observe(obs, sources=self._src_nodes if self._compact else None)
-            self._vb = solver.branch_voltages(v)
+            self._basis = solver.observed_basis(self._energized)
+            vb = solver.branch_voltages(v)
+            self._vb = vb if self._basis is None else self._basis.from_volts(vb)
             self._vo = v[obs]
         else:
             self._vb = v
@@ -689,16 +696,33 @@ class GridSim:
             # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
             inj = self._injections_src() if self._compact else self._injections()
             opts = self._solve_opts
-            res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, refine=refine, **opts)
+            basis = self._basis
+            res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, basis=basis, refine=refine,
+                                             **opts)
             if not res.converged and retry is not None:
-                res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(), refine=refine, **opts)
+                res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(), basis=basis,
+                                                 refine=refine, **opts)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
         if not res.converged:
             self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
             return None
+        if res.basis is not self._basis:
+            self._rebase(res.basis)
         return res
+
+    def _rebase(self, basis: Any) -> None:
+        """The solver's coordinates changed (a new factorisation): convert the latest solutions, restart the
+        warm-start histories."""
+        old = self._basis
+        for name in ("_vb", "_vb_prev"):
+            x = getattr(self, name)
+            setattr(self, name, basis.from_volts(x if old is None else old.to_volts(x)))
+        self._basis = basis
+        if self._hist.shape[1:] != self._vb.shape:
+            self._init_warm_start()
+        self._hn = self._dn = 0
 
     def _linear_start(self) -> np.ndarray:
         """The plain predictor warm start: linear extrapolation of the last two step solutions."""
@@ -823,7 +847,7 @@ class GridSim:
             sol = self._solve_obs(self._vb)
             if sol is None:
                 return
-            self._vb = self._vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
+            self._vb = self._vb_prev = sol.x if fast else sol  # (no extrapolation across a discontinuity)
             self._vo = sol.v_obs if fast else sol
             self._vl = self._vo.tolist()
             self._hn = self._dn = 0
@@ -833,14 +857,18 @@ class GridSim:
         # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
         # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions
         hn = self._hn
+        basis = self._basis
         if hn >= 2:
             sol = self._solve_obs(self._pcoef[min(hn, 4)][self._hi] @ self._hist, self._linear_start)
         else:
             sol = self._solve_obs(self._linear_start())
         if sol is None:
             return
-        vb_p = sol.vb if fast else sol
-        ref_p = sol.vb_ref if fast else sol
+        if self._basis is not basis:  # (a new factorisation: `_solve_obs` restarted the histories)
+            hn = 0
+            basis = self._basis
+        vb_p = sol.x if fast else sol
+        ref_p = sol.x_ref if fast else sol
         vl = (sol.v_obs if fast else sol).tolist()
         for b, idx in self._bank_rows:
             b.correct([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
@@ -855,12 +883,13 @@ class GridSim:
             sol = self._solve_obs(vb_p, refine=False)
         if sol is None:
             return
-        vb_c = sol.vb if fast else sol
-        hi, di = self._hi, self._di
-        self._hist[hi] = ref_p
-        np.subtract(vb_c, ref_p, out=self._dhist[di])
-        self._hi, self._hn = (hi + 1) % 4, hn + 1
-        self._di, self._dn = (di + 1) % 2, dn + 1
+        vb_c = sol.x if fast else sol
+        if self._basis is basis:
+            hi, di = self._hi, self._di
+            self._hist[hi] = ref_p
+            np.subtract(vb_c, ref_p, out=self._dhist[di])
+            self._hi, self._hn = (hi + 1) % 4, hn + 1
+            self._di, self._dn = (di + 1) % 2, dn + 1
         self._vb_prev = self._vb
         self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol

@@ -73,31 +73,82 @@ class SolveResult:
     converged: bool
 
 
+class _Basis:
+    """Coordinates of `BranchSolution.x`: per-unit voltages (``vb / V_rated``) of the live load branches.
+
+    One per prepared factorisation (`NetworkSolver._prepare_observed`): the dead branches (de-energised
+    Region 4, a third of the IEEE 123 vectors) are left out of the iteration, so a vector in these
+    coordinates is only valid for the factorisation it came from; `to_volts`/`from_volts` convert.
+    ``live`` is None when every branch is live (then no gather/scatter); ``vr`` None: plain volts, all branches
+    (the sparse mode).
+    """
+
+    __slots__ = ("ivr", "live", "nb", "vr")
+
+    def __init__(self, nb: int, live: np.ndarray | None, vr: np.ndarray | None, ivr: np.ndarray | None) -> None:
+        self.nb = nb
+        self.live = live
+        self.vr = vr
+        self.ivr = ivr
+
+    def to_volts(self, x: np.ndarray) -> np.ndarray:
+        """Branch voltages (V) of all PQ/I load branches (0 on the dead ones) from ``x``."""
+        if self.vr is None:
+            return x
+        if self.live is None:
+            return x * self.vr
+        vb = np.zeros(self.nb, dtype=complex)
+        vb[self.live] = x * self.vr
+        return vb
+
+    def from_volts(self, vb: np.ndarray) -> np.ndarray:
+        """``x`` from branch voltages (V) of all PQ/I load branches."""
+        if self.ivr is None:
+            return np.asarray(vb, dtype=complex)
+        return (vb if self.live is None else vb[self.live]) * self.ivr
+
+
 class BranchSolution:
     """Outcome of `NetworkSolver.solve_observed`: voltages at the observed nodes and of the load branches.
 
-    ``v_obs``: node voltages (V) at the nodes given to `NetworkSolver.observe`, in that order; ``vb``: the PQ/I
-    load-branch voltages (the warm start of the next solve); ``full()`` computes all node voltages on demand
-    (the same numbers `NetworkSolver.solve` returns).
+    ``v_obs``: node voltages (V) at the nodes given to `NetworkSolver.observe`, in that order (repeats are
+    solved once and copied); ``x``: the load-branch voltages in the solver's ``basis`` coordinates (per unit,
+    live branches only: the cheap warm start of the next solve, ``solve_observed(vb0=x, basis=basis)``);
+    ``vb``: the same in volts over all branches (computed on demand); ``full()`` computes all node voltages on
+    demand (the same numbers `NetworkSolver.solve` returns).
     """
 
-    __slots__ = ("_comp", "_en", "_inj", "_v_full", "_w", "_zs", "converged", "iterations", "residual", "v_obs",
-                 "vb", "vb_ref")
+    __slots__ = ("_comp", "_en", "_inj", "_v_full", "_vb", "_w", "_zs", "basis", "converged", "iterations",
+                 "residual", "v_obs", "x", "x_ref")
 
-    def __init__(self, v_obs: np.ndarray, vb: np.ndarray, iterations: int, residual: float, converged: bool,
+    def __init__(self, v_obs: np.ndarray, x: np.ndarray, iterations: int, residual: float, converged: bool,
                  full: tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None],
-                 v_full: np.ndarray | None = None) -> None:
+                 basis: _Basis, v_full: np.ndarray | None = None) -> None:
         self._v_full = v_full
         self.v_obs = v_obs
-        self.vb = vb
+        self.x = x
+        self.basis = basis
+        self._vb: np.ndarray | None = None
         self.iterations = iterations
         self.residual = residual
         self.converged = converged
         self._zs, self._inj, self._w, self._comp, self._en = full
-        #: the best estimate of the exact fixed point (``vb`` refined by one chord step where the iteration
-        #: stopped with a residual well above round-off), for extrapolating warm starts; ``vb`` is the
+        #: the best estimate of the exact fixed point (``x`` refined by one chord step where the iteration
+        #: stopped with a residual well above round-off), for extrapolating warm starts; ``x`` is the
         #: branch voltage consistent with ``v_obs``
-        self.vb_ref = vb
+        self.x_ref = x
+
+    @property
+    def vb(self) -> np.ndarray:
+        """PQ/I load-branch voltages (V, all branches; 0 where de-energised)."""
+        if self._vb is None:
+            self._vb = self.basis.to_volts(self.x)
+        return self._vb
+
+    @property
+    def vb_ref(self) -> np.ndarray:
+        """``x_ref`` in volts over all branches."""
+        return self.vb if self.x_ref is self.x else self.basis.to_volts(self.x_ref)
 
     def full(self) -> np.ndarray:
         """All node voltages (V; 0 where de-energised)."""
@@ -129,6 +180,69 @@ def _incidence(a: np.ndarray, b: np.ndarray, n: int) -> sp.csr_matrix:
         shape=(n + 1, m),
     ).tocsr()
     return inc[:n]
+
+
+def _chord_matrix(v: np.ndarray, m: np.ndarray, m_real: np.ndarray, k: np.ndarray, ynom: np.ndarray,
+                  vmin: np.ndarray, vmax: np.ndarray, vlow: np.ndarray, slope: np.ndarray, npq: int
+                  ) -> np.ndarray | None:
+    """(I - M J)^-1 in interleaved real form for branch voltages ``v`` (per-unit magnitudes ``m``), where J is
+    the Jacobian of the compensation currents (k·f(m) - ynom)·v (OpenDSS load laws, PQ branches first) and
+    ``m_real`` the interleaved M; None if singular."""
+    nb = v.size
+    beta = np.zeros(nb)
+    beta[:npq] = 1.0
+    band = (m >= vmin) & (m <= vmax)
+    mc = np.minimum(np.maximum(m, vmin), vmax)
+    mc[:npq] *= mc[:npq]
+    f = 1.0 / mc
+    low = m < vmin
+    if low.any():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f[low] = np.where(m[low] <= vlow[low], 1.0, (vlow[low] + slope[low] * (m[low] - vlow[low])) / m[low])
+    fp = np.zeros(nb)
+    fp[band] = -(1.0 + beta[band]) * m[band] ** (-2.0 - beta[band])
+    mid = (m < vmin) & (m > vlow)
+    gm = vlow[mid] + slope[mid] * (m[mid] - vlow[mid])
+    fp[mid] = slope[mid] / m[mid] - gm / m[mid] ** 2
+    mag = np.abs(v)
+    u = np.divide(v, mag, out=np.zeros_like(v), where=mag > 0)
+    a = k * (f + fp * m / 2.0) - ynom
+    b = k * fp * m * u**2 / 2.0
+    jb = np.empty((nb, 2, 2))
+    jb[:, 0, 0] = a.real + b.real
+    jb[:, 0, 1] = b.imag - a.imag
+    jb[:, 1, 0] = a.imag + b.imag
+    jb[:, 1, 1] = a.real - b.real
+    # M_real · blockdiag(jb): each 2x2 block scales a pair of columns (as einsum "rjk,jkl->rjl", faster)
+    m3 = m_real.reshape(2 * nb, nb, 2)
+    mj = np.empty((2 * nb, nb, 2))
+    mj[:, :, 0] = m3[:, :, 0] * jb[:, 0, 0] + m3[:, :, 1] * jb[:, 1, 0]
+    mj[:, :, 1] = m3[:, :, 0] * jb[:, 0, 1] + m3[:, :, 1] * jb[:, 1, 1]
+    mj = mj.reshape(2 * nb, 2 * nb)
+    try:
+        kmat = np.linalg.inv(np.eye(2 * nb) - mj)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(kmat)):
+        return None
+    return kmat
+
+
+class _LiveLoads:
+    """The PQ/I load-branch parameters restricted to the live branches (`NetworkSolver._prepare_observed`)."""
+
+    __slots__ = ("c1", "k", "npq", "slope", "vlow", "vmax", "vmin", "ynom")
+
+    def __init__(self, solver: NetworkSolver, live: np.ndarray | None) -> None:
+        def pick(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(a if live is None else a[live])
+
+        self.k, self.ynom = pick(solver._c_k), pick(solver._c_ynom)
+        self.vmin, self.vmax, self.vlow = pick(solver._c_vmin), pick(solver._c_vmax), pick(solver._c_vlow)
+        self.slope = pick(solver._c_slope)
+        self.c1 = self.vlow * (1.0 - self.slope)
+        # (PQ branches come first; a subset keeps the order)
+        self.npq = solver._c_npq if live is None else int(np.count_nonzero(live < solver._c_npq))
 
 
 class NetworkSolver:
@@ -184,10 +298,13 @@ class NetworkSolver:
         self._obs = np.zeros(0, dtype=np.int64)  # nodes whose voltages `solve_observed` returns
         self._src: np.ndarray | None = None  # nodes of the compact injection vector (`observe(sources=...)`)
         self._obs_ready = False
-        self._chord_cu = np.zeros(0, dtype=complex)  # conj(unit branch voltage) where the chord was built
+        # `solve_observed`'s own chord, on the live branches in per-unit coordinates (see `_build_ochord`)
+        self._ochord: np.ndarray | None = None
+        self._ochord_cu = np.zeros(0, dtype=complex)  # conj(unit branch voltage) where it was built
+        self._o_m_real: np.ndarray | None = None
         self._rot: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # see `_rotation`
-        self._chord_pu: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # (chord, its per-unit form)
         self._rot_age = 0
+        self._basis = _Basis(0, None, None, None)  # coordinates of `BranchSolution.x` (see `_prepare_observed`)
 
         # ---- expand loads into elementary branches (ground = index n of the padded voltage vector)
         a, b, s, vr, model, vmin, vmax, vlow, owner = [], [], [], [], [], [], [], [], []
@@ -238,6 +355,7 @@ class NetworkSolver:
         self._c_inject = _incidence(self._c_a, self._c_b, n)
         self._z_inject = _incidence(self._z["a"], self._z["b"], n)
         self._vpad = np.zeros(n + 1, dtype=complex)
+        self._sparse_basis = _Basis(self._c_a.size, None, None, None)  # (plain volts: `solve_observed`, sparse mode)
 
     # ----- configuration
     def set_shunt(self, key: str, nodes: np.ndarray, y: np.ndarray) -> None:
@@ -283,6 +401,7 @@ class NetworkSolver:
             self._zload_version += 1
         self._update_c_k()
         self._chord = None  # its Jacobian depends on the load powers
+        self._ochord = None
 
     def _update_c_k(self) -> None:
         s = self._c_snom
@@ -290,6 +409,10 @@ class NetworkSolver:
         qs = self._q_scale[self._c_owner]
         s_scaled = s.real * ps + 1j * s.imag * qs
         self._c_k = np.conj(s_scaled) * self._c_inv_vr**2
+        o = getattr(self, "_o", None)
+        if o is not None:  # (the live-branch copy `_solve_observed` iterates with)
+            live = self._basis.live
+            o.k = np.ascontiguousarray(self._c_k if live is None else self._c_k[live])
 
     # ----- matrix
     def _system_matrix(self, energized: np.ndarray) -> sp.csc_matrix:
@@ -348,6 +471,7 @@ class NetworkSolver:
         self.factorizations += 1
         self._lu = lu
         self._chord = None
+        self._ochord = None
         self._dense = self._c_a.size <= self.dense_limit
         if not self._dense:
             self._factor_key = key
@@ -404,65 +528,88 @@ class NetworkSolver:
         return vp[self._c_a] - vp[self._c_b]
 
     def _prepare_observed(self) -> None:
-        """Responses restricted to the observed nodes and to the load branches (dense mode only).
+        """Responses restricted to the observed nodes and to the live load branches (dense mode only).
 
-        The energised-node masks are folded into the matrices (multiplying by 1 or 0 is exact): the observed
-        rows carry ``en`` of their node, the compact-source columns ``en`` of their source node.
+        `_solve_observed` iterates on per-unit voltages x = vb / V_rated of the live branches only (|x| is the
+        load law's m and the residual directly; the dead branches carry exact zeros, which only cost time):
+        the branch rows of the linear response scaled by 1/V_rated, M -> M' = D M D^-1 on the live block
+        (M is block diagonal live/dead: dead nodes are decoupled identity rows of the system matrix), and M
+        stacked over the observed rows of W, so that one product gives the fixed-point image and the observed
+        voltages, both acting on the per-unit compensation comp' = comp / V_rated.  The energised-node masks
+        are folded into the matrices (multiplying by 1 or 0 is exact): the observed rows carry ``en`` of their
+        node, the compact-source columns ``en`` of their source node.  Repeated observed nodes are solved
+        once (``_obs_rep`` copies them out).
         """
         if self._src is not None and not np.isin(self._src, self._s_nodes).all():
             self._set_injection_nodes(np.concatenate([self._s_nodes, self._src]))  # (resets _obs_ready)
         zs = self._zs
         zp = np.vstack([zs, np.zeros((1, zs.shape[1]), dtype=complex)])
-        w_obs = self._w[self._obs]
-        zs_obs = zs[self._obs]
+        nb = self._c_a.size
+        uniq, first, inverse = np.unique(self._obs, return_index=True, return_inverse=True)
+        order = np.argsort(first)  # distinct observed nodes in order of first appearance
+        obs_u = uniq[order]
+        rank = np.empty(order.size, dtype=np.int64)
+        rank[order] = np.arange(order.size)
+        rep = rank[inverse.ravel()]
+        self._obs_rep = None if rep.size == obs_u.size else rep
         if self._all_live:
-            self._en_b = None
-            self._en_obs = None
+            live = None
+            en_obs = None
         else:
             en_pad = np.append(self._en_f, 0.0)
             # both ends of a load branch lie on one bus (phase-ground or phase-phase): one energised state
-            self._en_b = np.maximum(en_pad[self._c_a], en_pad[self._c_b])
-            self._en_obs = self._en_f[self._obs]
+            en_b = np.maximum(en_pad[self._c_a], en_pad[self._c_b])
+            live = np.flatnonzero(en_b)
+            en_obs = self._en_f[obs_u]
             self._en_s = self._en_f[self._s_nodes]
-            w_obs = w_obs * self._en_obs[:, None]
-            zs_obs = zs_obs * self._en_obs[:, None]
-        # branch rows and observed-node rows stacked: one product gives both linear responses
-        self._zs_bo = np.ascontiguousarray(np.vstack([zp[self._c_a] - zp[self._c_b], zs_obs]))
-        self._w_obs = np.ascontiguousarray(w_obs)
+        sel = slice(None) if live is None else live
+        ca, cb = self._c_a[sel], self._c_b[sel]
+        vr, ivr = self._c_vr[sel], self._c_inv_vr[sel]
+        w = self._w[:, sel]
+        w_obs = w[obs_u]
+        zs_obs = zs[obs_u]
+        if en_obs is not None:
+            w_obs = w_obs * en_obs[:, None]
+            zs_obs = zs_obs * en_obs[:, None]
+        # linear response: per-unit live-branch rows stacked over the observed-node rows
+        lin = np.vstack([(zp[ca] - zp[cb]) * ivr[:, None], zs_obs])
+        m_pu = (self._m if live is None else self._m[np.ix_(live, live)]) * ivr[:, None] * vr[None, :]
+        mw = np.vstack([m_pu, w_obs * vr[None, :]])
+        # [linear response | M', W_obs'] acting on [injections; comp']: one product per evaluation
+        self._big = np.ascontiguousarray(np.hstack([lin, mw]))
+        # and for all node voltages (`BranchSolution.full`): [Z_s | W'] on the same vector, masked rows
+        en_rows = self._en_f[:, None]
+        w_full = w * vr[None, :]
+        self._big_full = np.ascontiguousarray(np.hstack([zs, w_full]) * en_rows)
         if self._src is not None:
             pos = np.searchsorted(self._s_nodes, self._src)
             en_src = self._en_f[self._src]
-            self._zs_bo_src = np.ascontiguousarray(self._zs_bo[:, pos] * en_src)
-            self._zs_src = np.ascontiguousarray(zs[:, pos] * en_src)  # (for `BranchSolution.full`)
-        nb = self._c_a.size
-        # `_solve_observed` iterates on per-unit branch voltages x = vb / V_rated (|x| is the load law's m and
-        # the residual directly): branch rows of the linear response scaled by 1/V_rated, M -> D M D^-1, and
-        # M stacked over the observed rows of W (one product gives the fixed-point image and the observed
-        # voltages), both acting on the per-unit compensation comp' = comp / V_rated
-        vr, ivr = self._c_vr, self._c_inv_vr
-        self._zs_bo[:nb] *= ivr[:, None]
-        if self._src is not None:
-            self._zs_bo_src[:nb] *= ivr[:, None]
-        mw = np.vstack([self._m * ivr[:, None] * vr[None, :], self._w_obs * vr[None, :]])
-        # [linear response | M', W_obs'] acting on [injections; comp']: one product per evaluation
-        self._big = np.ascontiguousarray(np.hstack([self._zs_bo, mw]))
-        # and for all node voltages (`BranchSolution.full`): [Z_s | W'] on the same vector, masked rows
-        en_rows = self._en_f[:, None]
-        self._big_full = np.ascontiguousarray(np.hstack([zs, self._w * vr[None, :]]) * en_rows)
-        if self._src is not None:
-            self._big_src = np.ascontiguousarray(np.hstack([self._zs_bo_src, mw]))
-            self._big_full_src = np.ascontiguousarray(np.hstack([self._zs_src, self._w * vr[None, :]]) * en_rows)
-        en_b = np.ones(nb) if self._en_b is None else self._en_b
-        self._ivr_en = ivr * en_b
-        self._vr_en = vr * en_b
-        self._buf = (np.empty(nb), np.empty(nb), np.empty(nb, dtype=bool), np.empty(nb), np.empty(nb, dtype=complex),
-                     np.empty(nb))
-        self._c_low_c1 = self._c_vlow * (1.0 - self._c_slope)
+            self._big_src = np.ascontiguousarray(np.hstack([lin[:, pos] * en_src, mw]))
+            self._big_full_src = np.ascontiguousarray(np.hstack([zs[:, pos] * en_src, w_full]) * en_rows)
+        nl = vr.size
+        self._basis = _Basis(nb, live, vr, ivr)
+        self._o = _LiveLoads(self, live)
+        self._o_m_real = _interleaved(m_pu) if self._m_real is not None and nl <= _CHORD_BRANCH_LIMIT else None
+        self._ochord = None
+        self._rot = (None, None)
+        self._buf = (np.empty(nl), np.empty(nl), np.empty(nl, dtype=bool), np.empty(nl), np.empty(nl, dtype=complex),
+                     np.empty(nl))
         # With vminpu < 1 and vlowpu < vminpu (slope > 1) the below-vminpu factor slope + c1 / max(m, vlow)
         # rises with m while the band factor falls, and they meet at vminpu: the load law is then the smaller
         # of the two on every branch (no mask needed); else the masked form
-        self._low_by_min = bool(np.all(self._c_vmin < 1.0) and np.all(self._c_vlow < self._c_vmin))
+        o = self._o
+        self._low_by_min = bool(np.all(o.vmin < 1.0) and np.all(o.vlow < o.vmin))
         self._obs_ready = True
+
+    def observed_basis(self, energized: np.ndarray) -> _Basis | None:
+        """The coordinates of `BranchSolution.x` for the factorisation of ``energized`` (None if singular)."""
+        if not self._ensure_factor(np.asarray(energized, dtype=bool)):
+            return None
+        if not self._dense:
+            return self._sparse_basis
+        if not self._obs_ready:
+            self._prepare_observed()
+        return self._basis
 
     def _build_chord(self, vb: np.ndarray) -> np.ndarray | None:
         """Inverse Jacobian of F(vb) = vb - G(vb) at ``vb`` in interleaved real form (re, im per branch).
@@ -472,50 +619,32 @@ class NetworkSolver:
         """
         if self._m_real is None:
             return None
-        nb = vb.size
-        mag = np.abs(vb)
-        m = mag * self._c_inv_vr
-        vmin, vmax, vlow = self._c_vmin, self._c_vmax, self._c_vlow
-        beta = np.zeros(nb)
-        beta[: self._c_npq] = 1.0
-        band = (m >= vmin) & (m <= vmax)
-        f = self._admittance_factor(m.copy())
-        fp = np.zeros(nb)
-        fp[band] = -(1.0 + beta[band]) * m[band] ** (-2.0 - beta[band])
-        mid = (m < vmin) & (m > vlow)
-        gm = vlow[mid] + self._c_slope[mid] * (m[mid] - vlow[mid])
-        fp[mid] = self._c_slope[mid] / m[mid] - gm / m[mid] ** 2
-        u = np.divide(vb, mag, out=np.zeros_like(vb), where=mag > 0)
-        k = self._c_k
-        a = k * (f + fp * m / 2.0) - self._c_ynom
-        b = k * fp * m * u**2 / 2.0
-        jb = np.empty((nb, 2, 2))
-        jb[:, 0, 0] = a.real + b.real
-        jb[:, 0, 1] = b.imag - a.imag
-        jb[:, 1, 0] = a.imag + b.imag
-        jb[:, 1, 1] = a.real - b.real
-        # M_real · blockdiag(jb): each 2x2 block scales a pair of columns (as einsum "rjk,jkl->rjl", faster)
-        m3 = self._m_real.reshape(2 * nb, nb, 2)
-        mj = np.empty((2 * nb, nb, 2))
-        mj[:, :, 0] = m3[:, :, 0] * jb[:, 0, 0] + m3[:, :, 1] * jb[:, 1, 0]
-        mj[:, :, 1] = m3[:, :, 0] * jb[:, 0, 1] + m3[:, :, 1] * jb[:, 1, 1]
-        mj = mj.reshape(2 * nb, 2 * nb)
-        try:
-            kmat = np.linalg.inv(np.eye(2 * nb) - mj)
-        except np.linalg.LinAlgError:
+        kmat = _chord_matrix(vb, np.abs(vb) * self._c_inv_vr, self._m_real, self._c_k, self._c_ynom, self._c_vmin,
+                             self._c_vmax, self._c_vlow, self._c_slope, self._c_npq)
+        if kmat is not None:
+            self._chord = kmat
+        return kmat
+
+    def _build_ochord(self, x: np.ndarray) -> np.ndarray | None:
+        """`_build_chord` for `_solve_observed`: at per-unit live-branch voltages ``x``, on M' = D M D^-1.
+
+        The Jacobian of comp' = comp / V_rated with respect to x = vb / V_rated is that of comp with respect to
+        vb (per-branch scalings commute with its 2x2 blocks), so this is D K D^-1 of the volts chord.
+        The load laws are rotation covariant (comp(v·r) = comp(v)·r for |r| = 1): at branch voltages turned by
+        r per branch, the Jacobian is R J R^-1 (R = diag(r)), exactly so where a whole island turns
+        (off-nominal frequency in the 60 Hz frame); `_solve_observed` steps with R K R^-1, r measured against
+        the unit phasors kept here.
+        """
+        if self._o_m_real is None:
             return None
-        if not np.all(np.isfinite(kmat)):
+        o = self._o
+        mag = np.abs(x)
+        kmat = _chord_matrix(x, mag, self._o_m_real, o.k, o.ynom, o.vmin, o.vmax, o.vlow, o.slope, o.npq)
+        if kmat is None:
             return None
-        self._chord = kmat
-        # The load laws are rotation covariant (comp(v·r) = comp(v)·r for |r| = 1): at branch voltages turned
-        # by r per branch, the Jacobian is D J D^-1 (D = diag(r)), exactly so where a whole island turns
-        # (off-nominal frequency in the 60 Hz frame). `solve_observed` steps with D K D^-1, r measured against
-        # these unit phasors (divided by V_rated, as the per-unit magnitude it divides by).
-        self._chord_cu = u.conj()
+        self._ochord = kmat
+        self._ochord_cu = np.divide(x, mag, out=np.zeros_like(x), where=mag > 0).conj()
         self._rot = (None, None)
-        # the same chord for per-unit branch voltages (`_solve_observed`): D K D^-1, D = 1/V_rated per component
-        d2 = np.repeat(self._c_inv_vr, 2)
-        self._chord_pu = (kmat, kmat * d2[:, None] * (1.0 / d2)[None, :])
         return kmat
 
     # ----- solve
@@ -670,17 +799,20 @@ class NetworkSolver:
 
     def solve_observed(
         self, injections: np.ndarray, *, energized: np.ndarray, vb0: np.ndarray | None = None,
-        shunt_nodes_only: bool = False, fp_errstate: bool = True, compact: bool = False, refine: bool = True,
+        basis: _Basis | None = None, shunt_nodes_only: bool = False, fp_errstate: bool = True, compact: bool = False,
+        refine: bool = True,
     ) -> BranchSolution:
         """`solve` returning only the observed node voltages and the load-branch voltages (the hot path).
 
-        The fixed point is the same as `solve`'s; ``vb0`` (branch voltages, e.g. ``BranchSolution.vb`` of the
-        previous solve) warm-starts it.  Skipping the full node-voltage product (nodes × branches) is most of
+        The fixed point is the same as `solve`'s; ``vb0`` warm-starts it: branch voltages in volts over all
+        PQ/I load branches (e.g. `branch_voltages`, ``BranchSolution.vb``), or, given ``basis``, in those
+        coordinates (``BranchSolution.x`` / ``x_ref`` with their ``basis``: no conversion while the
+        factorisation is unchanged).  Skipping the full node-voltage product (nodes × branches) is most of
         the saving; `BranchSolution.full` does it on demand.  ``shunt_nodes_only``: the caller guarantees
         that currents are injected only at nodes carrying a shunt (skips the check for new injection nodes);
         ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings;
         ``compact``: ``injections`` are given at the ``sources`` nodes of `observe` only (in that order);
-        ``refine=False``: ``BranchSolution.vb_ref`` is ``vb`` (the caller does not extrapolate from it).
+        ``refine=False``: ``BranchSolution.x_ref`` is ``x`` (the caller does not extrapolate from it).
         """
         n = self.n_nodes
         if compact and self._src is None:
@@ -689,31 +821,35 @@ class NetworkSolver:
             return BranchSolution(np.zeros(self._obs.size, dtype=complex), np.zeros(self._c_a.size, dtype=complex),
                                   0, math.inf, False,
                                   (np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex),
-                                   np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex), None))
+                                   np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex), None),
+                                  self._sparse_basis)
         if not self._dense:  # large feeders: the sparse iteration, then pick the observed values
             if compact:
                 full_inj = np.zeros(n, dtype=complex)
                 full_inj[self._src] = injections
                 injections = full_inj
+            if vb0 is not None and basis is not None:
+                vb0 = basis.to_volts(vb0)
             en = None if self._all_live else self._en_f
             res = self._solve_sparse(injections, en, None, vb0=vb0)
             zero = np.zeros((n, 0), dtype=complex)
             return BranchSolution(res.v[self._obs], self.branch_voltages(res.v), res.iterations, res.residual,
                                   res.converged, (zero, np.zeros(0, dtype=complex), zero,
-                                                  np.zeros(0, dtype=complex), None), v_full=res.v)
+                                                  np.zeros(0, dtype=complex), None), self._sparse_basis, v_full=res.v)
         if fp_errstate:
             with np.errstate(all="ignore"):
-                return self._solve_observed(injections, vb0, shunt_nodes_only, compact, refine)
-        return self._solve_observed(injections, vb0, shunt_nodes_only, compact, refine)
+                return self._solve_observed(injections, vb0, basis, shunt_nodes_only, compact, refine)
+        return self._solve_observed(injections, vb0, basis, shunt_nodes_only, compact, refine)
 
-    def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, shunt_nodes_only: bool,
-                        compact: bool = False, refine: bool = True) -> BranchSolution:
+    def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, basis: _Basis | None,
+                        shunt_nodes_only: bool, compact: bool = False, refine: bool = True) -> BranchSolution:
         """`solve_observed`'s fixed point (dense mode), under the caller's floating-point error state.
 
-        The same iteration as `solve` (load law, fixed-point image, chord steps), written with preallocated
-        buffers to keep the number of numpy calls per iteration low (76 branches: call overhead dominates).
-        The chord steps compensate the rotation of the branch voltages since the chord was built (see
-        `_build_chord`) and rebuild it when it stops contracting well; neither changes the fixed point.
+        The same iteration as `solve` (load law, fixed-point image, chord steps) on the live branches in
+        per-unit coordinates (see `_prepare_observed`), written with preallocated buffers to keep the number of
+        numpy calls per iteration low (tens of branches: call overhead dominates).  The chord steps compensate
+        the rotation of the branch voltages since the chord was built (see `_build_ochord`) and rebuild it
+        when it stops contracting well; neither changes the fixed point.
         """
         if compact:
             if not self._obs_ready:
@@ -735,15 +871,22 @@ class NetworkSolver:
                 inj_s = inj_s * self._en_s
             big = self._big
             big_full = self._big_full
-        nb = self._c_a.size
+        bas = self._basis
+        o = self._o
+        nb = o.k.size  # (live branches)
         ns = inj_s.size
         u = np.empty(ns + nb, dtype=complex)  # [injections; comp']: r = big @ u is [x_lin + M' comp'; v_obs]
         u[:ns] = inj_s
         comp = u[ns:]
-        x = np.zeros(nb, dtype=complex) if vb0 is None else vb0 * self._ivr_en  # (masked on dead branches)
-        k, ynom = self._c_k, self._c_ynom
-        vmin, vmax, npq = self._c_vmin, self._c_vmax, self._c_npq
-        vlow, slope, c1 = self._c_vlow, self._c_slope, self._c_low_c1
+        if vb0 is None:
+            x = np.zeros(nb, dtype=complex)
+        elif basis is bas:
+            x = vb0  # (never written in place)
+        else:
+            x = bas.from_volts(vb0 if basis is None else basis.to_volts(vb0))
+        k, ynom = o.k, o.ynom
+        vmin, vmax, npq = o.vmin, o.vmax, o.npq
+        vlow, slope, c1 = o.vlow, o.slope, o.c1
         by_min = self._low_by_min
         m, f, low, t, fx, dv = self._buf
         f_pq = f[:npq]
@@ -751,12 +894,7 @@ class NetworkSolver:
         g = x
         residual = 0.0 if nb == 0 else math.inf
         converged = nb == 0
-        chord = self._chord
-        chord_pu = None
-        if chord is not None:
-            chord_pu = self._chord_pu[1] if self._chord_pu[0] is chord else None
-            if chord_pu is None:
-                chord = None
+        chord = self._ochord
         rot, rot_c = self._rot
         self._rot_age += 1
         if self._rot_age > _ROT_REUSE:
@@ -800,58 +938,57 @@ class NetworkSolver:
             if residual < tol:
                 converged = True
                 break
-            if chord_pu is not None and residual < prev:
+            if chord is not None and residual < prev:
                 if stepped and residual > _CHORD_REFRESH * prev and not built:
                     # the last chord step contracted poorly: Jacobian at the present iterate
                     built = True
-                    if self._build_chord(x * self._c_vr) is not None:
-                        chord_pu = self._chord_pu[1]
+                    if self._build_ochord(x) is not None:
+                        chord = self._ochord
                         rot = None
                 if rot is None:
                     rot, rot_c = self._rotation(x, m)
-                # chord (frozen-Jacobian Newton) step on F(x) = x - G(x): x -= D K' D^-1 F
+                # chord (frozen-Jacobian Newton) step on F(x) = x - G(x): x -= R K R^-1 F
                 np.multiply(fx, rot_c, out=fx)
-                dx = (chord_pu @ fx.view(np.float64)).view(np.complex128)
+                dx = (chord @ fx.view(np.float64)).view(np.complex128)
                 dx *= rot
                 x = x - dx
                 stepped = True
                 continue
-            if chord_pu is not None:  # not contracting: finish with the plain fixed point
-                chord_pu = None
-                self._chord = None
+            if chord is not None:  # not contracting: finish with the plain fixed point
+                chord = None
+                self._ochord = None
             x = g
             if (
-                self._m_real is not None
+                self._o_m_real is not None
                 and self.use_chord
-                and self._chord is None
+                and self._ochord is None
                 and not built
                 and residual < _CHORD_BUILD_PU
             ):
                 built = True
-                if self._build_chord(x * self._c_vr) is not None:
-                    chord_pu = self._chord_pu[1]
+                if self._build_ochord(x) is not None:
+                    chord = self._ochord
                     rot = None
-        if r is None:  # (no load branches)
+        if r is None:  # (no live load branches)
             r = big @ u
         v_obs = r[nb:]  # (the energised mask is folded into the observed rows)
-        vb_out = g * self._vr_en
+        if self._obs_rep is not None:
+            v_obs = v_obs[self._obs_rep]
         # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse; the branch
         # voltages are finite when converged: a non-finite one makes the residual non-finite)
         if converged and not cmath.isfinite(_sum(v_obs)):
             converged = False
-        sol = BranchSolution(v_obs, vb_out, it, residual, converged, (big_full, u, None, comp, None))
-        if refine and converged and chord_pu is not None and residual > _REFINE_ABOVE * tol:
+        sol = BranchSolution(v_obs, g, it, residual, converged, (big_full, u, None, comp, None), bas)
+        if refine and converged and chord is not None and residual > _REFINE_ABOVE * tol:
             # G(x) is off the fixed point by M J (x - x*), a fixed fraction of the warm start's error: a
             # caller extrapolating warm starts from such solutions would feed that error back (and a cubic
-            # extrapolation amplifies it), so it gets x - D K D^-1 F(x), accurate to the chord's error
+            # extrapolation amplifies it), so it gets x - R K R^-1 F(x), accurate to the chord's error
             if rot is None:
                 rot, rot_c = self._rotation(x, m)
             np.multiply(fx, rot_c, out=fx)
-            dx = (chord_pu @ fx.view(np.float64)).view(np.complex128)
+            dx = (chord @ fx.view(np.float64)).view(np.complex128)
             dx *= rot
-            x = x - dx
-            x *= self._vr_en
-            sol.vb_ref = x
+            sol.x_ref = x - dx
         return sol
 
     def _rotation(self, vb: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -860,7 +997,7 @@ class NetworkSolver:
 
         0 on branches dead then or now.  Kept for the next few solves (it drifts by ~Δf·2π·dt per step).
         """
-        rot = vb * self._chord_cu
+        rot = vb * self._ochord_cu
         rot /= m + 1e-300  # (vb per unit, m = |vb|)
         self._rot = rot, rot.conjugate()
         self._rot_age = 0
