@@ -416,7 +416,7 @@ class GridSim:
         self.collapse_t_ns: int | None = None
         self.collapse_reason: str | None = None
 
-        self._energized = np.asarray(network.energized(self._vs_nodes), dtype=bool)
+        self._energized = self._read_only(network.energized(self._vs_nodes))
         v = self._initialize(gfms, dgs, gfls)
         # the step works on the observed nodes (sources, monitored buses) and the load-branch voltages only;
         # the full node voltages are computed on demand (``voltages``)
@@ -468,6 +468,13 @@ class GridSim:
         self._outputs = self._make_outputs()
 
     # ---- set-up helpers ------------------------------------------------------------------------------
+    @staticmethod
+    def _read_only(energized: Any) -> np.ndarray:
+        """A read-only copy of an energised mask (lets the solver recognise an unchanged mask by identity)."""
+        en = np.array(energized, dtype=bool)
+        en.flags.writeable = False
+        return en
+
     def _nodes(self, bus: str) -> np.ndarray:
         nodes = np.asarray(self.network.bus_nodes(bus), dtype=np.int64)
         if nodes.shape != (3,):
@@ -659,13 +666,14 @@ class GridSim:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
 
-    def _injections_src(self) -> np.ndarray:
-        """The Norton currents at ``_src_nodes`` (the compact injection vector of the fast path)."""
+    def _injections_src(self) -> list[complex]:
+        """The Norton currents at ``_src_nodes`` (the compact injection vector of the fast path), as a flat list
+        (the solver copies it into its own vector: one conversion; a flat list converts ~2x faster than rows)."""
         flat: list[complex] = []
         for b in self._banks:
             for row in b.norton_rows():
                 flat += row
-        return np.array(flat, dtype=complex)  # (a flat list converts ~2x faster than nested rows)
+        return flat
 
     @property
     def _v(self) -> np.ndarray:
@@ -757,7 +765,7 @@ class GridSim:
             ev = self._events.pop(0)
             if isinstance(ev, SwitchEvent):
                 self.network.set_switch(ev.switch, ev.closed)
-                self._energized = np.asarray(self.network.energized(self._vs_nodes), dtype=bool)
+                self._energized = self._read_only(self.network.energized(self._vs_nodes))
                 changed = True
             elif isinstance(ev, LoadStep):
                 self.solver.set_load_scale(ev.load, ev.p_scale, ev.q_scale)

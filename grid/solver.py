@@ -40,7 +40,7 @@ ANTIFLOAT_SIEMENS = 1e-9
 # 1e6 S switch admittances, a truly floating island gives ~1e-20 or an exact zero
 _SINGULAR_PIVOT_RATIO = 1e-18
 _max = np.maximum.reduce
-_sum = np.add.reduce
+_dot = np.dot
 # build the chord Jacobian once the plain fixed point is this close (pu); nearer the solution it is more exact
 _CHORD_BUILD_PU = 1e-2
 # the chord matrix is (2 x branches)^2 real numbers: beyond this many PQ/I branches, plain fixed point only
@@ -288,6 +288,7 @@ class NetworkSolver:
         self._shunt_version = 0
         self._zload_version = 0
         self._factor_key: tuple[object, ...] | None = None
+        self._factor_en: np.ndarray | None = None  # the energised array of the last `_ensure_factor` hit
         self._lu: object = None
         self._chord: np.ndarray | None = None
         self._m_real: np.ndarray | None = None
@@ -452,10 +453,17 @@ class NetworkSolver:
         return sp.csc_matrix((v, (r, c)), shape=(n, n))
 
     def _ensure_factor(self, energized: np.ndarray) -> bool:
+        fk = self._factor_key
+        # (fast path: the very array of the present factorisation, read-only so that it cannot have changed)
+        if energized is self._factor_en and fk is not None and not energized.flags.writeable and (
+                fk[0] == self.network.version and fk[1] == self._shunt_version and fk[2] == self._zload_version):
+            return True
         key = (self.network.version, self._shunt_version, self._zload_version, energized.tobytes())
-        if key == self._factor_key:
+        if key == fk:
+            self._factor_en = energized
             return True
         self._factor_key = None
+        self._factor_en = None
         n = self.n_nodes
         self._en_f = energized.astype(float)
         self._all_live = bool(energized.all())
@@ -475,6 +483,7 @@ class NetworkSolver:
         self._dense = self._c_a.size <= self.dense_limit
         if not self._dense:
             self._factor_key = key
+            self._factor_en = energized
             return True
         # Precomputed responses so that `solve` iterates in the (small) space of PQ/I load branches:
         #   V = Z rhs + W comp,  W = Z C  (C: branch incidence),  vb = vb(Z rhs) + M comp,  M = W[a] - W[b]
@@ -486,6 +495,7 @@ class NetworkSolver:
         self._m_real = _interleaved(self._m) if self._c_a.size <= _CHORD_BRANCH_LIMIT else None
         self._set_injection_nodes(np.concatenate([self._inj_nodes, *[i for i, _ in self._shunts.values()]]))
         self._factor_key = key
+        self._factor_en = energized
         return True
 
     def _set_injection_nodes(self, nodes: np.ndarray) -> None:
@@ -592,8 +602,9 @@ class NetworkSolver:
         self._o_m_real = _interleaved(m_pu) if self._m_real is not None and nl <= _CHORD_BRANCH_LIMIT else None
         self._ochord = None
         self._rot = (None, None)
-        self._buf = (np.empty(nl), np.empty(nl), np.empty(nl, dtype=bool), np.empty(nl), np.empty(nl, dtype=complex),
-                     np.empty(nl))
+        f = np.empty(nl)
+        self._buf = (np.empty(nl), f, np.empty(nl, dtype=bool), np.empty(nl), np.empty(nl, dtype=complex),
+                     np.empty(nl), f[:self._o.npq])
         # With vminpu < 1 and vlowpu < vminpu (slope > 1) the below-vminpu factor slope + c1 / max(m, vlow)
         # rises with m while the band factor falls, and they meet at vminpu: the load law is then the smaller
         # of the two on every branch (no mask needed); else the masked form
@@ -811,7 +822,8 @@ class NetworkSolver:
         the saving; `BranchSolution.full` does it on demand.  ``shunt_nodes_only``: the caller guarantees
         that currents are injected only at nodes carrying a shunt (skips the check for new injection nodes);
         ``fp_errstate=False``: the caller already suppresses numpy's overflow/invalid/divide warnings;
-        ``compact``: ``injections`` are given at the ``sources`` nodes of `observe` only (in that order);
+        ``compact``: ``injections`` are given at the ``sources`` nodes of `observe` only (in that order; an
+        array or a list of numbers);
         ``refine=False``: ``BranchSolution.x_ref`` is ``x`` (the caller does not extrapolate from it).
         """
         n = self.n_nodes
@@ -874,7 +886,7 @@ class NetworkSolver:
         bas = self._basis
         o = self._o
         nb = o.k.size  # (live branches)
-        ns = inj_s.size
+        ns = len(inj_s)
         u = np.empty(ns + nb, dtype=complex)  # [injections; comp']: r = big @ u is [x_lin + M' comp'; v_obs]
         u[:ns] = inj_s
         comp = u[ns:]
@@ -885,11 +897,10 @@ class NetworkSolver:
         else:
             x = bas.from_volts(vb0 if basis is None else basis.to_volts(vb0))
         k, ynom = o.k, o.ynom
-        vmin, vmax, npq = o.vmin, o.vmax, o.npq
+        vmin, vmax = o.vmin, o.vmax
         vlow, slope, c1 = o.vlow, o.slope, o.c1
         by_min = self._low_by_min
-        m, f, low, t, fx, dv = self._buf
-        f_pq = f[:npq]
+        m, f, low, t, fx, dv, f_pq = self._buf
         r = None
         g = x
         residual = 0.0 if nb == 0 else math.inf
@@ -974,9 +985,9 @@ class NetworkSolver:
         v_obs = r[nb:]  # (the energised mask is folded into the observed rows)
         if self._obs_rep is not None:
             v_obs = v_obs[self._obs_rep]
-        # (a sum is non-finite iff an element is, short of overflowing ~1e308 V, itself a collapse; the branch
-        # voltages are finite when converged: a non-finite one makes the residual non-finite)
-        if converged and not cmath.isfinite(_sum(v_obs)):
+        # (Σ v² is non-finite iff an element is, short of overflowing at ~1e154 V, itself a collapse; the
+        # branch voltages are finite when converged: a non-finite one makes the residual non-finite)
+        if converged and not cmath.isfinite(_dot(v_obs, v_obs)):
             converged = False
         sol = BranchSolution(v_obs, g, it, residual, converged, (big_full, u, None, comp, None), bas)
         if refine and converged and chord is not None and residual > _REFINE_ABOVE * tol:
