@@ -296,24 +296,26 @@ class GfmBank(MeasuredRows):
         pred = []
         exp = cmath.exp
         self._rows = None
-        for k in range(self.n):
+        # (the bank's lists as locals: an attribute lookup per use costs more than the arithmetic it feeds)
+        xs, inorton, meas, e_mags, dws = self._x, self._inorton, self._meas, self._e_mag, self._dw
+        limited, vsets, psets = self._limited, self._vset, self._pset
+        for k, (x, kc, vk) in enumerate(zip(xs, self._kc, vl, strict=True)):
             (tp, tq, tv, mp, mq, kpv, kiv, e_max, e_min, kppmax, kipmax, w_lim, pmax, pmin, kpqmax, kiqmax, qmax,
-             qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = self._kc[k]
-            x = self._x[k]
+             qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = kc
             # unfiltered P, Q, mean |V| at the terminal (as `_measure_k`)
-            ia, ib, ic = self._inorton[k]
-            vk = vl[k]
+            ia, ib, ic = inorton[k]
             va, vb, vc = vk
-            sm = (va * (ia - yf * va).conjugate() + vb * (ib - yf * vb).conjugate()
-                  + vc * (ic - yf * vc).conjugate())
+            ya, yb, yc = yf * va, yf * vb, yf * vc
+            sm = va * (ia - ya).conjugate() + vb * (ib - yb).conjugate() + vc * (ic - yc).conjugate()
             m0, m1, m2 = sm.real * inv_s, sm.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb
-            self._meas[k] = [m0, m1, m2]
-            dfp = (m0 - x[0]) / tp
-            dfq = (m1 - x[1]) / tq
-            dfv = (m2 - x[2]) / tv
-            fp = x[0] + dt * dfp
-            fq = x[1] + dt * dfq
-            fv = x[2] + dt * dfv
+            meas[k] = [m0, m1, m2]
+            x0, x1, x2 = x[0], x[1], x[2]
+            dfp = (m0 - x0) / tp
+            dfq = (m1 - x1) / tq
+            dfv = (m2 - x2) / tv
+            fp = x0 + dt * dfp
+            fq = x1 + dt * dfq
+            fv = x2 + dt * dfv
             # PI rows: Qmax, Qmin (ΔV, driven by q), Pmax, Pmin (Δω, driven by p)
             u0, u1, u2, u3 = qmax - fq, qmin - fq, pmax - fp, pmin - fp
             d0, d1, d2, d3 = kiqmax * u0, kiqmax * u1, kipmax * u2, kipmax * u3
@@ -325,31 +327,32 @@ class GfmBank(MeasuredRows):
             h2 = -w_lim if h2 < -w_lim else 0.0 if h2 > 0.0 else h2
             h3 = x[6] + dt * d3
             h3 = 0.0 if h3 < 0.0 else w_lim if h3 > w_lim else h3
-            ya = h0 + kpqmax * u0
-            yb = h1 + kpqmax * u1
-            y01 = ((-v_lim if ya < -v_lim else 0.0 if ya > 0.0 else ya)
-                   + (0.0 if yb < 0.0 else v_lim if yb > v_lim else yb))
-            ya = h2 + kppmax * u2
-            yb = h3 + kppmax * u3
-            y23 = ((-w_lim if ya < -w_lim else 0.0 if ya > 0.0 else ya)
-                   + (0.0 if yb < 0.0 else w_lim if yb > w_lim else yb))
-            u_v = self._vset[k] - mq * fq + y01 - fv
+            y0 = h0 + kpqmax * u0
+            y1 = h1 + kpqmax * u1
+            y01 = ((-v_lim if y0 < -v_lim else 0.0 if y0 > 0.0 else y0)
+                   + (0.0 if y1 < 0.0 else v_lim if y1 > v_lim else y1))
+            y0 = h2 + kppmax * u2
+            y1 = h3 + kppmax * u3
+            y23 = ((-w_lim if y0 < -w_lim else 0.0 if y0 > 0.0 else y0)
+                   + (0.0 if y1 < 0.0 else w_lim if y1 > w_lim else y1))
+            u_v = vsets[k] - mq * fq + y01 - fv
             d_v = kiv * u_v
             x_v_h = x[7] + dt * d_v
             x_v_h = e_min if x_v_h < e_min else e_max if x_v_h > e_max else x_v_h
             e_mag = x_v_h + kpv * u_v
             e_mag = e_min if e_mag < e_min else e_max if e_mag > e_max else e_mag
-            dw = mp * (self._pset[k] - fp) + y23
+            dw = mp * (psets[k] - fp) + y23
             pred.append((dfp, dfq, dfv, fp, fq, fv, d0, d1, d2, d3, d_v, dw))
-            self._e_mag[k] = e_mag
-            self._dw[k] = dw
+            e_mags[k] = e_mag
+            dws[k] = dw
             a = e_scale * e_mag  # (as `_set_source_k`, then the Imax check of `_limit_k`)
-            na, nb, nc = a * exp(1j * (x[8] + dt * dw)), a * exp(1j * (x[9] + dt * dw)), a * exp(1j * (x[10] + dt * dw))
-            self._inorton[k] = (na, nb, nc)
-            if abs(na - yf * va) > i_lim or abs(nb - yf * vb) > i_lim or abs(nc - yf * vc) > i_lim:
+            ddw = dt * dw
+            na, nb, nc = a * exp(1j * (x[8] + ddw)), a * exp(1j * (x[9] + ddw)), a * exp(1j * (x[10] + ddw))
+            inorton[k] = (na, nb, nc)
+            if abs(na - ya) > i_lim or abs(nb - yb) > i_lim or abs(nc - yc) > i_lim:
                 self._limit_k(k, vk)
             else:
-                self._limited[k] = False
+                limited[k] = False
         self._pred = pred
 
     def correct(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
@@ -363,18 +366,18 @@ class GfmBank(MeasuredRows):
         exp = cmath.exp
         rows = []
         c2pi = 2.0 * math.pi
-        for k in range(self.n):
+        xs, inorton, meas, e_mags, dws = self._x, self._inorton, self._meas, self._e_mag, self._dw
+        limited, vsets, psets = self._limited, self._vset, self._pset
+        for k, (x, kc, vk, pk) in enumerate(zip(xs, self._kc, vl, pred, strict=True)):
             (tp, tq, tv, mp, mq, kpv, kiv, e_max, e_min, kppmax, kipmax, w_lim, pmax, pmin, kpqmax, kiqmax, qmax,
-             qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = self._kc[k]
-            x = self._x[k]
-            dfp0, dfq0, dfv0, fp_h, fq_h, fv_h, d00, d10, d20, d30, d_v0, dw0 = pred[k]
-            ia, ib, ic = self._inorton[k]
-            vk = vl[k]
+             qmin, v_lim, inv_s, inv_3vb, i_lim, e_scale, yf) = kc
+            dfp0, dfq0, dfv0, fp_h, fq_h, fv_h, d00, d10, d20, d30, d_v0, dw0 = pk
+            ia, ib, ic = inorton[k]
             va, vb, vc = vk
-            sm = (va * (ia - yf * va).conjugate() + vb * (ib - yf * vb).conjugate()
-                  + vc * (ic - yf * vc).conjugate())
+            ya, yb, yc = yf * va, yf * vb, yf * vc
+            sm = va * (ia - ya).conjugate() + vb * (ib - yb).conjugate() + vc * (ic - yc).conjugate()
             m0, m1, m2 = sm.real * inv_s, sm.imag * inv_s, (abs(va) + abs(vb) + abs(vc)) * inv_3vb
-            self._meas[k] = [m0, m1, m2]
+            meas[k] = [m0, m1, m2]
             fp = x[0] + h * (dfp0 + (m0 - fp_h) / tp)
             fq = x[1] + h * (dfq0 + (m1 - fq_h) / tq)
             fv = x[2] + h * (dfv0 + (m2 - fv_h) / tv)
@@ -387,32 +390,34 @@ class GfmBank(MeasuredRows):
             x2 = -w_lim if x2 < -w_lim else 0.0 if x2 > 0.0 else x2
             x3 = x[6] + h * (d30 + kipmax * u3)
             x3 = 0.0 if x3 < 0.0 else w_lim if x3 > w_lim else x3
-            ya = x0 + kpqmax * u0
-            yb = x1 + kpqmax * u1
-            y01 = ((-v_lim if ya < -v_lim else 0.0 if ya > 0.0 else ya)
-                   + (0.0 if yb < 0.0 else v_lim if yb > v_lim else yb))
-            ya = x2 + kppmax * u2
-            yb = x3 + kppmax * u3
-            y23 = ((-w_lim if ya < -w_lim else 0.0 if ya > 0.0 else ya)
-                   + (0.0 if yb < 0.0 else w_lim if yb > w_lim else yb))
-            u_v = self._vset[k] - mq * fq + y01 - fv
+            y0 = x0 + kpqmax * u0
+            y1 = x1 + kpqmax * u1
+            y01 = ((-v_lim if y0 < -v_lim else 0.0 if y0 > 0.0 else y0)
+                   + (0.0 if y1 < 0.0 else v_lim if y1 > v_lim else y1))
+            y0 = x2 + kppmax * u2
+            y1 = x3 + kppmax * u3
+            y23 = ((-w_lim if y0 < -w_lim else 0.0 if y0 > 0.0 else y0)
+                   + (0.0 if y1 < 0.0 else w_lim if y1 > w_lim else y1))
+            u_v = vsets[k] - mq * fq + y01 - fv
             x_v = x[7] + h * (d_v0 + kiv * u_v)
             x_v = e_min if x_v < e_min else e_max if x_v > e_max else x_v
             e_mag = x_v + kpv * u_v
             e_mag = e_min if e_mag < e_min else e_max if e_mag > e_max else e_mag
-            dw = mp * (self._pset[k] - fp) + y23
+            pset = psets[k]
+            dw = mp * (pset - fp) + y23
             dth = h * (dw0 + dw)
-            x[:] = [fp, fq, fv, x0, x1, x2, x3, x_v, x[8] + dth, x[9] + dth, x[10] + dth]
-            self._e_mag[k] = e_mag
-            self._dw[k] = dw
+            tha, thb, thc = x[8] + dth, x[9] + dth, x[10] + dth
+            xs[k] = [fp, fq, fv, x0, x1, x2, x3, x_v, tha, thb, thc]
+            e_mags[k] = e_mag
+            dws[k] = dw
             a = e_scale * e_mag
-            na, nb, nc = a * exp(1j * x[8]), a * exp(1j * x[9]), a * exp(1j * x[10])
-            self._inorton[k] = (na, nb, nc)
-            if abs(na - yf * va) > i_lim or abs(nb - yf * vb) > i_lim or abs(nc - yf * vc) > i_lim:
+            na, nb, nc = a * exp(1j * tha), a * exp(1j * thb), a * exp(1j * thc)
+            inorton[k] = (na, nb, nc)
+            if abs(na - ya) > i_lim or abs(nb - yb) > i_lim or abs(nc - yc) > i_lim:
                 self._limit_k(k, vk)
             else:
-                self._limited[k] = False
-            rows.append(((dw + W_REF) / c2pi, m0, m1, m2, self._pset[k]))
+                limited[k] = False
+            rows.append(((dw + W_REF) / c2pi, m0, m1, m2, pset))
         self._rows = rows
 
     def _set_source_k(self, k: int, e_mag: float, tha: float, thb: float, thc: float, vk: list[complex]) -> None:
