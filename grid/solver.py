@@ -9,7 +9,9 @@ Newton) step takes over near the solution. Nothing in `solve` loops over loads i
 iteration runs in the space of the PQ/I load branches only (76 on the IEEE 123 feeder), using responses
 precomputed with the LU. `solve_observed` (the simulation's hot path) applies the chord rotated to the present
 branch-voltage angles (at off-nominal frequency every phasor turns in the 60 Hz frame, which a frozen
-Jacobian of the |V|-dependent load laws does not follow) and rebuilds it when it stops contracting.
+Jacobian of the |V|-dependent load laws does not follow) and rebuilds it when it stops contracting; it iterates
+over the live (energised) load branches only, in per-unit coordinates that the caller keeps for its warm starts
+(`BranchSolution.x` with its ``basis``).
 
 Performance note: small complex matrix-vector products stall in multi-threaded OpenBLAS when the CPU is
 contended; run the grid federate with ``OPENBLAS_NUM_THREADS=1``.
