@@ -68,6 +68,48 @@ __all__ = [
 ]
 
 NS_PER_S = 1_000_000_000
+
+try:  # numpy >= 2: the floating-point error state is a context variable holding an "extobj"
+    from numpy._core._ufunc_config import _extobj_contextvar
+    from numpy._core.umath import _make_extobj
+except ImportError:  # pragma: no cover - other numpy versions: np.errstate
+    _extobj_contextvar = _make_extobj = None
+
+
+class _QuietFp:
+    """``np.errstate(over/invalid/divide="ignore")`` for `GridSim.step`, ~1 µs cheaper per call.
+
+    np.errstate builds its state object on every entry; this one is built once per surrounding state (which
+    it inherits, as np.errstate does) and set/reset directly.  Falls back to np.errstate where numpy's
+    internals differ.
+    """
+
+    __slots__ = ("_cache",)
+
+    def __init__(self) -> None:
+        self._cache: tuple[Any, Any] = (None, None)  # (surrounding state, ours); one tuple: thread-safe swap
+
+    def enter(self) -> Any:
+        if _extobj_contextvar is None:
+            cm = np.errstate(over="ignore", invalid="ignore", divide="ignore")
+            cm.__enter__()
+            return cm
+        cur = _extobj_contextvar.get()
+        base, eo = self._cache
+        if cur is not base:
+            eo = _make_extobj(over="ignore", invalid="ignore", divide="ignore")
+            self._cache = (cur, eo)
+        return _extobj_contextvar.set(eo)
+
+    @staticmethod
+    def exit(token: Any) -> None:
+        if _extobj_contextvar is None:
+            token.__exit__(None, None, None)
+        else:
+            _extobj_contextvar.reset(token)
+
+
+_quiet_fp = _QuietFp()
 _BUS_FREQ_SCALAR_MAX = 12  # monitored nodes up to which the bus-frequency filter runs on Python numbers
 
 
@@ -416,11 +458,13 @@ class GridSim:
         self.collapse_t_ns: int | None = None
         self.collapse_reason: str | None = None
 
-        self._energized = np.asarray(network.energized(self._vs_nodes), dtype=bool)
+        self._energized = self._read_only(network.energized(self._vs_nodes))
         v = self._initialize(gfms, dgs, gfls)
         # the step works on the observed nodes (sources, monitored buses) and the load-branch voltages only;
         # the full node voltages are computed on demand (``voltages``)
         obs = np.concatenate([self._src_nodes, *self._mon_nodes]) if self._mon_nodes else self._src_nodes
+        # (each node once: the monitored buses are mostly the source buses)
+        obs = np.array(list(dict.fromkeys(obs.tolist())), dtype=np.int64)
         # (the fast path only for a solver whose ``solve`` it reproduces; a customised ``solve`` is honoured)
         self._fast = hasattr(solver, "solve_observed") and getattr(
             type(solver), "solve", None) is getattr(type(solver), "observed_solve_base", object())
@@ -439,9 +483,14 @@ class GridSim:
             {"compact": True, "fp_errstate": False} if self._compact
             else {"shunt_nodes_only": True, "fp_errstate": False}
         )
+        # the warm starts live in the solver's coordinates (`BranchSolution.x`, `basis`): per-unit voltages of
+        # the live load branches, valid while the factorisation is (`_solve_obs` converts on a change)
+        self._basis: Any = None
         if self._fast:
             solver.observe(obs, sources=self._src_nodes if self._compact else None)
-            self._vb = solver.branch_voltages(v)
+            self._basis = solver.observed_basis(self._energized)
+            vb = solver.branch_voltages(v)
+            self._vb = vb if self._basis is None else self._basis.from_volts(vb)
             self._vo = v[obs]
         else:
             self._vb = v
@@ -461,6 +510,13 @@ class GridSim:
         self._outputs = self._make_outputs()
 
     # ---- set-up helpers ------------------------------------------------------------------------------
+    @staticmethod
+    def _read_only(energized: Any) -> np.ndarray:
+        """A read-only copy of an energised mask (lets the solver recognise an unchanged mask by identity)."""
+        en = np.array(energized, dtype=bool)
+        en.flags.writeable = False
+        return en
+
     def _nodes(self, bus: str) -> np.ndarray:
         nodes = np.asarray(self.network.bus_nodes(bus), dtype=np.int64)
         if nodes.shape != (3,):
@@ -652,13 +708,14 @@ class GridSim:
                 np.add.at(inj, b.nodes.ravel(), b.i_norton.ravel())
         return inj
 
-    def _injections_src(self) -> np.ndarray:
-        """The Norton currents at ``_src_nodes`` (the compact injection vector of the fast path)."""
+    def _injections_src(self) -> list[complex]:
+        """The Norton currents at ``_src_nodes`` (the compact injection vector of the fast path), as a flat list
+        (the solver copies it into its own vector: one conversion; a flat list converts ~2x faster than rows)."""
         flat: list[complex] = []
         for b in self._banks:
             for row in b.norton_rows():
                 flat += row
-        return np.array(flat, dtype=complex)  # (a flat list converts ~2x faster than nested rows)
+        return flat
 
     @property
     def _v(self) -> np.ndarray:
@@ -689,16 +746,33 @@ class GridSim:
             # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
             inj = self._injections_src() if self._compact else self._injections()
             opts = self._solve_opts
-            res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, refine=refine, **opts)
+            basis = self._basis
+            res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, basis=basis, refine=refine,
+                                             **opts)
             if not res.converged and retry is not None:
-                res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(), refine=refine, **opts)
+                res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(), basis=basis,
+                                                 refine=refine, **opts)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
         if not res.converged:
             self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
             return None
+        if res.basis is not self._basis:
+            self._rebase(res.basis)
         return res
+
+    def _rebase(self, basis: Any) -> None:
+        """The solver's coordinates changed (a new factorisation): convert the latest solutions, restart the
+        warm-start histories."""
+        old = self._basis
+        for name in ("_vb", "_vb_prev"):
+            x = getattr(self, name)
+            setattr(self, name, basis.from_volts(x if old is None else old.to_volts(x)))
+        self._basis = basis
+        if self._hist.shape[1:] != self._vb.shape:
+            self._init_warm_start()
+        self._hn = self._dn = 0
 
     def _linear_start(self) -> np.ndarray:
         """The plain predictor warm start: linear extrapolation of the last two step solutions."""
@@ -733,7 +807,7 @@ class GridSim:
             ev = self._events.pop(0)
             if isinstance(ev, SwitchEvent):
                 self.network.set_switch(ev.switch, ev.closed)
-                self._energized = np.asarray(self.network.energized(self._vs_nodes), dtype=bool)
+                self._energized = self._read_only(self.network.energized(self._vs_nodes))
                 changed = True
             elif isinstance(ev, LoadStep):
                 self.solver.set_load_scale(ev.load, ev.p_scale, ev.q_scale)
@@ -778,13 +852,16 @@ class GridSim:
                 self._schedule(ev)
         self._pending_trips = []
         # overflow/invalid values during a collapse become NaN and are reported by _check_collapse
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        token = _quiet_fp.enter()
+        try:
             while self.t_ns < t_ns and not self.collapsed:
                 try:
                     self._one_step()
                 except (OverflowError, ZeroDivisionError, ValueError) as exc:
                     # the scalar device kernels (Python floats) raise where numpy would return inf/NaN
                     self._collapse(f"device model failed: {exc}")
+        finally:
+            _quiet_fp.exit(token)
         self._outputs = self._make_outputs()
         return self._outputs
 
@@ -823,7 +900,7 @@ class GridSim:
             sol = self._solve_obs(self._vb)
             if sol is None:
                 return
-            self._vb = self._vb_prev = sol.vb if fast else sol  # (no extrapolation across a discontinuity)
+            self._vb = self._vb_prev = sol.x if fast else sol  # (no extrapolation across a discontinuity)
             self._vo = sol.v_obs if fast else sol
             self._vl = self._vo.tolist()
             self._hn = self._dn = 0
@@ -833,14 +910,18 @@ class GridSim:
         # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
         # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions
         hn = self._hn
+        basis = self._basis
         if hn >= 2:
             sol = self._solve_obs(self._pcoef[min(hn, 4)][self._hi] @ self._hist, self._linear_start)
         else:
             sol = self._solve_obs(self._linear_start())
         if sol is None:
             return
-        vb_p = sol.vb if fast else sol
-        ref_p = sol.vb_ref if fast else sol
+        if self._basis is not basis:  # (a new factorisation: `_solve_obs` restarted the histories)
+            hn = 0
+            basis = self._basis
+        vb_p = sol.x if fast else sol
+        ref_p = sol.x_ref if fast else sol
         vl = (sol.v_obs if fast else sol).tolist()
         for b, idx in self._bank_rows:
             b.correct([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
@@ -855,12 +936,13 @@ class GridSim:
             sol = self._solve_obs(vb_p, refine=False)
         if sol is None:
             return
-        vb_c = sol.vb if fast else sol
-        hi, di = self._hi, self._di
-        self._hist[hi] = ref_p
-        np.subtract(vb_c, ref_p, out=self._dhist[di])
-        self._hi, self._hn = (hi + 1) % 4, hn + 1
-        self._di, self._dn = (di + 1) % 2, dn + 1
+        vb_c = sol.x if fast else sol
+        if self._basis is basis:
+            hi, di = self._hi, self._di
+            self._hist[hi] = ref_p
+            np.subtract(vb_c, ref_p, out=self._dhist[di])
+            self._hi, self._hn = (hi + 1) % 4, hn + 1
+            self._di, self._dn = (di + 1) % 2, dn + 1
         self._vb_prev = self._vb
         self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol
