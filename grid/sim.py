@@ -72,7 +72,17 @@ NS_PER_S = 1_000_000_000
 try:  # numpy >= 2: the floating-point error state is a context variable holding an "extobj"
     from numpy._core._ufunc_config import _extobj_contextvar
     from numpy._core.umath import _make_extobj
-except ImportError:  # pragma: no cover - other numpy versions: np.errstate
+
+    # private API: used only if it behaves as np.errstate does here (checked once, at import)
+    _before = np.geterr()
+    _tok = _extobj_contextvar.set(_make_extobj(over="ignore", invalid="ignore", divide="ignore"))
+    try:
+        _inside = np.geterr()
+    finally:
+        _extobj_contextvar.reset(_tok)
+    if _inside != {**_before, "over": "ignore", "invalid": "ignore", "divide": "ignore"} or np.geterr() != _before:
+        raise ImportError("numpy's error-state internals differ")
+except Exception:  # pragma: no cover - other numpy versions: np.errstate
     _extobj_contextvar = _make_extobj = None
 
 

@@ -307,3 +307,15 @@ def test_solver_failure_during_the_run_is_a_collapse(failure: str) -> None:
     assert out.collapsed
     assert ("did not converge" if failure == "not_converged" else "singular") in out.collapse_reason
     assert 0 < out.collapse_t_ns < 100 * MS
+
+
+def test_step_quiets_fp_errors_inside_and_restores_the_callers_state() -> None:
+    """GridSim.step sets numpy's error state through numpy internals (cheaper than np.errstate): the caller's
+    state, whatever it is, must be exactly as before afterwards."""
+    net = NetworkBuilder().add_bus("b", V_LN).add_load("ld", "b", 20e3, 0.0, model=1).build()
+    sim = _sim(net, [GfmSource("g", "b", GfmParams(rated_power_va=200e3))])
+    for state in ("raise", "warn"):
+        with np.errstate(all=state):
+            before = np.geterr()
+            sim.step(sim.outputs.t_ns + MS)
+            assert np.geterr() == before
