@@ -27,6 +27,9 @@ description: IEEE 123 networked MG2+MG3 (3 DGs, 1 GFM 75 kVA, 3 GFLs), islanding
 stop_time: 20s
 seed: 1
 timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
+recorder_nice: 10         # CPU priority: the recorder and the DAC agent (below) yield to the grid federate, which
+                          # every step waits for; 2-core VM, alternating runs: ~-12 % wall (7.3-8.0 s vs 8.5-9.0 s),
+                          # also beside a competing CPU hog (12.9-13.9 vs 14.7-15.6 s). 0 = normal priority.
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below
@@ -83,6 +86,7 @@ federates:
   dac-gfm2:
     kind: dac
     period: 1ms               # every grid step (the paper's DAC runs with the inverter)
+    nice: 10                  # off the critical path (its reply is needed one step later): see recorder_nice
     params:
       gfm: gfm2
       p_star0: 0.5            # no secondary in IV-C: P* is the initial dispatch throughout

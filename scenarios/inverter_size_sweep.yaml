@@ -42,6 +42,7 @@ description: Fig. 9 sweep of the GFM rating on the black-start case; IEEE 123 ne
 stop_time: 20s
 seed: 1
 timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
+recorder_nice: 10         # as in black_start.yaml: recorder and DAC agent yield to the grid federate
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below
@@ -105,6 +106,7 @@ federates:
   dac-gfm2:
     kind: dac
     period: 1ms               # every grid step (the paper's DAC runs with the inverter)
+    nice: 10                  # off the critical path (its reply is needed one step later): see recorder_nice
     params:
       gfm: gfm2
       p_star0: 0.5            # no secondary in IV-C: P* is the initial dispatch throughout
