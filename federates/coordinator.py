@@ -299,11 +299,15 @@ class Coordinator:
 
 
 def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """CPU seconds per federate from their "done" messages (absent or malformed numbers are left out)."""
+    """CPU seconds (and nice value) per federate from their "done" messages; malformed numbers are left out."""
     out: dict[str, dict[str, float]] = {}
     for name, msg in done.items():
-        row = {k: float(msg[src]) for k, src in (("process", "cpu_s"), ("main_thread", "main_cpu_s"), ("nice", "nice"))
-               if isinstance(msg.get(src), int | float) and not isinstance(msg.get(src), bool)}
+        row: dict[str, float] = {}
+        fields = (("process", "cpu_s", float), ("main_thread", "main_cpu_s", float), ("nice", "nice", int))
+        for key, src, kind in fields:
+            v = msg.get(src)
+            if isinstance(v, int | float) and not isinstance(v, bool):
+                row[key] = kind(v)
         if row:
             out[name] = row
     return out

@@ -43,7 +43,7 @@ def _spec_for(scenario: Scenario, name: str) -> Any:
     from .scenario import FederateSpec
 
     if name == RECORDER and scenario.record:
-        return FederateSpec(kind="recorder", period=scenario.stop_time)
+        return FederateSpec(kind="recorder", period=scenario.stop_time, nice=scenario.recorder_nice)
     spec = scenario.active().get(name)
     if spec is None:
         raise ScenarioError(
@@ -123,7 +123,7 @@ def run_federate(
     scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
     app = build_app(scenario, name, out_dir)
     spec = _spec_for(scenario, name)
-    lower_priority(scenario.recorder_nice if name == RECORDER and scenario.record else spec.nice)
+    lower_priority(spec.nice)
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
     try:
