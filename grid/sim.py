@@ -1105,7 +1105,7 @@ class GridSim:
         np.hypot(blk[n:2 * n], blk[2 * n:3 * n], out=blk[7 * n:])
         f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = blk.reshape(8, n)
         online = self._all_online.copy()
-        if self._gfl_span is not None:
+        if self._gfl_span is not None and not self.gfl.ride._quiet:  # (quiet: every GFL online)
             online[self._gfl_span] = self.gfl.ride.online
         fl = self._f_node if type(self._f_node) is list else self._f_node.tolist()
         bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
