@@ -364,12 +364,12 @@ class DieselBank(MeasuredRows):
         rows = list(self._inorton)
         out_rows = []
         c2pi = 2.0 * math.pi
-        for k, (xk, (va, vb, vc), consts, (ja, jb, jc), rot, edq, bk) in enumerate(zip(
-                x, v, self._kall, self._inorton, self._rot, self._edq, base, strict=True)):
+        for k, (xk, (va, vb, vc), consts) in enumerate(zip(x, v, self._kall, strict=True)):
             (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17, c18, c19, c20,
              c21, sb, vb3, ib3, r_pe, r_valve, minerr, maxerr, kpgov, kigov, tact, rclose, ropen, tc_tb, kturb,
              wfnl, ovl, tb, h2, d, tpelec, y00, y01, y02, y10, y11, y12, y20, y21, y22, vfd_lo, vfd_hi, xi_lo,
              xi_hi, valve_lo, valve_hi, y1n, ibn) = consts
+            ja, jb, jc = self._inorton[k]
             ia = ja - (y00 * va + y01 * vb + y02 * vc)
             ib = jb - (y10 * va + y11 * vb + y12 * vc)
             ic = jc - (y20 * va + y21 * vb + y22 * vc)
@@ -377,7 +377,8 @@ class DieselBank(MeasuredRows):
             pe = s_out.real
             vm = (abs(va) + abs(vb) + abs(vc)) / vb3
             i1 = (ia + a1 * ib + a2 * ic) / ib3
-            te = (edq * -1j * rot * i1.conjugate()).real
+            rot = self._rot[k]
+            te = (self._edq[k] * -1j * rot * i1.conjugate()).real
             idq = i1 * 1j * rot.conjugate()  # network → dq: × e^{−j(δ − π/2)}
             i_d = idq.real
             i_q = idq.imag
@@ -423,7 +424,7 @@ class DieselBank(MeasuredRows):
                 d9 = p9 + d9
                 d_valve = p10 + d_valve
                 d_xt = p11 + d_xt
-            (b_delta, b_w, b_eqp, b_edp, b_psi1, b_psi2, b_xll, b_vfd, b_pef, b_xi, b_valve, b_xt) = bk
+            (b_delta, b_w, b_eqp, b_edp, b_psi1, b_psi2, b_xll, b_vfd, b_pef, b_xi, b_valve, b_xt) = base[k]
             y_vfd = b_vfd + h * d7
             y_xi = b_xi + h * d9
             y_valve = b_valve + h * d_valve
@@ -438,11 +439,11 @@ class DieselBank(MeasuredRows):
                 b_xt + h * d_xt,
             ])
             if norton:  # (as `_norton`, for this machine's new state)
-                rot_n = exp(1j * n_delta)
+                rot = exp(1j * n_delta)
                 e_dq = c18 * n_eqp + c19 * n_edp + c20 * n_psi1 + c21 * n_psi2
-                self._rot[k] = rot_n
+                self._rot[k] = rot
                 self._edq[k] = e_dq
-                i1 = y1n * (e_dq * -1j * rot_n) * (n_w / w_ref) * ibn
+                i1 = y1n * (e_dq * -1j * rot) * (n_w / w_ref) * ibn
                 rows[k] = (i1, i1 * a2, i1 * a1)
             if d_prev is not None:  # (the predictor's rows are not reported)
                 out_rows.append((n_w / c2pi, pe, s_out.imag, vm, pset[k]))
