@@ -493,6 +493,9 @@ class GridSim:
             {"compact": True, "fp_errstate": False} if self._compact
             else {"shunt_nodes_only": True, "fp_errstate": False}
         )
+        # (compact: the positional entry, unless a solver subclass customises ``solve_observed``)
+        self._solve_src: Any = getattr(solver, "solve_observed_src", None) if self._compact and getattr(
+            type(solver), "solve_observed", None) is getattr(type(solver), "observed_src_base", object()) else None
         # the warm starts live in the solver's coordinates (`BranchSolution.x`, `basis`): per-unit voltages of
         # the live load branches, valid while the factorisation is (`_solve_obs` converts on a change)
         self._basis: Any = None
@@ -510,9 +513,20 @@ class GridSim:
         self._vl = self._vo.tolist()
         self._rows: list[tuple[float, float, float, float, float]] | None = None
         self._all_online = np.ones(len(self.names), dtype=bool)
+        self._s_base2 = np.concatenate([self._s_base, self._s_base])  # (p and q in one multiplication)
+        i0 = self.gfm.n + self.diesel.n
+        self._gfl_span = slice(i0, i0 + self.gfl.n) if self.gfl.n else None
         # each bank's terminal voltages as rows of Python complex numbers, picked from ``vo.tolist()``
-        self._bank_rows = [(b, [(int(i), int(j), int(k)) for i, j, k in b.obs_idx.tolist()]) for b in self._banks]
-        self._gfl_rows = [(int(i), int(j), int(k)) for i, j, k in self.gfl.obs_idx.tolist()]
+        # (one list for all banks, built once per solve; each bank gets its slice, the GFLs' slice also serves
+        # the ride-through check)
+        self._obs_rows = [(int(i), int(j), int(k)) for b in self._banks for i, j, k in b.obs_idx.tolist()]
+        self._bank_rows: list[tuple[Any, int, int]] = []
+        for b in self._banks:
+            i0 = self._bank_rows[-1][2] if self._bank_rows else 0
+            self._bank_rows.append((b, i0, i0 + b.n))
+        g0 = self.gfm.n + self.diesel.n
+        self._gfl_span_rows = (g0, g0 + self.gfl.n)
+        self._vrows = self._rows_of(self._vl)
         self._init_warm_start()
         self._v_full: np.ndarray | None = v
         self._sol: Any = None
@@ -752,6 +766,27 @@ class GridSim:
                     return res.v
                 vb0 = retry()
             return self._solve(vb0)
+        solve_src = self._solve_src
+        if solve_src is not None:  # (the usual case: compact injections, positional entry)
+            inj_l: list[complex] = []
+            for b in self._banks:  # (as `_injections_src`)
+                for row in b.norton_rows():
+                    inj_l += row
+            en = self._energized
+            basis = self._basis
+            try:
+                res = solve_src(inj_l, en, vb0, basis, refine)
+                if not res.converged and retry is not None:
+                    res = solve_src(inj_l, en, retry(), basis, refine)
+            except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
+                self._collapse(f"network solve failed: {exc}")
+                return None
+            if not res.converged:
+                self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
+                return None
+            if res.basis is not basis:
+                self._rebase(res.basis)
+            return res
         try:
             # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
             inj = self._injections_src() if self._compact else self._injections()
@@ -900,6 +935,10 @@ class GridSim:
             out[(nxt - 1 - j) % size] = cj
         return out
 
+    def _rows_of(self, vl: list[complex]) -> list[list[complex]]:
+        """Every bank's terminal voltages (rows of three Python complex numbers) from the observed ones."""
+        return [[vl[i], vl[j], vl[k]] for i, j, k in self._obs_rows]
+
     def _one_step(self) -> None:
         dt = self.dt
         t_end = self.t_ns + self.dt_ns
@@ -913,10 +952,11 @@ class GridSim:
             self._vb = self._vb_prev = sol.x if fast else sol  # (no extrapolation across a discontinuity)
             self._vo = sol.v_obs if fast else sol
             self._vl = self._vo.tolist()
+            self._vrows = self._rows_of(self._vl)
             self._hn = self._dn = 0
-        vl = self._vl  # (the observed voltages of the latest solve as Python complex numbers)
-        for b, idx in self._bank_rows:
-            b.predict([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
+        rows = self._vrows  # (the terminal voltages of the latest solve as Python complex numbers)
+        for b, i0, i1 in self._bank_rows:
+            b.predict(rows[i0:i1], dt)
         # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
         # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions
         hn = self._hn
@@ -932,9 +972,9 @@ class GridSim:
             basis = self._basis
         vb_p = sol.x if fast else sol
         ref_p = sol.x_ref if fast else sol
-        vl = (sol.v_obs if fast else sol).tolist()
-        for b, idx in self._bank_rows:
-            b.correct([[vl[i], vl[j], vl[k]] for i, j, k in idx], dt)
+        rows = self._rows_of((sol.v_obs if fast else sol).tolist())
+        for b, i0, i1 in self._bank_rows:
+            b.correct(rows[i0:i1], dt)
         # corrector warm start: the predictor's solution plus the extrapolated corrector − predictor difference
         # (its solution needs no refinement: the difference's extrapolation damps the errors it feeds back)
         dn = self._dn
@@ -957,11 +997,12 @@ class GridSim:
         self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol
         self._vl = vl = vo.tolist()
+        self._vrows = rows = self._rows_of(vl)
         self._sol = sol
         self._v_full = None
         if self.gfl.n:
-            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, [[vl[i], vl[j], vl[k]]
-                                                                       for i, j, k in self._gfl_rows])
+            g0, g1 = self._gfl_span_rows
+            trips = self.gfl.check_ride_through(t_end / NS_PER_S, dt, rows[g0:g1])
             if trips:
                 self._pending_trips.extend(trips)
                 self._dirty = True  # injections changed: re-solve before the next predictor
@@ -1052,20 +1093,20 @@ class GridSim:
             for b in self._banks:
                 rows += b.out_rows()
         n = len(rows)
-        # one block for all (built from Python floats: cheaper than concatenating per-bank arrays, and from a
-        # flat list cheaper than from nested rows); the outputs are its rows
+        # one block for all (built from Python floats: cheaper than concatenating per-bank arrays; the columns
+        # of the rows, flattened, go straight into the block, which saves a transpose and a copy); the outputs
+        # are its rows
         flat: list[float] = []
-        for row in rows:
-            flat += row
-        blk = np.empty((8, n))
-        blk[:5] = np.array(flat, dtype=float).reshape(n, 5).T
-        np.multiply(blk[1:3], self._s_base, out=blk[5:7])
-        np.hypot(blk[1], blk[2], out=blk[7])
-        f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = blk
+        for col in zip(*rows, strict=True):
+            flat += col
+        blk = np.empty(8 * n)
+        blk[:5 * n] = flat
+        np.multiply(blk[n:3 * n], self._s_base2, out=blk[5 * n:7 * n])
+        np.hypot(blk[n:2 * n], blk[2 * n:3 * n], out=blk[7 * n:])
+        f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = blk.reshape(8, n)
         online = self._all_online.copy()
-        if self.gfl.n:
-            i0 = self.gfm.n + self.diesel.n
-            online[i0:i0 + self.gfl.n] = self.gfl.online
+        if self._gfl_span is not None and not self.gfl.ride._quiet:  # (quiet: every GFL online)
+            online[self._gfl_span] = self.gfl.ride.online
         fl = self._f_node if type(self._f_node) is list else self._f_node.tolist()
         bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
         # (the frozen dataclass's __init__ sets its 17 fields one object.__setattr__ at a time; it has no

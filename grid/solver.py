@@ -58,6 +58,9 @@ _REFINE_ABOVE = 0.1
 _ROT_REUSE = 4
 # the C function behind np.count_nonzero (numpy >= 2), without the Python dispatch wrapper
 _count_nonzero = getattr(getattr(np, "_core", np).multiarray, "count_nonzero", np.count_nonzero)
+# one ufunc call for min(max(m, lo), hi) (NaN propagates as through np.maximum/np.minimum; same numbers)
+_clip = getattr(getattr(np, "_core", np), "umath", None)
+_clip = getattr(_clip, "clip", None)
 
 
 @dataclass(frozen=True)
@@ -832,11 +835,7 @@ class NetworkSolver:
         if compact and self._src is None:
             raise ValueError("compact injections need observe(..., sources=...)")
         if not self._ensure_factor(energized):
-            return BranchSolution(np.zeros(self._obs.size, dtype=complex), np.zeros(self._c_a.size, dtype=complex),
-                                  0, math.inf, False,
-                                  (np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex),
-                                   np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex), None),
-                                  self._sparse_basis)
+            return self._no_solution()
         if not self._dense:  # large feeders: the sparse iteration, then pick the observed values
             if compact:
                 full_inj = np.zeros(n, dtype=complex)
@@ -854,6 +853,28 @@ class NetworkSolver:
             with np.errstate(all="ignore"):
                 return self._solve_observed(injections, vb0, basis, shunt_nodes_only, compact, refine)
         return self._solve_observed(injections, vb0, basis, shunt_nodes_only, compact, refine)
+
+    def _no_solution(self) -> BranchSolution:
+        """The non-converged `BranchSolution` of a singular network."""
+        n = self.n_nodes
+        return BranchSolution(np.zeros(self._obs.size, dtype=complex), np.zeros(self._c_a.size, dtype=complex),
+                              0, math.inf, False,
+                              (np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex),
+                               np.zeros((n, 0), dtype=complex), np.zeros(0, dtype=complex), None),
+                              self._sparse_basis)
+
+    def solve_observed_src(self, injections: list[complex] | np.ndarray, energized: np.ndarray,
+                           vb0: np.ndarray | None, basis: _Basis | None, refine: bool = True) -> BranchSolution:
+        """``solve_observed(injections, energized=energized, vb0=vb0, basis=basis, compact=True,
+        fp_errstate=False, refine=refine)``, with positional arguments: `GridSim`'s per-step call (two per
+        1 ms step; the general entry's keyword handling and mode checks cost ~1 µs a call there)."""
+        if self._src is not None and self._dense:
+            if not self._ensure_factor(energized):
+                return self._no_solution()
+            if self._dense:  # (a new factorisation may have changed the mode)
+                return self._solve_observed(injections, vb0, basis, True, True, refine)
+        return self.solve_observed(injections, energized=energized, vb0=vb0, basis=basis, compact=True,
+                                   fp_errstate=False, refine=refine)
 
     def _solve_observed(self, injections: np.ndarray, vb0: np.ndarray | None, basis: _Basis | None,
                         shunt_nodes_only: bool, compact: bool = False, refine: bool = True) -> BranchSolution:
@@ -922,8 +943,11 @@ class NetworkSolver:
             # OpenDSS load laws (see _admittance_factor); below vminpu f = slope + c1 / max(m, vlow), which is
             # (vlow + slope (m - vlow)) / m above vlowpu and 1 (nominal Z) below
             np.abs(x, out=m)
-            np.maximum(m, vmin, out=f)
-            np.minimum(f, vmax, out=f)
+            if _clip is not None:
+                _clip(m, vmin, vmax, out=f)
+            else:  # pragma: no cover - numpy without the clip ufunc
+                np.maximum(m, vmin, out=f)
+                np.minimum(f, vmax, out=f)
             np.multiply(f_pq, f_pq, out=f_pq)
             np.divide(1.0, f, out=f)
             if by_min:  # (on every branch: cheaper than testing for one below its vminpu)
@@ -1061,3 +1085,5 @@ class NetworkSolver:
 #: `GridSim` steps with `NetworkSolver.solve_observed` only while ``solve`` is this one (a subclass that
 #: customises ``solve`` keeps being called for every step).
 NetworkSolver.observed_solve_base = NetworkSolver.solve  # type: ignore[attr-defined]
+#: ... and with `NetworkSolver.solve_observed_src` only while ``solve_observed`` is this one.
+NetworkSolver.observed_src_base = NetworkSolver.solve_observed  # type: ignore[attr-defined]

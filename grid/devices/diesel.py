@@ -445,7 +445,8 @@ class DieselBank(MeasuredRows):
                 self._edq[k] = e_dq
                 i1 = y1n * (e_dq * -1j * rot) * (n_w / w_ref) * ibn
                 rows[k] = (i1, i1 * a2, i1 * a1)
-            out_rows.append((n_w / c2pi, pe, s_out.imag, vm, pset[k]))
+            if d_prev is not None:  # (the predictor's rows are not reported)
+                out_rows.append((n_w / c2pi, pe, s_out.imag, vm, pset[k]))
         self._meas = meas
         if norton:
             self._inorton = rows

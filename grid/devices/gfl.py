@@ -90,6 +90,7 @@ class GflBank:
         self.kp, self.ki, self.tif, self.i_max = col("kp_pll"), col("ki_pll"), col("tif"), col("i_max")
         self.v_block = col("v_block_pu")
         self.ride = RideThrough([p.ride_through for p in params], self.names)
+        self._all_on = [True] * self.n  # (`online` as a list while the ride-through is quiet)
         self._inv_s = 1.0 / self.s_base
         self._inv_3vb = 1.0 / (3.0 * self.v_base)
         self._kc = [
@@ -235,7 +236,7 @@ class GflBank:
     def predict(self, v: np.ndarray | list[list[complex]], dt: float) -> None:
         """Euler predictor from the terminal voltages (n, 3, V; or rows of Python complex) of the latest solve."""
         vl = v if type(v) is list else v.tolist()
-        online = self.ride.online.tolist()
+        online = self._all_on if self.ride._quiet else self.ride.online.tolist()  # (quiet: all online)
         pred = []
         self._rows = None
         exp = cmath.exp
@@ -276,7 +277,7 @@ class GflBank:
         pred = self._pred
         self._pred = None
         vl = v if type(v) is list else v.tolist()
-        online = self.ride.online.tolist()
+        online = self._all_on if self.ride._quiet else self.ride.online.tolist()  # (quiet: all online)
         h = 0.5 * dt
         exp = cmath.exp
         a1, a2, ps0, ps1, ps2 = _A1, _A2, _PS0, _PS1, _PS2
