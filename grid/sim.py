@@ -766,44 +766,35 @@ class GridSim:
                     return res.v
                 vb0 = retry()
             return self._solve(vb0)
-        solve_src = self._solve_src
-        if solve_src is not None:  # (the usual case: compact injections, positional entry)
-            inj_l: list[complex] = []
-            for b in self._banks:  # (as `_injections_src`)
-                for row in b.norton_rows():
-                    inj_l += row
-            en = self._energized
-            basis = self._basis
-            try:
-                res = solve_src(inj_l, en, vb0, basis, refine)
-                if not res.converged and retry is not None:
-                    res = solve_src(inj_l, en, retry(), basis, refine)
-            except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
-                self._collapse(f"network solve failed: {exc}")
-                return None
-            if not res.converged:
-                self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
-                return None
-            if res.basis is not basis:
-                self._rebase(res.basis)
-            return res
+        basis = self._basis
         try:
-            # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
-            inj = self._injections_src() if self._compact else self._injections()
-            opts = self._solve_opts
-            basis = self._basis
-            res = self.solver.solve_observed(inj, energized=self._energized, vb0=vb0, basis=basis, refine=refine,
-                                             **opts)
+            solve_src = self._solve_src
+            if solve_src is not None:  # (the usual case: compact injections, positional entry)
+                inj_l: list[complex] = []
+                for b in self._banks:  # (as `_injections_src`)
+                    for row in b.norton_rows():
+                        inj_l += row
+                en = self._energized
+
+                def attempt(v0: Any) -> Any:
+                    return solve_src(inj_l, en, v0, basis, refine)
+            else:
+                # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
+                inj = self._injections_src() if self._compact else self._injections()
+                opts, solver, energized = self._solve_opts, self.solver, self._energized
+
+                def attempt(v0: Any) -> Any:
+                    return solver.solve_observed(inj, energized=energized, vb0=v0, basis=basis, refine=refine, **opts)
+            res = attempt(vb0)
             if not res.converged and retry is not None:
-                res = self.solver.solve_observed(inj, energized=self._energized, vb0=retry(), basis=basis,
-                                                 refine=refine, **opts)
+                res = attempt(retry())
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
         if not res.converged:
             self._collapse(f"network solve did not converge (residual {res.residual:.3g})")
             return None
-        if res.basis is not self._basis:
+        if res.basis is not basis:
             self._rebase(res.basis)
         return res
 
