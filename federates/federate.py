@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import signal
 import threading
@@ -108,13 +109,13 @@ class Publication(Generic[M]):
         """Publish one JSON value as given, unchecked (replay republishes recorded values byte for byte)."""
         self.fed._stage_value(self.name, json_text)
 
-    def publish_row(self, *values: float | bool) -> None:
-        """Publish a flat model of float/bool fields from its field values in declaration order.
+    def publish_row(self, *values: float | bool | str) -> None:
+        """Publish a flat model of float/bool/str fields from its field values in declaration order.
 
         The same value as ``publish(Model(...))`` without building the model: pydantic's construct-validate-dump
         costs ~4 µs a message and the grid federate publishes ~10 per 1 ms step. Each value must be a finite
-        float (an int is taken as a float) or, for a bool field, a bool; anything else falls back to the
-        validated path, which raises the usual error.
+        float (an int is taken as a float), a bool for a bool field, a str for a str field; anything else falls
+        back to the validated path, which raises the usual error.
         """
         row = self._row
         if row is None:
@@ -127,31 +128,52 @@ class Publication(Generic[M]):
 
 
 class _RowEncoder:
-    """JSON text of a flat float/bool model straight from its field values (see `Publication.publish_row`)."""
+    """JSON text of a flat float/bool/str model straight from its field values (see `Publication.publish_row`).
+
+    The common case (every value of its field's exact type, the floats finite) is a type check, a finiteness
+    check and one orjson call on a dict built by a function generated for the model (~1 µs for a six-field
+    row; a dict(zip(...)) costs twice that, and Python's float repr is slower than orjson's).
+    """
 
     def __init__(self, model: type[BaseModel]) -> None:
+        kinds = {float: "f", bool: "b", str: "s"}
         self.names = tuple(model.model_fields)
-        self.bools = tuple(f.annotation is bool for f in model.model_fields.values())
-        odd = [n for n, f in model.model_fields.items() if f.annotation not in (float, bool)]
+        odd = [n for n, f in model.model_fields.items() if f.annotation not in kinds]
         if odd:
-            raise TypeError(f"publish_row needs a model of float/bool fields only; {model.__name__} has {odd}")
+            raise TypeError(f"publish_row needs a model of float/bool/str fields only; {model.__name__} has {odd}")
+        self.types = tuple(f.annotation for f in model.model_fields.values())
+        self.kinds = "".join(kinds[t] for t in self.types)
+        args = ", ".join(f"a{i}" for i in range(len(self.names)))
+        items = ", ".join(f"{n!r}: a{i}" for i, n in enumerate(self.names))
+        floats = " + ".join(f"a{i}" for i, k in enumerate(self.kinds) if k == "f") or "0.0"
+        code = f"def row({args}):\n    return {{{items}}}\ndef fsum({args}):\n    return {floats}\n"
+        scope: dict[str, Any] = {}
+        exec(compile(code, f"<row encoder for {model.__name__}>", "exec"), scope)  # names are identifiers
+        self._row, self._fsum = scope["row"], scope["fsum"]
 
-    def encode(self, values: tuple[float | bool, ...]) -> str | None:
+    def encode(self, values: tuple[float | bool | str, ...]) -> str | None:
+        # sum of the floats: not finite if any is inf/NaN (or, rarely, if the sum overflows: the slower path)
+        if tuple(map(type, values)) != self.types or not math.isfinite(self._fsum(*values)):
+            return self._encode_mixed(values)
+        return orjson.dumps(self._row(*values)).decode()
+
+    def _encode_mixed(self, values: tuple[float | bool | str, ...]) -> str | None:
+        """Ints for float fields (taken as floats, as pydantic does) and large finite floats; None otherwise."""
         if len(values) != len(self.names):
             return None
-        for is_bool, v in zip(self.bools, values, strict=True):
+        fixed: list[float | bool | str] = []
+        for kind, v in zip(self.kinds, values, strict=True):
             tv = type(v)
-            if is_bool:
-                if tv is not bool:
+            if kind == "f":
+                if tv is int:
+                    fixed.append(float(v))  # type: ignore[arg-type]  # 1 -> 1.0, as pydantic
+                    continue
+                if tv is not float or v - v != 0.0:  # type: ignore[operator]  # inf or NaN: let pydantic decide
                     return None
-            elif tv is not float:
-                if tv is not int:
-                    return None
-                values = tuple(float(x) if type(x) is int else x for x in values)  # 1 -> 1.0, as pydantic
-                return self.encode(values)
-            elif v - v != 0.0:  # inf or NaN: not JSON; let pydantic decide
+            elif tv is not (bool if kind == "b" else str):
                 return None
-        return orjson.dumps(dict(zip(self.names, values, strict=True))).decode()
+            fixed.append(v)
+        return orjson.dumps(dict(zip(self.names, fixed, strict=True))).decode()
 
 
 class Input(Generic[M]):
@@ -395,7 +417,7 @@ class Federate:
             target = NEVER
         promise = target if not interruptible else self._lower_bound(target)
         self._send_step(promise, final=target >= NEVER and not interruptible)
-        self._poll()
+        polled = False
         while True:
             g = target
             if interruptible:
@@ -405,13 +427,20 @@ class Federate:
                 break
             blockers = self._blockers(check)
             if not blockers:
-                break
+                if polled:
+                    break
+                # Take what already arrived (_receive below does when it waits): an abort must reach a
+                # federate that never waits for anyone, and the arrivals may make an earlier grant visible.
+                self._poll()
+                polled = True
+                continue
             if interruptible:
                 lb = self._lower_bound(target)
                 if lb > promise:
                     promise = lb
                     self._send_null(promise)
             self._receive(blockers, check)
+            polled = True
         if g > self.stop_time:
             self.time = self.stop_time
             self.state = "done"
@@ -639,13 +668,16 @@ class Federate:
         if self._recorder is not None:
             # values as JSON strings holding the raw JSON: the recorder writes them without decoding and
             # re-encoding each one (its main cost per message), so the log holds the publisher's exact bytes
-            vals = [f'"{n}":{_quote(raw)}' for n, raw in staged.items()]
-            ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
-            fr = _frame_bytes(self.name, 0, t, promise, vals, ms, final, wall=time.time_ns()).decode()
+            fr = f'{{"k":"f","src":"{self.name}","seq":0{head_tail}'
+            if staged:
+                fr += ',"v":{' + ",".join([f'"{n}":{_quote(raw)}' for n, raw in staged.items()]) + "}"
+            if msgs:
+                fr += ',"m":[' + ",".join([f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]) + "]"
+            fr += f'{fin},"w":{time.time_ns()}'
             if self._sec_unrecorded:
-                fr = fr[:-1] + ',"s":[' + ",".join(self._sec_unrecorded) + "]}"
+                fr += ',"s":[' + ",".join(self._sec_unrecorded) + "]"
                 self._sec_unrecorded = []
-            self._rec_batch.append(fr)
+            self._rec_batch.append(fr + "}")
             self._flush_recorder(force=final)
 
     def _send_null(self, promise: int) -> None:
@@ -722,9 +754,7 @@ class Federate:
                 self._handle_ctl(msg, key)
 
     def _recv_or_timeout(self, what: str | Callable[[], str]) -> tuple[str, bytes]:
-        got = self._inbox.recv(0.0) if self._inbox_nonblocking else None
-        if got is not None:
-            return got
+        # (recv(timeout) takes an arrived message at once: no separate non-blocking try first)
         deadline = time.monotonic() + self.timeout
         while True:
             left = deadline - time.monotonic()

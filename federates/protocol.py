@@ -15,8 +15,7 @@ values will carry a timestamp below it. Frames of one sender to one receiver are
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import orjson
 
@@ -83,9 +82,8 @@ def decode(payload: bytes, key: str) -> dict[str, Any]:
     return msg
 
 
-@dataclass(frozen=True, slots=True)
-class Frame:
-    """A decoded frame (see module docstring)."""
+class Frame(NamedTuple):
+    """A decoded frame (see module docstring). A named tuple: one is built per received message."""
 
     src: str
     seq: int
@@ -111,7 +109,7 @@ class Frame:
             and type(nxt) is int
             and type(values) is dict
             and type(messages) is list
-            and all(valid_message_item(m) for m in messages)
+            and (not messages or all(valid_message_item(m) for m in messages))
         ):
             raise TransportError(f"frame on {key} has fields of the wrong type")
         if nxt < t:

@@ -7,6 +7,12 @@ congestion control BLOCK never loses a message; a liveliness token disappears ~m
 after the transport lease when a process is stopped (we lower the lease to 1.5 s so stalls are seen within 2 s);
 sessions must be closed explicitly or a process holding callback subscribers can hang at exit.
 
+One runtime thread (``ZENOH_RUNTIME_DEFAULT``; zenoh's default is 2 rx threads, 1 tx, 2 app, 2 acc, 2 net):
+a cosim process exchanges a few small messages per step, and on a 2-vCPU VM each hop between zenoh's own
+threads is a wake-up across CPUs. In black-start runs it cut the zenoh threads' CPU by ~40 % (grid federate
+4.3 → 2.3 s, DAC agent 3.4 → 1.9 s over 20 000 steps). ``put`` releases the GIL, so a Python callback running
+on that one thread (liveliness watches) cannot deadlock against a blocked ``put``.
+
 zenoh's low-latency transport (opt-in: ``COSIM_ZENOH_LOWLATENCY=1``) writes each message on the link from the
 calling thread instead of handing it to a batching thread: measured on the 2-core machine it cuts zenoh's own
 CPU per step of the black-start grid federate by ~40 % and raises a bare zenoh lockstep's throughput by 20-30 %,
@@ -29,11 +35,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import zenoh
+#: zenoh's runtimes (rx, tx, acc, app, net) all on one tokio worker thread, unless ``ZENOH_RUNTIME`` is set.
+#: Read once, when zenoh starts its runtime, so it must be in the environment before the first session opens.
+ZENOH_RUNTIME_DEFAULT = "(rx: (handover: tx), acc: (handover: tx), app: (handover: tx), net: (handover: tx))"
+os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT)
 
-from .errors import TransportError
+import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
 
-__all__ = ["FRAGMENT_BYTES", "ZenohConfig", "ZenohTransport"]
+from .errors import TransportError  # noqa: E402
+
+__all__ = ["FRAGMENT_BYTES", "ZENOH_RUNTIME_DEFAULT", "ZenohConfig", "ZenohTransport"]
 
 _WAKE = b"\x00wake"
 #: payloads above this many bytes travel as fragments (the low-latency transport breaks at ~49 kB)

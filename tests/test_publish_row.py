@@ -8,7 +8,7 @@ import orjson
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from federates.federate import Publication, _RowEncoder
 from federates.messages import GflMeasurement, GfmMeasurement, TripEvent
@@ -59,8 +59,32 @@ def test_wrong_types_take_the_validated_path_and_fail_there() -> None:
 
 
 def test_models_with_other_field_types_are_refused() -> None:
-    with pytest.raises(TypeError, match="float/bool fields only"):
-        _RowEncoder(TripEvent)
+    class Counted(BaseModel):
+        n: int
+        x: float
+
+    with pytest.raises(TypeError, match="float/bool/str fields only"):
+        _RowEncoder(Counted)
+
+
+@given(st.text(), st.floats(allow_nan=False, allow_infinity=False), st.text())
+def test_str_fields_are_quoted_as_json(device: str, t_s: float, reason: str) -> None:
+    text = _RowEncoder(TripEvent).encode((device, t_s, reason))
+    assert text is not None
+    assert orjson.loads(text) == TripEvent(device=device, t_s=t_s, reason=reason).model_dump()
+
+
+def test_the_template_path_matches_orjson_on_awkward_floats() -> None:
+    enc = _RowEncoder(GfmMeasurement)
+    for row in [(1e16, 1e-7, -0.0, 5e-324, 1.7976931348623157e308, 0.1),
+                (1e308, 1e308, 0.0, 0.0, 0.0, 0.0)]:  # the second's sum overflows: the slower path handles it
+        text = enc.encode(row)
+        assert text is not None
+        got = orjson.loads(text)
+        assert list(got.values()) == list(row)
+        assert [math.copysign(1.0, v) for v in got.values()] == [math.copysign(1.0, v) for v in row]
+    assert enc.encode((float("nan"), 0.0, 0.0, 0.0, 0.0, 0.0)) is None
+    assert enc.encode((float("inf"), float("-inf"), 0.0, 0.0, 0.0, 0.0)) is None
 
 
 def test_field_orders_the_grid_federate_relies_on() -> None:
@@ -71,3 +95,11 @@ def test_field_orders_the_grid_federate_relies_on() -> None:
     assert tuple(GflMeasurement.model_fields) == ("f_hz", "p_pu", "q_pu", "v_pu", "tripped")
     assert tuple(DieselMeasurement.model_fields) == ("f_hz", "p_pu", "q_pu", "pref_pu")
     assert tuple(BusMeasurement.model_fields) == ("f_hz", "v_pu")
+
+
+def test_field_orders_the_dac_agent_relies_on() -> None:
+    from federates.apps.dac_agent import DacStatus
+    from federates.messages import Setpoint
+
+    assert tuple(DacStatus.model_fields) == ("acted", "barrier", "p_star_pu", "p_set_pu")
+    assert tuple(Setpoint.model_fields) == ("p_pu",)

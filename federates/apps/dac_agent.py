@@ -108,14 +108,15 @@ class DacAgent(App):
         self.out_pset.publish(Setpoint(p_pu=self.params.p_star0))
 
     def step(self, fed: Federate, grant: Grant) -> None:
+        # publish_row: the same values as publish(Setpoint(...)) / publish(DacStatus(...)) without building
+        # pydantic models (~8 µs a step, on the agent that answers the grid every 1 ms)
         p: DacAgentParams = self.params
         p_star = self.pstar.get().p_pu if self.pstar is not None else p.p_star0
         m = self.meas.value
         if not p.enabled or m is None:  # disabled, or no measurement yet: nothing to guard with
-            self.out_pset.publish(Setpoint(p_pu=p_star))
-            self.out_status.publish(DacStatus(acted=False, barrier="none", p_star_pu=p_star, p_set_pu=p_star))
+            self.out_pset.publish_row(p_star)
+            self.out_status.publish_row(False, "none", p_star, p_star)  # DacStatus fields in order
             return
         r = self.ctl.step(m.f_hz, m.p_pu, m.q_pu, p_star)
-        self.out_pset.publish(Setpoint(p_pu=r.p_set))
-        self.out_status.publish(
-            DacStatus(acted=r.acted, barrier=r.barrier, p_star_pu=p_star, p_set_pu=r.p_set))
+        self.out_pset.publish_row(r.p_set)
+        self.out_status.publish_row(r.acted, r.barrier, p_star, r.p_set)
