@@ -88,13 +88,16 @@ class MemoryHub:
         self._inboxes: list[_MemInbox] = []
         self._tokens: dict[str, MemoryTransport] = {}
         self._watches: list[tuple[str, Callable[[str, bool], None]]] = []
+        self._routes: dict[str, list[_MemInbox]] = {}
 
     def transport(self) -> MemoryTransport:
         return MemoryTransport(self)
 
     def _put(self, key: str, payload: bytes) -> None:
         with self._lock:
-            targets = [i for i in self._inboxes if key_matches(i.expr, key)]
+            targets = self._routes.get(key)
+            if targets is None:  # (cached per key until an inbox comes or goes: benchmarks put every step)
+                targets = self._routes[key] = [i for i in self._inboxes if key_matches(i.expr, key)]
         for inbox in targets:
             inbox._deliver(key, payload)
 
@@ -122,6 +125,7 @@ class MemoryHub:
     def _drop(self, owner: MemoryTransport) -> None:
         with self._lock:
             self._inboxes = [i for i in self._inboxes if i not in owner._inboxes]
+            self._routes.clear()
             self._watches = [w for w in self._watches if w not in owner._watches]
             mine = [k for k, o in self._tokens.items() if o is owner]
         for k in mine:
@@ -153,6 +157,7 @@ class MemoryTransport:
         self._inboxes.append(box)
         with self._hub._lock:
             self._hub._inboxes.append(box)
+            self._hub._routes.clear()
         return box
 
     def sender(self, key: str) -> _MemSender:
