@@ -120,6 +120,7 @@ class _QuietFp:
 
 
 _quiet_fp = _QuietFp()
+_dot = np.dot  # (for the step's small products: the same BLAS call as ``@``, without the gufunc overhead)
 _BUS_FREQ_SCALAR_MAX = 12  # monitored nodes up to which the bus-frequency filter runs on Python numbers
 
 
@@ -953,7 +954,7 @@ class GridSim:
         hn = self._hn
         basis = self._basis
         if hn >= 2:
-            sol = self._solve_obs(self._pcoef[min(hn, 4)][self._hi] @ self._hist, self._linear_start)
+            sol = self._solve_obs(_dot(self._pcoef[min(hn, 4)][self._hi], self._hist), self._linear_start)
         else:
             sol = self._solve_obs(self._linear_start())
         if sol is None:
@@ -970,7 +971,7 @@ class GridSim:
         # (its solution needs no refinement: the difference's extrapolation damps the errors it feeds back)
         dn = self._dn
         if dn:
-            vb0 = self._dcoef[min(dn, 2)][self._di] @ self._dhist
+            vb0 = _dot(self._dcoef[min(dn, 2)][self._di], self._dhist)
             vb0 += ref_p
             sol = self._solve_obs(vb0, lambda: vb_p, refine=False)
         else:

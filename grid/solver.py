@@ -965,7 +965,7 @@ class NetworkSolver:
             np.multiply(k, f, out=comp)  # comp' = (I - Y_nom V) / V_rated
             comp -= ynom
             comp *= x
-            r = big @ u  # fixed-point image G(x) = x_lin + M' comp', then the observed voltages
+            r = _dot(big, u)  # fixed-point image G(x) = x_lin + M' comp', then the observed voltages
             g = r[:nb]
             np.subtract(x, g, out=fx)
             np.abs(fx, out=dv)
@@ -986,7 +986,7 @@ class NetworkSolver:
                     rot, rot_c = self._rotation(x, m)
                 # chord (frozen-Jacobian Newton) step on F(x) = x - G(x): x -= R K R^-1 F
                 np.multiply(fx, rot_c, out=fx)
-                dx = (chord @ fx.view(np.float64)).view(np.complex128)
+                dx = _dot(chord, fx.view(np.float64)).view(np.complex128)
                 dx *= rot
                 x = x - dx
                 stepped = True
@@ -1007,7 +1007,7 @@ class NetworkSolver:
                     chord = self._ochord
                     rot = None
         if r is None:  # (no live load branches)
-            r = big @ u
+            r = _dot(big, u)
         v_obs = r[nb:]  # (the energised mask is folded into the observed rows)
         if self._obs_rep is not None:
             v_obs = v_obs[self._obs_rep]
@@ -1023,7 +1023,7 @@ class NetworkSolver:
             if rot is None:
                 rot, rot_c = self._rotation(x, m)
             np.multiply(fx, rot_c, out=fx)
-            dx = (chord @ fx.view(np.float64)).view(np.complex128)
+            dx = _dot(chord, fx.view(np.float64)).view(np.complex128)
             dx *= rot
             sol.x_ref = x - dx
         return sol
