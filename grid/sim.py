@@ -514,7 +514,7 @@ class GridSim:
         self._vl = self._vo.tolist()
         self._rows: list[tuple[float, float, float, float, float]] | None = None
         self._all_online = np.ones(len(self.names), dtype=bool)
-        self._s_base2 = np.concatenate([self._s_base, self._s_base])  # (p and q in one multiplication)
+        self._s_base2 = np.vstack([self._s_base, self._s_base])  # (p and q in one multiplication)
         i0 = self.gfm.n + self.diesel.n
         self._gfl_span = slice(i0, i0 + self.gfl.n) if self.gfl.n else None
         # each bank's terminal voltages as rows of Python complex numbers, picked from ``vo.tolist()``
@@ -753,9 +753,9 @@ class GridSim:
         """The step's network solve: observed node voltages and branch voltages, warm-started from vb0.
 
         Returns the solver's `BranchSolution` (or, for a solver without ``solve_observed``, the full node
-        voltages, which then serve as both), None on collapse.  ``retry``: a function giving a second warm
-        start, tried if the iteration from vb0 (an extrapolation) does not converge, before that counts as a
-        collapse; ``refine``: whether the warm-start history needs ``BranchSolution.vb_ref`` refined.
+        voltages, which then serve as both), None on collapse.  ``retry``: a second warm start (or a function
+        giving it), tried if the iteration from vb0 (an extrapolation) does not converge, before that counts as
+        a collapse; ``refine``: whether the warm-start history needs ``BranchSolution.vb_ref`` refined.
         """
         if not self._fast:
             if retry is not None:
@@ -765,20 +765,20 @@ class GridSim:
                     res = None
                 if res is not None and res.converged and np.all(np.isfinite(res.v)):
                     return res.v
-                vb0 = retry()
+                vb0 = retry() if callable(retry) else retry
             return self._solve(vb0)
         basis = self._basis
         try:
             solve_src = self._solve_src
-            if solve_src is not None:  # (the usual case: compact injections, positional entry)
+            if solve_src is not None:  # (the usual case: compact injections, positional entry, called directly)
                 inj_l: list[complex] = []
                 for b in self._banks:  # (as `_injections_src`)
                     for row in b.norton_rows():
                         inj_l += row
                 en = self._energized
-
-                def attempt(v0: Any) -> Any:
-                    return solve_src(inj_l, en, v0, basis, refine)
+                res = solve_src(inj_l, en, vb0, basis, refine)
+                if not res.converged and retry is not None:
+                    res = solve_src(inj_l, en, retry() if callable(retry) else retry, basis, refine)
             else:
                 # (every source node carries a shunt, GFLs a zero one; step() already suppresses fp warnings)
                 inj = self._injections_src() if self._compact else self._injections()
@@ -786,9 +786,9 @@ class GridSim:
 
                 def attempt(v0: Any) -> Any:
                     return solver.solve_observed(inj, energized=energized, vb0=v0, basis=basis, refine=refine, **opts)
-            res = attempt(vb0)
-            if not res.converged and retry is not None:
-                res = attempt(retry())
+                res = attempt(vb0)
+                if not res.converged and retry is not None:
+                    res = attempt(retry() if callable(retry) else retry)
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:  # e.g. a singular factor
             self._collapse(f"network solve failed: {exc}")
             return None
@@ -872,7 +872,11 @@ class GridSim:
                 bank, k = self._where.get(name, (None, 0))
                 if bank is not self.gfm:
                     raise ValueError(f"Pset given for {name!r}, which is not a GFM of this grid")
-                self.gfm.set_pset(k, float(value))
+                pset = float(value)
+                # (the federate passes the set-point every step: an unchanged one is not set again; NaN differs,
+                # and a zero is always set, keeping its sign)
+                if pset != self.gfm._pset[k] or not pset:
+                    self.gfm.set_pset(k, pset)
             for name in ({*inputs.diesel_p_ref_pu, *inputs.diesel_f_ref_hz}
                          if inputs.diesel_p_ref_pu or inputs.diesel_f_ref_hz else ()):
                 bank, k = self._where.get(name, (None, 0))
@@ -964,7 +968,9 @@ class GridSim:
             basis = self._basis
         vb_p = sol.x if fast else sol
         ref_p = sol.x_ref if fast else sol
-        rows = self._rows_of((sol.v_obs if fast else sol).tolist())
+        vl = (sol.v_obs if fast else sol).tolist()
+        obs_rows = self._obs_rows
+        rows = [[vl[i], vl[j], vl[k]] for i, j, k in obs_rows]  # (as `_rows_of`, inline)
         for b, i0, i1 in self._bank_rows:
             b.correct(rows[i0:i1], dt)
         # corrector warm start: the predictor's solution plus the extrapolated corrector − predictor difference
@@ -973,7 +979,7 @@ class GridSim:
         if dn:
             vb0 = _dot(self._dcoef[min(dn, 2)][self._di], self._dhist)
             vb0 += ref_p
-            sol = self._solve_obs(vb0, lambda: vb_p, refine=False)
+            sol = self._solve_obs(vb0, vb_p, refine=False)
         else:
             sol = self._solve_obs(vb_p, refine=False)
         if sol is None:
@@ -989,7 +995,7 @@ class GridSim:
         self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol
         self._vl = vl = vo.tolist()
-        self._vrows = rows = self._rows_of(vl)
+        self._vrows = rows = [[vl[i], vl[j], vl[k]] for i, j, k in obs_rows]
         self._sol = sol
         self._v_full = None
         if self.gfl.n:
@@ -1093,9 +1099,10 @@ class GridSim:
             flat += col
         blk = np.empty(8 * n)
         blk[:5 * n] = flat
-        np.multiply(blk[n:3 * n], self._s_base2, out=blk[5 * n:7 * n])
-        np.hypot(blk[n:2 * n], blk[2 * n:3 * n], out=blk[7 * n:])
-        f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = blk.reshape(8, n)
+        b2 = blk.reshape(8, n)  # (slices of the 2-D block and its rows: fewer views than 1-D slices)
+        np.multiply(b2[1:3], self._s_base2, out=b2[5:7])
+        f, p_pu, q_pu, v_pu, pset, p_w, q_var, s_pu = b2
+        np.hypot(p_pu, q_pu, out=s_pu)
         online = self._all_online.copy()
         if self._gfl_span is not None and not self.gfl.ride._quiet:  # (quiet: every GFL online)
             online[self._gfl_span] = self.gfl.ride.online
