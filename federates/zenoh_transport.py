@@ -9,9 +9,10 @@ sessions must be closed explicitly or a process holding callback subscribers can
 
 One runtime thread (``ZENOH_RUNTIME_DEFAULT``; zenoh's default is 2 rx threads, 1 tx, 2 app, 2 acc, 2 net):
 a cosim process exchanges a few small messages per step, and on a 2-vCPU VM each hop between zenoh's own
-threads is a wake-up across CPUs. In black-start runs it cut the zenoh threads' CPU by ~40 % (grid federate
-4.3 → 2.3 s, DAC agent 3.4 → 1.9 s over 20 000 steps). ``put`` releases the GIL, so a Python callback running
-on that one thread (liveliness watches) cannot deadlock against a blocked ``put``.
+threads is a wake-up across CPUs. In black-start runs (20 000 steps) it cut the zenoh threads' CPU by ~20-25 %
+in calm spells and ~40 % when the VM was starved (grid federate 3.7-4.3 → 2.2-2.3 s); docs/design.md has the
+numbers. ``put`` releases the GIL, so a Python callback running on that one thread (liveliness watches) cannot
+deadlock against a blocked ``put``.
 
 zenoh's low-latency transport (opt-in: ``COSIM_ZENOH_LOWLATENCY=1``) writes each message on the link from the
 calling thread instead of handing it to a batching thread: measured on the 2-core machine it cuts zenoh's own

@@ -125,3 +125,32 @@ def test_bad_extra_config_env_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) 
         ZenohConfig().to_zenoh()
     monkeypatch.setenv("COSIM_ZENOH_CONFIG", '{"transport/link/tx/lease": 3000}')
     ZenohConfig().to_zenoh()
+
+
+def test_zenoh_runs_on_one_runtime_thread_unless_the_user_says_otherwise() -> None:
+    """The transport sets ZENOH_RUNTIME before zenoh starts (and leaves a user's own setting alone)."""
+    import subprocess
+    import sys
+
+    from federates.zenoh_transport import ZENOH_RUNTIME_DEFAULT
+
+    probe = (
+        "import os\n"
+        "from federates.zenoh_transport import ZenohConfig, ZenohTransport\n"
+        "t = ZenohTransport(ZenohConfig())\n"
+        "names = sorted({open(f'/proc/self/task/{x}/comm').read().strip() for x in os.listdir('/proc/self/task')})\n"
+        "t.close()\n"
+        "print(os.environ['ZENOH_RUNTIME']); print(' '.join(names))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    runtime, threads = out.stdout.splitlines()[:2]
+    assert runtime == ZENOH_RUNTIME_DEFAULT
+    if os.path.isdir("/proc/self/task"):  # Linux: no thread of zenoh's rx, app, acc or net runtimes
+        assert not [n for n in threads.split() if n.split("-")[0] in ("rx", "app", "acc", "net")], threads
+    mine = "(rx: (worker_threads: 1))"
+    out = subprocess.run([sys.executable, "-c", probe], env={**env, "ZENOH_RUNTIME": mine},
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines()[0] == mine
