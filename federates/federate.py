@@ -668,21 +668,15 @@ class Federate:
         if self._recorder is not None:
             # values as JSON strings holding the raw JSON: the recorder writes them without decoding and
             # re-encoding each one (its main cost per message), so the log holds the publisher's exact bytes
-            fr = f'{{"k":"f","src":"{self.name}","seq":0{head_tail}'
-            if staged:
-                fr += ',"v":{' + ",".join([f'"{n}":{_quote(raw)}' for n, raw in staged.items()]) + "}"
-            if msgs:
-                fr += ',"m":[' + ",".join([f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]) + "]"
-            fr += f'{fin},"w":{time.time_ns()}'
-            if self._sec_unrecorded:
-                fr += ',"s":[' + ",".join(self._sec_unrecorded) + "]"
-                self._sec_unrecorded = []
-            self._rec_batch.append(fr + "}")
+            vals = [f'"{n}":{_quote(raw)}' for n, raw in staged.items()]
+            ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
+            sec, self._sec_unrecorded = self._sec_unrecorded, []
+            self._rec_batch.append(_frame_text(self.name, 0, t, promise, vals, ms, final, time.time_ns(), sec))
             self._flush_recorder(force=final)
 
     def _send_null(self, promise: int) -> None:
         for out in self._outs:
-            out.sender.put(_frame_bytes(self.name, out.seq, self.time, promise, [], [], False))
+            out.sender.put(_frame_text(self.name, out.seq, self.time, promise, [], [], False).encode())
             out.seq += 1
 
     def _flush_recorder(self, *, force: bool, end: bool = False) -> None:
@@ -1017,9 +1011,10 @@ def _message_order(m: Message) -> tuple[int, str]:
     return (m.t, m.source)
 
 
-def _frame_bytes(
-    src: str, seq: int, t: int, nxt: int, vals: list[str], msgs: list[str], final: bool, wall: int | None = None
-) -> bytes:
+def _frame_text(
+    src: str, seq: int, t: int, nxt: int, vals: list[str], msgs: list[str], final: bool,
+    wall: int | None = None, sec: list[str] | None = None,
+) -> str:
     parts = [f'{{"k":"f","src":"{src}","seq":{seq},"t":{t},"next":{nxt}']
     if vals:
         parts.append(',"v":{' + ",".join(vals) + "}")
@@ -1029,8 +1024,10 @@ def _frame_bytes(
         parts.append(',"fin":true')
     if wall is not None:
         parts.append(f',"w":{wall}')
+    if sec:
+        parts.append(',"s":[' + ",".join(sec) + "]")
     parts.append("}")
-    return "".join(parts).encode()
+    return "".join(parts)
 
 
 def _schema(model: type[BaseModel], description: str) -> dict[str, Any]:

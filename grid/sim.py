@@ -968,9 +968,7 @@ class GridSim:
             basis = self._basis
         vb_p = sol.x if fast else sol
         ref_p = sol.x_ref if fast else sol
-        vl = (sol.v_obs if fast else sol).tolist()
-        obs_rows = self._obs_rows
-        rows = [[vl[i], vl[j], vl[k]] for i, j, k in obs_rows]  # (as `_rows_of`, inline)
+        rows = self._rows_of((sol.v_obs if fast else sol).tolist())
         for b, i0, i1 in self._bank_rows:
             b.correct(rows[i0:i1], dt)
         # corrector warm start: the predictor's solution plus the extrapolated corrector − predictor difference
@@ -995,7 +993,7 @@ class GridSim:
         self._vb = vb_c
         self._vo = vo = sol.v_obs if fast else sol
         self._vl = vl = vo.tolist()
-        self._vrows = rows = [[vl[i], vl[j], vl[k]] for i, j, k in obs_rows]
+        self._vrows = rows = self._rows_of(vl)
         self._sol = sol
         self._v_full = None
         if self.gfl.n:
