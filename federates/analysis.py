@@ -314,7 +314,7 @@ def run_sweep(
             return {spec.column: value, "dac": dac, **json.loads(done.read_text())}
         for _ in range(1 + retries):  # runs are deterministic: a retry only repeats a failed start-up
             res, summary = run_scenario(path, folder, [*sets, f"{spec.path}={_fmt(value)}"], seed=seed,
-                                        no_dac=not dac, progress=False)
+                                        no_dac=not dac, progress=False, cpu_pinning=jobs == 1)
             if res.ok:
                 break
         return {spec.column: value, "dac": dac, "ok": res.ok, **summary}

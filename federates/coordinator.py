@@ -39,7 +39,7 @@ class RunOutcome:
     federate: str | None = None
     wall_s: float = 0.0
     final_times: dict[str, int] = field(default_factory=dict)
-    cpu_s: dict[str, dict[str, float]] = field(default_factory=dict)
+    cpu_s: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 class Coordinator:
@@ -298,16 +298,20 @@ class Coordinator:
             self._progress(event)
 
 
-def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """CPU seconds (and nice value) per federate from their "done" messages; malformed numbers are left out."""
-    out: dict[str, dict[str, float]] = {}
+def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """CPU seconds, nice value and main-thread CPUs per federate from their "done" messages; malformed values
+    are left out."""
+    out: dict[str, Any] = {}
     for name, msg in done.items():
-        row: dict[str, float] = {}
+        row: dict[str, Any] = {}
         fields = (("process", "cpu_s", float), ("main_thread", "main_cpu_s", float), ("nice", "nice", int))
         for key, src, kind in fields:
             v = msg.get(src)
             if isinstance(v, int | float) and not isinstance(v, bool):
                 row[key] = kind(v)
+        cpus = msg.get("cpus")
+        if isinstance(cpus, list) and all(isinstance(c, int) and not isinstance(c, bool) for c in cpus):
+            row["cpus"] = cpus
         if row:
             out[name] = row
     return out

@@ -474,7 +474,7 @@ class Federate:
                 self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time,
                                       "cpu_s": round(time.process_time() - p0, 3),
                                       "main_cpu_s": round(time.thread_time() - m0, 3),
-                                      "nice": _niceness()}))
+                                      "nice": _niceness(), "cpus": _cpus()}))
                 self._await_ack()
             self.state = "finalized"
         finally:
@@ -967,6 +967,14 @@ def _signals_deferred() -> Iterator[None]:
             signal.signal(sig, handler)
         if pending:
             signal.raise_signal(pending[0])  # now to the restored handler
+
+
+def _cpus() -> list[int]:
+    """The CPUs this thread may run on (scenario ``own_core``), or [] where the OS does not say."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return []
 
 
 def _niceness() -> int:

@@ -88,6 +88,50 @@ def lower_priority(nice: int) -> None:
             os.nice(max(nice - os.nice(0), 0))
 
 
+CPU_PIN_ENV = "COSIM_CPU_PIN"
+
+
+@dataclass(frozen=True)
+class CpuPlan:
+    """Which CPU each ``own_core`` federate's main thread gets, and the CPUs every other thread shares."""
+
+    own: dict[str, int]
+    shared: frozenset[int]
+
+
+def cpu_plan(scenario: Scenario, allowed: Sequence[int] | None = None) -> CpuPlan | None:
+    """The run's CPU assignment, or None when nothing is pinned.
+
+    Every process of a launch computes the same plan from the scenario and the CPUs it may use (inherited
+    from ``cosim run``), so no message is needed. On the 2-vCPU development VM, giving the grid's main
+    thread a CPU of its own (its zenoh threads, the DAC agent and the recorder on the other) was faster in
+    8 of 10 alternating black-start pairs (about -7 %; docs/design.md). Off when the ``own_core`` federates
+    would leave no CPU to share, when ``COSIM_CPU_PIN=0`` (``cosim sweep --jobs`` > 1 sets it: parallel
+    runs must not all claim the same CPU) or where the OS has no ``sched_setaffinity``.
+    """
+    if not hasattr(os, "sched_setaffinity") or os.environ.get(CPU_PIN_ENV, "1") == "0":
+        return None
+    cpus = sorted(os.sched_getaffinity(0) if allowed is None else allowed)
+    own = [n for n, f in scenario.active().items() if f.own_core]
+    if not own or len(cpus) <= len(own):
+        return None
+    return CpuPlan(dict(zip(own, cpus, strict=False)), frozenset(cpus[len(own):]))
+
+
+def pin_threads(plan: CpuPlan | None, name: str | None = None, *, main_only: bool = False) -> None:
+    """Apply ``plan`` to this process: every thread to the shared CPUs, the main thread of an ``own_core``
+    federate ``name`` to its own CPU. Call it once before zenoh starts its threads (they inherit the shared
+    set) and, once the run has started, with ``main_only`` to move the main thread; a refused call only
+    loses speed."""
+    if plan is None:
+        return
+    with contextlib.suppress(OSError):
+        if not main_only:
+            os.sched_setaffinity(0, plan.shared)  # (Linux: this thread; threads started later inherit it)
+        elif name in plan.own:
+            os.sched_setaffinity(0, {plan.own[name]})
+
+
 def _install_signal_handlers() -> None:
     # Ctrl-C reaches every process of the group, and `cosim run` forwards it to its children as well: the
     # second delivery must not cut the shutdown the first one started (final batches, files). A signal more
@@ -124,6 +168,8 @@ def run_federate(
     app = build_app(scenario, name, out_dir)
     spec = _spec_for(scenario, name)
     lower_priority(spec.nice)
+    plan = cpu_plan(scenario)
+    pin_threads(plan)
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
     try:
@@ -137,18 +183,21 @@ def run_federate(
             timeout=scenario.timeout / SECOND,
             role=getattr(app, "role", "federate"),
         ) as fed:
+            def own_core() -> None:  # once started: zenoh's threads of every connection are on the shared CPUs
+                pin_threads(plan, name, main_only=True)
+
             prof_dir = os.environ.get("COSIM_PROFILE_DIR")
             if prof_dir:  # developer aid: per-federate cProfile dumps for bench/ profiles
                 import cProfile
 
                 cProfile.runctx(
-                    "run_app(app, fed)",
+                    "run_app(app, fed, own_core)",
                     globals(),
-                    {"run_app": run_app, "app": app, "fed": fed},
+                    {"run_app": run_app, "app": app, "fed": fed, "own_core": own_core},
                     filename=str(Path(prof_dir) / f"{name}.prof"),
                 )
             else:
-                run_app(app, fed)
+                run_app(app, fed, own_core)
     except FederateFailed as exc:
         print(f"cosim federate {name}: {exc}", file=sys.stderr)
         return 1
@@ -175,7 +224,9 @@ def run_coordinator(
     from .zenoh_transport import ZenohConfig, ZenohTransport
 
     scenario = parse_scenario(read_document(scenario_path), source=str(scenario_path), deep=False)
+    pin_threads(cpu_plan(scenario))
     _install_signal_handlers()
+
     def report(event: dict[str, Any]) -> None:
         if progress:
             print(json.dumps(event), flush=True)
@@ -238,7 +289,7 @@ class LaunchResult:
     exit_codes: dict[str, int] = field(default_factory=dict)
     stderr: dict[str, str] = field(default_factory=dict)
     end_wall_ns: int = 0
-    cpu_s: dict[str, dict[str, float]] = field(default_factory=dict)  # per federate: process, main_thread
+    cpu_s: dict[str, dict[str, Any]] = field(default_factory=dict)  # per federate: process, main_thread, nice, cpus
 
 
 def launch(
@@ -251,9 +302,11 @@ def launch(
     grace_s: float = 10.0,
     python: str = sys.executable,
     connect: Sequence[str] = (),
+    cpu_pinning: bool = True,
 ) -> LaunchResult:
     """Start the coordinator and all federates as processes and wait for the run to finish.
 
+    ``cpu_pinning=False`` turns the scenario's ``own_core`` off for this run (parallel launches).
     ``connect``: extra zenoh endpoints (a router, another host) every process also connects to, so that
     processes outside this launch can see the run's traffic (``cosim replay --connect``).
     """
@@ -265,6 +318,8 @@ def launch(
     extra = [arg for ep in connect for arg in ("--connect", ep)]
     env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **os.environ,
            "PYTHONUNBUFFERED": "1"}
+    if not cpu_pinning:
+        env[CPU_PIN_ENV] = "0"
     t0 = time.monotonic()
     join_timeout = max(60.0, scenario.timeout / SECOND)
     for _attempt in range(5):

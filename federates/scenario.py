@@ -64,6 +64,12 @@ class FederateSpec(BaseModel):
         description="lower CPU priority (Unix nice, 0-19) for a federate off the critical path, so that on a "
         "machine with fewer cores than processes it yields to the one every step waits for",
     )
+    own_core: bool = Field(
+        default=False,
+        description="run this federate's main thread on a CPU of its own, for the federate every step waits "
+        "for: every other thread of the run (zenoh's, the other federates', the recorder's) shares the "
+        "remaining CPUs. Needs more CPUs than federates asking for one; otherwise ignored",
+    )
     params: dict[str, Any] = Field(default_factory=dict, description="the app's parameters")
 
 

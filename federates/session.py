@@ -77,6 +77,7 @@ def run_scenario(
     seed: int | None = None,
     no_dac: bool = False,
     progress: bool = True,
+    cpu_pinning: bool = True,
 ) -> tuple[LaunchResult, dict[str, Any]]:
     scenario, doc = prepare(path, sets, seed=seed, no_dac=no_dac)
     out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
@@ -98,11 +99,11 @@ def run_scenario(
             def on_progress(sim: int, stop: int, elapsed: float) -> None:
                 bar.update(task, completed=sim, sim=sim / SECOND, rtf=(sim / SECOND) / elapsed if elapsed else 0)
 
-            res = launch(scenario, doc, out_dir, on_progress=on_progress)
+            res = launch(scenario, doc, out_dir, on_progress=on_progress, cpu_pinning=cpu_pinning)
             if res.ok:  # the last progress report is up to 0.25 s old: show the run as complete
                 bar.update(task, completed=scenario.stop_time, sim=scenario.stop_time / SECOND)
     else:
-        res = launch(scenario, doc, out_dir)
+        res = launch(scenario, doc, out_dir, cpu_pinning=cpu_pinning)
     summary = summarize_run(res, scenario, dac=dac_on)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return res, summary

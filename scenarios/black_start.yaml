@@ -41,6 +41,8 @@ federates:
   grid:
     kind: grid
     period: 1ms               # GridLAB-D deltamode step used in the paper's co-simulation
+    own_core: true            # the grid's main thread gets a CPU to itself, all other threads share the rest:
+                              # 2-core VM, alternating runs, 8 of 10 pairs faster, about -7 % (ignored on 1 CPU)
     params:
       feeder: ieee123
       switches:

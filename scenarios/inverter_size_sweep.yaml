@@ -61,6 +61,7 @@ federates:
   grid:
     kind: grid
     period: 1ms               # GridLAB-D deltamode step used in the paper's co-simulation
+    own_core: true            # as black_start.yaml; `cosim sweep --jobs` > 1 turns it off (parallel runs)
     params:
       feeder: ieee123
       switches:

@@ -8,6 +8,7 @@ federate named at start, two concurrent runs on one bus, bad scenarios.
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -134,6 +135,23 @@ def test_nice_and_cpu_reach_the_processes(tmp_path: Path) -> None:
     assert cpu["b"]["nice"] == max(5, base) and cpu["recorder"]["nice"] == max(7, base)
     assert cpu["a"]["nice"] == base
     assert all(0.0 <= c["main_thread"] <= c["process"] + 0.01 for c in cpu.values()), cpu
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="own_core needs a second CPU to share")
+def test_own_core_gives_the_main_thread_a_cpu_and_the_rest_share_the_others(tmp_path: Path) -> None:
+    """`own_core` pins that federate's main thread to the first allowed CPU, every other process (and, as
+    they report it, main thread) to the remaining ones; a sweep's parallel launches turn it off."""
+    cpus = sorted(os.sched_getaffinity(0))
+    doc = counters_doc(stop_ms=20)
+    doc["federates"]["b"]["own_core"] = True
+    res = launch_doc(doc, tmp_path / "on")
+    assert res.ok, res.reason
+    assert res.cpu_s["b"]["cpus"] == cpus[:1]
+    assert all(c["cpus"] == cpus[1:] for n, c in res.cpu_s.items() if n != "b"), res.cpu_s
+    res = launch_doc(doc, tmp_path / "off", cpu_pinning=False)
+    assert res.ok, res.reason
+    assert all(c["cpus"] == cpus for c in res.cpu_s.values()), res.cpu_s
 
 
 @pytest.mark.parametrize("how", ["kill", "stop", "raise"])
@@ -291,3 +309,21 @@ def test_python_exits_are_prompt() -> None:
     )
     r = subprocess.run([sys.executable, "-c", code], timeout=20)
     assert r.returncode == 0
+
+
+def test_cpu_plan_needs_a_cpu_left_to_share(monkeypatch: pytest.MonkeyPatch) -> None:
+    from federates.runner import CpuPlan, cpu_plan
+    from federates.scenario import parse_scenario
+
+    doc = counters_doc(stop_ms=20)
+    assert cpu_plan(parse_scenario(doc), [0, 1]) is None  # nobody asks
+    doc["federates"]["b"]["own_core"] = True
+    doc["federates"]["d"]["own_core"] = True
+    sc = parse_scenario(doc)
+    assert cpu_plan(sc, [3, 1, 2]) == CpuPlan({"b": 1, "d": 2}, frozenset({3}))  # in scenario order
+    assert cpu_plan(sc, [0, 1]) is None  # two own cores would leave nothing for the others
+    doc["federates"]["d"]["own_core"] = False
+    assert cpu_plan(parse_scenario(doc), [0, 1]) == CpuPlan({"b": 0}, frozenset({1}))
+    assert cpu_plan(parse_scenario(doc), [0]) is None
+    monkeypatch.setenv("COSIM_CPU_PIN", "0")
+    assert cpu_plan(parse_scenario(doc), [0, 1]) is None

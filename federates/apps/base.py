@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -50,9 +51,15 @@ class App:
         """Called once at the end (also after a failure, with ok=False)."""
 
 
-def run_app(app: App, fed: Federate) -> None:
-    """Drive an app through the whole lifecycle on an open federate."""
+def run_app(app: App, fed: Federate, on_executing: Callable[[], None] | None = None) -> None:
+    """Drive an app through the whole lifecycle on an open federate.
+
+    ``on_executing`` runs once the federation has started, before the first step (`cosim federate` moves an
+    ``own_core`` federate's main thread there, after zenoh has started the threads of every connection).
+    """
     if getattr(app, "custom_loop", False):
+        if on_executing is not None:
+            on_executing()
         app.run(fed)  # type: ignore[attr-defined]
         return
     ok = False
@@ -61,6 +68,8 @@ def run_app(app: App, fed: Federate) -> None:
         fed.enter_initializing_mode()
         app.initialize(fed)
         grant = fed.enter_executing_mode()
+        if on_executing is not None:
+            on_executing()
         app.step(fed, grant)
         while True:
             t, interruptible = app.next_request(fed)
