@@ -39,16 +39,18 @@ import os
 import re
 import struct
 import time
+import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import orjson
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
@@ -752,9 +754,14 @@ def _raw_messages(
                 # it goes; any other log gets the reader's log-time merge (correct, ~5x slower: it compares
                 # messages in Python)
                 declared = time_order and _declares_time_order(reader)
-                items = reader.iter_messages(
-                    topics=None if wanted is None else sorted(wanted), log_time_order=time_order and not declared
-                )
+                summary = reader.get_summary() if declared else None
+                if summary is not None and summary.chunk_indexes:
+                    items = _chunk_messages(f, summary, wanted)
+                else:
+                    items = reader.iter_messages(
+                        topics=None if wanted is None else sorted(wanted),
+                        log_time_order=time_order and not declared,
+                    )
                 last = 0
                 for schema, channel, message in items:
                     if declared:
@@ -788,6 +795,79 @@ def _raw_messages(
     if time_order:
         found.sort(key=lambda item: item[2].log_time)  # stable: file order within one time
     yield from found
+
+
+_MESSAGE_BODY = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
+
+
+def _chunk_messages(f: Any, summary: Any, wanted: set[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """The messages of a log's chunks in file order, parsed with one ``struct`` call per record; yields
+    ``(schema, channel, message)`` as `McapReader.iter_messages` does.
+
+    The mcap reader's own loop (`McapReader.iter_messages` → ``breakup_chunk``) builds each record through
+    ~10 small stream reads: ~15 µs a message, 3-4 s for a black-start log, most of what ``cosim run`` spends
+    after the run. Here the library still reads the summary and each chunk record; this only splits the
+    decompressed chunk (CRC checked) into records. Chunks holding none of ``wanted`` are skipped by their
+    index. tests/test_mcaplog*.py compare it message for message with the library's reader.
+    """
+    channels, schemas = summary.channels, summary.schemas
+    ids = None if wanted is None else {i for i, c in channels.items() if c.topic in wanted}
+    body_of, head_of = _MESSAGE_BODY.unpack_from, _RECORD_HEAD.unpack_from
+    op_message = int(Opcode.MESSAGE)
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if ids is not None and ids.isdisjoint(ci.message_index_offsets):
+            continue
+        f.seek(ci.chunk_start_offset + 1 + 8)
+        data = _chunk_data(Chunk.read(ReadDataStream(f)))
+        pos, end = 0, len(data)
+        while pos < end:
+            if pos + 9 > end:
+                raise McapError(f"chunk at offset {ci.chunk_start_offset}: truncated record header")
+            op, length = head_of(data, pos)
+            body = pos + 9
+            pos = body + length
+            if pos > end:
+                raise McapError(f"chunk at offset {ci.chunk_start_offset}: record runs past the chunk's end")
+            if op != op_message:
+                continue  # (schema and channel records: the summary has them all)
+            if length < 22:
+                raise McapError(f"chunk at offset {ci.chunk_start_offset}: message record of {length} bytes")
+            ch, seq, log_time, publish_time = body_of(data, body)
+            if ids is not None and ch not in ids:
+                continue
+            channel = channels.get(ch)
+            if channel is None:
+                raise McapError(f"chunk at offset {ci.chunk_start_offset}: message on unknown channel {ch}")
+            yield (schemas.get(channel.schema_id), channel,
+                   Message(channel_id=ch, log_time=log_time, data=data[body + 22:pos], publish_time=publish_time,
+                           sequence=seq))
+
+
+def _chunk_data(chunk: Chunk) -> bytes:
+    """A chunk's records, decompressed, with their CRC checked (as `mcap.stream_reader` does)."""
+    try:
+        if chunk.compression == "zstd":
+            import zstandard
+
+            data: bytes = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    except McapError:
+        raise
+    except Exception as exc:  # (zstandard.ZstdError, lz4's RuntimeError: a damaged chunk)
+        raise McapError(f"chunk does not decompress ({exc})") from exc
+    if len(data) != chunk.uncompressed_size:
+        raise McapError(f"chunk decompresses to {len(data)} bytes, its record says {chunk.uncompressed_size}")
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise McapError("chunk CRC mismatch: the file is damaged")
+    return data
 
 
 def _declares_time_order(reader: Any) -> bool:

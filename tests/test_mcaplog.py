@@ -422,3 +422,39 @@ def test_a_declared_time_order_is_streamed_and_checked(tmp_path: Path) -> None:
     with pytest.raises(McapLogError, match="declares its messages in log-time order"):
         list(iter_messages(bad))
     assert [m.log_time_ns for m in iter_raw_messages(bad, time_order=False)] == [0, 20, 10]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_time_ordered_logs_read_as_the_mcap_library_reads_them(tmp_path: Path, compression: str) -> None:
+    """The recorder's logs are read by splitting each chunk with `struct` (mcaplog._chunk_messages, ~5x faster
+    than the library's record loop): every message, topic filter and damaged chunk as the library sees them."""
+    from federates.mcaplog import TIME_ORDERED, McapLogError
+
+    path = tmp_path / "run.mcap"
+    with McapLog(path, compression=compression, chunk_size=512) as log:  # type: ignore[arg-type]
+        log.add_metadata(*TIME_ORDERED)
+        chans = {t: log.register_model(t, m) for t, m in MODELS.items()}
+        sp = chans["secondary/pset/gfm1"]
+        for k in range(300):
+            log.write(sp, sim_ns(k), T0 + k, Setpoint(p_pu=k / 7))
+            if k % 3 == 0:  # a channel in only some chunks
+                log.write(chans["grid/gfl/pv1"], sim_ns(k), T0 + k, GflMeasurement(
+                    f_hz=60.0, p_pu=k / 300, q_pu=0.0, v_pu=1.0, tripped=k > 200))
+    with path.open("rb") as f:
+        lib = [(c.topic, m.log_time, m.publish_time, m.sequence, m.data)
+               for _, c, m in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)]
+    ours = [(m.topic, m.log_time_ns, m.publish_time_ns, m.sequence, m.data)
+            for m in iter_raw_messages(path, time_order=True)]
+    assert ours == lib and len(lib) == 400
+    pv = [m for m in iter_raw_messages(path, ["grid/gfl/pv1"])]
+    assert [(m.topic, m.log_time_ns, m.data) for m in pv] == [(t, lt, d) for t, lt, _, _, d in lib
+                                                               if t == "grid/gfl/pv1"]
+    # a flipped byte inside a chunk: the CRC (or the decompressor) says so, the file is not read silently
+    raw = bytearray(path.read_bytes())
+    with path.open("rb") as f:
+        first = make_reader(f).get_summary().chunk_indexes[0]  # type: ignore[union-attr]
+    raw[first.chunk_start_offset + first.chunk_length - 20] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(McapLogError):
+        list(iter_raw_messages(bad))
