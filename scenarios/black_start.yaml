@@ -27,9 +27,12 @@ description: IEEE 123 networked MG2+MG3 (3 DGs, 1 GFM 75 kVA, 3 GFLs), islanding
 stop_time: 20s
 seed: 1
 timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
-recorder_nice: 10         # CPU priority: the recorder and the DAC agent (below) yield to the grid federate, which
-                          # every step waits for; 2-core VM, alternating runs: ~-12 % wall (7.3-8.0 s vs 8.5-9.0 s),
-                          # also beside a competing CPU hog (12.9-13.9 vs 14.7-15.6 s). 0 = normal priority.
+recorder_nice: 19         # CPU priority: the DAC agent (nice 10, below) yields to the grid federate, which every
+                          # step waits for, and the recorder (never waited for) yields to both. With the grid on a
+                          # CPU of its own (own_core) the DAC agent and the recorder share the other one, and the
+                          # recorder at 19 instead of 10 was faster in 9 of 10 alternating pairs (2-core VM,
+                          # median ~7.2 vs ~8.5 s). 0 = normal priority. (SCHED_IDLE: starved under load, see
+                          # docs/design.md.)
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below

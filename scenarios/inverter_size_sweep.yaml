@@ -42,7 +42,7 @@ description: Fig. 9 sweep of the GFM rating on the black-start case; IEEE 123 ne
 stop_time: 20s
 seed: 1
 timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
-recorder_nice: 10         # as in black_start.yaml: recorder and DAC agent yield to the grid federate
+recorder_nice: 19         # as in black_start.yaml: DAC agent and recorder yield to the grid federate, the recorder to both
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below
