@@ -105,7 +105,7 @@ def cpu_plan(scenario: Scenario, allowed: Sequence[int] | None = None) -> CpuPla
     Every process of a launch computes the same plan from the scenario and the CPUs it may use (inherited
     from ``cosim run``), so no message is needed. On the 2-vCPU development VM, giving the grid's main
     thread a CPU of its own (its zenoh threads, the DAC agent and the recorder on the other) was faster in
-    8 of 10 alternating black-start pairs (about -7 %; docs/design.md). Off when the ``own_core`` federates
+    15 of 23 alternating black-start pairs (about -5 %; docs/design.md). Off when the ``own_core`` federates
     would leave no CPU to share, when ``COSIM_CPU_PIN=0`` (``cosim sweep --jobs`` > 1 sets it: parallel
     runs must not all claim the same CPU) or where the OS has no ``sched_setaffinity``.
     """

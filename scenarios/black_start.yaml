@@ -45,7 +45,7 @@ federates:
     kind: grid
     period: 1ms               # GridLAB-D deltamode step used in the paper's co-simulation
     own_core: true            # the grid's main thread gets a CPU to itself, all other threads share the rest:
-                              # 2-core VM, alternating runs, 8 of 10 pairs faster, about -7 % (ignored on 1 CPU)
+                              # 2-core VM, alternating runs: faster in 15 of 23 pairs, about -5 % (ignored on 1 CPU)
     params:
       feeder: ieee123
       switches:
