@@ -254,3 +254,23 @@ def test_one_pass_analysis_equals_the_separate_reads(
     one_pass = {k: v for k, v in s["nodac"].items() if k in separate}
     assert one_pass == separate
     assert separate["freq_min_hz"] < 59.5 and separate["band_violation_s"] > 0  # not vacuous
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_parallel_sweeps_turn_cpu_pinning_off(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, jobs: int) -> None:
+    """`own_core` claims the first CPU: runs launched side by side (``--jobs`` > 1) must not all pin to it."""
+    from federates import analysis, session
+    from federates.runner import LaunchResult
+
+    seen: list[bool] = []
+
+    def fake_run(path: Path, out: Path, sets: list[str], **kw: Any) -> tuple[LaunchResult, dict[str, Any]]:
+        seen.append(kw["cpu_pinning"])
+        return LaunchResult(True, "r", out), {"uf2_violation_s": 0.0, "collapsed": False, "collapse_t_s": None,
+                                               "freq_min_hz": 59.0, "freq_max_hz": 60.1, "band_violation_s": 0.5,
+                                               "uf2_longest_s": 0.0, "gfl_trips": [], "wall_s": 1.0}
+
+    monkeypatch.setattr(session, "run_scenario", fake_run)
+    spec = analysis.SweepSpec("federates.grid.params.gfm.gfm2.rating_kva", (60.0, 70.0))
+    analysis.run_sweep(SCENARIOS / "inverter_size_sweep.yaml", spec, tmp_path, jobs=jobs, dac_cases=(True,))
+    assert seen == [jobs == 1] * 2
