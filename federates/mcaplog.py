@@ -806,10 +806,11 @@ def _chunk_messages(f: Any, summary: Any, wanted: set[str] | None) -> Iterator[t
     ``(schema, channel, message)`` as `McapReader.iter_messages` does.
 
     The mcap reader's own loop (`McapReader.iter_messages` → ``breakup_chunk``) builds each record through
-    ~10 small stream reads: ~15 µs a message, 3-4 s for a black-start log, most of what ``cosim run`` spends
-    after the run. Here the library still reads the summary and each chunk record; this only splits the
-    decompressed chunk (CRC checked) into records. Chunks holding none of ``wanted`` are skipped by their
-    index. tests/test_mcaplog*.py compare it message for message with the library's reader.
+    ~10 small stream reads: ~10 µs a message, 2.6 s for a black-start log's 260 k records (0.47 s here), which
+    was most of what ``cosim run`` spent after the run. Here the library still reads the summary and each
+    chunk record; this only splits the decompressed chunk (CRC checked) into records. Chunks holding none of
+    ``wanted`` are skipped by their index. tests/test_mcaplog.py compares it message for message with the
+    library's reader.
     """
     channels, schemas = summary.channels, summary.schemas
     ids = None if wanted is None else {i for i, c in channels.items() if c.topic in wanted}
