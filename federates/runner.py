@@ -132,6 +132,31 @@ def pin_threads(plan: CpuPlan | None, name: str | None = None, *, main_only: boo
             os.sched_setaffinity(0, {plan.own[name]})
 
 
+def claim_own_cores(scenario: Scenario) -> list[Any] | None:
+    """Claim this machine's ``own_core`` CPUs for one launch: the held lock files, [] when nothing is pinned,
+    or None when another launch holds them (this one then runs unpinned, so that runs started side by side
+    do not all put their grid on the same CPU). The locks (``flock`` on files in the temp folder) are
+    released when the files are closed, or by the OS when the launching process ends."""
+    plan = cpu_plan(scenario)
+    if plan is None:
+        return []
+    import fcntl
+    import tempfile
+
+    held: list[Any] = []
+    for cpu in sorted(plan.own.values()):
+        fh = open(Path(tempfile.gettempdir()) / f"cosim-own-cpu{cpu}.lock", "a")  # noqa: SIM115 (held open)
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            for h in held:
+                h.close()
+            return None
+        held.append(fh)
+    return held
+
+
 def _install_signal_handlers() -> None:
     # Ctrl-C reaches every process of the group, and `cosim run` forwards it to its children as well: the
     # second delivery must not cut the shutdown the first one started (final batches, files). A signal more
@@ -306,7 +331,8 @@ def launch(
 ) -> LaunchResult:
     """Start the coordinator and all federates as processes and wait for the run to finish.
 
-    ``cpu_pinning=False`` turns the scenario's ``own_core`` off for this run (parallel launches).
+    ``cpu_pinning=False`` turns the scenario's ``own_core`` off for this run (parallel launches); it is also
+    off while another launch on this machine holds those CPUs (`claim_own_cores`).
     ``connect``: extra zenoh endpoints (a router, another host) every process also connects to, so that
     processes outside this launch can see the run's traffic (``cosim replay --connect``).
     """
@@ -318,7 +344,8 @@ def launch(
     extra = [arg for ep in connect for arg in ("--connect", ep)]
     env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", **os.environ,
            "PYTHONUNBUFFERED": "1"}
-    if not cpu_pinning:
+    claimed = claim_own_cores(scenario) if cpu_pinning else []
+    if not cpu_pinning or claimed is None:  # (None: another launch on this machine holds the own_core CPUs)
         env[CPU_PIN_ENV] = "0"
     t0 = time.monotonic()
     join_timeout = max(60.0, scenario.timeout / SECOND)
@@ -340,6 +367,8 @@ def launch(
             pass
         coord.communicate(timeout=30)
     else:
+        for held in claimed or []:
+            held.close()
         raise CosimError(f"the coordinator could not bind a loopback port (last tried {endpoint})")
     procs: dict[str, subprocess.Popen[str]] = {}
     for name in participants(scenario):
@@ -414,6 +443,8 @@ def launch(
             errs[name].append(f"killed after not exiting within {grace_s:.0f} s of the end of the run\n")
     for th in threads:
         th.join(timeout=1.0)
+    for held in claimed or []:  # every child has exited: the next launch may pin its grid
+        held.close()
     for p in [coord, *procs.values()]:
         for stream in (p.stdout, p.stderr):
             if stream is not None:

@@ -152,6 +152,23 @@ def test_own_core_gives_the_main_thread_a_cpu_and_the_rest_share_the_others(tmp_
     res = launch_doc(doc, tmp_path / "off", cpu_pinning=False)
     assert res.ok, res.reason
     assert all(c["cpus"] == cpus for c in res.cpu_s.values()), res.cpu_s
+    # a second launch while another one holds the CPU (two `cosim run` side by side) runs unpinned
+    from federates.runner import claim_own_cores
+    from federates.scenario import parse_scenario
+
+    held = claim_own_cores(parse_scenario(doc))
+    assert held, "the first claim must succeed"
+    try:
+        res = launch_doc(doc, tmp_path / "busy")
+        assert res.ok, res.reason
+        assert all(c["cpus"] == cpus for c in res.cpu_s.values()), res.cpu_s
+    finally:
+        for h in held:
+            h.close()
+    again = claim_own_cores(parse_scenario(doc))  # released again
+    assert again
+    for h in again:
+        h.close()
 
 
 @pytest.mark.parametrize("how", ["kill", "stop", "raise"])
