@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
 import os
 import signal
 import threading
@@ -129,9 +128,9 @@ class Publication(Generic[M]):
 class _RowEncoder:
     """JSON text of a flat float/bool/str model straight from its field values (see `Publication.publish_row`).
 
-    The common case (every value of its field's exact type, the floats finite) is a type check, a finiteness
-    check and one orjson call on a dict built by a function generated for the model (~1 µs for a six-field
-    row; a dict(zip(...)) costs twice that, and Python's float repr is slower than orjson's).
+    The common case (every value of its field's exact type, the floats finite) is one call of a function
+    generated for the model: exact-type checks, a finiteness check on the sum of the floats, and orjson on the
+    dict it builds (a dict(zip(...)) costs twice as much, and Python's float repr is slower than orjson's).
     """
 
     def __init__(self, model: type[BaseModel]) -> None:
@@ -142,19 +141,25 @@ class _RowEncoder:
             raise TypeError(f"publish_row needs a model of float/bool/str fields only; {model.__name__} has {odd}")
         self.types = tuple(f.annotation for f in model.model_fields.values())
         self.kinds = "".join(kinds[t] for t in self.types)
-        args = ", ".join(f"a{i}" for i in range(len(self.names)))
+        self.n = len(self.names)
+        args = ", ".join(f"a{i}" for i in range(self.n))
         items = ", ".join(f"{n!r}: a{i}" for i, n in enumerate(self.names))
+        typed = " or ".join(f"a{i}.__class__ is not {t.__name__}" for i, t in enumerate(self.types)) or "False"
         floats = " + ".join(f"a{i}" for i, k in enumerate(self.kinds) if k == "f") or "0.0"
-        code = f"def row({args}):\n    return {{{items}}}\ndef fsum({args}):\n    return {floats}\n"
-        scope: dict[str, Any] = {}
+        # one generated function: exact types, then the sum of the floats, not finite if any is inf/NaN (or,
+        # rarely, if the sum overflows: then the slower path), then the dict for orjson
+        code = (f"def enc({args}):\n    if {typed}:\n        return None\n    s = {floats}\n"
+                f"    if s - s != 0.0:\n        return None\n    return dumps({{{items}}}).decode()\n")
+        scope: dict[str, Any] = {"dumps": orjson.dumps}
         exec(compile(code, f"<row encoder for {model.__name__}>", "exec"), scope)  # names are identifiers
-        self._row, self._fsum = scope["row"], scope["fsum"]
+        self._enc = scope["enc"]
 
     def encode(self, values: tuple[float | bool | str, ...]) -> str | None:
-        # sum of the floats: not finite if any is inf/NaN (or, rarely, if the sum overflows: the slower path)
-        if tuple(map(type, values)) != self.types or not math.isfinite(self._fsum(*values)):
-            return self._encode_mixed(values)
-        return orjson.dumps(self._row(*values)).decode()
+        if len(values) == self.n:
+            text: str | None = self._enc(*values)
+            if text is not None:
+                return text
+        return self._encode_mixed(values)
 
     def _encode_mixed(self, values: tuple[float | bool | str, ...]) -> str | None:
         """Ints for float fields (taken as floats, as pydantic does) and large finite floats; None otherwise."""
