@@ -39,7 +39,6 @@ import os
 import re
 import struct
 import time
-import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,7 +50,7 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
@@ -846,29 +845,14 @@ def _chunk_messages(f: Any, summary: Any, wanted: set[str] | None) -> Iterator[t
 
 
 def _chunk_data(chunk: Chunk) -> bytes:
-    """A chunk's records, decompressed, with their CRC checked (as `mcap.stream_reader` does)."""
+    """A chunk's records, decompressed and CRC-checked by the mcap library (`get_chunk_data_stream`)."""
     try:
-        if chunk.compression == "zstd":
-            import zstandard
-
-            data: bytes = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-        elif chunk.compression == "lz4":
-            import lz4.frame
-
-            data = lz4.frame.decompress(chunk.data)
-        elif chunk.compression == "":
-            data = chunk.data
-        else:
-            raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+        stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+        return stream.read(length)
     except McapError:
         raise
-    except Exception as exc:  # (zstandard.ZstdError, lz4's RuntimeError: a damaged chunk)
-        raise McapError(f"chunk does not decompress ({exc})") from exc
-    if len(data) != chunk.uncompressed_size:
-        raise McapError(f"chunk decompresses to {len(data)} bytes, its record says {chunk.uncompressed_size}")
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise McapError("chunk CRC mismatch: the file is damaged")
-    return data
+    except Exception as exc:  # (a CRC mismatch, zstandard.ZstdError, lz4's RuntimeError)
+        raise McapError(f"damaged chunk ({exc})") from exc
 
 
 def _declares_time_order(reader: Any) -> bool:
