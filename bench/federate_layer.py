@@ -37,9 +37,12 @@ from federates.messages import (  # noqa: E402
 from federates.timing import MS  # noqa: E402
 from federates.transport import MemoryHub  # noqa: E402
 
+# waits: generous, building the real grid under valgrind (--real-grid) takes minutes
+_TIMEOUT = 600.0
+
 
 def _grid(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
-    with Federate("grid", run_id="bench", transport=hub.transport(), timeout=30) as fed:
+    with Federate("grid", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT) as fed:
         gfm = fed.publish("gfm/gfm2", GfmMeasurement)
         rows = [fed.publish(f"diesel/dg{i}", DieselMeasurement) for i in (1, 2, 3)]
         gfls = [fed.publish(f"gfl/gfl{i}", GflMeasurement) for i in (1, 2, 3)]
@@ -69,9 +72,46 @@ def _grid(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
         cpu["grid"] = (time.thread_time() - c0) / steps
 
 
+def _grid_real(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
+    """The real grid federate app (``GridApp`` with the black start's ``GridSim``); GridSim.step timed apart."""
+    from federates.apps.grid_app import GridApp
+    from federates.scenario import load_scenario
+
+    scenario = load_scenario(ROOT / "scenarios" / "black_start.yaml")[0]
+    spec = scenario.federates["grid"]
+    app = GridApp("grid", GridApp.Params.model_validate(spec.params), scenario, spec, Path("."))
+    with Federate("grid", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT) as fed:
+        app.setup(fed)
+        sim_step = app.sim.step
+        box = {"sim": 0.0}
+
+        def timed_step(*args: Any) -> Any:
+            c = time.thread_time()
+            try:
+                return sim_step(*args)
+            finally:
+                box["sim"] += time.thread_time() - c
+
+        app.sim.step = timed_step  # type: ignore[method-assign]
+        app.setup = lambda fed_: None  # type: ignore[method-assign]  (done above)
+        orig_step = app.step
+
+        def step(fed_: Federate, grant: Any) -> None:
+            if "c0" not in box:
+                box["c0"] = time.thread_time()
+            orig_step(fed_, grant)
+
+        app.step = step  # type: ignore[method-assign]
+        run_app(app, fed)
+        total = (time.thread_time() - box["c0"]) / steps
+        cpu["grid"] = total
+        cpu["grid-sim"] = box["sim"] / steps
+        cpu["grid-layer"] = total - box["sim"] / steps
+
+
 def _dac(hub: MemoryHub, steps: int, cpu: dict[str, float], scenario: Any) -> None:
     params = DacAgentParams(gfm="gfm2", f_min=59.5, f_max=60.5, alpha=0.1, p_star0=0.5)
-    with Federate("dac-gfm2", run_id="bench", transport=hub.transport(), timeout=30) as fed:
+    with Federate("dac-gfm2", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT) as fed:
         app = DacAgent("dac-gfm2", params, scenario, None, Path("."))  # type: ignore[arg-type]
         orig_step = app.step
         box: dict[str, float] = {}
@@ -87,7 +127,7 @@ def _dac(hub: MemoryHub, steps: int, cpu: dict[str, float], scenario: Any) -> No
 
 
 def _recorder(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
-    with Federate("recorder", run_id="bench", transport=hub.transport(), timeout=30, role="recorder") as fed:
+    with Federate("recorder", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT, role="recorder") as fed:
         fed.enter_initializing_mode()
         c0 = time.thread_time()
         n = sum(1 for _ in fed.records())
@@ -113,13 +153,14 @@ def _profiled(target: Any, name: str, out: str | None) -> Any:
     return run
 
 
-def run_once(steps: int, record: bool, profile: str | None = None) -> dict[str, float]:
+def run_once(steps: int, record: bool, profile: str | None = None, real_grid: bool = False) -> dict[str, float]:
     hub = MemoryHub()
     cpu: dict[str, float] = {}
     names = ["grid", "dac-gfm2", *(["recorder"] if record else [])]
-    coord = Coordinator(run_id="bench", transport=hub.transport(), expected=names, stop_time=steps * MS)
+    coord = Coordinator(run_id="bench", transport=hub.transport(), expected=names, stop_time=steps * MS,
+                        join_timeout=600.0)  # (building the real grid under valgrind takes minutes)
     threads = [
-        threading.Thread(target=_profiled(_grid, "grid", profile), args=(hub, steps, cpu)),
+        threading.Thread(target=_profiled(_grid_real if real_grid else _grid, "grid", profile), args=(hub, steps, cpu)),
         threading.Thread(target=_profiled(_dac, "dac", profile), args=(hub, steps, cpu, None)),
     ]
     if record:
@@ -141,11 +182,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-record", action="store_true")
+    ap.add_argument("--real-grid", action="store_true",
+                    help="run the real grid app (GridApp + GridSim of black_start.yaml) instead of the stand-in; "
+                         "reports grid-sim (GridSim.step) and grid-layer (the rest) apart")
     ap.add_argument("--profile", metavar="DIR", help="write cProfile dumps of each thread to DIR (one run)")
     a = ap.parse_args()
     best: dict[str, float] = {}
     for _ in range(1 if a.profile else a.repeat):
-        r = run_once(a.steps, not a.no_record, a.profile)
+        r = run_once(a.steps, not a.no_record, a.profile, a.real_grid)
         for k, v in r.items():
             best[k] = min(best.get(k, v), v)
     us = {k: v * 1e6 for k, v in best.items() if k != "records"}

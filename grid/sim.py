@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -63,6 +63,7 @@ __all__ = [
     "PowerFlowError",
     "PsetStep",
     "Redispatch",
+    "StepReport",
     "SubstationSource",
     "SwitchEvent",
 ]
@@ -328,6 +329,15 @@ class GridInputs:
     """events to schedule (must not lie in the past)"""
 
 
+class StepReport(NamedTuple):
+    """What `GridSim.advance` reports: the trips of the call and whether (when, why) the grid collapsed."""
+
+    trips: tuple[TripEvent, ...]
+    collapsed: bool
+    collapse_t_ns: int | None
+    collapse_reason: str | None
+
+
 @dataclass(frozen=True)
 class GridOutputs:
     """State of the grid at ``t_ns``.
@@ -514,6 +524,7 @@ class GridSim:
         self._vl = self._vo.tolist()
         self._rows: list[tuple[float, float, float, float, float]] | None = None
         self._all_online = np.ones(len(self.names), dtype=bool)
+        self._online_all = (True,) * len(self.names)
         self._s_base2 = np.vstack([self._s_base, self._s_base])  # (p and q in one multiplication)
         i0 = self.gfm.n + self.diesel.n
         self._gfl_span = slice(i0, i0 + self.gfl.n) if self.gfl.n else None
@@ -532,7 +543,8 @@ class GridSim:
         self._v_full: np.ndarray | None = v
         self._sol: Any = None
         self._init_bus_freq()
-        self._outputs = self._make_outputs()
+        self._outputs: GridOutputs | None = self._make_outputs()
+        self._initialized = True
 
     # ---- set-up helpers ------------------------------------------------------------------------------
     @staticmethod
@@ -563,7 +575,7 @@ class GridSim:
             raise ValueError(f"event times are integer nanoseconds, got {ev!r}")
         # an event due at t acts in the step that ends at the first grid time ≥ t (GridLAB-D: the sample
         # at t already shows it); before the run, events at t0 are allowed and act in the first step
-        started = self.t_ns != self.t0_ns or getattr(self, "_outputs", None) is not None
+        started = self.t_ns != self.t0_ns or getattr(self, "_initialized", False)
         if ev.t_ns < self.t0_ns or (started and ev.t_ns <= self.t_ns):
             raise ValueError(f"event {ev!r} lies in the past (now {self.t_ns} ns)")
         self._validate_event(ev)
@@ -859,6 +871,18 @@ class GridSim:
 
     def step(self, t_ns: int, inputs: GridInputs | None = None) -> GridOutputs:
         """Advance to ``t_ns`` (a whole number of steps ahead) and return the state there."""
+        self.advance(t_ns, inputs)
+        out = self._outputs = self._make_outputs()
+        return out
+
+    def advance(self, t_ns: int, inputs: GridInputs | None = None) -> StepReport:
+        """`step` without assembling `GridOutputs`: for a caller that reads a few Python numbers every step.
+
+        A co-simulation adapter stepping 1 ms at a time publishes `source_rows`, `online_flags`,
+        `gfm_filtered`, `bus_frequencies` and `monitored_voltages_pu` (Python floats, the same numbers as in
+        `outputs`), and skips building and unpacking `GridOutputs`' arrays (~15-20 µs a step). `outputs` is
+        still there, built when first read.
+        """
         if not isinstance(t_ns, int):
             raise TypeError(f"t_ns must be an int (nanoseconds), got {type(t_ns).__name__}")
         if t_ns < self.t_ns or (t_ns - self.t_ns) % self.dt_ns:
@@ -903,8 +927,8 @@ class GridSim:
                     self._collapse(f"device model failed: {exc}")
         finally:
             _quiet_fp.exit(token)
-        self._outputs = self._make_outputs()
-        return self._outputs
+        self._outputs = None
+        return StepReport(tuple(self._pending_trips), self.collapsed, self.collapse_t_ns, self.collapse_reason)
 
     # ---- warm starts ---------------------------------------------------------------------------------
     # The solutions change smoothly from step to step (phasors turning at the off-nominal frequency in the
@@ -1104,8 +1128,7 @@ class GridSim:
         online = self._all_online.copy()
         if self._gfl_span is not None and not self.gfl.ride._quiet:  # (quiet: every GFL online)
             online[self._gfl_span] = self.gfl.ride.online
-        fl = self._f_node if type(self._f_node) is list else self._f_node.tolist()
-        bus_f = {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
+        bus_f = self.bus_frequencies()
         # (the frozen dataclass's __init__ sets its 17 fields one object.__setattr__ at a time; it has no
         # validation, so the instance is filled in one dict update: the same object, ~4x cheaper)
         out = object.__new__(GridOutputs)
@@ -1125,7 +1148,38 @@ class GridSim:
     @property
     def outputs(self) -> GridOutputs:
         """Outputs of the latest step (or of the initial state)."""
-        return self._outputs
+        out = self._outputs
+        if out is None:
+            out = self._outputs = self._make_outputs()
+        return out
+
+    # ---- per-step numbers without GridOutputs (see `advance`) -------------------------------------------
+    def source_rows(self) -> list[tuple[float, float, float, float, float]]:
+        """(f Hz, p pu, q pu, v pu, set-point pu) per source, in the order of ``names``: `outputs`' columns
+        ``f_hz``, ``p_pu``, ``q_pu``, ``v_pu``, ``pset_pu`` as Python floats."""
+        rows = self._rows
+        if rows is None:
+            rows = []
+            for b in self._banks:
+                rows += b.out_rows()
+        return rows
+
+    def online_flags(self) -> tuple[bool, ...]:
+        """`outputs.online` as a tuple (False: a GFL tripped by its ride-through protection)."""
+        if self._gfl_span is None or self.gfl.ride._quiet:
+            return self._online_all
+        online = self._all_online.copy()
+        online[self._gfl_span] = self.gfl.ride.online
+        return tuple(online.tolist())
+
+    def gfm_filtered(self) -> list[list[float]]:
+        """The GFMs' filtered p, q, v (pu; the droop's own measurements), one [p, q, v] per GFM (``gfm.filt``)."""
+        return [x[0:3] for x in self.gfm._x]
+
+    def bus_frequencies(self) -> dict[str, float]:
+        """`outputs.bus_freq_hz`: FM_SIMPLE frequency (Hz) of each monitored bus."""
+        fl = self._f_node if type(self._f_node) is list else self._f_node.tolist()
+        return {name: sum(fl[i0:i1]) * inv for name, i0, i1, inv in self._mon_ranges}
 
     def voltages(self) -> np.ndarray:
         """Node voltages (V) of the latest solve."""

@@ -115,6 +115,41 @@ def test_island_without_sources_carries_no_power() -> None:
     assert trips[0].t_s == pytest.approx(0.1 + 0.16, abs=2e-3)
 
 
+def test_advance_and_its_row_accessors_give_the_numbers_of_step() -> None:
+    """`advance` (the federate's path: Python floats, no GridOutputs arrays) against `step` on a twin
+    simulation, every 1 ms step through an islanding that trips the GFL: bit-identical numbers."""
+
+    def make() -> GridSim:
+        sources = [GfmSource("g", "a", GfmParams(rated_power_va=200e3)),
+                   DieselSource("dg", "a", DieselParams(rated_power_va=300e3), p0_w=20e3),
+                   GflSource("pv", "b", GflParams(rated_power_va=50e3), 0.4)]
+        return _sim(_two_region_net(), sources, events=[SwitchEvent(100 * MS, "sw", closed=False)],
+                    monitor_buses=["a", "b"])
+
+    ref, sim = make(), make()
+    tripped = []
+    for k in range(1, 400):
+        psets = GridInputs(pset_pu={"g": 0.3}) if k == 50 else None
+        out = ref.step(k * MS, psets)
+        rep = sim.advance(k * MS, psets)
+        assert rep.trips == out.trips and rep.collapsed == out.collapsed
+        tripped += rep.trips
+        rows = sim.source_rows()
+        for col, arr in enumerate((out.f_hz, out.p_pu, out.q_pu, out.v_pu, out.pset_pu)):
+            assert [r[col] for r in rows] == arr.tolist()
+        assert all(type(x) is float for r in rows for x in r)  # what publish_row's exact-type check wants
+        assert sim.online_flags() == tuple(out.online.tolist())
+        assert sim.gfm_filtered() == [list(c) for c in zip(*ref.gfm.filt.tolist(), strict=True)]
+        assert sim.bus_frequencies() == out.bus_freq_hz
+        assert sim.monitored_voltages_pu() == ref.monitored_voltages_pu()
+    assert [t.device for t in tripped] == ["pv"]  # the non-trivial online path was exercised
+    assert sim.online_flags() == (True, True, False)
+    # `outputs` is still available after `advance`, built on demand, and equal to step's
+    lazy, full = sim.outputs, ref.outputs
+    np.testing.assert_array_equal(lazy.p_w, full.p_w)
+    np.testing.assert_array_equal(lazy.online, full.online)
+
+
 def test_closing_onto_a_dead_region_picks_up_its_load_in_one_step() -> None:
     net = _two_region_net()
     net.set_switch("sw", False)

@@ -265,45 +265,54 @@ class GridApp(App):
         self.done_early = False
 
     def initialize(self, fed: Federate) -> None:
-        self._publish(self.sim.outputs)
+        kind_code = {"gfm": 0, "gfl": 1, "diesel": 2}
+        pubs = {"gfm": self.pub_gfm, "gfl": self.pub_gfl, "diesel": self.pub_dg}
+        # per source, in the simulator's order: (kind, its publish_row, its index among the GFMs)
+        self._plan = []
+        n_gfm = 0
+        for name, kind in zip(self.sim.names, self.sim.kinds, strict=True):
+            self._plan.append((kind_code[kind], pubs[kind][name].publish_row, n_gfm if kind == "gfm" else -1))
+            n_gfm += kind == "gfm"
+        self._bus_plan = [(b, pub.publish_row) for b, pub in self.pub_bus.items()]
+        self._publish()
 
     def step(self, fed: Federate, grant: Grant) -> None:
         from grid.sim import GridInputs
 
         if fed.time == 0:
             return  # outputs at t = 0 were published while initialising
-        psets = {n: inp.value.p_pu for n, inp in self.inputs.items() if inp.value is not None}
-        out = self.sim.step(fed.time, GridInputs(pset_pu=psets))
+        # only the set-points that arrived at this grant: the simulator keeps the last one it was given
+        psets = {n: inp.value.p_pu for n, inp in self.inputs.items() if inp.updated and inp.value is not None}
+        rep = self.sim.advance(fed.time, GridInputs(pset_pu=psets) if psets else None)
         self.steps += 1
-        for trip in out.trips:
+        for trip in rep.trips:
             self.pub_trip.publish(TripEvent(device=trip.device, t_s=trip.t_s, reason=trip.reason))
-        if out.collapsed and not self.collapse_sent:
+        if rep.collapsed and not self.collapse_sent:
             self.collapse_sent = True
             self.pub_collapse.publish(
-                CollapseEvent(t_s=(out.collapse_t_ns or fed.time) / 1e9, reason=out.collapse_reason or "collapse")
+                CollapseEvent(t_s=(rep.collapse_t_ns or fed.time) / 1e9, reason=rep.collapse_reason or "collapse")
             )
-        if self.steps % self.params.publish_every == 0 and not out.collapsed:
-            self._publish(out)
+        if self.steps % self.params.publish_every == 0 and not rep.collapsed:
+            self._publish()
 
-    def _publish(self, out: Any) -> None:
+    def _publish(self) -> None:
         # A GFM's local measurements are its droop's filtered p, q, v (what the DAC's algebra assumes:
         # ω = ω0 + mp(Pset − p_filtered)); publishing the unfiltered terminal power made the DAC chatter.
-        filt = self.sim.gfm.filt if self.sim.gfm.n else None
-        fp, fq, fv = (filt[0].tolist(), filt[1].tolist(), filt[2].tolist()) if filt is not None else ([], [], [])
-        # one tolist per array: Python floats for the rows, cheaper than a numpy scalar and float() per value
-        cols = zip(out.names, out.kinds, out.f_hz.tolist(), out.p_pu.tolist(), out.q_pu.tolist(),
-                   out.v_pu.tolist(), out.pset_pu.tolist(), out.online.tolist(), strict=True)
-        k_gfm = 0
-        for name, kind, f, p, q, v, ps, online in cols:
-            if kind == "gfm":
-                pf, qf, vf = fp[k_gfm], fq[k_gfm], fv[k_gfm]
-                k_gfm += 1
-                self.pub_gfm[name].publish_row(f, pf, qf, math.hypot(pf, qf), vf, ps)  # GfmMeasurement fields
-            elif kind == "gfl":
-                self.pub_gfl[name].publish_row(f, p, q, v, not online)  # GflMeasurement
+        # Python floats straight from the simulator (`GridSim.advance`), no GridOutputs arrays.
+        sim = self.sim
+        filt = sim.gfm_filtered()
+        for (kind, publish_row, k), (f, p, q, v, ps), online in zip(
+            self._plan, sim.source_rows(), sim.online_flags(), strict=True
+        ):
+            if kind == 0:
+                pf, qf, vf = filt[k]
+                publish_row(f, pf, qf, math.hypot(pf, qf), vf, ps)  # GfmMeasurement fields
+            elif kind == 1:
+                publish_row(f, p, q, v, not online)  # GflMeasurement
             else:
-                self.pub_dg[name].publish_row(f, p, q, ps)  # DieselMeasurement
-        if self.pub_bus:
-            vpu = self.sim.monitored_voltages_pu()
-            for b, pub in self.pub_bus.items():
-                pub.publish_row(float(out.bus_freq_hz[b]), vpu[b])  # BusMeasurement
+                publish_row(f, p, q, ps)  # DieselMeasurement
+        if self._bus_plan:
+            vpu = sim.monitored_voltages_pu()
+            bus_f = sim.bus_frequencies()
+            for b, publish_row in self._bus_plan:
+                publish_row(bus_f[b], vpu[b])  # BusMeasurement
