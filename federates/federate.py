@@ -25,7 +25,7 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from typing import Any, ClassVar, Generic, TypeVar
 
 import orjson
 from pydantic import BaseModel, ValidationError
@@ -43,7 +43,7 @@ from .protocol import (
     valid_name,
     valid_pub_name,
 )
-from .timing import INIT, MS, NEVER, TimeGrid, format_time, required_promise
+from .timing import INIT, MS, NEVER, TimeGrid, format_time
 from .transport import Transport
 
 __all__ = ["Endpoint", "Federate", "Grant", "Input", "Message", "Publication", "Update"]
@@ -87,6 +87,36 @@ class Grant:
     done: bool = False
 
 
+def _slot_setters(cls: type, *names: str) -> tuple[Callable[[Any, Any], None], ...]:
+    return tuple(cls.__dict__[n].__set__ for n in names)
+
+
+_new = object.__new__
+_UPD_SET = _slot_setters(Update, "key", "t", "value")
+_GRANT_SET = _slot_setters(Grant, "time", "updates", "messages", "done")
+
+
+def _update(key: str, t: int, value: BaseModel) -> Update:
+    """``Update(key, t, value)`` without the frozen dataclass's ``__init__`` (one per value received)."""
+    u = _new(Update)
+    sk, st, sv = _UPD_SET
+    sk(u, key)
+    st(u, t)
+    sv(u, value)
+    return u
+
+
+def _grant(t: int, updates: tuple[Update, ...], messages: tuple[Message, ...]) -> Grant:
+    """``Grant(time=t, updates=..., messages=...)``, a third of its ``__init__``'s cost (one per step)."""
+    g = _new(Grant)
+    st, su, sm, sd = _GRANT_SET
+    st(g, t)
+    su(g, updates)
+    sm(g, messages)
+    sd(g, False)
+    return g
+
+
 class Publication(Generic[M]):
     """A typed output; ``publish`` stamps the value with the federate's current time."""
 
@@ -97,6 +127,10 @@ class Publication(Generic[M]):
         self.schema = schema
         self.key = f"{fed.name}/{name}"
         self._row: _RowEncoder | None = None
+        if _RowEncoder.fits(model):
+            self._row = _RowEncoder(model)
+            # the per-publication function generated for the model replaces the method (same arguments)
+            self.publish_row = self._row.stager(fed, name, self._publish_row_checked)  # type: ignore[method-assign]
 
     def publish(self, value: M) -> None:
         if not isinstance(value, self.model):
@@ -113,16 +147,27 @@ class Publication(Generic[M]):
         The same value as ``publish(Model(...))`` without building the model: pydantic's construct-validate-dump
         costs ~4 µs a message and the grid federate publishes ~10 per 1 ms step. Each value must be a finite
         float (an int is taken as a float), a bool for a bool field, a str for a str field; anything else falls
-        back to the validated path, which raises the usual error.
+        back to the validated path, which raises the usual error. For such a model this method is replaced, per
+        publication, by a function generated for it (`_RowEncoder.stager`), which stages the text itself.
         """
+        if self._row is None:
+            self._row = _RowEncoder(self.model)  # raises TypeError: not a flat float/bool/str model
+        self._publish_row_checked(values)
+
+    def _publish_row_checked(self, values: tuple[Any, ...]) -> None:
+        """The general path of `publish_row`: ints, large floats, too few values, a closed federate."""
         row = self._row
-        if row is None:
-            row = self._row = _RowEncoder(self.model)
+        assert row is not None
+        values = tuple(v for v in values if v is not _MISSING)
         text = row.encode(values)
         if text is None:
             self.publish(self.model(**dict(zip(row.names, values, strict=False))))
             return
         self.fed._stage_value(self.name, text)
+
+
+_MISSING: Any = object()  # default of the generated publish_row's parameters: a value not given
+_OPEN_STATES = frozenset(("initializing", "executing"))
 
 
 class _RowEncoder:
@@ -133,26 +178,51 @@ class _RowEncoder:
     dict it builds (a dict(zip(...)) costs twice as much, and Python's float repr is slower than orjson's).
     """
 
+    _KINDS: ClassVar[dict[type, str]] = {float: "f", bool: "b", str: "s"}
+
+    @classmethod
+    def fits(cls, model: type[BaseModel]) -> bool:
+        """A model of float/bool/str fields only (what a row can publish)."""
+        return all(f.annotation in cls._KINDS for f in model.model_fields.values())
+
     def __init__(self, model: type[BaseModel]) -> None:
-        kinds = {float: "f", bool: "b", str: "s"}
+        kinds = self._KINDS
         self.names = tuple(model.model_fields)
         odd = [n for n, f in model.model_fields.items() if f.annotation not in kinds]
         if odd:
             raise TypeError(f"publish_row needs a model of float/bool/str fields only; {model.__name__} has {odd}")
+        self.model_name = model.__name__
         self.types = tuple(f.annotation for f in model.model_fields.values())
         self.kinds = "".join(kinds[t] for t in self.types)
         self.n = len(self.names)
         args = ", ".join(f"a{i}" for i in range(self.n))
-        items = ", ".join(f"{n!r}: a{i}" for i, n in enumerate(self.names))
-        typed = " or ".join(f"a{i}.__class__ is not {t.__name__}" for i, t in enumerate(self.types)) or "False"
-        floats = " + ".join(f"a{i}" for i, k in enumerate(self.kinds) if k == "f") or "0.0"
+        self._items = ", ".join(f"{n!r}: a{i}" for i, n in enumerate(self.names))
+        self._typed = " or ".join(f"a{i}.__class__ is not {t.__name__}" for i, t in enumerate(self.types)) or "False"
+        self._floats = " + ".join(f"a{i}" for i, k in enumerate(self.kinds) if k == "f") or "0.0"
         # one generated function: exact types, then the sum of the floats, not finite if any is inf/NaN (or,
         # rarely, if the sum overflows: then the slower path), then the dict for orjson
-        code = (f"def enc({args}):\n    if {typed}:\n        return None\n    s = {floats}\n"
-                f"    if s - s != 0.0:\n        return None\n    return dumps({{{items}}}).decode()\n")
+        code = (f"def enc({args}):\n    if {self._typed}:\n        return None\n    s = {self._floats}\n"
+                f"    if s - s != 0.0:\n        return None\n    return dumps({{{self._items}}}).decode()\n")
         scope: dict[str, Any] = {"dumps": orjson.dumps}
         exec(compile(code, f"<row encoder for {model.__name__}>", "exec"), scope)  # names are identifiers
         self._enc = scope["enc"]
+
+    def stager(self, fed: Any, name: str, checked: Callable[[tuple[Any, ...]], None]) -> Callable[..., None]:
+        """``publish_row`` of one publication as one generated function: checks, encodes and stages the value
+        in ``fed`` itself (~40 % cheaper than the method's call chain; the grid publishes nine rows a step).
+        Anything but the common case (see the class) goes to ``checked`` with the values as a tuple."""
+        params = ", ".join(f"a{i}=_M" for i in range(self.n))
+        tup = "(" + "".join(f"a{i}, " for i in range(self.n)) + ")"
+        code = (f"def publish_row({params}):\n"
+                f"    if {self._typed} or fed.state not in _OPEN:\n        return checked({tup})\n"
+                f"    s = {self._floats}\n"
+                f"    if s - s != 0.0:\n        return checked({tup})\n"
+                f"    fed._staged[{name!r}] = dumps({{{self._items}}}).decode()\n")
+        scope: dict[str, Any] = {"dumps": orjson.dumps, "fed": fed, "checked": checked, "_M": _MISSING,
+                                 "_OPEN": _OPEN_STATES}
+        exec(compile(code, f"<publish_row of {name} ({self.model_name})>", "exec"), scope)
+        fn: Callable[..., None] = scope["publish_row"]
+        return fn
 
     def encode(self, values: tuple[float | bool | str, ...]) -> str | None:
         if len(values) == self.n:
@@ -188,6 +258,12 @@ class Input(Generic[M]):
         self.value: M | None = default
         self.updated = False
         self.last_time: int | None = None
+        # = model.model_validate (its defaults), without the classmethod's Python frame: once per value received
+        # (a model still waiting for model_rebuild keeps model_validate, which rebuilds it)
+        complete = getattr(model, "__pydantic_complete__", False)
+        self.validate: Callable[[Any], M] = (
+            model.__pydantic_validator__.validate_python if complete else model.model_validate  # type: ignore[assignment]
+        )
 
     def get(self) -> M:
         if self.value is None:
@@ -674,10 +750,18 @@ class Federate:
             # re-encoding each one (its main cost per message), so the log holds the publisher's exact bytes.
             # One orjson call quotes them all (the grid's nine: ~4 µs, against ~10 µs quoted one by one)
             vals = orjson.dumps(staged).decode() if staged else ""
-            ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
-            sec, self._sec_unrecorded = self._sec_unrecorded, []
-            self._rec_batch.append(_frame_text(self.name, 0, t, promise, vals, ms, final, time.time_ns(), sec))
-            self._flush_recorder(force=final)
+            batch = self._rec_batch
+            if msgs or final or self._sec_unrecorded:
+                ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
+                sec, self._sec_unrecorded = self._sec_unrecorded, []
+                batch.append(_frame_text(self.name, 0, t, promise, vals, ms, final, time.time_ns(), sec))
+                self._flush_recorder(force=final)
+                return
+            # (the common step, as _frame_text writes it: values only)
+            v = ',"v":' + vals if vals else ""
+            batch.append(f'{{"k":"f","src":"{self.name}","seq":0{head_tail}{v},"w":{time.time_ns()}}}')
+            if len(batch) >= RECORDER_BATCH_FRAMES or time.monotonic() - self._rec_last >= RECORDER_BATCH_SECONDS:
+                self._flush_recorder(force=True)
 
     def _send_null(self, promise: int) -> None:
         for out in self._outs:
@@ -716,7 +800,9 @@ class Federate:
         return best
 
     def _blockers(self, g: int) -> list[_Stream]:
-        return [s for s in self._streams.values() if s.promise < required_promise(g, same_time=s.same_time_edge)]
+        # (timing.required_promise inlined: g + 1 on a same-time edge, else g)
+        g1 = g + 1
+        return [s for s in self._streams.values() if s.promise < (g1 if s.same_time_edge else g)]
 
     def _receive(self, blockers: list[_Stream], g: int) -> None:
         def what() -> str:
@@ -753,7 +839,11 @@ class Federate:
                 self._handle_ctl(msg, key)
 
     def _recv_or_timeout(self, what: str | Callable[[], str]) -> tuple[str, bytes]:
-        # (recv(timeout) takes an arrived message at once: no separate non-blocking try first)
+        # what already arrived first (most steps: the peer's frame is there), without the deadline's clock reads
+        if self._inbox_nonblocking:
+            got = self._inbox.recv(0.0)
+            if got is not None:
+                return got
         deadline = time.monotonic() + self.timeout
         while True:
             left = deadline - time.monotonic()
@@ -849,12 +939,14 @@ class Federate:
     def _take_visible(self, g: int) -> Grant:
         updates: list[Update] = []
         messages: list[Message] = []
-        for inp in self._updated_inputs:
-            inp.updated = False
-        self._updated_inputs = []
-        for ep in self._endpoints.values():
-            if ep.inbox:
-                ep.inbox = []
+        if self._updated_inputs:
+            for inp in self._updated_inputs:
+                inp.updated = False
+            self._updated_inputs = []
+        if self._endpoints:
+            for ep in self._endpoints.values():
+                if ep.inbox:
+                    ep.inbox = []
         inputs = self._inputs
         for s in self._sorted_streams:
             frames = s.frames
@@ -870,12 +962,12 @@ class Federate:
                     if inp is None:
                         continue
                     try:
-                        value = inp.model.model_validate(raw)
+                        value = inp.validate(raw)
                     except ValidationError as exc:
                         raise TransportError(
                             f"{self.name}: value on {key} does not fit {inp.model.__name__}: {exc.errors()[0]['msg']}"
                         ) from exc
-                    updates.append(Update(key, fr.t, value))
+                    updates.append(_update(key, fr.t, value))
                 for item in fr.messages:
                     ep_name, dst, raw = item
                     ep = self._endpoints.get(dst.partition("/")[2])
@@ -896,7 +988,7 @@ class Federate:
             self._updated_inputs.append(inp)
         for m in messages:
             self._endpoints[m.destination.partition("/")[2]].inbox.append(m)
-        return Grant(time=g, updates=tuple(updates), messages=tuple(messages))
+        return _grant(g, tuple(updates), tuple(messages))
 
     def _wait_ctl(self, kind: str, what: str) -> dict[str, Any]:
         for i, msg in enumerate(self._pending_ctl):

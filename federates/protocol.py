@@ -82,6 +82,9 @@ def decode(payload: bytes, key: str) -> dict[str, Any]:
     return msg
 
 
+_tuple_new = tuple.__new__
+
+
 class Frame(NamedTuple):
     """A decoded frame (see module docstring). A named tuple: one is built per received message."""
 
@@ -114,4 +117,4 @@ class Frame(NamedTuple):
             raise TransportError(f"frame on {key} has fields of the wrong type")
         if nxt < t:
             raise TransportError(f"frame on {key} promises next={nxt} before its own time {t}")
-        return Frame(src, seq, t, nxt, values, messages, final)
+        return _tuple_new(Frame, (src, seq, t, nxt, values, messages, final))  # (Frame(...) without its __new__)

@@ -15,13 +15,22 @@ from federates.messages import GflMeasurement, GfmMeasurement, TripEvent
 
 
 class _Fed:
+    """What a Publication uses of its federate: name, state, the staged values (`Federate._stage_value`)."""
+
     name = "grid"
 
     def __init__(self) -> None:
-        self.staged: dict[str, str] = {}
+        self.state = "executing"
+        self._staged: dict[str, str] = {}
+
+    @property
+    def staged(self) -> dict[str, str]:
+        return self._staged
 
     def _stage_value(self, name: str, raw: str) -> None:
-        self.staged[name] = raw
+        if self.state not in ("initializing", "executing"):
+            raise RuntimeError("closed")
+        self._staged[name] = raw
 
 
 floats = st.floats(allow_nan=True, allow_infinity=True) | st.integers(-(10**6), 10**6)
@@ -55,7 +64,31 @@ def test_wrong_types_take_the_validated_path_and_fail_there() -> None:
     with pytest.raises(ValidationError):
         pub.publish_row(60.0, 0.5, 0.0, 1.0)  # a field missing
     assert _RowEncoder(GflMeasurement).encode((60.0, 0.5, 0.0, 1.0, 1)) is None  # 1 is not a bool
+    with pytest.raises(TypeError):
+        pub.publish_row(60.0, 0.5, 0.0, 1.0, False, 7.0)  # one value too many is refused, not truncated
     assert fed.staged == {}
+    pub.publish_row(60.0, 0.5, 0.0, 1.0, 1)  # not a bool: the generated function hands it to pydantic (lax: True)
+    want = GflMeasurement(f_hz=60.0, p_pu=0.5, q_pu=0.0, v_pu=1.0, tripped=True).model_dump_json()
+    assert fed.staged["gfl/x"] == want
+
+
+def test_the_generated_publish_row_stages_like_the_general_path() -> None:
+    """Per publication, `publish_row` is a generated function; it must stage exactly what the method's general
+    path stages, fall back for ints (taken as floats) and refuse a federate that is not running."""
+    fed = _Fed()
+    pub = Publication(fed, "gfm/g1", GfmMeasurement, "")  # type: ignore[arg-type]
+    assert pub.publish_row.__name__ == "publish_row" and pub.publish_row.__qualname__ == "publish_row"
+    pub.publish_row(60.0, 0.5, 0.1, 0.51, 1.0, 0.5)
+    fast = fed.staged["gfm/g1"]
+    Publication._publish_row_checked(pub, (60.0, 0.5, 0.1, 0.51, 1.0, 0.5))
+    assert fed.staged["gfm/g1"] == fast == GfmMeasurement(
+        f_hz=60.0, p_pu=0.5, q_pu=0.1, s_pu=0.51, v_pu=1.0, pset_pu=0.5).model_dump_json()
+    pub.publish_row(60, 0, 0, 0, 1, 0)  # ints: the general path, published as floats
+    assert orjson.loads(fed.staged["gfm/g1"]) == {"f_hz": 60.0, "p_pu": 0.0, "q_pu": 0.0, "s_pu": 0.0,
+                                                  "v_pu": 1.0, "pset_pu": 0.0}
+    fed.state = "done"
+    with pytest.raises(RuntimeError, match="closed"):
+        pub.publish_row(60.0, 0.5, 0.1, 0.51, 1.0, 0.5)
 
 
 def test_models_with_other_field_types_are_refused() -> None:
@@ -103,3 +136,21 @@ def test_field_orders_the_dac_agent_relies_on() -> None:
 
     assert tuple(DacStatus.model_fields) == ("acted", "barrier", "p_star_pu", "p_set_pu")
     assert tuple(Setpoint.model_fields) == ("p_pu",)
+
+
+def test_fast_constructors_build_the_dataclasses() -> None:
+    """`_grant`/`_update` (the per-step path of `_take_visible`) set every field of Grant/Update: a field added
+    to either must be added there too, or this fails."""
+    from dataclasses import fields
+
+    from federates.federate import Grant, Update, _grant, _update
+    from federates.messages import Setpoint
+
+    assert [f.name for f in fields(Update)] == ["key", "t", "value"]
+    assert [f.name for f in fields(Grant)] == ["time", "updates", "messages", "done"]
+    u = _update("dac/pset", 5, Setpoint(p_pu=0.5))
+    assert u == Update("dac/pset", 5, Setpoint(p_pu=0.5)) and hash(u.key) == hash("dac/pset")
+    g = _grant(7, (u,), ())
+    assert g == Grant(time=7, updates=(u,), messages=()) and g.done is False
+    with pytest.raises(AttributeError):
+        g.time = 8  # type: ignore[misc]  # still frozen
