@@ -12,10 +12,12 @@ import contextlib
 import json
 import os
 import secrets
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -317,6 +319,24 @@ class LaunchResult:
     cpu_s: dict[str, dict[str, Any]] = field(default_factory=dict)  # per federate: process, main_thread, nice, cpus
 
 
+#: "0": the federates of a local launch listen on TCP loopback instead of unix sockets (see `local_link_dir`)
+UNIX_LINKS_ENV = "COSIM_UNIX_LINKS"
+
+
+def local_link_dir(scenario: Scenario) -> str | None:
+    """A new private folder for the federates' unix-socket listeners of one local launch, or None for TCP.
+
+    On one machine the federates' links to each other (grid ↔ DAC every step, the batches to the recorder) go
+    through unix sockets: the kernel's TCP/IP loopback path costs zenoh's thread of the grid federate ~10-15 %
+    more CPU per black start on the 2-vCPU development machine (alternating runs, bench/RESULTS.md). The
+    coordinator keeps its TCP endpoint (others may ``--connect`` to it). Not on Windows, not with bus security
+    (TLS and logins are configured for TCP endpoints), not with ``COSIM_UNIX_LINKS=0``.
+    """
+    if sys.platform == "win32" or scenario.bus is not None or os.environ.get(UNIX_LINKS_ENV, "1") == "0":
+        return None
+    return tempfile.mkdtemp(prefix="cosim-")  # (short: a socket path has ~100 characters at most)
+
+
 def launch(
     scenario: Scenario,
     document: dict[str, Any],
@@ -371,7 +391,9 @@ def launch(
             held.close()
         raise CosimError(f"the coordinator could not bind a loopback port (last tried {endpoint})")
     procs: dict[str, subprocess.Popen[str]] = {}
-    for name in participants(scenario):
+    link_dir = local_link_dir(scenario)
+    for k, name in enumerate(participants(scenario)):
+        listen = ["--listen", f"unixsock-stream/{link_dir}/{k}.sock"] if link_dir else []
         procs[name] = subprocess.Popen(
             [
                 *base,
@@ -383,6 +405,7 @@ def launch(
                 run_id,
                 "--connect",
                 endpoint,
+                *listen,
                 "--out",
                 str(out_dir),
                 *extra,
@@ -445,6 +468,8 @@ def launch(
         th.join(timeout=1.0)
     for held in claimed or []:  # every child has exited: the next launch may pin its grid
         held.close()
+    if link_dir:
+        shutil.rmtree(link_dir, ignore_errors=True)
     for p in [coord, *procs.values()]:
         for stream in (p.stdout, p.stderr):
             if stream is not None:

@@ -171,6 +171,32 @@ def test_own_core_gives_the_main_thread_a_cpu_and_the_rest_share_the_others(tmp_
         h.close()
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="no unix sockets")
+def test_local_launch_links_federates_by_unix_sockets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A local launch gives each federate a unix-socket listener in a private folder (removed afterwards), and
+    the run works over them: peers do not forward for each other, so its frames went over those links.
+    ``COSIM_UNIX_LINKS=0`` keeps TCP."""
+    log = tmp_path / "argv.log"
+    wrapper = tmp_path / "python"
+    wrapper.write_text(f'#!/bin/sh\necho "$@" >> {log}\nexec {sys.executable} "$@"\n')
+    wrapper.chmod(0o755)
+    doc = counters_doc(stop_ms=50)
+    res = launch_doc(doc, tmp_path / "unix", python=str(wrapper))
+    assert res.ok, res.reason
+    lines = [ln for ln in log.read_text().splitlines() if " federate " in f" {ln} "]
+    assert len(lines) == len(doc["federates"]) + 1  # + the recorder
+    socks = [ln.split("--listen ")[1].split()[0] for ln in lines]
+    assert all(s.startswith("unixsock-stream//") and s.endswith(".sock") for s in socks), socks
+    assert len(set(socks)) == len(socks)
+    folder = Path(socks[0].removeprefix("unixsock-stream/")).parent
+    assert not folder.exists(), "the launch removes its socket folder"
+    log.unlink()
+    monkeypatch.setenv("COSIM_UNIX_LINKS", "0")
+    res = launch_doc(doc, tmp_path / "tcp", python=str(wrapper))
+    assert res.ok, res.reason
+    assert "unixsock" not in log.read_text()
+
+
 @pytest.mark.parametrize("how", ["kill", "stop", "raise"])
 def test_failing_federate_is_named_within_two_seconds(tmp_path: Path, how: str) -> None:
     doc = counters_doc(stop_ms=60_000)
