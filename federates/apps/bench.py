@@ -30,8 +30,10 @@ class Hub(App):
         for u in grant.updates:
             assert isinstance(u.value, Scalar)
             self.checksum += u.value.value
+        # publish_row: the fast API for a flat model (as HELICS's publishDouble on the other side of the benchmark)
+        value = fed.time * 1e-9
         for o in self.outs:
-            o.publish(Scalar(value=fed.time * 1e-9))
+            o.publish_row(value)
 
 
 class AgentParams(BaseModel):
@@ -49,4 +51,4 @@ class Agent(App):
         self.out = fed.publish("reply", Scalar)
 
     def step(self, fed: Federate, grant: Grant) -> None:
-        self.out.publish(Scalar(value=self.inp.get().value + 1.0))
+        self.out.publish_row(self.inp.get().value + 1.0)
