@@ -334,7 +334,10 @@ def local_link_dir(scenario: Scenario) -> str | None:
     """
     if sys.platform == "win32" or scenario.bus is not None or os.environ.get(UNIX_LINKS_ENV, "1") == "0":
         return None
-    return tempfile.mkdtemp(prefix="cosim-")  # (short: a socket path has ~100 characters at most)
+    try:
+        return tempfile.mkdtemp(prefix="cosim-")  # (short: a socket path has ~100 characters at most)
+    except OSError:  # no writable temporary folder: TCP works anyway
+        return None
 
 
 def launch(
