@@ -72,8 +72,20 @@ def _grid(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
         cpu["grid"] = (time.thread_time() - c0) / steps
 
 
+def _clock_from_first_step(app: Any, box: dict[str, float]) -> None:
+    """Make ``app.step`` note the thread's CPU clock in ``box["c0"]`` at the first step (set-up excluded)."""
+    orig_step = app.step
+
+    def step(fed_: Federate, grant: Any) -> None:
+        if "c0" not in box:
+            box["c0"] = time.thread_time()
+        orig_step(fed_, grant)
+
+    app.step = step
+
+
 def _grid_real(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
-    """The real grid federate app (``GridApp`` with the black start's ``GridSim``); GridSim.step timed apart."""
+    """The real grid federate app (``GridApp`` with the black start's ``GridSim``); ``GridSim.advance`` timed apart."""
     from federates.apps.grid_app import GridApp
     from federates.scenario import load_scenario
 
@@ -82,26 +94,19 @@ def _grid_real(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
     app = GridApp("grid", GridApp.Params.model_validate(spec.params), scenario, spec, Path("."))
     with Federate("grid", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT) as fed:
         app.setup(fed)
-        sim_step = app.sim.step
+        advance = app.sim.advance  # (what GridApp.step calls)
         box = {"sim": 0.0}
 
-        def timed_step(*args: Any) -> Any:
+        def timed_advance(*args: Any) -> Any:
             c = time.thread_time()
             try:
-                return sim_step(*args)
+                return advance(*args)
             finally:
                 box["sim"] += time.thread_time() - c
 
-        app.sim.step = timed_step  # type: ignore[method-assign]
+        app.sim.advance = timed_advance  # type: ignore[method-assign]
         app.setup = lambda fed_: None  # type: ignore[method-assign]  (done above)
-        orig_step = app.step
-
-        def step(fed_: Federate, grant: Any) -> None:
-            if "c0" not in box:
-                box["c0"] = time.thread_time()
-            orig_step(fed_, grant)
-
-        app.step = step  # type: ignore[method-assign]
+        _clock_from_first_step(app, box)
         run_app(app, fed)
         total = (time.thread_time() - box["c0"]) / steps
         cpu["grid"] = total
@@ -113,15 +118,8 @@ def _dac(hub: MemoryHub, steps: int, cpu: dict[str, float], scenario: Any) -> No
     params = DacAgentParams(gfm="gfm2", f_min=59.5, f_max=60.5, alpha=0.1, p_star0=0.5)
     with Federate("dac-gfm2", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT) as fed:
         app = DacAgent("dac-gfm2", params, scenario, None, Path("."))  # type: ignore[arg-type]
-        orig_step = app.step
         box: dict[str, float] = {}
-
-        def step(fed_: Federate, grant: Any) -> None:
-            if "c0" not in box:
-                box["c0"] = time.thread_time()
-            orig_step(fed_, grant)
-
-        app.step = step  # type: ignore[method-assign]
+        _clock_from_first_step(app, box)
         run_app(app, fed)
         cpu["dac"] = (time.thread_time() - box["c0"]) / steps
 
@@ -184,7 +182,7 @@ def main() -> None:
     ap.add_argument("--no-record", action="store_true")
     ap.add_argument("--real-grid", action="store_true",
                     help="run the real grid app (GridApp + GridSim of black_start.yaml) instead of the stand-in; "
-                         "reports grid-sim (GridSim.step) and grid-layer (the rest) apart")
+                         "reports grid-sim (GridSim.advance) and grid-layer (the rest) apart")
     ap.add_argument("--profile", metavar="DIR", help="write cProfile dumps of each thread to DIR (one run)")
     a = ap.parse_args()
     best: dict[str, float] = {}
