@@ -4,7 +4,8 @@ Publishes, every ``publish_every`` steps, the local measurements of each source 
 ``gfl/<name>``, ``diesel/<name>``), the frequency and voltage of monitored buses (``bus/<bus>``), and as
 they happen trips (``events/trip``) and a collapse (``events/collapse``). Subscribes to one set-point key per
 GFM (default ``dac-<gfm>/pset``; ``none`` keeps the GFM at its initial set-point). The set-point visible at
-a grant is applied to the step that starts there.
+a grant is applied to the step that starts there and stays in force until the next one arrives (a ``pset``
+event overrides it until then).
 """
 
 from __future__ import annotations

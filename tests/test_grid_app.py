@@ -1,0 +1,43 @@
+"""The grid federate app's set-point handling: what `GridApp.step` hands to `GridSim.advance` each grant."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from federates.apps.grid_app import GridApp
+from federates.federate import Federate
+from federates.messages import Setpoint
+from federates.scenario import load_scenario
+from federates.timing import MS
+from federates.transport import MemoryHub
+from grid.sim import GridInputs, PsetStep
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_set_point_applies_when_it_arrives_and_holds_until_the_next_one() -> None:
+    """An input's value is applied at the grant it arrives at and stays in force while none arrives; a `pset`
+    event overrides it until the input next delivers a value (the event's "overrides its input")."""
+    sc = load_scenario(ROOT / "scenarios" / "black_start.yaml")[0]
+    spec = sc.federates["grid"]
+    app = GridApp("grid", GridApp.Params.model_validate(spec.params), sc, spec, Path("."))
+    fed = Federate("grid", run_id="t", transport=MemoryHub().transport())
+    app.setup(fed)
+    fed.state = "executing"  # (no coordinator: the app's step is driven by hand)
+    app.initialize(fed)
+    gfm, k = app.sim.gfm, 0
+    inp = app.inputs["gfm2"]
+
+    def grant(t_ms: int, value: float | None) -> float:
+        inp.value, inp.updated = (Setpoint(p_pu=value), True) if value is not None else (inp.value, False)
+        fed.time = t_ms * MS
+        app.step(fed, None)  # type: ignore[arg-type]  (GridApp.step does not read the grant)
+        return float(gfm._pset[k])
+
+    assert grant(1, 0.3) == 0.3
+    assert grant(2, None) == 0.3  # nothing new arrived: the last set-point holds
+    app.sim.advance(3 * MS, GridInputs(events=[PsetStep(4 * MS, "gfm2", 0.6)]))
+    assert grant(4, None) == 0.6  # the event acted, and an input that delivered nothing does not undo it
+    assert grant(5, None) == 0.6
+    assert grant(6, 0.35) == 0.35  # the input's next value takes over again
+    fed.close()
