@@ -524,7 +524,7 @@ class GridSim:
         self._vl = self._vo.tolist()
         self._rows: list[tuple[float, float, float, float, float]] | None = None
         self._all_online = np.ones(len(self.names), dtype=bool)
-        self._online_all = (True,) * len(self.names)
+        self._all_online_tuple = (True,) * len(self.names)
         self._s_base2 = np.vstack([self._s_base, self._s_base])  # (p and q in one multiplication)
         i0 = self.gfm.n + self.diesel.n
         self._gfl_span = slice(i0, i0 + self.gfl.n) if self.gfl.n else None
@@ -1167,7 +1167,7 @@ class GridSim:
     def online_flags(self) -> tuple[bool, ...]:
         """`outputs.online` as a tuple (False: a GFL tripped by its ride-through protection)."""
         if self._gfl_span is None or self.gfl.ride._quiet:
-            return self._online_all
+            return self._all_online_tuple
         online = self._all_online.copy()
         online[self._gfl_span] = self.gfl.ride.online
         return tuple(online.tolist())
