@@ -1107,11 +1107,7 @@ class GridSim:
 
     # ---- outputs -------------------------------------------------------------------------------------
     def _make_outputs(self) -> GridOutputs:
-        rows = self._rows  # (the latest step's, from the collapse check)
-        if rows is None:
-            rows = []
-            for b in self._banks:
-                rows += b.out_rows()
+        rows = self.source_rows()
         n = len(rows)
         # one block for all (built from Python floats: cheaper than concatenating per-bank arrays; the columns
         # of the rows, flattened, go straight into the block, which saves a transpose and a copy); the outputs
@@ -1141,10 +1137,6 @@ class GridSim:
         )
         return out
 
-    @staticmethod
-    def _online(bank: Any) -> np.ndarray:
-        return bank.online if isinstance(bank, GflBank) else np.ones(bank.n, dtype=bool)
-
     @property
     def outputs(self) -> GridOutputs:
         """Outputs of the latest step (or of the initial state)."""
@@ -1157,7 +1149,7 @@ class GridSim:
     def source_rows(self) -> list[tuple[float, float, float, float, float]]:
         """(f Hz, p pu, q pu, v pu, set-point pu) per source, in the order of ``names``: `outputs`' columns
         ``f_hz``, ``p_pu``, ``q_pu``, ``v_pu``, ``pset_pu`` as Python floats."""
-        rows = self._rows
+        rows = self._rows  # (the latest step's, kept by the collapse check)
         if rows is None:
             rows = []
             for b in self._banks:
