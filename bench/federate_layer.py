@@ -128,7 +128,7 @@ def _recorder(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
     with Federate("recorder", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT, role="recorder") as fed:
         fed.enter_initializing_mode()
         c0 = time.thread_time()
-        n = sum(1 for _ in fed.records())
+        n = sum(j - i for segs in fed.record_bursts() for _, _, i, j in segs)
         cpu["recorder"] = (time.thread_time() - c0) / steps
         cpu["records"] = n
 

@@ -2,12 +2,13 @@
 
     python bench/recorder_write.py RUN.mcap [--repeats 5] [--compression zstd|lz4|none]
 
-Rebuilds the recorder's input frames (``{"t", "next", "w", "v": {pub: json text}, "m": [...]}`` per federate
-and step) from a recorded run, then times `federates.apps.recorder.frame_writer` + `federates.mcaplog.McapLog`
-writing them to a new file (chunking, compression, index, summary included; the bus and the frame decoding in
-`federates.federate` are not). Also times decoding those frames as recorder batches of 256 (``orjson.loads``
-+ the batch check), the part of the recorder's CPU that lives in the federate core. Prints µs per message
-(best and median of the repeats: the machine is shared).
+Rebuilds every federate's frames (values, targeted messages, time record, security events per step) from a
+recorded run and times the three stages of the recorder's path (federates.recbatch) per recorded message:
+the senders encoding them as batches of 256 frames (`BatchWriter`, Message records built on the sender), the
+recorder's federate core checking them (`decode_batch` + `frames_of`), and the recorder app writing them in
+recording order, 256 frames per call (`federates.apps.recorder.write_burst` + `McapLog.append_records`:
+chunking, compression, index, summary included). The bus and the ordering by time are not included. Prints
+µs per message (best and median of the repeats: the machine is shared).
 """
 
 from __future__ import annotations
@@ -54,25 +55,87 @@ def frames_of(path: Path) -> tuple[list[tuple[str, dict[str, Any]]], dict[str, t
 
 
 Schemas = dict[str, tuple[str, dict[str, Any]]]  # topic -> (schema name, JSON Schema)
+Batches = list[tuple[str, bytes]]  # (src, batch) in the order each src sent them
 
 
-def write_all(frames: list[tuple[str, dict[str, Any]]], schemas: Schemas, out: Path, compression: str) -> int:
-    from federates.apps.recorder import CHUNK_BYTES, FLUSH_INTERVAL_S, frame_writer
+def channel_plan(schemas: Schemas) -> dict[str, dict[str, Any]]:
+    """The run plan's ``federates`` as far as the recorder's channel ids depend on it."""
+    plan: dict[str, dict[str, Any]] = defaultdict(lambda: {"pubs": {}})
+    for topic, (_, schema) in schemas.items():
+        src, _, pub = topic.partition("/")
+        plan[src]  # (a federate with no publications still has its @ channels)
+        if not pub.startswith("@"):
+            plan[src]["pubs"][pub] = schema
+    return dict(plan)
+
+
+def encode_all(frames: list[tuple[str, dict[str, Any]]], ids: dict[str, dict[str, int]]) -> Batches:
+    """The senders' side: every frame through `BatchWriter.add`, a batch every 256 frames per sender."""
+    from federates.recbatch import BatchWriter
+
+    writers = {src: BatchWriter(src, ids[src]) for src in ids}
+    seqs: dict[str, int] = defaultdict(int)
+    out: Batches = []
+    for src, fr in frames:
+        w = writers[src]
+        msgs = [(ep, dst, json.dumps(v)) for ep, dst, v in fr.get("m", [])] or None
+        sec = [json.dumps(e) for e in fr.get("s", [])] or None
+        w.add(fr["t"], fr["next"], fr["w"], fr.get("v"), msgs, sec)
+        if len(w) == 256:
+            out.append((src, w.encode(seqs[src])))
+            w.clear()
+            seqs[src] += 1
+    for src, w in writers.items():
+        if len(w):
+            out.append((src, w.encode(seqs[src])))
+    return out
+
+
+def decode_all(batches: Batches, ids: dict[str, dict[str, int]]) -> dict[str, list[Any]]:
+    """The recorder's federate core: `decode_batch` per batch. The batches per sender, in order."""
+    from federates.recbatch import decode_batch, sender_channels
+
+    tables = sender_channels(ids)
+    out: dict[str, list[Any]] = defaultdict(list)
+    for src, raw in batches:
+        b = decode_batch(raw, tables)
+        assert not isinstance(b, str), b
+        out[src].append(b)
+    return out
+
+
+def plan_bursts(order: list[str], batches: dict[str, list[Any]]) -> list[list[Any]]:
+    """Frames in recording order as `Federate.record_bursts` would release them, 256 frames per burst."""
+    cursor = {src: [0, 0] for src in batches}  # batch, frame
+    bursts = []
+    for k in range(0, len(order), 256):
+        seg: dict[str, list[Any]] = {}
+        segments = []
+        for src in order[k : k + 256]:
+            c = cursor[src]
+            b = batches[src][c[0]]
+            if src not in seg or seg[src][1] is not b:
+                seg[src] = [src, b, c[1], c[1]]
+                segments.append(seg[src])
+            seg[src][3] += 1
+            c[1] += 1
+            if c[1] == len(b):
+                c[0], c[1] = c[0] + 1, 0
+        bursts.append([tuple(s) for s in segments])
+    return bursts
+
+
+def write_all(bursts: list[list[Any]], schemas: Schemas, out: Path, compression: str) -> int:
+    """The recorder app: every burst through `write_burst` (ordering, chunks, compression, index, summary)."""
+    from federates.apps.recorder import CHUNK_BYTES, FLUSH_INTERVAL_S, write_burst
     from federates.mcaplog import McapLog
+    from federates.recbatch import recorder_topics
 
     with McapLog(out, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S,
                  compression=compression) as log:  # type: ignore[arg-type]
-        chans = {t: log.register_channel(t, name, s) for t, (name, s) in sorted(schemas.items())}
-        write = frame_writer(log, chans)
-        return sum(write(src, fr) for src, fr in frames)
-
-
-def decode_all(batches: list[bytes]) -> None:
-    from federates.federate import _batch_problem
-    from federates.protocol import decode
-
-    for b in batches:
-        assert not _batch_problem(decode(b, "k"))
+        for topic, _, _ in recorder_topics(channel_plan(schemas), "recorder"):
+            log.register_channel(topic, *schemas[topic])
+        return sum(write_burst(log, segs) for segs in bursts)
 
 
 def main() -> None:
@@ -81,28 +144,29 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--compression", nargs="+", default=["zstd", "lz4", "none"])
     args = ap.parse_args()
+    from federates.recbatch import channel_ids
+
     frames, schemas, n = frames_of(args.run)
-    by_src: dict[str, list[str]] = defaultdict(list)
-    for src, fr in frames:
-        v = ",".join(f'"{k}":{json.dumps(raw)}' for k, raw in fr.get("v", {}).items())
-        body = json.dumps({k: x for k, x in fr.items() if k != "v"})[:-1] + (f',"v":{{{v}}}}}' if v else "}")
-        by_src[src].append(body)
-    batches = [f'{{"k":"fb","src":"{s}","seq":0,"frames":[{",".join(fs[i:i + 256])}]}}'.encode()
-               for s, fs in by_src.items() for i in range(0, len(fs), 256)]
+    ids = channel_ids(channel_plan(schemas), "recorder")
+    order = [src for src, _ in frames]
     print(f"{args.run}: {len(frames)} frames, {n} messages, {len(schemas)} channels", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         results: dict[str, list[float]] = defaultdict(list)
         sizes: dict[str, int] = {}
         for _ in range(args.repeats):  # variants alternate within each repeat
+            t0 = time.process_time()
+            batches = encode_all(frames, ids)
+            results["encode batches (senders)"].append((time.process_time() - t0) / n * 1e6)
+            t0 = time.process_time()
+            decoded = decode_all(batches, ids)
+            results["decode batches (recorder core)"].append((time.process_time() - t0) / n * 1e6)
+            bursts = plan_bursts(order, decoded)
             for comp in args.compression:
                 out = Path(tmp) / f"{comp}.mcap"
                 t0 = time.process_time()
-                write_all(frames, schemas, out, comp)
+                write_all(bursts, schemas, out, comp)
                 results[f"write ({comp})"].append((time.process_time() - t0) / n * 1e6)
                 sizes[comp] = out.stat().st_size
-            t0 = time.process_time()
-            decode_all(batches)
-            results["decode batches (federate core)"].append((time.process_time() - t0) / n * 1e6)
     for name, xs in results.items():
         comp = name[7:-1] if name.startswith("write") else ""
         size = f", {sizes[comp] / n:.1f} B/msg in the file" if comp in sizes else ""

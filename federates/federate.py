@@ -14,6 +14,7 @@ it receives anyway. The coordinator is needed for joining, the plan, liveliness 
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import json
 import logging
@@ -33,15 +34,27 @@ from pydantic import BaseModel, ValidationError
 from .errors import FederateFailed, ScenarioError, SimulationError, TransportError, WaitTimeout
 from .protocol import (
     COORD,
+    MAX_WIRE_BYTES,
     Frame,
     alive_key,
     decode,
     encode,
     frame_key,
     inbox_expr,
-    valid_message_item,
     valid_name,
     valid_pub_name,
+)
+from .recbatch import MAGIC as _BATCH_MAGIC
+from .recbatch import (
+    BatchFrame,
+    BatchWriter,
+    RecordBatch,
+    Segment,
+    SenderChannels,
+    burst_frames,
+    channel_ids,
+    decode_batch,
+    sender_channels,
 )
 from .timing import INIT, MS, NEVER, TimeGrid, format_time
 from .transport import Transport
@@ -355,7 +368,8 @@ class Federate:
         self._updated_inputs: list[Input[Any]] = []
         self._outs: list[_Out] = []
         self._recorder: _Out | None = None
-        self._rec_batch: list[str] = []
+        self._rec_batch: BatchWriter | None = None  # this step's records for the recorder, batched
+        self._rec_channels: dict[str, SenderChannels] = {}  # federate -> its channels in the log (recorder)
         self._rec_last = time.monotonic()
         self._last_progress = self._rec_last
         self._staged: dict[str, str] = {}
@@ -448,6 +462,8 @@ class Federate:
         me = plan["federates"][self.name]
         for src in me["publishers"]:
             self._streams[src] = _Stream(src, self.same_time and not plan["federates"][src]["same_time"])
+        if self.role == "recorder":
+            self._rec_channels = sender_channels(channel_ids(plan["federates"], self.name))
         self._sorted_streams = [self._streams[k] for k in sorted(self._streams)]
         for dst, wanted in sorted(me["subscribers"].items()):
             out = _Out(
@@ -458,6 +474,7 @@ class Federate:
             )
             if wanted is None:
                 self._recorder = out
+                self._rec_batch = BatchWriter(self.name, channel_ids(plan["federates"], dst)[self.name])
             else:
                 self._outs.append(out)
         unmatched = [o for o in [*self._outs, *([self._recorder] if self._recorder else [])]]
@@ -596,15 +613,21 @@ class Federate:
             self.close()
 
     # ----------------------------------------------------------------- recorder role
-    def records(self) -> Iterator[tuple[str, dict[str, Any]]]:
+    def records(self) -> Iterator[tuple[str, BatchFrame]]:
         """For the recorder: yield ``(src, frame)`` in deterministic (t, src) order until all finish.
 
-        In these frames ``v`` maps each publication to its published JSON *text* (a string), not the value.
-
+        A frame (`federates.recbatch.BatchFrame`) holds its messages as the log's Message records.
         On an abort it keeps draining for up to 1 s, until every surviving federate has sent its last batch,
         then yields everything it holds (still in order) and raises the abort, so the log keeps all of it.
         After `interrupt` it does the same and raises ``KeyboardInterrupt``.
         """
+        for segments in self.record_bursts():
+            yield from burst_frames(segments)
+
+    def record_bursts(self) -> Iterator[list[Segment]]:
+        """`records` in runs: every frame that became safe to write at once (often hundreds), as segments
+        ``(src, batch, i, j)`` of the batches, so that the recorder orders and writes them with a few numpy
+        operations (`federates.recbatch.assemble`) instead of Python work per frame."""
         if self.role != "recorder":
             raise SimulationError("records() is for the recorder federate")
         return self._records()
@@ -618,11 +641,11 @@ class Federate:
         with contextlib.suppress(Exception):
             self._inbox.wake(frame_key(self.run_id, _LOCAL, self.name), encode({"k": "interrupt"}))
 
-    def _records(self) -> Iterator[tuple[str, dict[str, Any]]]:
-        heads: dict[str, deque[dict[str, Any]]] = {s: deque() for s in self._streams}
+    def _records(self) -> Iterator[list[Segment]]:
+        heads: dict[str, deque[list[Any]]] = {s: deque() for s in self._streams}  # [batch, next frame] each
         promise: dict[str, int] = dict.fromkeys(self._streams, INIT - 1)
         nxt: dict[str, int] = dict.fromkeys(self._streams, 0)
-        recent: dict[str, dict[int, dict[str, Any]]] = {s: {} for s in self._streams}
+        recent: dict[str, dict[int, RecordBatch]] = {s: {} for s in self._streams}
         finished: set[str] = set()
         ended: set[str] = set()
         abort: FederateFailed | None = None
@@ -630,17 +653,21 @@ class Federate:
         interrupted = False
         while len(finished) < len(heads) or any(heads.values()):
             safe = min((promise[s] for s in heads if s not in finished), default=NEVER)
-            # every frame below the safe time, at once (the promises cannot move while we yield them);
-            # sorted by (t, src), in stream order within one src
-            ready: list[tuple[int, str, int, dict[str, Any]]] = []
+            # every frame below the safe time, at once (the promises cannot move while we yield them)
+            ready: list[Segment] = []
             for s, q in heads.items():
-                while q and q[0]["t"] < safe:
-                    fr = q.popleft()
-                    ready.append((fr["t"], s, len(ready), fr))
+                while q:
+                    cur = q[0]
+                    batch, i = cur
+                    j = bisect.bisect_left(batch.t, safe, i)
+                    if j > i:
+                        ready.append((s, batch, i, j))
+                    if j < len(batch.t):
+                        cur[1] = j
+                        break
+                    q.popleft()
             if ready:
-                ready.sort(key=_by_time_src_seq)
-                for _, src, _, fr in ready:
-                    yield src, fr
+                yield ready
                 continue
             if len(finished) == len(heads):
                 break
@@ -649,9 +676,9 @@ class Federate:
                 left = abort_deadline - time.monotonic()
                 got = self._inbox.recv(left) if waiting and left > 0 else None
                 if got is None:
-                    rest = sorted((fr["t"], s, i, fr) for s, q in heads.items() for i, fr in enumerate(q))
-                    for _, s, _, fr in rest:
-                        yield s, fr
+                    rest = [(s, b, i, len(b.t)) for s, q in heads.items() for b, i in q]
+                    if rest:
+                        yield rest
                     if interrupted:
                         raise KeyboardInterrupt("interrupted (SIGINT/SIGTERM)")
                     raise abort
@@ -668,32 +695,32 @@ class Federate:
                     continue
                 msg = screened[0]
             if msg["k"] == "fb":
-                src = msg["src"]
-                if msg["seq"] < nxt[src]:
-                    seen = recent[src].get(msg["seq"])
-                    if seen is not None and seen != msg:
+                src, batch = msg["src"], msg["batch"]
+                if batch.seq < nxt[src]:
+                    seen = recent[src].get(batch.seq)
+                    if seen is not None and seen.payload != batch.payload:
                         raise TransportError(
-                            f"recorder: two different batches #{msg['seq']} from {src} ({key}): another process "
+                            f"recorder: two different batches #{batch.seq} from {src} ({key}): another process "
                             "is forging its frames and the one already recorded may be the forgery; enable bus "
                             "access control (scenario bus.acl) and rerun"
                         )
                     what = "replayed" if seen is not None else "stale (restarted or second stream?)"
-                    self._security(key, src, f"{what} batch #{msg['seq']}, expected #{nxt[src]}")
+                    self._security(key, src, f"{what} batch #{batch.seq}, expected #{nxt[src]}")
                     continue
-                if msg["seq"] != nxt[src]:
+                if batch.seq != nxt[src]:
                     raise TransportError(
-                        f"recorder: lost frames from {src} (expected batch {nxt[src]}, got {msg['seq']}; "
+                        f"recorder: lost frames from {src} (expected batch {nxt[src]}, got {batch.seq}; "
                         "a forged batch? enable bus access control)"
                     )
                 nxt[src] += 1
-                recent[src][msg["seq"]] = msg
-                recent[src].pop(msg["seq"] - _RECENT_FRAMES, None)
-                if msg.get("end"):
+                recent[src][batch.seq] = batch
+                recent[src].pop(batch.seq - _RECENT_FRAMES, None)
+                if batch.end:
                     ended.add(src)
-                for fr in msg["frames"]:
-                    heads[src].append(fr)
-                    promise[src] = fr["next"]
-                    if fr.get("fin"):
+                if len(batch):
+                    heads[src].append([batch, 0])
+                    promise[src] = batch.next[-1]
+                    if True in batch.fin:
                         finished.add(src)
             elif msg["k"] == "interrupt":
                 if abort is None:
@@ -745,22 +772,16 @@ class Federate:
                     body += ',"m":[' + ",".join(ms) + "]"
             out.sender.put(f'{{"k":"f","src":"{self.name}","seq":{out.seq}{head_tail}{body}{fin}}}'.encode())
             out.seq += 1
-        if self._recorder is not None:
-            # values as JSON strings holding the raw JSON: the recorder writes them without decoding and
-            # re-encoding each one (its main cost per message), so the log holds the publisher's exact bytes.
-            # One orjson call quotes them all (the grid's nine: ~4 µs, against ~10 µs quoted one by one)
-            vals = orjson.dumps(staged).decode() if staged else ""
-            batch = self._rec_batch
+        rb = self._rec_batch
+        if rb is not None:
+            # the log's own Message records (federates.recbatch): the recorder stores them as they are
             if msgs or final or self._sec_unrecorded:
-                ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs]
                 sec, self._sec_unrecorded = self._sec_unrecorded, []
-                batch.append(_frame_text(self.name, 0, t, promise, vals, ms, final, time.time_ns(), sec))
+                rb.add(t, promise, time.time_ns(), staged, msgs, sec, final)
                 self._flush_recorder(force=final)
                 return
-            # (the common step, as _frame_text writes it: values only)
-            v = ',"v":' + vals if vals else ""
-            batch.append(f'{{"k":"f","src":"{self.name}","seq":0{head_tail}{v},"w":{time.time_ns()}}}')
-            if len(batch) >= RECORDER_BATCH_FRAMES or time.monotonic() - self._rec_last >= RECORDER_BATCH_SECONDS:
+            rb.add(t, promise, time.time_ns(), staged)
+            if len(rb.flags) >= RECORDER_BATCH_FRAMES or time.monotonic() - self._rec_last >= RECORDER_BATCH_SECONDS:
                 self._flush_recorder(force=True)
 
     def _send_null(self, promise: int) -> None:
@@ -769,18 +790,15 @@ class Federate:
             out.seq += 1
 
     def _flush_recorder(self, *, force: bool, end: bool = False) -> None:
-        rec = self._recorder
-        if rec is None or (not self._rec_batch and not end):
+        rec, rb = self._recorder, self._rec_batch
+        if rec is None or rb is None or (not len(rb) and not end):
             return
         now = time.monotonic()
-        if force or len(self._rec_batch) >= RECORDER_BATCH_FRAMES or now - self._rec_last >= RECORDER_BATCH_SECONDS:
-            body = ",".join(self._rec_batch)
-            flag = ',"end":true' if end else ""
-            payload = f'{{"k":"fb","src":"{self.name}","seq":{rec.seq}{flag},"frames":[{body}]}}'.encode()
+        if force or len(rb) >= RECORDER_BATCH_FRAMES or now - self._rec_last >= RECORDER_BATCH_SECONDS:
             with _signals_deferred():  # sent and counted, or neither: else the recorder sees a repeated batch
-                rec.sender.put(payload)
+                rec.sender.put(rb.encode(rec.seq, end=end))
                 rec.seq += 1
-                self._rec_batch = []
+                rb.clear()
                 self._rec_last = now
 
     # ----------------------------------------------------------------- internals: receiving
@@ -863,6 +881,8 @@ class Federate:
         """
         pre, post = self._key_affixes
         sender = key[len(pre) : -len(post)] if key.startswith(pre) and key.endswith(post) else _key_sender(key)
+        if payload[:5] == _BATCH_MAGIC:
+            return self._screen_batch(key, sender, payload)
         try:
             msg = decode(payload, key)
         except TransportError as exc:
@@ -874,7 +894,7 @@ class Federate:
                 self._security(key, sender, f"control message {kind!r} not from the coordinator")
                 return None
             return msg, None
-        if kind not in ("f", "fb") or (kind == "fb" and self.role != "recorder"):
+        if kind != "f":
             self._drop(key, sender, f"unexpected message kind {kind!r}")
             return None
         if msg.get("src") != sender:
@@ -883,17 +903,31 @@ class Federate:
         if sender not in self._streams:
             self._security(key, sender, f"frame from {sender!r}, which is not one of this federate's publishers")
             return None
-        if kind == "fb":
-            problem = _batch_problem(msg)
-            if problem:
-                self._drop(key, sender, problem)
-                return None
-            return msg, None
         try:
             return msg, Frame.parse(msg, key)
         except TransportError as exc:
             self._drop(key, sender, str(exc))
             return None
+
+    def _screen_batch(self, key: str, sender: str, payload: bytes) -> tuple[dict[str, Any], None] | None:
+        """A recorder batch (federates.recbatch): checked as a whole; returned as ``{"k": "fb", ...}``."""
+        if self.role != "recorder":
+            self._drop(key, sender, "unexpected recorder batch")
+            return None
+        if len(payload) > MAX_WIRE_BYTES:
+            self._drop(key, sender, f"recorder batch of {len(payload)} bytes (limit {MAX_WIRE_BYTES})")
+            return None
+        batch = decode_batch(payload, self._rec_channels)
+        if isinstance(batch, str):
+            self._drop(key, sender, batch)
+            return None
+        if batch.src != sender:
+            self._security(key, sender, f"frame claims sender {batch.src!r} but came on {sender!r}'s key")
+            return None
+        if sender not in self._streams:
+            self._security(key, sender, f"frame from {sender!r}, which is not one of this federate's publishers")
+            return None
+        return {"k": "fb", "src": batch.src, "seq": batch.seq, "end": batch.end, "batch": batch}, None
 
     def _drop(self, key: str, sender: str, reason: str) -> None:
         self.dropped += 1
@@ -1089,25 +1123,6 @@ def _key_sender(key: str) -> str:
     return parts[3] if len(parts) == 5 else "?"
 
 
-def _batch_problem(msg: dict[str, Any]) -> str:
-    """Why a recorder batch is malformed ('' when it is fine); checked before the recorder trusts it."""
-    seq, frames = msg.get("seq"), msg.get("frames")
-    # exact classes: the batch comes from orjson (dict/list/int/str only; bool is not int here)
-    if seq.__class__ is not int or frames.__class__ is not list:
-        return "recorder batch without an integer seq and a frames list"
-    for fr in frames:
-        if fr.__class__ is not dict or fr.get("t").__class__ is not int or fr.get("next").__class__ is not int:
-            return "recorder batch with a malformed frame"
-        v, m, s = fr.get("v"), fr.get("m"), fr.get("s")
-        if (
-            (v is not None and (v.__class__ is not dict or not all(x.__class__ is str for x in v.values())))
-            or (s is not None and s.__class__ is not list)
-            or (m is not None and (m.__class__ is not list or not all(valid_message_item(x) for x in m)))
-        ):
-            return "recorder batch with a malformed frame"
-    return ""
-
-
 def _update_order(u: Update) -> tuple[int, str]:
     return (u.t, u.key)
 
@@ -1116,10 +1131,7 @@ def _message_order(m: Message) -> tuple[int, str]:
     return (m.t, m.source)
 
 
-def _frame_text(
-    src: str, seq: int, t: int, nxt: int, vals: str, msgs: list[str], final: bool,
-    wall: int | None = None, sec: list[str] | None = None,
-) -> str:
+def _frame_text(src: str, seq: int, t: int, nxt: int, vals: str, msgs: list[str], final: bool) -> str:
     """A frame as JSON text; ``vals`` is the JSON text of its ``v`` object ('' for none)."""
     parts = [f'{{"k":"f","src":"{src}","seq":{seq},"t":{t},"next":{nxt}']
     if vals:
@@ -1128,10 +1140,6 @@ def _frame_text(
         parts.append(',"m":[' + ",".join(msgs) + "]")
     if final:
         parts.append(',"fin":true')
-    if wall is not None:
-        parts.append(f',"w":{wall}')
-    if sec:
-        parts.append(',"s":[' + ",".join(sec) + "]")
     parts.append("}")
     return "".join(parts)
 

@@ -23,15 +23,17 @@ the process, not a power cut (use ``flush(fsync=True)`` for that).
 Errors are `McapLogError` (a `ValueError`) naming the file and the fix; file-system failures stay `OSError`.
 
 Speed: messages are appended to the open chunk with one ``struct.pack`` each and their Message Index records
-packed in one call per channel and chunk (`_ChunkSink`); the mcap library's `Writer` does the rest of the
-file (chunks, compression, CRCs, chunk and summary indexes). The file is byte for byte what
-``Writer.add_message`` would write (tests/test_mcaplog_index.py).
+packed in one call per channel and chunk (`_ChunkSink`); `McapLog.append_records` takes whole runs of records
+built elsewhere (the recorder's senders, `federates.recbatch`) and indexes them with numpy. The mcap library's
+`Writer` does the rest of the file (chunks, compression, CRCs, chunk and summary indexes). The file is byte
+for byte what ``Writer.add_message`` would write (tests/test_mcaplog_index.py).
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 import operator
@@ -44,6 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import orjson
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
@@ -53,6 +56,8 @@ from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
+
+from .mcaprecords import MessageRecords
 
 __all__ = [
     "AttachmentInfo",
@@ -189,12 +194,28 @@ class _PackedIndex:
     ``log_time, offset, log_time, offset, ...`` in the order the messages were added (as the library does).
     """
 
-    __slots__ = ("channel_id", "flat")
+    __slots__ = ("arrays", "channel_id", "flat")
 
     def __init__(self, channel_id: int, flat: list[int]) -> None:
         self.channel_id, self.flat = channel_id, flat
+        self.arrays: list[np.ndarray] | None = None  # entries added in bulk (`McapLog.append_records`), then flat
+
+    def add_array(self, entries: np.ndarray) -> None:
+        """Append ``log_time, offset, ...`` entries as a uint64 array (after those already held)."""
+        if self.arrays is None:
+            self.arrays = []
+        if self.flat:
+            self.arrays.append(np.array(self.flat, dtype="<u8"))
+            self.flat = []
+        self.arrays.append(entries)
 
     def write(self, stream: Any) -> None:
+        if self.arrays is not None:
+            parts = [*self.arrays, np.array(self.flat, dtype="<u8")] if self.flat else self.arrays
+            data = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            n = len(data)
+            stream.write(struct.pack("<BQHI", _OP_INDEX, 6 + 8 * n, self.channel_id, 8 * n) + data.tobytes())
+            return
         n = len(self.flat)  # opcode, record length, channel id, byte length of the entries, the entries
         stream.write(struct.pack(f"<BQHI{n}Q", _OP_INDEX, 6 + 8 * n, self.channel_id, 8 * n, *self.flat))
 
@@ -212,12 +233,15 @@ class _ChunkSink:
     ``Writer.add_message`` writes for the same calls.
     """
 
-    __slots__ = ("builder", "index", "parts", "pos", "start", "stats")
+    __slots__ = ("builder", "bulk", "index", "n", "parts", "pos", "start", "stats")
 
     def __init__(self, builder: Any, stats: Any) -> None:
         self.builder, self.stats = builder, stats
-        self.parts: list[bytes] = []  # header, data, header, data, ... of the pending messages
+        self.parts: list[bytes] = []  # the pending message records (header, data, ... or runs of whole records)
+        self.n = 0  # pending messages
         self.index: dict[int, list[int]] = {}  # channel id -> log_time, offset, ... of the pending messages
+        # (channel ids, log times, offsets) of pending messages added as runs of records (append_records)
+        self.bulk: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.pos = 0  # offset in the chunk's records of the next message
         self.start = 0  # offset of the first pending message
 
@@ -248,9 +272,29 @@ class _ChunkSink:
             return 0
         b, st = self.builder, self.stats
         b.record_writer._buffer.write(b"".join(parts))  # replaced by the builder after each chunk
-        n = len(parts) // 2
+        n = self.n
+        if self.bulk:
+            lo, hi = self._index_bulk()
+        else:
+            lo, hi = self._index_flat()
+        if b.num_messages == 0 or lo < b.message_start_time:
+            b.message_start_time = lo
+        b.message_end_time = max(b.message_end_time, hi)
+        b.num_messages += n
+        if st.message_count == 0 or lo < st.message_start_time:
+            st.message_start_time = lo
+        st.message_end_time = max(st.message_end_time, hi)
+        st.message_count += n
+        self.parts = []
+        self.index = {}
+        self.bulk = []
+        self.n = 0
+        return n
+
+    def _index_flat(self) -> tuple[int, int]:
+        """Index entries of messages added one by one: (lowest, highest log time)."""
+        b, counts = self.builder, self.stats.channel_message_counts
         lo = hi = -1
-        counts = st.channel_message_counts
         for ch, flat in self.index.items():
             times = flat[0::2]
             t_lo, t_hi = min(times), max(times)
@@ -262,17 +306,40 @@ class _ChunkSink:
                 known.flat.extend(flat)
             else:
                 b.message_indices[ch] = _PackedIndex(ch, flat)
-        if b.num_messages == 0 or lo < b.message_start_time:
-            b.message_start_time = lo
-        b.message_end_time = max(b.message_end_time, hi)
-        b.num_messages += n
-        if st.message_count == 0 or lo < st.message_start_time:
-            st.message_start_time = lo
-        st.message_end_time = max(st.message_end_time, hi)
-        st.message_count += n
-        self.parts = []
-        self.index = {}
-        return n
+        return lo, hi
+
+    def _index_bulk(self) -> tuple[int, int]:
+        """Index entries when runs of records were added: all pending messages at once, with numpy.
+
+        The same entries in the same order as one by one: per channel in offset (= add) order, channels in
+        the order of their first message.
+        """
+        segs = list(self.bulk)
+        for ch, flat in self.index.items():
+            segs.append((np.full(len(flat) // 2, ch, dtype=np.int64), np.array(flat[0::2], dtype="<u8"),
+                         np.array(flat[1::2], dtype="<u8")))  # fmt: skip
+        if len(segs) == 1:
+            ch, t, off = segs[0]
+        else:
+            ch, t, off = (np.concatenate([s[k] for s in segs]) for k in range(3))
+        if self.index:  # (runs alone are in offset order already)
+            by_off = np.argsort(off, kind="stable")
+            ch, t, off = ch[by_off], t[by_off], off[by_off]
+        order = np.argsort(ch, kind="stable")  # per channel, still in offset order
+        entries = np.empty((len(order), 2), dtype="<u8")
+        entries[:, 0], entries[:, 1] = t[order], off[order]
+        flat = entries.reshape(-1)
+        sorted_ch = ch[order]
+        bounds = [0, *(np.flatnonzero(sorted_ch[1:] != sorted_ch[:-1]) + 1).tolist(), len(order)]
+        groups = [(int(off[order[lo]]), int(sorted_ch[lo]), lo, hi) for lo, hi in itertools.pairwise(bounds)]
+        b, counts = self.builder, self.stats.channel_message_counts
+        for _, c, lo, hi in sorted(groups):  # channels in order of first appearance (lowest offset)
+            counts[c] += hi - lo
+            known = b.message_indices.get(c)
+            if not isinstance(known, _PackedIndex):
+                known = b.message_indices[c] = _PackedIndex(c, [])
+            known.add_array(flat[2 * lo : 2 * hi])
+        return int(t.min()), int(t.max())
 
 
 class McapLog:
@@ -326,6 +393,7 @@ class McapLog:
         # topic -> (channel id, schema name, schema bytes)
         self._topics: dict[str, tuple[int, str, bytes]] = {}
         self._channel_ids: set[int] = set()
+        self._id_table: np.ndarray | None = None  # channel id -> registered (append_records' check)
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._pending_bytes = 0  # message-record bytes in the open chunk
         self._chunk_started_ns = 0
@@ -384,6 +452,7 @@ class McapLog:
         channel_id = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id, dict(metadata or {}))
         self._topics[topic] = (channel_id, schema_name, data)
         self._channel_ids.add(channel_id)
+        self._id_table = None
         return channel_id
 
     def register_model(
@@ -456,6 +525,7 @@ class McapLog:
                 _OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time_ns, publish_time_ns  # type: ignore
             )
             sink.parts += (head, data)  # type: ignore[arg-type]
+            sink.n += 1
             sink.pos = pos + _MESSAGE_RECORD_OVERHEAD + len(data)  # type: ignore[arg-type]
             flat = sink.index.get(channel_id)  # type: ignore[call-overload]
             if flat is None:
@@ -514,12 +584,75 @@ class McapLog:
                 pos += _MESSAGE_RECORD_OVERHEAD + len(data)
         finally:  # what was appended stays consistent (a bad message raises after the good ones before it)
             sink.pos = pos
+            sink.n += (len(parts) - n) // 2
             self._pending_bytes += pos - start
         if self._pending_bytes >= self._chunk_size or (
             self._interval_ns is not None and self._clock() - self._chunk_started_ns >= self._interval_ns
         ):
             self.flush()
         return (len(parts) - n) // 2
+
+    def append_records(self, records: bytes, scan: MessageRecords) -> int:
+        """Append MCAP Message records built elsewhere (``records``, as checked by `scan_message_records`).
+
+        The recorder's path: senders build their messages' records, so that here a run of them costs a few
+        numpy operations instead of Python work per message. The records are stored as given; their channel
+        ids must be registered. Chunks close as with `write` (as soon as one holds ``chunk_size`` bytes of
+        records: a run is split at record boundaries) and, when older than ``flush_interval_s``, at the end
+        of the call. Returns how many messages were added.
+        """
+        if self._closed:
+            self._check_open()
+        sink = self._sink
+        n = len(scan.offsets)
+        if n == 0:
+            return 0
+        chans = scan.channels
+        table = self._id_table
+        if table is None or len(table) <= max(self._channel_ids):
+            table = self._id_table = np.zeros(max(self._channel_ids, default=0) + 1, dtype=bool)
+            table[list(self._channel_ids)] = True
+        if int(chans.min()) < 0 or int(chans.max()) >= len(table) or not table[chans].all():
+            bad = sorted(set(chans.tolist()) - self._channel_ids)
+            raise McapLogError(f"{self.path}: channel ids {bad} are not registered; use register_channel's ids")
+        if sink is None:  # an mcap writer whose internals we do not know: one message at a time
+            for k in range(n):
+                o = int(scan.offsets[k])
+                _, size, ch, seq, log_time, publish = _MESSAGE_HEAD.unpack_from(records, o)
+                data = bytes(records[o + _MESSAGE_RECORD_OVERHEAD : o + 9 + size])
+                self.write(ch, log_time, publish, data, sequence=seq)
+            return n
+        ends = scan.offsets + scan.lengths
+        done = 0
+        while done < n:
+            if not sink.parts:
+                sink.begin()
+                if self._pending_bytes == 0:
+                    self._chunk_started_ns = self._clock()
+            base = int(scan.offsets[done])
+            # records up to the first that fills the chunk (as `write` would close it after that one)
+            room = self._chunk_size - self._pending_bytes
+            stop = min(n, int(np.searchsorted(ends[done:] - base, room, side="left")) + done + 1)
+            end = int(ends[stop - 1])
+            sink.parts.append(records[base:end] if base or end != len(records) else records)
+            sink.bulk.append(
+                (
+                    scan.channels[done:stop],
+                    scan.log_times[done:stop],
+                    (scan.offsets[done:stop] - base + sink.pos).astype("<u8"),
+                )
+            )
+            sink.pos += end - base
+            sink.n += stop - done
+            self._pending_bytes += end - base
+            done = stop
+            if self._pending_bytes >= self._chunk_size:
+                self.flush()
+        if self._pending_bytes and self._interval_ns is not None and (
+            self._clock() - self._chunk_started_ns >= self._interval_ns
+        ):
+            self.flush()
+        return n
 
     def _bad_message(self, channel_id: object, data: object) -> None:
         if channel_id.__class__ is not int or channel_id not in self._channel_ids:

@@ -269,7 +269,7 @@ def run_with_recorder(
         try:
             with Federate("rec", run_id=RUN, transport=hub.transport(), timeout=10, role="recorder") as fed:
                 fed.enter_initializing_mode()
-                recorded.extend((src, fr["t"], fr.get("v")) for src, fr in fed.records())
+                recorded.extend((src, fr.t, fr.records()) for src, fr in fed.records())
         except BaseException as exc:
             errors.append(f"rec: {exc}")
 
@@ -293,7 +293,8 @@ def test_recorder_drops_a_replayed_batch_and_records_everything(monkeypatch: pyt
         if k == 20:
             assert len(batches) >= 3
             rogue.put(frame_key(RUN, "a", "rec"), batches[1])  # exact replay
-            rogue.put(frame_key(RUN, "a", "rec"), b'{"k":"fb","src":"a","seq":"x","frames":[]}')  # malformed
+            rogue.put(frame_key(RUN, "a", "rec"), b'{"k":"fb","src":"a","seq":"x","frames":[]}')  # old JSON kind
+            rogue.put(frame_key(RUN, "a", "rec"), batches[-1][:-3])  # truncated
 
     attacked, err = run_with_recorder(inject, monkeypatch)
     assert not err, err
@@ -303,22 +304,67 @@ def test_recorder_drops_a_replayed_batch_and_records_everything(monkeypatch: pyt
 def test_recorder_aborts_on_a_conflicting_batch(monkeypatch: pytest.MonkeyPatch) -> None:
     def inject(k: int, rogue: MemoryTransport, batches: list[bytes]) -> None:
         if k == 20:
-            forged = json.loads(batches[-1])
-            forged["frames"] = []
-            rogue.put(frame_key(RUN, "a", "rec"), encode(forged))
+            forged = bytearray(batches[-1])  # same seq, one digit of its last record changed: still well-formed
+            assert forged[-1:] == b"}" and forged[-2:-1].isdigit()
+            forged[-2] = ord("7") if forged[-2] != ord("7") else ord("8")
+            rogue.put(frame_key(RUN, "a", "rec"), bytes(forged))
 
     _, err = run_with_recorder(inject, monkeypatch)
     assert "two different batches" in err and "access control" in err, err
 
 
-def test_recorder_batch_checks() -> None:
-    """A recorder batch is trusted only with int seq/t/next, string-valued ``v`` and list ``m``/``s``."""
-    from federates.federate import _batch_problem
+def _batch(frames: list[tuple[int, int, dict[str, str]]], *, seq: int = 0, src: str = "a") -> bytes:
+    from federates.recbatch import BatchWriter
 
-    good = {"k": "fb", "seq": 0, "frames": [{"t": 0, "next": 1, "v": {"x": '{"value":1.0}'}, "m": [], "s": []}]}
-    assert _batch_problem(good) == ""
-    assert _batch_problem({**good, "seq": True}) != ""
-    assert _batch_problem({**good, "frames": {}}) != ""
-    for bad in ({"t": 0, "next": 1, "v": {"x": 1.0}}, {"t": True, "next": 1}, {"t": 0, "next": 1, "m": {}},
-                {"t": 0, "next": 1, "s": "x"}, {"t": 0}, [0, 1]):
-        assert _batch_problem({**good, "frames": [bad]}) == "recorder batch with a malformed frame", bad
+    w = BatchWriter(src, IDS[src])
+    for t, nxt, vals in frames:
+        w.add(t, nxt, 123, vals)
+    return w.encode(seq)
+
+
+IDS = {"a": {"x": 1, "@time": 2, "@msg": 3, "@security": 4}, "b": {"y": 5, "@time": 6, "@msg": 7, "@security": 8}}
+
+
+def test_recorder_batch_round_trip() -> None:
+    """What a sender's BatchWriter encodes, decode_batch gives back: frames, records, counts, times."""
+    from federates.recbatch import burst_frames, decode_batch, sender_channels
+
+    raw = _batch([(-1, 0, {"x": '{"value":1.0}'}), (0, 5, {}), (5, 10, {"x": '{"value":2.5}'})], seq=7)
+    b = decode_batch(raw, sender_channels(IDS))
+    assert not isinstance(b, str), b
+    assert (b.src, b.seq, b.end, b.t, b.next, b.fin) == ("a", 7, False, [-1, 0, 5], [0, 5, 10], [False] * 3)
+    assert b.counted == [1, 0, 1] and b.times.tolist() == [0, 0, 0, 5, 5]  # initialisation is logged at t = 0
+    recs = [fr.records() for _, fr in burst_frames([("a", b, 0, len(b))])]
+    assert recs == [
+        [(1, b'{"value":1.0}'), (2, b'{"t_ns":-1,"next_ns":0}')],
+        [(2, b'{"t_ns":0,"next_ns":5}')],
+        [(1, b'{"value":2.5}'), (2, b'{"t_ns":5,"next_ns":10}')],
+    ]
+
+
+def test_recorder_batch_checks() -> None:
+    """A recorder batch is trusted only when every size adds up, every record is a Message record on one of
+    the sender's channels at its frame's time, and frames are in time order."""
+    import struct
+
+    from federates.recbatch import decode_batch, sender_channels
+
+    tables = sender_channels(IDS)
+    good = _batch([(0, 1, {"x": '{"value":1.0}'}), (1, 2, {"x": '{"value":2.0}'})])
+    assert not isinstance(decode_batch(good, tables), str)
+    other = _batch([(0, 1, {})], src="b")
+    rec0 = len(good) - sum(31 + n for n in (len(b'{"value":1.0}'), 22, len(b'{"value":2.0}'), 22))
+    bad = {
+        "truncated": good[:-1],
+        "too short": good[:10],
+        "no magic": b"{" + good[1:],
+        "unknown sender": other[:24] + b"c" + other[25:],  # (the sender's name starts at byte 24)
+        "other's channel": good[: rec0 + 9] + struct.pack("<H", 5) + good[rec0 + 11 :],
+        "not a message": good[:rec0] + b"\x06" + good[rec0 + 1 :],
+        "wrong log time": good[: rec0 + 15] + struct.pack("<Q", 9) + good[rec0 + 23 :],
+        "out of order": _batch([(1, 2, {}), (0, 1, {})]),
+        "promise before its time": _batch([(3, 2, {})]),
+    }
+    for what, payload in bad.items():
+        problem = decode_batch(payload, tables)
+        assert isinstance(problem, str) and problem, what

@@ -1,9 +1,10 @@
-"""McapLog's fast message path writes exactly what the mcap library's own `Writer.add_message` writes.
+"""McapLog's fast message paths write exactly what the mcap library's own `Writer.add_message` writes.
 
 `federates.mcaplog` appends message records and their Message Index records itself (one ``struct.pack`` each)
 and hands them to the library's chunk builder. For any sequence of channel registrations, single and batched
-writes (times in any order) and chunk flushes, the file must be byte-for-byte the file the plain library
-writes for the same calls: same chunks, CRCs, message indexes, chunk indexes, statistics and summary.
+writes, runs of records built by a sender (`McapLog.append_records`; times in any order) and chunk flushes,
+the file must be byte-for-byte the file the plain library writes for the same calls: same chunks, CRCs,
+message indexes, chunk indexes, statistics and summary.
 """
 
 from __future__ import annotations
@@ -26,12 +27,26 @@ pytestmark = pytest.mark.filterwarnings("ignore:mypy_extensions.TypedDict is dep
 
 times = st.integers(0, 2**63)
 payload = st.binary(max_size=40).map(lambda b: json.dumps({"x": b.hex()}).encode())
+record = st.tuples(st.integers(0, 20), times, times, payload, st.integers(0, 2**32 - 1))  # ch, t, pub, data, seq
 op = st.one_of(
     st.just(("reg",)),
     st.tuples(st.just("write"), st.integers(0, 20), times, times, payload, st.integers(0, 2**32 - 1)),
     st.tuples(st.just("many"), times, times, st.lists(st.tuples(st.integers(0, 20), payload), max_size=6)),
+    st.tuples(st.just("records"), st.lists(record, max_size=6)),
     st.just(("flush",)),
 )
+
+
+def _records(items: list[tuple[int, int, int, bytes, int]]) -> tuple[bytes, Any]:
+    """Message records built as a sender does (federates.recbatch), and their scan."""
+    import struct
+
+    from federates.mcaprecords import scan_message_records
+
+    recs = [struct.pack("<BQHIQQ", 5, 22 + len(d), ch, seq, t, pub) + d for ch, t, pub, d, seq in items]
+    scan = scan_message_records(b"".join(recs), [len(r) for r in recs])
+    assert not isinstance(scan, str), scan
+    return b"".join(recs), scan
 
 
 def _schema(i: int) -> dict[str, Any]:
@@ -62,6 +77,12 @@ def _run(ops: list[tuple[Any, ...]], ours: Path, ref: Path, compression: str) ->
                 mine, theirs = ids[ch % len(ids)]
                 log.write(mine, t, pub, data, sequence=seq)
                 w.add_message(theirs, t, data, pub, seq)
+            elif o[0] == "records":
+                items = [(ids[ch % len(ids)], t, pub, d, seq) for ch, t, pub, d, seq in o[1]]
+                data, scan = _records([(mine, t, pub, d, seq) for (mine, _), t, pub, d, seq in items])
+                assert log.append_records(data, scan) == len(items)
+                for (_, theirs), t, pub, d, seq in items:
+                    w.add_message(theirs, t, d, pub, seq)
             elif o[0] == "many":
                 _, t, pub, items = o
                 assert log.write_many(t, pub, [(ids[ch % len(ids)][0], d) for ch, d in items]) == len(items)
@@ -163,3 +184,34 @@ def test_write_many_rejects_what_write_rejects(tmp_path: Path) -> None:
 
     assert [(m.log_time_ns, m.data["x"]) for m in read_messages(tmp_path / "run.mcap")] == [
         (5, "1"), (5, "2"), (7, "3")]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    items=st.lists(st.tuples(st.integers(0, 2), times, times, payload, st.just(0)), min_size=1, max_size=60),
+    chunk=st.integers(40, 600),
+    split=st.integers(0, 60),
+)
+def test_append_records_closes_chunks_where_write_does(tmp_path_factory: Any, items: list[Any], chunk: int,
+                                                       split: int) -> None:
+    """A run of records is split into chunks at the record that fills one, as `write` closes them."""
+    d = tmp_path_factory.mktemp("split")
+    for name in ("one", "runs"):
+        with McapLog(d / name, chunk_size=chunk, flush_interval_s=None, compression="none") as log:
+            ids = [log.register_channel(f"fed/t{i}", f"M{i}", _schema(i)) for i in range(3)]
+            mine = [(ids[ch], t, pub, data, seq) for ch, t, pub, data, seq in items]
+            if name == "one":
+                for ch, t, pub, data, seq in mine:
+                    log.write(ch, t, pub, data, sequence=seq)
+            else:  # in two runs, so that one may start in a chunk already partly filled
+                for part in (mine[:split], mine[split:]):
+                    if part:
+                        log.append_records(*_records(part))
+    assert (d / "one").read_bytes() == (d / "runs").read_bytes()
+
+
+def test_append_records_refuses_unregistered_channels(tmp_path: Path) -> None:
+    with McapLog(tmp_path / "x.mcap") as log:
+        cid = log.register_channel("fed/t", "M0", _schema(0))
+        with pytest.raises(McapLogError, match="not registered"):
+            log.append_records(*_records([(cid + 1, 0, 0, b"{}", 0)]))

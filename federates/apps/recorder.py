@@ -1,9 +1,10 @@
 """The recorder federate: every publication, targeted message and time grant of the run into one MCAP file.
 
 It joins like any federate, and the coordinator makes every other federate send it all of its frames
-(batched, so recording costs few bus messages). It writes them in a deterministic order — by simulated time,
-then federate name — releasing a frame only once every federate has promised not to send anything earlier,
-so the same scenario and seed give the same file content (``publish_time`` is wall clock and differs).
+(batched, so recording costs few bus messages; each message already as the MCAP record the log holds,
+`federates.recbatch`). It writes them in a deterministic order — by simulated time, then federate name —
+releasing a frame only once every federate has promised not to send anything earlier, so the same scenario
+and seed give the same file content (``publish_time`` is wall clock and differs).
 
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
 one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@security`` (forged or replayed
@@ -22,8 +23,8 @@ A federate killed with SIGKILL takes its unsent batch of frames to the recorder 
 Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks, see `federates.mcaplog`).
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
 next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
-`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them plus the
-rest of one frame, are lost — plus what had not reached the recorder yet: frames held until every federate
+`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them plus one
+message, are lost — plus what had not reached the recorder yet: frames held until every federate
 promised past them and the senders' unsent batches (≤ 50 ms or 256 frames each,
 `federates.federate.RECORDER_BATCH_SECONDS`).
 """
@@ -36,7 +37,6 @@ import resource
 import signal
 import threading
 import time
-from collections.abc import Callable
 from importlib import metadata as md
 from typing import TYPE_CHECKING, Any, ClassVar, Final
 
@@ -44,12 +44,14 @@ from pydantic import BaseModel, Field
 
 from ..errors import FederateFailed
 from ..federate import Federate
+from ..recbatch import assemble
 from .base import App
 
 if TYPE_CHECKING:
     from ..mcaplog import McapLog
+    from ..recbatch import Segment
 
-__all__ = ["CHUNK_BYTES", "COMPRESSION", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord", "frame_writer"]
+__all__ = ["CHUNK_BYTES", "COMPRESSION", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord", "write_burst"]
 
 CHUNK_BYTES = 64 * 1024
 # lz4: ~0.35 µs less CPU per message than zstd (bench/recorder_write.py on black_start: 1.15 vs 1.5 µs per
@@ -101,6 +103,7 @@ class Recorder(App):
 
     def run(self, fed: Federate) -> None:
         from ..mcaplog import TIME_ORDERED, McapLog, schema_for
+        from ..recbatch import recorder_topics
 
         # everything that does not need the plan is done before the run starts, not on its clock
         versions = _versions()
@@ -117,15 +120,12 @@ class Recorder(App):
         count = 0
         previous = _route_signals(lambda signum, frame: fed.interrupt())
         try:
-            chans: dict[str, int] = {}
-            for name, info in sorted(fed.plan["federates"].items()):
-                if name == fed.name:
-                    continue
-                for pub, schema in sorted(info["pubs"].items()):
-                    chans[f"{name}/{pub}"] = log.register_channel(f"{name}/{pub}", schema.get("title", "Value"), schema)
-                chans[f"{name}/@time"] = log.register_channel(f"{name}/@time", "TimeRecord", time_schema)
-                chans[f"{name}/@msg"] = log.register_channel(f"{name}/@msg", "MessageRecord", msg_schema)
-                chans[f"{name}/@security"] = log.register_channel(f"{name}/@security", "SecurityEvent", sec_schema)
+            schemas = {"TimeRecord": time_schema, "MessageRecord": msg_schema, "SecurityEvent": sec_schema}
+            # channel ids as the senders stamp them into their records (federates.recbatch.recorder_topics)
+            for cid, (topic, name, schema) in enumerate(recorder_topics(fed.plan["federates"], fed.name), 1):
+                got = log.register_channel(topic, name, schema or schemas[name])
+                if got != cid:
+                    raise RuntimeError(f"recorder: channel {topic} got id {got}, its senders use {cid}")
             log.add_metadata(
                 "run",
                 {
@@ -140,9 +140,8 @@ class Recorder(App):
             log.add_metadata(*TIME_ORDERED)  # frames are written as records() releases them: in (t, src) order
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")
-            write_frame = frame_writer(log, chans)
-            for src, fr in fed.records():
-                count += write_frame(src, fr)
+            for burst in fed.record_bursts():
+                count += write_burst(log, burst)
         except FederateFailed as exc:
             status = f"aborted: {exc}"
             raise
@@ -171,47 +170,17 @@ class Recorder(App):
                 _restore_signals(previous)
 
 
-def frame_writer(log: McapLog, chans: dict[str, int]) -> Callable[[str, dict[str, Any]], int]:
-    """The recorder's hot loop body: write one frame of ``src`` (values, messages, time, security events).
+def write_burst(log: McapLog, segments: list[Segment]) -> int:
+    """The recorder's hot loop body: write a run of frames (`Federate.record_bursts`) with one
+    `McapLog.append_records`, in (time, sender) order.
 
-    Returns the number of values and targeted messages written (``end.messages``). ``chans`` maps topics to
-    channel ids. One `McapLog.write_many` per frame (its messages share the times). Separate so that
-    bench/recorder_write.py times exactly this code.
+    The frames' records are copied as the senders built them: no Python work per message, little per frame
+    (`federates.recbatch.assemble`). Returns the number of values and targeted messages written
+    (``end.messages``). Separate so that bench/recorder_write.py times exactly this code.
     """
-    by_src: dict[str, tuple[dict[str, int], int, int, int]] = {}  # src -> (pub -> id, @time, @msg, @security)
-    for topic, cid in chans.items():
-        src, _, pub = topic.partition("/")
-        by_src.setdefault(src, ({}, -1, -1, -1))
-        ids, t_id, m_id, s_id = by_src[src]
-        if pub == "@time":
-            t_id = cid
-        elif pub == "@msg":
-            m_id = cid
-        elif pub == "@security":
-            s_id = cid
-        else:
-            ids[pub] = cid
-        by_src[src] = (ids, t_id, m_id, s_id)
-    write_many, dumps = log.write_many, json.dumps
-
-    def write_frame(src: str, fr: dict[str, Any]) -> int:
-        ids, t_id, m_id, s_id = by_src[src]
-        t = fr["t"]
-        values = fr.get("v")
-        batch = [(ids[pub], raw.encode()) for pub, raw in values.items()] if values else []
-        msgs = fr.get("m")
-        if msgs:
-            batch += [(m_id, dumps({"source": f"{src}/{ep}", "destination": dst, "value": value}).encode())
-                      for ep, dst, value in msgs]  # fmt: skip
-        count = len(batch)
-        batch.append((t_id, f'{{"t_ns":{t},"next_ns":{fr["next"]}}}'.encode()))
-        events = fr.get("s")
-        if events:
-            batch += [(s_id, dumps(event).encode()) for event in events]
-        write_many(t if t > 0 else 0, int(fr.get("w", 0)), batch)
-        return count
-
-    return write_frame
+    data, where, count = assemble(segments)
+    log.append_records(data, where)
+    return count
 
 
 def _cpu_s() -> float:
