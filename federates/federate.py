@@ -777,11 +777,13 @@ class Federate:
             # the log's own Message records (federates.recbatch): the recorder stores them as they are
             if msgs or final or self._sec_unrecorded:
                 sec, self._sec_unrecorded = self._sec_unrecorded, []
-                rb.add(t, promise, time.time_ns(), staged, msgs, sec, final)
+                rb.add(t, promise, time.time_ns(), staged or None, msgs, sec, final)
                 self._flush_recorder(force=final)
                 return
-            rb.add(t, promise, time.time_ns(), staged)
-            if len(rb.flags) >= RECORDER_BATCH_FRAMES or time.monotonic() - self._rec_last >= RECORDER_BATCH_SECONDS:
+            # (staged is kept by reference: it is replaced by a new dict above when it held anything, and an
+            # empty one is passed as None because it stays the federate's and fills up again)
+            rb.frames.append((t, promise, time.time_ns(), staged or None, None, None, False))  # = rb.add(...)
+            if len(rb.frames) >= RECORDER_BATCH_FRAMES or time.monotonic() - self._rec_last >= RECORDER_BATCH_SECONDS:
                 self._flush_recorder(force=True)
 
     def _send_null(self, promise: int) -> None:

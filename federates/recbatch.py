@@ -1,30 +1,32 @@
-"""Recorder batches: a federate's frames for the recorder, as the MCAP Message records of the log (pure).
+"""Recorder batches: a federate's frames for the recorder, and how the recorder turns them into MCAP records.
 
 Every federate sends the recorder all it does, step by step, batched (at most ``RECORDER_BATCH_FRAMES`` frames
-or ``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`). Each frame's messages (its values, targeted
-messages, time record and security events) travel as the exact MCAP Message records the log will hold: the
-sender already knows each one's channel id (`recorder_topics`, the same list the recorder registers), the log
-time (the frame's simulated time) and the publish time (its wall clock). So the recorder, the one process
-that handles every message of the run, does no per-message Python work: it checks a batch with a few numpy
-operations (`decode_batch`), orders frames by (time, sender) and appends runs of records to the open chunk
-(`federates.mcaplog.McapLog.append_records`). On the sender a message costs one ``struct.pack``, about what
-quoting it into a JSON batch cost before.
+or ``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`). Per frame the sender appends its messages'
+JSON texts and channel ids in bulk (C-level work per message; `BatchWriter.add`): both ends number the
+log's channels from the run plan (`recorder_topics`). The recorder, the one process that handles every message
+of the run, checks a batch with a few numpy operations (`decode_batch`), orders the frames that became safe
+with one ``lexsort``, builds all their Message records' headers in one numpy array and interleaves them with
+the texts by C-level list operations (`assemble`); whole runs of records then go into the open chunk
+(`federates.mcaplog.McapLog.append_records`). No Python bytecode runs per message on either end.
 
 Layout of a batch (little-endian)::
 
-    magic b"\\x00CRB1" | src length u16 | seq u64 | end u8 | frames n u32 | records m u32 | src (UTF-8)
-    | t i64[n] | next i64[n] | records per frame u32[n] | flags u8[n] (1: final) | record sizes u32[m]
-    | the m Message records
+    magic b"\x00CRB2" | src length u16 | seq u64 | end u8 | frames n u32 | messages m u32 | text bytes u32
+    | src (UTF-8)
+    | t i64[n] | next i64[n] | wall clock i64[n] | messages per frame u32[n] | flags u8[n] (1: final)
+    | channel ids u16[m] | the m JSON texts (UTF-8), separated by NUL bytes
 
-The leading NUL makes a batch impossible to mistake for a JSON message. A batch that fails any check is
-dropped as malformed (the next one then shows a gap, which is fatal): sizes that do not add up, a record that
-is not a Message, a channel that is not the sender's, a log time that is not its frame's time, frames out of
-time order or promising a time before their own.
+JSON text never holds a NUL byte (control characters are escaped), so splitting at NUL, a C-level operation,
+gives the recorder each message. The leading NUL makes a batch impossible to mistake for a JSON message. A
+batch that fails a check is dropped as malformed (the next one then shows a gap, which is fatal): counts that
+do not add up, a channel that is not the sender's, frames out of time order or promising a time before their
+own.
 """
 
 from __future__ import annotations
 
 import json
+import operator
 import struct
 import sys
 from array import array
@@ -35,7 +37,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import orjson
 
-from .mcaprecords import MessageRecords, scan_message_records
+from .mcaprecords import HEAD_DTYPE, MESSAGE_RECORD_OVERHEAD, OP_MESSAGE, MessageRecords
 
 __all__ = [
     "MAGIC",
@@ -52,14 +54,11 @@ __all__ = [
     "sender_channels",
 ]
 
-MAGIC = b"\x00CRB1"
-_HEAD = struct.Struct("<5sHQBII")  # magic, len(src), seq, end, frames, records
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # an MCAP Message record's fixed part (opcode 0x05 .. publish time)
-_OP_MESSAGE = 0x05
-_OVERHEAD = 31  # the fixed part's size
+MAGIC = b"\x00CRB2"
+_HEAD = struct.Struct("<5sHQBIII")  # magic, len(src), seq, end, frames, messages, bytes of text
 _BIG_ENDIAN = sys.byteorder == "big"
-_FRAME_BYTES = 8 + 8 + 4 + 1
-for _code, _size in (("q", 8), ("I", 4), ("B", 1)):  # array's type codes map to these sizes on every platform
+_FRAME_BYTES = 8 + 8 + 8 + 4 + 1  # t, next, wall, messages, flags
+for _code, _size in (("q", 8), ("I", 4), ("H", 2), ("B", 1)):  # array's type codes map to these sizes on every platform
     if array(_code).itemsize != _size:  # pragma: no cover
         raise ImportError(f"array('{_code}') is {array(_code).itemsize} bytes here, not {_size}")
 
@@ -96,28 +95,25 @@ def channel_ids(federates: Mapping[str, Mapping[str, Any]], recorder: str) -> di
 
 
 class BatchWriter:
-    """The sender's side: collects its frames as Message records and encodes them as one batch.
+    """The sender's side: collects its frames and encodes them as one batch.
 
     ``ids`` maps the sender's publication names and ``@time``/``@msg``/``@security`` to channel ids
-    (`channel_ids`). `add` is on every step of every federate of a recorded run, so it is kept lean.
+    (`channel_ids`). `add` is on every step of every federate of a recorded run (the grid's is the run's
+    critical path), so it only keeps a reference to the step's values; `encode` lays a batch out with
+    C-level work per message (the recorder builds the records' headers with numpy).
     """
 
-    __slots__ = ("_ids", "_src", "flags", "lens", "m_id", "nexts", "nrec", "parts", "s_id", "t_id", "ts")
+    __slots__ = ("_ids", "_src", "frames", "m_id", "s_id", "t_id")
 
     def __init__(self, src: str, ids: Mapping[str, int]) -> None:
         self._src = src
         self._ids = dict(ids)
         self.t_id, self.m_id, self.s_id = ids[TIME], ids[MSG], ids[SECURITY]
-        self._reset()
-
-    def _reset(self) -> None:
-        self.parts: list[bytes] = []
-        self.lens = array("I")
-        self.ts, self.nexts = array("q"), array("q")
-        self.nrec, self.flags = array("I"), array("B")
+        # per frame: t, promise, wall clock, values, messages before the time record, after it, final
+        self.frames: list[tuple[Any, ...]] = []
 
     def __len__(self) -> int:
-        return len(self.flags)  # whole frames (see encode)
+        return len(self.frames)
 
     def add(
         self,
@@ -129,62 +125,67 @@ class BatchWriter:
         security: list[str] | None = None,
         final: bool = False,
     ) -> None:
-        """One frame: the values published at ``t`` (raw JSON text), targeted messages, security events."""
-        lt = t if t > 0 else 0  # initialisation (t = -1) is logged at 0
-        parts, lens, pack, ids = self.parts, self.lens, _MESSAGE_HEAD.pack, self._ids
-        n = len(parts)
-        if staged:
-            for name, raw in staged.items():
-                d = raw.encode()
-                parts += (pack(_OP_MESSAGE, 22 + len(d), ids[name], 0, lt, wall), d)
-                lens.append(_OVERHEAD + len(d))
-        if msgs:
-            src, m_id = self._src, self.m_id
-            for ep, dst, raw in msgs:  # (the recorder's MessageRecord, as json.dumps writes it)
-                d = json.dumps({"source": f"{src}/{ep}", "destination": dst, "value": orjson.loads(raw)}).encode()
-                parts += (pack(_OP_MESSAGE, 22 + len(d), m_id, 0, lt, wall), d)
-                lens.append(_OVERHEAD + len(d))
-        d = f'{{"t_ns":{t},"next_ns":{promise}}}'.encode()
-        parts += (pack(_OP_MESSAGE, 22 + len(d), self.t_id, 0, lt, wall), d)
-        lens.append(_OVERHEAD + len(d))
-        if security:
-            for ev in security:
-                d = ev.encode()
-                parts += (pack(_OP_MESSAGE, 22 + len(d), self.s_id, 0, lt, wall), d)
-                lens.append(_OVERHEAD + len(d))
-        self.ts.append(t)
-        self.nexts.append(promise)
-        self.nrec.append((len(parts) - n) // 2)
-        self.flags.append(1 if final else 0)
+        """One frame: the values published at ``t`` (raw JSON text), targeted messages, security events.
+
+        ``staged`` is kept by reference until `encode`: the caller must not change it afterwards. One
+        ``list.append`` at the end, so a frame interrupted (SIGINT raises in the federate's loop) is either
+        in the batch whole or not at all.
+        """
+        if msgs or security:
+            src, m_id, s_id = self._src, self.m_id, self.s_id
+            before = [(m_id, json.dumps({"source": f"{src}/{ep}", "destination": dst, "value": orjson.loads(raw)}))
+                      for ep, dst, raw in msgs or ()]  # (the recorder's MessageRecord, as json.dumps writes it)
+            after = [(s_id, ev) for ev in security or ()]
+            self.frames.append((t, promise, wall, staged, before, after, final))
+        else:
+            self.frames.append((t, promise, wall, staged, None, None, final))
 
     def clear(self) -> None:
         """Start a new batch (after the last one was sent)."""
-        self._reset()
+        self.frames = []
 
     def encode(self, seq: int, *, end: bool = False) -> bytes:
         """The batch of the frames added since `clear`."""
-        src = self._src.encode()
-        # Only whole frames: `add` appends a frame's records, then its t, next, record count and flag last,
-        # so an interrupt (SIGINT raises in the federate's loop) inside `add` leaves a partial frame at the
-        # end that is left out here, instead of a batch the recorder would reject as malformed.
-        k = len(self.flags)
-        nrec = self.nrec[:k]
-        m = sum(nrec)
-        cols = [self.ts[:k], self.nexts[:k], nrec, self.flags[:k], self.lens[:m]]
+        frames = self.frames
+        ids, t_id = self._ids, self.t_id
+        texts: list[str] = []
+        chans, nrec = array("H"), array("I")
+        for t, promise, _, staged, before, after, _ in frames:
+            n = len(texts)
+            if staged:
+                texts += staged.values()
+                chans.extend(map(ids.__getitem__, staged))
+            if before:
+                for cid, d in before:
+                    texts.append(d)
+                    chans.append(cid)
+            texts.append(f'{{"t_ns":{t},"next_ns":{promise}}}')
+            chans.append(t_id)
+            if after:
+                for cid, d in after:
+                    texts.append(d)
+                    chans.append(cid)
+            nrec.append(len(texts) - n)
+        m = len(texts)
+        text = "\x00".join(texts)  # (JSON text never holds a NUL: control characters are escaped)
+        if text.count("\x00") != max(m - 1, 0):
+            raise ValueError(f"{self._src}: a message for the recorder holds a NUL character, so it is not JSON")
+        cols = [array("q", [f[k] for f in frames]) for k in range(3)]  # t, next, wall
+        cols += [nrec, array("B", [1 if f[6] else 0 for f in frames]), chans]
         if _BIG_ENDIAN:  # pragma: no cover
-            cols = [array(c.typecode, c) for c in cols]
             for c in cols:
                 c.byteswap()
-        head = _HEAD.pack(MAGIC, len(src), seq, 1 if end else 0, k, m)
-        return b"".join([head, src, *(c.tobytes() for c in cols), *self.parts[: 2 * m]])
+        data = text.encode()
+        src = self._src.encode()
+        head = _HEAD.pack(MAGIC, len(src), seq, 1 if end else 0, len(frames), m, len(data))
+        return b"".join([head, src, *(c.tobytes() for c in cols), data])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
 class RecordBatch:
-    """A checked batch. Per frame ``i``: ``t[i]``, ``next[i]``, ``fin[i]``; its records are numbers
-    ``first[i]`` to ``first[i + 1]`` of ``lens``/``chans``/``times`` (at bytes ``start[i]`` to
-    ``start[i + 1]`` of ``blob``), of which ``counted[i]`` are values or targeted messages. The arrays
-    hold the same as numpy, for `assemble`."""
+    """A checked batch. Per frame ``i``: ``t[i]``, ``next[i]``, ``fin[i]``; its messages are numbers
+    ``first[i]`` to ``first[i + 1]`` of ``texts`` (their JSON) and of the per-message arrays, of which
+    ``counted[i]`` are values or targeted messages."""
 
     src: str
     seq: int
@@ -194,15 +195,14 @@ class RecordBatch:
     next: list[int]
     fin: list[bool]
     first: list[int]
-    start: list[int]
     counted: list[int]
-    blob: memoryview
+    texts: list[bytes]  # per message
+    nrec: np.ndarray  # int64 per frame: its messages
     t_arr: np.ndarray  # int64 per frame
-    nrec: np.ndarray  # int64 per frame: its records
-    fbytes: np.ndarray  # int64 per frame: the bytes of its records
-    lens: np.ndarray  # int64 per record: size, channel id, log time (uint64)
+    sizes: np.ndarray  # int64 per message: bytes of its JSON, channel id, log time and publish time (uint64)
     chans: np.ndarray
-    times: np.ndarray
+    log_times: np.ndarray
+    walls: np.ndarray
 
     def __len__(self) -> int:
         return len(self.t)
@@ -230,13 +230,18 @@ def sender_channels(ids: Mapping[str, Mapping[str, int]]) -> dict[str, SenderCha
 
 
 def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> RecordBatch | str:
-    """Parse and check a batch; ``allowed`` is `sender_channels` (who may write which channel). A problem: str."""
+    """Parse and check a batch; ``allowed`` is `sender_channels` (who may write which channel). A problem: str.
+
+    Checked: the counts add up, every message is on one of the sender's own channels, frames are in time order
+    and promise no time before their own. The message texts are not parsed (the sender's publications
+    validated them; the old JSON batches were trusted the same way).
+    """
     if len(payload) < _HEAD.size or not payload.startswith(MAGIC):
         return "recorder batch too short or without its magic"
-    _, slen, seq, end, n, m = _HEAD.unpack_from(payload)
+    _, slen, seq, end, n, m, nbytes = _HEAD.unpack_from(payload)
     pos = _HEAD.size + slen
-    fixed = pos + n * _FRAME_BYTES + m * 4
-    if fixed > len(payload) or end > 1:
+    fixed = pos + n * _FRAME_BYTES + m * 2
+    if fixed + nbytes != len(payload) or end > 1:
         return "recorder batch with a malformed header"
     try:
         src = payload[_HEAD.size : pos].decode()
@@ -247,29 +252,26 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
         return f"recorder batch from {src!r}, which has no channels in this run"
     t = np.frombuffer(payload, "<i8", n, pos)
     nxt = np.frombuffer(payload, "<i8", n, pos + 8 * n)
-    nrec = np.frombuffer(payload, "<u4", n, pos + 16 * n).astype(np.int64)
-    flags = np.frombuffer(payload, "u1", n, pos + 20 * n)
-    lens = np.frombuffer(payload, "<u4", m, pos + 21 * n)
+    walls = np.frombuffer(payload, "<i8", n, pos + 16 * n)
+    nrec = np.frombuffer(payload, "<u4", n, pos + 24 * n).astype(np.int64)
+    flags = np.frombuffer(payload, "u1", n, pos + 28 * n)
+    chans = np.frombuffer(payload, "<u2", m, pos + 29 * n).astype(np.int64)
+    texts = payload[fixed:].split(b"\x00") if m or nbytes else []
+    if len(texts) != m:
+        return f"recorder batch with {len(texts)} message texts for {m} messages"
     if int(nrec.sum()) != m or (n and int(nrec.min()) < 1) or (n and int(flags.max()) > 1):
         return "recorder batch with a malformed frame table"
-    if n and (not (nxt >= t).all() or not (t[1:] >= t[:-1]).all()):
+    if n and (not (nxt >= t).all() or not (t[1:] >= t[:-1]).all() or int(walls.min()) < 0):
         return "recorder batch with frames out of time order or promising a time before their own"
-    blob = memoryview(payload)[fixed:]
-    scan = scan_message_records(blob, lens)
-    if isinstance(scan, str):
-        return f"recorder batch: {scan}"
-    chans = scan.channels
     if m and (int(chans.max()) >= len(tables.own) or not tables.own[chans].all()):
-        return f"recorder batch from {src!r} with records on channels that are not its own"
-    if not (scan.log_times == np.repeat(np.maximum(t, 0), nrec).astype("<u8")).all():
-        return "recorder batch with a record whose log time is not its frame's time"
-    first_arr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(nrec, out=first_arr[1:])
-    start_arr = np.append(scan.offsets, len(blob))[first_arr] if m else np.zeros(n + 1, dtype=np.int64)
-    per_frame = np.add.reduceat(tables.counted[chans].astype(np.int64), first_arr[:-1]).tolist() if n else []
+        return f"recorder batch from {src!r} with messages on channels that are not its own"
+    first = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(nrec, out=first[1:])
+    counted = np.add.reduceat(tables.counted[chans].astype(np.int64), first[:-1]).tolist() if n else []
     return RecordBatch(
-        src, seq, bool(end), payload, t.tolist(), nxt.tolist(), (flags == 1).tolist(), first_arr.tolist(),
-        start_arr.tolist(), per_frame, blob, t, nrec, np.diff(start_arr), scan.lengths, chans, scan.log_times,
+        src, seq, bool(end), payload, t.tolist(), nxt.tolist(), (flags == 1).tolist(), first.tolist(), counted,
+        texts, nrec, t, np.fromiter(map(len, texts), dtype=np.int64, count=m), chans,
+        np.repeat(np.maximum(t, 0), nrec).astype(np.uint64), np.repeat(walls, nrec).astype(np.uint64),
     )  # fmt: skip
 
 
@@ -294,12 +296,7 @@ class BatchFrame(NamedTuple):
         """``(channel id, JSON bytes)`` of its messages, in order (for tools and tests; the recorder copies
         whole runs of records instead)."""
         b, i = self.batch, self.i
-        out, o = [], b.start[i]
-        for k in range(b.first[i], b.first[i + 1]):
-            size = int(b.lens[k])
-            out.append((int(b.chans[k]), bytes(b.blob[o + _OVERHEAD : o + size])))
-            o += size
-        return out
+        return [(int(b.chans[k]), b.texts[k]) for k in range(b.first[i], b.first[i + 1])]
 
 
 #: frames ``i`` to ``j`` (exclusive) of one batch of sender ``src``
@@ -320,33 +317,41 @@ def _by_time_src(item: tuple[int, str, int, BatchFrame]) -> tuple[int, str, int]
 
 
 def assemble(segments: list[Segment]) -> tuple[bytes, MessageRecords, int]:
-    """The records of a run of segments in (time, sender, stream) order, ready for `McapLog.append_records`:
-    ``(records, where they are, values and messages among them)``.
+    """The Message records of a run of segments in (time, sender, stream) order, ready for
+    `McapLog.append_records`: ``(records, where they are, values and messages among them)``.
 
-    Vectorised: the frames are ordered with one ``lexsort`` and their records gathered with one index array;
-    only the bytes are copied frame by frame (one slice each). A sender's segments must come in stream order.
+    Vectorised: the frames are ordered with one ``lexsort``, the messages' fields gathered with one index
+    array and all headers packed in one numpy array; headers and texts are interleaved by C-level list
+    operations and one ``bytes.join``. A sender's segments must come in stream order.
     """
     if len(segments) == 1:
         _, b, i, j = segments[0]
         lo, hi = b.first[i], b.first[j]
-        lens = b.lens[lo:hi]
-        recs = MessageRecords(np.cumsum(lens) - lens, lens, b.chans[lo:hi], b.times[lo:hi])
-        return bytes(b.blob[b.start[i] : b.start[j]]), recs, sum(b.counted[i:j])
-    rank = {src: r for r, src in enumerate(sorted({s[0] for s in segments}))}
-    t = np.concatenate([b.t_arr[i:j] for _, b, i, j in segments])
-    who = np.concatenate([np.full(j - i, rank[src]) for src, _, i, j in segments])
-    nrec = np.concatenate([b.nrec[i:j] for _, b, i, j in segments])
-    fbytes = np.concatenate([b.fbytes[i:j] for _, b, i, j in segments])
-    lens = np.concatenate([b.lens[b.first[i] : b.first[j]] for _, b, i, j in segments])
-    chans = np.concatenate([b.chans[b.first[i] : b.first[j]] for _, b, i, j in segments])
-    times = np.concatenate([b.times[b.first[i] : b.first[j]] for _, b, i, j in segments])
-    data = memoryview(b"".join([b.blob[b.start[i] : b.start[j]] for _, b, i, j in segments]))
-    count = sum(sum(b.counted[i:j]) for _, b, i, j in segments)
-    order = np.lexsort((who, t))  # stable: stream order within one (time, sender)
-    rec_at = (np.cumsum(nrec) - nrec)[order]  # each frame's first record, in source order
-    nrec_o = nrec[order]
-    ridx = np.repeat(rec_at - (np.cumsum(nrec_o) - nrec_o), nrec_o) + np.arange(len(lens))
-    lens, chans, times = lens[ridx], chans[ridx], times[ridx]
-    byte_at = (np.cumsum(fbytes) - fbytes)[order].tolist()
-    out = b"".join([data[a : a + k] for a, k in zip(byte_at, fbytes[order].tolist(), strict=True)])
-    return out, MessageRecords(np.cumsum(lens) - lens, lens, chans, times), count
+        texts = b.texts[lo:hi]
+        sizes, chans, times, walls = b.sizes[lo:hi], b.chans[lo:hi], b.log_times[lo:hi], b.walls[lo:hi]
+        count = sum(b.counted[i:j])
+    else:
+        rank = {src: r for r, src in enumerate(sorted({s[0] for s in segments}))}
+        t = np.concatenate([b.t_arr[i:j] for _, b, i, j in segments])
+        who = np.concatenate([np.full(j - i, rank[src]) for src, _, i, j in segments])
+        nrec = np.concatenate([b.nrec[i:j] for _, b, i, j in segments])
+        order = np.lexsort((who, t))  # stable: stream order within one (time, sender)
+        rec_at = (np.cumsum(nrec) - nrec)[order]  # each frame's first message, in source order
+        nrec_o = nrec[order]
+        ridx = np.repeat(rec_at - (np.cumsum(nrec_o) - nrec_o), nrec_o) + np.arange(int(nrec.sum()))
+        sizes, chans, times, walls = (
+            np.concatenate([getattr(b, f)[b.first[i] : b.first[j]] for _, b, i, j in segments])[ridx]
+            for f in ("sizes", "chans", "log_times", "walls")
+        )
+        src_texts = [x for _, b, i, j in segments for x in b.texts[b.first[i] : b.first[j]]]
+        texts = list(operator.itemgetter(*ridx.tolist())(src_texts)) if len(ridx) > 1 else src_texts
+        count = sum(sum(b.counted[i:j]) for _, b, i, j in segments)
+    m = len(texts)
+    heads = np.empty(m, dtype=HEAD_DTYPE)
+    heads["op"], heads["len"], heads["channel"], heads["seq"] = OP_MESSAGE, sizes + 22, chans, 0
+    heads["log_time"], heads["publish"] = times, walls
+    parts: list[bytes] = [b""] * (2 * m)
+    parts[0::2] = np.frombuffer(heads.tobytes(), dtype=f"V{MESSAGE_RECORD_OVERHEAD}").tolist()
+    parts[1::2] = texts
+    lengths = sizes + MESSAGE_RECORD_OVERHEAD
+    return b"".join(parts), MessageRecords(np.cumsum(lengths) - lengths, lengths, chans, times), count

@@ -333,7 +333,7 @@ def test_recorder_batch_round_trip() -> None:
     b = decode_batch(raw, sender_channels(IDS))
     assert not isinstance(b, str), b
     assert (b.src, b.seq, b.end, b.t, b.next, b.fin) == ("a", 7, False, [-1, 0, 5], [0, 5, 10], [False] * 3)
-    assert b.counted == [1, 0, 1] and b.times.tolist() == [0, 0, 0, 5, 5]  # initialisation is logged at t = 0
+    assert b.counted == [1, 0, 1] and b.log_times.tolist() == [0, 0, 0, 5, 5]  # initialisation is logged at t = 0
     recs = [fr.records() for _, fr in burst_frames([("a", b, 0, len(b))])]
     assert recs == [
         [(1, b'{"value":1.0}'), (2, b'{"t_ns":-1,"next_ns":0}')],
@@ -343,8 +343,8 @@ def test_recorder_batch_round_trip() -> None:
 
 
 def test_recorder_batch_checks() -> None:
-    """A recorder batch is trusted only when every size adds up, every record is a Message record on one of
-    the sender's channels at its frame's time, and frames are in time order."""
+    """A recorder batch is trusted only when its sizes and counts add up, every message is on one of the sender's own
+    channels, and its frames are in time order and promise no time before their own."""
     import struct
 
     from federates.recbatch import decode_batch, sender_channels
@@ -353,15 +353,15 @@ def test_recorder_batch_checks() -> None:
     good = _batch([(0, 1, {"x": '{"value":1.0}'}), (1, 2, {"x": '{"value":2.0}'})])
     assert not isinstance(decode_batch(good, tables), str)
     other = _batch([(0, 1, {})], src="b")
-    rec0 = len(good) - sum(31 + n for n in (len(b'{"value":1.0}'), 22, len(b'{"value":2.0}'), 22))
+    chans_at = 28 + 1 + 2 * 29  # header, sender name, 2 frames: then the channel ids
     bad = {
         "truncated": good[:-1],
         "too short": good[:10],
         "no magic": b"{" + good[1:],
-        "unknown sender": other[:24] + b"c" + other[25:],  # (the sender's name starts at byte 24)
-        "other's channel": good[: rec0 + 9] + struct.pack("<H", 5) + good[rec0 + 11 :],
-        "not a message": good[:rec0] + b"\x06" + good[rec0 + 1 :],
-        "wrong log time": good[: rec0 + 15] + struct.pack("<Q", 9) + good[rec0 + 23 :],
+        "unknown sender": other[:28] + b"c" + other[29:],  # (the sender's name starts at byte 28)
+        "a text too many": good + b"\x00{}",
+        "other's channel": good[:chans_at] + struct.pack("<H", 5) + good[chans_at + 2 :],
+        "unknown channel": good[:chans_at] + struct.pack("<H", 999) + good[chans_at + 2 :],
         "out of order": _batch([(1, 2, {}), (0, 1, {})]),
         "promise before its time": _batch([(3, 2, {})]),
     }

@@ -1,5 +1,5 @@
 """Recorder batches (federates.recbatch): the vectorised ordering of a burst is the plain (time, sender) sort,
-and a frame interrupted while being added never reaches the recorder half-built."""
+and what a sender adds is what the recorder gets."""
 
 from __future__ import annotations
 
@@ -50,25 +50,85 @@ def test_assemble_orders_frames_like_a_plain_sort(streams: dict[str, list[Any]],
     frames = burst_frames(segments)
     keys = [(fr.t, src) for src, fr in frames]
     assert keys == sorted(keys)  # (burst_frames is the reference: a stable sort by (time, sender))
-    expected = b"".join(bytes(fr.batch.blob[fr.batch.start[fr.i] : fr.batch.start[fr.i + 1]]) for _, fr in frames)
-    assert records == expected
+    expected = [(ch, max(fr.t, 0), data) for _, fr in frames for ch, data in fr.records()]
     assert count == sum(fr.counted for _, fr in frames)
-    scan = scan_message_records(records, where.lengths)
+    scan = scan_message_records(records, where.lengths)  # well-formed Message records, where `where` says
     assert not isinstance(scan, str), scan
     assert np.array_equal(scan.offsets, where.offsets) and np.array_equal(scan.channels, where.channels)
     assert np.array_equal(scan.log_times, where.log_times)
+    got = [(int(c), int(t), records[o + 31 : o + n]) for c, t, o, n in
+           zip(scan.channels, scan.log_times, scan.offsets, scan.lengths, strict=True)]  # fmt: skip
+    assert got == expected
 
 
-def test_a_frame_interrupted_while_added_is_left_out() -> None:
-    """SIGINT raises in the federate's loop, possibly inside `BatchWriter.add`: the batch sent at the end
-    must still be well-formed, with every whole frame and without the partial one."""
+def test_batch_writer_keeps_frames_whole_and_refuses_nul() -> None:
+    """A frame goes into the batch with one append (so SIGINT in the sender's loop cannot leave half of one),
+    `clear` starts a new batch, and a text with a NUL (not JSON, and the separator) is an error."""
+    import pytest
+
     w = BatchWriter("a", IDS["a"])
     w.add(0, 1, 5, {"x": '{"value":0}'})
-    w.add(1, 2, 6, {"x": '{"value":1}'})
-    w.parts += (b"\x05" + bytes(30), b"{}")  # a third frame's first record, as far as add got
-    w.lens.append(33)
-    w.ts.append(2)
-    assert len(w) == 2
-    b = decode_batch(w.encode(0, end=True), TABLES)
+    w.add(1, 2, 6, None, msgs=[("ep", "b/in", '{"k":1}')], security=['{"issue":"x"}'])
+    b = decode_batch(w.encode(3, end=True), TABLES)
     assert not isinstance(b, str), b
-    assert (b.t, b.end, b.counted) == ([0, 1], True, [1, 1])
+    assert (b.t, b.seq, b.end, b.counted, b.nrec.tolist()) == ([0, 1], 3, True, [1, 1], [2, 3])
+    assert [fr.records() for _, fr in burst_frames([("a", b, 0, 2)])] == [
+        [(1, b'{"value":0}'), (2, b'{"t_ns":0,"next_ns":1}')],
+        [(3, b'{"source": "a/ep", "destination": "b/in", "value": {"k": 1}}'), (2, b'{"t_ns":1,"next_ns":2}'),
+         (4, b'{"issue":"x"}')],
+    ]  # fmt: skip
+    w.clear()
+    assert len(w) == 0
+    w.add(2, 3, 7, {"x": '"a\x00b"'})
+    with pytest.raises(ValueError, match="NUL"):
+        w.encode(4)
+
+
+def test_the_recorder_gets_each_value_in_the_frame_of_its_step() -> None:
+    """A federate that publishes only on some steps: the frames kept by reference until the batch is sent
+    (BatchWriter) must hold exactly that step's values (an empty step's dict is the federate's own and fills
+    up again). In memory: a publisher, a recorder and the coordinator as threads."""
+    import threading
+
+    from federates.coordinator import Coordinator
+    from federates.federate import Federate
+    from federates.messages import Scalar
+    from federates.timing import MS
+    from federates.transport import MemoryHub
+
+    hub = MemoryHub()
+    recorded: list[tuple[int, list[Any]]] = []
+    errors: list[str] = []
+
+    def publisher() -> None:
+        try:
+            with Federate("a", run_id="r", transport=hub.transport(), timeout=10) as fed:
+                pub = fed.publish("x", Scalar)
+                fed.enter_initializing_mode()
+                grant = fed.enter_executing_mode()
+                while not grant.done:
+                    if (grant.time // MS) % 3 == 0:
+                        pub.publish(Scalar(value=float(grant.time // MS)))
+                    grant = fed.request_time(grant.time + MS)
+        except BaseException as exc:
+            errors.append(f"a: {exc!r}")
+
+    def recorder() -> None:
+        try:
+            with Federate("rec", run_id="r", transport=hub.transport(), timeout=10, role="recorder") as fed:
+                fed.enter_initializing_mode()
+                recorded.extend((fr.t, [d for ch, d in fr.records() if ch == 1]) for _, fr in fed.records())
+        except BaseException as exc:
+            errors.append(f"rec: {exc!r}")
+
+    coord = Coordinator(run_id="r", transport=hub.transport(), expected=["a", "rec"], stop_time=30 * MS)
+    threads = [threading.Thread(target=f) for f in (publisher, recorder)]
+    for t in threads:
+        t.start()
+    outcome = coord.run()
+    for t in threads:
+        t.join(timeout=30)
+        assert not t.is_alive()
+    assert not errors and outcome.ok, (errors, outcome)
+    expected = [(k * MS, [b'{"value":%d.0}' % k] if k % 3 == 0 else []) for k in range(31)]
+    assert recorded[1:] == expected and recorded[0] == (-1, [])  # (-1: initialisation, nothing published)

@@ -23,7 +23,7 @@ A federate killed with SIGKILL takes its unsent batch of frames to the recorder 
 Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks, see `federates.mcaplog`).
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
 next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
-`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (64 KiB) of them plus one
+`FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (256 KiB) of them plus one
 message, are lost — plus what had not reached the recorder yet: frames held until every federate
 promised past them and the senders' unsent batches (≤ 50 ms or 256 frames each,
 `federates.federate.RECORDER_BATCH_SECONDS`).
@@ -53,7 +53,10 @@ if TYPE_CHECKING:
 
 __all__ = ["CHUNK_BYTES", "COMPRESSION", "FLUSH_INTERVAL_S", "Recorder", "TimeRecord", "write_burst"]
 
-CHUNK_BYTES = 64 * 1024
+# 256 KiB: the chunk's fixed costs (index records, the mcap writer's Python, the write) spread over ~1 900 messages;
+# 25 % less of the recorder's writing CPU than 64 KiB, and 1 MiB was slower again (bench/recorder_write.py flush
+# share, session 7). A SIGKILL of the recorder loses at most one chunk: ~45 ms of a black start at full speed.
+CHUNK_BYTES = 256 * 1024
 # lz4: ~0.35 µs less CPU per message than zstd (bench/recorder_write.py on black_start: 1.15 vs 1.5 µs per
 # message written) for ~45 % larger files (62 vs 43 B per message); the recorder's CPU is what a run pays for.
 COMPRESSION: Final = "lz4"
