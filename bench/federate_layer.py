@@ -1,12 +1,13 @@
 """CPU per step of cosim's federate layer alone: the black start's grid ↔ DAC exchange without zenoh or physics.
 
-    python bench/federate_layer.py [--steps 20000] [--repeat 5] [--no-record]
+    python bench/federate_layer.py [--steps 20000] [--repeat 5] [--no-record] [--real-grid] [--batch-frames N]
 
 Threads in one process over the in-memory transport (``MemoryHub``): a stand-in grid federate that publishes
 the black start's nine measurement rows per step (`Publication.publish_row`, as ``GridApp._publish``) and reads
-the DAC's set-point; the real ``DacAgent`` app; and, unless ``--no-record``, a recorder federate draining
-`Federate.records`. Each thread's CPU (``time.thread_time``) per step is what the federate layer (framing,
-decoding, validation, promises, recorder batches) plus the apps' I/O code cost; zenoh's per-message cost and
+the DAC's set-point; the real ``DacAgent`` app; and, unless ``--no-record``, a recorder federate writing
+every frame to an MCAP file as `Recorder.run` does (`Federate.record_bursts` + `write_burst`). Each thread's
+CPU (``time.thread_time``) per step is what the federate layer (framing, decoding, validation, promises,
+recorder batches) plus the apps' I/O code cost; zenoh's per-message cost and
 the physics are not in it, and the in-memory queues cost ~1 µs a message. The numbers are the minimum over
 ``--repeat`` runs (the machine is shared; the minimum is the least disturbed).
 """
@@ -125,11 +126,26 @@ def _dac(hub: MemoryHub, steps: int, cpu: dict[str, float], scenario: Any) -> No
 
 
 def _recorder(hub: MemoryHub, steps: int, cpu: dict[str, float]) -> None:
-    with Federate("recorder", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT, role="recorder") as fed:
+    """The recorder's own loop (`Recorder.run`): every burst ordered and written to an MCAP file."""
+    import tempfile
+
+    from federates.apps.recorder import CHUNK_BYTES, COMPRESSION, FLUSH_INTERVAL_S, write_burst
+    from federates.mcaplog import McapLog
+    from federates.recbatch import recorder_topics
+
+    with Federate("recorder", run_id="bench", transport=hub.transport(), timeout=_TIMEOUT, role="recorder") as fed, \
+            tempfile.TemporaryDirectory() as tmp:  # fmt: skip
         fed.enter_initializing_mode()
-        c0 = time.thread_time()
-        n = sum(j - i for segs in fed.record_bursts() for _, _, i, j in segs)
-        cpu["recorder"] = (time.thread_time() - c0) / steps
+        with McapLog(Path(tmp) / "run.mcap", chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S,
+                     compression=COMPRESSION) as log:  # fmt: skip
+            for topic, name, schema in recorder_topics(fed.plan["federates"], fed.name):
+                log.register_channel(topic, name, schema or {"type": "object"})
+            c0 = time.thread_time()
+            n = 0
+            for segs in fed.record_bursts():
+                n += sum(j - i for _, _, i, j in segs)
+                write_burst(log, segs)
+            cpu["recorder"] = (time.thread_time() - c0) / steps
         cpu["records"] = n
 
 
@@ -184,7 +200,14 @@ def main() -> None:
                     help="run the real grid app (GridApp + GridSim of black_start.yaml) instead of the stand-in; "
                          "reports grid-sim (GridSim.advance) and grid-layer (the rest) apart")
     ap.add_argument("--profile", metavar="DIR", help="write cProfile dumps of each thread to DIR (one run)")
+    ap.add_argument("--batch-frames", type=int, metavar="N",
+                    help="recorder batches of exactly N frames instead of 256 frames or 50 ms: under valgrind a step "
+                         "takes ~30 times longer, so give the batch size of a real run (black start: ~166)")
     a = ap.parse_args()
+    if a.batch_frames:
+        import federates.federate as fmod
+
+        fmod.RECORDER_BATCH_FRAMES, fmod.RECORDER_BATCH_SECONDS = a.batch_frames, float("inf")
     best: dict[str, float] = {}
     for _ in range(1 if a.profile else a.repeat):
         r = run_once(a.steps, not a.no_record, a.profile, a.real_grid)

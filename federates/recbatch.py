@@ -103,12 +103,13 @@ class BatchWriter:
     C-level work per message (the recorder builds the records' headers with numpy).
     """
 
-    __slots__ = ("_ids", "_src", "frames", "m_id", "s_id", "t_id")
+    __slots__ = ("_ids", "_shapes", "_src", "frames", "m_id", "s_id", "t_id")
 
     def __init__(self, src: str, ids: Mapping[str, int]) -> None:
         self._src = src
         self._ids = dict(ids)
         self.t_id, self.m_id, self.s_id = ids[TIME], ids[MSG], ids[SECURITY]
+        self._shapes: dict[tuple[str, ...], array[int]] = {}  # publication names of a step -> their channel ids
         # per frame: t, promise, wall clock, values, messages before the time record, after it, final
         self.frames: list[tuple[Any, ...]] = []
 
@@ -147,14 +148,20 @@ class BatchWriter:
     def encode(self, seq: int, *, end: bool = False) -> bytes:
         """The batch of the frames added since `clear`."""
         frames = self.frames
-        ids, t_id = self._ids, self.t_id
+        shapes, t_id = self._shapes, self.t_id
         texts: list[str] = []
         chans, nrec = array("H"), array("I")
         for t, promise, _, staged, before, after, _ in frames:
             n = len(texts)
             if staged:
                 texts += staged.values()
-                chans.extend(map(ids.__getitem__, staged))
+                keys = tuple(staged)  # a federate publishes the same set most steps: its ids are looked up once
+                ids = shapes.get(keys)
+                if ids is None:
+                    if len(shapes) > 64:
+                        shapes.clear()
+                    ids = shapes[keys] = array("H", map(self._ids.__getitem__, keys))
+                chans += ids
             if before:
                 for cid, d in before:
                     texts.append(d)
@@ -167,11 +174,11 @@ class BatchWriter:
                     chans.append(cid)
             nrec.append(len(texts) - n)
         m = len(texts)
-        text = "\x00".join(texts)  # (JSON text never holds a NUL: control characters are escaped)
-        if text.count("\x00") != max(m - 1, 0):
-            raise ValueError(f"{self._src}: a message for the recorder holds a NUL character, so it is not JSON")
-        cols = [array("q", [f[k] for f in frames]) for k in range(3)]  # t, next, wall
-        cols += [nrec, array("B", [1 if f[6] else 0 for f in frames]), chans]
+        # (JSON text never holds a NUL, control characters are escaped; one that does makes the recorder find
+        # more texts than messages and drop the batch, which ends the run naming this federate)
+        text = "\x00".join(texts)
+        ts, nexts, walls, *_, fins = zip(*frames, strict=True) if frames else ((),) * 7
+        cols = [array("q", ts), array("q", nexts), array("q", walls), nrec, array("B", map(bool, fins)), chans]
         if _BIG_ENDIAN:  # pragma: no cover
             for c in cols:
                 c.byteswap()
@@ -258,7 +265,7 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
     chans = np.frombuffer(payload, "<u2", m, pos + 29 * n).astype(np.int64)
     texts = payload[fixed:].split(b"\x00") if m or nbytes else []
     if len(texts) != m:
-        return f"recorder batch with {len(texts)} message texts for {m} messages"
+        return f"recorder batch with {len(texts)} message texts for {m} messages (a NUL inside one: not JSON)"
     if int(nrec.sum()) != m or (n and int(nrec.min()) < 1) or (n and int(flags.max()) > 1):
         return "recorder batch with a malformed frame table"
     if n and (not (nxt >= t).all() or not (t[1:] >= t[:-1]).all() or int(walls.min()) < 0):

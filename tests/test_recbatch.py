@@ -63,9 +63,7 @@ def test_assemble_orders_frames_like_a_plain_sort(streams: dict[str, list[Any]],
 
 def test_batch_writer_keeps_frames_whole_and_refuses_nul() -> None:
     """A frame goes into the batch with one append (so SIGINT in the sender's loop cannot leave half of one),
-    `clear` starts a new batch, and a text with a NUL (not JSON, and the separator) is an error."""
-    import pytest
-
+    `clear` starts a new batch, and a text with a NUL (not JSON, and the separator) makes the batch malformed."""
     w = BatchWriter("a", IDS["a"])
     w.add(0, 1, 5, {"x": '{"value":0}'})
     w.add(1, 2, 6, None, msgs=[("ep", "b/in", '{"k":1}')], security=['{"issue":"x"}'])
@@ -80,8 +78,8 @@ def test_batch_writer_keeps_frames_whole_and_refuses_nul() -> None:
     w.clear()
     assert len(w) == 0
     w.add(2, 3, 7, {"x": '"a\x00b"'})
-    with pytest.raises(ValueError, match="NUL"):
-        w.encode(4)
+    problem = decode_batch(w.encode(4), TABLES)
+    assert isinstance(problem, str) and "NUL" in problem, problem
 
 
 def test_the_recorder_gets_each_value_in_the_frame_of_its_step() -> None:
