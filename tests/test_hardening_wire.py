@@ -234,9 +234,11 @@ def test_conflicting_duplicate_aborts_naming_the_forgery() -> None:
 
 
 def run_with_recorder(
-    inject: Callable[[int, MemoryTransport, list[bytes]], None] | None, monkeypatch: pytest.MonkeyPatch
+    inject: Callable[[int, MemoryTransport, list[bytes]], None] | None, monkeypatch: pytest.MonkeyPatch,
+    every: int = 1,
 ) -> tuple[list[tuple[str, int, Any]], str]:
-    """a → b plus a recorder; ``inject(step, rogue, batches_a_sent_the_recorder)`` runs in a's loop."""
+    """a → b plus a recorder; ``inject(step, rogue, batches_a_sent_the_recorder)`` runs in a's loop; a publishes
+    on every ``every``-th step."""
     import federates.federate as fmod
 
     monkeypatch.setattr(fmod, "RECORDER_BATCH_FRAMES", 4)  # a batch every 4 frames: several per run
@@ -255,7 +257,8 @@ def run_with_recorder(
                 grant = fed.enter_executing_mode()
                 k = 0
                 while not grant.done:
-                    pub.publish(Scalar(value=float(k)))
+                    if k % every == 0:
+                        pub.publish(Scalar(value=float(k)))
                     grant = fed.request_time(grant.time + MS)
                     while (got := tap.recv(0.0)) is not None:
                         captured.append(got[1])
@@ -299,6 +302,17 @@ def test_recorder_drops_a_replayed_batch_and_records_everything(monkeypatch: pyt
     attacked, err = run_with_recorder(inject, monkeypatch)
     assert not err, err
     assert attacked == clean
+
+
+def test_the_recorder_gets_each_value_in_the_frame_of_its_step(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A federate that publishes only on some steps: the frames kept by reference until the batch is sent
+    (BatchWriter) must hold exactly that step's values (an empty step's dict is the federate's own and fills
+    up again)."""
+    recorded, err = run_with_recorder(None, monkeypatch, every=3)
+    assert not err, err
+    values = [(t, [d for ch, d in recs if ch == 1]) for _, t, recs in recorded]
+    expected = [(k * MS, [b'{"value":%d.0}' % k] if k % 3 == 0 else []) for k in range(41)]
+    assert values[0] == (-1, []) and values[1:] == expected  # (-1: initialisation, nothing published)
 
 
 def test_recorder_aborts_on_a_conflicting_batch(monkeypatch: pytest.MonkeyPatch) -> None:
