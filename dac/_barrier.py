@@ -105,7 +105,9 @@ class DacArrayResult:
 
 def _p_max(params: DacParams, q_inv: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     # |Q| > S (transient overload) leaves no active-power headroom: the root is taken as 0, not NaN.
-    return np.sqrt(np.maximum(params.s_rated**2 - q_inv**2, 0.0))
+    # (x * x, not x**2: CPython's float ** goes through C pow(), which can differ from the product in the last
+    # bit; the scalar path and the tests use the product too)
+    return np.sqrt(np.maximum(params.s_rated * params.s_rated - q_inv * q_inv, 0.0))
 
 
 def setpoint_array(

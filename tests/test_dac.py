@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from pydantic import ValidationError
@@ -54,11 +54,13 @@ def _tol(p: DacParams, f: float, p_inv: float, p_set: float) -> float:
 
 
 def _p_max(p: DacParams, q_inv: float) -> float:
-    return math.sqrt(max(p.s_rated**2 - q_inv**2, 0.0))
+    return math.sqrt(max(p.s_rated * p.s_rated - q_inv * q_inv, 0.0))  # (as the DAC: ** may differ in the last bit)
 
 
 @settings(max_examples=400)
 @given(dac_params(), freq, power, reactive, pstar)
+@example(DacParams(f0=60.0, f_min=55.0, f_max=61.0, alpha=1.0, q=1, m_p=1.0, p_min=0.0, s_rated=0.693034665185025),
+         50.0, 0.0, 0.5, 1.0)  # s_rated**2 != s_rated * s_rated here (found by a fresh clone's CI)  # fmt: skip
 def test_pass_through_inside_band(p: DacParams, f: float, p_inv: float, q_inv: float, p_star: float) -> None:
     f = p.f_min + (f - 50.0) / 20.0 * (p.f_max - p.f_min)  # map onto [f_min, f_max]
     r = setpoint(p, f, p_inv, q_inv, p_star)
