@@ -616,7 +616,8 @@ class Federate:
     def records(self) -> Iterator[tuple[str, BatchFrame]]:
         """For the recorder: yield ``(src, frame)`` in deterministic (t, src) order until all finish.
 
-        A frame (`federates.recbatch.BatchFrame`) holds its messages as the log's Message records.
+        A frame (`federates.recbatch.BatchFrame`) gives its messages as ``(channel id, JSON bytes)`` with
+        ``frame.records()``; channel ids are those of `federates.recbatch.recorder_topics`.
         On an abort it keeps draining for up to 1 s, until every surviving federate has sent its last batch,
         then yields everything it holds (still in order) and raises the abort, so the log keeps all of it.
         After `interrupt` it does the same and raises ``KeyboardInterrupt``.
@@ -1117,8 +1118,6 @@ def _niceness() -> int:
         return 0
 
 
-def _by_time_src_seq(item: tuple[int, str, int, Any]) -> tuple[int, str, int]:
-    return item[0], item[1], item[2]
 def _key_sender(key: str) -> str:
     """The ``<src>`` chunk of ``cosim/<run>/f/<src>/<dst>`` (what zenoh says, not what the payload claims)."""
     parts = key.split("/")

@@ -593,7 +593,8 @@ class McapLog:
         return (len(parts) - n) // 2
 
     def append_records(self, records: bytes, scan: MessageRecords) -> int:
-        """Append MCAP Message records built elsewhere (``records``, as checked by `scan_message_records`).
+        """Append MCAP Message records built elsewhere: ``records``, with ``scan`` saying where each one is
+        (`federates.recbatch.assemble` gives both; `federates.mcaprecords.scan_message_records` checks others).
 
         The recorder's path: senders build their messages' records, so that here a run of them costs a few
         numpy operations instead of Python work per message. The records are stored as given; their channel

@@ -1,7 +1,9 @@
-"""MCAP Message records as arrays: check a run of records built elsewhere with a few numpy operations (pure).
+"""MCAP Message records as arrays (pure): the fixed part's layout, where the records of a run are, a check.
 
-Used on both ends of the recorder's path (`federates.recbatch`, `federates.mcaplog.McapLog.append_records`):
-senders build their messages' records, the recorder checks and stores whole runs of them.
+The recorder builds the headers of a run of records in one numpy array of `HEAD_DTYPE`
+(`federates.recbatch.assemble`) and stores the run with `federates.mcaplog.McapLog.append_records`, which
+takes a `MessageRecords` saying where each record is. `scan_message_records` derives that from records built
+elsewhere, checking them with a few numpy operations.
 """
 
 from __future__ import annotations
@@ -29,14 +31,6 @@ class MessageRecords:
     lengths: np.ndarray  # int64: its size in bytes, opcode and length field included
     channels: np.ndarray  # int64: its channel id
     log_times: np.ndarray  # uint64: its log time, ns
-
-    @staticmethod
-    def of(lengths: list[int], channels: list[int], log_times: list[int]) -> MessageRecords:
-        """For records laid out back to back, from what is known of each (no check)."""
-        n = np.array(lengths, dtype=np.int64)
-        return MessageRecords(
-            np.cumsum(n) - n, n, np.array(channels, dtype=np.int64), np.array(log_times, dtype=np.uint64)
-        )
 
 
 def scan_message_records(records: bytes | memoryview, lengths: np.ndarray) -> MessageRecords | str:
