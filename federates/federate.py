@@ -371,6 +371,8 @@ class Federate:
         self._rec_batch: BatchWriter | None = None  # this step's records for the recorder, batched
         self._rec_channels: dict[str, SenderChannels] = {}  # federate -> its channels in the log (recorder)
         self._rec_last = time.monotonic()
+        self._rec_acked = -1  # the recorder confirmed our batches up to this one (it acknowledges the last)
+        self._rec_acks: dict[str, Any] = {}  # recorder: a sender per federate, for those acknowledgements
         self._last_progress = self._rec_last
         self._staged: dict[str, str] = {}
         self._staged_msgs: list[tuple[str, str, str]] = []
@@ -464,6 +466,7 @@ class Federate:
             self._streams[src] = _Stream(src, self.same_time and not plan["federates"][src]["same_time"])
         if self.role == "recorder":
             self._rec_channels = sender_channels(channel_ids(plan["federates"], self.name))
+            self._rec_acks = {src: self._t.sender(frame_key(self.run_id, self.name, src)) for src in self._streams}
         self._sorted_streams = [self._streams[k] for k in sorted(self._streams)]
         for dst, wanted in sorted(me["subscribers"].items()):
             out = _Out(
@@ -572,21 +575,63 @@ class Federate:
                                       "cpu_s": round(time.process_time() - p0, 3),
                                       "main_cpu_s": round(time.thread_time() - m0, 3),
                                       "nice": _niceness(), "cpus": _cpus()}))
-                self._await_ack()
+                self._await_ack(recorder=True)
             self.state = "finalized"
         finally:
             self.close()
 
-    def _await_ack(self) -> None:
-        # Closing drops our liveliness token; the coordinator must have our "done" before it sees that.
+    def _await_ack(self, *, recorder: bool) -> None:
+        # Closing drops our liveliness token; the coordinator must have our "done" before it sees that. And
+        # closing the session drops whatever zenoh has not yet written to its links: a last batch still queued
+        # for a recorder that reads slowly (niced, on a busy machine) was lost that way, so with a recorder we
+        # also wait for its acknowledgement of our last batch (bounded: a dead recorder is the coordinator's
+        # to report, and a slow one reports the missing frames itself).
+        coord = False
+        want = self._rec_want() if recorder else -1
         deadline = time.monotonic() + min(self.timeout, 5.0)
-        while (left := deadline - time.monotonic()) > 0:
+        rec_deadline = time.monotonic() + self.timeout
+        while not (coord and self._rec_acked >= want):
+            now = time.monotonic()
+            left = (rec_deadline if coord else deadline) - now
+            if left <= 0:
+                if not coord:
+                    return
+                _log.warning("%s: the recorder did not confirm our last batch within %.0f s; closing anyway",
+                             self.name, self.timeout)
+                return
             got = self._inbox.recv(left)
             if got is None:
-                return
+                continue
             screened = self._screen(*got)
-            if screened is not None and screened[0]["k"] in ("ack", "end", "abort", "lost"):
+            if screened is None:
+                continue
+            kind = screened[0]["k"]
+            if kind == "rack":
+                self._note_rack(screened[0])
+            elif kind in ("ack", "end"):
+                coord = True
+            elif kind in ("abort", "lost"):
                 return
+
+    def _rec_want(self) -> int:
+        """The number of our last batch to the recorder (-1: none sent, or no recorder)."""
+        return self._recorder.seq - 1 if self._recorder is not None else -1
+
+    def _note_rack(self, msg: dict[str, Any]) -> None:
+        seq = msg.get("seq")
+        if type(seq) is int:
+            self._rec_acked = max(self._rec_acked, seq)
+
+    def _await_recorder(self, limit: float) -> None:
+        """After an abort: give the recorder up to ``limit`` s to confirm our last batch before closing."""
+        want, deadline = self._rec_want(), time.monotonic() + limit
+        while self._rec_acked < want and (left := deadline - time.monotonic()) > 0:
+            got = self._inbox.recv(left)
+            if got is None:
+                continue
+            screened = self._screen(*got)
+            if screened is not None and screened[0]["k"] == "rack":
+                self._note_rack(screened[0])
 
     def close(self) -> None:
         if not self._closed:
@@ -607,6 +652,7 @@ class Federate:
                     reason = "interrupted (SIGINT/SIGTERM)"
                 self._ctl.put(encode({"k": "error", "name": self.name, "reason": reason, "t": self.time}))
             self._flush_recorder(force=True, end=True)
+            self._await_recorder(1.0)  # (the recorder drains for up to 1 s after an abort)
         except Exception:  # the bus may already be gone; closing matters more
             pass
         finally:
@@ -690,7 +736,14 @@ class Federate:
             elif self._early_batches:
                 key, msg = self._early_batches.pop(0)
             else:
-                key, payload = self._recv_or_timeout(f"frames from {sorted(set(heads) - finished)}")
+                try:
+                    key, payload = self._recv_or_timeout(f"frames from {sorted(set(heads) - finished)}")
+                except WaitTimeout:
+                    # a sender went silent: keep what the others sent (in order among themselves) before failing
+                    rest = [(s, b, i, len(b.t)) for s, q in heads.items() for b, i in q]
+                    if rest:
+                        yield rest
+                    raise
                 screened = self._screen(key, payload)
                 if screened is None:
                     continue
@@ -723,6 +776,9 @@ class Federate:
                     promise[src] = batch.next[-1]
                     if True in batch.fin:
                         finished.add(src)
+                if batch.end or src in finished:  # its last batch: it may close its session now
+                    with contextlib.suppress(Exception):
+                        self._rec_acks[src].put(encode({"k": "rack", "seq": batch.seq}))
             elif msg["k"] == "interrupt":
                 if abort is None:
                     abort = FederateFailed(self.name, "interrupted (SIGINT/SIGTERM)")
@@ -892,6 +948,11 @@ class Federate:
             self._drop(key, sender, str(exc))
             return None
         kind = msg["k"]
+        if kind == "rack":
+            if self._recorder is None or sender != self._recorder.dst:
+                self._security(key, sender, "a recorder acknowledgement not from this run's recorder")
+                return None
+            return msg, None
         if kind in _CTL_KINDS:
             if sender not in (COORD, _LOCAL):
                 self._security(key, sender, f"control message {kind!r} not from the coordinator")
@@ -1067,6 +1128,9 @@ class Federate:
             raise ScenarioError(msg.get("reason", "rejected by the coordinator"))
         if kind in ("plan", "go", "end"):
             self._pending_ctl.append(msg)
+            return
+        if kind == "rack":
+            self._note_rack(msg)
             return
         if kind != "ack":
             raise TransportError(f"{self.name}: unexpected message kind {kind!r} on {key}")

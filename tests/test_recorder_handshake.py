@@ -1,0 +1,150 @@
+"""The end of a recorded run: no federate closes its session before the recorder has its last batch, and a
+recorder that gives up on a silent sender still writes what everyone else sent.
+
+zenoh drops what a session's transmit pipeline still holds when the session closes; with the recorder niced on a
+busy machine its links back up, and a federate that closed right after its last ``put`` lost that batch (seen in
+lockstep benchmark runs: the recorder then waited out its timeout for frames that never came). Modelled here
+with an in-memory bus whose links to the recorder have latency and lose what is in flight when the sending
+process closes its transport.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import pytest
+
+import federates.federate as fmod
+from federates.coordinator import Coordinator
+from federates.federate import Federate
+from federates.messages import Scalar
+from federates.protocol import frame_key
+from federates.timing import MS
+from federates.transport import MemoryHub, MemoryTransport
+
+RUN = "hs"
+STOP = 40 * MS
+
+
+class SlowRecorderLinks(MemoryHub):
+    """Messages to ``dst`` arrive ``latency`` s after their ``put``, in order; a transport that closes first
+    loses those it sent that are still in flight (they belong to the thread that put them)."""
+
+    def __init__(self, dst: str, latency: float, blackhole: frozenset[str] = frozenset()) -> None:
+        super().__init__()
+        self._suffix = f"/{dst}"
+        self._latency = latency
+        self._blackhole = blackhole  # senders whose messages to dst are lost after their first
+        self._seen: set[str] = set()
+        self._flight: deque[tuple[float, threading.Thread, str, bytes]] = deque()
+        self._cv = threading.Condition()
+        self._stop = False
+        self.lost: list[str] = []
+        self._link = threading.Thread(target=self._deliver_loop, daemon=True)
+        self._link.start()
+
+    def _put(self, key: str, payload: bytes) -> None:
+        if not key.endswith(self._suffix):
+            super()._put(key, payload)
+            return
+        src = key.split("/")[-2]
+        if src in self._blackhole and src in self._seen:
+            self.lost.append(key)
+            return
+        self._seen.add(src)
+        with self._cv:
+            self._flight.append((time.monotonic() + self._latency, threading.current_thread(), key, payload))
+            self._cv.notify()
+
+    def _drop(self, owner: MemoryTransport) -> None:
+        me = threading.current_thread()
+        with self._cv:
+            self.lost += [key for _, who, key, _ in self._flight if who is me]
+            self._flight = deque(m for m in self._flight if m[1] is not me)
+        super()._drop(owner)
+
+    def _deliver_loop(self) -> None:
+        while True:
+            with self._cv:
+                while not self._flight and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                due, _, key, payload = self._flight[0]
+                wait = due - time.monotonic()
+                if wait > 0:
+                    self._cv.wait(wait)  # (a link's latency, not a test waiting for something to happen)
+                    continue
+                self._flight.popleft()
+            super()._put(key, payload)
+
+    def shutdown(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._link.join(timeout=5)
+
+
+def run(hub: SlowRecorderLinks, names: list[str], timeout: float) -> tuple[list[tuple[str, int]], list[str], Any]:
+    """Federates ``names`` (each publishes every 1 ms step) and a recorder ``rec``, on ``hub``."""
+    recorded: list[tuple[str, int]] = []
+    errors: list[str] = []
+
+    def federate(name: str) -> None:
+        try:
+            with Federate(name, run_id=RUN, transport=hub.transport(), timeout=timeout) as fed:
+                pub = fed.publish("x", Scalar)
+                fed.enter_initializing_mode()
+                grant = fed.enter_executing_mode()
+                while not grant.done:
+                    pub.publish(Scalar(value=grant.time / MS))
+                    grant = fed.request_time(grant.time + MS)
+        except BaseException as exc:
+            errors.append(f"{name}: {exc}")
+
+    def recorder() -> None:
+        try:
+            with Federate("rec", run_id=RUN, transport=hub.transport(), timeout=timeout, role="recorder") as fed:
+                fed.enter_initializing_mode()
+                recorded.extend((src, fr.t) for src, fr in fed.records())
+        except BaseException as exc:
+            errors.append(f"rec: {exc}")
+
+    coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=[*names, "rec"], stop_time=STOP)
+    threads = [threading.Thread(target=federate, args=(n,)) for n in names] + [threading.Thread(target=recorder)]
+    for t in threads:
+        t.start()
+    outcome = coord.run()
+    for t in threads:
+        t.join(timeout=30)
+        assert not t.is_alive()
+    hub.shutdown()
+    return recorded, errors, outcome
+
+
+def test_federates_close_only_after_the_recorder_has_their_last_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(fmod, "RECORDER_BATCH_FRAMES", 4)  # a batch every 4 frames: several per run
+    hub = SlowRecorderLinks("rec", latency=0.15)
+    recorded, errors, outcome = run(hub, ["a", "b"], timeout=5)
+    assert not errors and outcome.ok, (errors, outcome.reason)
+    assert hub.lost == []
+    # every frame of both, each once: the initialisation frame and the grants 0..40 ms
+    for name in ("a", "b"):
+        times = [t for src, t in recorded if src == name]
+        assert len(times) == len(set(times)) == 42
+    assert recorded == sorted(recorded, key=lambda r: (r[1], r[0]))
+
+
+def test_a_recorder_that_times_out_keeps_what_the_others_sent(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(fmod, "RECORDER_BATCH_FRAMES", 4)
+    hub = SlowRecorderLinks("rec", latency=0.0, blackhole=frozenset({"b"}))  # b's batches lost after its first
+    recorded, errors, outcome = run(hub, ["a", "b"], timeout=1.5)
+    assert not outcome.ok
+    assert any(e.startswith("rec:") and "frames from ['b']" in e for e in errors), errors
+    a_times = [t for src, t in recorded if src == "a"]
+    assert len(a_times) == 42 and a_times == sorted(a_times)  # all of a's frames, in time order
+    assert 0 < len([1 for src, _ in recorded if src == "b"]) < 42
+    assert frame_key(RUN, "b", "rec") in hub.lost
