@@ -556,8 +556,39 @@ def main() -> None:
         os.environ.setdefault(var, "1")
     try:
         app()
+    except SystemExit as exc:
+        if sys.argv[1:2] in (["federate"], ["coordinator"]) and os.environ.get("COSIM_FAST_EXIT", "1") != "0":
+            _fast_exit(exc.code)
+        raise
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+def _fast_exit(code: object) -> None:
+    """End a federate or coordinator process without the interpreter's teardown.
+
+    Its work is done (files and zenoh sessions closed), but tearing down numpy, scipy, pydantic and zenoh took
+    55-85 ms of CPU per process here, at the very moment the recorder finishes the log (it runs niced): with
+    four federates exiting at once the recorder's last 50 ms of work took 150-180 ms of wall time, a fixed
+    cost of every recorded run (+5-8 % of a 2 s lockstep run, +25 % of a 0.5 s one). Exit handlers still
+    run; ``COSIM_FAST_EXIT=0`` keeps the normal exit.
+    """
+    import atexit
+    import os
+
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:
+        print(code, file=sys.stderr)
+        status = 1
+    try:
+        atexit._run_exitfuncs()  # (logging's shutdown, profilers' dumps)
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(status)
 
 
 if __name__ == "__main__":

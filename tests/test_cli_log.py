@@ -114,3 +114,23 @@ def test_help_explains(cosim_cmd: list[str], command: str) -> None:
     text = " ".join(res.stdout.split())  # rich wraps lines
     missing = [w for w in HELP_WORDS[command] if w not in text]
     assert not missing, (command, missing)
+
+
+@pytest.mark.parametrize(("code", "status"), [(None, 0), (0, 0), (3, 3), ("error: why", 1)])
+def test_fast_exit_keeps_the_status_exit_handlers_and_output(tmp_path: Path, code: object, status: int) -> None:
+    """Federate and coordinator processes skip the interpreter's teardown (``federates.cli._fast_exit``)."""
+    import sys
+
+    mark = tmp_path / "atexit"
+    script = (
+        "import atexit, pathlib, sys\n"
+        "from federates.cli import _fast_exit\n"
+        f"atexit.register(lambda: pathlib.Path({str(mark)!r}).write_text('ran'))\n"
+        "sys.stdout.write('buffered output')\n"
+        f"_fast_exit({code!r})\n"
+    )
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert res.returncode == status, res.stderr
+    assert res.stdout == "buffered output"
+    assert mark.read_text() == "ran"
+    assert ("error: why" in res.stderr) == (status == 1)
