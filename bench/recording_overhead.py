@@ -1,11 +1,12 @@
 """Recording overhead: the same scenario with and without the recorder, alternating runs, median wall time.
 
     python bench/recording_overhead.py [--repeats 5] [--federates 4] [--steps 5000] [--black-start]
-        [--recorder-nice N] [--out bench/RESULTS_recording.md]
+        [--recorder-nice N] [--scenario PATH ...] [--out bench/RESULTS_recording.md]
 
 Scenarios: the lockstep benchmark (``bench.hub`` + ``bench.agent``, 1 ms, N federates),
 ``scenarios/two_area.yaml`` and, with ``--black-start``, ``scenarios/black_start.yaml`` as shipped (its own
-``recorder_nice``). ``--recorder-nice`` sets the recorder's priority in the first two. Each repeat runs "with
+``recorder_nice``), and any ``--scenario`` as shipped. ``--recorder-nice`` sets the recorder's priority in the
+first two (default: the scenario default, 19). Each repeat runs "with
 recorder" and "without" (``record: false``) back to back,
 alternating which goes first, so drifting machine load hits both alike. Reported: the median execution wall
 time (coordinator's start signal to the end of the run, which includes the recorder draining and finalising
@@ -153,7 +154,12 @@ def main() -> None:
         help="stop time of two_area (its own 5 s take ~0.1 s: too short to tell a few %% from scheduling noise)",
     )
     ap.add_argument("--black-start", action="store_true", help="also scenarios/black_start.yaml (20 s, ~8 s a run)")
-    ap.add_argument("--recorder-nice", type=int, default=0, help="recorder_nice for the lockstep and two_area runs")
+    ap.add_argument(
+        "--recorder-nice", type=int, default=None, help="recorder_nice for the lockstep and two_area runs (default: 19)"
+    )
+    ap.add_argument(
+        "--scenario", type=Path, action="append", default=[], help="also this scenario file, as shipped (repeatable)"
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "RESULTS_recording.md", help="markdown report")
     args = ap.parse_args()
     if args.repeats < 1 or args.federates < 2 or args.steps < 1:
@@ -162,8 +168,9 @@ def main() -> None:
     two_area = f"two_area (scenarios/two_area.yaml, stop_time {args.two_area_stop})"
     docs = [bench_doc(args.federates, args.steps), two_area_doc(args.two_area_stop)]
     for d in docs:
-        d["recorder_nice"] = args.recorder_nice
-    if args.recorder_nice:
+        if args.recorder_nice is not None:
+            d["recorder_nice"] = args.recorder_nice
+    if args.recorder_nice is not None:
         lockstep, two_area = (f"{x}, recorder_nice {args.recorder_nice}" for x in (lockstep, two_area))
     rows = [measure(lockstep, docs[0], args.repeats), measure(two_area, docs[1], args.repeats)]
     if args.black_start:
@@ -171,11 +178,16 @@ def main() -> None:
 
         bs = read_document(ROOT / "scenarios" / "black_start.yaml")
         rows.append(measure("black_start (scenarios/black_start.yaml as shipped)", bs, args.repeats))
+    for path in args.scenario:
+        from federates.scenario import read_document
+
+        rows.append(measure(f"{path.stem} ({path} as shipped)", read_document(path), args.repeats))
     cmd = (
         f"python bench/recording_overhead.py --repeats {args.repeats} --federates {args.federates} "
         f"--steps {args.steps} --two-area-stop {args.two_area_stop}"
         + (" --black-start" if args.black_start else "")
-        + (f" --recorder-nice {args.recorder_nice}" if args.recorder_nice else "")
+        + (f" --recorder-nice {args.recorder_nice}" if args.recorder_nice is not None else "")
+        + "".join(f" --scenario {p}" for p in args.scenario)
     )
     worst = max(r["exec_pct"] for r in rows)
     worst_paired = max(r["paired_pct"] for r in rows)

@@ -87,7 +87,10 @@ class Scenario(BaseModel):
     )
     record: bool = Field(default=True, description="record every message to <out>/run.mcap")
     recorder_nice: int = Field(
-        default=0, ge=0, le=19, description="CPU priority of the recorder (Unix nice, 0-19; it is never waited for)"
+        default=19,
+        ge=0,
+        le=19,
+        description="CPU priority of the recorder (Unix nice, 0-19; default 19, the lowest: it is never waited for)",
     )
     federates: dict[str, FederateSpec] = Field(min_length=1)
     meta: dict[str, Any] = Field(default_factory=dict, description="free-form data for analysis and plots")
