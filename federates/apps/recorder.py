@@ -24,8 +24,9 @@ Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks,
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
 next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
 `FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (256 KiB) of them plus one
-message, are lost — plus what had not reached the recorder yet: frames held until every federate
-promised past them and the senders' unsent batches (≤ 50 ms or 256 frames each,
+message, are lost — plus frames held for the next write (≤ `WRITE_SECONDS` = 0.1 s or 2 048 frames) and what
+had not reached the recorder yet: frames held until every federate promised past them and the senders' unsent
+batches (≤ 50 ms or 256 frames each,
 `federates.federate.RECORDER_BATCH_SECONDS`).
 """
 
@@ -61,6 +62,11 @@ CHUNK_BYTES = 256 * 1024
 # message written) for ~45 % larger files (62 vs 43 B per message); the recorder's CPU is what a run pays for.
 COMPRESSION: Final = "lz4"
 FLUSH_INTERVAL_S = 0.25
+# Frames that became safe are written in runs of at least WRITE_FRAMES, or once the oldest held is WRITE_SECONDS
+# old (checked when more arrive): each write has fixed numpy and chunking costs of ~0.3 ms, and in a lockstep
+# run of small frames the safe time moves on with every batch (~100 frames).
+WRITE_FRAMES = 2048
+WRITE_SECONDS = 0.1
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -121,6 +127,8 @@ class Recorder(App):
         )
         status = "ok"
         count = 0
+        held: list[Segment] = []  # runs of frames not yet written (successive runs are disjoint in time)
+        frames, since = 0, 0.0
         previous = _route_signals(lambda signum, frame: fed.interrupt())
         try:
             schemas = {"TimeRecord": time_schema, "MessageRecord": msg_schema, "SecurityEvent": sec_schema}
@@ -144,7 +152,15 @@ class Recorder(App):
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")
             for burst in fed.record_bursts():
-                count += write_burst(log, burst)
+                if not held:
+                    since = time.monotonic()
+                held += burst
+                frames += sum(j - i for _, _, i, j in burst)
+                if frames >= WRITE_FRAMES or time.monotonic() - since >= WRITE_SECONDS:
+                    count += write_burst(log, held)
+                    held, frames = [], 0
+            count += write_burst(log, held) if held else 0
+            held = []
         except FederateFailed as exc:
             status = f"aborted: {exc}"
             raise
@@ -157,6 +173,12 @@ class Recorder(App):
         finally:
             _route_signals(lambda signum, frame: None)  # finalising must not be cut short by a second Ctrl-C
             try:
+                if held:  # (an abort raised out of record_bursts after its last run)
+                    segments, held = held, []
+                    try:
+                        count += write_burst(log, segments)
+                    except Exception as exc:  # the file must still be finalised with what it holds
+                        status += f"; writing the last frames failed: {exc!r}"
                 cpu = _cpu_s()
                 log.add_metadata(
                     "end",
