@@ -6,11 +6,11 @@ duplicate in a legitimate stream still fails loudly. In-memory transport, thread
 from __future__ import annotations
 
 import json
-import threading
 from collections.abc import Callable
 from typing import Any
 
 import pytest
+from federation_threads import coordinate_threads
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -154,13 +154,7 @@ def run_pair(inject: Inject | None, stop_ms: int = 40) -> tuple[list[tuple[int, 
             errors.append(f"b: {exc}")
 
     coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", "b"], stop_time=stop_ms * MS)
-    threads = [threading.Thread(target=f) for f in (fed_a, fed_b)]
-    for t in threads:
-        t.start()
-    outcome = coord.run()
-    for t in threads:
-        t.join(timeout=30)
-        assert not t.is_alive()
+    outcome = coordinate_threads(coord, [fed_a, fed_b])
     rogue.close()
     return seen, feds.get("b"), (errors[0] if errors else ("" if outcome.ok else outcome.reason))
 
@@ -277,13 +271,7 @@ def run_with_recorder(
             errors.append(f"rec: {exc}")
 
     coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", "rec"], stop_time=40 * MS)
-    threads = [threading.Thread(target=f) for f in (fed_a, fed_rec)]
-    for t in threads:
-        t.start()
-    outcome = coord.run()
-    for t in threads:
-        t.join(timeout=30)
-        assert not t.is_alive()
+    outcome = coordinate_threads(coord, [fed_a, fed_rec])
     rogue.close()
     return recorded, (errors[0] if errors else ("" if outcome.ok else outcome.reason))
 

@@ -10,12 +10,14 @@ process closes its transport.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections import deque
 from typing import Any
 
 import pytest
+from federation_threads import coordinate_threads
 
 import federates.federate as fmod
 from federates.coordinator import Coordinator
@@ -114,13 +116,7 @@ def run(hub: SlowRecorderLinks, names: list[str], timeout: float) -> tuple[list[
             errors.append(f"rec: {exc}")
 
     coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=[*names, "rec"], stop_time=STOP)
-    threads = [threading.Thread(target=federate, args=(n,)) for n in names] + [threading.Thread(target=recorder)]
-    for t in threads:
-        t.start()
-    outcome = coord.run()
-    for t in threads:
-        t.join(timeout=30)
-        assert not t.is_alive()
+    outcome = coordinate_threads(coord, [functools.partial(federate, n) for n in names] + [recorder])
     hub.shutdown()
     return recorded, errors, outcome
 

@@ -13,10 +13,11 @@ it published and what each grant made visible; the log must follow the documente
 
 from __future__ import annotations
 
+import functools
 import random
-import threading
 from dataclasses import dataclass, field
 
+from federation_threads import coordinate_threads
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -90,12 +91,7 @@ def run_federation(specs: list[FedSpec], stop: int) -> dict[str, Log]:
     coord = Coordinator(
         run_id="prop", transport=hub.transport(), expected=[s.name for s in specs], stop_time=stop, join_timeout=10
     )
-    threads = [threading.Thread(target=_run_fed, args=(hub, s, logs[s.name], errors)) for s in specs]
-    for t in threads:
-        t.start()
-    outcome = coord.run()
-    for t in threads:
-        t.join(timeout=20)
+    outcome = coordinate_threads(coord, [functools.partial(_run_fed, hub, s, logs[s.name], errors) for s in specs])
     assert not errors, errors
     assert outcome.ok, outcome
     return logs
