@@ -569,8 +569,8 @@ def _fast_exit(code: object) -> None:
 
     Its work is done (files and zenoh sessions closed), but tearing down numpy, scipy, pydantic and zenoh took
     55-85 ms of CPU per process here, at the very moment the recorder finishes the log (it runs niced): with
-    four federates exiting at once the recorder's last 50 ms of work took 150-180 ms of wall time, a fixed
-    cost of every recorded run (+5-8 % of a 2 s lockstep run, +25 % of a 0.5 s one). Exit handlers still
+    four federates exiting at once the recorder's last 50 ms of work took 150-250 ms of wall time, a fixed
+    cost of every recorded run (~+6 % of a 2.3 s lockstep run, ~+30 % of a 0.5 s one). Exit handlers still
     run; ``COSIM_FAST_EXIT=0`` keeps the normal exit.
     """
     import atexit

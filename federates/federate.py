@@ -948,17 +948,17 @@ class Federate:
             self._drop(key, sender, str(exc))
             return None
         kind = msg["k"]
-        if kind == "rack":
-            if self._recorder is None or sender != self._recorder.dst:
-                self._security(key, sender, "a recorder acknowledgement not from this run's recorder")
-                return None
-            return msg, None
         if kind in _CTL_KINDS:
             if sender not in (COORD, _LOCAL):
                 self._security(key, sender, f"control message {kind!r} not from the coordinator")
                 return None
             return msg, None
         if kind != "f":
+            if kind == "rack":  # (off the frames' path: one per run)
+                if self._recorder is None or sender != self._recorder.dst:
+                    self._security(key, sender, "a recorder acknowledgement not from this run's recorder")
+                    return None
+                return msg, None
             self._drop(key, sender, f"unexpected message kind {kind!r}")
             return None
         if msg.get("src") != sender:

@@ -30,7 +30,7 @@ json_values = st.recursive(
 )
 FUZZ = settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 frame_like = st.fixed_dictionaries(
-    {"k": st.sampled_from(["f", "fb", "abort", "go", "zz"])},
+    {"k": st.sampled_from(["f", "fb", "abort", "go", "rack", "zz"])},
     optional={
         "src": st.sampled_from(["a", "b", "rogue", 3]),
         "seq": st.integers(-2, 40) | json_values,
@@ -71,17 +71,22 @@ def test_oversized_message_is_refused_by_decode() -> None:
 
 
 def _planned_federate(role: str = "federate") -> Federate:
-    """A federate whose plan says 'a' publishes to it (what ``_screen`` checks senders against)."""
+    """A federate whose plan says 'a' publishes to it and, unless it is the recorder, that 'rec' records it
+    (what ``_screen`` checks senders against)."""
     fed = Federate("b", run_id=RUN, transport=MemoryHub().transport(), role=role)
-    from federates.federate import _Stream
+    from federates.federate import _Out, _Stream
 
     fed._streams["a"] = _Stream("a", False)
+    if role != "recorder":
+        fed._recorder = _Out("rec", None, None)
     return fed
 
 
 @FUZZ
 @given(
-    key=st.sampled_from([frame_key(RUN, s, "b") for s in ("a", "rogue", "_coord", "_local")] + ["weird", "a/b/c"]),
+    key=st.sampled_from(
+        [frame_key(RUN, s, "b") for s in ("a", "rec", "rogue", "_coord", "_local")] + ["weird", "a/b/c"]
+    ),
     payload=st.binary(max_size=64) | frame_like.map(lambda m: json.dumps(m).encode()),
     role=st.sampled_from(["federate", "recorder"]),
 )
@@ -99,6 +104,8 @@ def test_screen_drops_hostile_messages_without_raising(key: str, payload: bytes,
     if msg["k"] in ("f", "fb"):
         assert sender == "a" and msg["src"] == "a"  # only the planned publisher, on its own key
         assert (fr is not None) == (msg["k"] == "f")
+    elif msg["k"] == "rack":  # the recorder's acknowledgement: only from this federate's recorder
+        assert sender == "rec" and role != "recorder" and fr is None
     else:
         assert sender in ("_coord", "_local") and fr is None
 
