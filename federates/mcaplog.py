@@ -596,8 +596,8 @@ class McapLog:
         """Append MCAP Message records built elsewhere: ``records``, with ``scan`` saying where each one is
         (`federates.recbatch.assemble` gives both; `federates.mcaprecords.scan_message_records` checks others).
 
-        The recorder's path: senders build their messages' records, so that here a run of them costs a few
-        numpy operations instead of Python work per message. The records are stored as given; their channel
+        The recorder's path: it builds a run's records with numpy (`assemble`), so that here the run costs a
+        few numpy operations instead of Python work per message. The records are stored as given; their channel
         ids must be registered. Chunks close as with `write` (as soon as one holds ``chunk_size`` bytes of
         records: a run is split at record boundaries) and, when older than ``flush_interval_s``, at the end
         of the call. Returns how many messages were added.

@@ -1,10 +1,10 @@
 """The recorder federate: every publication, targeted message and time grant of the run into one MCAP file.
 
 It joins like any federate, and the coordinator makes every other federate send it all of its frames
-(batched, so recording costs few bus messages; each message already as the MCAP record the log holds,
-`federates.recbatch`). It writes them in a deterministic order — by simulated time, then federate name —
-releasing a frame only once every federate has promised not to send anything earlier, so the same scenario
-and seed give the same file content (``publish_time`` is wall clock and differs).
+(batched, so recording costs few bus messages: `federates.recbatch`, whose `assemble` turns them into the
+log's MCAP Message records with numpy). It writes them in a deterministic order — by simulated time, then
+federate name — releasing a frame only once every federate has promised not to send anything earlier, so
+the same scenario and seed give the same file content (``publish_time`` is wall clock and differs).
 
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
 one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@security`` (forged or replayed
