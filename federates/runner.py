@@ -95,10 +95,12 @@ CPU_PIN_ENV = "COSIM_CPU_PIN"
 
 @dataclass(frozen=True)
 class CpuPlan:
-    """Which CPU each ``own_core`` federate's main thread gets, and the CPUs every other thread shares."""
+    """Which CPU each ``own_core`` federate's main thread gets, the CPUs every other thread shares, and the
+    recorder's (all its threads)."""
 
     own: dict[str, int]
     shared: frozenset[int]
+    recorder: frozenset[int] = frozenset()  # empty: the shared CPUs
 
 
 def cpu_plan(scenario: Scenario, allowed: Sequence[int] | None = None) -> CpuPlan | None:
@@ -110,6 +112,11 @@ def cpu_plan(scenario: Scenario, allowed: Sequence[int] | None = None) -> CpuPla
     15 of 23 alternating black-start pairs (about -5 %; docs/design.md). Off when the ``own_core`` federates
     would leave no CPU to share, when ``COSIM_CPU_PIN=0`` (``cosim sweep --jobs`` > 1 sets it: parallel
     runs must not all claim the same CPU) or where the OS has no ``sched_setaffinity``.
+
+    A niced recorder (``recorder_nice`` > 0) runs on the ``own_core`` CPUs, not the shared ones: there it gets
+    a CPU only while those federates wait, instead of running beside them, where it slowed the grid's main
+    thread (more CPU per step on a VM whose vCPUs share a physical core): black start with recording +5 %
+    instead of +15 % against the same runs without (alternating runs, docs/design.md "Recording").
     """
     if not hasattr(os, "sched_setaffinity") or os.environ.get(CPU_PIN_ENV, "1") == "0":
         return None
@@ -117,19 +124,24 @@ def cpu_plan(scenario: Scenario, allowed: Sequence[int] | None = None) -> CpuPla
     own = [n for n, f in scenario.active().items() if f.own_core]
     if not own or len(cpus) <= len(own):
         return None
-    return CpuPlan(dict(zip(own, cpus, strict=False)), frozenset(cpus[len(own):]))
+    shared = frozenset(cpus[len(own) :])
+    recorder = frozenset(cpus[: len(own)]) if scenario.recorder_nice > 0 else shared
+    return CpuPlan(dict(zip(own, cpus, strict=False)), shared, recorder)
 
 
-def pin_threads(plan: CpuPlan | None, name: str | None = None, *, main_only: bool = False) -> None:
-    """Apply ``plan`` to this process: every thread to the shared CPUs, the main thread of an ``own_core``
-    federate ``name`` to its own CPU. Call it once before zenoh starts its threads (they inherit the shared
-    set) and, once the run has started, with ``main_only`` to move the main thread; a refused call only
-    loses speed."""
+def pin_threads(
+    plan: CpuPlan | None, name: str | None = None, *, main_only: bool = False, recorder: bool = False
+) -> None:
+    """Apply ``plan`` to this process: every thread to the shared CPUs (the recorder's to its own set), the
+    main thread of an ``own_core`` federate ``name`` to its own CPU. Call it once before zenoh starts its
+    threads (they inherit the set) and, once the run has started, with ``main_only`` to move the main thread;
+    a refused call only loses speed."""
     if plan is None:
         return
     with contextlib.suppress(OSError):
         if not main_only:
-            os.sched_setaffinity(0, plan.shared)  # (Linux: this thread; threads started later inherit it)
+            # (Linux: this thread; threads started later inherit it)
+            os.sched_setaffinity(0, (plan.recorder or plan.shared) if recorder else plan.shared)
         elif name in plan.own:
             os.sched_setaffinity(0, {plan.own[name]})
 
@@ -196,7 +208,7 @@ def run_federate(
     spec = _spec_for(scenario, name)
     lower_priority(spec.nice)
     plan = cpu_plan(scenario)
-    pin_threads(plan)
+    pin_threads(plan, recorder=spec.kind == "recorder")
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
     try:

@@ -67,8 +67,9 @@ class FederateSpec(BaseModel):
     own_core: bool = Field(
         default=False,
         description="run this federate's main thread on a CPU of its own, for the federate every step waits "
-        "for: every other thread of the run (zenoh's, the other federates', the recorder's) shares the "
-        "remaining CPUs. Needs more CPUs than federates asking for one; otherwise ignored",
+        "for: every other thread of the run (zenoh's, the other federates') shares the remaining CPUs, except "
+        "a niced recorder's (recorder_nice > 0), which run on the own CPUs, where they get a CPU only while "
+        "those federates wait. Needs more CPUs than federates asking for one; otherwise ignored",
     )
     params: dict[str, Any] = Field(default_factory=dict, description="the app's parameters")
 

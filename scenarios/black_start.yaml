@@ -28,11 +28,11 @@ stop_time: 20s
 seed: 1
 timeout: 120s             # join and step timeout: start-up on a loaded 2-core machine took > 60 s
 recorder_nice: 19         # CPU priority: the DAC agent (nice 10, below) yields to the grid federate, which every
-                          # step waits for, and the recorder (never waited for) yields to both. With the grid on a
-                          # CPU of its own (own_core) the DAC agent and the recorder share the other one, and the
-                          # recorder at 19 instead of 10 was faster in 9 of 10 alternating pairs (2-core VM,
-                          # median ~7.2 vs ~8.5 s). 0 = normal priority. (SCHED_IDLE: starved under load, see
-                          # docs/design.md.)
+                          # step waits for, and the recorder (never waited for) yields to both. At 19 instead of 10
+                          # it was faster in 9 of 10 alternating pairs (2-core VM, median ~7.2 vs ~8.5 s). A niced
+                          # recorder runs on the grid's CPU (own_core, below), so it works while the grid waits
+                          # instead of beside it (recording +5 % instead of +15 %, docs/design.md "Recording").
+                          # 0 = normal priority. (SCHED_IDLE: starved under load, see docs/design.md.)
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below
@@ -44,7 +44,7 @@ federates:
   grid:
     kind: grid
     period: 1ms               # GridLAB-D deltamode step used in the paper's co-simulation
-    own_core: true            # the grid's main thread gets a CPU to itself, all other threads share the rest:
+    own_core: true            # the grid's main thread gets a CPU to itself (and the niced recorder), all other threads share the rest:
                               # 2-core VM, alternating runs: faster in 15 of 23 pairs, about -5 % (ignored on 1 CPU)
     params:
       feeder: ieee123

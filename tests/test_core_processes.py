@@ -141,14 +141,16 @@ def test_nice_and_cpu_reach_the_processes(tmp_path: Path) -> None:
                     reason="own_core needs a second CPU to share")
 def test_own_core_gives_the_main_thread_a_cpu_and_the_rest_share_the_others(tmp_path: Path) -> None:
     """`own_core` pins that federate's main thread to the first allowed CPU, every other process (and, as
-    they report it, main thread) to the remaining ones; a sweep's parallel launches turn it off."""
+    they report it, main thread) to the remaining ones, except the (niced) recorder, which goes with the
+    own-core federate; a sweep's parallel launches turn it off."""
     cpus = sorted(os.sched_getaffinity(0))
     doc = counters_doc(stop_ms=20)
     doc["federates"]["b"]["own_core"] = True
     res = launch_doc(doc, tmp_path / "on")
     assert res.ok, res.reason
     assert res.cpu_s["b"]["cpus"] == cpus[:1]
-    assert all(c["cpus"] == cpus[1:] for n, c in res.cpu_s.items() if n != "b"), res.cpu_s
+    assert res.cpu_s["recorder"]["cpus"] == cpus[:1], res.cpu_s
+    assert all(c["cpus"] == cpus[1:] for n, c in res.cpu_s.items() if n not in ("b", "recorder")), res.cpu_s
     res = launch_doc(doc, tmp_path / "off", cpu_pinning=False)
     assert res.ok, res.reason
     assert all(c["cpus"] == cpus for c in res.cpu_s.values()), res.cpu_s
@@ -363,10 +365,32 @@ def test_cpu_plan_needs_a_cpu_left_to_share(monkeypatch: pytest.MonkeyPatch) -> 
     doc["federates"]["b"]["own_core"] = True
     doc["federates"]["d"]["own_core"] = True
     sc = parse_scenario(doc)
-    assert cpu_plan(sc, [3, 1, 2]) == CpuPlan({"b": 1, "d": 2}, frozenset({3}))  # in scenario order
+    # in scenario order; the (niced) recorder on the own cores: it runs while their federates wait
+    assert cpu_plan(sc, [3, 1, 2]) == CpuPlan({"b": 1, "d": 2}, frozenset({3}), frozenset({1, 2}))
     assert cpu_plan(sc, [0, 1]) is None  # two own cores would leave nothing for the others
     doc["federates"]["d"]["own_core"] = False
-    assert cpu_plan(parse_scenario(doc), [0, 1]) == CpuPlan({"b": 0}, frozenset({1}))
+    assert cpu_plan(parse_scenario(doc), [0, 1]) == CpuPlan({"b": 0}, frozenset({1}), frozenset({0}))
+    doc["recorder_nice"] = 0  # a recorder at normal priority would compete with "b": it shares the rest
+    assert cpu_plan(parse_scenario(doc), [0, 1]) == CpuPlan({"b": 0}, frozenset({1}), frozenset({1}))
+    doc.pop("recorder_nice")
     assert cpu_plan(parse_scenario(doc), [0]) is None
     monkeypatch.setenv("COSIM_CPU_PIN", "0")
     assert cpu_plan(parse_scenario(doc), [0, 1]) is None
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs 2 CPUs")
+def test_pin_threads_puts_the_recorder_on_its_cpus() -> None:
+    """In a fresh process (threads started later inherit the set): a federate's threads go to the shared CPUs,
+    the recorder's to the plan's recorder CPUs."""
+    cpus = sorted(os.sched_getaffinity(0))[:2]
+    code = (
+        "import os, sys\n"
+        "from federates.runner import CpuPlan, pin_threads\n"
+        f"plan = CpuPlan({{'grid': {cpus[0]}}}, frozenset({{{cpus[1]}}}), frozenset({{{cpus[0]}}}))\n"
+        "pin_threads(plan, recorder=sys.argv[1] == 'recorder')\n"
+        "print(sorted(os.sched_getaffinity(0)))\n"
+    )
+    for who, want in (("recorder", [cpus[0]]), ("federate", [cpus[1]])):
+        r = subprocess.run([sys.executable, "-c", code, who], capture_output=True, text=True, timeout=30)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == str(want), (who, r.stdout)
