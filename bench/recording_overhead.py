@@ -20,6 +20,7 @@ import argparse
 import copy
 import os
 import platform
+import random
 import resource
 import statistics
 import sys
@@ -32,6 +33,18 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 TARGET_PCT = 10.0
+INTERVAL = 0.9  # of the bootstrap interval of the paired median
+
+
+def paired_interval(ratios: list[float], *, level: float = INTERVAL, draws: int = 4000) -> tuple[float, float]:
+    """Bootstrap interval of the median of per-pair ratios: how far the pairs measured pin the overhead down.
+
+    Resamples the pairs with replacement (seeded: the same pairs give the same interval). On this VM single pairs
+    spread by tens of per cent, so a median alone says little about "reliably under the target".
+    """
+    rng = random.Random(0)
+    meds = sorted(statistics.median(rng.choices(ratios, k=len(ratios))) for _ in range(draws))
+    return meds[int((1 - level) / 2 * draws)], meds[int((1 + level) / 2 * draws) - 1]
 
 
 def bench_doc(n: int, steps: int) -> dict[str, Any]:
@@ -106,10 +119,14 @@ def measure(name: str, doc: dict[str, Any], repeats: int) -> dict[str, Any]:
             print(f"  {name} repeat {i + 1}/{repeats} record={record!s:5}: exec {exec_s:.3f} s, total {total_s:.2f} s, "
                   f"cpu {cpu_s:.2f} s", file=sys.stderr)  # fmt: skip
     med = {r: tuple(statistics.median(x[k] for x in v) for k in range(3)) for r, v in runs.items()}
-    paired = statistics.median(w[0] / wo[0] for w, wo in zip(runs[True], runs[False], strict=True))
+    ratios = [w[0] / wo[0] for w, wo in zip(runs[True], runs[False], strict=True)]
+    paired = statistics.median(ratios)
+    lo, hi = paired_interval(ratios)
     return {
         "failures": len(failures),
         "paired_pct": 100 * (paired - 1),
+        "paired_lo": 100 * (lo - 1),
+        "paired_hi": 100 * (hi - 1),
         "scenario": name,
         "repeats": repeats,
         "records": messages,
@@ -129,13 +146,15 @@ def measure(name: str, doc: dict[str, Any], repeats: int) -> dict[str, Any]:
 def table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| scenario | runs each | records in log | exec wall without | exec wall with | overhead (exec) "
-        "| paired median | total wall without | total wall with | overhead (total) | CPU without | CPU with "
+        f"| paired median ({INTERVAL:.0%} interval) | total wall without | total wall with | overhead (total) "
+        "| CPU without | CPU with "
         "| overhead (CPU) | recorder CPU per record |\n"
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     )
     body = "".join(
         f"| {r['scenario']} | {r['repeats']} | {r['records']} | {r['exec_without']:.3f} s | {r['exec_with']:.3f} s "
-        f"| **{r['exec_pct']:+.1f} %** | {r['paired_pct']:+.1f} % | {r['total_without']:.2f} s "
+        f"| **{r['exec_pct']:+.1f} %** | {r['paired_pct']:+.1f} % ({r['paired_lo']:+.1f} to {r['paired_hi']:+.1f}) "
+        f"| {r['total_without']:.2f} s "
         f"| {r['total_with']:.2f} s | {r['total_pct']:+.1f} % | {r['cpu_without']:.2f} s | {r['cpu_with']:.2f} s "
         f"| {r['cpu_pct']:+.1f} % | {r['rec_us']:.1f} µs |\n"
         for r in rows
@@ -191,12 +210,14 @@ def main() -> None:
     )
     worst = max(r["exec_pct"] for r in rows)
     worst_paired = max(r["paired_pct"] for r in rows)
-    if max(worst, worst_paired) <= TARGET_PCT:
+    # reliably met: every scenario's interval below the target; not met: some scenario's interval above it
+    if max(r["paired_hi"] for r in rows) <= TARGET_PCT and worst <= TARGET_PCT:
         verdict = "met"
-    elif min(worst, worst_paired) > TARGET_PCT:
+    elif max(r["paired_lo"] for r in rows) > TARGET_PCT:
         verdict = "NOT met"
     else:
-        verdict = "inconclusive: the two estimates disagree (machine too noisy; rerun with more --repeats)"
+        verdict = (f"not shown: some scenario's {INTERVAL:.0%} interval of the paired median reaches above the "
+                   "target (the machine is too noisy for these repeats; rerun with more --repeats)")
 
     text = (
         "# Recording overhead (issue 5)\n\n"
@@ -214,7 +235,9 @@ def main() -> None:
         "without alternate (the first of each pair "
         "alternates); overhead = "
         "ratio of the medians; paired median = median of the per-pair ratios (robust to load drifting "
-        f"between pairs). Runs that failed to start and were retried: {sum(r['failures'] for r in rows)}.\n\n"
+        f"between pairs), with its {INTERVAL:.0%} bootstrap interval over the pairs (seeded). Met means every "
+        "interval and every ratio of medians at or below the target. Runs that failed to start and were "
+        f"retried: {sum(r['failures'] for r in rows)}.\n\n"
         f"Command: `{cmd}`\n\n"
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
         f"{platform.python_version()}, {time.strftime('%Y-%m-%d', time.gmtime())}.\n"
