@@ -100,7 +100,7 @@ class CpuPlan:
 
     own: dict[str, int]
     shared: frozenset[int]
-    recorder: frozenset[int] = frozenset()  # empty: the shared CPUs
+    recorder: frozenset[int]
 
 
 def cpu_plan(scenario: Scenario, allowed: Sequence[int] | None = None) -> CpuPlan | None:
@@ -115,8 +115,8 @@ def cpu_plan(scenario: Scenario, allowed: Sequence[int] | None = None) -> CpuPla
 
     A niced recorder (``recorder_nice`` > 0) runs on the ``own_core`` CPUs, not the shared ones: there it gets
     a CPU only while those federates wait, instead of running beside them, where it slowed the grid's main
-    thread (more CPU per step on a VM whose vCPUs share a physical core): black start with recording +5 %
-    instead of +15 % against the same runs without (alternating runs, docs/design.md "Recording").
+    thread (on this VM a busy second vCPU slows the first, bench/cpu_interference.py): black start with
+    recording +5 % instead of +15 % against the same runs without (alternating runs, docs/design.md).
     """
     if not hasattr(os, "sched_setaffinity") or os.environ.get(CPU_PIN_ENV, "1") == "0":
         return None
@@ -141,7 +141,7 @@ def pin_threads(
     with contextlib.suppress(OSError):
         if not main_only:
             # (Linux: this thread; threads started later inherit it)
-            os.sched_setaffinity(0, (plan.recorder or plan.shared) if recorder else plan.shared)
+            os.sched_setaffinity(0, plan.recorder if recorder else plan.shared)
         elif name in plan.own:
             os.sched_setaffinity(0, {plan.own[name]})
 
