@@ -191,15 +191,13 @@ def main() -> None:
             d["recorder_nice"] = args.recorder_nice
     if args.recorder_nice is not None:
         lockstep, two_area = (f"{x}, recorder_nice {args.recorder_nice}" for x in (lockstep, two_area))
+    from federates.scenario import read_document
+
     rows = [measure(lockstep, docs[0], args.repeats), measure(two_area, docs[1], args.repeats)]
     if args.black_start:
-        from federates.scenario import read_document
-
         bs = read_document(ROOT / "scenarios" / "black_start.yaml")
         rows.append(measure("black_start (scenarios/black_start.yaml as shipped)", bs, args.repeats))
     for path in args.scenario:
-        from federates.scenario import read_document
-
         rows.append(measure(f"{path.stem} ({path} as shipped)", read_document(path), args.repeats))
     cmd = (
         f"python bench/recording_overhead.py --repeats {args.repeats} --federates {args.federates} "

@@ -594,10 +594,9 @@ class Federate:
             now = time.monotonic()
             left = (rec_deadline if coord else deadline) - now
             if left <= 0:
-                if not coord:
-                    return
-                _log.warning("%s: the recorder did not confirm our last batch within %.0f s; closing anyway",
-                             self.name, self.timeout)
+                if coord:
+                    _log.warning("%s: the recorder did not confirm our last batch within %.0f s; closing anyway",
+                                 self.name, self.timeout)
                 return
             got = self._inbox.recv(left)
             if got is None:
