@@ -11,6 +11,7 @@ import os
 import socket
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -154,3 +155,41 @@ def test_zenoh_runs_on_one_runtime_thread_unless_the_user_says_otherwise() -> No
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.splitlines()[0] == mine
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="reads the process's memory map (Linux)")
+def test_large_payloads_do_not_go_through_zenohs_shared_memory_unless_asked(tmp_path: Path) -> None:
+    """zenoh's default would map a 16 MiB shared-memory pool for the first payload of >= 3 KB (the
+    recorder's batches) and wake its watchdog threads in every process from then on: +34 % wall time for a
+    recorded two_area run. The transport turns it off; COSIM_ZENOH_CONFIG can turn it back on."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import time, sys\n"
+        "from federates.zenoh_transport import ZenohConfig, ZenohTransport\n"
+        f"ep = 'unixsock-stream/{tmp_path}/' + sys.argv[1]\n"
+        "a = ZenohTransport(ZenohConfig(listen=(ep,)))\n"
+        "b = ZenohTransport(ZenohConfig(listen=(), connect=(ep,)))\n"
+        "inbox, s = b.inbox('shm/*/b'), a.sender('shm/x/b')\n"
+        "deadline = time.monotonic() + 20\n"
+        "while not s.matched():\n"
+        "    assert time.monotonic() < deadline, 'never matched'\n"
+        "    time.sleep(0.01)\n"
+        "s.put(b'x' * 40_000)\n"
+        "got = inbox.recv(20.0)\n"
+        "assert got is not None and len(got[1]) == 40_000, got\n"
+        "print(sum('.zenoh' in line for line in open('/proc/self/maps')))\n"
+        "b.close(); a.close()\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "COSIM_ZENOH_CONFIG"}
+
+    def shm_mappings(name: str, **extra: str) -> int:
+        out = subprocess.run([sys.executable, "-c", probe, name], env={**env, **extra}, capture_output=True,
+                             text=True, timeout=120)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        return int(out.stdout.split()[-1])
+
+    assert shm_mappings("off.sock") == 0
+    # the control: the same probe with zenoh's default maps its pool, so the check above can fail
+    assert shm_mappings("on.sock", COSIM_ZENOH_CONFIG='{"transport/shared_memory/enabled": true}') > 0
