@@ -7,6 +7,7 @@ that limit, interleaved with small messages on another key, and check that every
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import time
@@ -179,17 +180,22 @@ def test_large_payloads_do_not_go_through_zenohs_shared_memory_unless_asked(tmp_
         "s.put(b'x' * 40_000)\n"
         "got = inbox.recv(20.0)\n"
         "assert got is not None and len(got[1]) == 40_000, got\n"
-        "print(sum('.zenoh' in line for line in open('/proc/self/maps')))\n"
+        "maps = [ln.split()[-1] for ln in open('/proc/self/maps') if ln.rstrip().endswith('.zenoh')]\n"
+        "print(' '.join(sorted(set(maps))))\n"
         "b.close(); a.close()\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "COSIM_ZENOH_CONFIG"}
 
-    def shm_mappings(name: str, **extra: str) -> int:
+    def shm_mappings(name: str, **extra: str) -> list[str]:
         out = subprocess.run([sys.executable, "-c", probe, name], env={**env, **extra}, capture_output=True,
                              text=True, timeout=120)  # fmt: skip
         assert out.returncode == 0, out.stderr
-        return int(out.stdout.split()[-1])
+        return out.stdout.splitlines()[-1].split() if out.stdout.strip() else []
 
-    assert shm_mappings("off.sock") == 0
+    assert shm_mappings("off.sock") == []
     # the control: the same probe with zenoh's default maps its pool, so the check above can fail
-    assert shm_mappings("on.sock", COSIM_ZENOH_CONFIG='{"transport/shared_memory/enabled": true}') > 0
+    segments = shm_mappings("on.sock", COSIM_ZENOH_CONFIG='{"transport/shared_memory/enabled": true}')
+    for seg in segments:  # zenoh leaves some of its segment files behind
+        with contextlib.suppress(OSError):
+            os.unlink(seg)
+    assert segments
