@@ -81,3 +81,27 @@ def test_batch_writer_keeps_frames_whole_and_refuses_nul() -> None:
     problem = decode_batch(w.encode(4), TABLES)
     assert isinstance(problem, str) and "NUL" in problem, problem
 
+
+
+# a frame: its values (None: none published), targeted messages, security events
+frame = st.tuples(
+    st.one_of(st.none(), st.dictionaries(st.sampled_from(["x", "y", "z"]), st.just('{"value":1.5}'), max_size=3)),
+    st.lists(st.just(("ep", "b/in", '{"k":1}')), max_size=1),
+    st.lists(st.just('{"issue":"x"}'), max_size=1),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(frames=st.lists(frame, min_size=1, max_size=12), uniform=st.booleans(), end=st.booleans())
+def test_encode_is_the_frame_by_frame_layout(frames: list[Any], uniform: bool, end: bool) -> None:
+    """`BatchWriter.encode`'s fast layout for frames of one shape gives the same bytes as the general one."""
+    ids = {"x": 1, "y": 2, "z": 3, "@time": 4, "@msg": 5, "@security": 6}
+    w = BatchWriter("a", ids)
+    for k, drawn in enumerate(frames):
+        # uniform: every frame publishes the same set and nothing else, the fast path's case
+        values, msgs, sec = ({"x": f'{{"value":{k}}}', "z": "[1,2]"}, [], []) if uniform else drawn
+        w.add(10 * k - 5, 10 * k + 5, 1000 + k, values, msgs, sec, final=k == len(frames) - 1)
+    assert w.encode(9, end=end) == w._encode_frames(9, end)
+    b = decode_batch(w.encode(9, end=end), sender_channels({"a": ids}))
+    assert not isinstance(b, str), b
+    assert len(b) == len(frames) and b.end == end
