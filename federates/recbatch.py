@@ -256,13 +256,17 @@ class RecordBatch:
     texts: list[bytes]  # per message
     nrec: np.ndarray  # int64 per frame: its messages
     t_arr: np.ndarray  # int64 per frame
-    sizes: np.ndarray  # int64 per message: bytes of its JSON, channel id, log time and publish time (uint64)
+    walls: np.ndarray  # int64 per frame: the sender's wall clock, ns (its messages' publish time)
+    sizes: np.ndarray  # int64 per message: bytes of its JSON, and its channel id
     chans: np.ndarray
-    log_times: np.ndarray
-    walls: np.ndarray
 
     def __len__(self) -> int:
         return len(self.t)
+
+    @property
+    def log_times(self) -> np.ndarray:
+        """uint64 per message: its frame's time (initial values, before t = 0, are logged at 0)."""
+        return np.repeat(np.maximum(self.t_arr, 0), self.nrec).astype(np.uint64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -307,28 +311,25 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
     tables = allowed.get(src)
     if tables is None:
         return f"recorder batch from {src!r}, which has no channels in this run"
-    t = np.frombuffer(payload, "<i8", n, pos)
-    nxt = np.frombuffer(payload, "<i8", n, pos + 8 * n)
-    walls = np.frombuffer(payload, "<i8", n, pos + 16 * n)
+    t, nxt, walls = np.frombuffer(payload, "<i8", 3 * n, pos).reshape(3, n)
     nrec = np.frombuffer(payload, "<u4", n, pos + 24 * n).astype(np.int64)
     flags = np.frombuffer(payload, "u1", n, pos + 28 * n)
     chans = np.frombuffer(payload, "<u2", m, pos + 29 * n).astype(np.int64)
     texts = payload[fixed:].split(b"\x00") if m or nbytes else []
     if len(texts) != m:
         return f"recorder batch with {len(texts)} message texts for {m} messages (a NUL inside one: not JSON)"
-    if int(nrec.sum()) != m or (n and int(nrec.min()) < 1) or (n and int(flags.max()) > 1):
+    first = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(nrec, out=first[1:])
+    if int(first[-1]) != m or (n and int(nrec.min()) < 1) or (n and int(flags.max()) > 1):
         return "recorder batch with a malformed frame table"
     if n and (not (nxt >= t).all() or not (t[1:] >= t[:-1]).all() or int(walls.min()) < 0):
         return "recorder batch with frames out of time order or promising a time before their own"
     if m and (int(chans.max()) >= len(tables.own) or not tables.own[chans].all()):
         return f"recorder batch from {src!r} with messages on channels that are not its own"
-    first = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(nrec, out=first[1:])
     counted = np.add.reduceat(tables.counted[chans].astype(np.int64), first[:-1]).tolist() if n else []
     return RecordBatch(
         src, seq, bool(end), payload, t.tolist(), nxt.tolist(), (flags == 1).tolist(), first.tolist(), counted,
-        texts, nrec, t, np.fromiter(map(len, texts), dtype=np.int64, count=m), chans,
-        np.repeat(np.maximum(t, 0), nrec).astype(np.uint64), np.repeat(walls, nrec).astype(np.uint64),
+        texts, nrec, t, walls, np.fromiter(map(len, texts), dtype=np.int64, count=m), chans,
     )  # fmt: skip
 
 
@@ -385,7 +386,9 @@ def assemble(segments: list[Segment]) -> tuple[bytes, MessageRecords, int]:
         _, b, i, j = segments[0]
         lo, hi = b.first[i], b.first[j]
         texts = b.texts[lo:hi]
-        sizes, chans, times, walls = b.sizes[lo:hi], b.chans[lo:hi], b.log_times[lo:hi], b.walls[lo:hi]
+        sizes, chans, nrec = b.sizes[lo:hi], b.chans[lo:hi], b.nrec[i:j]
+        times = np.repeat(np.maximum(b.t_arr[i:j], 0), nrec).astype(np.uint64)
+        walls = np.repeat(b.walls[i:j], nrec)  # (cast to uint64 by the assignment below)
         count = sum(b.counted[i:j])
     else:
         rank = {src: r for r, src in enumerate(sorted({s[0] for s in segments}))}
@@ -396,10 +399,11 @@ def assemble(segments: list[Segment]) -> tuple[bytes, MessageRecords, int]:
         rec_at = (np.cumsum(nrec) - nrec)[order]  # each frame's first message, in source order
         nrec_o = nrec[order]
         ridx = np.repeat(rec_at - (np.cumsum(nrec_o) - nrec_o), nrec_o) + np.arange(int(nrec.sum()))
-        sizes, chans, times, walls = (
-            np.concatenate([getattr(b, f)[b.first[i] : b.first[j]] for _, b, i, j in segments])[ridx]
-            for f in ("sizes", "chans", "log_times", "walls")
-        )
+        sizes, chans = (np.concatenate([getattr(b, f)[b.first[i] : b.first[j]] for _, b, i, j in segments])[ridx]
+                        for f in ("sizes", "chans"))  # fmt: skip
+        walls_f = np.concatenate([b.walls[i:j] for _, b, i, j in segments])
+        times = np.repeat(np.maximum(t[order], 0), nrec_o).astype(np.uint64)  # per frame, in the output order
+        walls = np.repeat(walls_f[order], nrec_o)
         src_texts = [x for _, b, i, j in segments for x in b.texts[b.first[i] : b.first[j]]]
         texts = list(operator.itemgetter(*ridx.tolist())(src_texts)) if len(ridx) > 1 else src_texts
         count = sum(sum(b.counted[i:j]) for _, b, i, j in segments)

@@ -50,14 +50,15 @@ def test_assemble_orders_frames_like_a_plain_sort(streams: dict[str, list[Any]],
     frames = burst_frames(segments)
     keys = [(fr.t, src) for src, fr in frames]
     assert keys == sorted(keys)  # (burst_frames is the reference: a stable sort by (time, sender))
-    expected = [(ch, max(fr.t, 0), data) for _, fr in frames for ch, data in fr.records()]
+    expected = [(ch, max(fr.t, 0), int(fr.batch.walls[fr.i]), data) for _, fr in frames for ch, data in fr.records()]
     assert count == sum(fr.counted for _, fr in frames)
     scan = scan_message_records(records, where.lengths)  # well-formed Message records, where `where` says
     assert not isinstance(scan, str), scan
     assert np.array_equal(scan.offsets, where.offsets) and np.array_equal(scan.channels, where.channels)
     assert np.array_equal(scan.log_times, where.log_times)
-    got = [(int(c), int(t), records[o + 31 : o + n]) for c, t, o, n in
-           zip(scan.channels, scan.log_times, scan.offsets, scan.lengths, strict=True)]  # fmt: skip
+    publish = [int.from_bytes(records[o + 23 : o + 31], "little") for o in scan.offsets.tolist()]  # its header's
+    got = [(int(c), int(t), w, records[o + 31 : o + n]) for c, t, w, o, n in
+           zip(scan.channels, scan.log_times, publish, scan.offsets, scan.lengths, strict=True)]  # fmt: skip
     assert got == expected
 
 
