@@ -257,8 +257,8 @@ class RecordBatch:
     nrec: np.ndarray  # int64 per frame: its messages
     t_arr: np.ndarray  # int64 per frame
     walls: np.ndarray  # int64 per frame: the sender's wall clock, ns (its messages' publish time)
-    sizes: np.ndarray  # int64 per message: bytes of its JSON, and its channel id
-    chans: np.ndarray
+    sizes: np.ndarray  # int64 per message: bytes of its JSON
+    chans: np.ndarray  # int64 per message: its channel id
 
     def __len__(self) -> int:
         return len(self.t)
