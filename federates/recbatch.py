@@ -155,14 +155,13 @@ class BatchWriter:
         the time of the frame-by-frame layout for 1-16 values a frame, 1.2x for 130, so wider frames go
         frame by frame).
         """
-        frames = self.frames
-        if frames:
-            ts, nexts, walls, staged, before, after, fins = zip(*frames, strict=True)
-            if not any(before) and not any(after) and None not in staged:
-                shape = set(map(tuple, staged))
-                if len(shape) == 1 and len(keys := shape.pop()) <= _UNIFORM_MAX_VALUES:
-                    return self._encode_uniform(seq, end, ts, nexts, walls, staged, fins, keys)
-        return self._encode_frames(seq, end)
+        columns = tuple(zip(*self.frames, strict=True)) or ((),) * 7
+        ts, nexts, walls, staged, before, after, fins = columns
+        if staged and not any(before) and not any(after) and None not in staged:
+            shape = set(map(tuple, staged))
+            if len(shape) == 1 and len(keys := shape.pop()) <= _UNIFORM_MAX_VALUES:
+                return self._encode_uniform(seq, end, ts, nexts, walls, staged, fins, keys)
+        return self._encode_frames(seq, end, columns)
 
     def _encode_uniform(
         self,
@@ -194,8 +193,8 @@ class BatchWriter:
         return self._layout(seq, end, texts, [array("q", ts), array("q", nexts), array("q", walls), nrec,
                                               array("B", map(bool, fins)), chans])  # fmt: skip
 
-    def _encode_frames(self, seq: int, end: bool) -> bytes:
-        """The general layout, frame by frame."""
+    def _encode_frames(self, seq: int, end: bool, columns: tuple[tuple[Any, ...], ...] | None = None) -> bytes:
+        """The general layout, frame by frame (``columns``: the frames transposed, if `encode` has them)."""
         frames = self.frames
         shapes, t_id = self._shapes, self.t_id
         texts: list[str] = []
@@ -222,7 +221,7 @@ class BatchWriter:
                     texts.append(d)
                     chans.append(cid)
             nrec.append(len(texts) - n)
-        ts, nexts, walls, *_, fins = zip(*frames, strict=True) if frames else ((),) * 7
+        ts, nexts, walls, *_, fins = columns or tuple(zip(*frames, strict=True)) or ((),) * 7
         cols = [array("q", ts), array("q", nexts), array("q", walls), nrec, array("B", map(bool, fins)), chans]
         return self._layout(seq, end, texts, cols)
 
