@@ -106,7 +106,7 @@ class ZenohConfig:
             conf.insert_json5(
                 "scouting/gossip/autoconnect_strategy", '{peer: {to_router: "always", to_peer: "greater-zid"}}'
             )
-            # zenoh >= 1.1 moves every payload >= 3 KB through shared memory by default: the first one makes a
+            # zenoh 1.10 (pinned) moves every payload >= 3 KB through shared memory by default: the first makes a
             # 16 MiB mlock'ed pool (~7 ms of CPU in the sending thread) and starts watchdog threads that wake
             # in every process using it. Our large payloads are the recorder's batches, which the recorder
             # copies anyway; with SHM a recorded two_area run took +34 % wall time, without it +6 %
