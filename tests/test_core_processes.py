@@ -143,9 +143,17 @@ def test_own_core_gives_the_main_thread_a_cpu_and_the_rest_share_the_others(tmp_
     """`own_core` pins that federate's main thread to the first allowed CPU, every other process (and, as
     they report it, main thread) to the remaining ones, except the (niced) recorder, which goes with the
     own-core federate; a sweep's parallel launches turn it off."""
+    from federates.runner import claim_own_cores
+    from federates.scenario import parse_scenario
+
     cpus = sorted(os.sched_getaffinity(0))
     doc = counters_doc(stop_ms=20)
     doc["federates"]["b"]["own_core"] = True
+    probe = claim_own_cores(parse_scenario(doc))
+    if probe is None:  # (the launch below would run unpinned, as it should, and the pinning go untested)
+        pytest.skip("another `cosim run` on this machine holds the own_core CPU; rerun when it has finished")
+    for h in probe:
+        h.close()
     res = launch_doc(doc, tmp_path / "on")
     assert res.ok, res.reason
     assert res.cpu_s["b"]["cpus"] == cpus[:1]
@@ -155,9 +163,6 @@ def test_own_core_gives_the_main_thread_a_cpu_and_the_rest_share_the_others(tmp_
     assert res.ok, res.reason
     assert all(c["cpus"] == cpus for c in res.cpu_s.values()), res.cpu_s
     # a second launch while another one holds the CPU (two `cosim run` side by side) runs unpinned
-    from federates.runner import claim_own_cores
-    from federates.scenario import parse_scenario
-
     held = claim_own_cores(parse_scenario(doc))
     assert held, "the first claim must succeed"
     try:
