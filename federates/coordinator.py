@@ -299,8 +299,8 @@ class Coordinator:
 
 
 def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """CPU seconds, nice value and main-thread CPUs per federate from their "done" messages; malformed values
-    are left out."""
+    """CPU seconds, nice value, main thread's scheduling class and CPUs per federate from their "done"
+    messages; malformed values are left out."""
     out: dict[str, Any] = {}
     for name, msg in done.items():
         row: dict[str, Any] = {}
@@ -309,6 +309,9 @@ def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
             v = msg.get(src)
             if isinstance(v, int | float) and not isinstance(v, bool):
                 row[key] = kind(v)
+        sched = msg.get("sched")
+        if isinstance(sched, str) and sched:
+            row["sched"] = sched
         cpus = msg.get("cpus")
         if isinstance(cpus, list) and all(isinstance(c, int) and not isinstance(c, bool) for c in cpus):
             row["cpus"] = cpus

@@ -574,7 +574,7 @@ class Federate:
                 self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time,
                                       "cpu_s": round(time.process_time() - p0, 3),
                                       "main_cpu_s": round(time.thread_time() - m0, 3),
-                                      "nice": _niceness(), "cpus": _cpus()}))
+                                      "nice": _niceness(), "sched": _sched_class(), "cpus": _cpus()}))
                 self._await_ack(recorder=True)
             self.state = "finalized"
         finally:
@@ -1179,6 +1179,17 @@ def _niceness() -> int:
         return os.getpriority(os.PRIO_PROCESS, 0)  # this thread's on Linux
     except (AttributeError, OSError):
         return 0
+
+
+def _sched_class() -> str:
+    """This thread's Linux scheduling class ("normal", "idle", "batch", ...), "" where the OS does not say."""
+    try:
+        policy = os.sched_getscheduler(0)
+    except (AttributeError, OSError):
+        return ""
+    names = {getattr(os, f"SCHED_{n.upper()}", None): n for n in ("other", "batch", "idle", "fifo", "rr")}
+    name = names.get(policy, str(policy))
+    return "normal" if name == "other" else name
 
 
 def _key_sender(key: str) -> str:

@@ -146,6 +146,34 @@ def pin_threads(
             os.sched_setaffinity(0, {plan.own[name]})
 
 
+def recorder_idle(scenario: Scenario) -> bool:
+    """Whether the recorder's main thread goes to Linux's ``SCHED_IDLE`` class once the run starts
+    (scenario ``recorder_idle``, only for a niced recorder, not in parallel launches, where ``COSIM_CPU_PIN=0``).
+
+    Why: a task at nice 19 that has just been given a CPU keeps it for its time slice even when a nice-0 task
+    wakes (Linux's EEVDF scheduler protects the slice), so each batch the recorder woke up for could hold up a
+    federate of a ping-pong run by up to a few ms; a ``SCHED_IDLE`` thread is preempted at once. Measured on the
+    2-vCPU VM (alternating runs, docs/design.md): lockstep N = 4 +9.6 % -> about 0, two_area +25.5 -> +12.8 %.
+    Only the main thread: zenoh's threads keep the nice value, so the session's liveliness holds even when
+    CPU-bound work elsewhere leaves the idle class nothing (all threads idle lost the recorder that way).
+    """
+    return (
+        scenario.recorder_idle
+        and scenario.recorder_nice > 0
+        and hasattr(os, "SCHED_IDLE")
+        and os.environ.get(CPU_PIN_ENV, "1") != "0"
+    )
+
+
+def enter_idle_class() -> bool:
+    """Move this thread (Linux: per thread) to ``SCHED_IDLE``; False where refused or unsupported."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # type: ignore[attr-defined]
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
 def claim_own_cores(scenario: Scenario) -> list[Any] | None:
     """Claim this machine's ``own_core`` CPUs for one launch: the held lock files, [] when nothing is pinned,
     or None when another launch holds them (this one then runs unpinned, so that runs started side by side
@@ -209,6 +237,7 @@ def run_federate(
     lower_priority(spec.nice)
     plan = cpu_plan(scenario)
     pin_threads(plan, recorder=spec.kind == "recorder")
+    idle = spec.kind == "recorder" and recorder_idle(scenario)
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
     try:
@@ -224,6 +253,8 @@ def run_federate(
         ) as fed:
             def own_core() -> None:  # once started: zenoh's threads of every connection are on the shared CPUs
                 pin_threads(plan, name, main_only=True)
+                if idle:  # (after zenoh started its threads: they keep the nice value)
+                    enter_idle_class()
 
             prof_dir = os.environ.get("COSIM_PROFILE_DIR")
             if prof_dir:  # developer aid: per-federate cProfile dumps for bench/ profiles

@@ -137,6 +137,28 @@ def test_nice_and_cpu_reach_the_processes(tmp_path: Path) -> None:
     assert all(0.0 <= c["main_thread"] <= c["process"] + 0.01 for c in cpu.values()), cpu
 
 
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_the_recorders_main_thread_runs_in_the_idle_class_unless_told_or_launched_in_parallel(
+    tmp_path: Path,
+) -> None:
+    """`recorder_idle` (default on, with a niced recorder) puts the recorder's main thread in SCHED_IDLE once
+    the run starts, as its report shows; the federates stay normal. Off with ``recorder_idle: false``, with
+    ``recorder_nice: 0`` and in parallel launches (``cpu_pinning=False``, as `cosim sweep --jobs` > 1)."""
+    if os.sched_getscheduler(0) != os.SCHED_OTHER:
+        pytest.skip("this test process itself does not run in the normal class")
+    doc = counters_doc(stop_ms=20)
+    runs = {"default": (doc, {}), "off": ({**doc, "recorder_idle": False}, {}),
+            "nice0": ({**doc, "recorder_nice": 0}, {}), "parallel": (doc, {"cpu_pinning": False})}  # fmt: skip
+    seen = {}
+    for label, (d, kw) in runs.items():
+        res = launch_doc(d, tmp_path / label, **kw)
+        assert res.ok, (label, res.reason)
+        seen[label] = {name: row.get("sched") for name, row in res.cpu_s.items()}
+    assert seen["default"]["recorder"] == "idle", seen
+    assert {seen["default"][n] for n in "abcde"} == {"normal"}, seen
+    assert seen["off"]["recorder"] == seen["nice0"]["recorder"] == seen["parallel"]["recorder"] == "normal", seen
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
                     reason="own_core needs a second CPU to share")
 def test_own_core_gives_the_main_thread_a_cpu_and_the_rest_share_the_others(tmp_path: Path) -> None:
