@@ -156,6 +156,8 @@ def recorder_idle(scenario: Scenario) -> bool:
     2-vCPU VM (alternating runs, docs/design.md): lockstep N = 4 +9.6 % -> about 0, two_area +25.5 -> +12.8 %.
     Only the main thread: zenoh's threads keep the nice value, so the session's liveliness holds even when
     CPU-bound work elsewhere leaves the idle class nothing (all threads idle lost the recorder that way).
+    Threads the main thread starts afterwards inherit the class: cosim's receive-timeout watchdog, which only
+    wakes a wait whose deadline has passed.
     """
     return (
         scenario.recorder_idle
