@@ -153,7 +153,8 @@ def recorder_idle(scenario: Scenario) -> bool:
     Why: a task at nice 19 that has just been given a CPU keeps it for its time slice even when a nice-0 task
     wakes (Linux's EEVDF scheduler protects the slice), so each batch the recorder woke up for could hold up a
     federate of a ping-pong run by up to a few ms; a ``SCHED_IDLE`` thread is preempted at once. Measured on the
-    2-vCPU VM (alternating runs, docs/design.md): lockstep N = 4 +9.6 % -> about 0, two_area +25.5 -> +12.8 %.
+    2-vCPU VM (alternating rounds, two sets each, docs/design.md): lockstep N = 4 +5.9 / +9.6 % -> +2.6 / -9.9 %,
+    two_area +13.8 / +25.5 % -> +8.1 / +12.8 %.
     Only the main thread: zenoh's threads keep the nice value, so the session's liveliness holds even when
     CPU-bound work elsewhere leaves the idle class nothing (all threads idle lost the recorder that way).
     Threads the main thread starts afterwards inherit the class: cosim's receive-timeout watchdog, which only
@@ -167,13 +168,11 @@ def recorder_idle(scenario: Scenario) -> bool:
     )
 
 
-def enter_idle_class() -> bool:
-    """Move this thread (Linux: per thread) to ``SCHED_IDLE``; False where refused or unsupported."""
-    try:
+def enter_idle_class() -> None:
+    """Move this thread (Linux: per thread) to ``SCHED_IDLE``; where refused or unsupported it stays as it is
+    (the federate's report shows its class)."""
+    with contextlib.suppress(AttributeError, OSError):
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # type: ignore[attr-defined]
-    except (AttributeError, OSError):
-        return False
-    return True
 
 
 def claim_own_cores(scenario: Scenario) -> list[Any] | None:
@@ -253,9 +252,9 @@ def run_federate(
             timeout=scenario.timeout / SECOND,
             role=getattr(app, "role", "federate"),
         ) as fed:
-            def own_core() -> None:  # once started: zenoh's threads of every connection are on the shared CPUs
-                pin_threads(plan, name, main_only=True)
-                if idle:  # (after zenoh started its threads: they keep the nice value)
+            def on_executing() -> None:  # once started: zenoh's threads of every connection exist
+                pin_threads(plan, name, main_only=True)  # (they stay on the shared CPUs)
+                if idle:  # (they keep the nice value)
                     enter_idle_class()
 
             prof_dir = os.environ.get("COSIM_PROFILE_DIR")
@@ -263,13 +262,13 @@ def run_federate(
                 import cProfile
 
                 cProfile.runctx(
-                    "run_app(app, fed, own_core)",
+                    "run_app(app, fed, on_executing)",
                     globals(),
-                    {"run_app": run_app, "app": app, "fed": fed, "own_core": own_core},
+                    {"run_app": run_app, "app": app, "fed": fed, "on_executing": on_executing},
                     filename=str(Path(prof_dir) / f"{name}.prof"),
                 )
             else:
-                run_app(app, fed, own_core)
+                run_app(app, fed, on_executing)
     except FederateFailed as exc:
         print(f"cosim federate {name}: {exc}", file=sys.stderr)
         return 1
