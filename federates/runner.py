@@ -148,7 +148,8 @@ def pin_threads(
 
 def recorder_idle(scenario: Scenario) -> bool:
     """Whether the recorder's main thread goes to Linux's ``SCHED_IDLE`` class once the run starts
-    (scenario ``recorder_idle``, only for a niced recorder, not in parallel launches, where ``COSIM_CPU_PIN=0``).
+    (scenario ``recorder_idle``, opt-in since session 13, only for a niced recorder, not in parallel launches,
+    where ``COSIM_CPU_PIN=0``).
 
     Why: a task at nice 19 that has just been given a CPU keeps it for its time slice even when a nice-0 task
     wakes (Linux's EEVDF scheduler protects the slice), so each batch the recorder woke up for could hold up a
@@ -159,6 +160,9 @@ def recorder_idle(scenario: Scenario) -> bool:
     CPU-bound work elsewhere leaves the idle class nothing (all threads idle lost the recorder that way).
     Threads the main thread starts afterwards inherit the class: cosim's receive-timeout watchdog, which only
     wakes a wait whose deadline has passed.
+    Why opt-in: beside CPU-bound work elsewhere an idle-class thread gets almost no CPU, and every run waits
+    for its recorder at the end: the bus-security tests' two-area run beside two CPU hogs took 9-11 s with it against
+    2.5-7.6 s without (docs/design.md).
     """
     return (
         scenario.recorder_idle

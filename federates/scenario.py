@@ -94,12 +94,13 @@ class Scenario(BaseModel):
         description="CPU priority of the recorder (Unix nice, 0-19; default 19, the lowest: it is never waited for)",
     )
     recorder_idle: bool = Field(
-        default=True,
+        default=False,
         description="with recorder_nice > 0, run the recorder's main thread (the one that writes the log) in "
         "Linux's SCHED_IDLE class: it then leaves a CPU the moment a federate wakes, where at nice 19 a waking "
-        "federate can wait out the recorder's time slice (a few ms). Its zenoh threads keep recorder_nice, so "
-        "it stays connected on a loaded machine. Off where the OS has no SCHED_IDLE and in parallel launches "
-        "(COSIM_CPU_PIN=0, set by cosim sweep --jobs > 1), whose federates would starve it",
+        "federate can wait out the recorder's time slice (a few ms). Opt-in: beside CPU-bound work elsewhere "
+        "that thread gets almost no CPU, and a run ends only when its recorder has written everything "
+        "(docs/design.md). Off where the OS has no "
+        "SCHED_IDLE and in parallel launches (COSIM_CPU_PIN=0, set by cosim sweep --jobs > 1)",
     )
     federates: dict[str, FederateSpec] = Field(min_length=1)
     meta: dict[str, Any] = Field(default_factory=dict, description="free-form data for analysis and plots")

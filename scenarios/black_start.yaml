@@ -32,7 +32,7 @@ recorder_nice: 19         # CPU priority: the DAC agent (nice 10, below) yields 
                           # it was faster in 9 of 10 alternating pairs (2-core VM, median ~7.2 vs ~8.5 s). A niced
                           # recorder runs on the grid's CPU (own_core, below), so it works while the grid waits
                           # instead of beside it (recording +5 % instead of +15 %, docs/design.md "Recording").
-                          # 0 = normal priority. (SCHED_IDLE: starved under load, see docs/design.md.)
+                          # 0 = normal priority. (recorder_idle: true, opt-in: see docs/design.md.)
 meta:
   analysis:
     band_hz: [59.5, 60.5]     # same as the DAC's safe band below

@@ -138,25 +138,59 @@ def test_nice_and_cpu_reach_the_processes(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
-def test_the_recorders_main_thread_runs_in_the_idle_class_unless_told_or_launched_in_parallel(
+def test_the_recorders_main_thread_enters_the_idle_class_only_when_asked_and_not_in_parallel(
     tmp_path: Path,
 ) -> None:
-    """`recorder_idle` (default on, with a niced recorder) puts the recorder's main thread in SCHED_IDLE once
-    the run starts, as its report shows; the federates stay normal. Off with ``recorder_idle: false``, with
-    ``recorder_nice: 0`` and in parallel launches (``cpu_pinning=False``, as `cosim sweep --jobs` > 1)."""
+    """`recorder_idle: true` (opt-in, with a niced recorder) puts the recorder's main thread in SCHED_IDLE once
+    the run starts, as its report shows; the federates stay normal. By default it stays normal, and so it does
+    with ``recorder_nice: 0`` and in parallel launches (``cpu_pinning=False``, as `cosim sweep --jobs` > 1)."""
     if os.sched_getscheduler(0) != os.SCHED_OTHER:
         pytest.skip("this test process itself does not run in the normal class")
     doc = counters_doc(stop_ms=20)
-    runs = {"default": (doc, {}), "off": ({**doc, "recorder_idle": False}, {}),
-            "nice0": ({**doc, "recorder_nice": 0}, {}), "parallel": (doc, {"cpu_pinning": False})}  # fmt: skip
+    on = {**doc, "recorder_idle": True}
+    runs = {"default": (doc, {}), "on": (on, {}),
+            "nice0": ({**on, "recorder_nice": 0}, {}), "parallel": (on, {"cpu_pinning": False})}  # fmt: skip
     seen = {}
     for label, (d, kw) in runs.items():
         res = launch_doc(d, tmp_path / label, **kw)
         assert res.ok, (label, res.reason)
         seen[label] = {name: row.get("sched") for name, row in res.cpu_s.items()}
-    assert seen["default"]["recorder"] == "idle", seen
-    assert {seen["default"][n] for n in "abcde"} == {"normal"}, seen
-    assert seen["off"]["recorder"] == seen["nice0"]["recorder"] == seen["parallel"]["recorder"] == "normal", seen
+    assert seen["on"]["recorder"] == "idle", seen
+    assert {seen["on"][n] for n in "abcde"} == {"normal"}, seen
+    assert seen["default"]["recorder"] == seen["nice0"]["recorder"] == seen["parallel"]["recorder"] == "normal", seen
+
+
+def test_the_recorder_runs_the_on_executing_hook_only_once_it_has_joined(tmp_path: Path) -> None:
+    """`cosim federate` moves the recorder's main thread into the idle class (and pins threads) in that hook.
+    Run before the recorder had joined, beside two CPU hogs the idle recorder took longer to join than the
+    others waited for the plan, and runs aborted with a federate "disappeared" (session 13)."""
+    from federates.apps.base import run_app
+    from federates.runner import build_app
+    from federates.scenario import parse_scenario
+
+    events: list[str] = []
+
+    class Stop(Exception):
+        pass
+
+    class JoiningFederate:  # just what the recorder touches until it reads the plan
+        name, run_id = "recorder", "hook"
+
+        def enter_initializing_mode(self) -> None:
+            events.append("joined")
+
+        @property
+        def plan(self) -> dict[str, Any]:
+            events.append("plan read")
+            raise Stop
+
+        def interrupt(self) -> None:
+            pass
+
+    app = build_app(parse_scenario(counters_doc()), "recorder", tmp_path)
+    with pytest.raises(Stop):
+        run_app(app, JoiningFederate(), lambda: events.append("on_executing"))  # type: ignore[arg-type]
+    assert events == ["joined", "on_executing", "plan read"]
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,

@@ -58,9 +58,9 @@ def run_app(app: App, fed: Federate, on_executing: Callable[[], None] | None = N
     ``own_core`` federate's main thread there, after zenoh has started the threads of every connection).
     """
     if getattr(app, "custom_loop", False):
-        if on_executing is not None:
-            on_executing()
-        app.run(fed)  # type: ignore[attr-defined]
+        # (such an app calls ``on_executing`` itself once it has joined: before, in the idle class beside CPU
+        # hogs, the recorder took longer to join than the others waited for the plan)
+        app.run(fed, on_executing)  # type: ignore[attr-defined]
         return
     ok = False
     try:

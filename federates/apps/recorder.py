@@ -38,6 +38,7 @@ import resource
 import signal
 import threading
 import time
+from collections.abc import Callable
 from importlib import metadata as md
 from typing import TYPE_CHECKING, Any, ClassVar, Final
 
@@ -110,7 +111,8 @@ class Recorder(App):
     role: ClassVar[str] = "recorder"
     custom_loop: ClassVar[bool] = True
 
-    def run(self, fed: Federate) -> None:
+    def run(self, fed: Federate, on_started: Callable[[], None] | None = None) -> None:
+        """Join, then write what `Federate.record_bursts` releases; ``on_started`` runs once the plan is in."""
         from ..mcaplog import TIME_ORDERED, McapLog, schema_for
         from ..recbatch import recorder_topics
 
@@ -120,6 +122,8 @@ class Recorder(App):
         time_schema, msg_schema = schema_for(TimeRecord), schema_for(MessageRecord)
         sec_schema = schema_for(SecurityEvent)
         fed.enter_initializing_mode()
+        if on_started is not None:
+            on_started()
         cpu_start = _cpu_s()
         path = self.out_dir / "run.mcap"
         log = McapLog(
