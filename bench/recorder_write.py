@@ -4,10 +4,10 @@
 
 Rebuilds every federate's frames (values, targeted messages, time record, security events per step) from a
 recorded run and times the three stages of the recorder's path (federates.recbatch) per recorded message:
-the senders encoding them as batches of 256 frames (`BatchWriter`: NUL-separated texts, channel ids, frame
-columns), the recorder's federate core checking them (`decode_batch`), and the recorder app writing them in
-recording order, 256 frames per call (`federates.apps.recorder.write_burst`: ordering, headers and
-interleaving in `assemble`, then `McapLog.append_records` with chunking, compression, index and summary).
+the senders encoding them as batches of 256 frames (`BatchWriter`: texts after 31-byte slots, their sizes,
+channel ids, frame columns), the recorder's federate core checking them (`decode_batch`), and the recorder app
+writing them in recording order, 256 frames per call (`federates.apps.recorder.write_burst`: ordering, copying and
+headers in `assemble`, then `McapLog.append_records` with chunking, compression, index and summary).
 The bus is not included. Prints µs per message (best and median of the repeats: the machine is shared).
 """
 

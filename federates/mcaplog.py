@@ -237,7 +237,7 @@ class _ChunkSink:
 
     def __init__(self, builder: Any, stats: Any) -> None:
         self.builder, self.stats = builder, stats
-        self.parts: list[bytes] = []  # the pending message records (header, data, ... or runs of whole records)
+        self.parts: list[bytes | memoryview] = []  # pending message records (header, data, ... or runs of records)
         self.n = 0  # pending messages
         self.index: dict[int, list[int]] = {}  # channel id -> log_time, offset, ... of the pending messages
         # (channel ids, log times, offsets) of pending messages added as runs of records (append_records)
@@ -592,7 +592,7 @@ class McapLog:
             self.flush()
         return (len(parts) - n) // 2
 
-    def append_records(self, records: bytes, scan: MessageRecords) -> int:
+    def append_records(self, records: bytes | memoryview, scan: MessageRecords) -> int:
         """Append MCAP Message records built elsewhere: ``records``, with ``scan`` saying where each one is
         (`federates.recbatch.assemble` gives both; `federates.mcaprecords.scan_message_records` checks others).
 

@@ -3,31 +3,32 @@
 Every federate sends the recorder all it does, step by step, batched (at most ``RECORDER_BATCH_FRAMES`` frames
 or ``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`). Per frame the sender appends its messages'
 JSON texts and channel ids in bulk (C-level work per message; `BatchWriter.add`): both ends number the
-log's channels from the run plan (`recorder_topics`). The recorder, the one process that handles every message
-of the run, checks a batch with a few numpy operations (`decode_batch`), orders the frames that became safe
-with one ``lexsort``, builds all their Message records' headers in one numpy array and interleaves them with
-the texts by C-level list operations (`assemble`); whole runs of records then go into the open chunk
-(`federates.mcaplog.McapLog.append_records`). No Python bytecode runs per message on either end.
+log's channels from the run plan (`recorder_topics`). The sender joins the texts with a 31-byte NUL slot before
+each one, the size of an MCAP Message record's fixed part, so the text region of a batch is already laid out
+as the batch's Message records. The recorder, the one process that handles every message of the run, checks a
+batch and writes every record's header into its slot with a few numpy operations (`decode_batch`); it then
+orders the frames that became safe with one ``lexsort`` and copies them as byte ranges, one per run of
+consecutive frames of one batch (`assemble`), into the open chunk (`federates.mcaplog.McapLog.append_records`).
+No Python bytecode runs per message on either end, and no Python object is made per message at the recorder.
 
 Layout of a batch (little-endian)::
 
-    magic b"\x00CRB2" | src length u16 | seq u64 | end u8 | frames n u32 | messages m u32 | text bytes u32
+    magic b"\x00CRB3" | src length u16 | seq u64 | end u8 | frames n u32 | messages m u32 | text bytes u32
     | src (UTF-8)
     | t i64[n] | next i64[n] | wall clock i64[n] | messages per frame u32[n] | flags u8[n] (1: final)
-    | channel ids u16[m] | the m JSON texts (UTF-8), separated by NUL bytes
+    | channel ids u16[m] | text sizes u32[m] (UTF-8 bytes) | the m JSON texts, each after 31 NUL bytes
 
-JSON text never holds a NUL byte (control characters are escaped), so splitting at NUL, a C-level operation,
-gives the recorder each message. The leading NUL makes a batch impossible to mistake for a JSON message. A
-batch that fails a check is dropped as malformed (the next one then shows a gap, which is fatal): counts that
-do not add up, a channel that is not the sender's, frames out of time order or promising a time before their
-own.
+The sizes say where the slots are (a ``len`` per text at the sender, which checks that the joined texts are ASCII
+in O(1); otherwise it encodes each). The leading NUL makes a batch impossible to mistake for a JSON message. A
+batch that fails a check is dropped as malformed (the next one then shows a gap, which is fatal): sizes or counts
+that do not add up, a slot that is not NUL, a channel that is not the sender's, frames out of time order or
+promising a time before their own.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
-import operator
 import struct
 import sys
 from array import array
@@ -37,6 +38,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import orjson
+from numpy.lib.stride_tricks import sliding_window_view
 
 from .mcaprecords import HEAD_DTYPE, MESSAGE_RECORD_OVERHEAD, OP_MESSAGE, MessageRecords
 
@@ -55,11 +57,12 @@ __all__ = [
     "sender_channels",
 ]
 
-MAGIC = b"\x00CRB2"
+MAGIC = b"\x00CRB3"
 _HEAD = struct.Struct("<5sHQBIII")  # magic, len(src), seq, end, frames, messages, bytes of text
 _BIG_ENDIAN = sys.byteorder == "big"
 _FRAME_BYTES = 8 + 8 + 8 + 4 + 1  # t, next, wall, messages, flags
 _UNIFORM_MAX_VALUES = 16  # BatchWriter.encode
+_SLOT = "\x00" * MESSAGE_RECORD_OVERHEAD  # before each text: where the recorder writes its record's header
 for _code, _size in (("q", 8), ("I", 4), ("H", 2), ("B", 1)):  # array's type codes map to these sizes on every platform
     if array(_code).itemsize != _size:  # pragma: no cover
         raise ImportError(f"array('{_code}') is {array(_code).itemsize} bytes here, not {_size}")
@@ -226,22 +229,26 @@ class BatchWriter:
         return self._layout(seq, end, texts, cols)
 
     def _layout(self, seq: int, end: bool, texts: list[str], cols: list[array[int]]) -> bytes:
-        # (JSON text never holds a NUL, control characters are escaped; one that does makes the recorder find
-        # more texts than messages and drop the batch, which ends the run naming this federate)
-        data = "\x00".join(texts).encode()
+        # (the sizes frame the texts; a slot is where the recorder writes that record's header. ``isascii`` is O(1)
+        # on CPython, and JSON from json.dumps is ASCII)
+        joined = _SLOT.join(texts)
+        data = (_SLOT + joined).encode() if texts else b""
+        lengths = map(len, texts) if joined.isascii() else map(len, map(str.encode, texts))
+        sizes = np.fromiter(lengths, "<u4", len(texts))  # (little-endian on every platform)
         if _BIG_ENDIAN:  # pragma: no cover
             for c in cols:
                 c.byteswap()
         src = self._src.encode()
         head = _HEAD.pack(MAGIC, len(src), seq, 1 if end else 0, len(cols[0]), len(texts), len(data))
-        return b"".join([head, src, *(c.tobytes() for c in cols), data])
+        return b"".join([head, src, *(c.tobytes() for c in cols), sizes.tobytes(), data])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
 class RecordBatch:
     """A checked batch. Per frame ``i``: ``t[i]``, ``next[i]``, ``fin[i]``; its messages are numbers
-    ``first[i]`` to ``first[i + 1]`` of ``texts`` (their JSON) and of the per-message arrays, of which
-    ``counted[i]`` are values or targeted messages."""
+    ``first[i]`` to ``first[i + 1]`` of the per-message arrays, of which ``counted[i]`` are values or targeted
+    messages. ``records`` holds the batch's MCAP Message records, their headers not yet written (`assemble` writes
+    them), frame ``i``'s from byte ``frame_at[i]`` to ``frame_at[i + 1]``."""
 
     src: str
     seq: int
@@ -252,7 +259,9 @@ class RecordBatch:
     fin: list[bool]
     first: list[int]
     counted: list[int]
-    texts: list[bytes]  # per message
+    records: np.ndarray  # uint8: the batch's Message records, in order, their headers' slots still NUL
+    rec_at: np.ndarray  # int64 per message: where its record starts in ``records``
+    frame_at: np.ndarray  # int64 per frame and one more: where its records start (the last: their end)
     nrec: np.ndarray  # int64 per frame: its messages
     t_arr: np.ndarray  # int64 per frame
     walls: np.ndarray  # int64 per frame: the sender's wall clock, ns (its messages' publish time)
@@ -266,6 +275,11 @@ class RecordBatch:
     def log_times(self) -> np.ndarray:
         """uint64 per message: its frame's time (initial values, before t = 0, are logged at 0)."""
         return np.repeat(np.maximum(self.t_arr, 0), self.nrec).astype(np.uint64)
+
+    def text(self, k: int) -> bytes:
+        """Message ``k``'s JSON."""
+        at = int(self.rec_at[k]) + MESSAGE_RECORD_OVERHEAD
+        return self.records[at : at + int(self.sizes[k])].tobytes()
 
 
 @dataclass(frozen=True, slots=True)
@@ -300,8 +314,8 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
         return "recorder batch too short or without its magic"
     _, slen, seq, end, n, m, nbytes = _HEAD.unpack_from(payload)
     pos = _HEAD.size + slen
-    fixed = pos + n * _FRAME_BYTES + m * 2
-    if fixed + nbytes != len(payload) or end > 1:
+    fixed = pos + n * _FRAME_BYTES + m * 6
+    if fixed + nbytes != len(payload) or end > 1 or (nbytes > 0) != (m > 0):
         return "recorder batch with a malformed header"
     try:
         src = payload[_HEAD.size : pos].decode()
@@ -314,9 +328,15 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
     nrec = np.frombuffer(payload, "<u4", n, pos + 24 * n).astype(np.int64)
     flags = np.frombuffer(payload, "u1", n, pos + 28 * n)
     chans = np.frombuffer(payload, "<u2", m, pos + 29 * n).astype(np.int64)
-    texts = payload[fixed:].split(b"\x00") if m or nbytes else []
-    if len(texts) != m:
-        return f"recorder batch with {len(texts)} message texts for {m} messages (a NUL inside one: not JSON)"
+    sizes = np.frombuffer(payload, "<u4", m, pos + 29 * n + 2 * m).astype(np.int64)
+    text = np.frombuffer(payload, np.uint8, nbytes, fixed)
+    frame_at = np.empty(m + 1, dtype=np.int64)  # (first per message: where each record starts, and the end)
+    frame_at[0] = 0
+    np.cumsum(sizes + MESSAGE_RECORD_OVERHEAD, out=frame_at[1:])
+    rec_at = frame_at[:m]
+    if m and (int(frame_at[m]) != nbytes or int(sizes.min()) < 1
+              or text[rec_at].any() or text[rec_at + (MESSAGE_RECORD_OVERHEAD - 1)].any()):  # fmt: skip
+        return "recorder batch whose text sizes do not match its texts (each after a slot of 31 NUL bytes)"
     first = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(nrec, out=first[1:])
     if int(first[-1]) != m or (n and int(nrec.min()) < 1) or (n and int(flags.max()) > 1):
@@ -328,7 +348,7 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
     counted = np.add.reduceat(tables.counted[chans].astype(np.int64), first[:-1]).tolist() if n else []
     return RecordBatch(
         src, seq, bool(end), payload, t.tolist(), nxt.tolist(), (flags == 1).tolist(), first.tolist(), counted,
-        texts, nrec, t, walls, np.fromiter(map(len, texts), dtype=np.int64, count=m), chans,
+        text, rec_at, frame_at[first], nrec, t, walls, sizes, chans,
     )  # fmt: skip
 
 
@@ -353,7 +373,7 @@ class BatchFrame(NamedTuple):
         """``(channel id, JSON bytes)`` of its messages, in order (for tools and tests; the recorder copies
         whole runs of records instead)."""
         b, i = self.batch, self.i
-        return [(int(b.chans[k]), b.texts[k]) for k in range(b.first[i], b.first[i + 1])]
+        return [(int(b.chans[k]), b.text(k)) for k in range(b.first[i], b.first[i + 1])]
 
 
 #: frames ``i`` to ``j`` (exclusive) of one batch of sender ``src``
@@ -373,21 +393,23 @@ def _by_time_src(item: tuple[int, str, int, BatchFrame]) -> tuple[int, str, int]
     return item[0], item[1], item[2]
 
 
-def assemble(segments: list[Segment]) -> tuple[bytes, MessageRecords, int]:
+def assemble(segments: list[Segment]) -> tuple[memoryview, MessageRecords, int]:
     """The Message records of a run of segments in (time, sender, stream) order, ready for
     `McapLog.append_records`: ``(records, where they are, values and messages among them)``.
 
-    Vectorised: the frames are ordered with one ``lexsort``, the messages' fields gathered with one index
-    array and all headers packed in one numpy array; headers and texts are interleaved by C-level list
-    operations and one ``bytes.join``. A sender's segments must come in stream order.
+    Vectorised: the frames are ordered with one ``lexsort``; their records are copied as byte ranges, one per run
+    of consecutive frames of one batch, with one ``join``, and all headers are written into their slots with one
+    numpy assignment. A sender's segments must come in stream order.
     """
     if len(segments) == 1:
         _, b, i, j = segments[0]
         lo, hi = b.first[i], b.first[j]
-        texts = b.texts[lo:hi]
+        start = int(b.frame_at[i])
+        buf = bytearray(memoryview(b.records)[start : int(b.frame_at[j])])
+        offsets = b.rec_at[lo:hi] - start
         sizes, chans, nrec = b.sizes[lo:hi], b.chans[lo:hi], b.nrec[i:j]
         times = np.repeat(np.maximum(b.t_arr[i:j], 0), nrec).astype(np.uint64)
-        walls = np.repeat(b.walls[i:j], nrec)  # (cast to uint64 by the assignment below)
+        walls = np.repeat(b.walls[i:j], nrec)
         count = sum(b.counted[i:j])
     else:
         rank = {src: r for r, src in enumerate(sorted({s[0] for s in segments}))}
@@ -400,18 +422,27 @@ def assemble(segments: list[Segment]) -> tuple[bytes, MessageRecords, int]:
         ridx = np.repeat(rec_at - (np.cumsum(nrec_o) - nrec_o), nrec_o) + np.arange(int(nrec.sum()))
         sizes, chans = (np.concatenate([getattr(b, f)[b.first[i] : b.first[j]] for _, b, i, j in segments])[ridx]
                         for f in ("sizes", "chans"))  # fmt: skip
-        walls_f = np.concatenate([b.walls[i:j] for _, b, i, j in segments])
         times = np.repeat(np.maximum(t[order], 0), nrec_o).astype(np.uint64)  # per frame, in the output order
-        walls = np.repeat(walls_f[order], nrec_o)
-        src_texts = [x for _, b, i, j in segments for x in b.texts[b.first[i] : b.first[j]]]
-        texts = list(operator.itemgetter(*ridx.tolist())(src_texts)) if len(ridx) > 1 else src_texts
+        walls = np.repeat(np.concatenate([b.walls[i:j] for _, b, i, j in segments])[order], nrec_o)
+        # each frame's bytes (segment, start, end) in the output order; runs of consecutive frames of one segment
+        # become one range
+        seg = np.concatenate([np.full(j - i, k) for k, (_, _, i, j) in enumerate(segments)])[order]
+        fa = np.concatenate([b.frame_at[i:j] for _, b, i, j in segments])[order]
+        fe = np.concatenate([b.frame_at[i + 1 : j + 1] for _, b, i, j in segments])[order]
+        cut = np.ones(len(order), dtype=bool)
+        cut[1:] = (seg[1:] != seg[:-1]) | (fa[1:] != fe[:-1])
+        starts = np.flatnonzero(cut)
+        ends = np.append(starts[1:], len(order)) - 1
+        views = [memoryview(b.records) for _, b, _, _ in segments]
+        buf = bytearray().join([views[k][x:y] for k, x, y in zip(seg[starts].tolist(), fa[starts].tolist(),
+                                                                 fe[ends].tolist(), strict=True)])  # fmt: skip
         count = sum(sum(b.counted[i:j]) for _, b, i, j in segments)
-    m = len(texts)
+        lengths = sizes + MESSAGE_RECORD_OVERHEAD
+        offsets = np.cumsum(lengths) - lengths
+    m = len(sizes)
     heads = np.empty(m, dtype=HEAD_DTYPE)
     heads["op"], heads["len"], heads["channel"], heads["seq"] = OP_MESSAGE, sizes + 22, chans, 0
     heads["log_time"], heads["publish"] = times, walls
-    parts: list[bytes] = [b""] * (2 * m)
-    parts[0::2] = np.frombuffer(heads.tobytes(), dtype=f"V{MESSAGE_RECORD_OVERHEAD}").tolist()
-    parts[1::2] = texts
-    lengths = sizes + MESSAGE_RECORD_OVERHEAD
-    return b"".join(parts), MessageRecords(np.cumsum(lengths) - lengths, lengths, chans, times), count
+    slots = sliding_window_view(np.frombuffer(buf, np.uint8), MESSAGE_RECORD_OVERHEAD, writeable=True)
+    slots[offsets] = heads.view(np.uint8).reshape(m, MESSAGE_RECORD_OVERHEAD)  # (the slots do not overlap)
+    return memoryview(buf), MessageRecords(offsets, sizes + MESSAGE_RECORD_OVERHEAD, chans, times), count

@@ -62,9 +62,10 @@ def test_assemble_orders_frames_like_a_plain_sort(streams: dict[str, list[Any]],
     assert got == expected
 
 
-def test_batch_writer_keeps_frames_whole_and_refuses_nul() -> None:
+def test_batch_writer_keeps_frames_whole_and_frames_texts_by_size() -> None:
     """A frame goes into the batch with one append (so SIGINT in the sender's loop cannot leave half of one),
-    `clear` starts a new batch, and a text with a NUL (not JSON, and the separator) makes the batch malformed."""
+    `clear` starts a new batch, texts are framed by their UTF-8 sizes (non-ASCII ones too), and a batch whose
+    sizes do not match its texts' slots is malformed."""
     w = BatchWriter("a", IDS["a"])
     w.add(0, 1, 5, {"x": '{"value":0}'})
     w.add(1, 2, 6, None, msgs=[("ep", "b/in", '{"k":1}')], security=['{"issue":"x"}'])
@@ -78,10 +79,17 @@ def test_batch_writer_keeps_frames_whole_and_refuses_nul() -> None:
     ]  # fmt: skip
     w.clear()
     assert len(w) == 0
-    w.add(2, 3, 7, {"x": '"a\x00b"'})
-    problem = decode_batch(w.encode(4), TABLES)
-    assert isinstance(problem, str) and "NUL" in problem, problem
-
+    w.add(2, 3, 7, {"x": '{"name":"Tübingen ⚡"}'})
+    b = decode_batch(w.encode(4), TABLES)
+    assert not isinstance(b, str), b
+    assert burst_frames([("a", b, 0, 1)])[0][1].records()[0] == (1, '{"name":"Tübingen ⚡"}'.encode())
+    raw = w.encode(5)
+    assert b.sizes.tolist() == [24, 22]  # (UTF-8 bytes, not characters)
+    sizes_at = len(raw) - int(b.frame_at[-1]) - 2 * 4  # the two sizes, before the text region
+    for bad in ((23, 23), (25, 21), (24, 21)):  # a byte moved from one text to the other, or sizes not adding up
+        tampered = raw[:sizes_at] + np.array(bad, dtype="<u4").tobytes() + raw[sizes_at + 8 :]
+        problem = decode_batch(tampered, TABLES)
+        assert isinstance(problem, str) and "sizes" in problem, (bad, problem)
 
 
 # a frame: its values (None: none published), targeted messages, security events
