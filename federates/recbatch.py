@@ -5,11 +5,12 @@ or ``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`). Per frame the se
 JSON texts and channel ids in bulk (C-level work per message; `BatchWriter.add`): both ends number the
 log's channels from the run plan (`recorder_topics`). The sender joins the texts with a 31-byte NUL slot before
 each one, the size of an MCAP Message record's fixed part, so the text region of a batch is already laid out
-as the batch's Message records. The recorder, the one process that handles every message of the run, checks a
-batch and writes every record's header into its slot with a few numpy operations (`decode_batch`); it then
-orders the frames that became safe with one ``lexsort`` and copies them as byte ranges, one per run of
-consecutive frames of one batch (`assemble`), into the open chunk (`federates.mcaplog.McapLog.append_records`).
-No Python bytecode runs per message on either end, and no Python object is made per message at the recorder.
+as the batch's Message records with blank headers. The recorder, the one process that handles every message of
+the run, checks a batch with a few numpy operations (`decode_batch`); it then orders the frames that became safe
+with one ``lexsort``, copies them as byte ranges, one per run of consecutive frames of one batch, and writes all
+their headers into the slots with one numpy assignment (`assemble`); the run of records goes into the open chunk
+(`federates.mcaplog.McapLog.append_records`). No Python bytecode runs per message on either end, and no Python
+object is made per message at the recorder.
 
 Layout of a batch (little-endian)::
 
@@ -306,8 +307,9 @@ def sender_channels(ids: Mapping[str, Mapping[str, int]]) -> dict[str, SenderCha
 def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> RecordBatch | str:
     """Parse and check a batch; ``allowed`` is `sender_channels` (who may write which channel). A problem: str.
 
-    Checked: the counts add up, every message is on one of the sender's own channels, frames are in time order
-    and promise no time before their own. The message texts are not parsed (the sender's publications
+    Checked: the counts and the texts' sizes add up, each text comes after a NUL slot (its first and last byte
+    checked), every message is on one of the sender's own channels, frames are in time order and promise no
+    time before their own. The message texts are not parsed (the sender's publications
     validated them; the old JSON batches were trusted the same way).
     """
     if len(payload) < _HEAD.size or not payload.startswith(MAGIC):
@@ -330,11 +332,11 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
     chans = np.frombuffer(payload, "<u2", m, pos + 29 * n).astype(np.int64)
     sizes = np.frombuffer(payload, "<u4", m, pos + 29 * n + 2 * m).astype(np.int64)
     text = np.frombuffer(payload, np.uint8, nbytes, fixed)
-    frame_at = np.empty(m + 1, dtype=np.int64)  # (first per message: where each record starts, and the end)
-    frame_at[0] = 0
-    np.cumsum(sizes + MESSAGE_RECORD_OVERHEAD, out=frame_at[1:])
-    rec_at = frame_at[:m]
-    if m and (int(frame_at[m]) != nbytes or int(sizes.min()) < 1
+    bounds = np.empty(m + 1, dtype=np.int64)  # where each record starts, and where the last one ends
+    bounds[0] = 0
+    np.cumsum(sizes + MESSAGE_RECORD_OVERHEAD, out=bounds[1:])
+    rec_at = bounds[:m]
+    if m and (int(bounds[m]) != nbytes or int(sizes.min()) < 1
               or text[rec_at].any() or text[rec_at + (MESSAGE_RECORD_OVERHEAD - 1)].any()):  # fmt: skip
         return "recorder batch whose text sizes do not match its texts (each after a slot of 31 NUL bytes)"
     first = np.zeros(n + 1, dtype=np.int64)
@@ -348,7 +350,7 @@ def decode_batch(payload: bytes, allowed: Mapping[str, SenderChannels]) -> Recor
     counted = np.add.reduceat(tables.counted[chans].astype(np.int64), first[:-1]).tolist() if n else []
     return RecordBatch(
         src, seq, bool(end), payload, t.tolist(), nxt.tolist(), (flags == 1).tolist(), first.tolist(), counted,
-        text, rec_at, frame_at[first], nrec, t, walls, sizes, chans,
+        text, rec_at, bounds[first], nrec, t, walls, sizes, chans,
     )  # fmt: skip
 
 
