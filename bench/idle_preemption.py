@@ -1,17 +1,22 @@
-"""Why the recorder's main thread runs in SCHED_IDLE: how long a ping-pong waits for a low-priority neighbour.
+"""How long a ping-pong waits for a low-priority neighbour: at nice 19, with a short time slice, in SCHED_IDLE.
 
     python bench/idle_preemption.py [--rounds 3] [--steps 6000]
 
 Linux only, two CPUs or more. A ping-pong like a lockstep run's: process A on CPU 0 computes 0.3 ms, sends a
 byte to process B on CPU 1, which computes 0.2 ms and answers; A waits for the answer (it sleeps, then wakes).
 Beside A on CPU 0 runs a "recorder": 3 ms of work every 20 ms, as a nice-19 task, as a SCHED_IDLE task, or not
-at all. Reported per mode (median over the rounds, modes alternating): A's wall time, its time runnable but
-waiting for the CPU (``/proc/.../schedstat``), and the wall time against the run without a neighbour.
+at all; or as a nice-19 task with the shortest time slice Linux (6.12+) allows, 0.1 ms, what a niced
+recorder asks for since session 13 (`federates.sched`). Reported per mode (median over the rounds, modes
+alternating): A's wall time, its time runnable but waiting for the CPU (``/proc/.../schedstat``), and the
+wall time against the run without a neighbour.
 
 At nice 19 a neighbour that has just been given the CPU keeps it for its protected time slice when A wakes
 (EEVDF's run-to-parity), so A waits; a SCHED_IDLE neighbour is preempted at once. Measured on the 2-vCPU
 development VM (kernel 6.18): nice 19 +5 % wall (A runnable but waiting 0.16-0.18 s in 3.4 s), SCHED_IDLE
 +0 % (0.006 s). This is the cost the recorder's batches put on a ping-pong run at nice 19 (docs/design.md).
+Session 13, 5 rounds: nice 19 +3.1 % (waiting 0.142 s in 3.3 s), nice 19 with the 0.1 ms slice +0.6 %
+(0.051 s), SCHED_IDLE -2.0 % (0.009 s). The idle class is opt-in since then (it starves under load), and the
+short slice is the default for a niced recorder.
 """
 
 from __future__ import annotations
@@ -22,8 +27,13 @@ import statistics
 import sys
 import threading
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from federates.sched import set_time_slice
 
 WORK_S, EVERY_S = 0.003, 0.02  # the neighbour's bursts
+SHORT_SLICE_NS = 100_000  # the shortest slice Linux allows
 A_S, B_S = 0.0003, 0.0002  # the ping-pong's compute per step on each side
 
 
@@ -39,6 +49,8 @@ def _neighbour(mode: str) -> None:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     else:
         os.setpriority(os.PRIO_PROCESS, 0, 19)
+        if mode == "nice19-short" and not set_time_slice(SHORT_SLICE_NS):
+            raise SystemExit("this kernel refused a time slice (needs Linux 6.12+)")
     while True:
         time.sleep(EVERY_S)
         _spin(WORK_S)
@@ -51,7 +63,8 @@ def _schedstat() -> tuple[int, int]:
 
 
 def one(mode: str, steps: int) -> tuple[float, float]:
-    """(wall s, runnable-but-waiting s) of A's ping-pong with the given neighbour ("none", "nice19", "idle")."""
+    """(wall s, runnable-but-waiting s) of A's ping-pong with the given neighbour ("none", "nice19",
+    "nice19-short": nice 19 with the shortest time slice, "idle")."""
     children = []
     if mode != "none":
         pid = os.fork()
@@ -95,7 +108,7 @@ def main() -> None:
     args = ap.parse_args()
     if not hasattr(os, "SCHED_IDLE") or len(os.sched_getaffinity(0)) < 2 or not {0, 1} <= os.sched_getaffinity(0):
         raise SystemExit("needs Linux and CPUs 0 and 1")
-    res: dict[str, list[tuple[float, float]]] = {m: [] for m in ("none", "nice19", "idle")}
+    res: dict[str, list[tuple[float, float]]] = {m: [] for m in ("none", "nice19", "nice19-short", "idle")}
     for r in range(args.rounds):
         for mode in res if r % 2 == 0 else reversed(list(res)):
             res[mode].append(one(mode, args.steps))

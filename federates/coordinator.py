@@ -299,12 +299,13 @@ class Coordinator:
 
 
 def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """CPU seconds, nice value, main thread's scheduling class and CPUs per federate from their "done"
-    messages; malformed values are left out."""
+    """CPU seconds, nice value, main thread's scheduling class, time slice (Linux 6.12+) and CPUs per
+    federate from their "done" messages; malformed values are left out."""
     out: dict[str, Any] = {}
     for name, msg in done.items():
         row: dict[str, Any] = {}
-        fields = (("process", "cpu_s", float), ("main_thread", "main_cpu_s", float), ("nice", "nice", int))
+        fields = (("process", "cpu_s", float), ("main_thread", "main_cpu_s", float), ("nice", "nice", int),
+                  ("slice_us", "slice_us", float))
         for key, src, kind in fields:
             v = msg.get(src)
             if isinstance(v, int | float) and not isinstance(v, bool):

@@ -56,6 +56,7 @@ from .recbatch import (
     decode_batch,
     sender_channels,
 )
+from .sched import time_slice_ns
 from .timing import INIT, MS, NEVER, TimeGrid, format_time
 from .transport import Transport
 
@@ -574,7 +575,8 @@ class Federate:
                 self._ctl.put(encode({"k": "done", "name": self.name, "status": status, "t": self.time,
                                       "cpu_s": round(time.process_time() - p0, 3),
                                       "main_cpu_s": round(time.thread_time() - m0, 3),
-                                      "nice": _niceness(), "sched": _sched_class(), "cpus": _cpus()}))
+                                      "nice": _niceness(), "sched": _sched_class(), "cpus": _cpus(),
+                                      "slice_us": time_slice_ns() / 1000}))
                 self._await_ack(recorder=True)
             self.state = "finalized"
         finally:

@@ -27,6 +27,7 @@ from typing import Any
 
 from .errors import CosimError, FederateFailed, ScenarioError
 from .scenario import Scenario, parse_scenario, read_document
+from .sched import RECORDER_SLICE_NS, set_time_slice
 from .timing import SECOND, format_time
 
 __all__ = ["LaunchResult", "launch", "run_coordinator", "run_federate"]
@@ -179,6 +180,21 @@ def enter_idle_class() -> None:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # type: ignore[attr-defined]
 
 
+def shorten_slices(slice_ns: int) -> int:
+    """`set_time_slice` for every thread of this process in the normal class; how many took it."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return 0
+    normal = getattr(os, "SCHED_OTHER", 0)
+    done = 0
+    for tid in tids:
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            if os.sched_getscheduler(tid) == normal and set_time_slice(slice_ns, tid):
+                done += 1
+    return done
+
+
 def claim_own_cores(scenario: Scenario) -> list[Any] | None:
     """Claim this machine's ``own_core`` CPUs for one launch: the held lock files, [] when nothing is pinned,
     or None when another launch holds them (this one then runs unpinned, so that runs started side by side
@@ -243,6 +259,7 @@ def run_federate(
     plan = cpu_plan(scenario)
     pin_threads(plan, recorder=spec.kind == "recorder")
     idle = spec.kind == "recorder" and recorder_idle(scenario)
+    short = spec.kind == "recorder" and spec.nice > 0 and not idle
     _install_signal_handlers()
     transport = ZenohTransport(ZenohConfig(mode=mode, connect=tuple(connect), listen=tuple(listen)))
     try:
@@ -260,6 +277,8 @@ def run_federate(
                 pin_threads(plan, name, main_only=True)  # (they stay on the shared CPUs)
                 if idle:  # (they keep the nice value)
                     enter_idle_class()
+                elif short:  # (all its threads: zenoh's wake for every batch too)
+                    shorten_slices(RECORDER_SLICE_NS)
 
             prof_dir = os.environ.get("COSIM_PROFILE_DIR")
             if prof_dir:  # developer aid: per-federate cProfile dumps for bench/ profiles

@@ -91,7 +91,9 @@ class Scenario(BaseModel):
         default=19,
         ge=0,
         le=19,
-        description="CPU priority of the recorder (Unix nice, 0-19; default 19, the lowest: it is never waited for)",
+        description="CPU priority of the recorder (Unix nice, 0-19; default 19, the lowest: it is never waited for "
+        "until the end). A niced recorder also asks Linux (6.12+) for the shortest time slice, 0.1 ms, so that a "
+        "federate waking beside it waits at most that long",
     )
     recorder_idle: bool = Field(
         default=False,

@@ -12,6 +12,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ import pytest
 from conftest import launch_doc
 
 from federates.mcaplog import iter_messages, summarize
+from federates.sched import RECORDER_SLICE_NS
 from federates.timing import MS
 
 pytestmark = pytest.mark.integration
@@ -138,26 +140,49 @@ def test_nice_and_cpu_reach_the_processes(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
-def test_the_recorders_main_thread_enters_the_idle_class_only_when_asked_and_not_in_parallel(
+def test_the_recorders_main_thread_enters_the_idle_class_only_when_asked_else_gets_a_short_slice(
     tmp_path: Path,
 ) -> None:
     """`recorder_idle: true` (opt-in, with a niced recorder) puts the recorder's main thread in SCHED_IDLE once
     the run starts, as its report shows; the federates stay normal. By default it stays normal, and so it does
-    with ``recorder_nice: 0`` and in parallel launches (``cpu_pinning=False``, as `cosim sweep --jobs` > 1)."""
+    with ``recorder_nice: 0`` and in parallel launches (``cpu_pinning=False``, as `cosim sweep --jobs` > 1);
+    there a niced recorder asks for the shortest time slice instead (`federates.sched`)."""
     if os.sched_getscheduler(0) != os.SCHED_OTHER:
         pytest.skip("this test process itself does not run in the normal class")
     doc = counters_doc(stop_ms=20)
     on = {**doc, "recorder_idle": True}
     runs = {"default": (doc, {}), "on": (on, {}),
             "nice0": ({**on, "recorder_nice": 0}, {}), "parallel": (on, {"cpu_pinning": False})}  # fmt: skip
-    seen = {}
+    seen, slices = {}, {}
     for label, (d, kw) in runs.items():
         res = launch_doc(d, tmp_path / label, **kw)
         assert res.ok, (label, res.reason)
         seen[label] = {name: row.get("sched") for name, row in res.cpu_s.items()}
+        slices[label] = {name: row.get("slice_us", 0) for name, row in res.cpu_s.items()}
     assert seen["on"]["recorder"] == "idle", seen
     assert {seen["on"][n] for n in "abcde"} == {"normal"}, seen
     assert seen["default"]["recorder"] == seen["nice0"]["recorder"] == seen["parallel"]["recorder"] == "normal", seen
+    # instead, a niced recorder in the normal class asks for the shortest time slice (Linux 6.12+), the others not
+    if kernel_sets_time_slices():
+        assert slices["default"]["recorder"] == slices["parallel"]["recorder"] == RECORDER_SLICE_NS / 1000, slices
+        assert slices["nice0"]["recorder"] > RECORDER_SLICE_NS / 1000, slices
+        assert all(slices["default"][n] > RECORDER_SLICE_NS / 1000 for n in "abcde"), slices
+
+
+def kernel_sets_time_slices() -> bool:
+    """Whether this kernel takes and reports a thread's time slice (tried on a throwaway thread)."""
+    from federates.sched import set_time_slice, time_slice_ns
+
+    got: list[int] = []
+
+    def probe() -> None:
+        if set_time_slice(RECORDER_SLICE_NS):
+            got.append(time_slice_ns())
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return got == [RECORDER_SLICE_NS]
 
 
 def test_the_recorder_runs_the_on_executing_hook_only_once_it_has_joined(tmp_path: Path) -> None:
