@@ -211,6 +211,26 @@ def test_sigkill_of_the_recorder_leaves_a_readable_log(tmp_path: Path, cosim_cmd
     assert len(read_messages(log, topics=["b/@time"])) >= 1
 
 
+def test_a_recorded_run_beside_cpu_bound_work_finishes_with_every_message(tmp_path: Path) -> None:
+    """A busy machine (a sweep, a build) must slow a recorded run down, not break it: here one process spins on
+    every CPU. Until session 13 the recorder's main thread went into the idle class before it had joined, and
+    beside such work runs aborted ("area1 disappeared from the bus") or crawled (bench/loaded_run.py)."""
+    doc = _mixed_doc("100ms")
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
+    try:
+        res = launch_doc(doc, tmp_path)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert res.ok, (res.reason, res.stderr)
+    log = tmp_path / "run.mcap"
+    assert _metadata(log)["end"]["status"] == "ok"
+    counts = {c.topic: c.message_count for c in summarize(log).channels}
+    for name in "abcde":
+        assert counts[f"{name}/count"] == _published(tmp_path, name), (name, counts)
+
+
 def test_killed_federate_the_survivors_frames_are_all_recorded(tmp_path: Path) -> None:
     doc = {
         "name": "crash",
