@@ -27,7 +27,7 @@ from typing import Any
 
 from .errors import CosimError, FederateFailed, ScenarioError
 from .scenario import Scenario, parse_scenario, read_document
-from .sched import RECORDER_SLICE_NS, set_time_slice
+from .sched import RECORDER_SLICE_NS, shorten_slices
 from .timing import SECOND, format_time
 
 __all__ = ["LaunchResult", "launch", "run_coordinator", "run_federate"]
@@ -178,21 +178,6 @@ def enter_idle_class() -> None:
     (the federate's report shows its class)."""
     with contextlib.suppress(AttributeError, OSError):
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # type: ignore[attr-defined]
-
-
-def shorten_slices(slice_ns: int) -> int:
-    """`set_time_slice` for every thread of this process in the normal class; how many took it."""
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        return 0
-    normal = getattr(os, "SCHED_OTHER", 0)
-    done = 0
-    for tid in tids:
-        with contextlib.suppress(OSError):  # a thread that ended meanwhile
-            if os.sched_getscheduler(tid) == normal and set_time_slice(slice_ns, tid):
-                done += 1
-    return done
 
 
 def claim_own_cores(scenario: Scenario) -> list[Any] | None:

@@ -5,12 +5,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import platform
 import sys
 
-__all__ = ["RECORDER_SLICE_NS", "set_time_slice", "time_slice_ns"]
+__all__ = ["RECORDER_SLICE_NS", "set_time_slice", "shorten_slices", "time_slice_ns"]
 
 
 class _SchedAttr(ctypes.Structure):
@@ -53,7 +54,9 @@ def set_time_slice(slice_ns: int, tid: int = 0) -> bool:
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         attr = _SchedAttr(
-            size=ctypes.sizeof(_SchedAttr), sched_policy=0, sched_nice=os.getpriority(os.PRIO_PROCESS, tid),
+            size=ctypes.sizeof(_SchedAttr),
+            sched_policy=0,
+            sched_nice=os.getpriority(os.PRIO_PROCESS, tid),
             sched_runtime=slice_ns,
         )
         return int(libc.syscall(nr, tid, ctypes.byref(attr), 0)) == 0
@@ -74,3 +77,18 @@ def time_slice_ns(tid: int = 0) -> int:
         return int(attr.sched_runtime)
     except (OSError, AttributeError):
         return 0
+
+
+def shorten_slices(slice_ns: int) -> int:
+    """`set_time_slice` for every thread of this process in the normal class; how many took it."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return 0
+    normal = getattr(os, "SCHED_OTHER", 0)
+    done = 0
+    for tid in tids:
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            if os.sched_getscheduler(tid) == normal and set_time_slice(slice_ns, tid):
+                done += 1
+    return done
