@@ -27,7 +27,7 @@ from typing import Any
 
 from .errors import CosimError, FederateFailed, ScenarioError
 from .scenario import Scenario, parse_scenario, read_document
-from .sched import RECORDER_SLICE_NS, shorten_slices
+from .sched import RECORDER_SLICE_NS, shorten_slices, thread_ids
 from .timing import SECOND, format_time
 
 __all__ = ["LaunchResult", "launch", "run_coordinator", "run_federate"]
@@ -79,10 +79,7 @@ def lower_priority(nice: int) -> None:
     """
     if nice <= 0:
         return
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        tids = []
+    tids = thread_ids()
     for tid in tids:
         with contextlib.suppress(OSError):  # a thread that ended meanwhile
             os.setpriority(os.PRIO_PROCESS, tid, max(nice, os.getpriority(os.PRIO_PROCESS, tid)))

@@ -11,7 +11,7 @@ import os
 import platform
 import sys
 
-__all__ = ["RECORDER_SLICE_NS", "set_time_slice", "shorten_slices", "time_slice_ns"]
+__all__ = ["RECORDER_SLICE_NS", "set_time_slice", "shorten_slices", "thread_ids", "time_slice_ns"]
 
 
 class _SchedAttr(ctypes.Structure):
@@ -38,6 +38,18 @@ _SYS_SCHED_GETATTR = {"x86_64": 315, "aarch64": 275}
 RECORDER_SLICE_NS = 100_000
 
 
+def _sched_syscall(numbers: dict[str, int], tid: int, attr: _SchedAttr, *rest: int) -> bool:
+    """``sched_setattr``/``sched_getattr`` (by this architecture's number) on thread ``tid``; False where
+    unavailable or refused."""
+    nr = numbers.get(platform.machine())
+    if sys.platform != "linux" or nr is None:
+        return False
+    try:
+        return int(ctypes.CDLL(None, use_errno=True).syscall(nr, tid, ctypes.byref(attr), *rest)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
 def set_time_slice(slice_ns: int, tid: int = 0) -> bool:
     """Ask Linux (6.12 or newer, EEVDF) for a time slice of ``slice_ns`` for thread ``tid`` (0: this one),
     keeping its normal class and nice value; False where that is not possible (other OS or architecture; an
@@ -48,46 +60,33 @@ def set_time_slice(slice_ns: int, tid: int = 0) -> bool:
     that wait without the idle class's starvation (`recorder_idle`); no privilege is needed to shorten one's
     own slice.
     """
-    nr = _SYS_SCHED_SETATTR.get(platform.machine())
-    if sys.platform != "linux" or nr is None:
-        return False
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        attr = _SchedAttr(
-            size=ctypes.sizeof(_SchedAttr),
-            sched_policy=0,
-            sched_nice=os.getpriority(os.PRIO_PROCESS, tid),
-            sched_runtime=slice_ns,
-        )
-        return int(libc.syscall(nr, tid, ctypes.byref(attr), 0)) == 0
-    except (OSError, AttributeError):
+        nice = os.getpriority(os.PRIO_PROCESS, tid)
+    except OSError:  # a thread that ended meanwhile
         return False
+    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=0, sched_nice=nice, sched_runtime=slice_ns)
+    return _sched_syscall(_SYS_SCHED_SETATTR, tid, attr, 0)
 
 
 def time_slice_ns(tid: int = 0) -> int:
     """Thread ``tid``'s time slice in ns as Linux reports it (``sched_getattr``), 0 where it does not say."""
-    nr = _SYS_SCHED_GETATTR.get(platform.machine())
-    if sys.platform != "linux" or nr is None:
-        return 0
+    attr = _SchedAttr()
+    return int(attr.sched_runtime) if _sched_syscall(_SYS_SCHED_GETATTR, tid, attr, ctypes.sizeof(_SchedAttr), 0) else 0
+
+
+def thread_ids() -> list[int]:
+    """This process's threads (Linux: /proc/self/task); [] where the OS does not list them."""
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        attr = _SchedAttr()
-        if int(libc.syscall(nr, tid, ctypes.byref(attr), ctypes.sizeof(_SchedAttr), 0)) != 0:
-            return 0
-        return int(attr.sched_runtime)
-    except (OSError, AttributeError):
-        return 0
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return []
 
 
 def shorten_slices(slice_ns: int) -> int:
     """`set_time_slice` for every thread of this process in the normal class; how many took it."""
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        return 0
     normal = getattr(os, "SCHED_OTHER", 0)
     done = 0
-    for tid in tids:
+    for tid in thread_ids():
         with contextlib.suppress(OSError):  # a thread that ended meanwhile
             if os.sched_getscheduler(tid) == normal and set_time_slice(slice_ns, tid):
                 done += 1
