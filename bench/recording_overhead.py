@@ -1,9 +1,10 @@
 """Recording overhead: the same scenario with and without the recorder, alternating runs, median wall time.
 
-    python bench/recording_overhead.py [--repeats 5] [--federates 4] [--steps 5000] [--black-start]
-        [--recorder-nice N] [--scenario PATH ...] [--out bench/RESULTS_recording.md]
+    python bench/recording_overhead.py [--repeats 5] [--federates 4] [--steps 5000] [--agent-work-us 100,300]
+        [--black-start] [--recorder-nice N] [--scenario PATH ...] [--out bench/RESULTS_recording.md]
 
-Scenarios: the lockstep benchmark (``bench.hub`` + ``bench.agent``, 1 ms, N federates),
+Scenarios: the lockstep benchmark (``bench.hub`` + ``bench.agent``, 1 ms, N federates; with ``--agent-work-us``
+also with agents that compute that long each step),
 ``scenarios/two_area.yaml`` and, with ``--black-start``, ``scenarios/black_start.yaml`` as shipped (its own
 ``recorder_nice``), and any ``--scenario`` as shipped. ``--recorder-nice`` sets the recorder's priority in the
 first two (default: the scenario default, 19). Each repeat runs "with
@@ -47,14 +48,17 @@ def paired_interval(ratios: list[float], *, level: float = INTERVAL, draws: int 
     return meds[int((1 - level) / 2 * draws)], meds[int((1 + level) / 2 * draws) - 1]
 
 
-def bench_doc(n: int, steps: int) -> dict[str, Any]:
+def bench_doc(n: int, steps: int, work_us: int = 0) -> dict[str, Any]:
     agents = [f"agent{i}" for i in range(1, n)]
+    agent: dict[str, Any] = {"kind": "bench.agent", "period": "1ms"}
+    if work_us:
+        agent["params"] = {"work_us": work_us}
     return {
         "name": "bench",
         "stop_time": steps * 1_000_000,
         "federates": {
             "hub": {"kind": "bench.hub", "period": "1ms", "params": {"agents": agents}},
-            **{a: {"kind": "bench.agent", "period": "1ms"} for a in agents},
+            **{a: copy.deepcopy(agent) for a in agents},
         },
     }
 
@@ -172,6 +176,12 @@ def main() -> None:
         default="20s",
         help="stop time of two_area (its own 5 s take ~0.1 s: too short to tell a few %% from scheduling noise)",
     )
+    ap.add_argument(
+        "--agent-work-us",
+        default="",
+        help="also the lockstep benchmark with each agent computing this many µs of CPU a step (comma-separated "
+        "list, e.g. 100,300): recording's fixed cost per step against steps that do some work",
+    )
     ap.add_argument("--black-start", action="store_true", help="also scenarios/black_start.yaml (20 s, ~8 s a run)")
     ap.add_argument(
         "--recorder-nice", type=int, default=None, help="recorder_nice for the lockstep and two_area runs (default: 19)"
@@ -193,7 +203,13 @@ def main() -> None:
         lockstep, two_area = (f"{x}, recorder_nice {args.recorder_nice}" for x in (lockstep, two_area))
     from federates.scenario import read_document
 
-    rows = [measure(lockstep, docs[0], args.repeats), measure(two_area, docs[1], args.repeats)]
+    rows = [measure(lockstep, docs[0], args.repeats)]
+    for w in (int(x) for x in args.agent_work_us.split(",") if x.strip()):
+        d = bench_doc(args.federates, args.steps, w)
+        if args.recorder_nice is not None:
+            d["recorder_nice"] = args.recorder_nice
+        rows.append(measure(f"{lockstep}, agents compute {w} µs a step", d, args.repeats))
+    rows.append(measure(two_area, docs[1], args.repeats))
     if args.black_start:
         bs = read_document(ROOT / "scenarios" / "black_start.yaml")
         rows.append(measure("black_start (scenarios/black_start.yaml as shipped)", bs, args.repeats))
@@ -202,6 +218,7 @@ def main() -> None:
     cmd = (
         f"python bench/recording_overhead.py --repeats {args.repeats} --federates {args.federates} "
         f"--steps {args.steps} --two-area-stop {args.two_area_stop}"
+        + (f" --agent-work-us {args.agent_work_us}" if args.agent_work_us else "")
         + (" --black-start" if args.black_start else "")
         + (f" --recorder-nice {args.recorder_nice}" if args.recorder_nice is not None else "")
         + "".join(f" --scenario {p}" for p in args.scenario)

@@ -266,12 +266,13 @@ def run_federate(
             if prof_dir:  # developer aid: per-federate cProfile dumps for bench/ profiles
                 import cProfile
 
-                cProfile.runctx(
-                    "run_app(app, fed, on_executing)",
-                    globals(),
-                    {"run_app": run_app, "app": app, "fed": fed, "on_executing": on_executing},
-                    filename=str(Path(prof_dir) / f"{name}.prof"),
-                )
+                # (COSIM_PROFILE_CLOCK=cpu: the main thread's CPU time, so waits and preemption do not count)
+                clock = time.thread_time if os.environ.get("COSIM_PROFILE_CLOCK") == "cpu" else time.perf_counter
+                prof = cProfile.Profile(clock)
+                try:
+                    prof.runcall(run_app, app, fed, on_executing)
+                finally:
+                    prof.dump_stats(str(Path(prof_dir) / f"{name}.prof"))
             else:
                 run_app(app, fed, on_executing)
     except FederateFailed as exc:

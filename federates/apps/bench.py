@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..federate import Federate, Grant
@@ -39,6 +41,10 @@ class Hub(App):
 class AgentParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     hub: str = "hub"
+    work_us: int = Field(
+        default=0, ge=0, le=1_000_000, description="CPU time each step spends computing (µs of the thread's CPU "
+        "time), standing in for a model: how framework costs compare with a step that does real work"
+    )
 
 
 class Agent(App):
@@ -51,4 +57,8 @@ class Agent(App):
         self.out = fed.publish("reply", Scalar)
 
     def step(self, fed: Federate, grant: Grant) -> None:
+        if self.params.work_us:
+            until = time.thread_time_ns() + self.params.work_us * 1000
+            while time.thread_time_ns() < until:
+                pass
         self.out.publish_row(self.inp.get().value + 1.0)
