@@ -166,6 +166,16 @@ def table(rows: list[dict[str, Any]]) -> str:
     return head + body
 
 
+def _work_list(text: str) -> list[int]:
+    try:
+        values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        values = [-1]
+    if any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: write whole µs >= 0, comma-separated, e.g. 100,300")
+    return values
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5, help="runs with and without the recorder, each")
@@ -178,7 +188,8 @@ def main() -> None:
     )
     ap.add_argument(
         "--agent-work-us",
-        default="",
+        type=_work_list,
+        default=[],
         help="also the lockstep benchmark with each agent computing this many µs of CPU a step (comma-separated "
         "list, e.g. 100,300): recording's fixed cost per step against steps that do some work",
     )
@@ -195,7 +206,8 @@ def main() -> None:
         raise SystemExit("--repeats >= 1, --federates >= 2 and --steps >= 1")
     lockstep = f"bench hub+agents N={args.federates}, {args.steps} steps"
     two_area = f"two_area (scenarios/two_area.yaml, stop_time {args.two_area_stop})"
-    docs = [bench_doc(args.federates, args.steps), two_area_doc(args.two_area_stop)]
+    works = [bench_doc(args.federates, args.steps, w) for w in args.agent_work_us]
+    docs = [bench_doc(args.federates, args.steps), *works, two_area_doc(args.two_area_stop)]
     for d in docs:
         if args.recorder_nice is not None:
             d["recorder_nice"] = args.recorder_nice
@@ -203,13 +215,8 @@ def main() -> None:
         lockstep, two_area = (f"{x}, recorder_nice {args.recorder_nice}" for x in (lockstep, two_area))
     from federates.scenario import read_document
 
-    rows = [measure(lockstep, docs[0], args.repeats)]
-    for w in (int(x) for x in args.agent_work_us.split(",") if x.strip()):
-        d = bench_doc(args.federates, args.steps, w)
-        if args.recorder_nice is not None:
-            d["recorder_nice"] = args.recorder_nice
-        rows.append(measure(f"{lockstep}, agents compute {w} µs a step", d, args.repeats))
-    rows.append(measure(two_area, docs[1], args.repeats))
+    names = [lockstep, *(f"{lockstep}, agents compute {w} µs a step" for w in args.agent_work_us), two_area]
+    rows = [measure(name, d, args.repeats) for name, d in zip(names, docs, strict=True)]
     if args.black_start:
         bs = read_document(ROOT / "scenarios" / "black_start.yaml")
         rows.append(measure("black_start (scenarios/black_start.yaml as shipped)", bs, args.repeats))
@@ -218,7 +225,7 @@ def main() -> None:
     cmd = (
         f"python bench/recording_overhead.py --repeats {args.repeats} --federates {args.federates} "
         f"--steps {args.steps} --two-area-stop {args.two_area_stop}"
-        + (f" --agent-work-us {args.agent_work_us}" if args.agent_work_us else "")
+        + (f" --agent-work-us {','.join(map(str, args.agent_work_us))}" if args.agent_work_us else "")
         + (" --black-start" if args.black_start else "")
         + (f" --recorder-nice {args.recorder_nice}" if args.recorder_nice is not None else "")
         + "".join(f" --scenario {p}" for p in args.scenario)
