@@ -201,6 +201,21 @@ def test_tls_only_clients_trusting_the_ca_join(tmp_path: Path) -> None:
         router.stop()
 
 
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="lists a process's threads (Linux)")
+def test_the_router_forwards_on_zenohs_own_runtime_not_on_one_thread() -> None:
+    """A federate runs zenoh on one thread (`ZENOH_RUNTIME_DEFAULT`); a router must not: a message blocked on
+    one full link held that thread, nothing else was forwarded, and every client's lease ran out
+    (`federates.router.use_zenohs_runtime`). zenoh's runtime has threads of its own for accepting links and for
+    the network, which the single-thread setting folds into one."""
+    router = Router(["--listen", f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        task = f"/proc/{router.proc.pid}/task"
+        names = {Path(task, t, "comm").read_text().strip() for t in os.listdir(task)}
+    finally:
+        router.stop()
+    assert {n.split("-")[0] for n in names} >= {"acc", "net"}, names
+
+
 # ------------------------------------------------------------------ the rogue
 class Rogue(threading.Thread):
     """Waits until the run is well under way (area2 has sent area1 40 frames), then publishes forgeries.
