@@ -66,7 +66,7 @@ def use_zenohs_runtime() -> None:
     nothing else is forwarded meanwhile, keep-alives included, so every client's lease (1.5 s) ran out and the
     run aborted with "X disappeared from the bus": the bus-security tests' flake, 2 of 6 and 3 of 6 runs failing in
     slow spells of the VM, each failure with that line in the router's log and no passing run with it; with
-    zenoh's runtime 0 of 14 runs failed, against 2 of 14 on one thread, in alternating runs (session 14).
+    zenoh's runtime 0 of 22 runs failed, against 4 of 22 on one thread, in alternating runs (session 14).
     """
     from .zenoh_transport import ZENOH_RUNTIME_DEFAULT
 
