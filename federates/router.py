@@ -21,7 +21,7 @@ from pathlib import Path
 from .errors import ScenarioError
 from .security import ENV_ACL, ENV_USERS_FILE, acl_config, bus_env, read_users
 
-__all__ = ["prepare_router", "run_router", "use_zenohs_runtime"]
+__all__ = ["prepare_router", "run_router"]
 
 
 def prepare_router(
@@ -55,25 +55,6 @@ def prepare_router(
     return cfg, what
 
 
-def use_zenohs_runtime() -> None:
-    """Give the router zenoh's own runtime (several threads) instead of cosim's single thread for a federate
-    (`federates.zenoh_transport.ZENOH_RUNTIME_DEFAULT`; a ``ZENOH_RUNTIME`` the user set is kept). Call before
-    the session opens.
-
-    Why: a router forwards on its runtime threads, and a message sent with congestion control BLOCK to a link
-    whose queue is full (a client that reads slowly, or is closing) holds the forwarding thread until zenoh gives
-    up and closes that link ("Unable to push non droppable network message ... Closing transport!"). On one thread
-    nothing else is forwarded meanwhile, keep-alives included, so every client's lease (1.5 s) ran out and the
-    run aborted with "X disappeared from the bus": the bus-security tests' flake, 2 of 6 and 3 of 6 runs failing in
-    slow spells of the VM, each failure with that line in the router's log and no passing run with it; with
-    zenoh's runtime 0 of 22 runs failed, against 4 of 22 on one thread, in alternating runs (session 14).
-    """
-    from .zenoh_transport import ZENOH_RUNTIME_DEFAULT
-
-    if os.environ.get("ZENOH_RUNTIME") == ZENOH_RUNTIME_DEFAULT:
-        del os.environ["ZENOH_RUNTIME"]
-
-
 def run_router(listen: list[str], connect: list[str], scenario_path: Path | None, run_id: str | None) -> int:
     """Body of ``cosim router``: serve until SIGINT/SIGTERM, then close; returns the exit code."""
     from .zenoh_transport import ZenohConfig, ZenohTransport
@@ -87,8 +68,7 @@ def run_router(listen: list[str], connect: list[str], scenario_path: Path | None
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    use_zenohs_runtime()
-    transport = ZenohTransport(cfg)
+    transport = ZenohTransport(cfg)  # (in router mode on zenoh's own runtime: `ZenohTransport`)
     try:
         where = ", ".join(transport.locators()) or ", ".join(listen)
         print(f"router listening on {where} ({what})", flush=True)

@@ -36,8 +36,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-#: zenoh's runtimes (rx, tx, acc, app, net) all on one tokio worker thread, unless ``ZENOH_RUNTIME`` is set.
-#: Read once, when zenoh starts its runtime, so it must be in the environment before the first session opens.
+#: zenoh's runtimes (rx, tx, acc, app, net) all on one tokio worker thread, unless ``ZENOH_RUNTIME`` is set or
+#: the process is a router (`ZenohTransport`). Read once, when the process's first session opens.
 ZENOH_RUNTIME_DEFAULT = "(rx: (handover: tx), acc: (handover: tx), app: (handover: tx), net: (handover: tx))"
 os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME_DEFAULT)
 
@@ -239,6 +239,15 @@ class ZenohTransport:
 
     def __init__(self, config: ZenohConfig | None = None) -> None:
         self.config = config or ZenohConfig()
+        if self.config.mode == "router" and os.environ.get("ZENOH_RUNTIME") == ZENOH_RUNTIME_DEFAULT:
+            # A router forwards on its runtime threads, and a message with congestion control BLOCK for a link
+            # whose queue is full holds the forwarding thread until zenoh closes that link ("Unable to push non
+            # droppable network message ... Closing transport!"). On one thread nothing else was forwarded
+            # meanwhile, keep-alives included, every client's 1.5 s lease ran out and the run aborted with "X
+            # disappeared from the bus": 4 of 22 runs of the bus-security tests' rogue run, against 0 of 22 on
+            # zenoh's own runtime, alternating (session 14). zenoh reads the variable when the process's first
+            # session opens, so this works for a router's own process (`cosim router`); a user's setting is kept.
+            del os.environ["ZENOH_RUNTIME"]
         try:
             self.session = zenoh.open(self.config.to_zenoh())
         except TransportError:

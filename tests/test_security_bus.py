@@ -205,8 +205,8 @@ def test_tls_only_clients_trusting_the_ca_join(tmp_path: Path) -> None:
 def test_the_router_forwards_on_zenohs_own_runtime_not_on_one_thread() -> None:
     """A federate runs zenoh on one thread (`ZENOH_RUNTIME_DEFAULT`); a router must not: a message blocked on
     one full link held that thread, nothing else was forwarded, and every client's lease ran out
-    (`federates.router.use_zenohs_runtime`). zenoh's runtime has threads of its own for accepting links and for
-    the network, which the single-thread setting folds into one."""
+    (`federates.zenoh_transport.ZenohTransport` in router mode). zenoh's runtime has threads of its own for
+    accepting links and for the network, which the single-thread setting folds into one."""
     router = Router(["--listen", f"tcp/127.0.0.1:{free_port()}"])
     try:
         task = f"/proc/{router.proc.pid}/task"
