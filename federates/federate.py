@@ -828,7 +828,13 @@ class Federate:
                 ms = [f'["{ep}","{dst}",{raw}]' for ep, dst, raw in msgs if dst.partition("/")[0] == out.dst]
                 if ms:
                     body += ',"m":[' + ",".join(ms) + "]"
-            out.sender.put(f'{{"k":"f","src":"{self.name}","seq":{out.seq}{head_tail}{body}{fin}}}'.encode())
+            frame = f'{{"k":"f","src":"{self.name}","seq":{out.seq}{head_tail}{body}{fin}}}'.encode()
+            if len(frame) > MAX_WIRE_BYTES:  # (the receiver would drop it, and then fail on the gap)
+                raise SimulationError(
+                    f"{self.name}: its frame to {out.dst} at t={format_time(t)} is {len(frame)} bytes, over the "
+                    f"bus's limit of {MAX_WIRE_BYTES} bytes per message; publish less per step"
+                )
+            out.sender.put(frame)
             out.seq += 1
         rb = self._rec_batch
         if rb is not None:
@@ -855,9 +861,16 @@ class Federate:
             return
         now = time.monotonic()
         if force or len(rb) >= RECORDER_BATCH_FRAMES or now - self._rec_last >= RECORDER_BATCH_SECONDS:
+            parts = rb.encode_parts(rec.seq, end=end)
+            if (big := max(map(len, parts))) > MAX_WIRE_BYTES:  # (a part that large is a single frame)
+                raise SimulationError(
+                    f"{self.name}: one step's records for the recorder are {big} bytes, over the bus's "
+                    f"limit of {MAX_WIRE_BYTES} bytes per message; publish less per step"
+                )
             with _signals_deferred():  # sent and counted, or neither: else the recorder sees a repeated batch
-                rec.sender.put(rb.encode(rec.seq, end=end))
-                rec.seq += 1
+                for payload in parts:
+                    rec.sender.put(payload)
+                    rec.seq += 1
                 rb.clear()
                 self._rec_last = now
 

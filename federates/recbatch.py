@@ -1,7 +1,7 @@
 """Recorder batches: a federate's frames for the recorder, and how the recorder turns them into MCAP records.
 
 Every federate sends the recorder all it does, step by step, batched (at most ``RECORDER_BATCH_FRAMES`` frames
-or ``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`). Per frame the sender appends its messages'
+or ``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`; a batch over `BATCH_BYTES` goes in parts). Per frame the sender appends its messages'
 JSON texts and channel ids in bulk (C-level work per message; `BatchWriter.add`): both ends number the
 log's channels from the run plan (`recorder_topics`). The sender joins the texts with a 31-byte NUL slot before
 each one, the size of an MCAP Message record's fixed part, so the text region of a batch is already laid out
@@ -44,6 +44,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from .mcaprecords import HEAD_DTYPE, MESSAGE_RECORD_OVERHEAD, OP_MESSAGE, MessageRecords
 
 __all__ = [
+    "BATCH_BYTES",
     "MAGIC",
     "BatchFrame",
     "BatchWriter",
@@ -63,6 +64,8 @@ _HEAD = struct.Struct("<5sHQBIII")  # magic, len(src), seq, end, frames, message
 _BIG_ENDIAN = sys.byteorder == "big"
 _FRAME_BYTES = 8 + 8 + 8 + 4 + 1  # t, next, wall, messages, flags
 _UNIFORM_MAX_VALUES = 16  # BatchWriter.encode
+#: a batch larger than this is sent in parts (`BatchWriter.encode_parts`); normal batches are well under 1 MB
+BATCH_BYTES = 4 * 1024 * 1024
 _SLOT = "\x00" * MESSAGE_RECORD_OVERHEAD  # before each text: where the recorder writes its record's header
 for _code, _size in (("q", 8), ("I", 4), ("H", 2), ("B", 1)):  # array's type codes map to these sizes on every platform
     if array(_code).itemsize != _size:  # pragma: no cover
@@ -151,21 +154,47 @@ class BatchWriter:
         """Start a new batch (after the last one was sent)."""
         self.frames = []
 
-    def encode(self, seq: int, *, end: bool = False) -> bytes:
-        """The batch of the frames added since `clear`.
+    def encode(self, seq: int, *, end: bool = False, frames: list[tuple[Any, ...]] | None = None) -> bytes:
+        """The batch of the frames added since `clear` (or of ``frames``, a run of them).
 
         Most batches are frames that each publish the same few values and nothing else: those are laid out with
         slice assignments, no Python work per frame beyond formatting its time record (`_encode_uniform`; 0.6-0.85x
         the time of the frame-by-frame layout for 1-16 values a frame, 1.2x for 130, so wider frames go
         frame by frame).
         """
-        columns = tuple(zip(*self.frames, strict=True)) or ((),) * 7
+        frames = self.frames if frames is None else frames
+        columns = tuple(zip(*frames, strict=True)) or ((),) * 7
         ts, nexts, walls, staged, before, after, fins = columns
         if staged and not any(before) and not any(after) and None not in staged:
             shape = set(map(tuple, staged))
             if len(shape) == 1 and len(keys := shape.pop()) <= _UNIFORM_MAX_VALUES:
                 return self._encode_uniform(seq, end, ts, nexts, walls, staged, fins, keys)
-        return self._encode_frames(seq, end, columns)
+        return self._encode_frames(seq, end, columns, frames)
+
+    def encode_parts(self, seq: int, *, end: bool = False, limit: int = BATCH_BYTES) -> list[bytes]:
+        """The batch as payloads of at most ``limit`` bytes, numbered from ``seq`` (``end`` on the last only).
+
+        One payload, unless the frames are large: then halves, split again until each fits. The bus drops a
+        message over `federates.protocol.MAX_WIRE_BYTES`, and the frame count alone does not bound a batch's
+        size (256 steps of a 100 kB publication are 25 MB). A single frame over ``limit`` stays one payload;
+        the caller checks it against the bus's limit.
+        """
+        payload = self.encode(seq, end=end)
+        if len(payload) <= limit or len(self.frames) <= 1:
+            return [payload]
+        parts: list[bytes] = []
+        self._split(self.frames, seq, end, limit, parts)
+        return parts
+
+    def _split(self, frames: list[tuple[Any, ...]], seq: int, end: bool, limit: int, parts: list[bytes]) -> None:
+        """Append ``frames`` to ``parts`` as payloads numbered ``seq + len(parts)`` on, each halved until it fits."""
+        half = len(frames) // 2
+        for run, last in ((frames[:half], False), (frames[half:], end)):
+            payload = self.encode(seq + len(parts), end=last, frames=run)
+            if len(payload) > limit and len(run) > 1:
+                self._split(run, seq, last, limit, parts)
+            else:
+                parts.append(payload)
 
     def _encode_uniform(
         self,
@@ -197,9 +226,15 @@ class BatchWriter:
         return self._layout(seq, end, texts, [array("q", ts), array("q", nexts), array("q", walls), nrec,
                                               array("B", map(bool, fins)), chans])  # fmt: skip
 
-    def _encode_frames(self, seq: int, end: bool, columns: tuple[tuple[Any, ...], ...] | None = None) -> bytes:
+    def _encode_frames(
+        self,
+        seq: int,
+        end: bool,
+        columns: tuple[tuple[Any, ...], ...] | None = None,
+        frames: list[tuple[Any, ...]] | None = None,
+    ) -> bytes:
         """The general layout, frame by frame (``columns``: the frames transposed, if `encode` has them)."""
-        frames = self.frames
+        frames = self.frames if frames is None else frames
         shapes, t_id = self._shapes, self.t_id
         texts: list[str] = []
         chans, nrec = array("H"), array("I")

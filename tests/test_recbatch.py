@@ -114,3 +114,31 @@ def test_encode_is_the_frame_by_frame_layout(frames: list[Any], uniform: bool, e
     b = decode_batch(w.encode(9, end=end), sender_channels({"a": ids}))
     assert not isinstance(b, str), b
     assert len(b) == len(frames) and b.end == end
+
+
+@settings(max_examples=150, deadline=None)
+@given(sizes=st.lists(st.integers(1, 400), min_size=1, max_size=40), limit=st.integers(200, 3000), end=st.booleans())
+def test_a_large_batch_goes_in_parts_under_the_limit_that_add_up_to_it(sizes: list[int], limit: int, end: bool) -> None:
+    """`encode_parts` splits a batch over ``limit`` bytes into consecutively numbered parts, each within the limit
+    unless it is a single frame, ``end`` on the last only; together they hold the same frames and records, in
+    order, as the one batch. (The bus drops a message over its limit, so an unsplit batch of large frames was
+    lost: the recorder then failed on the gap or waited out its timeout.)"""
+    w = BatchWriter("a", IDS["a"])
+    for k, n in enumerate(sizes):
+        w.add(k, k + 1, 1000 + k, {"x": '"' + "x" * n + '"'}, final=k == len(sizes) - 1)
+    one = w.encode(7, end=end)
+    whole = decode_batch(one, TABLES)
+    assert not isinstance(whole, str), whole
+    raw = w.encode_parts(7, end=end, limit=limit)
+    assert (len(raw) > 1) == (len(one) > limit and len(sizes) > 1)  # split exactly when over the limit
+    parts = []
+    for payload in raw:
+        b = decode_batch(payload, TABLES)
+        assert not isinstance(b, str), b
+        assert len(payload) <= limit or len(b) == 1
+        parts.append(b)
+    assert [b.seq for b in parts] == list(range(7, 7 + len(parts)))
+    assert [b.end for b in parts] == [False] * (len(parts) - 1) + [end]
+    records = [fr.records() for b in parts for _, fr in burst_frames([("a", b, 0, len(b))])]
+    assert records == [fr.records() for _, fr in burst_frames([("a", whole, 0, len(whole))])]
+    assert [fin for b in parts for fin in b.fin] == whole.fin
