@@ -87,7 +87,7 @@ def test_a_batch_over_the_bus_limit_reaches_the_recorder_in_parts(monkeypatch: p
 def test_a_step_over_the_bus_limit_fails_naming_the_federate(monkeypatch: pytest.MonkeyPatch, subscriber: bool) -> None:
     monkeypatch.setattr(fmod, "MAX_WIRE_BYTES", 100_000)
     _, errors, outcome = _run(200_000, 5, subscriber=subscriber)
-    assert not outcome.ok
+    assert not outcome.ok and outcome.federate == "a", outcome
     mine = [e for e in errors if e.startswith("a: ")]
     assert mine and "over the bus's limit of 100000 bytes per message; publish less per step" in mine[0], errors
     assert ("its frame to b" in mine[0]) == subscriber, mine
