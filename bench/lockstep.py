@@ -92,10 +92,14 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
+        # each federate's stderr goes to a file, shown only when the run fails: HELICS's tcp core prints
+        # "connection error Connection refused" while it retries the broker that is still starting
+        errs = [open(Path(tmp) / f"fed{i}.err", "w+") for i in range(n)]  # noqa: SIM115 (closed below)
         procs = [
             subprocess.Popen(
                 [sys.executable, str(script), "hub", "0", str(n), str(steps), core, str(port)],
                 stdout=subprocess.PIPE,
+                stderr=errs[0],
                 text=True,
             )
         ]
@@ -103,6 +107,7 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
             subprocess.Popen(
                 [sys.executable, str(script), "agent", str(i), str(n), str(steps), core, str(port)],
                 stdout=subprocess.DEVNULL,
+                stderr=errs[i],
             )
             for i in range(1, n)
         ]
@@ -111,11 +116,23 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
             for p in procs[1:]:
                 p.wait(timeout=60)
             broker.wait(timeout=60)
-        except subprocess.TimeoutExpired as exc:  # a stuck peer is reported as a failed run, never a hang
+            failed = [i for i, p in enumerate(procs) if p.returncode != 0]
+        except subprocess.TimeoutExpired:  # a stuck peer is reported as a failed run, never a hang
             for p in [*procs, broker]:
                 p.kill()
                 p.wait()
-            raise RuntimeError(f"HELICS {core} run did not finish (N={n})") from exc
+            failed = [i for i, p in enumerate(procs) if p.returncode != 0]
+        finally:
+            tails = []
+            for i, f in enumerate(errs):
+                f.seek(0)
+                lines = [ln for ln in f.read().splitlines() if "Connection refused" not in ln]
+                f.close()
+                if lines:
+                    tails.append(f"{'hub' if i == 0 else f'agent{i}'}: {lines[-1]}")
+        if failed or not out.strip():
+            why = "; ".join(tails) or "no error output"
+            raise RuntimeError(f"HELICS {core} run failed (N={n}): {why}")
     wall = float(out.strip().splitlines()[-1])
     return {"steps_per_s": steps / wall, "wall_s": wall}
 
