@@ -116,12 +116,12 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
             for p in procs[1:]:
                 p.wait(timeout=60)
             broker.wait(timeout=60)
-            failed = [i for i, p in enumerate(procs) if p.returncode != 0]
+            timed_out = False
         except subprocess.TimeoutExpired:  # a stuck peer is reported as a failed run, never a hang
             for p in [*procs, broker]:
                 p.kill()
                 p.wait()
-            failed = [i for i, p in enumerate(procs) if p.returncode != 0]
+            out, timed_out = "", True
         finally:
             tails = []
             for i, f in enumerate(errs):
@@ -130,8 +130,8 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
                 f.close()
                 if lines:
                     tails.append(f"{'hub' if i == 0 else f'agent{i}'}: {lines[-1]}")
-        if failed or not out.strip():
-            why = "; ".join(tails) or "no error output"
+        if timed_out or any(p.returncode != 0 for p in procs) or not out.strip():
+            why = "; ".join([*(["did not finish"] if timed_out else []), *tails]) or "no error output"
             raise RuntimeError(f"HELICS {core} run failed (N={n}): {why}")
     wall = float(out.strip().splitlines()[-1])
     return {"steps_per_s": steps / wall, "wall_s": wall}
