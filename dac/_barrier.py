@@ -12,6 +12,13 @@ With the droop law tau·df/dt = -(f - f0) + m_p·(P_set - P_inv), the bounds
 are applied only outside [f_min, f_max]: P_dac = min(P_up, max(P_low, P*)). Since q is odd, P_low < P_up for
 every f, so this is a clamp of P* to [P_low, P_up]. The result is then limited to the inverter capacity
 [P_min, sqrt(S² - Q_inv²)] (eq. 13, applied in every case, as in the paper's Algorithm 1).
+
+``bounds="violated"`` applies only the bound of the side that is violated (the paper's text before eq. 12:
+below f_min P_set^low, above f_max P_set^up): P_dac = max(P_low, P*) below the band, min(P_up, P*) above it.
+While the inverter follows the droop law with P_set = P* the two agree (then P_up ≥ P* below the band and
+P_low ≤ P* above it). They differ when it does not, e.g. at its power limit: P_inv is pinned at P_max while
+the diesels set f, so P_up falls below P*, and eq. 12 as printed *lowers* the set-point during an
+under-frequency event (docs/results.md, the black start).
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ __all__ = [
 ]
 
 Barrier = Literal["none", "lower", "upper"]
+Bounds = Literal["both", "violated"]
 
 
 def mp_hz_from_rad(mp_rad_per_s_pu: float) -> float:
@@ -58,6 +66,9 @@ class DacParams(BaseModel):
     p_min: float = Field(0.0, allow_inf_nan=False, description="lowest set-point (P_set^min), pu of rating")
     s_rated: float = Field(1.0, gt=0, allow_inf_nan=False,
                            description="apparent-power capacity S_inv, pu of rating (1 unless derated)")
+    bounds: Bounds = Field("both", description="outside the band apply both bounds (eq. 12 as printed) or only "
+                           "the violated side's (the text before it); they differ when the droop law does not "
+                           "hold, e.g. at the inverter's power limit")
 
     @model_validator(mode="after")
     def _check(self) -> DacParams:
@@ -133,6 +144,9 @@ def setpoint_array(
     p_up = p_ + (f_ - pr.f0 - pr.alpha * (f_ - pr.f_max) ** pr.q) / pr.m_p
     low_binds = ~in_band & (p_low > ps)
     up_binds = ~in_band & (p_up < ps)
+    if pr.bounds == "violated":  # (a bound of the other side neither binds nor counts)
+        p_low, p_up = np.where(below, p_low, -np.inf), np.where(above, p_up, np.inf)
+        low_binds, up_binds = low_binds & below, up_binds & above
     p_dac = np.where(in_band, ps, np.minimum(p_up, np.maximum(p_low, ps)))
     p_set = np.minimum(_p_max(pr, q_), np.maximum(pr.p_min, p_dac))
     barrier = np.where(low_binds, -1, np.where(up_binds, 1, 0)).astype(np.int8)
@@ -170,6 +184,11 @@ def setpoint(params: DacParams, f: float, p_inv: float, q_inv: float, p_star: fl
         except OverflowError:  # |f - f_lim|^q beyond float range: numpy's inf arithmetic gives the answer
             with np.errstate(over="ignore", invalid="ignore"):
                 return _from_array(setpoint_array(params, f, p_inv, q_inv, p_star))
+        if pr.bounds == "violated":
+            if f < pr.f_min:
+                p_up = math.inf
+            else:
+                p_low = -math.inf
         if p_low > p_star:
             barrier = "lower"
         elif p_up < p_star:

@@ -1,16 +1,16 @@
 """Recorder batches: a federate's frames for the recorder, and how the recorder turns them into MCAP records.
 
-Every federate sends the recorder all it does, step by step, batched (at most ``RECORDER_BATCH_FRAMES`` frames
-or ``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`; a batch over `BATCH_BYTES` goes in parts). Per frame the sender appends its messages'
-JSON texts and channel ids in bulk (C-level work per message; `BatchWriter.add`): both ends number the
-log's channels from the run plan (`recorder_topics`). The sender joins the texts with a 31-byte NUL slot before
-each one, the size of an MCAP Message record's fixed part, so the text region of a batch is already laid out
-as the batch's Message records with blank headers. The recorder, the one process that handles every message of
-the run, checks a batch with a few numpy operations (`decode_batch`); it then orders the frames that became safe
-with one ``lexsort``, copies them as byte ranges, one per run of consecutive frames of one batch, and writes all
-their headers into the slots with one numpy assignment (`assemble`); the run of records goes into the open chunk
-(`federates.mcaplog.McapLog.append_records`). No Python bytecode runs per message on either end, and no Python
-object is made per message at the recorder.
+Every federate sends the recorder all it does, step by step, batched (at most ``RECORDER_BATCH_FRAMES`` frames or
+``RECORDER_BATCH_SECONDS`` per batch, `federates.federate`; a batch over `BATCH_BYTES` goes in parts). Per frame
+the sender appends its messages' JSON texts and channel ids in bulk (C-level work per message; `BatchWriter.add`):
+both ends number the log's channels from the run plan (`recorder_topics`). The sender joins the texts with a
+31-byte NUL slot before each one, the size of an MCAP Message record's fixed part, so the text region of a batch is
+already laid out as the batch's Message records with blank headers. The recorder, the one process that handles
+every message of the run, checks a batch with a few numpy operations (`decode_batch`); it then orders the frames
+that became safe with one ``lexsort``, copies them as byte ranges, one per run of consecutive frames of one batch,
+and writes all their headers into the slots with one numpy assignment (`assemble`); the run of records goes into
+the open chunk (`federates.mcaplog.McapLog.append_records`). No Python bytecode runs per message on either end, and
+no Python object is made per message at the recorder.
 
 Layout of a batch (little-endian)::
 

@@ -297,3 +297,49 @@ def test_non_finite_measurement_rejected() -> None:
 
 def test_public_api() -> None:
     assert set(dac.__all__) >= {"DacParams", "DacResult", "DacController", "setpoint", "setpoint_array"}
+
+
+def test_at_the_power_limit_eq_12_lowers_the_set_point_below_the_band_and_violated_bounds_do_not() -> None:
+    """The black start's state after the Region 4 pick-up (its run.mcap at t = 20 s): the GFM is pinned at its
+    power limit (P_inv = 1.0 pu) while the diesels hold f at 59.254 Hz, so the droop law the bounds assume
+    does not hold. Eq. 12 as printed then takes P_up = P_inv + (f - f0 - alpha (f - f_max)^3) / m_p = 0.0788 pu,
+    below P* = 0.5: it lowers the set-point during an under-frequency event. With ``bounds="violated"`` only
+    P_low applies below the band (-0.24 pu, not binding): P* passes."""
+    base = {"f_min": 59.5, "f_max": 60.5, "alpha": 0.1, "m_p": 0.6}
+    f, p_inv, q_inv, p_star = 59.25361799537542, 1.0001069079813292, 0.248, 0.5
+    p_up = p_inv + (f - 60.0 - 0.1 * (f - 60.5) ** 3) / 0.6
+    both = setpoint(DacParams(**base), f, p_inv, q_inv, p_star)
+    assert both.barrier == "upper" and both.acted and both.p_set == pytest.approx(p_up, abs=1e-12)
+    assert both.p_set == pytest.approx(0.0788, abs=1e-4)  # (the value in the log)
+    gated = setpoint(DacParams(**base, bounds="violated"), f, p_inv, q_inv, p_star)
+    assert (gated.p_set, gated.barrier, gated.acted) == (p_star, "none", False)
+    arr = setpoint_array(DacParams(**base, bounds="violated"), [f, f], [p_inv, p_inv], [q_inv, q_inv], [p_star, 0.9])
+    assert arr.p_set.tolist() == [p_star, 0.9] and arr.barrier.tolist() == [0, 0]
+    assert setpoint_array(DacParams(**base), [f], [p_inv], [q_inv], [p_star]).barrier.tolist() == [1]
+    # above the band the mirror image: the lower bound no longer raises the set-point
+    f_hi, p_lo_inv = 60.75, -0.3  # pinned at P_min while something else holds f up
+    p_low = p_lo_inv + (f_hi - 60.0 - 0.1 * (f_hi - 59.5) ** 3) / 0.6
+    assert p_low > p_star
+    assert setpoint(DacParams(**base), f_hi, p_lo_inv, 0.0, p_star).barrier == "lower"
+    assert setpoint(DacParams(**base, bounds="violated"), f_hi, p_lo_inv, 0.0, p_star).p_set == p_star
+
+
+@settings(max_examples=300, deadline=None)
+@given(p=dac_params(), f=freq, p_star=st.floats(-0.5, 0.9), q_inv=st.floats(-0.4, 0.4))
+def test_violated_bounds_equal_eq_12_while_the_inverter_follows_its_droop(
+    p: DacParams, f: float, p_star: float, q_inv: float
+) -> None:
+    """With P_inv at the droop law's equilibrium for P_set = P* (f - f0 = m_p (P* - P_inv)), the bound of the
+    side not violated never binds, so both forms give the same set-point, scalar and vectorised."""
+    p_inv = p_star - (f - p.f0) / p.m_p
+    gated = p.model_copy(update={"bounds": "violated"})
+    a, b = setpoint(p, f, p_inv, q_inv, p_star), setpoint(gated, f, p_inv, q_inv, p_star)
+    assert b.p_set == pytest.approx(a.p_set, rel=1e-9, abs=_tol(p, f, p_inv, p_star))
+    arr = setpoint_array(gated, [f], [p_inv], [q_inv], [p_star])
+    assert float(arr.p_set[0]) == pytest.approx(b.p_set, rel=1e-9, abs=_tol(p, f, p_inv, p_star))
+    assert {-1: "lower", 0: "none", 1: "upper"}[int(arr.barrier[0])] == b.barrier
+
+
+def test_bounds_must_be_one_of_the_two_forms() -> None:
+    with pytest.raises(ValidationError, match="bounds"):
+        DacParams(f_min=59.5, f_max=60.5, alpha=0.1, m_p=0.6, bounds="lower")  # type: ignore[arg-type]

@@ -206,6 +206,24 @@ def test_black_start_dac_raises_the_nadir(black_start_short: tuple[Path, dict[st
 
 
 @pytest.mark.integration
+def test_black_start_violated_side_bounds_raise_the_nadir(tmp_path: Path) -> None:
+    """The whole IV-C run: with the GFM at its power limit after the pick-up, eq. 12 as printed lowers its
+    set-point below the band (the upper bound binds, dac.DacParams), and the nadir is the no-DAC one (58.766 Hz,
+    docs/results.md point 2). With ``bounds: violated`` (only the lower bound below the band) the DAC raises
+    the nadir a little, the paper's "minimal" improvement: 58.780 against 58.766 Hz when measured. The runs are
+    deterministic; 5 mHz is well below the measured gain and far above the runs' numerical noise."""
+    path = SCENARIOS / "black_start.yaml"
+    out = {}
+    violated = ["federates.dac-gfm2.params.bounds=violated"]
+    for label, sets, no_dac in (("nodac", [], True), ("violated", violated, False)):
+        res, summary = run_scenario(path, tmp_path / label, sets, no_dac=no_dac, progress=False)
+        assert res.ok, summary.get("failure")
+        out[label] = summary
+    assert _dac_acted(tmp_path / "violated" / "run.mcap")
+    assert out["violated"]["freq_min_hz"] > out["nodac"]["freq_min_hz"] + 0.005, out
+
+
+@pytest.mark.integration
 def test_cyber_attack_short(tmp_path: Path) -> None:
     """Compressed IV-D: islanding 0.3 s, mask 0.5-2 s. The attacker's forged values reach the DAC agents."""
     s = _both(_short(tmp_path, "cyber_attack", "2s", [{"at": "0.3s", "switch": "Sw4", "closed": False}], 0.3),

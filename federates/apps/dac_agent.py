@@ -12,7 +12,7 @@ the two cases differ in one parameter only.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
@@ -55,6 +55,10 @@ class DacAgentParams(BaseModel):
     m_p: float = Field(0.6, description="the inverter's P-f droop gain, Hz/pu (GridLAB-D mp / 2π)")
     p_min: float = Field(0.0, description="lowest set-point, pu of rating")
     s_rated: float = Field(1.0, description="apparent-power capacity, pu of rating")
+    bounds: Literal["both", "violated"] = Field(
+        "both", description="outside the band: 'both' bounds (eq. 12 as printed) or only the 'violated' side's "
+        "(they differ at the inverter's power limit; dac.DacParams, docs/results.md)"
+    )
 
     _dac: DacParams = PrivateAttr()
 
@@ -62,7 +66,8 @@ class DacAgentParams(BaseModel):
     def _dac_params(self) -> DacAgentParams:
         # DacParams owns the physics validation; its ValueError becomes a field error with the YAML path.
         self._dac = DacParams(f0=self.f0, f_min=self.f_min, f_max=self.f_max, alpha=self.alpha, q=self.q,
-                              m_p=self.m_p, p_min=self.p_min, s_rated=self.s_rated)
+                              m_p=self.m_p, p_min=self.p_min, s_rated=self.s_rated,
+                              bounds=self.bounds)
         return self
 
     @property
