@@ -23,10 +23,16 @@ sys.path.insert(0, str(ROOT))
 
 
 class _StubFed:
+    """What a publication touches of its federate (``publish_row`` stages straight into ``_staged``)."""
+
     name = "dac"
+    state = "executing"
+
+    def __init__(self) -> None:
+        self._staged: dict[str, str] = {}
 
     def _stage_value(self, name: str, raw: str) -> None:
-        pass
+        self._staged[name] = raw
 
 
 def _agent(f_hz: float) -> Any:
