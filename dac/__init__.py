@@ -7,6 +7,7 @@
 """
 
 from dac._barrier import (
+    Bounds,
     DacArrayResult,
     DacController,
     DacParams,
@@ -17,6 +18,7 @@ from dac._barrier import (
 )
 
 __all__ = [
+    "Bounds",
     "DacArrayResult",
     "DacController",
     "DacParams",

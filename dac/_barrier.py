@@ -32,6 +32,7 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 __all__ = [
+    "Bounds",
     "DacArrayResult",
     "DacController",
     "DacParams",
@@ -42,7 +43,7 @@ __all__ = [
 ]
 
 Barrier = Literal["none", "lower", "upper"]
-Bounds = Literal["both", "violated"]
+Bounds = Literal["both", "violated"]  # DacParams.bounds
 
 
 def mp_hz_from_rad(mp_rad_per_s_pu: float) -> float:

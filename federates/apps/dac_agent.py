@@ -12,11 +12,11 @@ the two cases differ in one parameter only.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
-from dac import DacController, DacParams
+from dac import Bounds, DacController, DacParams
 
 from ..federate import Federate, Grant, Input, Publication
 from ..messages import GfmMeasurement, Setpoint
@@ -55,7 +55,7 @@ class DacAgentParams(BaseModel):
     m_p: float = Field(0.6, description="the inverter's P-f droop gain, Hz/pu (GridLAB-D mp / 2π)")
     p_min: float = Field(0.0, description="lowest set-point, pu of rating")
     s_rated: float = Field(1.0, description="apparent-power capacity, pu of rating")
-    bounds: Literal["both", "violated"] = Field(
+    bounds: Bounds = Field(
         "both", description="outside the band: 'both' bounds (eq. 12 as printed) or only the 'violated' side's "
         "(they differ at the inverter's power limit; dac.DacParams, docs/results.md)"
     )
