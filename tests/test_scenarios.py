@@ -198,8 +198,9 @@ def test_black_start_short(black_start_short: tuple[Path, dict[str, dict[str, An
 @pytest.mark.integration
 @pytest.mark.xfail(
     strict=True, raises=AssertionError,
-    reason="paper IV-C: the DAC minimally improves the nadir; in our compressed run it does not (the 75 kVA "
-    "GFM saturates at Pmax with or without DAC against 2.1 MVA of diesels; docs/results.md point 2)")
+    reason="paper IV-C: the DAC minimally improves the nadir; in our compressed run it does not, with either "
+    "form of its bounds (the 75 kVA GFM saturates at Pmax against 2.1 MVA of diesels; the whole run with "
+    "bounds: violated does, test_black_start_violated_side_bounds_raise_the_nadir; docs/results.md point 2)")
 def test_black_start_dac_raises_the_nadir(black_start_short: tuple[Path, dict[str, dict[str, Any]]]) -> None:
     _, s = black_start_short
     assert s["dac"]["freq_min_hz"] > s["nodac"]["freq_min_hz"]
