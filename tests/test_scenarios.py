@@ -208,10 +208,11 @@ def test_black_start_dac_raises_the_nadir(black_start_short: tuple[Path, dict[st
 
 @pytest.mark.integration
 def test_black_start_violated_side_bounds_raise_the_nadir(tmp_path: Path) -> None:
-    """The whole IV-C run: with the GFM at its power limit after the pick-up, eq. 12 as printed lowers its
-    set-point below the band (the upper bound binds, dac.DacParams), and the nadir is the no-DAC one (58.766 Hz,
-    docs/results.md point 2). With ``bounds: violated`` (only the lower bound below the band) the DAC raises
-    the nadir a little, the paper's "minimal" improvement: 58.780 against 58.766 Hz when measured. The runs are
+    """The whole IV-C run: with the GFM at a power limit while the band is violated, eq. 12 as printed lets the
+    other side's bound bind (it raises the set-point above the band and lowers it below; dac.DacParams), and
+    the nadir is the no-DAC one (58.766 Hz, docs/results.md point 2). With ``bounds: violated`` the barrier does
+    not bind, the capacity limit (eq. 13) trims the set-point during the pick-up's reactive surge, and the nadir
+    rises a little, the paper's "minimal" improvement: 58.780 against 58.766 Hz when measured. The runs are
     deterministic; 5 mHz is well below the measured gain and far above the runs' numerical noise."""
     path = SCENARIOS / "black_start.yaml"
     out = {}
