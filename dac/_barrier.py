@@ -16,9 +16,9 @@ every f, so this is a clamp of P* to [P_low, P_up]. The result is then limited t
 ``bounds="violated"`` applies only the bound of the side that is violated (the paper's text before eq. 12:
 below f_min P_set^low, above f_max P_set^up): P_dac = max(P_low, P*) below the band, min(P_up, P*) above it.
 While the inverter follows the droop law with P_set = P* the two agree (then P_up ≥ P* below the band and
-P_low ≤ P* above it). They differ when it does not, e.g. at its power limit: P_inv is pinned at P_max while
-the diesels set f, so P_up falls below P*, and eq. 12 as printed *lowers* the set-point during an
-under-frequency event (docs/results.md, the black start).
+P_low ≤ P* above it). They differ when it does not, e.g. at a power limit: P_inv is pinned at P_max while
+the diesels hold f below the band, so P_up falls below P*, and eq. 12 as printed *lowers* the set-point during
+the under-frequency event (at P_min above the band, mirrored, it raises it; docs/results.md, the black start).
 """
 
 from __future__ import annotations
