@@ -102,3 +102,5 @@ federates:
                               # beyond the band: sized for dips down to the UF2 threshold (56.5 Hz, e = 3 Hz), the
                               # region this case is about; docs/scenarios.md
       m_p: 0.6                # = mp_hz_from_rad(3.77), the GFM's own droop
+      # bounds: violated      # only the violated side's bound; the default, eq. 12 as printed, moves the
+      #                         set-point the wrong way while the GFM is at a power limit (docs/results.md)
