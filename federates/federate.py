@@ -67,8 +67,17 @@ _LOCAL = "_local"
 _CTL_KINDS = frozenset({"plan", "go", "end", "ack", "abort", "lost", "reject"})
 _RECENT_FRAMES = 16  # accepted frames kept per stream to tell a harmless replay from a conflicting forgery
 _log = logging.getLogger("cosim.security")
-RECORDER_BATCH_FRAMES = 256
-RECORDER_BATCH_SECONDS = 0.05
+# A batch to the recorder closes at about RECORDER_BATCH_BYTES (its frame count adapts to the sender's frame size,
+# at most RECORDER_BATCH_FRAMES) or after RECORDER_BATCH_SECONDS of wall time, whichever comes first. Few large
+# batches for small frames: each batch costs the recorder ~0.1-0.2 ms of fixed work and its wake-ups, which on a
+# machine with no spare core come out of the run (the 4-federate lockstep benchmark 8.7 % faster than with
+# 256 frames or 50 ms, session 16); a bound in bytes so that a big publisher's batches stay small enough to be
+# handled in cache (the black start and two_area the same either way). The time bound is also what a federate
+# killed with SIGKILL can take with it (its unsent batch), the recorder's own flush interval.
+RECORDER_BATCH_BYTES = 384 * 1024
+RECORDER_BATCH_FRAMES = 4096
+RECORDER_BATCH_SECONDS = 0.25
+_FIRST_BATCH_FRAMES = 256  # before the sender has seen its frames' size
 PROGRESS_SECONDS = 0.25
 
 
@@ -372,6 +381,7 @@ class Federate:
         self._rec_batch: BatchWriter | None = None  # this step's records for the recorder, batched
         self._rec_channels: dict[str, SenderChannels] = {}  # federate -> its channels in the log (recorder)
         self._rec_last = time.monotonic()
+        self._rec_frames = _FIRST_BATCH_FRAMES  # frames per batch to the recorder (adapts: `_flush_recorder`)
         self._rec_acked = -1  # the recorder confirmed our batches up to this one (it acknowledges the last)
         self._rec_acks: dict[str, Any] = {}  # recorder: a sender per federate, for those acknowledgements
         self._last_progress = self._rec_last
@@ -479,6 +489,7 @@ class Federate:
             if wanted is None:
                 self._recorder = out
                 self._rec_batch = BatchWriter(self.name, channel_ids(plan["federates"], dst)[self.name])
+                self._rec_frames = min(_FIRST_BATCH_FRAMES, RECORDER_BATCH_FRAMES)
             else:
                 self._outs.append(out)
         unmatched = [o for o in [*self._outs, *([self._recorder] if self._recorder else [])]]
@@ -847,7 +858,7 @@ class Federate:
             # (staged is kept by reference: it is replaced by a new dict above when it held anything, and an
             # empty one is passed as None because it stays the federate's and fills up again)
             rb.frames.append((t, promise, time.time_ns(), staged or None, None, None, False))  # = rb.add(...)
-            if len(rb.frames) >= RECORDER_BATCH_FRAMES or time.monotonic() - self._rec_last >= RECORDER_BATCH_SECONDS:
+            if len(rb.frames) >= self._rec_frames or time.monotonic() - self._rec_last >= RECORDER_BATCH_SECONDS:
                 self._flush_recorder(force=True)
 
     def _send_null(self, promise: int) -> None:
@@ -860,19 +871,22 @@ class Federate:
         if rec is None or rb is None or (not len(rb) and not end):
             return
         now = time.monotonic()
-        if force or len(rb) >= RECORDER_BATCH_FRAMES or now - self._rec_last >= RECORDER_BATCH_SECONDS:
+        if force or len(rb) >= self._rec_frames or now - self._rec_last >= RECORDER_BATCH_SECONDS:
             parts = rb.encode_parts(rec.seq, end=end)
             if (big := max(map(len, parts))) > MAX_WIRE_BYTES:  # (a part that large is a single frame)
                 raise SimulationError(
                     f"{self.name}: one step's records for the recorder are {big} bytes, over the bus's "
                     f"limit of {MAX_WIRE_BYTES} bytes per message; publish less per step"
                 )
+            frames, size = len(rb), sum(map(len, parts))
             with _signals_deferred():  # sent and counted, or neither: else the recorder sees a repeated batch
                 for payload in parts:
                     rec.sender.put(payload)
                     rec.seq += 1
                 rb.clear()
                 self._rec_last = now
+            if frames >= 8:  # enough to tell the frames' size: aim the next batches at RECORDER_BATCH_BYTES
+                self._rec_frames = min(RECORDER_BATCH_FRAMES, max(16, RECORDER_BATCH_BYTES * frames // size))
 
     # ----------------------------------------------------------------- internals: receiving
     def _lower_bound(self, target: int) -> int:

@@ -29,11 +29,14 @@ class Pad(BaseModel):
     text: str
 
 
-def _run(pad_bytes: int, steps: int, *, subscriber: bool = False) -> tuple[list[tuple[str, int, int]], list[str], Any]:
+def _run(
+    pad_bytes: int, steps: int, *, subscriber: bool = False
+) -> tuple[list[tuple[str, int, int, int]], list[str], Any]:
     """Federate ``a`` publishes ``pad_bytes`` of text every 1 ms step; ``b`` (optional) subscribes to it;
-    recorder ``rec``. Returns (src, t, bytes of its records) per recorded frame, the errors, the outcome."""
+    recorder ``rec``. Returns (src, t, bytes of its records, number of its batch) per recorded frame, the
+    errors, the outcome."""
     hub = MemoryHub()
-    recorded: list[tuple[str, int, int]] = []
+    recorded: list[tuple[str, int, int, int]] = []
     errors: list[str] = []
 
     def publisher() -> None:
@@ -63,7 +66,8 @@ def _run(pad_bytes: int, steps: int, *, subscriber: bool = False) -> tuple[list[
         try:
             with Federate("rec", run_id=RUN, transport=hub.transport(), timeout=5, role="recorder") as fed:
                 fed.enter_initializing_mode()
-                recorded.extend((src, fr.t, sum(len(d) for _, d in fr.records())) for src, fr in fed.records())
+                recorded.extend((src, fr.t, sum(len(d) for _, d in fr.records()), fr.batch.seq)
+                                for src, fr in fed.records())
         except BaseException as exc:
             errors.append(f"rec: {exc}")
 
@@ -79,8 +83,33 @@ def test_a_batch_over_the_bus_limit_reaches_the_recorder_in_parts(monkeypatch: p
     monkeypatch.setattr(fmod, "RECORDER_BATCH_SECONDS", 1e9)
     recorded, errors, outcome = _run(1_000_000, 20)
     assert not errors and outcome.ok, (errors, outcome.reason)
-    assert [t for _, t, _ in recorded] == [-1, *range(0, 20 * MS, MS)]  # the init frame and every step, once
-    assert all(size > 1_000_000 for _, t, size in recorded if t >= 0)  # each step's 1 MB text, whole
+    assert [t for _, t, _, _ in recorded] == [-1, *range(0, 20 * MS, MS)]  # the init frame and every step, once
+    assert all(size > 1_000_000 for _, t, size, _ in recorded if t >= 0)  # each step's 1 MB text, whole
+
+
+@pytest.mark.parametrize(
+    ("pad", "cap", "lo", "hi"),
+    [(10_000, 4096, 36, 39), (20, 4096, 2000, 2400), (20, 500, 500, 500)],
+)
+def test_batches_to_the_recorder_adapt_to_the_frames_size(
+    monkeypatch: pytest.MonkeyPatch, pad: int, cap: int, lo: int, hi: int
+) -> None:
+    # After its first batch (fmod._FIRST_BATCH_FRAMES frames, the init frame among them) a sender aims at
+    # RECORDER_BATCH_BYTES (384 KiB) a batch: 10 kB of text and ~100 B of framing a step are ~38.9 frames; a 20-byte
+    # text is ~170 B a frame in a batch (two records, their 31-byte slots, the frame table), ~2 300 frames; at most
+    # RECORDER_BATCH_FRAMES. No time-based flush here (an in-memory run of this size takes well under 0.25 s,
+    # but a slow machine must not change the counts).
+    monkeypatch.setattr(fmod, "RECORDER_BATCH_SECONDS", 1e9)
+    monkeypatch.setattr(fmod, "RECORDER_BATCH_FRAMES", cap)
+    steps = fmod._FIRST_BATCH_FRAMES + 3 * hi
+    recorded, errors, outcome = _run(pad, steps)
+    assert not errors and outcome.ok, (errors, outcome.reason)
+    per_batch: dict[int, int] = {}
+    for _, _, _, seq in recorded:
+        per_batch[seq] = per_batch.get(seq, 0) + 1
+    sizes = [per_batch[k] for k in sorted(per_batch)]
+    assert sum(sizes) == steps + 1 and sizes[0] == fmod._FIRST_BATCH_FRAMES, sizes  # (+1: the init frame)
+    assert len(sizes) >= 4 and all(lo <= n <= hi for n in sizes[1:-1]), sizes  # (the last one: what was left)
 
 
 @pytest.mark.parametrize("subscriber", [False, True])

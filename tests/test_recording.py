@@ -252,7 +252,7 @@ def test_killed_federate_the_survivors_frames_are_all_recorded(tmp_path: Path) -
         values = _assert_consecutive(log, f"{name}/count")
         published = _published(tmp_path, name)
         assert published - 1 <= len(values) <= published, (name, published, len(values))
-    # the killed one: a prefix of what it published (its unsent batch, <= 50 ms of frames, died with it)
+    # the killed one: a prefix of what it published (its unsent batch, <= 0.25 s of frames, died with it)
     b = _assert_consecutive(log, "b/count")
     assert len(b) <= 1 + 150
 

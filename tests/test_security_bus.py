@@ -265,7 +265,7 @@ class Rogue(threading.Thread):
             got = spy.recv(max(0.0, deadline - time.monotonic()))
             assert got is not None, "the rogue never saw the run start"
             last = json.loads(got[1]).get("seq", last)
-        # a recorder batch is sent every 50 ms of wall time: wait for one to replay it exactly (a forged batch
+        # a recorder batch is sent at least every 0.25 s of wall time: wait for one to replay it exactly (a forged batch
         # racing the real one for its number would make the recorder abort: see the hardening tests)
         first_batch = batches.recv(max(0.0, deadline - time.monotonic()))
         assert first_batch is not None, "the rogue never saw a recorder batch"

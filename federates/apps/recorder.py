@@ -18,7 +18,8 @@ Signals do not raise into the write loop (that could drop frames held in memory)
 to stop at a clean point, and are ignored while the file is being finalised.
 
 A federate killed with SIGKILL takes its unsent batch of frames to the recorder with it (at most
-``RECORDER_BATCH_SECONDS`` = 50 ms or 256 frames); the survivors' frames are all written.
+``RECORDER_BATCH_SECONDS`` = 0.25 s of wall time, ~384 KiB, or 4 096 frames); the survivors' frames are all
+written.
 
 Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks, see `federates.mcaplog`).
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
@@ -26,7 +27,7 @@ next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages wr
 `FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (256 KiB) of them plus one
 message, are lost — plus frames held for the next write (≤ `WRITE_SECONDS` = 0.1 s or 2 048 frames) and what
 had not reached the recorder yet: frames held until every federate promised past them and the senders' unsent
-batches (≤ 50 ms or 256 frames each,
+batches (≤ 0.25 s, ~384 KiB or 4 096 frames each,
 `federates.federate.RECORDER_BATCH_SECONDS`).
 """
 
