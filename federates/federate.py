@@ -70,10 +70,11 @@ _log = logging.getLogger("cosim.security")
 # A batch to the recorder closes at about RECORDER_BATCH_BYTES (its frame count adapts to the sender's frame size,
 # at most RECORDER_BATCH_FRAMES) or after RECORDER_BATCH_SECONDS of wall time, whichever comes first. Few large
 # batches for small frames: each batch costs the recorder ~0.1-0.2 ms of fixed work and its wake-ups, which on a
-# machine with no spare core come out of the run (the 4-federate lockstep benchmark 8.7 % faster than with
-# 256 frames or 50 ms, session 16); a bound in bytes so that a big publisher's batches stay small enough to be
-# handled in cache (the black start and two_area the same either way). The time bound is also what a federate
-# killed with SIGKILL can take with it (its unsent batch), the recorder's own flush interval.
+# machine with no spare core come out of the run (recorded, the 4-federate lockstep benchmark ran 3.8-8.7 %
+# faster than with the earlier 256 frames or 50 ms, the black start 0.4-3.5 %, session 16, bench/RESULTS.md); a
+# bound in bytes, not a larger frame count, so that a big publisher's batches stay small enough to be handled in
+# cache (2 048 frames or 0.25 s: the lockstep benchmark -3.7 %, the black start +2.9 %). The time bound is also
+# what a federate killed with SIGKILL can take with it (its unsent batch), the recorder's own flush interval.
 RECORDER_BATCH_BYTES = 384 * 1024
 RECORDER_BATCH_FRAMES = 4096
 RECORDER_BATCH_SECONDS = 0.25
