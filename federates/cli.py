@@ -554,6 +554,9 @@ def main() -> None:
     # OpenBLAS on a 2-core machine made the grid step 25x slower under load.
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+    from .alloc import tune
+
+    tune()  # large buffers stay in the process instead of a page fault per page each time (federates.alloc)
     try:
         app()
     except SystemExit as exc:
