@@ -3,27 +3,24 @@
     python bench/ab_recording.py ROUNDS {lock|two|bs} TREE_A [TREE_B]
 
 How a change to the recording path is judged on a noisy machine: the three arms run in every round, in an order
-that rotates from round to round, so drifting load hits all alike; reported are paired medians (per-round
-ratios) of A and B against the unrecorded run and of B against A, each with a seeded 90 % bootstrap interval
-and how many rounds were faster. TREE_A and TREE_B are checkouts of cosim (e.g. ``git worktree add /tmp/b
-HEAD~1``); each run imports ``federates`` from its tree (``PYTHONPATH``, run from ``/tmp`` so that the working
-folder does not shadow it). ``lock``: the lockstep benchmark, hub + 3 agents, 5 000 steps of 1 ms (as in
-bench/recording_overhead.py); ``two``: scenarios/two_area.yaml over 60 s; ``bs``: scenarios/black_start.yaml as
-shipped. The unrecorded arm runs tree A. Without TREE_B, B is A again (an A/A set: what noise alone gives).
+that rotates from round to round, so drifting load hits all alike; reported are paired medians (per-round ratios)
+of A and B against the unrecorded run and of B against A, each with the seeded 90 % bootstrap interval of
+bench/recording_overhead.py and how many rounds were faster. TREE_A and TREE_B are checkouts of cosim (e.g. ``git
+worktree add /tmp/b HEAD~1``); each run imports ``federates`` from its tree (``PYTHONPATH``, run from ``/tmp`` so
+that the working folder does not shadow it). ``lock``: the lockstep benchmark, hub + 3 agents, 5 000 steps of 1 ms
+(as in bench/recording_overhead.py); ``two``: scenarios/two_area.yaml over 60 s; ``bs``: scenarios/black_start.yaml
+as shipped. The unrecorded arm runs tree A. Without TREE_B, B is A again (an A/A set: what noise alone gives).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import random
 import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
-
-LEVEL = 0.9
 
 
 def one(scenario: str, record: bool) -> None:
@@ -67,11 +64,10 @@ def _run(tree: str, scenario: str, record: bool) -> float:
 
 def paired(a: list[float], b: list[float]) -> tuple[float, float, float, int]:
     """Median of a/b per round in % over 1, its bootstrap interval, rounds where a was faster."""
+    from recording_overhead import paired_interval  # (this folder: the same interval as the overhead report)
+
     ratios = [x / y for x, y in zip(a, b, strict=True)]
-    rng = random.Random(0)
-    draws = 4000
-    meds = sorted(statistics.median(rng.choices(ratios, k=len(ratios))) for _ in range(draws))
-    lo, hi = meds[int((1 - LEVEL) / 2 * draws)], meds[int((1 + LEVEL) / 2 * draws) - 1]
+    lo, hi = paired_interval(ratios)
     return 100 * (statistics.median(ratios) - 1), 100 * (lo - 1), 100 * (hi - 1), sum(r < 1 for r in ratios)
 
 
