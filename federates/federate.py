@@ -382,7 +382,7 @@ class Federate:
         self._rec_batch: BatchWriter | None = None  # this step's records for the recorder, batched
         self._rec_channels: dict[str, SenderChannels] = {}  # federate -> its channels in the log (recorder)
         self._rec_last = time.monotonic()
-        self._rec_frames = _FIRST_BATCH_FRAMES  # frames per batch to the recorder (adapts: `_flush_recorder`)
+        self._rec_frames = min(_FIRST_BATCH_FRAMES, RECORDER_BATCH_FRAMES)  # per recorder batch (adapts)
         self._rec_acked = -1  # the recorder confirmed our batches up to this one (it acknowledges the last)
         self._rec_acks: dict[str, Any] = {}  # recorder: a sender per federate, for those acknowledgements
         self._last_progress = self._rec_last
@@ -490,7 +490,6 @@ class Federate:
             if wanted is None:
                 self._recorder = out
                 self._rec_batch = BatchWriter(self.name, channel_ids(plan["federates"], dst)[self.name])
-                self._rec_frames = min(_FIRST_BATCH_FRAMES, RECORDER_BATCH_FRAMES)
             else:
                 self._outs.append(out)
         unmatched = [o for o in [*self._outs, *([self._recorder] if self._recorder else [])]]
