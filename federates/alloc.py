@@ -7,7 +7,8 @@ the development VM a minor fault costs ~4 µs: laying out one recorder batch of 
 of JSON joined and encoded) took 0.56-0.65 ms with 155 faults, and 0.03 ms with none. A run makes such buffers
 all the time (the senders' batches, the recorder's copies and chunks, the grid's numpy temporaries). With a
 fixed mmap threshold of 32 MiB and a trim threshold of 128 MiB the memory stays in the process and is reused:
-a process keeps the peak of its heap, up to 128 MiB more than it uses at the moment, in exchange.
+a process keeps the peak of its heap, up to 128 MiB more than it uses at the moment, in exchange (in the black
+start the largest process peaked at 115.0 MB against 114.5 MB untuned).
 
 `tune` is called at the start of every ``cosim`` command (`federates.cli.main`); a program that embeds
 `federates.Federate` may call it itself. ``COSIM_MALLOC_TUNE=0`` leaves the allocator as it is.
