@@ -1,8 +1,8 @@
 """Large publications: a recorder batch over the bus's message limit goes in parts, and a single step over it
 fails loudly, naming the federate.
 
-The bus drops a message over `federates.protocol.MAX_WIRE_BYTES` (16 MiB), and a batch for the recorder is bounded
-by frames (256) and time (50 ms), not bytes: 256 steps of a 100 kB publication are 25 MB. Before
+The bus drops a message over `federates.protocol.MAX_WIRE_BYTES` (16 MiB), and a batch for the recorder was bounded
+by frames (256) and time (50 ms), not bytes, until session 16: 256 steps of a 100 kB publication are 25 MB. Before
 `BatchWriter.encode_parts` such a batch was dropped by the recorder, which then failed on the gap or, for a
 sender's last batch, waited out its timeout. In-memory bus (``federates.transport.MemoryHub``), federates in
 threads; the checks are the federates' own, so they are the same over zenoh.
@@ -10,6 +10,7 @@ threads; the checks are the federates' own, so they are the same over zenoh.
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
 import pytest
@@ -104,9 +105,7 @@ def test_batches_to_the_recorder_adapt_to_the_frames_size(
     steps = fmod._FIRST_BATCH_FRAMES + 3 * hi
     recorded, errors, outcome = _run(pad, steps)
     assert not errors and outcome.ok, (errors, outcome.reason)
-    per_batch: dict[int, int] = {}
-    for _, _, _, seq in recorded:
-        per_batch[seq] = per_batch.get(seq, 0) + 1
+    per_batch = Counter(seq for _, _, _, seq in recorded)
     sizes = [per_batch[k] for k in sorted(per_batch)]
     assert sum(sizes) == steps + 1 and sizes[0] == fmod._FIRST_BATCH_FRAMES, sizes  # (+1: the init frame)
     assert len(sizes) >= 4 and all(lo <= n <= hi for n in sizes[1:-1]), sizes  # (the last one: what was left)
