@@ -672,7 +672,8 @@ class Federate:
 
     # ----------------------------------------------------------------- recorder role
     def records(self) -> Iterator[tuple[str, BatchFrame]]:
-        """For the recorder: yield ``(src, frame)`` in deterministic (t, src) order until all finish.
+        """For the recorder and tools: yield ``(src, frame)`` in deterministic (t, src) order until all finish
+        (the recorder's own loop takes `record_bursts` and writes windows of time, `federates.recbatch.assemble`).
 
         A frame (`federates.recbatch.BatchFrame`) gives its messages as ``(channel id, JSON bytes)`` with
         ``frame.records()``; channel ids are those of `federates.recbatch.recorder_topics`.

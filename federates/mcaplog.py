@@ -81,9 +81,19 @@ __all__ = [
 ]
 
 MESSAGE_ENCODING = "json"
-#: metadata record by which a writer declares that file order is log-time order (cosim's recorder releases
-#: frames in (t, federate) order); readers then stream the file instead of merging chunks by time
+#: metadata record by which a writer declares that file order is log-time order (cosim's recorder until
+#: session 17 wrote frames in (t, federate) order); readers then stream the file instead of merging chunks by time
 TIME_ORDERED = ("order", {"messages": "log_time"})
+
+
+def time_windows(window_ns: int) -> tuple[str, dict[str, str]]:
+    """The metadata record by which a writer declares its file in windows of log time: every message of
+    window ``log_time // window_ns`` comes after those of earlier windows, in any order within its window.
+    Readers stream such a file and sort one window at a time (stable, so equal log times keep file order).
+    cosim's recorder writes this (`federates.recbatch.assemble`)."""
+    return "order", {"messages": "log_time windows", "window_ns": str(window_ns)}
+
+
 SCHEMA_ENCODING = "jsonschema"
 PROFILE = ""  # no ROS profile: plain JSON
 _MESSAGE_RECORD_OVERHEAD = 31  # opcode 1 + length 8 + channel 2 + sequence 4 + log/publish time 8 + 8
@@ -886,7 +896,8 @@ def _raw_messages(
                 # A log that declares itself time-ordered (cosim's recorder) streams in file order, checked as
                 # it goes; any other log gets the reader's log-time merge (correct, ~5x slower: it compares
                 # messages in Python)
-                declared = time_order and _declares_time_order(reader)
+                window = _declared_window(reader) if time_order else None
+                declared = window is not None
                 summary = reader.get_summary() if declared else None
                 if summary is not None and summary.chunk_indexes:
                     items = _chunk_messages(f, summary, wanted)
@@ -895,16 +906,11 @@ def _raw_messages(
                         topics=None if wanted is None else sorted(wanted),
                         log_time_order=time_order and not declared,
                     )
-                last = 0
-                for schema, channel, message in items:
-                    if declared:
-                        if message.log_time < last:
-                            raise McapLogError(
-                                f"{path}: declares its messages in log-time order, but {channel.topic!r} at "
-                                f"{message.log_time} ns follows {last} ns; read it with time_order=False"
-                            )
-                        last = message.log_time
-                    yield channel, schema, message
+                if not declared:
+                    for schema, channel, message in items:
+                        yield channel, schema, message
+                else:
+                    yield from _in_windows(path, items, window or 1)
             except McapError as exc:
                 raise McapLogError(f"{path}: cannot read messages ({exc}); the file is damaged") from exc
         return
@@ -989,12 +995,51 @@ def _chunk_data(chunk: Chunk) -> bytes:
         raise McapError(f"damaged chunk ({exc})") from exc
 
 
-def _declares_time_order(reader: Any) -> bool:
-    name, data = TIME_ORDERED
+def _declared_window(reader: Any) -> int | None:
+    """The file's declared order: 0 for plain log-time order (`TIME_ORDERED`), the window in ns for
+    `time_windows`, None when it declares none."""
     try:
-        return any(m.name == name and dict(m.metadata) == data for m in reader.iter_metadata())
+        for m in reader.iter_metadata():
+            if m.name != TIME_ORDERED[0]:
+                continue
+            data = dict(m.metadata)
+            if data == TIME_ORDERED[1]:
+                return 0
+            if data.get("messages") == "log_time windows" and str(data.get("window_ns", "")).isdigit():
+                return int(data["window_ns"]) or None
     except McapError:
-        return False
+        return None
+    return None
+
+
+def _in_windows(
+    path: Path, items: Iterable[tuple[Schema | None, Channel, Message]], window: int
+) -> Iterator[tuple[Channel, Schema | None, Message]]:
+    """A file declared in windows of log time (window 1: plain log-time order) in log-time order: each window
+    sorted (stable), and checked that no window comes back after a later one."""
+    group: list[tuple[Channel, Schema | None, Message]] = []
+    current = -1
+    for schema, channel, message in items:
+        w = message.log_time // window
+        if w != current:
+            if w < current:
+                what = "log-time order" if window == 1 else f"windows of {window} ns of log time"
+                raise McapLogError(
+                    f"{path}: declares its messages in {what}, but {channel.topic!r} at {message.log_time} ns "
+                    f"follows one at {group[-1][2].log_time} ns; read it with time_order=False"
+                )
+            if window > 1 and len(group) > 1:
+                group.sort(key=_log_time)
+            yield from group
+            group, current = [], w
+        group.append((channel, schema, message))
+    if window > 1 and len(group) > 1:
+        group.sort(key=_log_time)
+    yield from group
+
+
+def _log_time(item: tuple[Channel, Schema | None, Message]) -> int:
+    return item[2].log_time
 
 
 def _decode(path: Path, channel: Channel, message: Message) -> Any:

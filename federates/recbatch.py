@@ -8,7 +8,8 @@ both ends number the log's channels from the run plan (`recorder_topics`). The s
 31-byte NUL slot before each one, the size of an MCAP Message record's fixed part, so the text region of a batch is
 already laid out as the batch's Message records with blank headers. The recorder, the one process that handles
 every message of the run, checks a batch with a few numpy operations (`decode_batch`); it then orders the frames
-that became safe with one ``lexsort``, copies them as byte ranges, one per run of consecutive frames of one batch,
+that became safe with one ``lexsort`` (by window of `WINDOW_NS` of simulated time, then sender, then time: a
+sender's frames of one window lie together), copies them as byte ranges, one per run of consecutive frames of one batch,
 and writes all their headers into the slots with one numpy assignment (`assemble`); the run of records goes into
 the open chunk (`federates.mcaplog.McapLog.append_records`). No Python bytecode runs per message on either end, and
 no Python object is made per message at the recorder.
@@ -29,6 +30,7 @@ promising a time before their own.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import json
 import struct
@@ -47,6 +49,7 @@ from .mcaprecords import HEAD_DTYPE, MESSAGE_RECORD_OVERHEAD, OP_MESSAGE, Messag
 __all__ = [
     "BATCH_BYTES",
     "MAGIC",
+    "WINDOW_NS",
     "BatchFrame",
     "BatchWriter",
     "RecordBatch",
@@ -55,6 +58,7 @@ __all__ = [
     "assemble",
     "burst_frames",
     "channel_ids",
+    "complete_windows",
     "decode_batch",
     "recorder_topics",
     "sender_channels",
@@ -65,6 +69,9 @@ _HEAD = struct.Struct("<5sHQBIII")  # magic, len(src), seq, end, frames, message
 _BIG_ENDIAN = sys.byteorder == "big"
 _FRAME_BYTES = 8 + 8 + 8 + 4 + 1  # t, next, wall, messages, flags
 _UNIFORM_MAX_VALUES = 16  # BatchWriter.encode
+#: the log's order: windows of this much simulated time, by sender within one (`assemble`); the recorder
+#: declares it in the log's ``order`` metadata (`federates.mcaplog.time_windows`)
+WINDOW_NS = 100_000_000
 #: a batch larger than this is sent in parts (`BatchWriter.encode_parts`); normal batches are well under 1 MB
 BATCH_BYTES = 4 * 1024 * 1024
 _SLOT = "\x00" * MESSAGE_RECORD_OVERHEAD  # before each text: where the recorder writes its record's header
@@ -418,23 +425,52 @@ class BatchFrame(NamedTuple):
 Segment = tuple[str, RecordBatch, int, int]
 
 
-def burst_frames(segments: list[Segment]) -> list[tuple[str, BatchFrame]]:
-    """The frames of a run of segments one by one, in (time, sender, stream) order (for tools and tests)."""
+def burst_frames(segments: list[Segment], window_ns: int = 1) -> list[tuple[str, BatchFrame]]:
+    """The frames of a run of segments one by one, in `assemble`'s order (for tools and tests): by window of
+    ``window_ns`` of simulated time, then sender, then time, then stream; the default is (time, sender) order."""
     new = tuple.__new__
-    frames = [(b.t[i], src, k, new(BatchFrame, (b.t[i], b.next[i], b, i)))
+    frames = [(b.t[i] // window_ns, src, b.t[i], k, new(BatchFrame, (b.t[i], b.next[i], b, i)))
               for k, (src, b, lo, hi) in enumerate(segments) for i in range(lo, hi)]  # fmt: skip
-    frames.sort(key=_by_time_src)
-    return [(src, fr) for _, src, _, fr in frames]
+    frames.sort(key=_log_order)
+    return [(src, fr) for _, src, _, _, fr in frames]
 
 
-def _by_time_src(item: tuple[int, str, int, BatchFrame]) -> tuple[int, str, int]:
-    return item[0], item[1], item[2]
+def _log_order(item: tuple[int, str, int, int, BatchFrame]) -> tuple[int, str, int, int]:
+    return item[0], item[1], item[2], item[3]
 
 
-def assemble(segments: list[Segment]) -> tuple[memoryview, MessageRecords, int]:
-    """The Message records of a run of segments in (time, sender, stream) order, ready for
-    `McapLog.append_records`: ``(records, where they are, values and messages among them)``.
+def complete_windows(
+    segments: list[Segment], window_ns: int = WINDOW_NS
+) -> tuple[list[Segment], list[tuple[int, Segment]]]:
+    """Split released frames into those of windows no later frame can fall into, and the rest.
 
+    The segments are frames the recorder has released (every federate promised past them), so the window
+    of the latest of them may still grow; every earlier window is complete. Returns ``(complete, rest)``,
+    the rest as ``(index of the segment it is the end of, its frames)``.
+    """
+    latest = max((b.t[j - 1] for _, b, _, j in segments), default=0)
+    cut = (latest // window_ns) * window_ns
+    done: list[Segment] = []
+    rest: list[tuple[int, Segment]] = []
+    for n, (src, b, i, j) in enumerate(segments):
+        k = bisect.bisect_left(b.t, cut, i, j)
+        if k > i:
+            done.append((src, b, i, k))
+        if k < j:
+            rest.append((n, (src, b, k, j)))
+    return done, rest
+
+
+def assemble(segments: list[Segment], window_ns: int = 1) -> tuple[memoryview, MessageRecords, int]:
+    """The Message records of a run of segments in the log's order, ready for `McapLog.append_records`:
+    ``(records, where they are, values and messages among them)``.
+
+    The order: by window of ``window_ns`` of simulated time, then sender, then time, then stream (the
+    default, 1 ns: by time, then sender). The recorder writes windows of `WINDOW_NS`, and a reader sorts each
+    window by log time (stable), which gives (time, sender) order (`federates.mcaplog.time_windows`). Windows
+    rather than plain (time, sender) order because a sender's frames of one window lie together in its
+    batch: they are copied as one byte range, where frames interleaved step by step across senders cost a
+    Python slice each (~2 µs in a recorder woken with cold caches; a third of its CPU in a lockstep run).
     Vectorised: the frames are ordered with one ``lexsort``; their records are copied as byte ranges, one per run
     of consecutive frames of one batch, with one ``join``, and all headers are written into their slots with one
     numpy assignment. A sender's segments must come in stream order.
@@ -454,7 +490,7 @@ def assemble(segments: list[Segment]) -> tuple[memoryview, MessageRecords, int]:
         t = np.concatenate([b.t_arr[i:j] for _, b, i, j in segments])
         who = np.concatenate([np.full(j - i, rank[src]) for src, _, i, j in segments])
         nrec = np.concatenate([b.nrec[i:j] for _, b, i, j in segments])
-        order = np.lexsort((who, t))  # stable: stream order within one (time, sender)
+        order = np.lexsort((t, who, t // window_ns))  # stable: stream order within one (window, sender, time)
         rec_at = (np.cumsum(nrec) - nrec)[order]  # each frame's first message, in source order
         nrec_o = nrec[order]
         ridx = np.repeat(rec_at - (np.cumsum(nrec_o) - nrec_o), nrec_o) + np.arange(int(nrec.sum()))

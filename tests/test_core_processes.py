@@ -20,7 +20,8 @@ from typing import Any
 import pytest
 from conftest import launch_doc
 
-from federates.mcaplog import iter_messages, summarize
+from federates.mcaplog import iter_messages, iter_raw_messages, summarize
+from federates.recbatch import WINDOW_NS
 from federates.sched import RECORDER_SLICE_NS
 from federates.timing import MS
 
@@ -78,6 +79,10 @@ def _content(path: Path) -> dict[str, list[tuple[int, bytes]]]:
     return out
 
 
+def _file_order(path: Path) -> list[tuple[str, int]]:
+    return [(m.topic, m.log_time_ns) for m in iter_raw_messages(path, time_order=False)]
+
+
 def test_same_scenario_twice_records_identical_content(tmp_path: Path) -> None:
     doc = {
         "name": "two_area",
@@ -99,13 +104,21 @@ def test_same_scenario_twice_records_identical_content(tmp_path: Path) -> None:
         },
     }
     doc["federates"]["mon"]["params"]["listen"] = []
-    runs = []
+    runs, orders = [], []
     for i in range(2):
         out = tmp_path / f"r{i}"
         res = launch_doc(json.loads(json.dumps(doc)), out)
         assert res.ok, res.reason
         runs.append(_content(out / "run.mcap"))
+        orders.append(_file_order(out / "run.mcap"))
     assert runs[0] == runs[1]
+    # the file's own order too (windows of simulated time, by sender in one), whenever the batches arrived
+    assert orders[0] == orders[1]
+    windows = [(t // WINDOW_NS, topic.partition("/")[0]) for topic, t in orders[0]]
+    assert [w for w, _ in windows] == sorted(w for w, _ in windows)
+    assert len({w for w, _ in windows}) == 21  # 0 to 2 s (the stop time, a grant too) in windows of 100 ms
+    later = [w for w in windows if w[0] > 0]  # (window 0 starts with every federate's initial values)
+    assert later == sorted(later)
     assert len(runs[0]["area1/f_hz"]) == 201  # init + 200 steps of 10 ms
     f = [json.loads(v)["value"] for _, v in runs[0]["area1/f_hz"]]
     assert min(f) < 59.99  # the load step really happened (the comparison is not vacuous)

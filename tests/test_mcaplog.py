@@ -424,6 +424,35 @@ def test_a_declared_time_order_is_streamed_and_checked(tmp_path: Path) -> None:
     assert [m.log_time_ns for m in iter_raw_messages(bad, time_order=False)] == [0, 20, 10]
 
 
+def test_a_log_in_time_windows_reads_in_time_order_and_is_checked(tmp_path: Path) -> None:
+    """A log declaring `time_windows` (the recorder's since session 17: windows of simulated time, by sender
+    within one) is read in log-time order, equal times in file order; a window may come in two parts (the
+    recorder held an open window too long), but a window that comes back after a later one is an error."""
+    from federates.mcaplog import McapLogError, time_windows
+
+    def write(path: Path, order: list[tuple[str, int]]) -> Path:
+        with McapLog(path, chunk_size=64) as log:
+            log.add_metadata(*time_windows(100))
+            chans = {src: log.register_model(f"{src}/x", Setpoint) for src in ("a", "b")}
+            for k, (src, t) in enumerate(order):
+                log.write(chans[src], t, T0 + k, Setpoint(p_pu=k))
+        return path
+
+    # window 0 by sender, then window 1 in two parts, then window 3
+    order = [("a", 0), ("a", 0), ("a", 50), ("b", 0), ("b", 50), ("a", 100), ("b", 100), ("a", 150),
+             ("b", 150), ("a", 300), ("b", 300)]  # fmt: skip
+    good = write(tmp_path / "good.mcap", order)
+    got = [(m.topic[0], m.log_time_ns, m.data["p_pu"]) for m in iter_messages(good)]
+    assert got == [("a", 0, 0), ("a", 0, 1), ("b", 0, 3), ("a", 50, 2), ("b", 50, 4), ("a", 100, 5),
+                   ("b", 100, 6), ("a", 150, 7), ("b", 150, 8), ("a", 300, 9), ("b", 300, 10)]  # fmt: skip
+    with good.open("rb") as f:  # the library's own merge agrees on the times
+        assert [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=True)] == [t for _, t, _ in got]
+    assert [m.log_time_ns for m in iter_raw_messages(good, time_order=False)] == [t for _, t in order]
+    bad = write(tmp_path / "bad.mcap", [("a", 0), ("a", 150), ("b", 50)])
+    with pytest.raises(McapLogError, match="declares its messages in windows of 100 ns"):
+        list(iter_messages(bad))
+
+
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 def test_time_ordered_logs_read_as_the_mcap_library_reads_them(tmp_path: Path, compression: str) -> None:
     """The recorder's logs are read by splitting each chunk with `struct` (mcaplog._chunk_messages, ~5x faster

@@ -1,5 +1,6 @@
-"""Recorder batches (federates.recbatch): the vectorised ordering of a burst is the plain (time, sender) sort,
-and what a sender adds is what the recorder gets."""
+"""Recorder batches (federates.recbatch): the vectorised ordering of a burst is the plain sort by (window,
+sender, time), windows of whole runs are told apart from open ones, and what a sender adds is what the recorder
+gets."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from federates.mcaprecords import scan_message_records
-from federates.recbatch import BatchWriter, assemble, burst_frames, decode_batch, sender_channels
+from federates.recbatch import BatchWriter, assemble, burst_frames, complete_windows, decode_batch, sender_channels
 
 IDS = {
     src: {"x": 4 * k + 1, "@time": 4 * k + 2, "@msg": 4 * k + 3, "@security": 4 * k + 4}
@@ -40,16 +41,17 @@ def _batches(src: str, steps: list[tuple[int, bool]], cuts: list[int]) -> list[A
 @given(streams=st.dictionaries(st.sampled_from(["a", "b", "c"]), stream, min_size=1),
        data=st.data())  # fmt: skip
 def test_assemble_orders_frames_like_a_plain_sort(streams: dict[str, list[Any]], data: Any) -> None:
+    window = data.draw(st.sampled_from([1, 2, 5, 10**8]))  # 1: (time, sender); else windows, by sender in one
     segments = []
     for src, steps in streams.items():
         cuts = data.draw(st.sets(st.integers(0, len(steps) - 1), max_size=4))
         for b in _batches(src, steps, sorted(cuts)):
             lo = data.draw(st.integers(0, len(b) - 1))
             segments.append((src, b, lo, data.draw(st.integers(lo + 1, len(b)))))
-    records, where, count = assemble(segments)
-    frames = burst_frames(segments)
-    keys = [(fr.t, src) for src, fr in frames]
-    assert keys == sorted(keys)  # (burst_frames is the reference: a stable sort by (time, sender))
+    records, where, count = assemble(segments, window)
+    frames = burst_frames(segments, window)
+    keys = [(fr.t // window, src, fr.t) for src, fr in frames]
+    assert keys == sorted(keys)  # (burst_frames is the reference: a stable sort by (window, sender, time))
     expected = [(ch, max(fr.t, 0), int(fr.batch.walls[fr.i]), data) for _, fr in frames for ch, data in fr.records()]
     assert count == sum(fr.counted for _, fr in frames)
     scan = scan_message_records(records, where.lengths)  # well-formed Message records, where `where` says
@@ -60,6 +62,29 @@ def test_assemble_orders_frames_like_a_plain_sort(streams: dict[str, list[Any]],
     got = [(int(c), int(t), w, records[o + 31 : o + n]) for c, t, w, o, n in
            zip(scan.channels, scan.log_times, publish, scan.offsets, scan.lengths, strict=True)]  # fmt: skip
     assert got == expected
+
+
+@settings(max_examples=100, deadline=None)
+@given(streams=st.dictionaries(st.sampled_from(["a", "b", "c"]), stream, min_size=1),
+       window=st.sampled_from([1, 3, 7, 1000]), data=st.data())  # fmt: skip
+def test_complete_windows_keeps_the_latest_window_open(streams: dict[str, list[Any]], window: int, data: Any) -> None:
+    """The recorder writes whole windows: every frame of a window before the latest released frame's goes out,
+    the rest stays held, each piece tagged with the segment it is the end of."""
+    segments = []
+    for src, steps in streams.items():
+        for b in _batches(src, steps, sorted(data.draw(st.sets(st.integers(0, len(steps) - 1), max_size=3)))):
+            segments.append((src, b, 0, len(b)))
+    done, rest = complete_windows(segments, window)
+    latest = max(b.t[-1] for _, b, _, _ in segments)
+    cut = latest // window * window
+    assert all(b.t[k] < cut for _, b, i, j in done for k in range(i, j))
+    assert all(b.t[k] >= cut for _, (_, b, i, j) in rest for k in range(i, j))
+    assert rest and all(segments[n][1] is seg[1] and segments[n][3] == seg[3] for n, seg in rest)
+    # nothing lost or doubled, and each sender's pieces still in stream order
+    pieces = sorted([*done, *(seg for _, seg in rest)], key=lambda s: (s[0], s[1].seq, s[2]))
+    for src in streams:
+        mine = [(b.seq, k) for s, b, i, j in pieces if s == src for k in range(i, j)]
+        assert mine == [(b.seq, k) for s, b, _, _ in segments if s == src for k in range(len(b))]
 
 
 def test_batch_writer_keeps_frames_whole_and_frames_texts_by_size() -> None:

@@ -87,7 +87,8 @@ def test_every_published_message_is_recorded_exactly_once_and_valid(tmp_path: Pa
     assert validate(log) == []
     meta = _metadata(log)
     assert meta["end"]["status"] == "ok"
-    assert meta["order"] == {"messages": "log_time"}  # readers stream it; iter_messages checks the claim
+    # readers stream it, sorting one window at a time; iter_messages checks the claim
+    assert meta["order"] == {"messages": "log_time windows", "window_ns": str(100 * MS)}
     assert int(meta["end"]["messages"]) == sum(n for t, n in counts.items() if not t.endswith("/@time"))
     assert json.loads(meta["scenario"]["resolved_json"])["federates"]["area1"]["period"] == 10 * MS
 

@@ -2,9 +2,11 @@
 
 It joins like any federate, and the coordinator makes every other federate send it all of its frames
 (batched, so recording costs few bus messages: `federates.recbatch`, whose `assemble` turns them into the
-log's MCAP Message records with numpy). It writes them in a deterministic order — by simulated time, then
-federate name — releasing a frame only once every federate has promised not to send anything earlier, so
-the same scenario and seed give the same file content (``publish_time`` is wall clock and differs).
+log's MCAP Message records with numpy). It releases a frame only once every federate has promised not to
+send anything earlier and writes them in a deterministic order: by window of 100 ms of simulated time
+(`federates.recbatch.WINDOW_NS`), then federate name, then time. Read in log-time order
+(`federates.mcaplog.iter_messages` sorts each window, stably) that is (time, federate name) order, so the
+same scenario and seed give the same content (``publish_time`` is wall clock and differs).
 
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
 one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@security`` (forged or replayed
@@ -25,7 +27,9 @@ Loss bound on SIGKILL of the recorder: the file stays readable (complete chunks,
 A chunk is closed and handed to the kernel as soon as it holds `CHUNK_BYTES` of message records or, on the
 next write, once it is older than `FLUSH_INTERVAL_S`. So at most the messages written during the last
 `FLUSH_INTERVAL_S` (0.25 s) of wall time before the kill, and at most `CHUNK_BYTES` (256 KiB) of them plus one
-message, are lost — plus frames held for the next write (≤ `WRITE_SECONDS` = 0.1 s or 2 048 frames) and what
+message, are lost — plus frames held for the next write (≤ `WRITE_SECONDS` = 0.1 s or 2 048 frames; frames of
+the window of simulated time still open, ≤ `HOLD_SECONDS` = 1 s, in runs that take longer than that for 100 ms
+of simulated time) and what
 had not reached the recorder yet: frames held until every federate promised past them and the senders' unsent
 batches (≤ 0.25 s, ~384 KiB or 4 096 frames each,
 `federates.federate.RECORDER_BATCH_SECONDS`).
@@ -47,7 +51,7 @@ from pydantic import BaseModel, Field
 
 from ..errors import FederateFailed
 from ..federate import Federate
-from ..recbatch import assemble
+from ..recbatch import WINDOW_NS, assemble
 from .base import App
 
 if TYPE_CHECKING:
@@ -64,11 +68,15 @@ CHUNK_BYTES = 256 * 1024
 # message written) for ~45 % larger files (62 vs 43 B per message); the recorder's CPU is what a run pays for.
 COMPRESSION: Final = "lz4"
 FLUSH_INTERVAL_S = 0.25
-# Frames that became safe are written in runs of at least WRITE_FRAMES, or once the oldest held is WRITE_SECONDS
-# old (checked when more arrive): each write has fixed numpy and chunking costs of ~0.3 ms, and in a lockstep
-# run of small frames the safe time moves on with every batch (~100 frames).
+# Frames that became safe are written in runs of at least WRITE_FRAMES, or once WRITE_SECONDS have passed since
+# the last write (checked when more arrive): each write has fixed numpy and chunking costs of ~0.3 ms, and in a
+# lockstep run of small frames the safe time moves on with every batch (~100 frames). A write takes whole
+# windows of simulated time (`federates.recbatch.WINDOW_NS`), so the file's order does not depend on when
+# batches arrived; frames of a window still open are held, but for at most HOLD_SECONDS (then a write takes
+# them too, and a reader finds that window in two parts, which it sorts as one).
 WRITE_FRAMES = 2048
 WRITE_SECONDS = 0.1
+HOLD_SECONDS = 1.0
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -114,8 +122,8 @@ class Recorder(App):
 
     def run(self, fed: Federate, on_started: Callable[[], None] | None = None) -> None:
         """Join, then write what `Federate.record_bursts` releases; ``on_started`` runs once the plan is in."""
-        from ..mcaplog import TIME_ORDERED, McapLog, schema_for
-        from ..recbatch import recorder_topics
+        from ..mcaplog import McapLog, schema_for, time_windows
+        from ..recbatch import complete_windows, recorder_topics
 
         # everything that does not need the plan is done before the run starts, not on its clock
         versions = _versions()
@@ -133,7 +141,8 @@ class Recorder(App):
         status = "ok"
         count = 0
         held: list[Segment] = []  # runs of frames not yet written (successive runs are disjoint in time)
-        frames, since = 0, 0.0
+        arrived: list[float] = []  # when each of them reached the recorder (monotonic s)
+        frames, last_write = 0, 0.0
         previous = _route_signals(lambda signum, frame: fed.interrupt())
         try:
             schemas = {"TimeRecord": time_schema, "MessageRecord": msg_schema, "SecurityEvent": sec_schema}
@@ -153,17 +162,27 @@ class Recorder(App):
                 },
             )
             log.add_metadata("versions", versions)
-            log.add_metadata(*TIME_ORDERED)  # frames are written as records() releases them: in (t, src) order
+            log.add_metadata(*time_windows(WINDOW_NS))  # write_burst's order (federates.recbatch.assemble)
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")
             for burst in fed.record_bursts():
+                now = time.monotonic()
                 if not held:
-                    since = time.monotonic()
+                    last_write = now
                 held += burst
+                arrived += [now] * len(burst)
                 frames += sum(j - i for _, _, i, j in burst)
-                if frames >= WRITE_FRAMES or time.monotonic() - since >= WRITE_SECONDS:
-                    count += write_burst(log, held)
-                    held, frames = [], 0
+                if frames >= WRITE_FRAMES or now - last_write >= WRITE_SECONDS:
+                    if now - arrived[0] >= HOLD_SECONDS:  # (arrived[0]: the oldest held frame's arrival)
+                        ready, rest = held, []
+                    else:
+                        ready, rest = complete_windows(held)
+                    if ready:
+                        count += write_burst(log, ready)
+                        last_write = now
+                    held = [seg for _, seg in rest]
+                    arrived = [arrived[n] for n, _ in rest]
+                    frames = sum(j - i for _, _, i, j in held)
             count += write_burst(log, held) if held else 0
             held = []
         except FederateFailed as exc:
@@ -202,13 +221,13 @@ class Recorder(App):
 
 def write_burst(log: McapLog, segments: list[Segment]) -> int:
     """The recorder's hot loop body: write a run of frames (`Federate.record_bursts`) with one
-    `McapLog.append_records`, in (time, sender) order.
+    `McapLog.append_records`, in the log's order (windows of `WINDOW_NS` of simulated time, by sender within one).
 
     The frames' records are copied as the senders built them: no Python work per message, little per frame
     (`federates.recbatch.assemble`). Returns the number of values and targeted messages written
     (``end.messages``). Separate so that bench/recorder_write.py times exactly this code.
     """
-    data, where, count = assemble(segments)
+    data, where, count = assemble(segments, WINDOW_NS)
     log.append_records(data, where)
     return count
 
