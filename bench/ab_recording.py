@@ -10,6 +10,8 @@ worktree add /tmp/b HEAD~1``); each run imports ``federates`` from its tree (``P
 that the working folder does not shadow it). ``lock``: the lockstep benchmark, hub + 3 agents, 5 000 steps of 1 ms
 (as in bench/recording_overhead.py); ``two``: scenarios/two_area.yaml over 60 s; ``bs``: scenarios/black_start.yaml
 as shipped. The unrecorded arm runs tree A. Without TREE_B, B is A again (an A/A set: what noise alone gives).
+Also printed: the median CPU of the recorder process (all its threads, from `LaunchResult.cpu_s`) per recorded arm,
+which resolves a change to the recorder's own work far better than wall time does.
 """
 
 from __future__ import annotations
@@ -43,10 +45,11 @@ def one(scenario: str, record: bool) -> None:
     doc["record"] = record
     with tempfile.TemporaryDirectory() as tmp:
         res = launch(parse_scenario(doc), doc, Path(tmp))
-    print(json.dumps({"ok": res.ok, "exec": res.exec_wall_s, "reason": res.reason}))
+    rec = res.cpu_s.get("recorder", {}).get("process")
+    print(json.dumps({"ok": res.ok, "exec": res.exec_wall_s, "reason": res.reason, "recorder_cpu": rec}))
 
 
-def _run(tree: str, scenario: str, record: bool) -> float:
+def _run(tree: str, scenario: str, record: bool) -> tuple[float, float | None]:
     for attempt in range(3):  # a run that fails to start on an overloaded machine is retried, and said so
         p = subprocess.run(
             [sys.executable, str(Path(__file__).resolve()), "--one", scenario, "1" if record else "0"],
@@ -57,7 +60,7 @@ def _run(tree: str, scenario: str, record: bool) -> float:
         except (IndexError, json.JSONDecodeError):
             out = {"ok": False, "reason": p.stderr[-500:]}
         if out["ok"]:
-            return float(out["exec"])
+            return float(out["exec"]), out.get("recorder_cpu")
         print(f"  run failed (attempt {attempt + 1}): {out['reason']}", file=sys.stderr)
     raise SystemExit(f"{scenario} in {tree} (record={record}) failed 3 times")
 
@@ -85,15 +88,20 @@ def main() -> None:
     arms = {"none": (tree_a, False), "A": (tree_a, True), "B": (tree_b, True)}
     names = list(arms)
     got: dict[str, list[float]] = {k: [] for k in names}
+    cpu: dict[str, list[float]] = {k: [] for k in names}
     for r in range(rounds):
         for k in names[r % 3 :] + names[: r % 3]:
             tree, record = arms[k]
-            got[k].append(_run(tree, scenario, record))
+            wall, rec_cpu = _run(tree, scenario, record)
+            got[k].append(wall)
+            if rec_cpu is not None:
+                cpu[k].append(float(rec_cpu))
         print(f"round {r + 1}/{rounds}: " + "  ".join(f"{k} {got[k][-1]:.3f} s" for k in names), file=sys.stderr)
     for label, a, b in (("A against none", "A", "none"), ("B against none", "B", "none"), ("B against A", "B", "A")):
         m, lo, hi, faster = paired(got[a], got[b])
         print(f"{scenario} {label}: {m:+.1f} % ({lo:+.1f} to {hi:+.1f}), faster in {faster} of {rounds}")
     print("median execution wall:", {k: round(statistics.median(v), 3) for k, v in got.items()})
+    print("median recorder CPU (process):", {k: round(statistics.median(v), 3) for k, v in cpu.items() if v})
 
 
 if __name__ == "__main__":
