@@ -56,13 +56,14 @@ MS = 1_000_000
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def build_black_start(governor: str = "ggov1") -> tuple[GridSim, GridInputs]:
+def build_black_start(governor: str = "ggov1", slip_check: bool = True) -> tuple[GridSim, GridInputs]:
     """The black-start scenario's grid, built by the grid federate's own builder, and the federate's inputs.
 
     The grid federate passes the DAC's set-point of gfm2 in every step (``GridInputs(pset_pu=...)``); the
     bench passes the constant initial dispatch (0.5 pu), i.e. the case without DAC action.  ``governor``
     "degov1" replaces every diesel's parameters by ``governor_type: degov1`` (DEGOV1 and the machine at
-    GridLAB-D's defaults; ratings, buses and dispatch as in the scenario).
+    GridLAB-D's defaults; ratings, buses and dispatch as in the scenario).  ``slip_check`` False turns the
+    loss-of-synchronism collapse off (``max_pole_slip_deg: null``).
     """
     from federates.apps.grid_app import GridApp, GridParams
     from federates.scenario import load_scenario
@@ -73,6 +74,8 @@ def build_black_start(governor: str = "ggov1") -> tuple[GridSim, GridInputs]:
     if governor == "degov1":
         params["diesel"] = {name: {**d, "params": {"governor_type": "degov1"}}
                             for name, d in params["diesel"].items()}
+    if not slip_check:
+        params["max_pole_slip_deg"] = None
     sim = GridApp._build(GridParams(**params), spec.period)
     return sim, GridInputs(pset_pu={"gfm2": 0.5})
 
@@ -113,13 +116,16 @@ def build(config: str = "9") -> GridSim:
     return GridSim(net, sources, solver=NetworkSolver(net), events=[LoadStep(500 * MS, None, 1.1, 1.1)])
 
 
-def run_black_start(governor: str = "ggov1") -> tuple[float, float]:
-    """Time all 20 000 steps of the black-start grid in 100-step batches (CPU time), per phase and in total.
+def run_black_start(governor: str = "ggov1", slip_check: bool = True) -> tuple[float, float, float]:
+    """Time the 20 000 steps of the black-start grid in 100-step batches (CPU time), per phase and in total;
+    a run that collapses ends there, as the grid federate's does with ``stop_on_collapse`` (a collapsed
+    `GridSim` returns at once, so steps after it would cost nothing and flatter the average).
 
-    Returns the whole run's CPU µs per step and the diesel bank's predictor + corrector CPU µs per step.
+    Returns the CPU µs per simulated step, the diesel bank's predictor + corrector CPU µs per step and the
+    simulated seconds.
     """
     t0 = time.perf_counter()
-    sim, inputs = build_black_start(governor)
+    sim, inputs = build_black_start(governor, slip_check)
     print(f"black_start ({governor} diesels): build + power flow + initialisation "
           f"{(time.perf_counter() - t0) * 1e3:.0f} ms; {len(sim.names)} sources {sim.names}, {sim.n_nodes} nodes")
     batch = 100
@@ -127,25 +133,34 @@ def run_black_start(governor: str = "ggov1") -> tuple[float, float]:
     cpu: list[float] = []
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     out = sim.outputs
+    steps = 0
     for k0 in range(1, n + 1, batch):
         cb = time.process_time()
         for k in range(k0, k0 + batch):
             out = sim.step(k * MS, inputs)
-        cpu.append((time.process_time() - cb) / batch * 1e6)
+            if out.collapsed:
+                break
+        done = min(k, n) - k0 + 1
+        steps += done
+        cpu.append((time.process_time() - cb) / done * 1e6)
+        if out.collapsed:
+            break
     t_wall, t_cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
+    span = steps * 1e-3
     if out.collapsed:
-        raise SystemExit(f"collapsed: {out.collapse_reason}")
-    print(f"20 s simulated: {t_wall:.2f} s wall, {t_cpu:.2f} s CPU = {t_cpu / n * 1e6:.1f} µs/step CPU")
+        print(f"collapsed at {out.collapse_t_ns / 1e9:.3f} s ({out.collapse_cause}): {out.collapse_reason}")
+    print(f"{span:g} s simulated: {t_wall:.2f} s wall, {t_cpu:.2f} s CPU = {t_cpu / steps * 1e6:.1f} µs/step CPU")
     print(f"per {batch}-step batch, CPU µs/step (best / median):")
     for label, lo, hi in (("0-2 s (quiescent)", 0, 2), ("2-12 s (islanded, re-dispatch)", 2, 12),
                           ("12-20 s (after the Region 4 pick-up)", 12, 20), ("13-16 s", 13, 16)):
         b = sorted(cpu[lo * 10:hi * 10])
-        print(f"  {label:38s} {b[0]:7.1f} / {b[len(b) // 2]:7.1f}")
+        if b:
+            print(f"  {label:38s} {b[0]:7.1f} / {b[len(b) // 2]:7.1f}")
     f = dict(zip(out.names, np.round(out.f_hz, 4), strict=True))
     print(f"  t = {out.t_ns / 1e9:.3f} s, frequencies: {f}")
     us_kernel = time_diesel_kernel(governor)
     print(f"  diesel bank ({sim.diesel.n} machines) predict + correct at t = 1 s: {us_kernel:.1f} µs CPU per step")
-    return t_cpu / n * 1e6, us_kernel
+    return t_cpu / steps * 1e6, us_kernel, span
 
 
 def time_diesel_kernel(governor: str) -> float:
@@ -165,18 +180,21 @@ def time_diesel_kernel(governor: str) -> float:
     return best
 
 
-def run_governor_pairs(pairs: int) -> None:
+def run_governor_pairs(pairs: int, slip_check: bool = True) -> None:
     """GGOV1 and DEGOV1 black starts alternately (GGOV1 first), then the summary of both."""
-    res: dict[str, list[tuple[float, float]]] = {"ggov1": [], "degov1": []}
+    res: dict[str, list[tuple[float, float, float]]] = {"ggov1": [], "degov1": []}
     for i in range(pairs):
         for gov in ("ggov1", "degov1"):
             print(f"--- pair {i + 1}/{pairs}: {gov}")
-            res[gov].append(run_black_start(gov))
-    print("summary, CPU µs per 1 ms step (whole 20 s run | diesel bank predict + correct), per run:")
+            res[gov].append(run_black_start(gov, slip_check))
+    print("summary, CPU µs per simulated 1 ms step (whole run | diesel bank predict + correct), per run:")
     for gov, rows in res.items():
-        whole = " / ".join(f"{w:.1f}" for w, _ in rows)
-        kern = " / ".join(f"{k:.1f}" for _, k in rows)
-        print(f"  {gov:7s} whole run {whole}  (min {min(w for w, _ in rows):.1f}) | kernel {kern}")
+        whole = " / ".join(f"{w:.1f}" for w, _, _ in rows)
+        kern = " / ".join(f"{k:.1f}" for _, k, _ in rows)
+        print(f"  {gov:7s} whole run ({rows[0][2]:g} s) {whole}  (min {min(w for w, _, _ in rows):.1f}) | "
+              f"kernel {kern}")
+    ratios = sorted(d[0] / g[0] for g, d in zip(res["ggov1"], res["degov1"], strict=True))
+    print(f"  DEGOV1 / GGOV1 per pair: {', '.join(f'{r:.3f}' for r in ratios)}; median {ratios[len(ratios) // 2]:.3f}")
 
 
 def trace_black_start(out: str, tol: float | None) -> None:
@@ -246,6 +264,8 @@ def main() -> None:
     ap.add_argument("--governor", choices=["ggov1", "degov1", "both"], default="ggov1",
                     help="with --config black_start: the diesels' governor; both = alternating runs of each")
     ap.add_argument("--pairs", type=int, default=3, help="with --governor both: alternating pairs (default 3)")
+    ap.add_argument("--no-slip-check", action="store_true",
+                    help="with --config black_start: step on through a loss of synchronism (max_pole_slip_deg: null)")
     ap.add_argument("--compare", metavar="TREE", default=None,
                     help="with --config black_start: compare the 20 s trace with the grid/ of TREE (no timing)")
     ap.add_argument("--reference-tol", type=float, default=None,
@@ -258,9 +278,9 @@ def main() -> None:
         return
     if args.config == "black_start":
         if args.governor == "both":
-            run_governor_pairs(args.pairs)
+            run_governor_pairs(args.pairs, not args.no_slip_check)
         else:
-            run_black_start(args.governor)
+            run_black_start(args.governor, not args.no_slip_check)
         return
 
     t0 = time.perf_counter()

@@ -311,6 +311,9 @@ class CollapseCause(enum.Enum):
     """the network solve did not converge, failed or returned non-finite voltages"""
     DEVICE_MODEL_FAILED = "device_model_failed"
     """a device model's arithmetic failed (overflow, division by zero) on its inputs"""
+    LOSS_OF_SYNCHRONISM = "loss_of_synchronism"
+    """two voltage sources of one energised island slipped a pole: their relative angle moved by more than
+    ``max_pole_slip_deg`` since the island formed"""
 
 
 @dataclass(frozen=True)
@@ -395,6 +398,7 @@ class GridSim:
         f_limits_hz: tuple[float, float] = (45.0, 75.0),
         v_collapse_pu: float = 0.2,
         v_max_pu: float = 2.0,
+        max_pole_slip_deg: float | None = 360.0,
         substation: bool | SubstationSource = False,
         load_dynamics: Sequence[LoadDynamics] = (),
     ) -> None:
@@ -411,6 +415,9 @@ class GridSim:
             raise ValueError(f"f_limits_hz must bracket 60 Hz, got {f_limits_hz}")
         if not 0.0 < v_collapse_pu < 1.0 < v_max_pu:
             raise ValueError(f"need 0 < v_collapse_pu < 1 < v_max_pu, got {v_collapse_pu}, {v_max_pu}")
+        if max_pole_slip_deg is not None and not (math.isfinite(max_pole_slip_deg) and max_pole_slip_deg > 0.0):
+            raise ValueError(f"max_pole_slip_deg must be a positive number of degrees or None, got "
+                             f"{max_pole_slip_deg}")
         names = [s.name for s in sources]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
@@ -438,6 +445,12 @@ class GridSim:
         self.f_limits_hz = f_limits_hz
         self.v_collapse_pu = v_collapse_pu
         self.v_max_pu = v_max_pu
+        self.max_pole_slip_deg = max_pole_slip_deg
+        # loss of synchronism: per island with two or more voltage sources, (reference row, [(row, relative
+        # angle rad)]); rebuilt (angles from 0) whenever the topology changes
+        self._slip_lim = None if max_pole_slip_deg is None else math.radians(max_pole_slip_deg)
+        self._slip_groups: list[tuple[int, list[list[Any]]]] | None = None
+        self._slip_t0_ns = t0_ns
         self.n_nodes = int(network.n_nodes)
 
         gfms = [s for s in sources if isinstance(s, GfmSource)]
@@ -1041,6 +1054,7 @@ class GridSim:
         if self._ld is not None:
             self._ld.energised(trip.t_s, self._energized)
             self._ld_groups = None
+        self._slip_groups = None
         self._dirty = True  # injections and the network changed: re-solve before the next predictor
         islands = getattr(self.network, "islands", None)
         labels = np.asarray(islands()) if islands is not None else np.zeros(self.n_nodes, dtype=np.int64)
@@ -1083,6 +1097,7 @@ class GridSim:
                 if self._ld is not None:
                     self._ld.energised(t_end / NS_PER_S, self._energized)  # (starts cold-load pick-ups)
                     self._ld_groups = None
+                self._slip_groups = None
                 changed = True
             elif isinstance(ev, LoadStep):
                 self.solver.set_load_scale(ev.load, ev.p_scale, ev.q_scale)
@@ -1312,7 +1327,56 @@ class GridSim:
                     self._collapse(f"voltage at {b.names[k]} is {vm:.3f} pu (collapse limits "
                                    f"{self.v_collapse_pu}–{self.v_max_pu} pu)", CollapseCause.VOLTAGE_OUT_OF_RANGE)
                     return
+        if self._slip_lim is not None:
+            if self._slip_groups is None:
+                self._slip_groups = self._sync_groups()
+                self._slip_t0_ns = self.t_ns
+            if self._slip_groups and self._check_sync(rows):
+                return
         self._rows = self._mask_tripped(rows) if off else rows
+
+    def _sync_groups(self) -> list[tuple[int, list[list[Any]]]]:
+        """Per energised island with two or more untripped voltage sources (GFMs, diesels, the substation): its
+        first source as the reference and every other one with its relative angle (rad) set to 0."""
+        islands = getattr(self.network, "islands", None)
+        labels = np.asarray(islands()) if islands is not None else np.zeros(self.n_nodes, dtype=np.int64)
+        by_label: dict[int, list[int]] = {}
+        members = [(i, b.nodes[k]) for i, b, k in self._vs_rows if i not in self._off_rows]
+        if self.sub.n:
+            members.append((len(self.names) - 1, self.sub.nodes[0]))
+        for i, nodes in members:
+            for lab in dict.fromkeys(labels[nodes].tolist()):
+                grp = by_label.setdefault(int(lab), [])
+                if i not in grp:
+                    grp.append(i)
+        return [(g[0], [[i, 0.0] for i in g[1:]]) for g in by_label.values() if len(g) > 1]
+
+    def _check_sync(self, rows: list[tuple[float, float, float, float, float]]) -> bool:
+        """Integrate each voltage source's angle relative to its island's reference over the step; collapse
+        (True) once one moved by more than ``max_pole_slip_deg``.
+
+        The sources of one island share one frequency in any synchronous state, so their relative angle stays
+        bounded (tens of degrees in a transient).  A relative angle that keeps growing is a pole slip: the
+        power between them beats at the slip frequency, and the quasi-static 60 Hz phasor network no longer
+        describes the island.
+        """
+        lim = self._slip_lim
+        assert lim is not None
+        w = 2.0 * math.pi * self.dt
+        for ref, others in self._slip_groups or ():
+            f_ref = rows[ref][0]
+            for m in others:
+                ang = m[1] + w * (rows[m[0]][0] - f_ref)
+                m[1] = ang
+                if abs(ang) > lim:
+                    i = m[0]
+                    self._collapse(
+                        f"{self.names[i]} lost synchronism with {self.names[ref]}: relative angle "
+                        f"{math.degrees(ang):+.0f}° since {self._slip_t0_ns / NS_PER_S:g} s (limit "
+                        f"{self.max_pole_slip_deg:g}°; {rows[i][0]:.2f} Hz against {f_ref:.2f} Hz)",
+                        CollapseCause.LOSS_OF_SYNCHRONISM)
+                    return True
+        return False
 
     # ---- bus frequency (GridLAB-D FM_SIMPLE) ---------------------------------------------------------
     def _init_bus_freq(self) -> None:

@@ -122,6 +122,10 @@ class GridParams(_Spec):
         "cold_load: {m0, tau_s}}; none: static ZIP loads",
     )
     f_limits_hz: tuple[float, float] = Field((45.0, 75.0), description="collapse outside this frequency range")
+    max_pole_slip_deg: float | None = Field(
+        360.0, gt=0.0, description="collapse once two voltage sources of one island slip apart by more than this "
+        "angle (deg; one pole slip = 360); null: never"
+    )
     stop_on_collapse: bool = Field(
         False, description="after a collapse, request the stop time at once instead of stepping on (the log keeps "
         "the collapse event; nothing more is published)"
@@ -258,6 +262,7 @@ class GridApp(App):
             events=events,
             monitor_buses=p.monitor_buses or None,
             f_limits_hz=p.f_limits_hz,
+            max_pole_slip_deg=p.max_pole_slip_deg,
             load_dynamics=[LoadDynamics.model_validate(b) for b in p.load_blocks],
         )
 

@@ -339,3 +339,17 @@ def test_stress_variant_differs_in_the_valve_rate_only() -> None:
     assert st["federates"] == bs["federates"]
     assert {k: v for k, v in st.items() if k not in ("name", "description")} == \
         {k: v for k, v in bs.items() if k not in ("name", "description")}
+
+
+def test_degov1_black_start_loses_synchronism_after_the_pick_up() -> None:
+    """The black start with every diesel on DEGOV1 at GridLAB-D's defaults (as bench/grid_step.py --governor
+    degov1): the slow governor lets the diesels sag after the Region 4 pick-up while the current-limited GFM
+    holds its droop frequency, so the two slip a pole within a second of the pick-up, and the run collapses
+    with that cause (docs/physics.md §9), GFM and diesel named."""
+    doc = _doc("black_start")
+    grid = doc["federates"]["grid"]["params"]
+    grid["diesel"] = {name: {**d, "params": {"governor_type": "degov1"}} for name, d in grid["diesel"].items()}
+    res = simulate_inprocess(doc, policy="nodac")
+    assert res["collapsed"] and res["collapse_cause"] == "loss_of_synchronism", res
+    assert 12.0 < res["collapse_t_s"] < 13.0
+    assert "gfm2" in res["collapse_reason"] and "dg" in res["collapse_reason"]

@@ -79,7 +79,9 @@ CASES = {
 }
 
 
-def _sim(case: Case) -> GridSim:
+def _sim(case: Case, max_pole_slip_deg: float | None = None) -> GridSim:
+    """The case's island; the loss-of-synchronism collapse is off unless asked for (GridLAB-D steps on through
+    a slip, and the comparisons follow it there)."""
     z = np.eye(3) * case.z_ohm_per_mile * 1000.0 / 5280.0  # 1000 ft lines
     built = (
         NetworkBuilder()
@@ -102,6 +104,7 @@ def _sim(case: Case) -> GridSim:
         solver=NetworkSolver(net),
         t0_ns=1 * NS,
         events=[LoadStep(2 * NS, "load", case.load_to[0] / 90e3, case.load_to[1] / 15e3)],
+        max_pole_slip_deg=max_pole_slip_deg,
     )
 
 
@@ -299,6 +302,25 @@ def test_the_edge_lies_between_imax_1_40_and_1_42() -> None:
         _, mine, ref = _run_case(key)
         for f in (mine[:, 1], ref["f_dg1_Hz"]):
             assert (f.min() < 50.0) == slips, (key, f.min())
+
+
+def test_the_slip_collapses_the_run_where_gridlabds_own_angle_passes_one_turn() -> None:
+    """With the loss-of-synchronism check on (its default, 360°) dg_slip collapses, and dg runs to its end.  The
+    collapse comes within 2 ms of the sample at which GridLAB-D's trace, integrated the same way (∫ 2π (f_dg1 −
+    f_inv2) dt over its 1 ms samples), passes one turn (measured: the same sample, 3.201 s); in dg GridLAB-D's
+    angle stays within 14°."""
+    ref = np.genfromtxt(DATA / f"{CASES['dg_slip'].name}.csv", delimiter=",", names=True)
+    ref = ref[ref["t_s"] >= 1.0]
+    dt = np.diff(ref["t_s"], prepend=1.0)
+    angle = np.cumsum(2.0 * np.pi * (ref["f_dg1_Hz"] - ref["f_inv2_Hz"]) * dt)
+    t_theirs = ref["t_s"][np.argmax(np.abs(angle) > 2.0 * np.pi)]
+    assert (np.abs(angle) > 2.0 * np.pi).any() and 3.0 < t_theirs < 4.0
+    sim = _sim(CASES["dg_slip"], max_pole_slip_deg=360.0)
+    rep = sim.advance(8 * NS)
+    assert rep.collapse_cause == "loss_of_synchronism", rep.collapse_reason
+    assert abs(rep.collapse_t_ns / NS - t_theirs) <= 2e-3, (rep.collapse_t_ns / NS, t_theirs)
+    held = _sim(CASES["dg"], max_pole_slip_deg=360.0)
+    assert not held.advance(10 * NS).collapsed
 
 
 @pytest.mark.xfail(strict=True, reason=(

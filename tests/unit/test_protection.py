@@ -248,3 +248,66 @@ def test_in_the_simulation_the_relay_sees_the_rotor_frequency_of_each_step() -> 
     rep = sim.advance(1 * NS)
     assert [t.t_s for t in rep.trips] == [t_trip / NS] and sim.dg_trips[0].stage == "UF1"
     assert rep.collapse_cause == "all_sources_tripped" and rep.collapse_t_ns == t_trip
+
+
+# ---- loss of synchronism ----------------------------------------------------------------------------------
+def _gfm_beside_degov1(load_scale: float, **kw) -> GridSim:
+    """A 100 kVA GFM and a 300 kVA DEGOV1 diesel (GridLAB-D's defaults: a slow, integral-dominated governor)
+    1000 ft apart, a 90 kW + 20 kvar constant-PQ load scaled by ``load_scale`` at 0.1 s."""
+    net = (NetworkBuilder().add_bus("g", V_LN).add_bus("d", V_LN).add_line("l", "g", "d", Z_LINE)
+           .add_load("ld", "d", 90e3, 20e3, model=1).build())
+    return GridSim(net, [GfmSource("inv", "g", GfmParams(rated_power_va=100e3), p0_w=30e3),
+                         DieselSource("dg", "d", DieselParams(rated_power_va=300e3, governor_type="degov1"))],
+                   solver=NetworkSolver(net), events=[LoadStep(100 * MS, "ld", load_scale, load_scale)], **kw)
+
+
+def test_a_current_limited_gfm_beside_a_slow_diesel_slips_a_pole_and_the_run_collapses() -> None:
+    """A load step to 270 kW: the GFM runs into its current limit, so its droop frequency no longer falls with
+    the diesel's, which the slow governor lets sag; the collapse comes at the first step at which the relative
+    angle, integrated from the sources' own frequencies step by step, passes 360°."""
+    sim = _gfm_beside_degov1(3.0)
+    angle, first_beyond = 0.0, None
+    for k in range(1, 3001):
+        rep = sim.advance(k * MS)
+        (f_inv, *_), (f_dg, *_) = sim.source_rows()
+        angle += 2.0 * math.pi * (f_dg - f_inv) * 1e-3
+        if first_beyond is None and abs(angle) > 2.0 * math.pi:
+            first_beyond = k * MS
+        if rep.collapsed:
+            break
+    assert rep.collapse_cause == "loss_of_synchronism"
+    assert first_beyond is not None and rep.collapse_t_ns == first_beyond
+    assert 0.3 * NS < rep.collapse_t_ns < 2 * NS
+    assert "dg lost synchronism with inv" in rep.collapse_reason and "360°" in rep.collapse_reason
+    assert sim.outcome()["collapse_cause"] == "loss_of_synchronism"
+    # without the check the run goes on, the two frequencies apart by more than 5 Hz
+    off = _gfm_beside_degov1(3.0, max_pole_slip_deg=None)
+    rep = off.advance(rep.collapse_t_ns + 100 * MS)
+    (f_inv, *_), (f_dg, *_) = off.source_rows()
+    assert not rep.collapsed and f_inv - f_dg > 5.0
+
+
+def test_a_synchronous_transient_stays_far_from_a_pole_slip_and_the_check_changes_nothing() -> None:
+    """A load step to 225 kW, which the pair rides through: bit-identical outputs with and without the check,
+    the relative angle (integrated as the check does) never beyond 30°."""
+    ref = _trace(_gfm_beside_degov1(2.5, dt_ns=2 * MS, max_pole_slip_deg=None), 1500)
+    sim = _gfm_beside_degov1(2.5, dt_ns=2 * MS)
+    assert _trace(sim, 1500) == ref
+    angle, worst = 0.0, 0.0
+    for rows, *_ in ref[:-1]:
+        angle += 2.0 * math.pi * (rows[1][0] - rows[0][0]) * 2e-3
+        worst = max(worst, abs(angle))
+    assert 0.01 < math.degrees(worst) < 30.0
+
+
+def test_sources_in_separate_islands_drift_apart_without_a_collapse() -> None:
+    """Two islands, a GFM each; island a's load doubles at 0.1 s, so its droop frequency falls below b's and the
+    angle between the two GFMs grows past 360° within 10 s, which is no pole slip: they are not connected."""
+    net = (NetworkBuilder().add_bus("a", V_LN).add_bus("b", V_LN).add_switch("sw", "a", "b", closed=False)
+           .add_load("la", "a", 150e3, 10e3, model=1).add_load("lb", "b", 20e3, 5e3, model=1).build())
+    sim = GridSim(net, [GfmSource("ga", "a", GfmParams(rated_power_va=200e3)),
+                        GfmSource("gb", "b", GfmParams(rated_power_va=200e3))],
+                  solver=NetworkSolver(net), dt_ns=5 * MS, events=[LoadStep(100 * MS, "la", 2.0, 1.0)])
+    rep = sim.advance(10 * NS)
+    (fa, *_), (fb, *_) = sim.source_rows()
+    assert not rep.collapsed and (fb - fa) * 10.0 > 1.0  # > one turn apart
