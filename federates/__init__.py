@@ -10,7 +10,8 @@ What a federate author needs is importable from here::
 - time, integer nanoseconds: `NS`, `US`, `MS`, `SECOND`, `parse_duration`, `format_time`;
 - apps and kinds, for scenarios: `App`, `NoParams`, `register_kind`, `kind_names`, `get_kind`;
 - transports: `ZenohTransport` with `ZenohConfig` (the bus), `MemoryHub` with `MemoryTransport` (in-process);
-- errors: `CosimError`, `ScenarioError`, `SimulationError`, `FederateFailed`, `WaitTimeout`, `TransportError`.
+- errors: `CosimError`, `ScenarioError`, `SimulationError`, `FederateFailed`, `WaitTimeout`, `TransportError`;
+- notebooks: `load_scenario`, `run` (a `RunResult`), `open_log` (a `Log`: each topic as a pandas DataFrame).
 
 The rooms behind it (``engine``, ``bus``, ``recording``, ``scenario``, ``apps``, ``launch``, ``study``) are
 described in docs/design.md. Names are resolved on first use, so importing one of them does not load zenoh or
@@ -40,6 +41,8 @@ _EXPORTS: dict[str, str] = {
         ["CosimError", "FederateFailed", "ScenarioError", "SimulationError", "TransportError", "WaitTimeout"],
         "federates.errors",
     ),
+    **dict.fromkeys(["RunResult", "load_scenario", "run"], "federates.study.notebook"),
+    **dict.fromkeys(["Log", "open_log"], "federates.recording.tables"),
 }
 
 __all__ = [
@@ -60,11 +63,13 @@ __all__ = [
     "GfmMeasurement",
     "Grant",
     "Input",
+    "Log",
     "MemoryHub",
     "MemoryTransport",
     "Message",
     "NoParams",
     "Publication",
+    "RunResult",
     "Scalar",
     "ScenarioError",
     "Setpoint",
@@ -79,8 +84,11 @@ __all__ = [
     "format_time",
     "get_kind",
     "kind_names",
+    "load_scenario",
+    "open_log",
     "parse_duration",
     "register_kind",
+    "run",
     "run_app",
 ]
 
@@ -123,4 +131,6 @@ if TYPE_CHECKING:
         TransportError,
         WaitTimeout,
     )
+    from federates.recording.tables import Log, open_log
     from federates.scenario.kinds import get_kind, kind_names, register_kind
+    from federates.study.notebook import RunResult, load_scenario, run

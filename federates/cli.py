@@ -531,27 +531,42 @@ def _short_metadata(text: str, width: int = 200) -> str:
 @app.command()
 def export(
     log: LogArg,
-    csv: Annotated[Path, typer.Option("--csv", help="folder for the CSV files (created if missing)")],
+    csv: Annotated[Path | None, typer.Option("--csv", help="folder for one CSV per channel (created if missing)")] = None,
+    wide: Annotated[
+        Path | None,
+        typer.Option("--wide", help="one table of every value topic, one row per time: FILE.csv (units in the "
+                     "header) or FILE.parquet (needs pyarrow)"),
+    ] = None,
 ) -> None:
-    """Write one CSV per channel: t_s (simulated time, exact decimal seconds), then the flattened fields.
+    """Write one CSV per channel (--csv DIR) and/or one wide table (--wide FILE.csv|FILE.parquet).
 
-    File names are the topics with '/' as '__' (area1/f_hz -> area1__f_hz.csv).
+    Per channel: t_s (simulated time, exact decimal seconds), then the flattened fields; file names are the
+    topics with '/' as '__' (area1/f_hz -> area1__f_hz.csv). Wide: t_s, then '<topic>.<field> [unit]'.
+
+    Examples: cosim export runs/two_area/run.mcap --csv csv/ ;
+    cosim export runs/two_area/run.mcap --wide two_area.csv
     """
-    _guard(_export)(log, csv)
+    _guard(_export)(log, csv, wide)
 
 
-def _export(log: Path, csv: Path) -> None:
+def _export(log: Path, csv: Path | None, wide: Path | None) -> None:
     from federates.errors import ScenarioError
     from federates.recording.mcaplog import McapLogError, export_csv
+    from federates.recording.tables import write_wide
 
     _open_log(log)
-    if csv.exists() and not csv.is_dir():
+    if csv is None and wide is None:
+        raise ScenarioError("say what to write: --csv DIR (one CSV per channel) and/or --wide FILE.csv")
+    if csv is not None and csv.exists() and not csv.is_dir():
         raise ScenarioError(f"--csv {csv} exists and is not a folder")
     try:
-        files = export_csv(log, csv)
+        if csv is not None:
+            files = export_csv(log, csv)
+            typer.echo(f"ok: {len(files)} CSV files in {csv}")
+        if wide is not None:
+            typer.echo(f"ok: wide table {write_wide(log, wide)}")
     except McapLogError as exc:
         raise ScenarioError(str(exc)) from exc
-    typer.echo(f"ok: {len(files)} CSV files in {csv}")
 
 
 @app.command()

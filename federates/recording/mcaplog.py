@@ -1249,15 +1249,18 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.@-]+")
 
 
 def export_csv(path: PathLike, out_dir: PathLike, *, topics: Iterable[str] | None = None) -> list[Path]:
     """Write one CSV per channel into ``out_dir``; return the files in topic order.
 
-    File name: the topic with ``/`` as ``__`` (``grid/gfm/gfm1`` -> ``grid__gfm__gfm1.csv``). First column
-    ``t_s`` (simulated time, exact decimal seconds), then the message fields flattened with dots
-    (``a.b``, list items ``a.0``), columns in first-seen order, empty cells where a message lacks a field.
+    File name: the topic with ``/`` as ``__`` (``grid/gfm/gfm1`` -> ``grid__gfm__gfm1.csv``,
+    ``grid/@time`` -> ``grid__@time.csv``). First column ``t_s`` (simulated time, exact decimal seconds), then
+    the message fields flattened with dots (``a.b``, list items ``a.0``), columns in first-seen order, empty
+    cells where a message lacks a field. One row per time: a federate's initial value (initialisation mode)
+    and its value at step 0 are both recorded at log time 0, and the file keeps the later, the value in effect
+    once the run is under way (`iter_messages` yields both).
     """
     p, out = Path(path), Path(out_dir)
     columns: dict[str, dict[str, None]] = {}  # topic -> ordered set of columns
@@ -1277,12 +1280,20 @@ def export_csv(path: PathLike, out_dir: PathLike, *, topics: Iterable[str] | Non
         writers = {topic: csv.writer(fh) for topic, fh in files.items()}
         for topic, cols in columns.items():
             writers[topic].writerow(["t_s", *cols])
+        last: dict[str, tuple[int, dict[str, Any]]] = {}  # topic -> its latest row, written once time moves on
+
+        def emit(topic: str, t: int, row: dict[str, Any]) -> None:
+            writers[topic].writerow([_ns_to_s(t), *(_cell(row.get(c)) for c in columns[topic])])
+
         for msg in iter_messages(p, topics):
             flat = {}
             _flatten(msg.data, "", flat)
-            writers[msg.topic].writerow(
-                [_ns_to_s(msg.log_time_ns), *(_cell(flat.get(c)) for c in columns[msg.topic])]
-            )
+            held = last.get(msg.topic)
+            if held is not None and held[0] != msg.log_time_ns:
+                emit(msg.topic, *held)
+            last[msg.topic] = (msg.log_time_ns, flat)
+        for topic, held in last.items():
+            emit(topic, *held)
     finally:
         for fh in files.values():
             fh.close()

@@ -12,7 +12,7 @@ from federates.errors import CosimError, ScenarioError
 from federates.launch.runner import LaunchResult, describe_failure, launch
 from federates.scenario import apply_overrides, parse_scenario, read_document
 
-__all__ = ["prepare", "run_scenario", "summarize_run"]
+__all__ = ["prepare", "run_prepared", "run_scenario", "summarize_run"]
 
 
 def prepare(
@@ -78,11 +78,44 @@ def run_scenario(
     no_dac: bool = False,
     progress: bool = True,
     cpu_pinning: bool = True,
+    live: int | None = None,
 ) -> tuple[LaunchResult, dict[str, Any]]:
     scenario, doc = prepare(path, sets, seed=seed, no_dac=no_dac)
     out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
     has_dac = any(f.kind == "dac" for f in scenario.active().values())
     dac_on = None if not has_dac else not no_dac
+    return run_prepared(scenario, doc, out_dir, dac=dac_on, progress=progress, cpu_pinning=cpu_pinning, live=live)
+
+
+def run_prepared(
+    scenario: Any,
+    doc: dict[str, Any],
+    out_dir: Path,
+    *,
+    dac: bool | None = None,
+    progress: bool = True,
+    cpu_pinning: bool = True,
+    live: int | None = None,
+) -> tuple[LaunchResult, dict[str, Any]]:
+    """Launch a validated scenario into ``out_dir`` and write summary.json (and the Foxglove layout, when the
+    scenario names one); ``live``: serve the run over the Foxglove WebSocket protocol on that port
+    (`federates.study.live`)."""
+    dac_on = dac
+    if live is not None and scenario.record:
+        from federates.study.live import LiveView
+
+        with LiveView(out_dir / "run.mcap", port=live) as view:
+            res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
+            summary["live"] = view.stats()
+    else:
+        res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return res, summary
+
+
+def _launch(
+    scenario: Any, doc: dict[str, Any], out_dir: Path, dac_on: bool | None, progress: bool, cpu_pinning: bool
+) -> tuple[LaunchResult, dict[str, Any]]:
     if progress and sys.stderr.isatty():
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -105,7 +138,6 @@ def run_scenario(
     else:
         res = launch(scenario, doc, out_dir, cpu_pinning=cpu_pinning)
     summary = summarize_run(res, scenario, dac=dac_on)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return res, summary
 
 
