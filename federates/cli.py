@@ -62,33 +62,49 @@ def run(
     no_dac: Annotated[bool, typer.Option("--no-dac", help="disable every DAC agent (set-points pass through)")] = False,
     compare: Annotated[bool, typer.Option(help="run with and without DAC and draw both in one figure")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+    live: Annotated[
+        int | None,
+        typer.Option("--live", is_flag=False, flag_value="8765", metavar="[PORT]",
+                     help="serve every recorded channel to Foxglove over WebSocket while the run goes "
+                     "(ws://127.0.0.1:PORT, default 8765; 0 picks a free port)"),
+    ] = None,
 ) -> None:
     """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
 
     Writes run.mcap, summary.json and figures into the output folder. Exits 1 naming the federate if any fails.
+    Watch it live in Foxglove: cosim run scenarios/black_start.yaml --live
     """
-    _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet)
+    _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet, live)
 
 
 def _run(
-    scenario: Path, out: Path | None, sets: list[str], seed: int | None, no_dac: bool, compare: bool, quiet: bool
+    scenario: Path, out: Path | None, sets: list[str], seed: int | None, no_dac: bool, compare: bool, quiet: bool,
+    live: int | None = None,
 ) -> None:
-    code = _run_scenario(scenario, out, sets, seed=seed, no_dac=no_dac, compare=compare, quiet=quiet)
+    code = _run_scenario(scenario, out, sets, seed=seed, no_dac=no_dac, compare=compare, quiet=quiet, live=live)
     if code:
         raise typer.Exit(code)
 
 
 def _run_scenario(
-    path: Path, out: Path | None, sets: list[str], *, seed: int | None, no_dac: bool, compare: bool, quiet: bool
+    path: Path, out: Path | None, sets: list[str], *, seed: int | None, no_dac: bool, compare: bool, quiet: bool,
+    live: int | None = None,
 ) -> int:
+    from federates.errors import ScenarioError
+
+    if live is not None and not 0 <= live <= 65535:
+        raise ScenarioError(f"--live {live}: a TCP port is 0-65535 (0: any free port); e.g. --live 8765")
     if compare:
+        if live is not None:
+            raise ScenarioError("--live serves one run; drop --compare (or --live)")
         from federates.study.experiments import compare_runs
 
         return compare_runs(path, out, sets, seed=seed, quiet=quiet)
     from federates.launch.runner import describe_failure
     from federates.study.session import run_scenario
 
-    res, summary = run_scenario(path, out, sets, seed=seed, no_dac=no_dac, progress=not quiet)
+    res, summary = run_scenario(path, out, sets, seed=seed, no_dac=no_dac, progress=not quiet, live=live,
+                                announce=lambda line: typer.echo(line, err=True))
     if not res.ok:
         typer.echo(f"error: {describe_failure(res)}", err=True)
         typer.echo(f"(partial log and summary in {res.out_dir})", err=True)

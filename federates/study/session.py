@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -79,12 +80,15 @@ def run_scenario(
     progress: bool = True,
     cpu_pinning: bool = True,
     live: int | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> tuple[LaunchResult, dict[str, Any]]:
     scenario, doc = prepare(path, sets, seed=seed, no_dac=no_dac)
     out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
     has_dac = any(f.kind == "dac" for f in scenario.active().values())
     dac_on = None if not has_dac else not no_dac
-    return run_prepared(scenario, doc, out_dir, dac=dac_on, progress=progress, cpu_pinning=cpu_pinning, live=live)
+    return run_prepared(
+        scenario, doc, out_dir, dac=dac_on, progress=progress, cpu_pinning=cpu_pinning, live=live, announce=announce
+    )
 
 
 def run_prepared(
@@ -96,15 +100,18 @@ def run_prepared(
     progress: bool = True,
     cpu_pinning: bool = True,
     live: int | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> tuple[LaunchResult, dict[str, Any]]:
     """Launch a validated scenario into ``out_dir`` and write summary.json (and the Foxglove layout, when the
     scenario names one); ``live``: serve the run over the Foxglove WebSocket protocol on that port
-    (`federates.study.live`)."""
+    (`federates.study.live`), saying where through ``announce``."""
     dac_on = dac
     if live is not None and scenario.record:
         from federates.study.live import LiveView
 
         with LiveView(out_dir / "run.mcap", port=live) as view:
+            if announce is not None:
+                announce(f"live: {view.url} (Foxglove: Open connection -> Foxglove WebSocket)")
             res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
             summary["live"] = view.stats()
     else:

@@ -1,0 +1,113 @@
+"""``cosim run --live [PORT]``: every recorded channel served over the Foxglove WebSocket protocol while the run
+goes (foxglove-sdk's server; in Foxglove: Open connection → Foxglove WebSocket → ``ws://127.0.0.1:PORT``).
+
+The view follows ``run.mcap`` as the recorder writes it (`federates.recording.follow`), so the recorder and the
+federates do no extra work: what the view costs is the CPU of one thread of the launching process (and the
+server's own threads), which runs at the lowest priority (nice 19) so that it yields to the federates. It lags
+the run by what the recorder holds back (a chunk closes every 0.25 s; bench/RESULTS_recording.md has the
+cost). Messages keep the log's ``log_time`` (simulated time, ns since t = 0; docs/design.md, "Foxglove").
+A client that cannot keep up loses the oldest messages (the server's backlog), never slows the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from federates.errors import ScenarioError
+from federates.recording.follow import FollowedChannel, follow_log
+
+__all__ = ["DEFAULT_PORT", "LiveView"]
+
+#: Foxglove's default WebSocket port
+DEFAULT_PORT = 8765
+_STOP_TIMEOUT_S = 10.0
+
+
+class LiveView:
+    """Serve the log at ``path`` while it is written; a context manager around the run.
+
+    Entering removes a previous ``path`` (the run replaces it anyway; following it would serve the old run)
+    and starts the server; leaving waits until everything the file holds has been sent, then stops it.
+    """
+
+    def __init__(self, path: Path, *, port: int = DEFAULT_PORT, host: str = "127.0.0.1", name: str = "cosim") -> None:
+        self.path, self.host, self.name = path, host, name
+        self._port = port
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+        self._server: Any = None
+        self.port = port
+        self.channels = 0
+        self.messages = 0
+
+    def __enter__(self) -> LiveView:
+        try:
+            import foxglove
+        except ImportError:
+            raise ScenarioError("--live needs foxglove-sdk: pip install foxglove-sdk") from None
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.unlink(missing_ok=True)
+        self._context = foxglove.Context()
+        self._thread = threading.Thread(target=self._serve, name="cosim-live", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(30.0):
+            raise ScenarioError(f"--live: the Foxglove server did not start on {self.host}:{self._port} in 30 s")
+        if self._error is not None:
+            raise ScenarioError(f"--live: cannot serve on {self.host}:{self._port} ({self._error}); "
+                                "pick another port (--live 8766) or stop what uses it") from self._error
+        return self
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def _serve(self) -> None:
+        import foxglove
+
+        with contextlib.suppress(OSError, AttributeError):  # the server's threads, started below, inherit it
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+        try:
+            self._server = foxglove.start_server(name=self.name, host=self.host, port=self._port,
+                                                 context=self._context)
+            self.port = self._server.port
+        except BaseException as exc:  # (a port in use: reported by __enter__)
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        channels: dict[int, Any] = {}
+        try:
+            for item in follow_log(self.path, self._stop):
+                if isinstance(item, FollowedChannel):
+                    schema = foxglove.Schema(name=item.schema_name or "Value", encoding="jsonschema",
+                                             data=item.schema)
+                    channels[item.id] = foxglove.Channel(item.topic, schema=schema, message_encoding="json",
+                                                         context=self._context)
+                    self.channels += 1
+                    continue
+                ch = channels.get(item.channel_id)
+                if ch is not None:
+                    ch.log(item.data, log_time=item.log_time_ns)
+                    self.messages += 1
+        except BaseException as exc:
+            self._error = exc
+
+    def stats(self) -> dict[str, Any]:
+        """For summary.json: where it served and what."""
+        return {"url": self.url, "channels": self.channels, "messages": self.messages}
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(_STOP_TIMEOUT_S)
+        if self._server is not None:
+            self._server.stop()
