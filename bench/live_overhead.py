@@ -1,0 +1,142 @@
+"""What ``cosim run --live`` costs the run: the same scenario without recorder, with it, and with it plus the live
+view and a Foxglove WebSocket client subscribed to every channel; alternating, paired, medians.
+
+    python bench/live_overhead.py [--repeats 5] [--scenario scenarios/black_start.yaml] [--out FILE]
+
+Each repeat runs the three back to back in a shuffled (seeded) order, so drifting machine load hits all alike.
+Reported: median execution wall time (coordinator's start signal to the end of the run) of each, the overhead
+of the recorder over no recorder and of the live view over the recorder alone (ratio of medians, and median of
+per-repeat ratios), and how many messages the client received. The client is a separate process (as
+Foxglove would be), reading with the ``websockets`` package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import platform
+import random
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CLIENT = textwrap.dedent('''
+    import asyncio, json, sys, time
+    import websockets
+
+    async def main(url):
+        n = 0
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                ws = await websockets.connect(url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
+                                              max_size=None)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                await asyncio.sleep(0.05)
+        try:
+            async for frame in ws:
+                if isinstance(frame, str):
+                    op = json.loads(frame)
+                    if op["op"] == "advertise":
+                        subs = [{"id": c["id"], "channelId": c["id"]} for c in op["channels"]]
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                else:
+                    n += 1
+        except websockets.ConnectionClosed:
+            pass
+        print(n)
+
+    asyncio.run(main(sys.argv[1]))
+''')
+
+
+def run_once(doc: dict[str, Any], mode: str, out: Path, port: int) -> tuple[float, int]:
+    from federates.scenario import parse_scenario
+    from federates.study.session import run_prepared
+
+    d = copy.deepcopy(doc)
+    d["record"] = mode != "none"
+    client = None
+
+    def announce(line: str) -> None:
+        nonlocal client
+        client = subprocess.Popen([sys.executable, "-c", CLIENT, line.split()[1]], stdout=subprocess.PIPE, text=True)
+
+    res, _ = run_prepared(parse_scenario(copy.deepcopy(d)), d, out, progress=False,
+                          live=port if mode == "live" else None, announce=announce)
+    if not res.ok:
+        raise SystemExit(f"{mode} run failed: {res.reason}")
+    received = 0
+    if client is not None:
+        stdout, _ = client.communicate(timeout=60)
+        received = int(stdout.strip() or 0)
+    return res.exec_wall_s, received
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "black_start.yaml")
+    ap.add_argument("--port", type=int, default=8797)
+    ap.add_argument("--out", type=Path, default=None, help="append the markdown table to this file")
+    args = ap.parse_args()
+    from federates.scenario import read_document
+
+    doc = read_document(args.scenario)
+    rng = random.Random(0)
+    walls: dict[str, list[float]] = {"none": [], "record": [], "live": []}
+    received: list[int] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(args.repeats):
+            modes = list(walls)
+            rng.shuffle(modes)
+            for mode in modes:
+                wall, got = run_once(doc, mode, Path(tmp) / f"{mode}{k}", args.port)
+                walls[mode].append(wall)
+                if mode == "live":
+                    received.append(got)
+                print(f"repeat {k + 1} {mode}: {wall:.3f} s" + (f" ({got} messages to the client)" if got else ""),
+                      flush=True)
+    med = {m: statistics.median(v) for m, v in walls.items()}
+    rec_pct = 100 * (med["record"] / med["none"] - 1)
+    live_pct = 100 * (med["live"] / med["record"] - 1)
+    pair_rec = 100 * (statistics.median(r / n for r, n in zip(walls["record"], walls["none"], strict=True)) - 1)
+    pair_live = 100 * (statistics.median(v / r for v, r in zip(walls["live"], walls["record"], strict=True)) - 1)
+    lines = [
+        f"### Live view, {args.scenario.name}, {args.repeats} repeats, {time.strftime('%Y-%m-%d')} "
+        f"({platform.machine()}, {os.cpu_count()} CPUs)",
+        "",
+        "`python bench/live_overhead.py --repeats {} --scenario {}`".format(
+            args.repeats, args.scenario.relative_to(ROOT) if args.scenario.is_relative_to(ROOT) else args.scenario),
+        "",
+        "| run | median execution wall (s) | overhead, ratio of medians | overhead, median of pairs |",
+        "|---|---|---|---|",
+        f"| no recorder | {med['none']:.3f} | | |",
+        f"| recorder | {med['record']:.3f} | {rec_pct:+.1f} % vs no recorder | {pair_rec:+.1f} % |",
+        f"| recorder + `--live` + a client on every channel | {med['live']:.3f} | {live_pct:+.1f} % vs recorder "
+        f"| {pair_live:+.1f} % |",
+        "",
+        f"Messages the client received per run: median {statistics.median(received):.0f}.",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.out is not None:
+        with args.out.open("a", encoding="utf-8") as fh:
+            fh.write("\n" + text)
+
+
+if __name__ == "__main__":
+    main()

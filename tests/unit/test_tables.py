@@ -1,0 +1,152 @@
+"""A log as pandas DataFrames (`federates.open_log`), the wide export, and following a log while it is written."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+import federates
+from federates.engine.messages import GfmMeasurement, Scalar, TripEvent, TripEvents
+from federates.recording.follow import FollowedChannel, FollowedMessage, follow_log
+from federates.recording.mcaplog import McapLog, McapLogError, export_csv, schema_for
+from federates.recording.tables import units_of, write_wide
+
+pd = pytest.importorskip("pandas")
+MS = 1_000_000
+
+
+def _scalar(description: str) -> dict:
+    return {**schema_for(Scalar), "description": description}
+
+
+@pytest.fixture
+def log_path(tmp_path: Path) -> Path:
+    path = tmp_path / "run.mcap"
+    with McapLog(path) as log:
+        log.register_channel("area1/f_hz", "Scalar", _scalar("area frequency, Hz"))
+        log.register_model("grid/gfm/gfm1", GfmMeasurement)
+        log.register_model("grid/events/trip", TripEvents)
+        log.register_channel("area1/@time", "TimeRecord", {"type": "object", "properties": {}})
+        # the initial value and the step-0 value, both at log time 0 (as the recorder writes them)
+        log.write("area1/f_hz", 0, 0, Scalar(value=59.0))
+        log.write("area1/f_hz", 0, 0, Scalar(value=60.0))
+        for k in (1, 2, 3):
+            log.write("area1/f_hz", k * 10 * MS, 0, Scalar(value=60.0 - k / 100))
+            log.write("area1/@time", k * 10 * MS, 0, {"t_ns": k * 10 * MS, "next_ns": (k + 1) * 10 * MS})
+        log.write("grid/gfm/gfm1", 5 * MS, 0,
+                  GfmMeasurement(f_hz=59.9, p_pu=0.5, q_pu=0.1, s_pu=0.51, v_pu=1.0, pset_pu=0.5))
+        log.write("grid/events/trip", 20 * MS, 0,
+                  TripEvents(trips=[TripEvent(device="pv1", kind="gfl", t_s=0.02, reason="UF2")]))
+    return path
+
+
+def test_a_topic_is_a_frame_indexed_by_seconds_with_exact_ns_and_units(log_path: Path) -> None:
+    log = federates.open_log(log_path)
+    assert log.topics == ["area1/@time", "area1/f_hz", "grid/events/trip", "grid/gfm/gfm1"]
+    f = log.frame("area1/f_hz")
+    assert f.index.name == "t_s" and list(f.index) == [0.0, 0.01, 0.02, 0.03]
+    assert f["t_ns"].tolist() == [0, 10 * MS, 20 * MS, 30 * MS] and str(f["t_ns"].dtype) == "int64"
+    assert f["value"].tolist() == [60.0, 59.99, 59.98, 59.97]  # the step-0 value replaces the initial one
+    assert f.attrs["units"] == {"t_ns": "ns", "value": "Hz"}
+    assert f.attrs["descriptions"] == {"value": "area frequency, Hz"}
+    assert f.attrs["topic"] == "area1/f_hz" and f.attrs["schema"] == "Scalar"
+    g = log.frame("grid/gfm/gfm1")
+    assert g.attrs["units"]["f_hz"] == "Hz" and g.attrs["units"]["p_pu"] == "pu of rating"
+    trips = log.frame("grid/events/trip")
+    assert trips["trips.0.device"].tolist() == ["pv1"]
+
+
+def test_wide_has_one_row_per_time_and_a_column_per_field(log_path: Path) -> None:
+    w = federates.open_log(log_path).wide()
+    assert "area1/@time.t_ns" not in w.columns  # the recorder's own channels are left out
+    assert w["t_ns"].tolist() == [0, 5 * MS, 10 * MS, 20 * MS, 30 * MS]
+    assert pd.isna(w["area1/f_hz.value"].iloc[1]) and w["grid/gfm/gfm1.f_hz"].iloc[1] == 59.9
+    assert w.attrs["units"]["area1/f_hz.value"] == "Hz"
+    filled = federates.open_log(log_path).wide(["area1/f_hz", "grid/gfm/gfm1"], fill=True)
+    assert filled["area1/f_hz.value"].tolist() == [60.0, 60.0, 59.99, 59.98, 59.97]
+
+
+def test_unknown_topic_names_what_the_log_has(log_path: Path) -> None:
+    with pytest.raises(McapLogError, match=r"no channel 'area9/f_hz'; the log has area1/@time, area1/f_hz"):
+        federates.open_log(log_path).frame("area9/f_hz")
+    with pytest.raises(McapLogError, match="no such log"):
+        federates.open_log(log_path.parent / "nothing.mcap")
+
+
+def test_units_come_from_the_last_comma_of_a_description() -> None:
+    assert units_of(schema_for(GfmMeasurement))["v_pu"] == "pu"
+    assert units_of(schema_for(TripEvent)) == {"t_s": "s"}  # "device name" etc. have none
+    assert units_of(_scalar("tie export, pu")) == {"value": "pu"}
+    assert units_of(_scalar("a count")) == {}
+
+
+def test_wide_csv_has_units_in_the_header_and_exact_times(log_path: Path, tmp_path: Path) -> None:
+    out = write_wide(log_path, tmp_path / "wide.csv")
+    rows = list(csv.reader(out.read_text().splitlines()))
+    assert rows[0][:2] == ["t_s", "area1/f_hz.value [Hz]"] and "grid/gfm/gfm1.p_pu [pu of rating]" in rows[0]
+    assert [r[0] for r in rows[1:]] == ["0", "0.005", "0.01", "0.02", "0.03"]
+    assert rows[1][1] == "60.0" and rows[2][1] == ""
+    with pytest.raises(McapLogError, match=r"\.csv or \.parquet"):
+        write_wide(log_path, tmp_path / "wide.xlsx")
+
+
+def test_parquet_without_pyarrow_says_how_to_get_it(log_path: Path, tmp_path: Path) -> None:
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        with pytest.raises(McapLogError, match="pip install pyarrow"):
+            write_wide(log_path, tmp_path / "wide.parquet")
+    else:
+        back = pd.read_parquet(write_wide(log_path, tmp_path / "wide.parquet"))
+        assert back["t_ns"].tolist() == [0, 5 * MS, 10 * MS, 20 * MS, 30 * MS]
+        assert back.attrs["units"]["area1/f_hz.value"] == "Hz"
+
+
+def test_per_topic_csv_keeps_one_row_at_t0_and_names_recorder_channels_plainly(
+    log_path: Path, tmp_path: Path
+) -> None:
+    files = export_csv(log_path, tmp_path / "csv")
+    assert [f.name for f in files] == ["area1__@time.csv", "area1__f_hz.csv", "grid__events__trip.csv",
+                                       "grid__gfm__gfm1.csv"]
+    rows = list(csv.reader(files[1].read_text().splitlines()))
+    assert rows == [["t_s", "value"], ["0", "60.0"], ["0.01", "59.99"], ["0.02", "59.98"], ["0.03", "59.97"]]
+
+
+def test_importing_federates_loads_no_pandas() -> None:
+    code = "import sys, federates; federates.open_log; federates.run; print('pandas' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    assert out.stdout.strip() == "False"
+
+
+def test_follow_yields_each_chunk_as_it_is_written_and_ends_with_the_log(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    stop = threading.Event()
+    got: list[FollowedChannel | FollowedMessage] = []
+    arrived = threading.Condition()
+
+    def follow() -> None:
+        for item in follow_log(path, stop, poll_s=0.01):
+            with arrived:
+                got.append(item)
+                arrived.notify_all()
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    log = McapLog(path, flush_interval_s=None)
+    log.register_channel("area1/f_hz", "Scalar", _scalar("area frequency, Hz"))
+    log.write("area1/f_hz", 10 * MS, 0, Scalar(value=60.0))
+    log.flush()  # the chunk is in the file: the follower sees it before the log is closed
+    with arrived:
+        assert arrived.wait_for(lambda: len(got) == 2, timeout=30)
+    assert isinstance(got[0], FollowedChannel) and got[0].topic == "area1/f_hz" and got[0].schema_name == "Scalar"
+    assert got[1] == FollowedMessage(got[0].id, 10 * MS, b'{"value":60.0}')
+    log.write("area1/f_hz", 20 * MS, 0, Scalar(value=59.5))
+    log.close()
+    thread.join(30)  # ends at the log's end, without stop being set
+    assert not thread.is_alive()
+    assert [m.log_time_ns for m in got if isinstance(m, FollowedMessage)] == [10 * MS, 20 * MS]
