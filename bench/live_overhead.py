@@ -114,12 +114,12 @@ def main() -> None:
     live_pct = 100 * (med["live"] / med["record"] - 1)
     pair_rec = 100 * (statistics.median(r / n for r, n in zip(walls["record"], walls["none"], strict=True)) - 1)
     pair_live = 100 * (statistics.median(v / r for v, r in zip(walls["live"], walls["record"], strict=True)) - 1)
+    shown = args.scenario.relative_to(ROOT) if args.scenario.is_relative_to(ROOT) else args.scenario
     lines = [
         f"### Live view, {args.scenario.name}, {args.repeats} repeats, {time.strftime('%Y-%m-%d')} "
         f"({platform.machine()}, {os.cpu_count()} CPUs)",
         "",
-        "`python bench/live_overhead.py --repeats {} --scenario {}`".format(
-            args.repeats, args.scenario.relative_to(ROOT) if args.scenario.is_relative_to(ROOT) else args.scenario),
+        f"`python bench/live_overhead.py --repeats {args.repeats} --scenario {shown}`",
         "",
         "| run | median execution wall (s) | overhead, ratio of medians | overhead, median of pairs |",
         "|---|---|---|---|",

@@ -547,7 +547,9 @@ def _short_metadata(text: str, width: int = 200) -> str:
 @app.command()
 def export(
     log: LogArg,
-    csv: Annotated[Path | None, typer.Option("--csv", help="folder for one CSV per channel (created if missing)")] = None,
+    csv: Annotated[
+        Path | None, typer.Option("--csv", help="folder for one CSV per channel (created if missing)")
+    ] = None,
     wide: Annotated[
         Path | None,
         typer.Option("--wide", help="one table of every value topic, one row per time: FILE.csv (units in the "

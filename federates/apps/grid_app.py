@@ -24,6 +24,8 @@ from federates.engine.messages import (
     DieselMeasurement,
     GflMeasurement,
     GfmMeasurement,
+    GridEvent,
+    GridEvents,
     Setpoint,
     TripEvent,
     TripEvents,
@@ -281,6 +283,11 @@ class GridApp(App):
         self.pub_trip: Publication[TripEvents] = fed.publish("events/trip", TripEvents,
                                                             description="every trip of a step")
         self.pub_collapse: Publication[CollapseEvent] = fed.publish("events/collapse", CollapseEvent)
+        self.pub_events: Publication[GridEvents] = fed.publish(
+            "events/scheduled", GridEvents, description="the scenario's events (switching, load steps, "
+            "re-dispatch, set-point steps), published in the step that applies them")
+        self._due = sorted(((parse_duration(ev.at), n, _grid_event(ev)) for n, ev in enumerate(p.events)),
+                           key=lambda item: item[:2])
         self.inputs: dict[str, Input[Setpoint]] = {}
         for n, g in p.gfm.items():
             key = f"dac-{n}/pset" if g.pset_key == "" else g.pset_key
@@ -312,6 +319,11 @@ class GridApp(App):
         psets = {n: inp.value.p_pu for n, inp in self.inputs.items() if inp.updated and inp.value is not None}
         rep = self.sim.advance(fed.time, GridInputs(pset_pu=psets) if psets else None)
         self.steps += 1
+        if self._due and self._due[0][0] <= fed.time:  # the simulator applied those due in (t - dt, t]
+            applied = []
+            while self._due and self._due[0][0] <= fed.time:
+                applied.append(self._due.pop(0)[2])
+            self.pub_events.publish(GridEvents(events=applied))
         if rep.trips:
             self.pub_trip.publish(TripEvents(trips=[
                 TripEvent(device=tr.device, kind=self._kinds[tr.device], t_s=tr.t_s, reason=tr.reason)
@@ -353,3 +365,18 @@ class GridApp(App):
             bus_f = sim.bus_frequencies()
             for b, publish_row in self._bus_plan:
                 publish_row(bus_f[b], vpu[b])  # BusMeasurement
+
+
+def _grid_event(ev: EventSpec) -> GridEvent:
+    """The record of a scheduled event (`GridEvents`): its kind, target and what it sets."""
+    at_s = parse_duration(ev.at) / 1e9
+    if ev.switch is not None:
+        return GridEvent(kind="switch", target=ev.switch, at_s=at_s, detail="closed" if ev.closed else "opened")
+    fields = {"load": ("p_scale", "q_scale"), "redispatch": ("p_ref_pu", "f_ref_hz"), "gfl_ref": ("p_ref_pu",),
+              "pset": ("pset_pu",)}
+    for kind, names in fields.items():
+        target = getattr(ev, kind)
+        if target is not None:
+            detail = ", ".join(f"{n}={getattr(ev, n)}" for n in names if getattr(ev, n) is not None)
+            return GridEvent(kind=kind, target=target, at_s=at_s, detail=detail)
+    raise AssertionError(f"event {ev!r} has no kind")  # (EventSpec's validator requires exactly one)

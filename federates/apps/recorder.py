@@ -10,7 +10,8 @@ same scenario and seed give the same content (``publish_time`` is wall clock and
 
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
 one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@security`` (forged or replayed
-messages it dropped). Metadata: the scenario, run id, seed,
+messages it dropped). ``log_time`` is simulated time, ns since t = 0 (the ``time`` metadata record says so, for
+viewers that show it as a date). Metadata: the scenario, run id, seed,
 versions, wall-clock start/stop and the exit status (``end.status``: ``ok``, ``aborted: <reason>``,
 ``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and targeted messages written).
 
@@ -78,6 +79,12 @@ WRITE_FRAMES = 2048
 WRITE_SECONDS = 0.1
 HOLD_SECONDS = 1.0
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: how to read the log's times (a viewer such as Foxglove shows log_time as a date: 1970-01-01 + t)
+TIME_METADATA: Final = ("time", {
+    "log_time": "simulated time, integer ns since t = 0 (not a date)",
+    "publish_time": "wall clock at publication, ns since the Unix epoch",
+    "foxglove": "shows log_time as 1970-01-01T00:00:00Z + t; Settings > Timestamp format > Seconds shows t in s",
+})
 
 
 class TimeRecord(BaseModel):
@@ -163,6 +170,7 @@ class Recorder(App):
                 },
             )
             log.add_metadata("versions", versions)
+            log.add_metadata(*TIME_METADATA)
             log.add_metadata(*time_windows(WINDOW_NS))  # write_burst's order (federates.recording.batch.assemble)
             log.add_metadata("scenario", {"resolved_json": resolved})
             log.add_attachment("scenario.json", resolved.encode(), "application/json")

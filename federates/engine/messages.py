@@ -19,6 +19,8 @@ __all__ = [
     "DieselMeasurement",
     "GflMeasurement",
     "GfmMeasurement",
+    "GridEvent",
+    "GridEvents",
     "Scalar",
     "Setpoint",
     "TripEvent",
@@ -101,6 +103,21 @@ class CollapseEvent(_Msg):
     cause: str = Field(description="all_sources_tripped, frequency_out_of_range, voltage_out_of_range, "
                        "solver_diverged or device_model_failed (grid.sim.CollapseCause)")
     reason: str = Field(description="what went out of range")
+
+
+class GridEvent(_Msg):
+    """A scheduled change the grid solver applied: switching, a load step, a re-dispatch or a set-point step."""
+
+    kind: str = Field(description="switch, load, redispatch, gfl_ref or pset (the scenario's event kinds)")
+    target: str = Field(description="the switch, load (or 'all'), diesel, GFL or GFM it acts on")
+    at_s: float = Field(description="scheduled time, s (applied in the first grid step at or after it)")
+    detail: str = Field(description="what changed, e.g. 'closed' or 'p_scale=1.3'")
+
+
+class GridEvents(_Msg):
+    """Every scheduled event applied in one grid step (one value a step, as for trips)."""
+
+    events: list[GridEvent] = Field(min_length=1, description="the events, in the scenario's order")
 
 
 class AttackRecord(_Msg):

@@ -213,7 +213,9 @@ def write_wide(path: PathLike, out: PathLike, *, topics: Iterable[str] | None = 
         try:
             import pyarrow  # noqa: F401
         except ImportError:
-            raise McapLogError(f"{target}: writing Parquet needs pyarrow; pip install pyarrow (or write .csv)") from None
+            raise McapLogError(
+                f"{target}: writing Parquet needs pyarrow; pip install pyarrow (or write .csv)"
+            ) from None
         wide.reset_index(drop=True).to_parquet(target, index=False)
         return target
     table = wide.reset_index(drop=True)

@@ -7,6 +7,10 @@ server's own threads), which runs at the lowest priority (nice 19) so that it yi
 the run by what the recorder holds back (a chunk closes every 0.25 s; bench/RESULTS_recording.md has the
 cost). Messages keep the log's ``log_time`` (simulated time, ns since t = 0; docs/design.md, "Foxglove").
 A client that cannot keep up loses the oldest messages (the server's backlog), never slows the run.
+
+Every channel is served, each at most one message per ``every_ns`` of simulated time (`LIVE_EVERY_NS`, 10 ms:
+a plot on a screen needs no more, and a 1 ms grid publishes ten times that); event channels (trips, collapse,
+scheduled events, attacks, security, targeted messages) in full. The log has every message.
 """
 
 from __future__ import annotations
@@ -20,11 +24,15 @@ from typing import Any
 
 from federates.errors import ScenarioError
 from federates.recording.follow import FollowedChannel, follow_log
+from federates.study.layouts import EVENT_SCHEMAS
 
-__all__ = ["DEFAULT_PORT", "LiveView"]
+__all__ = ["DEFAULT_PORT", "LIVE_EVERY_NS", "LiveView"]
 
 #: Foxglove's default WebSocket port
 DEFAULT_PORT = 8765
+#: least simulated time between two messages of a value channel served live, ns
+LIVE_EVERY_NS = 10_000_000
+_IN_FULL = (*EVENT_SCHEMAS, "MessageRecord")
 _STOP_TIMEOUT_S = 10.0
 
 
@@ -35,8 +43,11 @@ class LiveView:
     and starts the server; leaving waits until everything the file holds has been sent, then stops it.
     """
 
-    def __init__(self, path: Path, *, port: int = DEFAULT_PORT, host: str = "127.0.0.1", name: str = "cosim") -> None:
-        self.path, self.host, self.name = path, host, name
+    def __init__(
+        self, path: Path, *, port: int = DEFAULT_PORT, host: str = "127.0.0.1", name: str = "cosim",
+        every_ns: int = LIVE_EVERY_NS,
+    ) -> None:
+        self.path, self.host, self.name, self.every_ns = path, host, name, every_ns
         self._port = port
         self._stop = threading.Event()
         self._ready = threading.Event()
@@ -83,6 +94,8 @@ class LiveView:
             return
         self._ready.set()
         channels: dict[int, Any] = {}
+        every: dict[int, int] = {}  # channel id -> least log time between two messages served
+        due: dict[int, int] = {}  # channel id -> log time from which its next message is served
         try:
             for item in follow_log(self.path, self._stop):
                 if isinstance(item, FollowedChannel):
@@ -90,11 +103,15 @@ class LiveView:
                                              data=item.schema)
                     channels[item.id] = foxglove.Channel(item.topic, schema=schema, message_encoding="json",
                                                          context=self._context)
+                    every[item.id] = 0 if item.schema_name in _IN_FULL else self.every_ns
+                    due[item.id] = 0
                     self.channels += 1
                     continue
-                ch = channels.get(item.channel_id)
-                if ch is not None:
-                    ch.log(item.data, log_time=item.log_time_ns)
+                cid, t = item.channel_id, item.log_time_ns
+                ch = channels.get(cid)
+                if ch is not None and t >= due[cid]:
+                    ch.log(item.data, log_time=t)
+                    due[cid] = t + every[cid]
                     self.messages += 1
         except BaseException as exc:
             self._error = exc

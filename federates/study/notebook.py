@@ -31,7 +31,7 @@ __all__ = ["RunResult", "load_scenario", "run"]
 
 
 def load_scenario(
-    path: str | Path, *, set: Sequence[str] = (), seed: int | None = None  # noqa: A002 (the CLI's --set)
+    path: str | Path, *, set: Sequence[str] = (), seed: int | None = None
 ) -> dict[str, Any]:
     """A scenario file as a plain dict, with ``set`` overrides (``dotted.path=value``, as ``cosim run --set``)
     and ``seed`` applied, validated (`ScenarioError` lists every problem). Edit it and pass it to `run`."""
@@ -62,7 +62,7 @@ def run(
     scenario: Mapping[str, Any] | str | Path,
     *,
     out: str | Path | None = None,
-    set: Sequence[str] = (),  # noqa: A002 (the CLI's --set)
+    set: Sequence[str] = (),
     seed: int | None = None,
     live: int | None = None,
     check: bool = True,

@@ -102,8 +102,8 @@ def run_prepared(
     live: int | None = None,
     announce: Callable[[str], None] | None = None,
 ) -> tuple[LaunchResult, dict[str, Any]]:
-    """Launch a validated scenario into ``out_dir`` and write summary.json (and the Foxglove layout, when the
-    scenario names one); ``live``: serve the run over the Foxglove WebSocket protocol on that port
+    """Launch a validated scenario into ``out_dir`` and write summary.json and a Foxglove layout for its log
+    (`federates.study.layouts`); ``live``: serve the run over the Foxglove WebSocket protocol on that port
     (`federates.study.live`), saying where through ``announce``."""
     dac_on = dac
     if live is not None and scenario.record:
@@ -116,6 +116,11 @@ def run_prepared(
             summary["live"] = view.stats()
     else:
         res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
+    log = out_dir / "run.mcap"
+    if scenario.record and log.exists():
+        from federates.study.layouts import write_layout
+
+        summary["foxglove_layout"] = str(write_layout(log))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return res, summary
 

@@ -65,3 +65,33 @@ def test_every_trip_of_a_step_is_published() -> None:
     staged = json.loads(fed._staged["events/trip"])
     assert [(t["device"], t["kind"]) for t in staged["trips"]] == [("gfl1", "gfl"), ("gfl2", "gfl"), ("gfl3", "gfl")]
     fed.close()
+
+
+def test_scheduled_events_are_published_in_the_step_that_applies_them() -> None:
+    """Switching and re-dispatch (the scenario's ``events``) are recorded on ``grid/events/scheduled``: one
+    `GridEvents` value in the step to t for the events due in (t - dt, t], when the simulator applies them."""
+    import json
+
+    from grid.sim import StepReport
+
+    sc = load_scenario(ROOT / "scenarios" / "black_start.yaml")[0]
+    spec = sc.federates["grid"]
+    app = GridApp("grid", GridApp.Params.model_validate(spec.params), sc, spec, Path("."))
+    fed = Federate("grid", run_id="t", transport=MemoryHub().transport())
+    app.setup(fed)
+    fed.state = "executing"
+    app.initialize(fed)
+    app.sim.advance = lambda t, inputs=None: StepReport((), False, None, None)  # type: ignore[method-assign]
+    published: dict[int, dict] = {}
+    for t in (1999 * MS, 2000 * MS, 2001 * MS, 8000 * MS, 12000 * MS, 12001 * MS):
+        fed._staged.clear()
+        fed.time = t
+        app.step(fed, None)  # type: ignore[arg-type]
+        if "events/scheduled" in fed._staged:
+            published[t] = json.loads(fed._staged["events/scheduled"])
+    assert sorted(published) == [2000 * MS, 8000 * MS, 12000 * MS]
+    assert published[2000 * MS]["events"] == [{"kind": "switch", "target": "Sw4", "at_s": 2.0, "detail": "opened"}]
+    assert [(e["kind"], e["target"], e["detail"]) for e in published[8000 * MS]["events"]] == [
+        ("redispatch", f"dg{k}", "f_ref_hz=60.0") for k in (1, 2, 3)]
+    assert published[12000 * MS]["events"][0]["detail"] == "closed"
+    fed.close()

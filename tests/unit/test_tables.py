@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import sys
 import threading
@@ -150,3 +151,44 @@ def test_follow_yields_each_chunk_as_it_is_written_and_ends_with_the_log(tmp_pat
     thread.join(30)  # ends at the log's end, without stop being set
     assert not thread.is_alive()
     assert [m.log_time_ns for m in got if isinstance(m, FollowedMessage)] == [10 * MS, 20 * MS]
+
+
+def test_a_layout_plots_frequencies_powers_and_set_points_and_tabs_the_events() -> None:
+    from federates.engine.messages import CollapseEvent, GridEvents, Setpoint
+    from federates.study.layouts import layout_for
+
+    schemas = {
+        "grid/gfm/gfm1": ("GfmMeasurement", schema_for(GfmMeasurement)),
+        "grid/events/trip": ("TripEvents", schema_for(TripEvents)),
+        "grid/events/collapse": ("CollapseEvent", schema_for(CollapseEvent)),
+        "grid/events/scheduled": ("GridEvents", schema_for(GridEvents)),
+        "dac-gfm1/pset": ("Setpoint", schema_for(Setpoint)),
+        "area1/f_hz": ("Scalar", _scalar("area frequency, Hz")),
+        "grid/@time": ("TimeRecord", {"type": "object", "properties": {"t_ns": {}}}),
+    }
+    counts = dict.fromkeys(schemas, 10) | {"grid/events/collapse": 0}
+    layout = layout_for(schemas, counts)
+    text = json.dumps(layout)
+    plots = {p["title"]: [s["value"] for s in p["config"]["paths"]]
+             for p in _panels(layout) if p.get("panelType") == "Plot"}
+    assert plots == {
+        "Frequency, Hz": ['"area1/f_hz".value', '"grid/gfm/gfm1".f_hz'],
+        "Active power, pu of rating": ['"grid/gfm/gfm1".p_pu'],
+        "Set-points, pu": ['"dac-gfm1/pset".p_pu'],
+    }
+    raw = [p["config"]["topicPath"] for p in _panels(layout) if p.get("panelType") == "RawMessages"]
+    assert raw == ['"grid/events/scheduled"', '"grid/events/trip"']  # the empty collapse channel is left out
+    assert "@time" not in text
+
+
+def _panels(node: object) -> list[dict]:
+    out = []
+    if isinstance(node, dict):
+        if node.get("type") == "panel":
+            out.append(node)
+        for v in node.values():
+            out += _panels(v)
+    elif isinstance(node, list):
+        for v in node:
+            out += _panels(v)
+    return out
