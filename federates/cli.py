@@ -64,7 +64,7 @@ def run(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
     live: Annotated[
         int | None,
-        typer.Option("--live", is_flag=False, flag_value="8765", metavar="[PORT]",
+        typer.Option("--live", metavar="[PORT]",
                      help="serve every recorded channel to Foxglove over WebSocket while the run goes "
                      "(ws://127.0.0.1:PORT, default 8765; 0 picks a free port)"),
     ] = None,
@@ -672,6 +672,7 @@ def main() -> None:
     from federates.launch.alloc import tune
 
     tune()  # large buffers stay in the process instead of a page fault per page each time (federates.launch.alloc)
+    sys.argv[1:] = _optional_port(sys.argv[1:])
     try:
         app()
     except SystemExit as exc:
@@ -680,6 +681,21 @@ def main() -> None:
         raise
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+def _optional_port(args: list[str]) -> list[str]:
+    """``run --live`` without a port means the default one (typer's options always take their value)."""
+    if args[:1] != ["run"] or "--live" not in args:
+        return args
+    from federates.study.live import DEFAULT_PORT
+
+    out = []
+    for k, arg in enumerate(args):
+        out.append(arg)
+        following = args[k + 1] if k + 1 < len(args) else None
+        if arg == "--live" and (following is None or (following.startswith("-") and not following.isdigit())):
+            out.append(str(DEFAULT_PORT))
+    return out
 
 
 def _fast_exit(code: object) -> None:

@@ -155,7 +155,7 @@ def _events_from(msgs: Iterable[LogMessage]) -> dict[str, Any]:
                     gfl.append(rec)
                 else:
                     dg.append({**rec, "kind": kind})
-        elif not collapse["collapsed"]:
+        elif m.topic.endswith("/collapse") and not collapse["collapsed"]:  # (not events/scheduled)
             collapse = {"collapsed": True, "collapse_t_s": round(float(d["t_s"]), 4),
                         "collapse_cause": d.get("cause"), "collapse_reason": str(d["reason"])}
     return {"gfl_trips": gfl, "dg_trips": dg, **collapse}

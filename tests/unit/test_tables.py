@@ -192,3 +192,12 @@ def _panels(node: object) -> list[dict]:
         for v in node:
             out += _panels(v)
     return out
+
+
+def test_live_without_a_port_means_the_default_one() -> None:
+    from federates.cli import _optional_port
+
+    assert _optional_port(["run", "s.yaml", "--live"]) == ["run", "s.yaml", "--live", "8765"]
+    assert _optional_port(["run", "s.yaml", "--live", "-q"]) == ["run", "s.yaml", "--live", "8765", "-q"]
+    assert _optional_port(["run", "s.yaml", "--live", "9000"]) == ["run", "s.yaml", "--live", "9000"]
+    assert _optional_port(["validate", "--live"]) == ["validate", "--live"]
