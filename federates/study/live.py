@@ -118,7 +118,10 @@ class LiveView:
 
     def stats(self) -> dict[str, Any]:
         """For summary.json: where it served and what."""
-        return {"url": self.url, "channels": self.channels, "messages": self.messages}
+        out: dict[str, Any] = {"url": self.url, "channels": self.channels, "messages": self.messages}
+        if self._error is not None:  # (the run goes on without its view; the log is complete)
+            out["error"] = repr(self._error)
+        return out
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None

@@ -113,7 +113,7 @@ def run_prepared(
             if announce is not None:
                 announce(f"live: {view.url} (Foxglove: Open connection -> Foxglove WebSocket)")
             res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
-            summary["live"] = view.stats()
+        summary["live"] = view.stats()
     else:
         res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
     log = out_dir / "run.mcap"

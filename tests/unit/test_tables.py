@@ -201,3 +201,17 @@ def test_live_without_a_port_means_the_default_one() -> None:
     assert _optional_port(["run", "s.yaml", "--live", "-q"]) == ["run", "s.yaml", "--live", "8765", "-q"]
     assert _optional_port(["run", "s.yaml", "--live", "9000"]) == ["run", "s.yaml", "--live", "9000"]
     assert _optional_port(["validate", "--live"]) == ["validate", "--live"]
+
+
+@pytest.mark.parametrize("name", ["black_start", "cyber_attack", "transients"])
+def test_the_shipped_layouts_name_only_federates_of_their_scenario(name: str) -> None:
+    """scenarios/foxglove/<name>.json is the layout a run of scenarios/<name>.yaml writes (regenerate: run it and
+    copy foxglove_layout.json); every path it plots is on a federate of that scenario."""
+    import re
+
+    root = Path(__file__).resolve().parents[2]
+    layout = json.loads((root / "scenarios" / "foxglove" / f"{name}.json").read_text())
+    federates_of = set(federates.load_scenario(root / "scenarios" / f"{name}.yaml")["federates"])
+    topics = set(re.findall(r'"([^"\\]+/[^"\\]+)"', json.dumps(layout).replace('\\"', '"')))
+    assert topics and {t.partition("/")[0] for t in topics} <= federates_of, topics
+    assert '"grid/events/scheduled"' in [p["config"].get("topicPath") for p in _panels(layout)]
