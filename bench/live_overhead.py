@@ -1,7 +1,8 @@
 """What ``cosim run --live`` costs the run: the same scenario without recorder, with it, and with it plus the live
 view and a Foxglove WebSocket client subscribed to every channel; alternating, paired, medians.
 
-    python bench/live_overhead.py [--repeats 5] [--scenario scenarios/black_start.yaml] [--out FILE]
+    python bench/live_overhead.py [--repeats 5] [--scenario scenarios/black_start.yaml] [--set path=value ...]
+        [--out FILE]
 
 Each repeat runs the three back to back in a shuffled (seeded) order, so drifting machine load hits all alike.
 Reported: median execution wall time (coordinator's start signal to the end of the run) of each, the overhead
@@ -89,12 +90,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "black_start.yaml")
+    ap.add_argument("--set", action="append", default=[], help="scenario override, as cosim run --set")
     ap.add_argument("--port", type=int, default=8797)
     ap.add_argument("--out", type=Path, default=None, help="append the markdown table to this file")
     args = ap.parse_args()
-    from federates.scenario import read_document
+    from federates.scenario import apply_overrides, read_document
 
-    doc = read_document(args.scenario)
+    doc = apply_overrides(read_document(args.scenario), args.set)
     rng = random.Random(0)
     walls: dict[str, list[float]] = {"none": [], "record": [], "live": []}
     received: list[int] = []
@@ -119,7 +121,8 @@ def main() -> None:
         f"### Live view, {args.scenario.name}, {args.repeats} repeats, {time.strftime('%Y-%m-%d')} "
         f"({platform.machine()}, {os.cpu_count()} CPUs)",
         "",
-        f"`python bench/live_overhead.py --repeats {args.repeats} --scenario {shown}`",
+        f"`python bench/live_overhead.py --repeats {args.repeats} --scenario {shown}"
+        + "".join(f" --set {o}" for o in args.set) + "`",
         "",
         "| run | median execution wall (s) | overhead, ratio of medians | overhead, median of pairs |",
         "|---|---|---|---|",
