@@ -8,9 +8,11 @@ the run by what the recorder holds back (a chunk closes every 0.25 s; bench/RESU
 cost). Messages keep the log's ``log_time`` (simulated time, ns since t = 0; docs/design.md, "Foxglove").
 A client that cannot keep up loses the oldest messages (the server's backlog), never slows the run.
 
-Every channel is served, each at most one message per ``every_ns`` of simulated time (`LIVE_EVERY_NS`, 10 ms:
-a plot on a screen needs no more, and a 1 ms grid publishes ten times that); event channels (trips, collapse,
-scheduled events, attacks, security, targeted messages) in full. The log has every message.
+Every channel with messages is served (advertised on its first message, so channels that stay empty, such as
+``@security`` in most runs, do not clutter the view), each at most one message per ``every_ns`` of simulated
+time (`LIVE_EVERY_NS`, 10 ms: a plot on a screen needs no more, and a 1 ms grid publishes ten times that);
+event channels (trips, collapse, scheduled events, attacks, security, targeted messages) in full. The log
+has every message.
 """
 
 from __future__ import annotations
@@ -93,23 +95,29 @@ class LiveView:
             self._ready.set()
             return
         self._ready.set()
+        declared: dict[int, FollowedChannel] = {}  # in the log, not yet advertised (no message yet)
         channels: dict[int, Any] = {}
         every: dict[int, int] = {}  # channel id -> least log time between two messages served
         due: dict[int, int] = {}  # channel id -> log time from which its next message is served
         try:
             for item in follow_log(self.path, self._stop):
                 if isinstance(item, FollowedChannel):
-                    schema = foxglove.Schema(name=item.schema_name or "Value", encoding="jsonschema",
-                                             data=item.schema)
-                    channels[item.id] = foxglove.Channel(item.topic, schema=schema, message_encoding="json",
-                                                         context=self._context)
-                    every[item.id] = 0 if item.schema_name in _IN_FULL else self.every_ns
-                    due[item.id] = 0
-                    self.channels += 1
+                    declared[item.id] = item
                     continue
                 cid, t = item.channel_id, item.log_time_ns
                 ch = channels.get(cid)
-                if ch is not None and t >= due[cid]:
+                if ch is None:  # advertised on its first message: channels that stay empty are not shown
+                    info = declared.pop(cid, None)
+                    if info is None:
+                        continue
+                    schema = foxglove.Schema(name=info.schema_name or "Value", encoding="jsonschema",
+                                             data=info.schema)
+                    ch = channels[cid] = foxglove.Channel(info.topic, schema=schema, message_encoding="json",
+                                                          context=self._context)
+                    every[cid] = 0 if info.schema_name in _IN_FULL else self.every_ns
+                    due[cid] = 0
+                    self.channels += 1
+                if t >= due[cid]:
                     ch.log(item.data, log_time=t)
                     due[cid] = t + every[cid]
                     self.messages += 1

@@ -85,6 +85,7 @@ def test_a_client_subscribes_and_receives_the_run_while_it_goes(tmp_path: Path, 
                     proc.kill()
                     proc.wait(10)
     assert {"area1/f_hz", "area2/f_hz", "area1/@time"} <= topics
+    assert not [t for t in topics if t.endswith(("/@msg", "/@security"))]  # empty channels are not advertised
     times = [t for t, _ in got]
     assert times == sorted(times) and len(set(times)) >= 150  # log time = simulated time, ns
     assert all(t % 10_000_000 == 0 for t in times)  # the 10 ms grid of two_area
