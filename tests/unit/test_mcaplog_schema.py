@@ -32,6 +32,8 @@ def test_model_dumps_are_valid(model: type[BaseModel]) -> None:
         messages.TripEvent: {"device": "pv1", "kind": "gfl", "t_s": 1.0, "reason": "UF2"},
         messages.TripEvents: {"trips": [{"device": "pv1", "kind": "gfl", "t_s": 1.0, "reason": "UF2"}]},
         messages.CollapseEvent: {"t_s": 1.0, "cause": "solver_diverged", "reason": "diverged"},
+        messages.GridEvent: {"kind": "switch", "target": "Sw4", "at_s": 2.0, "detail": "opened"},
+        messages.GridEvents: {"events": [{"kind": "switch", "target": "Sw4", "at_s": 2.0, "detail": "opened"}]},
         _Constrained: {"rating_kva": 1, "n": 2, "name": "a1", "mode": "bias", "tags": [], "limits": {}},
     }
     fields = example.get(model) or {name: 1.0 if name != "tripped" else True for name in model.model_fields}
