@@ -70,8 +70,8 @@ def run(
     """Run a scenario (a document from `load_scenario`, or a file) as ``cosim run`` does; block until it ends.
 
     ``out``: the output folder (default ``runs/<name>``). ``live``: serve the run to Foxglove on that port
-    (``cosim run --live``). Raises `ScenarioError` for a bad scenario and `SimulationError` when the run fails,
-    unless ``check`` is false.
+    (``cosim run --live``; 0 picks a free one), printing its address. Raises `ScenarioError` for a bad
+    scenario and `SimulationError` when the run fails, unless ``check`` is false.
     """
     from federates.launch.runner import describe_failure
     from federates.study.session import run_prepared
@@ -86,7 +86,7 @@ def run(
         raise ScenarioError(f"run() takes a scenario document (dict) or a file path, not {type(scenario).__name__}")
     parsed = parse_scenario(copy.deepcopy(doc), source="scenario")
     out_dir = Path(out) if out is not None else Path("runs") / parsed.name
-    res, summary = run_prepared(parsed, doc, out_dir, progress=False, live=live)
+    res, summary = run_prepared(parsed, doc, out_dir, progress=False, live=live, announce=print)
     result = RunResult(res.ok, out_dir, summary, "" if res.ok else describe_failure(res))
     if check and not res.ok:
         raise SimulationError(f"{result.failure} (partial log and summary in {out_dir})")
