@@ -62,33 +62,49 @@ def run(
     no_dac: Annotated[bool, typer.Option("--no-dac", help="disable every DAC agent (set-points pass through)")] = False,
     compare: Annotated[bool, typer.Option(help="run with and without DAC and draw both in one figure")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+    live: Annotated[
+        int | None,
+        typer.Option("--live", metavar="[PORT]",
+                     help="serve every recorded channel to Foxglove over WebSocket while the run goes "
+                     "(ws://127.0.0.1:PORT, default 8765; 0 picks a free port)"),
+    ] = None,
 ) -> None:
     """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
 
     Writes run.mcap, summary.json and figures into the output folder. Exits 1 naming the federate if any fails.
+    Watch it live in Foxglove: cosim run scenarios/black_start.yaml --live
     """
-    _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet)
+    _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet, live)
 
 
 def _run(
-    scenario: Path, out: Path | None, sets: list[str], seed: int | None, no_dac: bool, compare: bool, quiet: bool
+    scenario: Path, out: Path | None, sets: list[str], seed: int | None, no_dac: bool, compare: bool, quiet: bool,
+    live: int | None = None,
 ) -> None:
-    code = _run_scenario(scenario, out, sets, seed=seed, no_dac=no_dac, compare=compare, quiet=quiet)
+    code = _run_scenario(scenario, out, sets, seed=seed, no_dac=no_dac, compare=compare, quiet=quiet, live=live)
     if code:
         raise typer.Exit(code)
 
 
 def _run_scenario(
-    path: Path, out: Path | None, sets: list[str], *, seed: int | None, no_dac: bool, compare: bool, quiet: bool
+    path: Path, out: Path | None, sets: list[str], *, seed: int | None, no_dac: bool, compare: bool, quiet: bool,
+    live: int | None = None,
 ) -> int:
+    from federates.errors import ScenarioError
+
+    if live is not None and not 0 <= live <= 65535:
+        raise ScenarioError(f"--live {live}: a TCP port is 0-65535 (0: any free port); e.g. --live 8765")
     if compare:
+        if live is not None:
+            raise ScenarioError("--live serves one run; drop --compare (or --live)")
         from federates.study.experiments import compare_runs
 
         return compare_runs(path, out, sets, seed=seed, quiet=quiet)
     from federates.launch.runner import describe_failure
     from federates.study.session import run_scenario
 
-    res, summary = run_scenario(path, out, sets, seed=seed, no_dac=no_dac, progress=not quiet)
+    res, summary = run_scenario(path, out, sets, seed=seed, no_dac=no_dac, progress=not quiet, live=live,
+                                announce=lambda line: typer.echo(line, err=True))
     if not res.ok:
         typer.echo(f"error: {describe_failure(res)}", err=True)
         typer.echo(f"(partial log and summary in {res.out_dir})", err=True)
@@ -531,27 +547,44 @@ def _short_metadata(text: str, width: int = 200) -> str:
 @app.command()
 def export(
     log: LogArg,
-    csv: Annotated[Path, typer.Option("--csv", help="folder for the CSV files (created if missing)")],
+    csv: Annotated[
+        Path | None, typer.Option("--csv", help="folder for one CSV per channel (created if missing)")
+    ] = None,
+    wide: Annotated[
+        Path | None,
+        typer.Option("--wide", help="one table of every value topic, one row per time: FILE.csv (units in the "
+                     "header) or FILE.parquet (needs pyarrow)"),
+    ] = None,
 ) -> None:
-    """Write one CSV per channel: t_s (simulated time, exact decimal seconds), then the flattened fields.
+    """Write one CSV per channel (--csv DIR) and/or one wide table (--wide FILE.csv|FILE.parquet).
 
-    File names are the topics with '/' as '__' (area1/f_hz -> area1__f_hz.csv).
+    Per channel: t_s (simulated time, exact decimal seconds), then the flattened fields; file names are the
+    topics with '/' as '__' (area1/f_hz -> area1__f_hz.csv). Wide: t_s, then '<topic>.<field> [unit]'.
+
+    Examples: cosim export runs/two_area/run.mcap --csv csv/ ;
+    cosim export runs/two_area/run.mcap --wide two_area.csv
     """
-    _guard(_export)(log, csv)
+    _guard(_export)(log, csv, wide)
 
 
-def _export(log: Path, csv: Path) -> None:
+def _export(log: Path, csv: Path | None, wide: Path | None) -> None:
     from federates.errors import ScenarioError
     from federates.recording.mcaplog import McapLogError, export_csv
+    from federates.recording.tables import write_wide
 
     _open_log(log)
-    if csv.exists() and not csv.is_dir():
+    if csv is None and wide is None:
+        raise ScenarioError("say what to write: --csv DIR (one CSV per channel) and/or --wide FILE.csv")
+    if csv is not None and csv.exists() and not csv.is_dir():
         raise ScenarioError(f"--csv {csv} exists and is not a folder")
     try:
-        files = export_csv(log, csv)
+        if csv is not None:
+            files = export_csv(log, csv)
+            typer.echo(f"ok: {len(files)} CSV files in {csv}")
+        if wide is not None:
+            typer.echo(f"ok: wide table {write_wide(log, wide)}")
     except McapLogError as exc:
         raise ScenarioError(str(exc)) from exc
-    typer.echo(f"ok: {len(files)} CSV files in {csv}")
 
 
 @app.command()
@@ -639,6 +672,7 @@ def main() -> None:
     from federates.launch.alloc import tune
 
     tune()  # large buffers stay in the process instead of a page fault per page each time (federates.launch.alloc)
+    sys.argv[1:] = _optional_port(sys.argv[1:])
     try:
         app()
     except SystemExit as exc:
@@ -647,6 +681,21 @@ def main() -> None:
         raise
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+def _optional_port(args: list[str]) -> list[str]:
+    """``run --live`` without a port means the default one (typer's options always take their value)."""
+    if args[:1] != ["run"] or "--live" not in args:
+        return args
+    from federates.study.live import DEFAULT_PORT
+
+    out = []
+    for k, arg in enumerate(args):
+        out.append(arg)
+        following = args[k + 1] if k + 1 < len(args) else None
+        if arg == "--live" and (following is None or (following.startswith("-") and not following.isdigit())):
+            out.append(str(DEFAULT_PORT))
+    return out
 
 
 def _fast_exit(code: object) -> None:
