@@ -20,9 +20,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from federates.engine.protocol import COORD, alive_key, decode, encode, frame_key, inbox_expr
+from pydantic import ValidationError
+
+from federates.engine.protocol import COORD, PROTOCOL_VERSION, alive_key, decode, encode, frame_key, inbox_expr
 from federates.engine.timing import format_time
 from federates.engine.transport import Transport
+from federates.engine.wire import Reg
 from federates.errors import TransportError
 
 __all__ = ["Coordinator", "RunOutcome"]
@@ -171,6 +174,12 @@ class Coordinator:
     def _handle(self, msg: dict[str, Any], *, phase: str) -> RunOutcome | None:
         kind, name = msg.get("k"), msg.get("name")
         if kind == "reg":
+            refused = _refusal(msg)
+            if refused is not None:
+                if name in self._senders:
+                    self._senders[str(name)].put(encode({"k": "reject", "reason": refused}))
+                    return RunOutcome(False, refused, str(name))
+                return None  # (not a federate of this run: nothing to abort for it)
             if name not in self._senders:
                 self._t.put(
                     frame_key(self.run_id, COORD, str(name)),
@@ -296,6 +305,22 @@ class Coordinator:
     def _report(self, event: dict[str, Any]) -> None:
         if self._progress is not None:
             self._progress(event)
+
+
+def _refusal(reg: dict[str, Any]) -> str | None:
+    """Why a registration is refused (another protocol version, fields that do not fit `wire.Reg`), or None."""
+    name, proto = reg.get("name"), reg.get("proto")
+    if proto != PROTOCOL_VERSION:
+        return (f"{name} speaks wire protocol version {proto!r}, this coordinator version {PROTOCOL_VERSION}: run "
+                f"both from the same cosim release, or update {name} to protocol {PROTOCOL_VERSION} "
+                "(docs/protocol.md)")
+    try:
+        Reg.model_validate(reg)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"]) or "(message)"
+        return f"{name}: malformed registration: {where}: {err['msg']} (docs/protocol.md, message 'reg')"
+    return None
 
 
 def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:

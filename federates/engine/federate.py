@@ -38,6 +38,7 @@ from federates.engine.grants import InputStream, TimeKeeper
 from federates.engine.protocol import (
     COORD,
     MAX_WIRE_BYTES,
+    PROTOCOL_VERSION,
     alive_key,
     encode,
     frame_key,
@@ -413,6 +414,7 @@ class Federate:
             time.sleep(0.005)  # polling the bus for a peer to appear, not synchronising a test
         reg = {
             "k": "reg",
+            "proto": PROTOCOL_VERSION,
             "name": self.name,
             "role": self.role,
             "period": self.grid.period,

@@ -24,6 +24,7 @@ from federates.errors import TransportError
 __all__ = [
     "COORD",
     "MAX_WIRE_BYTES",
+    "PROTOCOL_VERSION",
     "Frame",
     "alive_key",
     "decode",
@@ -34,6 +35,8 @@ __all__ = [
 ]
 
 COORD = "_coord"
+#: the version of this protocol (docs/protocol.md), sent in every registration; the coordinator refuses others
+PROTOCOL_VERSION = 1
 MAX_WIRE_BYTES = 16 * 1024 * 1024
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
 _PUB = re.compile(r"^[A-Za-z0-9_.\-]+(/[A-Za-z0-9_.\-]+)*$")

@@ -226,6 +226,11 @@ def run_federate(
     app = build_app(scenario, name, out_dir)
     spec = _spec_for(scenario, name)
     lower_priority(spec.nice)
+    if spec.kind == "exec":  # (an external program: it replaces this process, keeping the nice value)
+        from federates.launch.external import exec_federate
+
+        return exec_federate(name, run_id, spec, app.params, timeout_ns=scenario.timeout, mode=mode,
+                             connect=connect, listen=listen, out_dir=out_dir)
     plan = cpu_plan(scenario)
     pin_threads(plan, recorder=spec.kind == "recorder")
     idle = spec.kind == "recorder" and recorder_idle(scenario)

@@ -39,6 +39,7 @@ _KINDS: dict[str, str] = {
     "attacker": "federates.apps.attacker:Attacker",
     "toy.plant": "federates.apps.plant:Plant",
     "replay.source": "federates.apps.replay_source:ReplaySource",
+    "exec": "federates.apps.external:Exec",
 }
 _SEARCH: list[str] = []
 

@@ -280,7 +280,20 @@ def read_document(path: Path) -> dict[str, Any]:
     add_search_path(path.parent)  # the scenario's own modules (kind: module:Class) live beside it
     if not isinstance(data, dict):
         raise ScenarioError("the scenario must be a mapping with name, stop_time and federates", source=str(path))
-    return _unaliased(data)
+    data = _unaliased(data)
+    _resolve_exec_cwd(data, path.parent)
+    return data
+
+
+def _resolve_exec_cwd(data: dict[str, Any], folder: Path) -> None:
+    """Make each ``kind: exec`` federate's ``params.cwd`` absolute, relative to the scenario's folder: a run
+    reads the resolved copy of the document from its output folder."""
+    feds = data.get("federates")
+    for spec in feds.values() if isinstance(feds, dict) else ():
+        if isinstance(spec, dict) and spec.get("kind") == "exec" and isinstance(spec.get("params"), dict):
+            cwd = spec["params"].get("cwd", ".")
+            if isinstance(cwd, str):
+                spec["params"]["cwd"] = str((folder / cwd).resolve())
 
 
 def _unaliased(node: Any) -> Any:
