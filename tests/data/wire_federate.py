@@ -6,7 +6,9 @@ Run by a scenario as ``kind: exec`` (command ``["{python}", wire_federate.py]``)
 - ``listen``: keys ``<publisher>/<publication>`` to subscribe to (values are objects ``{"value": number}``);
 - ``gain``: it publishes ``echo`` = ``{"value": gain * (the last value of the first key it saw)}`` every step,
   ``{"value": 0.0}`` while initialising;
-- ``proto``: the protocol version it claims (default ``COSIM_PROTOCOL_VERSION``; for the refusal test).
+- ``proto``: the protocol version it claims (default ``COSIM_PROTOCOL_VERSION``; for the refusal test);
+- ``exit_at``: for failure tests, at its first grant at or after this time (ns) it writes
+  ``<name>.crash`` (the wall clock, ns), says so on stderr and exits with code 3 at once.
 
 It writes ``<COSIM_OUT_DIR>/<name>.seen.json``: ``{"grants": [...], "seen": [[grant, key, t, value], ...]}``.
 Lockstep, uninterruptible requests on its own grid; it records itself through the recorder's batch format.
@@ -230,6 +232,11 @@ def run(session: zenoh.Session) -> dict[str, Any]:
                         last = value["value"]
         now = target
         grants.append(now)
+        if "exit_at" in CONFIG and now >= int(CONFIG["exit_at"]):
+            with open(os.path.join(env.get("COSIM_OUT_DIR", "."), f"{NAME}.crash"), "w", encoding="utf-8") as fh:
+                fh.write(str(time.time_ns()))
+            print(f"{NAME}: exiting on purpose at t={now} ns", file=sys.stderr, flush=True)
+            os._exit(3)
         staged["echo"] = json.dumps({"value": GAIN * (last if last is not None else 0.0)})
     send_ctl({"k": "done", "name": NAME, "status": "ok", "t": now})
     deadline = time.monotonic() + TIMEOUT
