@@ -68,8 +68,8 @@ def test_every_message_the_engine_sends_fits_its_schema() -> None:
             fed.subscribe("a/x", Scalar)
             fed.endpoint("inbox", Scalar)
             fed.enter_initializing_mode()
-            grant = fed.enter_executing_mode()
-            while not (grant := fed.request_time(fed.time + 5 * MS, interruptible=True)).done:
+            fed.enter_executing_mode()
+            while not fed.request_time(fed.time + 5 * MS, interruptible=True).done:
                 pass
 
     outcome = coordinate_threads(coord, [a, b])
