@@ -6,7 +6,8 @@ What a federate author needs is importable from here::
 
 - the federate and its handles: `Federate`, `Grant`, `Input`, `Publication`, `Endpoint`, `Update`, `Message`;
 - the message models: `Scalar`, `Setpoint`, `GfmMeasurement`, `GflMeasurement`, `DieselMeasurement`,
-  `BusMeasurement`, `TripEvent`, `CollapseEvent`, `AttackRecord`;
+  `BusMeasurement`, `TripEvent`, `CollapseEvent`, `AttackRecord`, and the grid's inputs `LoadScale`,
+  `LoadPower`, `SwitchState`;
 - time, integer nanoseconds: `NS`, `US`, `MS`, `SECOND`, `parse_duration`, `format_time`;
 - apps and kinds, for scenarios: `App`, `NoParams`, `register_kind`, `kind_names`, `get_kind`;
 - transports: `ZenohTransport` with `ZenohConfig` (the bus), `MemoryHub` with `MemoryTransport` (in-process);
@@ -28,7 +29,7 @@ _EXPORTS: dict[str, str] = {
     ),
     **dict.fromkeys(
         ["AttackRecord", "BusMeasurement", "CollapseEvent", "DieselMeasurement", "GflMeasurement", "GfmMeasurement",
-         "Scalar", "Setpoint", "TripEvent"],
+         "LoadPower", "LoadScale", "Scalar", "Setpoint", "SwitchState", "TripEvent"],
         "federates.engine.messages",
     ),
     **dict.fromkeys(["MS", "NS", "SECOND", "US", "format_time", "parse_duration"], "federates.engine.timing"),
@@ -60,6 +61,8 @@ __all__ = [
     "GfmMeasurement",
     "Grant",
     "Input",
+    "LoadPower",
+    "LoadScale",
     "MemoryHub",
     "MemoryTransport",
     "Message",
@@ -69,6 +72,7 @@ __all__ = [
     "ScenarioError",
     "Setpoint",
     "SimulationError",
+    "SwitchState",
     "Transport",
     "TransportError",
     "TripEvent",
@@ -109,8 +113,11 @@ if TYPE_CHECKING:
         DieselMeasurement,
         GflMeasurement,
         GfmMeasurement,
+        LoadPower,
+        LoadScale,
         Scalar,
         Setpoint,
+        SwitchState,
         TripEvent,
     )
     from federates.engine.timing import MS, NS, SECOND, US, format_time, parse_duration

@@ -479,6 +479,14 @@ class NetworkSolver:
         self._p_scale, self._q_scale = p_scale, q_scale
         self._update_c_k()
 
+    def load_scale(self, name: str) -> tuple[float, float]:
+        """The P and Q scale (`set_load_scale`) one load is at now."""
+        try:
+            k = self._load_index[name.lower()]
+        except KeyError:
+            raise KeyError(f"unknown load {name!r}") from None
+        return float(self._p_scale[k]), float(self._q_scale[k])
+
     def load_branches(self, name: str) -> np.ndarray:
         """Positions of a load's branches among the iterated (PQ, I, iterated Z) branches, the index space of
         `set_load_multipliers`; empty for a constant-Z load in the matrix."""

@@ -6,13 +6,20 @@ they happen trips (``events/trip``) and a collapse (``events/collapse``). Subscr
 GFM (default ``dac-<gfm>/pset``; ``none`` keeps the GFM at its initial set-point). The set-point visible at
 a grant is applied to the step that starts there and stays in force until the next one arrives (a ``pset``
 event overrides it until then).
+
+``inputs`` makes load blocks and switches federates of their own (a load model, a protection relay, an
+operator): each entry subscribes to one key, ``LoadScale`` or ``LoadPower`` for a block of loads,
+``SwitchState`` for a switch. A new value visible at grant ``g > 0`` acts exactly like a scripted event
+``at: g`` (in the step that ends at ``g``; by the delivery rule, a federate publishing at ``t`` in lockstep
+with the grid acts at the grid's next step); an initial value (visible at grant 0) acts like an event at 0.
+A value that leaves its loads or switch as they are changes nothing (no event).
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -24,7 +31,10 @@ from federates.engine.messages import (
     DieselMeasurement,
     GflMeasurement,
     GfmMeasurement,
+    LoadPower,
+    LoadScale,
     Setpoint,
+    SwitchState,
     TripEvent,
     TripEvents,
 )
@@ -106,6 +116,27 @@ class EventSpec(_Spec):
         return self
 
 
+class LoadInput(_Spec):
+    """A load block driven by a federate: a subscription of ``LoadScale`` (signal scale) or ``LoadPower``."""
+
+    key: str = Field(description="subscription '<federate>/<publication>'")
+    loads: list[str] | Literal["all"] = Field(description="the block: OpenDSS load names, or 'all'")
+    signal: Literal["scale", "power"] = Field("scale", description="scale: LoadScale (multiples of the base "
+                                              "powers); power: LoadPower (kW/kvar of the whole block)")
+
+
+class SwitchInput(_Spec):
+    """A switch driven by a federate: a subscription of ``SwitchState``."""
+
+    key: str = Field(description="subscription '<federate>/<publication>'")
+    switch: str = Field(description="switch name (OpenDSS line with switch=yes, e.g. Sw3)")
+
+
+class InputsSpec(_Spec):
+    loads: list[LoadInput] = Field(default_factory=list, description="load blocks set by other federates")
+    switches: list[SwitchInput] = Field(default_factory=list, description="switches set by other federates")
+
+
 class GridParams(_Spec):
     feeder: str = Field("ieee123", description="'ieee123' (shipped) or a path to an OpenDSS master file")
     load_scale: float = Field(1.0, gt=0, description="multiply every load by this factor")
@@ -114,6 +145,8 @@ class GridParams(_Spec):
     diesel: dict[str, DieselSpec] = Field(default_factory=dict)
     gfl: dict[str, GflSpec] = Field(default_factory=dict)
     events: list[EventSpec] = Field(default_factory=list)
+    inputs: InputsSpec = Field(default_factory=InputsSpec, description="load blocks and switches set over the "
+                               "bus by other federates (module docstring)")
     monitor_buses: list[str] = Field(default_factory=list, description="buses whose frequency is published")
     publish_every: int = Field(1, ge=1, description="publish measurements every N steps")
     load_blocks: list[dict[str, Any]] = Field(
@@ -126,6 +159,53 @@ class GridParams(_Spec):
         False, description="after a collapse, request the stop time at once instead of stepping on (the log keeps "
         "the collapse event; nothing more is published)"
     )
+
+
+def _input_problems(inputs: InputsSpec, network: Any) -> list[str]:
+    """Unknown loads or switches, and blocks whose base power a LoadPower cannot be shared by."""
+    problems = []
+    by_name = {ld.name.lower(): ld for ld in network.loads}
+    for i, li in enumerate(inputs.loads):
+        names = list(by_name) if li.loads == "all" else [n.lower() for n in li.loads]
+        unknown = [n for n in names if n not in by_name]
+        if unknown or not names:
+            problems.append(f"params.inputs.loads.{i}.loads: unknown loads {unknown or '(none given)'}; the "
+                            f"feeder's loads include {', '.join(sorted(by_name)[:8])}, ...")
+        elif li.signal == "power" and sum(by_name[n].p_w for n in names) <= 0:
+            problems.append(f"params.inputs.loads.{i}: the block has no base P to share a LoadPower by; use "
+                            "signal: scale")
+    switches = getattr(network, "switches", {})
+    for i, si in enumerate(inputs.switches):
+        if si.switch.lower() not in switches:
+            problems.append(f"params.inputs.switches.{i}.switch: unknown switch {si.switch!r}; the feeder has "
+                            f"{', '.join(sorted(switches))}")
+    return problems
+
+
+def _block_scalers(li: LoadInput, network: Any) -> list[tuple[str | None, Any]]:
+    """Per load of the block (None: all at once), the function from the input's value to (p_scale, q_scale).
+
+    A LoadPower is shared in proportion to the base powers: every load of the block gets the same scale,
+    P / sum(base P) (Q by sum(base Q), or as P when q_kvar is None)."""
+    by_name = {ld.name.lower(): ld for ld in network.loads}
+    names: list[str | None] = [None] if li.loads == "all" else [n.lower() for n in li.loads]
+    if li.signal == "scale":
+        return [(n, lambda v: (v.p_scale, v.q_scale)) for n in names]
+    block = list(by_name.values()) if li.loads == "all" else [by_name[n] for n in names if n is not None]
+    p_base = sum(ld.p_w for ld in block)
+    q_base = sum(ld.q_var for ld in block)
+
+    def scale(v: LoadPower) -> tuple[float, float | None]:
+        ps = v.p_kw * 1e3 / p_base
+        if v.q_kvar is None:
+            return ps, None
+        if q_base <= 0:
+            if v.q_kvar:
+                raise ValueError(f"{li.key}: q_kvar={v.q_kvar} for a block without base Q")
+            return ps, 0.0
+        return ps, v.q_kvar * 1e3 / q_base
+
+    return [(n, scale) for n in names]
 
 
 _SHIPPED = Path(__file__).resolve().parents[2] / "grid" / "data" / "ieee123"
@@ -175,10 +255,11 @@ class GridApp(App):
         if problems:
             return problems
         try:
-            _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
+            sim = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
         except (ValueError, KeyError, RuntimeError) as exc:
             problems.append(f"params: the grid cannot be built: {exc}")
-        return problems
+            return problems
+        return problems + _input_problems(p.inputs, sim.network)
 
     @staticmethod
     def _build(p: GridParams, dt_ns: int) -> Any:
@@ -286,6 +367,16 @@ class GridApp(App):
             key = f"dac-{n}/pset" if g.pset_key == "" else g.pset_key
             if key:
                 self.inputs[n] = fed.subscribe(key, Setpoint)
+        self.load_inputs: list[tuple[Input[Any], str | None, Any]] = []  # (input, load or None for all, scaler)
+        for li in p.inputs.loads:
+            model = LoadScale if li.signal == "scale" else LoadPower
+            inp: Input[Any] = fed.subscribe(li.key, model)
+            for name, scaler in _block_scalers(li, self.sim.network):
+                self.load_inputs.append((inp, name, scaler))
+        self.switch_inputs: list[tuple[Input[SwitchState], str]] = [
+            (fed.subscribe(si.key, SwitchState), si.switch.lower()) for si in p.inputs.switches]
+        self._all_loads = [ld.name for ld in self.sim.network.loads]
+        self._held: list[Any] = []  # events from initial values (grant 0), for the first step
         self._kinds = dict(zip(self.sim.names, self.sim.kinds, strict=True))
         self.steps = 0
         self.collapse_sent = False
@@ -306,11 +397,15 @@ class GridApp(App):
     def step(self, fed: Federate, grant: Grant) -> None:
         from grid.sim import GridInputs
 
+        events = self._input_events(fed.time) if self.load_inputs or self.switch_inputs else []
         if fed.time == 0:
+            self._held = events  # (they act in the first step, as scripted events at 0 do)
             return  # outputs at t = 0 were published while initialising
+        if self._held:
+            events, self._held = [*self._held, *events], []
         # only the set-points that arrived at this grant: the simulator keeps the last one it was given
         psets = {n: inp.value.p_pu for n, inp in self.inputs.items() if inp.updated and inp.value is not None}
-        rep = self.sim.advance(fed.time, GridInputs(pset_pu=psets) if psets else None)
+        rep = self.sim.advance(fed.time, GridInputs(pset_pu=psets, events=events) if psets or events else None)
         self.steps += 1
         if rep.trips:
             self.pub_trip.publish(TripEvents(trips=[
@@ -324,6 +419,27 @@ class GridApp(App):
             )
         if self.steps % self.params.publish_every == 0 and not rep.collapsed:
             self._publish()
+
+    def _input_events(self, t: int) -> list[Any]:
+        """The load and switch events of the inputs updated at this grant that change the load or switch,
+        stamped ``t`` (for the step that ends at ``t``; initial values at grant 0 with the first step's end)."""
+        from grid.sim import LoadStep, SwitchEvent
+
+        at = t if t > 0 else self.sim.dt_ns
+        sim = self.sim
+        events: list[Any] = []
+        for inp, load, scaler in self.load_inputs:
+            if inp.updated and inp.value is not None:
+                ps, qs = scaler(inp.value)
+                now = (ps, ps if qs is None else qs)
+                names = [load] if load is not None else self._all_loads
+                if any(sim.solver.load_scale(n) != now for n in names):
+                    events.append(LoadStep(at, load, ps, qs))
+        for sw_inp, switch in self.switch_inputs:
+            value = sw_inp.value
+            if sw_inp.updated and value is not None and sim.network.switches[switch] != value.closed:
+                events.append(SwitchEvent(at, switch, value.closed))
+        return events
 
     def next_request(self, fed: Federate) -> tuple[int, bool]:
         """The next grid step; after a collapse with ``stop_on_collapse``, the end of the run (nothing more is

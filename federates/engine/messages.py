@@ -19,8 +19,11 @@ __all__ = [
     "DieselMeasurement",
     "GflMeasurement",
     "GfmMeasurement",
+    "LoadPower",
+    "LoadScale",
     "Scalar",
     "Setpoint",
+    "SwitchState",
     "TripEvent",
     "TripEvents",
 ]
@@ -40,6 +43,30 @@ class Setpoint(_Msg):
     """Active-power set-point for one inverter or generator."""
 
     p_pu: float = Field(description="active-power set-point, pu of the device rating")
+
+
+class LoadScale(_Msg):
+    """A load block's demand relative to its base value (the grid's ``inputs.loads``, signal ``scale``)."""
+
+    p_scale: float = Field(ge=0, allow_inf_nan=False, description="active power, multiple of the base P")
+    q_scale: float | None = Field(None, ge=0, allow_inf_nan=False,
+                                  description="reactive power, multiple of the base Q (None: p_scale)")
+
+
+class LoadPower(_Msg):
+    """A load block's demand in kW and kvar (the grid's ``inputs.loads``, signal ``power``), shared among its
+    loads in proportion to their base powers."""
+
+    p_kw: float = Field(ge=0, allow_inf_nan=False, description="active power of the whole block, kW")
+    q_kvar: float | None = Field(None, ge=0, allow_inf_nan=False,
+                                 description="reactive power of the whole block, kvar (None: the base power "
+                                 "factor, Q scaled as P)")
+
+
+class SwitchState(_Msg):
+    """A network switch's state (the grid's ``inputs.switches``): a protection relay's or an operator's."""
+
+    closed: bool = Field(description="true: closed (conducting)")
 
 
 class GfmMeasurement(_Msg):
