@@ -211,7 +211,7 @@ def run_sweep(
         base["seed"] = seed
     problem = inprocess_problem(base)
     if mode == "inprocess" and problem:
-        raise ScenarioError(f"--inprocess: {path} cannot run in-process: {problem}; use --bus")
+        raise ScenarioError(f"--mode inprocess: {path} cannot run in-process: {problem}; use --mode bus")
     ran: Literal["inprocess", "bus"] = "inprocess" if mode != "bus" and problem is None else "bus"
     points = list(itertools.product(*(s.values for s in specs)))
     docs: dict[tuple[float, ...], dict[str, Any]] = {}

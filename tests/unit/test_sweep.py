@@ -31,7 +31,7 @@ def test_outcome_categories() -> None:
 def test_bus_only_scenarios_say_why_and_refuse_inprocess(tmp_path: Path) -> None:
     doc = yaml.safe_load((SCENARIOS / "cyber_attack.yaml").read_text(encoding="utf-8"))
     assert "not DAC agents" in (inprocess_problem(doc) or "")
-    with pytest.raises(ScenarioError, match=r"cannot run in-process.*use --bus"):
+    with pytest.raises(ScenarioError, match=r"cannot run in-process.*use --mode bus"):
         sw.run_sweep(SCENARIOS / "cyber_attack.yaml", [sw.parse_sweep("federates.dac-gfm1.params.alpha=10:20:10")],
                      tmp_path, mode="inprocess")
 
