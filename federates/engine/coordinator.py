@@ -68,6 +68,7 @@ class Coordinator:
         self._regs: dict[str, dict[str, Any]] = {}
         self._alive: set[str] = set()
         self._done: dict[str, dict[str, Any]] = {}
+        self._refused: dict[str, RunOutcome] = {}  # registrations refused (`_refusal`), by federate
         self._progress = progress
         transport.declare_token(alive_key(run_id, COORD))
         transport.watch_tokens(alive_key(run_id, "*"), self._on_token)
@@ -95,9 +96,11 @@ class Coordinator:
     # ------------------------------------------------------------------ phases
     def _run(self) -> RunOutcome:
         deadline = time.monotonic() + self.join_timeout
-        while len(self._regs) < len(self.expected):
+        while len(self._regs) + len(self._refused) < len(self.expected):
             got = self._next(deadline)
             if got is None:
+                if self._refused:
+                    break
                 missing = sorted(set(self.expected) - set(self._regs))
                 return RunOutcome(
                     False,
@@ -109,6 +112,8 @@ class Coordinator:
             failed = self._handle(got, phase="join")
             if failed:
                 return failed
+        if self._refused:  # (once the others joined: then the abort reaches every one of them)
+            return next(iter(self._refused.values()))
         plan, problems = self._plan()
         if problems:
             return RunOutcome(False, "invalid federation: " + "; ".join(problems))
@@ -176,10 +181,10 @@ class Coordinator:
         if kind == "reg":
             refused = _refusal(msg)
             if refused is not None:
-                if name in self._senders:
+                if name in self._senders and name not in self._regs:
                     self._senders[str(name)].put(encode({"k": "reject", "reason": refused}))
-                    return RunOutcome(False, refused, str(name))
-                return None  # (not a federate of this run: nothing to abort for it)
+                    self._refused.setdefault(str(name), RunOutcome(False, refused, str(name)))
+                return None  # (the run aborts once the others joined; another run's federate: nothing)
             if name not in self._senders:
                 self._t.put(
                     frame_key(self.run_id, COORD, str(name)),
@@ -209,7 +214,7 @@ class Coordinator:
             )
         if kind == "gone":
             who = msg["who"]
-            if who in self._done:
+            if who in self._done or who in self._refused:
                 return None
             check = getattr(self._t, "token_alive", None)
             if check is not None and self._still_alive(check, alive_key(self.run_id, who)):

@@ -1,6 +1,6 @@
 """``kind: exec``: a program that speaks the wire protocol joins a run (issue 29, items 2 and 6).
 
-The conformance federate, tests/data/wire_federate.py, is written against zenoh-python and docs/protocol.md
+The conformance federate, examples/wire_federate.py, is written against zenoh-python and docs/protocol.md
 only (it imports no `federates`). It joins two built-in toy areas and a built-in counter, is granted in lockstep
 and must receive exactly what the delivery rule says, checked against the recorded log; the counter must see
 the values it publishes by the same rule. A version mismatch is refused naming both versions; a death is named
@@ -25,7 +25,7 @@ from federates.recording.mcaplog import iter_messages
 
 pytestmark = pytest.mark.integration
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+DATA = Path(__file__).resolve().parents[2] / "examples"
 SCRIPT = DATA / "wire_federate.py"
 STOP_MS = 1000
 PERIOD_MS = 10

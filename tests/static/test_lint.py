@@ -14,6 +14,6 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_ruff_check_passes() -> None:
     ruff = shutil.which("ruff") or shutil.which("ruff", path=str(Path(sys.executable).parent))
     assert ruff, "ruff is in the test extras: pip install -e '.[test]'"
-    res = subprocess.run([ruff, "check", "--no-cache", "federates", "grid", "dac", "bench", "tests"],
+    res = subprocess.run([ruff, "check", "--no-cache", "federates", "grid", "dac", "bench", "tests", "examples"],
                          cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
     assert res.returncode == 0, res.stdout + res.stderr

@@ -78,13 +78,25 @@ class Inbox:
         self.watch = session.liveliness().declare_subscriber(key("alive", COORD), lambda s: self.q.put(
             ("", b"lost")) if s.kind == zenoh.SampleKind.DELETE else None, history=True)
 
-    def next(self, what: str) -> tuple[str, dict[str, Any] | bytes]:
+    def next(self, what: str) -> tuple[str, dict[str, Any]]:
         try:
             k, payload = self.q.get(timeout=TIMEOUT)
         except queue.Empty:
             raise Failed(f"waited {TIMEOUT:.0f} s for {what}") from None
-        if not k:
+        if not k:  # (its abort or reject may still be on its way: the token's loss travels another path)
+            deadline = time.monotonic() + 0.5
+            while (left := deadline - time.monotonic()) > 0:
+                try:
+                    k, payload = self.q.get(timeout=left)
+                except queue.Empty:
+                    break
+                if k and json.loads(payload).get("k") in ("abort", "reject"):
+                    return self.checked(k, payload)
             raise Failed("the coordinator disappeared from the bus")
+        return self.checked(k, payload)
+
+    @staticmethod
+    def checked(k: str, payload: bytes) -> tuple[str, dict[str, Any]]:
         msg = json.loads(payload)
         if msg.get("k") == "abort":
             raise Failed(f"run aborted by the coordinator: {msg.get('reason')}")
