@@ -465,6 +465,9 @@ def launch(
             env=env,
         )
     errs: dict[str, list[str]] = {n: [] for n in [*procs, "coordinator"]}
+    from federates.launch.watch import EarlyExits
+
+    early = EarlyExits(procs, coord)
 
     def drain(name: str, stream: Any) -> None:
         for line in stream:
@@ -497,11 +500,13 @@ def launch(
                 pass
             elif kind == "end":
                 end = ev
+                early.ended.set()
     except KeyboardInterrupt:
         interrupted = True
         for p in [coord, *procs.values()]:
             with contextlib.suppress(ProcessLookupError):
                 p.send_signal(signal.SIGINT)
+    early.ended.set()
     codes: dict[str, int] = {}
     deadline = time.monotonic() + grace_s
     for name, p in [("coordinator", coord), *procs.items()]:
@@ -540,6 +545,8 @@ def launch(
         if culprit and not reason:
             last = stderr.get(culprit, "").strip().splitlines()[-1:]
             reason = last[0] if last else ""
+    if early.first is not None and not ok:  # (the coordinator was stopped for it: its own report says less)
+        culprit, reason = early.first[0], early.reason()
     return LaunchResult(
         ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr, int(end.get("wall_ns") or 0),
         dict(end.get("cpu_s") or {}),

@@ -106,3 +106,16 @@ def test_an_exec_command_that_cannot_be_found_is_one_line_and_exit_2(tmp_path: P
         lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
         assert len(lines) == 1 and "'no-such-program-cosim' is not on PATH" in lines[0], proc.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_an_exec_program_that_fails_at_start_is_named_without_the_join_timeout(tmp_path: Path) -> None:
+    doc = probe_doc({})
+    doc["federates"]["probe"]["params"] = {
+        "command": ["{python}", "-c", "import sys; print('probe: no model file', file=sys.stderr); sys.exit(3)"]}
+    t0 = time.monotonic()
+    res = launch_doc(doc, tmp_path, grace_s=5.0)
+    took = time.monotonic() - t0
+    assert not res.ok and res.federate == "probe", (res.reason, res.stderr)
+    assert "probe exited with code 3 before the run ended" in res.reason
+    assert "no model file" in res.stderr["probe"]
+    assert took < 45, took  # the join timeout is 60 s: without the watch the run would wait it out
