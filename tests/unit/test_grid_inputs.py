@@ -78,7 +78,7 @@ def test_an_initial_value_acts_in_the_first_step_and_a_switch_follows_its_input(
 
 
 def test_inputs_naming_what_the_feeder_lacks_are_every_one_reported() -> None:
-    sc, doc = load_scenario(ROOT / "scenarios" / "transients.yaml", deep=False)
+    _, doc = load_scenario(ROOT / "scenarios" / "transients.yaml", deep=False)
     doc["federates"]["grid"]["params"]["inputs"] = {
         "loads": [{"key": "op/a", "loads": ["s76a", "nope"]}, {"key": "op/b", "loads": "all", "signal": "watts"}],
         "switches": [{"key": "relay/sw", "switch": "Sw42"}]}
