@@ -58,7 +58,7 @@ class ExecParams(BaseModel):
 
 
 class Exec(App):
-    """A federate that is an external program (module docstring)."""
+    """Any program that speaks the wire protocol (docs/protocol.md): params.command, env, cwd, config."""
 
     Params = ExecParams
 
