@@ -3,7 +3,9 @@
 It is deliberately *not* in the per-step path (see ``federates.engine.federate``): grants follow from the promises
 federates exchange. What it owns:
 
-- join: wait for every expected federate (timeout names the missing ones); reject unknown names;
+- join: wait for every expected federate (timeout names the missing ones); reject unknown names; refuse a
+  registration of another protocol version (`PROTOCOL_VERSION`) or one that does not fit `wire.Reg`, naming
+  the federate and why (the run aborts once the others joined, so that every process hears it);
 - plan: who publishes what to whom (validated: every subscription has a publisher), the stop time;
 - start barrier: every federate has reachable subscribers before anyone starts;
 - liveliness: a federate whose token vanishes (death, or a stall longer than the 1 s lease) before it said
@@ -179,12 +181,11 @@ class Coordinator:
     def _handle(self, msg: dict[str, Any], *, phase: str) -> RunOutcome | None:
         kind, name = msg.get("k"), msg.get("name")
         if kind == "reg":
-            refused = _refusal(msg)
-            if refused is not None:
-                if name in self._senders and name not in self._regs:
-                    self._senders[str(name)].put(encode({"k": "reject", "reason": refused}))
-                    self._refused.setdefault(str(name), RunOutcome(False, refused, str(name)))
-                return None  # (the run aborts once the others joined; another run's federate: nothing)
+            refused = _refusal(msg) if name in self._senders and name not in self._regs else None
+            if refused is not None:  # (the run aborts once the others joined, `_run`)
+                self._senders[str(name)].put(encode({"k": "reject", "reason": refused}))
+                self._refused.setdefault(str(name), RunOutcome(False, refused, str(name)))
+                return None
             if name not in self._senders:
                 self._t.put(
                     frame_key(self.run_id, COORD, str(name)),
