@@ -3,7 +3,9 @@
 It is deliberately *not* in the per-step path (see ``federates.engine.federate``): grants follow from the promises
 federates exchange. What it owns:
 
-- join: wait for every expected federate (timeout names the missing ones); reject unknown names;
+- join: wait for every expected federate (timeout names the missing ones); reject unknown names; refuse a
+  registration of another protocol version (`PROTOCOL_VERSION`) or one that does not fit `wire.Reg`, naming
+  the federate and why (the run aborts once the others joined, so that every process hears it);
 - plan: who publishes what to whom (validated: every subscription has a publisher), the stop time;
 - start barrier: every federate has reachable subscribers before anyone starts;
 - liveliness: a federate whose token vanishes (death, or a stall longer than the 1 s lease) before it said
@@ -20,9 +22,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from federates.engine.protocol import COORD, alive_key, decode, encode, frame_key, inbox_expr
+from pydantic import ValidationError
+
+from federates.engine.protocol import COORD, PROTOCOL_VERSION, alive_key, decode, encode, frame_key, inbox_expr
 from federates.engine.timing import format_time
 from federates.engine.transport import Transport
+from federates.engine.wire import Reg
 from federates.errors import TransportError
 
 __all__ = ["Coordinator", "RunOutcome"]
@@ -65,6 +70,7 @@ class Coordinator:
         self._regs: dict[str, dict[str, Any]] = {}
         self._alive: set[str] = set()
         self._done: dict[str, dict[str, Any]] = {}
+        self._refused: dict[str, RunOutcome] = {}  # registrations refused (`_refusal`), by federate
         self._progress = progress
         transport.declare_token(alive_key(run_id, COORD))
         transport.watch_tokens(alive_key(run_id, "*"), self._on_token)
@@ -92,9 +98,11 @@ class Coordinator:
     # ------------------------------------------------------------------ phases
     def _run(self) -> RunOutcome:
         deadline = time.monotonic() + self.join_timeout
-        while len(self._regs) < len(self.expected):
+        while len(self._regs) + len(self._refused) < len(self.expected):
             got = self._next(deadline)
             if got is None:
+                if self._refused:
+                    break
                 missing = sorted(set(self.expected) - set(self._regs))
                 return RunOutcome(
                     False,
@@ -106,6 +114,8 @@ class Coordinator:
             failed = self._handle(got, phase="join")
             if failed:
                 return failed
+        if self._refused:  # (once the others joined: then the abort reaches every one of them)
+            return next(iter(self._refused.values()))
         plan, problems = self._plan()
         if problems:
             return RunOutcome(False, "invalid federation: " + "; ".join(problems))
@@ -171,6 +181,11 @@ class Coordinator:
     def _handle(self, msg: dict[str, Any], *, phase: str) -> RunOutcome | None:
         kind, name = msg.get("k"), msg.get("name")
         if kind == "reg":
+            refused = _refusal(msg) if name in self._senders and name not in self._regs else None
+            if refused is not None:  # (the run aborts once the others joined, `_run`)
+                self._senders[str(name)].put(encode({"k": "reject", "reason": refused}))
+                self._refused.setdefault(str(name), RunOutcome(False, refused, str(name)))
+                return None
             if name not in self._senders:
                 self._t.put(
                     frame_key(self.run_id, COORD, str(name)),
@@ -200,7 +215,7 @@ class Coordinator:
             )
         if kind == "gone":
             who = msg["who"]
-            if who in self._done:
+            if who in self._done or who in self._refused:
                 return None
             check = getattr(self._t, "token_alive", None)
             if check is not None and self._still_alive(check, alive_key(self.run_id, who)):
@@ -296,6 +311,22 @@ class Coordinator:
     def _report(self, event: dict[str, Any]) -> None:
         if self._progress is not None:
             self._progress(event)
+
+
+def _refusal(reg: dict[str, Any]) -> str | None:
+    """Why a registration is refused (another protocol version, fields that do not fit `wire.Reg`), or None."""
+    name, proto = reg.get("name"), reg.get("proto")
+    if proto != PROTOCOL_VERSION:
+        return (f"{name} speaks wire protocol version {proto!r}, this coordinator version {PROTOCOL_VERSION}: run "
+                f"both from the same cosim release, or update {name} to protocol {PROTOCOL_VERSION} "
+                "(docs/protocol.md)")
+    try:
+        Reg.model_validate(reg)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"]) or "(message)"
+        return f"{name}: malformed registration: {where}: {err['msg']} (docs/protocol.md, message 'reg')"
+    return None
 
 
 def _cpu_report(done: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
