@@ -26,6 +26,7 @@ __all__ = ["LOCAL", "Screen", "Screened", "key_sender"]
 
 LOCAL = "_local"  # the sender chunk of a federate's messages to its own inbox (wake-ups)
 _CTL_KINDS = frozenset({"plan", "go", "end", "ack", "abort", "lost", "reject"})
+_LOCAL_KIND = "interrupt"  # sent by a federate to its own inbox only (sender chunk LOCAL)
 _RECENT = 16  # accepted frames (batches) kept per stream to tell a harmless replay from a conflicting forgery
 _log = logging.getLogger("cosim.security")
 
@@ -90,6 +91,11 @@ class Screen:
         if kind in _CTL_KINDS:
             if sender not in (COORD, LOCAL):
                 self.security(key, sender, f"control message {kind!r} not from the coordinator")
+                return None
+            return msg, None
+        if kind == _LOCAL_KIND:  # (a federate's wake-up to itself: `Federate.interrupt`)
+            if sender != LOCAL:
+                self.security(key, sender, f"a local {kind!r} message not from this process")
                 return None
             return msg, None
         if kind != "f":

@@ -141,11 +141,12 @@ def test_screen_takes_a_stream_in_order_and_tells_replays_from_forgeries() -> No
         screen.screen(on_a, _frame_of(20, 19 * MS, 19 * MS), True)  # (promised 20 ms before)
 
 
-@pytest.mark.xfail(reason="known bug: the screen drops the recorder's own 'interrupt' wake-up (not a control kind), "
-                   "so Federate.interrupt does not stop the record stream; it ends when the run aborts")
 def test_the_recorders_interrupt_passes_the_screen() -> None:
     screen = _planned_screen("recorder")
     assert screen.screen(frame_key(RUN, LOCAL, "b"), encode({"k": "interrupt"})) is not None
+    # from anyone else on the bus it is a forgery: dropped and recorded
+    assert screen.screen(frame_key(RUN, "a", "b"), encode({"k": "interrupt"})) is None
+    assert [e["issue"] for e in screen.events] == ["a local 'interrupt' message not from this process"]
 
 
 # ------------------------------------------------------------------ a federation under attack, in memory
