@@ -92,7 +92,7 @@ def _run_scenario(
     if not res.ok:
         typer.echo(f"error: {describe_failure(res)}", err=True)
         typer.echo(f"(partial log and summary in {res.out_dir})", err=True)
-        return 1
+        return 130 if res.interrupted else 1
     keys = ["sim_s", "wall_s", "realtime_factor", "messages"]
     typer.echo(
         f"ok: {summary['scenario']} -> {res.out_dir}/  " + "  ".join(f"{k}={summary[k]}" for k in keys if k in summary)

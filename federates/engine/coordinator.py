@@ -7,7 +7,8 @@ federates exchange. What it owns:
 - plan: who publishes what to whom (validated: every subscription has a publisher), the stop time;
 - start barrier: every federate has reachable subscribers before anyone starts;
 - liveliness: a federate whose token vanishes (death, or a stall longer than the 1 s lease) before it said
-  "done" aborts the run, naming it; so does a federate that reports an error;
+  "done" aborts the run, naming it; so does a federate that reports an error, and one whose process the
+  launcher saw exit (`process_exited`: ``cosim run`` watches its children);
 - termination: when every federate has finalised, send ``end``.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -81,6 +83,13 @@ class Coordinator:
             self._broadcast({"k": "abort", "federate": outcome.federate or "?", "reason": outcome.reason})
         t_go = getattr(self, "_t_go", t0)
         return dataclasses.replace(outcome, wall_s=time.monotonic() - t_go)
+
+    def process_exited(self, name: str, code: int) -> None:
+        """The launching process saw federate ``name``'s process exit with ``code`` (negative: killed by that
+        signal); thread-safe. Before it said "done" that aborts the run naming it, in any phase: during
+        start-up a federate may die before its liveliness token was ever seen."""
+        with contextlib.suppress(Exception):
+            self._inbox.wake(frame_key(self.run_id, _LOCAL, COORD), encode({"k": "exited", "who": name, "code": code}))
 
     def abort(self, reason: str) -> None:
         """Abort from outside (SIGINT in the coordinator process)."""
@@ -160,8 +169,9 @@ class Coordinator:
                 continue
             parts = key.split("/")  # cosim/<run>/f/<sender>/_coord
             sender = parts[3] if len(parts) == 5 else None
-            claimed = msg.get("who") if msg.get("k") == "gone" else msg.get("name")
-            forged = sender is not None and (sender != _LOCAL if msg.get("k") == "gone" else sender != claimed)
+            local = msg.get("k") in ("gone", "exited")
+            claimed = msg.get("who") if local else msg.get("name")
+            forged = sender is not None and (sender != _LOCAL if local else sender != claimed)
             if forged:
                 # a message on another federate's key (or a forged liveliness loss): drop, never act on it
                 self._report({"event": "security", "key": key, "sender": sender, "claimed": str(claimed)})
@@ -209,6 +219,17 @@ class Coordinator:
                 self._alive.add(who)
                 return None
             return RunOutcome(False, f"{who} disappeared from the bus (process died or stalled > lease)", who)
+        if kind == "exited":
+            who, code = str(msg.get("who")), msg.get("code")
+            if who in self._done or who not in self._senders:
+                return None
+            how = f"exited with code {code}"
+            if isinstance(code, int) and code < 0:
+                how = f"was killed by signal {-code}"
+                with contextlib.suppress(ValueError):
+                    how = f"was killed by {signal.Signals(-code).name}"
+            when = {"join": "while joining", "ready": "while starting"}.get(phase, "during the run")
+            return RunOutcome(False, f"{who}'s process {how} {when}", who)
         if kind == "progress":
             self._report(msg)
             return None

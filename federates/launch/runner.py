@@ -17,7 +17,6 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -25,9 +24,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from federates.engine.protocol import COORD as COORD_NAME
 from federates.engine.sched import RECORDER_SLICE_NS, shorten_slices, thread_ids
 from federates.engine.timing import SECOND, format_time
 from federates.errors import CosimError, FederateFailed, ScenarioError
+from federates.launch.outdir import link_dir
 from federates.scenario import RECORDER, Scenario, parse_scenario, participants, read_document
 from federates.scenario.kinds import search_paths
 
@@ -311,6 +312,8 @@ def run_coordinator(
         join_timeout=join_timeout,
         progress=report,
     )
+    if progress:
+        _watch_exits(coord)
     try:
         outcome = coord.run()
     except KeyboardInterrupt:
@@ -336,6 +339,26 @@ def run_coordinator(
     return 0
 
 
+def _watch_exits(coord: Any) -> None:
+    """With ``--progress`` (``cosim run``'s coordinator) the launcher writes on our stdin a line
+    ``{"k": "exited", "who": NAME, "code": N}`` for each federate process of the launch that exits; other
+    lines, and a stdin that is a terminal, are ignored."""
+    if sys.stdin is None or sys.stdin.isatty():
+        return
+
+    def read() -> None:
+        with contextlib.suppress(OSError, ValueError):
+            for line in sys.stdin:
+                try:
+                    msg = json.loads(line)
+                except ValueError:
+                    continue
+                if isinstance(msg, dict) and msg.get("k") == "exited" and isinstance(msg.get("code"), int):
+                    coord.process_exited(str(msg.get("who")), msg["code"])
+
+    threading.Thread(target=read, daemon=True, name="cosim-exits").start()
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -355,6 +378,7 @@ class LaunchResult:
     stderr: dict[str, str] = field(default_factory=dict)
     end_wall_ns: int = 0
     cpu_s: dict[str, dict[str, Any]] = field(default_factory=dict)  # per federate: process, main_thread, nice, cpus
+    interrupted: bool = False  # SIGINT/SIGTERM to the launch (cosim run exits 130)
 
 
 #: "0": the federates of a local launch listen on TCP loopback instead of unix sockets (see `local_link_dir`)
@@ -372,10 +396,7 @@ def local_link_dir(scenario: Scenario) -> str | None:
     """
     if sys.platform == "win32" or scenario.bus is not None or os.environ.get(UNIX_LINKS_ENV, "1") == "0":
         return None
-    try:
-        return tempfile.mkdtemp(prefix="cosim-")  # (short: a socket path has ~100 characters at most)
-    except OSError:  # no writable temporary folder: TCP works anyway
-        return None
+    return link_dir()  # (None: no writable temporary folder; TCP works anyway)
 
 
 def launch(
@@ -397,7 +418,11 @@ def launch(
     ``connect``: extra zenoh endpoints (a router, another host) every process also connects to, so that
     processes outside this launch can see the run's traffic (``cosim replay --connect``).
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ScenarioError(f"--out {out_dir}: cannot create the folder ({exc.strerror or exc}); choose another "
+                            "folder with --out") from None
     run_id = run_id or f"{scenario.name}-{secrets.token_hex(4)}".replace("_", "-")
     resolved = out_dir / "scenario.resolved.json"
     resolved.write_text(json.dumps(document, indent=1, sort_keys=False))
@@ -413,6 +438,124 @@ def launch(
         env[CPU_PIN_ENV] = "0"
     t0 = time.monotonic()
     join_timeout = max(60.0, scenario.timeout / SECOND)
+    sup = _Supervisor(grace_s)
+    with sup.signals():
+        try:
+            return _launch(scenario, resolved, out_dir, run_id, on_progress, base, extra, env, claimed, t0,
+                           join_timeout, sup)
+        finally:
+            sup.kill_all()  # (whatever went wrong in here: no child outlives the launch)
+            for held in claimed or []:  # every child has exited: the next launch may pin its grid
+                held.close()
+
+
+#: after a failed run, how long the federates have to exit by themselves (the abort reached them) before
+#: they get SIGINT: one that was still starting when the abort was sent never saw it
+ABORT_EXIT_S = 1.5
+#: how long the coordinator has to report the end after it was told that a federate's process exited
+COORD_REPLY_S = 1.5
+_POLL_S = 0.05
+
+
+class _Supervisor:
+    """The launching process's view of its children: their exits, the coordinator's reports on stdout (read by
+    a thread, so that a stalled coordinator never blocks the launch), SIGINT/SIGTERM to the launch."""
+
+    def __init__(self, grace_s: float) -> None:
+        import queue
+
+        self.grace_s = grace_s
+        self.lines: queue.Queue[str | None] = queue.Queue()
+        self.procs: dict[str, subprocess.Popen[str]] = {}
+        self.signal: str | None = None
+
+    @contextlib.contextmanager
+    def signals(self) -> Any:
+        """SIGINT and SIGTERM set `signal` (the launch then stops its children cleanly) instead of raising."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def note(signum: int, frame: object) -> None:
+            self.signal = self.signal or signal.Signals(signum).name
+
+        previous = {sig: signal.signal(sig, note) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def follow(self, stream: Any) -> None:
+        """Read ``stream`` (the coordinator's stdout) into a new `lines` queue."""
+        import queue
+
+        lines: queue.Queue[str | None] = queue.Queue()
+        self.lines = lines
+
+        def read() -> None:
+            with contextlib.suppress(ValueError, OSError):  # (closed under us at the end)
+                for line in stream:
+                    lines.put(line)
+            lines.put(None)
+
+        threading.Thread(target=read, daemon=True).start()
+
+    def next_line(self, timeout: float) -> str | None:
+        """The coordinator's next line; "" when none came within ``timeout``; None at its end of output."""
+        import queue
+
+        try:
+            return self.lines.get(timeout=timeout)
+        except queue.Empty:
+            return ""
+
+    def send(self, sig: int, names: Sequence[str] | None = None) -> None:
+        for name, p in self.procs.items():
+            if (names is None or name in names) and p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.send_signal(sig)
+
+    def kill_all(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    p.kill()
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(timeout=5)
+
+
+def _stopped(pid: int) -> bool:
+    """Whether the process is stopped (SIGSTOP, a debugger): Linux's /proc; False where it cannot tell."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rpartition(")")[2].split()[:1] in (["T"], ["t"])
+
+
+def _exit_text(code: int) -> str:
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"was killed by {signal.Signals(-code).name}"
+    return f"exited with code {code}"
+
+
+def _launch(
+    scenario: Scenario,
+    resolved: Path,
+    out_dir: Path,
+    run_id: str,
+    on_progress: Callable[[int, int, float], None] | None,
+    base: list[str],
+    extra: list[str],
+    env: dict[str, str],
+    claimed: list[Any] | None,
+    t0: float,
+    join_timeout: float,
+    sup: _Supervisor,
+) -> LaunchResult:
+    grace_s = sup.grace_s
     for _attempt in range(5):
         # free_port() releases the port before the coordinator binds it, so another process may take it in
         # between; the coordinator reports "listening" or "bind_failed", and we retry with a new port.
@@ -420,20 +563,29 @@ def launch(
         coord = subprocess.Popen(
             [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, "--listen", endpoint,
              "--progress", "--join-timeout", str(join_timeout), *extra],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         )
-        assert coord.stdout is not None
-        first = coord.stdout.readline()
+        sup.procs = {"coordinator": coord}
+        sup.follow(coord.stdout)
+        first = sup.next_line(60.0)
         try:
-            if json.loads(first).get("event") == "listening":
+            if first and json.loads(first).get("event") == "listening":
                 break
         except ValueError:
             pass
+        if first == "" or sup.signal:  # (no word within a minute: not a port race)
+            sup.kill_all()
+            break
         coord.communicate(timeout=30)
     else:
-        for held in claimed or []:
-            held.close()
         raise CosimError(f"the coordinator could not bind a loopback port (last tried {endpoint})")
+    if sup.signal or not first:
+        sup.kill_all()
+        if sup.signal:
+            return LaunchResult(False, run_id, out_dir, f"interrupted by {sup.signal}", None,
+                                time.monotonic() - t0, interrupted=True)
+        err = coord.stderr.read() if coord.stderr else ""
+        raise CosimError(f"the coordinator did not start listening within 60 s: {err.strip()[-300:] or '?'}")
     procs: dict[str, subprocess.Popen[str]] = {}
     link_dir = local_link_dir(scenario)
     for k, name in enumerate(participants(scenario)):
@@ -459,11 +611,13 @@ def launch(
             text=True,
             env=env,
         )
+        sup.procs[name] = procs[name]
     errs: dict[str, list[str]] = {n: [] for n in [*procs, "coordinator"]}
 
     def drain(name: str, stream: Any) -> None:
-        for line in stream:
-            errs[name].append(line)
+        with contextlib.suppress(ValueError, OSError):
+            for line in stream:
+                errs[name].append(line)
 
     threads = [threading.Thread(target=drain, args=(n, p.stderr), daemon=True) for n, p in procs.items()]
     threads.append(threading.Thread(target=drain, args=("coordinator", coord.stderr), daemon=True))
@@ -472,10 +626,19 @@ def launch(
     end: dict[str, Any] = {}
     times: dict[str, int] = {}
     started: float | None = None
-    interrupted = False
-    try:
-        assert coord.stdout is not None
-        for line in coord.stdout:
+    interrupted: str | None = None
+    told: dict[str, float] = {}  # federates whose exit the coordinator was told about, and when
+    culprit_seen: tuple[str, str] | None = None  # what the launcher itself saw go wrong: (who, why)
+    seen_wall_ns = 0
+    while True:
+        if sup.signal:
+            interrupted = sup.signal
+            sup.send(signal.SIGINT)  # (the coordinator aborts the run naming the interrupt; each child stops)
+            break
+        line = sup.next_line(_POLL_S)
+        if line is None:  # the coordinator's output ended: it exited (or closed it)
+            break
+        if line:
             try:
                 ev = json.loads(line)
             except ValueError:
@@ -488,46 +651,62 @@ def launch(
                 sim = min(t for n, t in times.items() if n != RECORDER) if times else 0
                 if on_progress:
                     on_progress(sim, scenario.stop_time, time.monotonic() - (started or t0))
-            elif kind == "joined" and started is None and ev.get("federate") and len(times) == 0:
-                pass
             elif kind == "end":
                 end = ev
-    except KeyboardInterrupt:
-        interrupted = True
-        for p in [coord, *procs.values()]:
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(signal.SIGINT)
-    codes: dict[str, int] = {}
-    deadline = time.monotonic() + grace_s
-    for name, p in [("coordinator", coord), *procs.items()]:
-        # the recorder may still be writing what it buffered (everything up to an abort): give it longer
-        extra_s = 20.0 if name == RECORDER else 0.0
-        try:
-            codes[name] = p.wait(timeout=max(0.1, deadline + extra_s - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = p.wait()
-            errs[name].append(f"killed after not exiting within {grace_s:.0f} s of the end of the run\n")
+                break
+            continue
+        if _stopped(coord.pid):
+            culprit_seen = ("coordinator", "the coordinator process is stopped (SIGSTOP?) and cannot run the run")
+            coord.kill()  # (a stopped process ends only by SIGKILL; its token vanishes and every federate aborts)
+            seen_wall_ns = time.time_ns()
+            break
+        now = time.monotonic()
+        for name, p in procs.items():
+            code = p.poll()
+            if code is None or name in told:
+                continue
+            told[name] = now
+            # the coordinator names it at once instead of waiting for its liveliness token to vanish (which
+            # during start-up it may never have declared)
+            with contextlib.suppress(OSError, ValueError):
+                assert coord.stdin is not None
+                coord.stdin.write(json.dumps({"k": "exited", "who": name, "code": code}) + "\n")
+                coord.stdin.flush()
+        late = [n for n, t in told.items() if procs[n].returncode != 0 and now - t > COORD_REPLY_S]
+        if late:
+            culprit_seen = ("coordinator", f"the coordinator did not report the end of the run within "
+                            f"{COORD_REPLY_S:.1f} s of {late[0]}'s exit ({_exit_text(procs[late[0]].returncode)})")
+            coord.kill()
+            seen_wall_ns = time.time_ns()
+            break
+    codes = _await_children(sup, coord, procs, errs, end, grace_s, interrupted=interrupted is not None)
     for th in threads:
         th.join(timeout=1.0)
-    for held in claimed or []:  # every child has exited: the next launch may pin its grid
-        held.close()
     if link_dir:
         shutil.rmtree(link_dir, ignore_errors=True)
     for p in [coord, *procs.values()]:
-        for stream in (p.stdout, p.stderr):
+        for stream in (p.stdin, p.stdout, p.stderr):
             if stream is not None:
-                stream.close()
+                with contextlib.suppress(OSError):
+                    stream.close()
     wall = time.monotonic() - t0
     exec_wall = float(end.get("wall_s") or 0.0)
     stderr = {n: "".join(v) for n, v in errs.items() if v}
     if interrupted:
-        return LaunchResult(False, run_id, out_dir, "interrupted by the user", None, wall, exec_wall, codes, stderr)
+        return LaunchResult(False, run_id, out_dir, f"interrupted by {interrupted}", None, wall, exec_wall, codes,
+                            stderr, interrupted=True)
     ok = bool(end.get("ok")) and all(c == 0 for c in codes.values())
     reason = str(end.get("reason") or "")
     culprit = end.get("federate")
-    if not end:
-        reason = "the coordinator ended without a report: " + (stderr.get("coordinator", "").strip() or "?")
+    if culprit == COORD_NAME:
+        culprit = "coordinator"
+    if culprit_seen is not None:
+        culprit, reason = culprit_seen
+    elif not end:
+        code = codes.get("coordinator")
+        how = _exit_text(code) if code is not None else "ended"
+        last = stderr.get("coordinator", "").strip().splitlines()[-1:]
+        reason = f"the coordinator {how} without reporting the end of the run" + (f": {last[0]}" if last else "")
         culprit = "coordinator"
     elif ok is False and not culprit:
         bad = [n for n, c in codes.items() if c != 0]
@@ -536,9 +715,54 @@ def launch(
             last = stderr.get(culprit, "").strip().splitlines()[-1:]
             reason = last[0] if last else ""
     return LaunchResult(
-        ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr, int(end.get("wall_ns") or 0),
-        dict(end.get("cpu_s") or {}),
+        ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr,
+        int(end.get("wall_ns") or seen_wall_ns or time.time_ns()), dict(end.get("cpu_s") or {}),
     )
+
+
+def _await_children(
+    sup: _Supervisor,
+    coord: subprocess.Popen[str],
+    procs: dict[str, subprocess.Popen[str]],
+    errs: dict[str, list[str]],
+    end: dict[str, Any],
+    grace_s: float,
+    *,
+    interrupted: bool,
+) -> dict[str, int]:
+    """Wait for every child to exit, bounded: after a failed run the stragglers get SIGINT (the recorder once
+    it had time to drain and finalise), and whoever is left at the end of the grace period SIGKILL."""
+    from federates.engine.record_stream import ABORT_DRAIN_SECONDS
+
+    start = time.monotonic()
+    failed = not end.get("ok")
+    nudge = {n: start + ABORT_EXIT_S + (ABORT_DRAIN_SECONDS + 2.0 if n == RECORDER else 0.0) for n in procs}
+    everyone = {"coordinator": coord, **procs}
+    codes: dict[str, int] = {}
+    while len(codes) < len(everyone):
+        now = time.monotonic()
+        for name, p in everyone.items():
+            if name in codes:
+                continue
+            code = p.poll()
+            if code is not None:
+                codes[name] = code
+                continue
+            # the recorder may still be writing what it buffered (everything up to an abort): give it longer
+            limit = start + grace_s + (20.0 if name == RECORDER else 0.0)
+            if now > limit:
+                p.kill()
+                codes[name] = p.wait()
+                errs[name].append(f"killed after not exiting within {limit - start:.0f} s of the end of the run\n")
+            elif failed and not interrupted and name in nudge and now > nudge[name]:
+                del nudge[name]
+                with contextlib.suppress(ProcessLookupError):
+                    p.send_signal(signal.SIGINT)
+        if len(codes) < len(everyone):
+            waiting = next(p for n, p in everyone.items() if n not in codes)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                waiting.wait(timeout=_POLL_S)
+    return {"coordinator": codes["coordinator"], **{n: codes[n] for n in procs}}
 
 
 def describe_failure(res: LaunchResult) -> str:

@@ -9,6 +9,7 @@ from typing import Any
 
 from federates.engine.timing import SECOND
 from federates.errors import CosimError, ScenarioError
+from federates.launch.outdir import claim_output, write_atomically
 from federates.launch.runner import LaunchResult, describe_failure, launch
 from federates.scenario import apply_overrides, parse_scenario, read_document
 
@@ -66,6 +67,7 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
             summary.update(analyse(log, scenario))
     if not res.ok:
         summary["failure"] = describe_failure(res)
+        summary["interrupted"] = res.interrupted
     return summary
 
 
@@ -83,6 +85,21 @@ def run_scenario(
     out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
     has_dac = any(f.kind == "dac" for f in scenario.active().values())
     dac_on = None if not has_dac else not no_dac
+    with claim_output(out_dir):
+        # a summary beside this run's log must describe this run: the previous one's goes now
+        (out_dir / "summary.json").unlink(missing_ok=True)
+        res = _launch_with_progress(scenario, doc, out_dir, progress=progress, cpu_pinning=cpu_pinning)
+        summary = summarize_run(res, scenario, dac=dac_on)
+        try:
+            write_atomically(out_dir / "summary.json", json.dumps(summary, indent=2))
+        except OSError as exc:  # (a full disk: no summary rather than half of one)
+            raise CosimError(f"could not write {out_dir / 'summary.json'}: {exc.strerror or exc}") from None
+    return res, summary
+
+
+def _launch_with_progress(
+    scenario: Any, doc: dict[str, Any], out_dir: Path, *, progress: bool, cpu_pinning: bool
+) -> LaunchResult:
     if progress and sys.stderr.isatty():
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -104,9 +121,7 @@ def run_scenario(
                 bar.update(task, completed=scenario.stop_time, sim=scenario.stop_time / SECOND)
     else:
         res = launch(scenario, doc, out_dir, cpu_pinning=cpu_pinning)
-    summary = summarize_run(res, scenario, dac=dac_on)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    return res, summary
+    return res
 
 
 __all__ += ["CosimError"]

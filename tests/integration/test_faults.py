@@ -1,0 +1,221 @@
+"""Faults injected into real runs of ``cosim run`` (issue 28): signals to the launch, a shared output folder,
+a federate dying while it joins, the coordinator stopped or killed, a launch killed with SIGKILL.
+
+Each test starts ``cosim run`` in a session of its own (so that whatever it leaves can be found and killed),
+waits on conditions with timeouts, and checks the promise: no process left running, the culprit named, a
+summary of this run or none, the log finalised.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from federates.recording.mcaplog import summarize
+
+pytestmark = pytest.mark.integration
+
+#: generous bounds for a loaded 2-core machine; the times measured are in docs/distributed.md ("Hardening")
+EXIT_BOUND_S = 10.0
+
+
+def toy_doc(stop: str = "600s", **federates: Any) -> dict[str, Any]:
+    """The two-area toy (two federates and the recorder), long enough to be interrupted."""
+    return {
+        "name": "faults",
+        "stop_time": stop,
+        "timeout": "30s",
+        "federates": {
+            "area1": {"kind": "toy.area", "period": "10ms",
+                      "params": {"neighbour": "area2", "load_step_pu": 0.1, "ki_agc": 0.3}},
+            "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1", "ki_agc": 0.3}},
+            **federates,
+        },
+    }
+
+
+def write_doc(tmp_path: Path, doc: dict[str, Any]) -> Path:
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def wait_until(cond: Callable[[], object], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not within {timeout} s: {what}")
+        time.sleep(0.02)  # (polling a condition, bounded by the deadline)
+
+
+def group_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def pids_of(out: Path) -> dict[str, int]:
+    """The run's processes by role: ``coordinator`` and federate names (from /proc's command lines)."""
+    found: dict[str, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        args = [a.decode(errors="replace") for a in argv]
+        if not any(str(out) in a for a in args):
+            continue
+        if "coordinator" in args:
+            found["coordinator"] = int(entry.name)
+        elif "federate" in args:
+            found[args[args.index("federate") + 1]] = int(entry.name)
+    return found
+
+
+@contextlib.contextmanager
+def cosim_run(cosim_cmd: list[str], *args: str, env: dict[str, str] | None = None) -> Iterator[subprocess.Popen[str]]:
+    """``cosim run ARGS`` in a session of its own; whatever is left of it is killed at the end."""
+    proc = subprocess.Popen([*cosim_cmd, "run", *args, "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True, env=env)
+    try:
+        yield proc
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.communicate(timeout=10)
+
+
+def started(out: Path) -> Callable[[], bool]:
+    """The run is executing: the recorder has the plan and has written the head of its log."""
+    log = out / "run.mcap"
+    return lambda: log.exists() and log.stat().st_size > 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_to_cosim_run_stops_every_process_and_leaves_this_runs_summary(
+    tmp_path: Path, cosim_cmd: list[str], sig: signal.Signals
+) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text(json.dumps({"ok": True, "run_id": "a-previous-run"}))
+    with cosim_run(cosim_cmd, str(write_doc(tmp_path, toy_doc())), "--out", str(out)) as proc:
+        wait_until(started(out), 60, "the run started")
+        assert not (out / "summary.json").exists(), "the previous run's summary stays beside the new log"
+        wait_until(lambda: len(pids_of(out)) == 4, 30, "coordinator, area1, area2 and recorder running")
+        t0 = time.monotonic()
+        os.kill(proc.pid, sig)
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - t0
+        assert proc.returncode == 130, (proc.returncode, err)
+        assert took < EXIT_BOUND_S, took
+        wait_until(lambda: group_gone(proc.pid), 5, "every child of the launch exited")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] is False and summary["run_id"] != "a-previous-run", summary
+    assert summary["interrupted"] is True and f"interrupted by {sig.name}" in summary["failure"], summary
+    assert f"interrupted by {sig.name}" in err and err.count("\n") <= 3, err
+    end = {m.name: m.data for m in summarize(out / "run.mcap").metadata}["end"]
+    assert end["status"].startswith(("interrupted", "aborted")), end  # (finalised: the metadata is written)
+
+
+def test_an_output_folder_is_claimed_by_one_run_at_a_time(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    out = tmp_path / "out"
+    scenario = str(write_doc(tmp_path, toy_doc()))
+    with cosim_run(cosim_cmd, scenario, "--out", str(out)) as first:
+        wait_until(started(out), 60, "the first run started")
+        second = subprocess.run([*cosim_cmd, "run", scenario, "--out", str(out), "-q"], capture_output=True,
+                                text=True, timeout=60)
+        assert second.returncode == 2, second.stderr
+        assert second.stderr.count("\n") == 1 and str(out) in second.stderr, second.stderr
+        assert "another cosim run" in second.stderr and "--out" in second.stderr, second.stderr
+        assert first.poll() is None, "the first run goes on"
+        os.kill(first.pid, signal.SIGTERM)
+        first.communicate(timeout=60)
+    summarize(out / "run.mcap")  # the first run's log is whole: nobody else wrote into it
+
+
+@pytest.mark.parametrize("where", ["file", "proc"])
+def test_an_output_folder_that_cannot_be_made_is_bad_input(tmp_path: Path, cosim_cmd: list[str], where: str) -> None:
+    out = tmp_path / "a-file" if where == "file" else Path("/proc/self/cosim-out")  # (unwritable, even for root)
+    if where == "file":
+        out.write_text("not a folder")
+    got = subprocess.run([*cosim_cmd, "run", str(write_doc(tmp_path, toy_doc("1s"))), "--out", str(out), "-q"],
+                         capture_output=True, text=True, timeout=60)
+    assert got.returncode == 2, got.stderr
+    assert got.stderr.startswith("error: --out ") and got.stderr.count("\n") == 1, got.stderr
+    assert "Traceback" not in got.stderr
+
+
+def test_a_federate_killed_while_joining_is_named_at_once(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    out = tmp_path / "out"
+    with cosim_run(cosim_cmd, str(write_doc(tmp_path, toy_doc())), "--out", str(out)) as proc:
+        wait_until(lambda: "area2" in pids_of(out), 30, "area2's process started")
+        t0 = time.monotonic()
+        os.kill(pids_of(out)["area2"], signal.SIGKILL)  # (while it imports or joins: the run has not started)
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - t0
+        assert proc.returncode == 1, err
+        assert "federate 'area2' failed" in err and "killed by SIGKILL" in err, err
+        assert took < EXIT_BOUND_S, (took, err)
+        wait_until(lambda: group_gone(proc.pid), 5, "every child of the launch exited")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] is False and "area2" in summary["failure"], summary
+
+
+@pytest.mark.parametrize("sig", [signal.SIGSTOP, signal.SIGKILL])
+def test_the_coordinator_stopped_or_killed_is_named_and_every_process_ends(
+    tmp_path: Path, cosim_cmd: list[str], sig: signal.Signals
+) -> None:
+    out = tmp_path / "out"
+    with cosim_run(cosim_cmd, str(write_doc(tmp_path, toy_doc())), "--out", str(out)) as proc:
+        wait_until(started(out), 60, "the run started")
+        pids = pids_of(out)
+        t0 = time.monotonic()
+        os.kill(pids["coordinator"], sig)
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - t0
+        assert proc.returncode == 1, err
+        how = "killed by SIGKILL" if sig == signal.SIGKILL else "stopped"
+        assert f"federate 'coordinator' failed: the coordinator {how}" in err, err
+        assert "recorder" not in err.splitlines()[0], err
+        assert took < EXIT_BOUND_S, (took, err)
+        wait_until(lambda: group_gone(proc.pid), 5, "every child of the launch exited")
+    end = {m.name: m.data for m in summarize(out / "run.mcap").metadata}["end"]
+    assert end["status"].startswith(("aborted", "interrupted")), end
+    assert "forged" not in end["status"] and "lost frames" not in end["status"], end
+
+
+def test_a_launch_killed_with_sigkill_leaves_its_link_folder_to_the_next_one(
+    tmp_path: Path, cosim_cmd: list[str]
+) -> None:
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    links = lambda: [p for p in tmp.iterdir() if p.name.startswith("cosim-") and p.is_dir()]  # noqa: E731
+    out = tmp_path / "one"
+    with cosim_run(cosim_cmd, str(write_doc(tmp_path, toy_doc())), "--out", str(out), env=env) as proc:
+        wait_until(started(out), 60, "the first run started")
+        assert len(links()) == 1, links()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    wait_until(lambda: group_gone(proc.pid), 15, "the children of the killed launch exited")
+    assert len(links()) == 1, "the killed launch could not remove its folder"
+    live = tmp / f"cosim-{os.getpid()}-alive"  # a folder of a process that is still running stays
+    live.mkdir()
+    got = subprocess.run([*cosim_cmd, "run", str(write_doc(tmp_path, toy_doc("200ms"))), "--out",
+                          str(tmp_path / "two"), "-q"], capture_output=True, text=True, timeout=120, env=env)
+    assert got.returncode == 0, got.stderr
+    assert links() == [live], links()
