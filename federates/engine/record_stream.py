@@ -21,15 +21,16 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 from federates.engine.protocol import encode
-from federates.engine.screening import Screen
+from federates.engine.screening import BatchGap, Screen
 from federates.engine.timing import INIT, NEVER
 from federates.engine.transport import Sender
-from federates.errors import FederateFailed, WaitTimeout
+from federates.errors import FederateFailed, TransportError, WaitTimeout
 from federates.recording.batch import RecordBatch, Segment
 
 __all__ = ["ABORT_DRAIN_SECONDS", "Receive", "RecordStream"]
 
 ABORT_DRAIN_SECONDS = 1.0
+_GAP = "batches missing"  # (the reason of an abort that only a gap caused)
 
 #: the recorder federate's inbox, screened: ``receive(what, deadline)`` -> ``(key, message)``. Without a deadline
 #: it waits up to the federate's timeout (then ``WaitTimeout`` naming ``what()``); with one (monotonic s), None
@@ -60,13 +61,14 @@ class RecordStream:
         self._promise: dict[str, int] = dict.fromkeys(sources, INIT - 1)
         self._finished: set[str] = set()  # sent their final frame
         self._ended: set[str] = set()  # sent their last batch (also after an abort)
+        self.gaps: list[BatchGap] = []  # batches that never arrived
 
     def bursts(self) -> Iterator[list[Segment]]:
         """Every frame that became safe at once (often hundreds), as segments ``(src, batch, i, j)``, in runs
         disjoint in time, until every federate finished (see the module docstring for aborts)."""
         heads, finished = self._heads, self._finished
         abort: FederateFailed | None = None
-        abort_deadline = 0.0
+        abort_deadline = gap_deadline = 0.0
         interrupted = False
         while len(finished) < len(heads) or any(heads.values()):
             ready = self._safe()
@@ -83,7 +85,12 @@ class RecordStream:
                         yield rest
                     if interrupted:
                         raise KeyboardInterrupt("interrupted (SIGINT/SIGTERM)")
-                    raise abort
+                    raise self._with_gaps(abort)
+            elif self.gaps:  # (a gap: the abort that explains it is due within the drain time)
+                got = self._receive(self._waited, gap_deadline)
+                if got is None:
+                    abort, abort_deadline = FederateFailed(self.gaps[0].src, _GAP), 0.0
+                    continue
             else:
                 try:
                     got = self._receive(self._waited, None)
@@ -96,7 +103,8 @@ class RecordStream:
             key, msg = got
             kind = msg["k"]
             if kind == "fb":
-                self._add(key, msg["batch"])
+                if self._add(key, msg["batch"]) and len(self.gaps) == 1 and abort is None:
+                    gap_deadline = time.monotonic() + ABORT_DRAIN_SECONDS
             elif kind == "interrupt":
                 if abort is None:
                     abort = FederateFailed(self.name, "interrupted (SIGINT/SIGTERM)")
@@ -106,6 +114,8 @@ class RecordStream:
                     self._handle_ctl(msg, key)
                 except FederateFailed as exc:
                     abort, abort_deadline = exc, time.monotonic() + ABORT_DRAIN_SECONDS
+        if self.gaps:  # (every sender finished, yet batches are missing: the log is not complete)
+            raise self._with_gaps(FederateFailed(self.gaps[0].src, _GAP))
 
     def _waited(self) -> str:
         return f"frames from {sorted(set(self._heads) - self._finished)}"
@@ -131,9 +141,25 @@ class RecordStream:
         """Every frame still held (in order per federate), for the end of an aborted run."""
         return [(s, b, i, len(b.t)) for s, q in self._heads.items() for b, i in q]
 
-    def _add(self, key: str, batch: RecordBatch) -> None:
-        if not self._screen.batch_in_sequence(key, batch):
-            return
+    def _with_gaps(self, abort: FederateFailed) -> Exception:
+        """The abort to raise, naming the missing batches; a gap no abort explains is the recorder's failure
+        (``TransportError``: the coordinator is told and aborts the run)."""
+        lost = [str(g) for g in self.gaps]
+        if abort.reason == _GAP:
+            return TransportError("; ".join(lost))
+        return FederateFailed(abort.federate, "; ".join([abort.reason, *lost])) if lost else abort
+
+    def _add(self, key: str, batch: RecordBatch) -> bool:
+        """Take a batch; True when it came after a gap (recorded in `gaps`)."""
+        gap = False
+        try:
+            fresh = self._screen.batch_in_sequence(key, batch)
+        except BatchGap as exc:
+            self.gaps.append(exc)
+            self._screen.skip_gap(exc)
+            fresh = gap = self._screen.batch_in_sequence(key, batch)
+        if not fresh:
+            return gap
         src = batch.src
         if batch.end:
             self._ended.add(src)
@@ -145,3 +171,4 @@ class RecordStream:
         if batch.end or src in self._finished:  # its last batch: it may close its session now
             with contextlib.suppress(Exception):
                 self._acks[src].put(encode({"k": "rack", "seq": batch.seq}))
+        return gap

@@ -22,7 +22,7 @@ from federates.errors import TransportError
 from federates.recording.batch import MAGIC as _BATCH_MAGIC
 from federates.recording.batch import RecordBatch, SenderChannels, decode_batch
 
-__all__ = ["LOCAL", "Screen", "Screened", "key_sender"]
+__all__ = ["LOCAL", "BatchGap", "Screen", "Screened", "key_sender"]
 
 LOCAL = "_local"  # the sender chunk of a federate's messages to its own inbox (wake-ups)
 _CTL_KINDS = frozenset({"plan", "go", "end", "ack", "abort", "lost", "reject"})
@@ -32,6 +32,16 @@ _log = logging.getLogger("cosim.security")
 
 #: a message that passed: the decoded object and, for a frame, the frame (a recorder batch is ``{"k": "fb"}``)
 Screened = tuple[dict[str, Any], Frame | None]
+
+
+class BatchGap(TransportError):
+    """Batches ``expected`` … ``got - 1`` of ``src`` never reached the recorder: lost on the bus (a peer of the
+    mesh that relayed them died) or dropped in favour of forged ones (without bus access control)."""
+
+    def __init__(self, src: str, expected: int, got: int) -> None:
+        self.src, self.expected, self.got = src, expected, got
+        which = f"#{expected}" if got == expected + 1 else f"#{expected}-#{got - 1}"
+        super().__init__(f"batch {which} of {src} never reached the recorder (the log lacks its frames)")
 
 
 @dataclass(slots=True)
@@ -171,7 +181,8 @@ class Screen:
 
     def batch_in_sequence(self, key: str, batch: RecordBatch) -> bool:
         """Whether a screened batch is the next of its sender's stream (then it counts as received); False for
-        a replay (a security event). A gap or a conflicting duplicate raises ``TransportError``."""
+        a replay (a security event). A gap raises `BatchGap` (`skip_gap` then admits the batch), a conflicting
+        duplicate ``TransportError``."""
         src = batch.src
         seq = self._batches[src]
         if batch.seq < seq.next:
@@ -186,14 +197,15 @@ class Screen:
             self.security(key, src, f"{what} batch #{batch.seq}, expected #{seq.next}")
             return False
         if batch.seq != seq.next:
-            raise TransportError(
-                f"recorder: lost frames from {src} (expected batch {seq.next}, got {batch.seq}; "
-                "a forged batch? enable bus access control)"
-            )
+            raise BatchGap(src, seq.next, batch.seq)
         seq.next += 1
         seq.recent[batch.seq] = batch.payload
         seq.recent.pop(batch.seq - _RECENT, None)
         return True
+
+    def skip_gap(self, gap: BatchGap) -> None:
+        """Take up ``gap.src``'s batches at ``gap.got`` (the missing ones are reported, not awaited)."""
+        self._batches[gap.src].next = gap.got
 
     def drop(self, key: str, sender: str, reason: str) -> None:
         """Count and log a message that cannot belong to a legitimate stream."""

@@ -144,3 +144,34 @@ def test_a_recorder_that_times_out_keeps_what_the_others_sent(monkeypatch: pytes
     assert len(a_times) == 42 and a_times == sorted(a_times)  # all of a's frames, in time order
     assert 0 < len([1 for src, _ in recorded if src == "b"]) < 42
     assert frame_key(RUN, "b", "rec") in hub.lost
+
+
+class OneBatchLost(SlowRecorderLinks):
+    """b's second batch to the recorder is lost on the bus (as through a relaying peer that died); the rest
+    arrives."""
+
+    def __init__(self) -> None:
+        super().__init__("rec", latency=0.0)
+        self._count = 0
+
+    def _put(self, key: str, payload: bytes) -> None:
+        if key.endswith("/rec") and key.split("/")[-2] == "b":
+            self._count += 1
+            if self._count == 2:
+                self.lost.append(key)
+                return
+        super()._put(key, payload)
+
+
+def test_a_batch_lost_on_the_bus_is_named_and_everything_else_is_recorded(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(link, "RECORDER_BATCH_FRAMES", 4)
+    hub = OneBatchLost()
+    recorded, errors, outcome = run(hub, ["a", "b"], timeout=5)
+    assert not outcome.ok and hub.lost == [frame_key(RUN, "b", "rec")]
+    rec_errors = [e for e in errors if e.startswith("rec:")]
+    assert rec_errors and "batch #1 of b never reached the recorder" in rec_errors[0], errors
+    assert "forged" not in outcome.reason and "batch #1 of b" in outcome.reason, outcome.reason
+    a_times = [t for src, t in recorded if src == "a"]
+    assert len(a_times) == 42 and a_times == sorted(a_times)  # all of a's frames
+    b_times = [t for src, t in recorded if src == "b"]
+    assert len(b_times) == 42 - 4, b_times  # all of b's but the 4 frames of the lost batch
