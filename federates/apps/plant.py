@@ -60,6 +60,9 @@ class PlantGfl(BaseModel):
         None, description="dispatchable: follow this set-point key (clipped to [0, 1] pu, lag Tp)")
 
 
+MAX_LOAD_PER_RATING = 10.0  # the largest load (kW) per kVA of inverter rating a plant accepts
+
+
 class LoadStep(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -90,6 +93,15 @@ class PlantParams(BaseModel):
                 raise ValueError(f"load_steps[{i}].at: {exc}") from exc
         if times != sorted(times):
             raise ValueError(f"load_steps must be in time order, got {[s.at for s in self.load_steps]}")
+        # a load many times the inverters' total rating is no island this model describes (its frequency
+        # would leave any physical range within a step): bad input, not a run that overflows
+        limit = MAX_LOAD_PER_RATING * (sum(g.rating_kva for g in self.gfms) + sum(g.rating_kva for g in self.gfls))
+        loads = [("load_kw", self.load_kw)] + [(f"load_steps[{i}].load_kw", s.load_kw)
+                                               for i, s in enumerate(self.load_steps)]
+        for where, kw in loads:
+            if kw > limit:
+                raise ValueError(f"{where} = {kw:g} kW is over {MAX_LOAD_PER_RATING:g} times the inverters' total "
+                                 f"rating ({limit / MAX_LOAD_PER_RATING:g} kVA)")
         return self
 
 

@@ -25,19 +25,22 @@ __all__ = ["Area", "Counter"]
 
 
 class AreaParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Bounds: what a power system area can be (H of real machines is 2-10 s, droop 2-10 %, a load step is a
+    fraction of the area's rating); beyond them the model's numbers overflow instead of describing an area."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     neighbour: str = Field(description="federate name of the other area")
-    h_s: float = Field(5.0, gt=0, description="inertia constant H, s")
-    d_pu: float = Field(1.0, ge=0, description="load damping D, pu power per pu frequency")
-    r_pu: float = Field(0.05, gt=0, description="governor droop R, pu frequency per pu power")
-    t_tie_pu: float = Field(2.0, gt=0, description="synchronising coefficient of the tie line, pu/rad")
-    t_gov_s: float = Field(0.5, gt=0, description="governor-turbine time constant, s")
-    ki_agc: float = Field(0.0, ge=0, description="integral AGC gain on the area control error, 1/s")
-    bias_pu: float = Field(20.0, gt=0, description="frequency bias B of the area control error, pu/pu")
-    load_step_pu: float = Field(0.0, description="load step, pu of area rating")
+    h_s: float = Field(5.0, gt=0, le=100, description="inertia constant H, s")
+    d_pu: float = Field(1.0, ge=0, le=100, description="load damping D, pu power per pu frequency")
+    r_pu: float = Field(0.05, gt=0, le=1, description="governor droop R, pu frequency per pu power")
+    t_tie_pu: float = Field(2.0, gt=0, le=100, description="synchronising coefficient of the tie line, pu/rad")
+    t_gov_s: float = Field(0.5, gt=0, le=100, description="governor-turbine time constant, s")
+    ki_agc: float = Field(0.0, ge=0, le=10, description="integral AGC gain on the area control error, 1/s")
+    bias_pu: float = Field(20.0, gt=0, le=1000, description="frequency bias B of the area control error, pu/pu")
+    load_step_pu: float = Field(0.0, ge=-1, le=1, description="load step, pu of area rating")
     load_step_at: str = Field("1s", description="time of the load step")
-    f0_hz: float = Field(60.0, gt=0, description="nominal frequency, Hz")
+    f0_hz: float = Field(60.0, gt=0, le=1000, description="nominal frequency, Hz")
 
 
 class Area(App):

@@ -34,6 +34,7 @@ from typing import Any, ClassVar, Generic, TypeVar
 import orjson
 from pydantic import BaseModel, ValidationError
 
+from federates.engine.finite import non_finite
 from federates.engine.grants import InputStream, TimeKeeper
 from federates.engine.protocol import (
     COORD,
@@ -114,9 +115,15 @@ class Publication(Generic[M]):
             self.publish_row = self._row.stager(fed, name, self._publish_row_checked)  # type: ignore[method-assign]
 
     def publish(self, value: M) -> None:
+        """Stage ``value`` for this step; a non-finite number in it (JSON has none) raises ``SimulationError``
+        here, in the publisher, naming the field."""
         if not isinstance(value, self.model):
             raise TypeError(f"{self.key} publishes {self.model.__name__}, got {type(value).__name__}")
-        self.fed._stage_value(self.name, value.model_dump_json())
+        text = value.model_dump_json()
+        if "null" in text and (bad := non_finite(value)):  # (pydantic writes NaN and inf as null)
+            raise SimulationError(f"{self.key}: cannot publish a non-finite number ({', '.join(bad)}) at "
+                                  f"t={format_time(self.fed.time)}; check {self.fed.name}'s inputs and parameters")
+        self.fed._stage_value(self.name, text)
 
     def publish_raw(self, json_text: str) -> None:
         """Publish one JSON value as given, unchecked (replay republishes recorded values byte for byte)."""
@@ -799,7 +806,8 @@ class Federate:
                     value = inp.validate(raw)
                 except ValidationError as exc:
                     raise TransportError(
-                        f"{self.name}: value on {key} does not fit {inp.model.__name__}: {exc.errors()[0]['msg']}"
+                        f"{self.name}: {fr.src} sent a value on {key} that does not fit {inp.model.__name__} "
+                        f"({_first_error(exc)}); the sender {fr.src} is at fault"
                     ) from exc
                 updates.append(_update(key, fr.t, value))
             for item in fr.messages:
@@ -810,7 +818,10 @@ class Federate:
                 try:
                     value = ep.model.model_validate(raw)
                 except ValidationError as exc:
-                    raise TransportError(f"{self.name}: message to {dst} does not fit {ep.model.__name__}") from exc
+                    raise TransportError(
+                        f"{self.name}: {fr.src} sent a message to {dst} that does not fit {ep.model.__name__} "
+                        f"({_first_error(exc)}); the sender {fr.src} is at fault"
+                    ) from exc
                 messages.append(Message(prefix + ep_name, dst, fr.t, value))
         if len(updates) > 1:
             updates.sort(key=_update_order)
@@ -878,6 +889,13 @@ class Federate:
         elif not self._closed:
             with contextlib.suppress(Exception):
                 self._inbox.wake(frame_key(self.run_id, LOCAL, self.name), encode({"k": "lost"}))
+
+
+def _first_error(exc: ValidationError) -> str:
+    """One line of a pydantic error: the first problem, with its field (never the multi-line dump)."""
+    err = exc.errors()[0]
+    where = ".".join(str(p) for p in err.get("loc", ())) or "value"
+    return f"{where}: {err.get('msg', 'invalid')}, got {str(err.get('input'))[:60]!r}"
 
 
 def _cpus() -> list[int]:

@@ -30,6 +30,7 @@ import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from federates.bus.security import BusConfig
+from federates.engine.finite import non_finite
 from federates.engine.protocol import valid_name
 from federates.engine.timing import MS, SECOND, parse_duration
 from federates.errors import ScenarioError
@@ -197,10 +198,13 @@ def parse_scenario(data: Any, *, source: str = "scenario", deep: bool | str = Tr
             problems.append(f"federates.{name}.kind: {exc}")
             continue
         try:
-            app.Params.model_validate(spec.get("params") or {})
+            params = app.Params.model_validate(spec.get("params") or {})
         except ValidationError as exc:
             for err in exc.errors():
                 problems.append(f"federates.{name}.params.{_loc(err['loc'])}: {err['msg']}{_hint(err)}")
+        else:  # (every kind's, user kinds' too: no parameter of a run is NaN or infinite)
+            problems += [f"federates.{name}.params.{bad}: not a finite number — give a finite value"
+                         for bad in non_finite(params)]
     if scenario is not None and not problems and deep is not False:
         for name, spec in scenario.active().items():
             if deep is not True and name != deep:

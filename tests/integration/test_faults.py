@@ -219,3 +219,61 @@ def test_a_launch_killed_with_sigkill_leaves_its_link_folder_to_the_next_one(
                           str(tmp_path / "two"), "-q"], capture_output=True, text=True, timeout=120, env=env)
     assert got.returncode == 0, got.stderr
     assert links() == [live], links()
+
+
+SPIKE = '''
+from pydantic import BaseModel
+
+from federates import MS, App, Federate, Grant, Scalar
+
+
+class Params(BaseModel):
+    gain: float = 1.0
+    nan_at_ms: int = 50
+
+
+class Spike(App):
+    """Publishes ``count`` = gain * step, NaN from ``nan_at_ms`` on."""
+
+    Params = Params
+
+    def setup(self, fed: Federate) -> None:
+        self.out = fed.publish("count", Scalar)
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        nan = fed.time >= self.params.nan_at_ms * MS
+        self.out.publish(Scalar(value=float("nan") if nan else self.params.gain * fed.time / MS))
+'''
+
+
+def spike_scenario(tmp_path: Path, gain: str = "1.0") -> Path:
+    (tmp_path / "spike.py").write_text(SPIKE)
+    path = tmp_path / "spike.yaml"
+    path.write_text(f"""name: spike
+stop_time: 2s
+timeout: 30s
+federates:
+  spike: {{kind: "spike:Spike", period: 10ms, params: {{gain: {gain}}}}}
+  b: {{kind: toy.counter, period: 10ms, params: {{listen: [spike/count], log: false}}}}
+""")
+    return path
+
+
+@pytest.mark.parametrize("gain", [".nan", ".inf", "-.inf"])
+def test_a_non_finite_parameter_of_any_kind_is_bad_input(tmp_path: Path, cosim_cmd: list[str], gain: str) -> None:
+    path = spike_scenario(tmp_path, gain)
+    for cmd in (["validate", str(path)], ["run", str(path), "--out", str(tmp_path / "out"), "-q"]):
+        got = subprocess.run([*cosim_cmd, *cmd], capture_output=True, text=True, timeout=60)
+        assert got.returncode == 2, (cmd, got.stdout, got.stderr)
+        assert "federates.spike.params.gain" in got.stderr and "finite" in got.stderr, got.stderr
+        assert got.stderr.count("\n") == 1, got.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_non_finite_value_is_blamed_on_its_publisher(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    got = subprocess.run([*cosim_cmd, "run", str(spike_scenario(tmp_path)), "--out", str(tmp_path / "out"), "-q"],
+                         capture_output=True, text=True, timeout=120)
+    assert got.returncode == 1, got.stderr
+    first = got.stderr.splitlines()[0]
+    assert first.startswith("error: federate 'spike' failed") and "non-finite" in first, got.stderr
+    assert "spike/count" in first and "Traceback" not in got.stderr, got.stderr
