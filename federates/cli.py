@@ -401,9 +401,12 @@ def validate(scenario: ScenarioArg, set_: SetOpt = None) -> None:
 
 def _validate(scenario: Path, sets: list[str]) -> None:
     from federates.scenario import load_scenario
+    from federates.scenario.cost import cost_warning
 
     sc, _ = load_scenario(scenario, sets)
     typer.echo(f"ok: {sc.name}: {len(sc.active())} federates, stop at {sc.stop_time / 1e9:g} s")
+    if warning := cost_warning(sc):
+        typer.echo(warning, err=True)
 
 
 @app.command()

@@ -12,6 +12,7 @@ from federates.errors import CosimError, ScenarioError
 from federates.launch.outdir import claim_output, write_atomically
 from federates.launch.runner import LaunchResult, describe_failure, launch
 from federates.scenario import apply_overrides, parse_scenario, read_document
+from federates.scenario.cost import cost_warning
 
 __all__ = ["prepare", "run_scenario", "summarize_run"]
 
@@ -85,6 +86,9 @@ def run_scenario(
     out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
     has_dac = any(f.kind == "dac" for f in scenario.active().values())
     dac_on = None if not has_dac else not no_dac
+    warning = cost_warning(scenario)
+    if warning:
+        print(warning, file=sys.stderr)
     with claim_output(out_dir):
         # a summary beside this run's log must describe this run: the previous one's goes now
         (out_dir / "summary.json").unlink(missing_ok=True)

@@ -277,3 +277,21 @@ def test_a_non_finite_value_is_blamed_on_its_publisher(tmp_path: Path, cosim_cmd
     first = got.stderr.splitlines()[0]
     assert first.startswith("error: federate 'spike' failed") and "non-finite" in first, got.stderr
     assert "spike/count" in first and "Traceback" not in got.stderr, got.stderr
+
+
+def test_a_huge_stop_time_is_warned_about_with_the_estimated_cost(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    scenario = str(write_doc(tmp_path, toy_doc("1000000000s")))
+    got = subprocess.run([*cosim_cmd, "validate", scenario], capture_output=True, text=True, timeout=60)
+    assert got.returncode == 0 and got.stdout.startswith("ok:"), got.stderr
+    assert got.stderr.startswith("warning: stop_time 1e+09 s") and "days of wall time" in got.stderr, got.stderr
+    assert "TB of log" in got.stderr and "SIGTERM" in got.stderr, got.stderr
+    (tmp_path / "short").mkdir()
+    short = subprocess.run([*cosim_cmd, "validate", str(write_doc(tmp_path / "short", toy_doc("60s")))],
+                           capture_output=True, text=True, timeout=60)
+    assert short.returncode == 0 and short.stderr == "", short.stderr
+    out = tmp_path / "out"
+    with cosim_run(cosim_cmd, scenario, "--out", str(out)) as proc:
+        wait_until(started(out), 60, "the run started")
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    assert err.startswith("warning: stop_time 1e+09 s"), err
