@@ -38,6 +38,7 @@ batches (≤ 0.25 s, ~384 KiB or 4 096 frames each,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import resource
@@ -124,7 +125,7 @@ class Recorder(App):
         """Join, then write what the record stream releases (`RecordStream.bursts`); ``on_started`` runs once
         the plan is in."""
         from federates.recording.batch import complete_windows, recorder_topics
-        from federates.recording.mcaplog import McapLog, schema_for, time_windows
+        from federates.recording.mcaplog import LogWriteError, McapLog, schema_for, time_windows
 
         # everything that does not need the plan is done before the run starts, not on its clock
         versions = _versions()
@@ -145,6 +146,8 @@ class Recorder(App):
         arrived: list[float] = []  # when each of them reached the recorder (monotonic s)
         frames, last_write = 0, 0.0
         previous = _route_signals(lambda signum, frame: fed.interrupt())
+        if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # over the file size limit a write fails, not the process
         try:
             schemas = {"TimeRecord": time_schema, "MessageRecord": msg_schema, "SecurityEvent": sec_schema}
             # channel ids as the senders stamp them into their records (federates.recording.batch.recorder_topics)
@@ -206,16 +209,17 @@ class Recorder(App):
                     except Exception as exc:  # the file must still be finalised with what it holds
                         status += f"; writing the last frames failed: {exc!r}"
                 cpu = _cpu_s()
-                log.add_metadata(
-                    "end",
-                    {
-                        "status": status,
-                        "stop_wall_ns": str(time.time_ns()),
-                        "messages": str(count),
-                        # CPU of the recorder process (all threads, zenoh's included) since the run started
-                        "cpu_s": f"{cpu - cpu_start:.3f}",
-                    },
-                )
+                with contextlib.suppress(LogWriteError):  # (a full disk: the error raised first is the report)
+                    log.add_metadata(
+                        "end",
+                        {
+                            "status": status,
+                            "stop_wall_ns": str(time.time_ns()),
+                            "messages": str(count),
+                            # CPU of the recorder process (all threads, zenoh's included) since the run started
+                            "cpu_s": f"{cpu - cpu_start:.3f}",
+                        },
+                    )
                 log.close()
             finally:
                 _restore_signals(previous)

@@ -31,7 +31,9 @@ for byte what ``Writer.add_message`` would write (tests/unit/test_mcaplog_index.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import io
 import itertools
 import json
@@ -63,6 +65,7 @@ __all__ = [
     "ChannelInfo",
     "LogMessage",
     "LogSummary",
+    "LogWriteError",
     "McapLog",
     "McapLogError",
     "MetadataRecord",
@@ -106,6 +109,22 @@ PathLike = str | os.PathLike[str]
 
 class McapLogError(ValueError):
     """A log cannot be written or read as asked; the message names the file and the fix."""
+
+
+class LogWriteError(McapLogError):
+    """The file system refused a write (full, over a quota or the file size limit): the file ends on the last
+    whole record written before, and every later write (the summary too) raises this again."""
+
+
+def _write_failure(path: Path, exc: OSError) -> str:
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        what = f"no space left on the file system of {path.parent}"
+    elif exc.errno == errno.EFBIG:
+        what = "the file size limit (ulimit -f) was reached"
+    else:
+        what = f"the write failed ({exc.strerror or exc})"
+    return (f"{what} while writing {path.name} ({path}); the log keeps every chunk written before, "
+            "unfinalised; free space (or raise the limit) and rerun")
 
 
 class TruncatedLogError(McapLogError):
@@ -162,6 +181,8 @@ class _WriteThroughFile:
     """
 
     def __init__(self, path: Path, *, overwrite: bool) -> None:
+        self._path = path
+        self.failed: LogWriteError | None = None
         flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
         try:
             self._fd = os.open(path, flags, 0o644)
@@ -172,9 +193,17 @@ class _WriteThroughFile:
         self._pos = 0
 
     def write(self, data: bytes) -> int:
+        if self.failed is not None:
+            raise self.failed
         view = memoryview(data)
-        while view:
-            view = view[os.write(self._fd, view) :]
+        try:
+            while view:
+                view = view[os.write(self._fd, view) :]
+        except OSError as exc:  # (ENOSPC, EDQUOT, EFBIG: a record half written is taken back)
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self._pos)
+            self.failed = LogWriteError(_write_failure(self._path, exc))
+            raise self.failed from exc
         self._pos += len(data)
         return len(data)
 
@@ -751,6 +780,9 @@ class McapLog:
         if self._closed:
             return
         self._closed = True
+        if self._file.failed is not None:  # (already raised: what was written stays, unfinalised)
+            self._file.close()
+            return
         try:
             if self._sink is not None:
                 self._sink.spill()

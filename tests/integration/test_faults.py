@@ -295,3 +295,39 @@ def test_a_huge_stop_time_is_warned_about_with_the_estimated_cost(tmp_path: Path
         os.kill(proc.pid, signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     assert err.startswith("warning: stop_time 1e+09 s"), err
+
+
+def test_a_log_that_cannot_grow_fails_the_run_saying_so_and_keeps_its_chunks(tmp_path: Path) -> None:
+    """The recorder's file system refuses writes past 256 KiB (the file size limit of its process: the same
+    failed ``write`` as a full disk, errno EFBIG instead of ENOSPC)."""
+    import sys
+
+    from conftest import launch_doc
+
+    from federates.recording.mcaplog import iter_messages
+    from federates.scenario import parse_scenario
+    from federates.study.session import summarize_run
+
+    wrapper = tmp_path / "python"
+    LIMIT = 256 * 1024  # noqa: N806
+    wrapper.write_text(
+        f"#!{sys.executable}\n"
+        "import os, resource, sys\n"
+        "if 'federate' in sys.argv and sys.argv[sys.argv.index('federate') + 1] == 'recorder':\n"
+        f"    resource.setrlimit(resource.RLIMIT_FSIZE, ({LIMIT}, resource.RLIM_INFINITY))\n"
+        "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])\n"
+    )
+    wrapper.chmod(0o755)
+    doc = toy_doc("60s")
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    res = launch_doc(doc, out, python=str(wrapper))
+    assert not res.ok and res.federate == "recorder", (res.reason, res.federate, res.stderr)
+    assert "the file size limit (ulimit -f) was reached while writing run.mcap" in res.reason, res.reason
+    assert time.monotonic() - t0 < 120
+    log = out / "run.mcap"
+    assert 0 < log.stat().st_size <= LIMIT, log.stat().st_size
+    times = [m.log_time_ns for m in iter_messages(log) if m.topic == "area1/f_hz"]
+    assert len(times) > 10 and times == sorted(times), len(times)  # the chunks written before the failure read
+    summary = summarize_run(res, parse_scenario(doc))  # (a summary can be made of what the log holds)
+    assert summary["ok"] is False and "file size limit" in summary["failure"], summary

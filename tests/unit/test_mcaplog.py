@@ -16,6 +16,7 @@ from pydantic import BaseModel, Field
 from federates.engine.messages import AttackRecord, GflMeasurement, GfmMeasurement, Setpoint, TripEvent
 from federates.recording.mcaplog import (
     LogMessage,
+    LogWriteError,
     McapLog,
     McapLogError,
     TruncatedLogError,
@@ -477,3 +478,41 @@ def test_time_ordered_logs_read_as_the_mcap_library_reads_them(tmp_path: Path, c
     bad.write_bytes(bytes(raw))
     with pytest.raises(McapLogError):
         list(iter_raw_messages(bad))
+
+
+def test_a_full_disk_leaves_the_chunks_written_before_and_says_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+    import os
+
+    import federates.recording.mcaplog as mcaplog
+
+    path = tmp_path / "run.mcap"
+    log = McapLog(path, chunk_size=512, flush_interval_s=None)
+    log.register_model("a", Setpoint)
+    real_write, room = os.write, [0]
+
+    def full_disk(fd: int, data: Any) -> int:  # (the file system takes `room` more bytes, then ENOSPC)
+        if room[0] <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        n = real_write(fd, bytes(data)[: room[0]])
+        room[0] -= n
+        return n
+
+    for k in range(40):
+        log.write("a", k, 0, Setpoint(p_pu=k))
+    whole = path.stat().st_size
+    room[0] = 700  # part of the next chunk fits, not all of it
+    monkeypatch.setattr(mcaplog.os, "write", full_disk)
+    with pytest.raises(LogWriteError, match=r"no space left on the file system of .* while writing run\.mcap"):
+        for k in range(40, 400):
+            log.write("a", k, 0, Setpoint(p_pu=k))
+    # the chunks that fit stay; the one the disk took only part of is taken back (else the file is whole + 700)
+    assert whole < path.stat().st_size < whole + 700, (whole, path.stat().st_size)
+    with pytest.raises(LogWriteError):  # and nothing more is tried
+        log.add_metadata("end", {"status": "x"})
+    log.close()  # (quietly: the failure was raised already)
+    monkeypatch.undo()
+    got = [m.data["p_pu"] for m in read_messages(path)]
+    assert got == list(range(len(got))) and len(got) >= 30, got  # every chunk before the failure reads
