@@ -309,12 +309,12 @@ def test_a_log_that_cannot_grow_fails_the_run_saying_so_and_keeps_its_chunks(tmp
     from federates.study.session import summarize_run
 
     wrapper = tmp_path / "python"
-    LIMIT = 256 * 1024  # noqa: N806
+    limit = 256 * 1024
     wrapper.write_text(
         f"#!{sys.executable}\n"
         "import os, resource, sys\n"
         "if 'federate' in sys.argv and sys.argv[sys.argv.index('federate') + 1] == 'recorder':\n"
-        f"    resource.setrlimit(resource.RLIMIT_FSIZE, ({LIMIT}, resource.RLIM_INFINITY))\n"
+        f"    resource.setrlimit(resource.Rlimit_FSIZE, ({limit}, resource.RLIM_INFINITY))\n"
         "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])\n"
     )
     wrapper.chmod(0o755)
@@ -326,7 +326,7 @@ def test_a_log_that_cannot_grow_fails_the_run_saying_so_and_keeps_its_chunks(tmp
     assert "the file size limit (ulimit -f) was reached while writing run.mcap" in res.reason, res.reason
     assert time.monotonic() - t0 < 120
     log = out / "run.mcap"
-    assert 0 < log.stat().st_size <= LIMIT, log.stat().st_size
+    assert 0 < log.stat().st_size <= limit, log.stat().st_size
     times = [m.log_time_ns for m in iter_messages(log) if m.topic == "area1/f_hz"]
     assert len(times) > 10 and times == sorted(times), len(times)  # the chunks written before the failure read
     summary = summarize_run(res, parse_scenario(doc))  # (a summary can be made of what the log holds)
