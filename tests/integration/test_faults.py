@@ -188,7 +188,7 @@ def test_the_coordinator_stopped_or_killed_is_named_and_every_process_ends(
         _, err = proc.communicate(timeout=60)
         took = time.monotonic() - t0
         assert proc.returncode == 1, err
-        how = "killed by SIGKILL" if sig == signal.SIGKILL else "stopped"
+        how = "was killed by SIGKILL" if sig == signal.SIGKILL else "process is stopped"
         assert f"federate 'coordinator' failed: the coordinator {how}" in err, err
         assert "recorder" not in err.splitlines()[0], err
         assert took < EXIT_BOUND_S, (took, err)
