@@ -434,6 +434,12 @@ def _open_log(path: Path) -> None:
         head = f.read(8)
     if head != b"\x89MCAP0\r\n":
         raise ScenarioError(f"{path} is not an MCAP file (it does not start with the MCAP magic)")
+    from federates.recording.mcaplog import damaged_chunks
+
+    damaged = damaged_chunks(path)
+    if damaged:
+        more = f" (and {len(damaged) - 1} more damaged chunks)" if len(damaged) > 1 else ""
+        raise ScenarioError(f"{path}: {damaged[0]}{more}; the log is damaged and cannot be read as a whole")
 
 
 @app.command()

@@ -656,7 +656,7 @@ def _launch(
                 break
             continue
         if _stopped(coord.pid):
-            culprit_seen = ("coordinator", "the coordinator process is stopped (SIGSTOP?) and cannot run the run")
+            culprit_seen = ("coordinator", "the coordinator process is stopped (SIGSTOP?): the run cannot go on")
             coord.kill()  # (a stopped process ends only by SIGKILL; its token vanishes and every federate aborts)
             seen_wall_ns = time.time_ns()
             break
@@ -679,7 +679,8 @@ def _launch(
             coord.kill()
             seen_wall_ns = time.time_ns()
             break
-    codes = _await_children(sup, coord, procs, errs, end, grace_s, interrupted=interrupted is not None)
+    codes = _await_children(sup, coord, procs, errs, end, grace_s, interrupted=interrupted is not None,
+                            executing=started is not None)
     for th in threads:
         th.join(timeout=1.0)
     if link_dir:
@@ -729,14 +730,17 @@ def _await_children(
     grace_s: float,
     *,
     interrupted: bool,
+    executing: bool,
 ) -> dict[str, int]:
-    """Wait for every child to exit, bounded: after a failed run the stragglers get SIGINT (the recorder once
-    it had time to drain and finalise), and whoever is left at the end of the grace period SIGKILL."""
+    """Wait for every child to exit, bounded: after a failed run the stragglers get SIGINT (the recorder, once
+    the run was ``executing``, only after it had time to drain and finalise), and whoever is left at the end of
+    the grace period SIGKILL."""
     from federates.engine.record_stream import ABORT_DRAIN_SECONDS
 
     start = time.monotonic()
     failed = not end.get("ok")
-    nudge = {n: start + ABORT_EXIT_S + (ABORT_DRAIN_SECONDS + 2.0 if n == RECORDER else 0.0) for n in procs}
+    drain = ABORT_DRAIN_SECONDS + 2.0 if executing else 0.0
+    nudge = {n: start + ABORT_EXIT_S + (drain if n == RECORDER else 0.0) for n in procs}
     everyone = {"coordinator": coord, **procs}
     codes: dict[str, int] = {}
     while len(codes) < len(everyone):

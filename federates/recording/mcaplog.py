@@ -72,6 +72,7 @@ __all__ = [
     "RawLogMessage",
     "TruncatedLogError",
     "channel_schemas",
+    "damaged_chunks",
     "export_csv",
     "iter_messages",
     "iter_raw_messages",
@@ -1029,6 +1030,58 @@ def _chunk_data(chunk: Chunk) -> bytes:
         raise
     except Exception as exc:  # (a CRC mismatch, zstandard.ZstdError, lz4's RuntimeError)
         raise McapError(f"damaged chunk ({exc})") from exc
+
+
+def damaged_chunks(path: PathLike) -> list[str]:
+    """Every chunk of a log that cannot be trusted, one line each naming it (number, byte offset, what is
+    wrong); ``[]`` for a sound log. Each chunk is read, decompressed and its CRC checked; in a finalised log
+    by its index (a chunk overwritten, or another writer's record where the index says a chunk starts, is
+    found), in an unfinalised one in file order up to its last complete record. A non-MCAP file raises
+    `McapLogError`.
+    """
+    p = Path(path)
+    problems: list[str] = []
+    if _is_finalized(p):
+        with p.open("rb") as f:
+            summary = make_reader(f).get_summary()
+            size = f.seek(0, os.SEEK_END)
+            indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset) if summary else []
+            for k, ci in enumerate(indexes, 1):
+                where = f"chunk {k} of {len(indexes)} at byte {ci.chunk_start_offset}"
+                if ci.chunk_start_offset + ci.chunk_length > size:
+                    problems.append(f"{where}: runs past the end of the file")
+                    continue
+                f.seek(ci.chunk_start_offset)
+                head = f.read(9)
+                if len(head) < 9 or head[0] != int(Opcode.CHUNK):
+                    problems.append(f"{where}: no chunk record there (overwritten, or written by another process)")
+                    continue
+                try:
+                    data = _chunk_data(Chunk.read(ReadDataStream(f)))
+                except (McapError, EndOfFile, ValueError, struct.error) as exc:
+                    problems.append(f"{where}: {exc}")
+                    continue
+                if len(data) != ci.uncompressed_size:
+                    problems.append(f"{where}: {len(data)} bytes of records, its index says {ci.uncompressed_size}")
+        return problems
+    with p.open("rb") as f:
+        _read_magic(f, p)
+        f.seek(0)
+        reader = StreamReader(_StrictStream(f), emit_chunks=True, validate_crcs=True)  # type: ignore[arg-type]
+        chunks = 0
+        try:
+            for record in reader.records:
+                if isinstance(record, Chunk):
+                    chunks += 1
+                    try:
+                        _chunk_data(record)
+                    except McapError as exc:  # (its framing held: the next chunks can still be checked)
+                        problems.append(f"chunk {chunks} (ending at byte {f.tell()}, log not finalised): {exc}")
+        except EndOfFile:
+            pass
+        except (McapError, ValueError, struct.error) as exc:
+            problems.append(f"chunk {chunks + 1} (after byte {f.tell()}, log not finalised): {exc}")
+    return problems
 
 
 def _declared_window(reader: Any) -> int | None:

@@ -331,3 +331,54 @@ def test_a_log_that_cannot_grow_fails_the_run_saying_so_and_keeps_its_chunks(tmp
     assert len(times) > 10 and times == sorted(times), len(times)  # the chunks written before the failure read
     summary = summarize_run(res, parse_scenario(doc))  # (a summary can be made of what the log holds)
     assert summary["ok"] is False and "file size limit" in summary["failure"], summary
+
+
+def _damaged_log(tmp_path: Path, how: str) -> tuple[Path, str]:
+    """A log of 3+ chunks with its second chunk damaged ``how``; returns it and the words naming the chunk."""
+    import random
+
+    from mcap.reader import make_reader
+
+    from federates.engine.messages import Setpoint
+    from federates.recording.mcaplog import McapLog
+
+    path = tmp_path / f"{how}.mcap"
+    with McapLog(path, chunk_size=4096, flush_interval_s=None, compression="lz4") as log:
+        log.register_model("a/pset", Setpoint)
+        for k in range(2000):
+            log.write("a/pset", k * 1_000_000, 0, Setpoint(p_pu=k / 2000))
+    data = bytearray(path.read_bytes())
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 3
+    second = chunks[1]
+    rnd = random.Random(7)
+    if how == "random-bytes":  # the compressed records overwritten, the chunk's framing intact
+        for i in range(second.chunk_start_offset + 80, second.chunk_start_offset + 400):
+            data[i] = rnd.randrange(256)
+        words = f"chunk 2 of {len(chunks)} at byte {second.chunk_start_offset}"
+    elif how == "interleaved":  # another writer's bytes where the index says the chunk starts
+        other = bytes(rnd.randrange(256) for _ in range(64))
+        data[second.chunk_start_offset : second.chunk_start_offset + 64] = other
+        words = f"chunk 2 of {len(chunks)} at byte {second.chunk_start_offset}"
+    else:  # "unfinalised": the writer died after the third chunk, the second is damaged
+        for i in range(second.chunk_start_offset + 80, second.chunk_start_offset + 400):
+            data[i] = rnd.randrange(256)
+        data = data[: chunks[2].chunk_start_offset + chunks[2].chunk_length]
+        words = "chunk 2 (ending at byte"
+    path.write_bytes(bytes(data))
+    return path, words
+
+
+@pytest.mark.parametrize("how", ["random-bytes", "interleaved", "unfinalised"])
+def test_a_damaged_chunk_is_named_by_every_reader(tmp_path: Path, cosim_cmd: list[str], how: str) -> None:
+    log, words = _damaged_log(tmp_path, how)
+    for cmd in (["inspect", str(log)], ["export", str(log), "--csv", str(tmp_path / "csv")],
+                ["plot", str(log), "-o", str(tmp_path / "fig.png")], ["replay", str(log)]):
+        got = subprocess.run([*cosim_cmd, *cmd], capture_output=True, text=True, timeout=60)
+        assert got.returncode == 2, (cmd, got.stdout, got.stderr)
+        assert got.stderr.count("\n") == 1 and words in got.stderr and "damaged" in got.stderr, (cmd, got.stderr)
+        assert "Traceback" not in got.stderr
+    assert not (tmp_path / "fig.png").exists()

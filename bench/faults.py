@@ -1,0 +1,137 @@
+"""Time to abort: a fault injected into ``cosim run`` of the two-area toy, and how long until the launch has
+exited and every process of the run is gone.
+
+Cases: SIGTERM / SIGINT to ``cosim run``; a federate (area2) SIGKILLed as soon as its process exists (while it
+imports and joins); the coordinator SIGSTOPped or SIGKILLed while the run executes; a federate (area2)
+SIGKILLed while the run executes (the coordinator's liveliness watch against the launcher's exit watch).
+
+    python bench/faults.py [--repeats 5] [--case NAME ...] [--json]
+
+A benchmark, not a test: it asserts nothing (tests/integration/test_faults.py checks the behaviour). Results:
+bench/RESULTS_faults.md; the fault table in docs/distributed.md ("Hardening") quotes them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+DOC = {
+    "name": "faults",
+    "stop_time": "600s",
+    "timeout": "30s",
+    "federates": {
+        "area1": {"kind": "toy.area", "period": "10ms",
+                  "params": {"neighbour": "area2", "load_step_pu": 0.1, "ki_agc": 0.3}},
+        "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1", "ki_agc": 0.3}},
+    },
+}
+CASES = ["sigterm", "sigint", "join-kill", "coord-stop", "coord-kill", "fed-kill"]
+
+
+def pids_of(out: Path) -> dict[str, int]:
+    found: dict[str, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            args = [a.decode(errors="replace") for a in (entry / "cmdline").read_bytes().split(b"\0")]
+        except OSError:
+            continue
+        if not any(str(out) in a for a in args):
+            continue
+        if "coordinator" in args:
+            found["coordinator"] = int(entry.name)
+        elif "federate" in args:
+            found[args[args.index("federate") + 1]] = int(entry.name)
+    return found
+
+
+def wait_until(cond: Any, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)  # (polling a condition)
+    return True
+
+
+def group_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def one(case: str, folder: Path) -> dict[str, Any]:
+    scenario = folder / "s.json"
+    scenario.write_text(json.dumps(DOC))
+    out = folder / "out"
+    log = out / "run.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "federates.cli", "run", str(scenario), "--out", str(out), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        if case == "join-kill":
+            wait_until(lambda: "area2" in pids_of(out), 60)
+            target = pids_of(out)["area2"]
+            sig = signal.SIGKILL
+        else:
+            wait_until(lambda: log.exists() and log.stat().st_size > 0, 120)
+            wait_until(lambda: len(pids_of(out)) == 4, 30)
+            pids = pids_of(out)
+            target, sig = {
+                "sigterm": (proc.pid, signal.SIGTERM), "sigint": (proc.pid, signal.SIGINT),
+                "coord-stop": (pids["coordinator"], signal.SIGSTOP),
+                "coord-kill": (pids["coordinator"], signal.SIGKILL),
+                "fed-kill": (pids["area2"], signal.SIGKILL),
+            }[case]
+        t0 = time.monotonic()
+        os.kill(target, sig)
+        _, err = proc.communicate(timeout=120)
+        exited = time.monotonic() - t0
+        wait_until(lambda: group_gone(proc.pid), 30)
+        gone = time.monotonic() - t0
+        first = (err.strip().splitlines() or [""])[0]
+        return {"case": case, "exit_s": round(exited, 2), "all_gone_s": round(gone, 2), "code": proc.returncode,
+                "message": first[:160]}
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--case", action="append", choices=CASES)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    rows = []
+    for case in a.case or CASES:
+        runs = []
+        for _ in range(a.repeats):
+            with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
+                runs.append(one(case, Path(tmp)))
+        times = [r["all_gone_s"] for r in runs]
+        row = {"case": case, "median_s": statistics.median(times), "max_s": max(times),
+               "codes": sorted({r["code"] for r in runs}), "message": runs[-1]["message"]}
+        rows.append(row)
+        if not a.json:
+            print(f"{case:11s} median {row['median_s']:5.2f} s  max {row['max_s']:5.2f} s  exit {row['codes']}  "
+                  f"{row['message']}", flush=True)
+    if a.json:
+        print(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
