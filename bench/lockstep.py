@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def run_cosim(n: int, steps: int, record: bool) -> dict[str, float]:
-    from federates.launch.runner import launch
+    from federates.launch.runner import describe_failure, launch
     from federates.scenario import parse_scenario
 
     agents = [f"agent{i}" for i in range(1, n)]
@@ -40,7 +40,7 @@ def run_cosim(n: int, steps: int, record: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         res = launch(sc, doc, Path(tmp))
     if not res.ok:
-        raise SystemExit(f"cosim run failed: {res.reason} {res.stderr}")
+        raise SystemExit(f"cosim run failed (N={n}): {describe_failure(res)}")
     return {"steps_per_s": steps / res.exec_wall_s, "wall_s": res.exec_wall_s}
 
 
