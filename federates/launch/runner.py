@@ -452,8 +452,9 @@ def launch(
 #: after a failed run, how long the federates have to exit by themselves (the abort reached them) before
 #: they get SIGINT: one that was still starting when the abort was sent never saw it
 ABORT_EXIT_S = 1.5
-#: how long the coordinator has to report the end after it was told that a federate's process exited
-COORD_REPLY_S = 1.5
+#: how long the coordinator has to report the end after it was told that a federate's process exited (it
+#: answers in ms; the bound only keeps a coordinator that runs but does not answer from holding the launch)
+COORD_REPLY_S = 5.0
 _POLL_S = 0.05
 
 
@@ -630,6 +631,7 @@ def _launch(
     told: dict[str, float] = {}  # federates whose exit the coordinator was told about, and when
     culprit_seen: tuple[str, str] | None = None  # what the launcher itself saw go wrong: (who, why)
     seen_wall_ns = 0
+    checked = 0.0  # when the children were last checked (monotonic s)
     while True:
         if sup.signal:
             interrupted = sup.signal
@@ -638,6 +640,7 @@ def _launch(
         line = sup.next_line(_POLL_S)
         if line is None:  # the coordinator's output ended: it exited (or closed it)
             break
+        now = time.monotonic()
         if line:
             try:
                 ev = json.loads(line)
@@ -654,13 +657,14 @@ def _launch(
             elif kind == "end":
                 end = ev
                 break
-            continue
+            if now - checked < _POLL_S:  # (a busy stream of reports must not starve the checks below)
+                continue
+        checked = now
         if _stopped(coord.pid):
             culprit_seen = ("coordinator", "the coordinator process is stopped (SIGSTOP?): the run cannot go on")
             coord.kill()  # (a stopped process ends only by SIGKILL; its token vanishes and every federate aborts)
             seen_wall_ns = time.time_ns()
             break
-        now = time.monotonic()
         for name, p in procs.items():
             code = p.poll()
             if code is None or name in told:
@@ -673,9 +677,9 @@ def _launch(
                 coord.stdin.write(json.dumps({"k": "exited", "who": name, "code": code}) + "\n")
                 coord.stdin.flush()
         late = [n for n, t in told.items() if procs[n].returncode != 0 and now - t > COORD_REPLY_S]
-        if late:
-            culprit_seen = ("coordinator", f"the coordinator did not report the end of the run within "
-                            f"{COORD_REPLY_S:.1f} s of {late[0]}'s exit ({_exit_text(procs[late[0]].returncode)})")
+        if late:  # (the coordinator runs but does not answer: the first exit is the failure to report)
+            culprit_seen = (late[0], f"{late[0]}'s process {_exit_text(procs[late[0]].returncode)}; the "
+                            f"coordinator did not report the end of the run within {COORD_REPLY_S:.0f} s of it")
             coord.kill()
             seen_wall_ns = time.time_ns()
             break
