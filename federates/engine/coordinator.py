@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from federates.errors import TransportError
 __all__ = ["Coordinator", "RunOutcome"]
 
 _LOCAL = "_local"
+EXIT_REPORT_S = 1.0  # how long a federate that exited by itself has for its own error report (`process_exited`)
 
 
 @dataclass(frozen=True)
@@ -87,9 +89,21 @@ class Coordinator:
     def process_exited(self, name: str, code: int) -> None:
         """The launching process saw federate ``name``'s process exit with ``code`` (negative: killed by that
         signal); thread-safe. Before it said "done" that aborts the run naming it, in any phase: during
-        start-up a federate may die before its liveliness token was ever seen."""
-        with contextlib.suppress(Exception):
-            self._inbox.wake(frame_key(self.run_id, _LOCAL, COORD), encode({"k": "exited", "who": name, "code": code}))
+        start-up a federate may die before its liveliness token was ever seen. A process that exited by itself
+        sent its own report (``error``, with the reason) just before: that one has `EXIT_REPORT_S` to arrive
+        first, over the bus, before the exit is acted on."""
+
+        def wake() -> None:
+            with contextlib.suppress(Exception):
+                self._inbox.wake(frame_key(self.run_id, _LOCAL, COORD),
+                                 encode({"k": "exited", "who": name, "code": code}))
+
+        if code < 0:
+            wake()
+        else:
+            timer = threading.Timer(EXIT_REPORT_S, wake)
+            timer.daemon = True
+            timer.start()
 
     def abort(self, reason: str) -> None:
         """Abort from outside (SIGINT in the coordinator process)."""

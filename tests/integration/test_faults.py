@@ -314,7 +314,7 @@ def test_a_log_that_cannot_grow_fails_the_run_saying_so_and_keeps_its_chunks(tmp
         f"#!{sys.executable}\n"
         "import os, resource, sys\n"
         "if 'federate' in sys.argv and sys.argv[sys.argv.index('federate') + 1] == 'recorder':\n"
-        f"    resource.setrlimit(resource.Rlimit_FSIZE, ({limit}, resource.RLIM_INFINITY))\n"
+        f"    resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, resource.RLIM_INFINITY))\n"
         "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])\n"
     )
     wrapper.chmod(0o755)

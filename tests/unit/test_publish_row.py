@@ -12,12 +12,14 @@ from pydantic import BaseModel, ValidationError
 
 from federates.engine.federate import Publication, _RowEncoder
 from federates.engine.messages import GflMeasurement, GfmMeasurement, TripEvent
+from federates.errors import SimulationError
 
 
 class _Fed:
     """What a Publication uses of its federate: name, state, the staged values (`Federate._stage_value`)."""
 
     name = "grid"
+    time = 0
 
     def __init__(self) -> None:
         self.state = "executing"
@@ -40,6 +42,12 @@ floats = st.floats(allow_nan=True, allow_infinity=True) | st.integers(-(10**6), 
 def test_row_equals_model_for_any_numbers(vals: tuple[float, ...]) -> None:
     fed = _Fed()
     pub = Publication(fed, "gfm/g1", GfmMeasurement, "")  # type: ignore[arg-type]
+    if not all(math.isfinite(v) for v in vals):  # (JSON has no NaN or inf: the publisher fails, naming the field)
+        bad = r"gfm/g1: cannot publish a non-finite number \((f_hz|p_pu|q_pu|s_pu|v_pu|pset_pu) = "
+        with pytest.raises(SimulationError, match=bad):
+            pub.publish_row(*vals)
+        assert fed.staged == {}
+        return
     pub.publish_row(*vals)
     want = GfmMeasurement(**dict(zip(GfmMeasurement.model_fields, vals, strict=True))).model_dump_json()
     got = fed.staged["gfm/g1"]
