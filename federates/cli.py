@@ -66,6 +66,10 @@ def run(
     """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
 
     Writes run.mcap, summary.json and figures into the output folder. Exits 1 naming the federate if any fails.
+
+    Exits 2 for bad input (also an output folder another run holds), 130 on SIGINT/SIGTERM (stopped cleanly).
+
+    Example: cosim run scenarios/two_area.yaml --out runs/two_area --set stop_time=10s
     """
     _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet)
 
