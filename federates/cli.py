@@ -72,6 +72,10 @@ def run(
     """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
 
     Writes run.mcap, summary.json and figures into the output folder. Exits 1 naming the federate if any fails.
+
+    Exits 2 for bad input (also an output folder another run holds), 130 on SIGINT/SIGTERM (stopped cleanly).
+
+    Example: cosim run scenarios/two_area.yaml --out runs/two_area --set stop_time=10s
     Watch it live in Foxglove: cosim run scenarios/black_start.yaml --live
     """
     _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet, live)
@@ -108,7 +112,7 @@ def _run_scenario(
     if not res.ok:
         typer.echo(f"error: {describe_failure(res)}", err=True)
         typer.echo(f"(partial log and summary in {res.out_dir})", err=True)
-        return 1
+        return 130 if res.interrupted else 1
     keys = ["sim_s", "wall_s", "realtime_factor", "messages"]
     typer.echo(
         f"ok: {summary['scenario']} -> {res.out_dir}/  " + "  ".join(f"{k}={summary[k]}" for k in keys if k in summary)
@@ -417,9 +421,12 @@ def validate(scenario: ScenarioArg, set_: SetOpt = None) -> None:
 
 def _validate(scenario: Path, sets: list[str]) -> None:
     from federates.scenario import load_scenario
+    from federates.scenario.cost import cost_warning
 
     sc, _ = load_scenario(scenario, sets)
     typer.echo(f"ok: {sc.name}: {len(sc.active())} federates, stop at {sc.stop_time / 1e9:g} s")
+    if warning := cost_warning(sc):
+        typer.echo(warning, err=True)
 
 
 @app.command()
@@ -447,6 +454,12 @@ def _open_log(path: Path) -> None:
         head = f.read(8)
     if head != b"\x89MCAP0\r\n":
         raise ScenarioError(f"{path} is not an MCAP file (it does not start with the MCAP magic)")
+    from federates.recording.mcaplog import damaged_chunks
+
+    damaged = damaged_chunks(path)
+    if damaged:
+        more = f" (and {len(damaged) - 1} more damaged chunks)" if len(damaged) > 1 else ""
+        raise ScenarioError(f"{path}: {damaged[0]}{more}; the log is damaged and cannot be read as a whole")
 
 
 @app.command()

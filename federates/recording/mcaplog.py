@@ -31,7 +31,9 @@ for byte what ``Writer.add_message`` would write (tests/unit/test_mcaplog_index.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import io
 import itertools
 import json
@@ -63,12 +65,14 @@ __all__ = [
     "ChannelInfo",
     "LogMessage",
     "LogSummary",
+    "LogWriteError",
     "McapLog",
     "McapLogError",
     "MetadataRecord",
     "RawLogMessage",
     "TruncatedLogError",
     "channel_schemas",
+    "damaged_chunks",
     "export_csv",
     "iter_messages",
     "iter_raw_messages",
@@ -106,6 +110,22 @@ PathLike = str | os.PathLike[str]
 
 class McapLogError(ValueError):
     """A log cannot be written or read as asked; the message names the file and the fix."""
+
+
+class LogWriteError(McapLogError):
+    """The file system refused a write (full, over a quota or the file size limit): the file ends on the last
+    whole record written before, and every later write (the summary too) raises this again."""
+
+
+def _write_failure(path: Path, exc: OSError) -> str:
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        what = f"no space left on the file system of {path.parent}"
+    elif exc.errno == errno.EFBIG:
+        what = "the file size limit (ulimit -f) was reached"
+    else:
+        what = f"the write failed ({exc.strerror or exc})"
+    return (f"{what} while writing {path.name} ({path}); the log keeps every chunk written before, "
+            "unfinalised; free space (or raise the limit) and rerun")
 
 
 class TruncatedLogError(McapLogError):
@@ -162,6 +182,8 @@ class _WriteThroughFile:
     """
 
     def __init__(self, path: Path, *, overwrite: bool) -> None:
+        self._path = path
+        self.failed: LogWriteError | None = None
         flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
         try:
             self._fd = os.open(path, flags, 0o644)
@@ -172,9 +194,17 @@ class _WriteThroughFile:
         self._pos = 0
 
     def write(self, data: bytes) -> int:
+        if self.failed is not None:
+            raise self.failed
         view = memoryview(data)
-        while view:
-            view = view[os.write(self._fd, view) :]
+        try:
+            while view:
+                view = view[os.write(self._fd, view) :]
+        except OSError as exc:  # (ENOSPC, EDQUOT, EFBIG: a record half written is taken back)
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self._pos)
+            self.failed = LogWriteError(_write_failure(self._path, exc))
+            raise self.failed from exc
         self._pos += len(data)
         return len(data)
 
@@ -751,6 +781,9 @@ class McapLog:
         if self._closed:
             return
         self._closed = True
+        if self._file.failed is not None:  # (already raised: what was written stays, unfinalised)
+            self._file.close()
+            return
         try:
             if self._sink is not None:
                 self._sink.spill()
@@ -997,6 +1030,58 @@ def _chunk_data(chunk: Chunk) -> bytes:
         raise
     except Exception as exc:  # (a CRC mismatch, zstandard.ZstdError, lz4's RuntimeError)
         raise McapError(f"damaged chunk ({exc})") from exc
+
+
+def damaged_chunks(path: PathLike) -> list[str]:
+    """Every chunk of a log that cannot be trusted, one line each naming it (number, byte offset, what is
+    wrong); ``[]`` for a sound log. Each chunk is read, decompressed and its CRC checked; in a finalised log
+    by its index (a chunk overwritten, or another writer's record where the index says a chunk starts, is
+    found), in an unfinalised one in file order up to its last complete record. A non-MCAP file raises
+    `McapLogError`.
+    """
+    p = Path(path)
+    problems: list[str] = []
+    if _is_finalized(p):
+        with p.open("rb") as f:
+            summary = make_reader(f).get_summary()
+            size = f.seek(0, os.SEEK_END)
+            indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset) if summary else []
+            for k, ci in enumerate(indexes, 1):
+                where = f"chunk {k} of {len(indexes)} at byte {ci.chunk_start_offset}"
+                if ci.chunk_start_offset + ci.chunk_length > size:
+                    problems.append(f"{where}: runs past the end of the file")
+                    continue
+                f.seek(ci.chunk_start_offset)
+                head = f.read(9)
+                if len(head) < 9 or head[0] != int(Opcode.CHUNK):
+                    problems.append(f"{where}: no chunk record there (overwritten, or written by another process)")
+                    continue
+                try:
+                    data = _chunk_data(Chunk.read(ReadDataStream(f)))
+                except (McapError, EndOfFile, ValueError, struct.error) as exc:
+                    problems.append(f"{where}: {exc}")
+                    continue
+                if len(data) != ci.uncompressed_size:
+                    problems.append(f"{where}: {len(data)} bytes of records, its index says {ci.uncompressed_size}")
+        return problems
+    with p.open("rb") as f:
+        _read_magic(f, p)
+        f.seek(0)
+        reader = StreamReader(_StrictStream(f), emit_chunks=True, validate_crcs=True)  # type: ignore[arg-type]
+        chunks = 0
+        try:
+            for record in reader.records:
+                if isinstance(record, Chunk):
+                    chunks += 1
+                    try:
+                        _chunk_data(record)
+                    except McapError as exc:  # (its framing held: the next chunks can still be checked)
+                        problems.append(f"chunk {chunks} (ending at byte {f.tell()}, log not finalised): {exc}")
+        except EndOfFile:
+            pass
+        except (McapError, ValueError, struct.error) as exc:
+            problems.append(f"chunk {chunks + 1} (after byte {f.tell()}, log not finalised): {exc}")
+    return problems
 
 
 def _declared_window(reader: Any) -> int | None:

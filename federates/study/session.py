@@ -10,8 +10,10 @@ from typing import Any
 
 from federates.engine.timing import SECOND
 from federates.errors import CosimError, ScenarioError
+from federates.launch.outdir import claim_output, write_atomically
 from federates.launch.runner import LaunchResult, describe_failure, launch
 from federates.scenario import apply_overrides, parse_scenario, read_document
+from federates.scenario.cost import cost_warning
 
 __all__ = ["prepare", "run_prepared", "run_scenario", "summarize_run"]
 
@@ -67,6 +69,7 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
             summary.update(analyse(log, scenario))
     if not res.ok:
         summary["failure"] = describe_failure(res)
+        summary["interrupted"] = res.interrupted
     return summary
 
 
@@ -102,32 +105,43 @@ def run_prepared(
     live: int | None = None,
     announce: Callable[[str], None] | None = None,
 ) -> tuple[LaunchResult, dict[str, Any]]:
-    """Launch a validated scenario into ``out_dir`` and write summary.json and a Foxglove layout for its log
+    """Launch a validated scenario into ``out_dir`` (held by this run alone, `claim_output`) and write
+    summary.json (atomically, after removing the previous run's) and a Foxglove layout for its log
     (`federates.study.layouts`); ``live``: serve the run over the Foxglove WebSocket protocol on that port
     (`federates.study.live`), saying where through ``announce``."""
-    dac_on = dac
-    if live is not None and scenario.record:
-        from federates.study.live import LiveView
+    warning = cost_warning(scenario)
+    if warning:
+        print(warning, file=sys.stderr)
+    with claim_output(out_dir):
+        # a summary beside this run's log must describe this run: the previous one's goes now
+        (out_dir / "summary.json").unlink(missing_ok=True)
+        if live is not None and scenario.record:
+            from federates.study.live import LiveView
 
-        with LiveView(out_dir / "run.mcap", port=live) as view:
-            if announce is not None:
-                announce(f"live: {view.url} (Foxglove: Open connection -> Foxglove WebSocket)")
-            res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
-        summary["live"] = view.stats()
-    else:
-        res, summary = _launch(scenario, doc, out_dir, dac_on, progress, cpu_pinning)
-    log = out_dir / "run.mcap"
-    if scenario.record and log.exists():
-        from federates.study.layouts import write_layout
+            with LiveView(out_dir / "run.mcap", port=live) as view:
+                if announce is not None:
+                    announce(f"live: {view.url} (Foxglove: Open connection -> Foxglove WebSocket)")
+                res = _launch_with_progress(scenario, doc, out_dir, progress=progress, cpu_pinning=cpu_pinning)
+                summary = summarize_run(res, scenario, dac=dac)
+            summary["live"] = view.stats()
+        else:
+            res = _launch_with_progress(scenario, doc, out_dir, progress=progress, cpu_pinning=cpu_pinning)
+            summary = summarize_run(res, scenario, dac=dac)
+        log = out_dir / "run.mcap"
+        if scenario.record and log.exists():
+            from federates.study.layouts import write_layout
 
-        summary["foxglove_layout"] = str(write_layout(log))
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+            summary["foxglove_layout"] = str(write_layout(log))
+        try:
+            write_atomically(out_dir / "summary.json", json.dumps(summary, indent=2))
+        except OSError as exc:  # (a full disk: no summary rather than half of one)
+            raise CosimError(f"could not write {out_dir / 'summary.json'}: {exc.strerror or exc}") from None
     return res, summary
 
 
-def _launch(
-    scenario: Any, doc: dict[str, Any], out_dir: Path, dac_on: bool | None, progress: bool, cpu_pinning: bool
-) -> tuple[LaunchResult, dict[str, Any]]:
+def _launch_with_progress(
+    scenario: Any, doc: dict[str, Any], out_dir: Path, *, progress: bool, cpu_pinning: bool
+) -> LaunchResult:
     if progress and sys.stderr.isatty():
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -149,8 +163,7 @@ def _launch(
                 bar.update(task, completed=scenario.stop_time, sim=scenario.stop_time / SECOND)
     else:
         res = launch(scenario, doc, out_dir, cpu_pinning=cpu_pinning)
-    summary = summarize_run(res, scenario, dac=dac_on)
-    return res, summary
+    return res
 
 
 __all__ += ["CosimError"]

@@ -116,6 +116,6 @@ def test_an_exec_program_that_fails_at_start_is_named_without_the_join_timeout(t
     res = launch_doc(doc, tmp_path, grace_s=5.0)
     took = time.monotonic() - t0
     assert not res.ok and res.federate == "probe", (res.reason, res.stderr)
-    assert "probe exited with code 3 before the run ended" in res.reason
+    assert "probe's process exited with code 3" in res.reason
     assert "no model file" in res.stderr["probe"]
-    assert took < 45, took  # the join timeout is 60 s: without the watch the run would wait it out
+    assert took < 45, took  # the join timeout is 60 s: without the launcher watching its children the run would wait it out

@@ -88,8 +88,10 @@ def _run(folder: Path, doc: dict[str, Any], cosim_cmd: list[str]) -> Path:
 
 
 def _grid(log: Path) -> list[tuple[str, int, Any]]:
+    """The grid's recorded values (its record of the scripted events it applied, grid/events/scheduled, left
+    out: the federates' events are recorded on their own topics)."""
     return [(m.topic, m.log_time_ns, m.data) for m in iter_messages(log) if m.topic.startswith("grid/")
-            and "/@" not in m.topic]
+            and "/@" not in m.topic and m.topic != "grid/events/scheduled"]
 
 
 def test_a_load_and_a_relay_federate_act_exactly_as_the_scripted_events(tmp_path: Path, cosim_cmd: list[str]) -> None:
