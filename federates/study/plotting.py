@@ -2,23 +2,34 @@
 
 Panels are chosen by the topics a log contains (topic = ``<federate>/<name>``):
 
-(a) frequency of every ``grid/gfm/*``, ``grid/diesel/*`` and ``grid/bus/*`` channel, with the safe band shaded
-    and the UF2 trip threshold (IEEE 1547-2018: 56.5 Hz for 0.16 s) drawn;
-(b) GFM active power ``p_pu`` with the secondary's set-point ``secondary/pset/<gfm>`` and the DAC output
-    ``dac-<gfm>/pset`` (or, without a DAC channel, the set-point the inverter reports applying);
+(a) frequency of every ``grid/gfm/*``, ``grid/diesel/*`` and ``grid/bus/*`` channel, one colour per source
+    family. The axis spans the data and the safe band (shaded); the UF2 trip threshold (IEEE 1547-2018: 56.5 Hz
+    for 0.16 s) is a line when it lies near the data, else a note on the panel saying how far below it is (an
+    axis stretched down to it would flatten a 0.2 Hz band into a hairline);
+(b) GFM active power ``p_pu`` with the secondary's set-point ``secondary/pset/<gfm>`` and the DAC agent's output
+    ``dac-<gfm>/pset``, labelled "from DAC" only when the recorded scenario has that agent enabled (a disabled
+    agent passes P* through), or, without a DAC channel, the set-point the inverter reports applying;
 (c) GFL active power with trip markers (``grid/events/trip``, else ``tripped`` transitions), in kW with the
     GFL total when the channels carry their rating (`RATING_KEY` in the channel metadata);
 (d) attacked vs original set-points (``attacker/record``, else ``attacker/pset/<gfm>`` against the secondary).
 
-Empty panels are left out; ``grid/events/collapse`` is a vertical line on every panel. Several runs are
-overlaid (`plot_compare` is the paper's with/without-DAC figure): then a run has one colour family, a device
-one shade of it, and a quantity one line style. Figures are drawn on a bare `matplotlib.figure.Figure` with
-the Agg canvas: no pyplot state, no display needed.
+A log with none of these channels gets generic panels instead, one per quantity, chosen from the channels'
+JSON schemas: every numeric field; a one-field channel (``Scalar``) is the quantity its topic names, with the
+unit from its schema's description, so ``area1/f_hz`` and ``area2/f_hz`` share a panel.
+
+Events are vertical lines across every panel, labelled on the top one: the switching and re-dispatch events of
+the recorded scenario (the ``events`` of its grid federate, by their notes), the attacker's window (shaded),
+any other ``*/events/*`` channel, and the collapse (``grid/events/collapse``). Several runs overlaid
+(`plot_compare` is the paper's with/without-DAC figure) share colours, a colour being a device or a source
+family, and differ by line style: first run solid, second dashed, keyed in every legend. The file format
+follows the suffix: .png (150 dpi), .svg or .pdf (vector). Figures are drawn on a bare
+`matplotlib.figure.Figure` with the Agg canvas: no pyplot state, no display needed.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
@@ -32,11 +43,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from matplotlib.gridspec import GridSpec
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.transforms import blended_transform_factory
 
-from federates.recording.mcaplog import LogMessage, iter_messages, summarize
+from federates.recording.mcaplog import LogMessage, channel_schemas, iter_messages, summarize
 
 __all__ = [
     "DEFAULT_BAND_HZ",
+    "FORMATS",
     "RATING_KEY",
     "UF2_HZ",
     "PlotError",
@@ -55,10 +70,18 @@ RATING_KEY = "rating_kva"
 drawn in kW with the GFL total (the paper's figure), else per device in pu."""
 UF2_HZ = 56.5
 """IEEE 1547-2018 UF2 must-trip threshold (0.16 s), the GFL ride-through limit in the paper."""
+FORMATS = ("png", "svg", "pdf")
+"""File formats a figure is written in, chosen by the output's suffix."""
 
-_RUN_BASES = ("#1f4e9c", "#c0392b", "#2e8b57", "#8e44ad", "#b8860b")  # one colour family per run
+_RUN_BASES = ("#1f4e9c", "#c0392b", "#2e8b57", "#8e44ad", "#b8860b")  # sweep policies
+_RUN_LINESTYLES = ("-", (0, (5, 2)), (0, (1, 1.5)), "-.")  # one per overlaid run: solid, dashed, dotted, ...
+_RUN_LS_NAMES = ("solid", "dashed", "dotted", "dash-dot")
+_FAMILY_COLORS = {"GFM": "#1f77b4", "diesel": "#d95f02", "bus": "#7f7f7f"}  # frequency panel: one per family
 _DEVICE_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
+_EVENT_COLOR = "#555555"
+_COLLAPSE_COLOR = "#b00000"
 _DPI = 150
+_MAX_GENERIC_PANELS = 6
 
 
 class PlotError(ValueError):
@@ -67,7 +90,8 @@ class PlotError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class PlotResult:
-    """What was drawn: the PNG, its axes count, panels (top down), runs, title and each panel's legend."""
+    """What was drawn: the file, its axes count, panels (top down), runs, title, each panel's legend and the
+    event labels written on the top panel."""
 
     path: Path
     n_axes: int
@@ -75,6 +99,8 @@ class PlotResult:
     runs: tuple[str, ...] = field(default=())
     title: str = ""
     legends: tuple[tuple[str, ...], ...] = field(default=())
+    events: tuple[str, ...] = field(default=())
+    ylims: tuple[tuple[float, float], ...] = field(default=())
 
 
 # ----------------------------------------------------------------------------------------------- loading
@@ -86,6 +112,8 @@ class _Run:
     finalized: bool
     topics: dict[str, list[LogMessage]]
     channel_metadata: dict[str, Mapping[str, str]]
+    scenario: dict[str, Any] = field(default_factory=dict)  # the resolved scenario the recorder stored
+    schemas: dict[str, tuple[str, dict[str, Any]]] = field(default_factory=dict)
 
     def rating_kva(self, topic: str) -> float | None:
         """The device rating recorded in the channel metadata (key `RATING_KEY`), if any."""
@@ -119,6 +147,19 @@ class _Run:
                 out[federate.removeprefix("dac-")] = msgs
         return out
 
+    def federates(self, kind: str) -> list[tuple[str, dict[str, Any]]]:
+        """(name, params) of the recorded scenario's enabled federates of ``kind``."""
+        feds = self.scenario.get("federates") or {}
+        return [(n, f.get("params") or {}) for n, f in feds.items()
+                if isinstance(f, dict) and f.get("kind") == kind and f.get("enabled", True)]
+
+    def dac_enabled(self, federate: str) -> bool | None:
+        """Whether the DAC agent ``federate`` acted (False: it passed P* through); None if the log does not say."""
+        f = (self.scenario.get("federates") or {}).get(federate)
+        if not isinstance(f, dict):
+            return None
+        return bool((f.get("params") or {}).get("enabled", True))
+
 
 _PREFIXES = (
     "grid/gfm/", "grid/gfl/", "grid/diesel/", "grid/bus/", "grid/events/", "secondary/pset/", "attacker/",
@@ -129,14 +170,32 @@ def _plottable(topic: str) -> bool:
     return topic.startswith(_PREFIXES) or (topic.startswith("dac-") and topic.endswith("/pset"))
 
 
+def _generic(topic: str) -> bool:
+    """A channel of a federate's own data (not the ``@time``/``@msg``/``@security`` bookkeeping)."""
+    return not any(part.startswith("@") for part in topic.split("/"))
+
+
 def _load(path: Path, label: str) -> _Run:
     summary = summarize(path)
-    topics = [c.topic for c in summary.channels if c.message_count and _plottable(c.topic)]
+    with_messages = [c.topic for c in summary.channels if c.message_count]
+    topics = [t for t in with_messages if _plottable(t)]
+    schemas: dict[str, tuple[str, dict[str, Any]]] = {}
+    if not any(not t.startswith("grid/events/") for t in topics):  # none of the paper's panels: generic ones
+        topics = [t for t in with_messages if _generic(t)]
+        schemas = channel_schemas(path)
     by_topic: dict[str, list[LogMessage]] = {t: [] for t in topics}
     if topics:
         for msg in iter_messages(path, topics):
             by_topic[msg.topic].append(msg)
-    return _Run(label, summary.finalized, by_topic, {c.topic: c.metadata for c in summary.channels})
+    scenario: dict[str, Any] = {}
+    for record in summary.metadata:
+        if record.name == "scenario" and "resolved_json" in record.data:
+            try:
+                scenario = json.loads(record.data["resolved_json"])
+            except ValueError:
+                scenario = {}
+    return _Run(label, summary.finalized, by_topic, {c.topic: c.metadata for c in summary.channels},
+                scenario if isinstance(scenario, dict) else {}, schemas)
 
 
 def load_run(path: PathLike, label: str | None = None) -> _Run:
@@ -146,11 +205,11 @@ def load_run(path: PathLike, label: str | None = None) -> _Run:
 
 
 def draw_loaded(
-    run: _Run, out_png: PathLike, *, band_hz: tuple[float, float] = DEFAULT_BAND_HZ, uf2_hz: float = UF2_HZ,
+    run: _Run, out: PathLike, *, band_hz: tuple[float, float] = DEFAULT_BAND_HZ, uf2_hz: float = UF2_HZ,
     title: str | None = None,
 ) -> PlotResult:
     """`plot_run` for a log already read with `load_run`."""
-    return _draw_runs([run], out_png, band_hz=band_hz, uf2_hz=uf2_hz, title=title)
+    return _draw_runs([run], out, band_hz=band_hz, uf2_hz=uf2_hz, title=title)
 
 
 def _series(msgs: Sequence[LogMessage], name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -167,83 +226,144 @@ def _number(v: Any) -> float:
 # ----------------------------------------------------------------------------------------------- styling
 
 
-class _Style:
-    """Colours: by device for one run; for several runs a colour family per run, a shade per device."""
+def _mix(color: Any, towards: str, amount: float) -> tuple[float, float, float]:
+    """``color`` moved ``amount`` (0..1) of the way towards ``towards`` (a lighter or darker tone of it)."""
+    a, b = np.array(to_rgb(color)), np.array(to_rgb(towards))
+    r, g, bl = a + (b - a) * amount
+    return (float(r), float(g), float(bl))
 
-    def __init__(self, n_runs: int) -> None:
-        self.n_runs = n_runs
+
+class _Legend:
+    """One panel's legend: an entry per label (the first line drawn with it), in drawing order."""
+
+    def __init__(self) -> None:
+        self.handles: dict[str, Any] = {}
+
+    def add(self, label: str, handle: Any) -> None:
+        if label and not label.startswith("_"):
+            self.handles.setdefault(label, handle)
+
+
+class _Style:
+    """A colour per device (or per source family), a line style per overlaid run."""
+
+    def __init__(self, runs: Sequence[_Run]) -> None:
+        self.runs = runs
+        self.n_runs = len(runs)
         self.devices: dict[str, int] = {}
 
-    def color(self, run: int, device: str) -> tuple[float, float, float]:
-        k = self.devices.setdefault(device, len(self.devices))
-        if self.n_runs == 1:
-            return to_rgb(_DEVICE_COLORS[k % len(_DEVICE_COLORS)])
-        base = np.array(to_rgb(_RUN_BASES[run % len(_RUN_BASES)]))
-        shade = (k % 4) * 0.22  # lighten towards white for further devices
-        r, g, b = base + (1.0 - base) * shade
-        return (float(r), float(g), float(b))
+    def device(self, name: str) -> tuple[int, tuple[float, float, float]]:
+        """A device's index among its family (``"GFL pv1"``: the GFLs) and its colour, in first-seen order;
+        the same in every run and panel."""
+        k = self.devices.setdefault(name, len(self.devices))
+        family = name.split(" ", 1)[0]
+        in_family = sorted(v for n, v in self.devices.items() if n.split(" ", 1)[0] == family).index(k)
+        return in_family, to_rgb(_DEVICE_COLORS[k % len(_DEVICE_COLORS)])
+
+    def ls(self, run: int) -> Any:
+        return _RUN_LINESTYLES[run % len(_RUN_LINESTYLES)] if self.n_runs > 1 else "-"
 
     def label(self, run: _Run, *parts: str) -> str:
         return " · ".join(([run.label] if self.n_runs > 1 else []) + [p for p in parts if p])
+
+    def plot(self, ax: Axes, legend: _Legend, run: int, t: np.ndarray, y: np.ndarray, *, color: Any, label: str,
+             lw: float = 1.3, step: bool = False, zorder: float = 2.0) -> None:
+        ls = self.ls(run)
+        if step:
+            ax.step(t, y, where="post", color=color, ls=ls, lw=lw, zorder=zorder)
+        else:
+            ax.plot(t, y, color=color, ls=ls, lw=lw, zorder=zorder)
+        legend.add(label, Line2D([], [], color=color, ls=ls, lw=max(lw, 1.2)))
+
+    def run_keys(self, legend: _Legend) -> None:
+        """With several runs: which line style is which run."""
+        if self.n_runs > 1:
+            for i, run in enumerate(self.runs):
+                legend.add(f"{run.label} ({_RUN_LS_NAMES[i % len(_RUN_LS_NAMES)]})",
+                           Line2D([], [], color="black", ls=self.ls(i), lw=1.3))
+
+
+def _device_lw(k: int) -> float:
+    """Later devices are drawn thinner on top of earlier ones, so that coinciding curves stay visible."""
+    return max(0.9, 2.2 - 0.6 * k)
 
 
 # ----------------------------------------------------------------------------------------------- panels
 
 
+@dataclass(slots=True)
+class _Panel:
+    key: str
+    title: str
+    legend: _Legend = field(default_factory=_Legend)
+    ylim: tuple[float, float] | None = None
+
+
 def _draw_frequency(
-    ax: Axes, runs: Sequence[_Run], style: _Style, band_hz: tuple[float, float], uf2_hz: float
+    ax: Axes, panel: _Panel, runs: Sequence[_Run], style: _Style, band_hz: tuple[float, float], uf2_hz: float
 ) -> bool:
-    drawn = False
+    values: list[np.ndarray] = []
     for i, run in enumerate(runs):
-        for prefix, kind in (("grid/gfm/", "GFM"), ("grid/diesel/", "diesel"), ("grid/bus/", "bus")):
-            for name, msgs in sorted(run.named(prefix).items()):
-                t, f = _series(msgs, "f_hz")
-                if np.isnan(f).all():
-                    continue
-                ax.plot(
-                    t, f, color=style.color(i, f"{kind} {name}"), lw=1.2, label=style.label(run, kind, name)
-                )
-                drawn = True
-    if drawn:
-        lo, hi = band_hz
-        ax.axhspan(lo, hi, color="#2ca02c", alpha=0.15, lw=0, label=f"safe band {lo:g}–{hi:g} Hz")
-        ax.axhline(uf2_hz, color="black", ls="--", lw=1.0, label=f"UF2 trip {uf2_hz:g} Hz (IEEE 1547)")
-        ax.set_ylabel("frequency (Hz)")
-    return drawn
+        for prefix, family in (("grid/gfm/", "GFM"), ("grid/diesel/", "diesel"), ("grid/bus/", "bus")):
+            series = [(n, *_series(m, "f_hz")) for n, m in sorted(run.named(prefix).items())]
+            series = [(n, t, f) for n, t, f in series if not np.isnan(f).all()]
+            names = ", ".join(n for n, _, _ in series)
+            for _, t, f in series:  # buses (measured, spiky at switching) thin and beneath the sources
+                style.plot(ax, panel.legend, i, t, f, color=_FAMILY_COLORS[family], label=f"{family} {names}",
+                           lw=0.9 if family == "bus" else 1.4, zorder=1.5 if family == "bus" else 2.0)
+                values.append(f[np.isfinite(f)])
+    if not values:
+        return False
+    lo, hi = band_hz
+    ax.axhspan(lo, hi, color="#2ca02c", alpha=0.15, lw=0, zorder=0)
+    panel.legend.add(f"safe band {lo:g}–{hi:g} Hz", Patch(color="#2ca02c", alpha=0.15, lw=0))
+    data = np.concatenate(values)
+    d_lo, d_hi = (float(data.min()), float(data.max())) if data.size else (lo, hi)
+    y0, y1 = min(d_lo, lo), max(d_hi, hi)
+    span = y1 - y0
+    if uf2_hz >= y0 - 0.35 * span:  # near the data: part of the axis
+        y0 = min(y0, uf2_hz)
+        ax.axhline(uf2_hz, color="black", ls="--", lw=1.0)
+        panel.legend.add(f"UF2 trip {uf2_hz:g} Hz (IEEE 1547)", Line2D([], [], color="black", ls="--", lw=1.0))
+    else:
+        ax.text(0.995, 0.02, f"UF2 trip {uf2_hz:g} Hz (IEEE 1547): off-scale, {d_lo - uf2_hz:.2f} Hz below "
+                f"the lowest frequency", transform=ax.transAxes, ha="right", va="bottom", fontsize="x-small",
+                color="black", bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1.5})
+    pad = 0.08 * (y1 - y0)
+    panel.ylim = (y0 - pad, y1 + pad)
+    ax.set_ylim(*panel.ylim)
+    ax.set_ylabel("frequency (Hz)")
+    return True
 
 
-_QUANTITY_LS = {"P": "-", "P* secondary": ":", "P* DAC": "-.", "P* applied": "--"}
-
-
-def _draw_gfm(ax: Axes, runs: Sequence[_Run], style: _Style) -> bool:
+def _draw_gfm(ax: Axes, panel: _Panel, runs: Sequence[_Run], style: _Style) -> bool:
     drawn = False
     for i, run in enumerate(runs):
         meas, secondary, dac = run.named("grid/gfm/"), run.named("secondary/pset/"), run.dac_outputs()
         for name in sorted(set(meas) | set(secondary) | set(dac)):
-            color = style.color(i, f"GFM {name}")
+            k, color = style.device(f"GFM {name}")
             if name in meas:
                 t, p = _series(meas[name], "p_pu")
-                ax.plot(
-                    t, p, color=color, ls=_QUANTITY_LS["P"], lw=1.4, label=style.label(run, name, "P output")
-                )
+                style.plot(ax, panel.legend, i, t, p, color=color, lw=_device_lw(k), label=f"{name} P output")
                 drawn = True
             if name in secondary:
                 t, p = _series(secondary[name], "p_pu")
-                ax.step(t, p, where="post", color=color, ls=_QUANTITY_LS["P* secondary"], lw=1.4,
-                        label=style.label(run, name, "P* from secondary"))  # fmt: skip
+                style.plot(ax, panel.legend, i, t, p, color=_mix(color, "white", 0.5), lw=1.2, step=True,
+                           label=f"{name} P* from secondary")
                 drawn = True
             if name in dac:
                 t, p = _series(dac[name], "p_pu")
-                ax.step(t, p, where="post", color=color, ls=_QUANTITY_LS["P* DAC"], lw=1.2,
-                        label=style.label(run, name, "P_set from DAC"))  # fmt: skip
+                acted = run.dac_enabled(f"dac-{name}") is not False
+                style.plot(ax, panel.legend, i, t, p, color=_mix(color, "black", 0.45), lw=1.0, step=True,
+                           label=f"{name} P_set from DAC" if acted else f"{name} P_set, DAC off (= P*)")
                 drawn = True
             elif name in meas:
                 t, p = _series(meas[name], "pset_pu")
                 if not np.isnan(p).all():
-                    ax.plot(t, p, color=color, ls=_QUANTITY_LS["P* applied"], lw=1.0,
-                            label=style.label(run, name, "P_set applied"))  # fmt: skip
+                    style.plot(ax, panel.legend, i, t, p, color=_mix(color, "black", 0.45), lw=1.0,
+                               label=f"{name} P_set applied")
     if drawn:
-        ax.set_ylabel("active power (pu of rating)")
+        ax.set_ylabel("GFM active power (pu of rating)")
     return drawn
 
 
@@ -270,7 +390,7 @@ def _event_time(m: LogMessage, data: Any = None) -> float:
     return float(t) if isinstance(t, int | float) else m.log_time_ns / 1e9
 
 
-def _draw_gfl(ax: Axes, runs: Sequence[_Run], style: _Style) -> bool:
+def _draw_gfl(ax: Axes, panel: _Panel, runs: Sequence[_Run], style: _Style) -> bool:
     """Per-GFL output; in kW with the total when every GFL channel carries its rating, else in pu."""
     ratings = [{n: run.rating_kva(f"grid/gfl/{n}") for n in run.named("grid/gfl/")} for run in runs]
     in_kw = any(ratings) and all(r is not None for rs in ratings for r in rs.values())
@@ -280,33 +400,33 @@ def _draw_gfl(ax: Axes, runs: Sequence[_Run], style: _Style) -> bool:
         for name, msgs in sorted(run.named("grid/gfl/").items()):
             t, p = _series(msgs, "p_pu")
             gfl[name] = (t, p * (ratings[i][name] or 1.0) if in_kw else p)
-            ax.plot(
-                *gfl[name], color=style.color(i, f"GFL {name}"), lw=1.2, label=style.label(run, "GFL", name)
-            )
+            k, color = style.device(f"GFL {name}")
+            style.plot(ax, panel.legend, i, *gfl[name], color=color, lw=_device_lw(k), label=f"GFL {name}")
             drawn = True
         if in_kw and len(gfl) > 1:
             t_all = np.unique(np.concatenate([t for t, _ in gfl.values()]))
             total = sum(np.interp(t_all, t, p) for t, p in gfl.values())
-            ax.plot(
-                t_all, total, color=style.color(i, "GFL total"), lw=2.0, label=style.label(run, "GFL total")
-            )
+            style.plot(ax, panel.legend, i, t_all, np.asarray(total), color="black", lw=1.6, label="GFL total")
         label = style.label(run, "trip (IEEE 1547)")
         for device, t_trip in _trip_times(run):
             if device in gfl:
                 t, p = gfl[device]
                 y = float(np.interp(t_trip, t, p)) if len(t) else 0.0
-                ax.plot([t_trip], [y], marker="X", ms=9, ls="none", mec="black",
-                        color=style.color(i, f"GFL {device}"), label=label)  # fmt: skip
+                color = style.device(f"GFL {device}")[1]
+                ax.plot([t_trip], [y], marker="X" if i == 0 else "P", ms=9, ls="none", mec="black", color=color,
+                        zorder=4)
+                panel.legend.add(label, Line2D([], [], marker="X" if i == 0 else "P", ms=8, ls="none",
+                                               mec="black", color="white"))
             else:
-                ax.axvline(t_trip, color="black", ls=(0, (2, 2)), lw=0.9, label=label)
-            label = "_nolegend_"
+                ax.axvline(t_trip, color="black", ls=style.ls(i), lw=0.9)
+                panel.legend.add(label, Line2D([], [], color="black", ls=style.ls(i), lw=0.9))
             drawn = True
     if drawn:
         ax.set_ylabel("GFL active power (kW)" if in_kw else "GFL active power (pu of rating)")
     return drawn
 
 
-def _draw_attack(ax: Axes, runs: Sequence[_Run], style: _Style) -> bool:
+def _draw_attack(ax: Axes, panel: _Panel, runs: Sequence[_Run], style: _Style) -> bool:
     drawn = False
     for i, run in enumerate(runs):
         records = run.topics.get("attacker/record", [])
@@ -323,13 +443,10 @@ def _draw_attack(ax: Axes, runs: Sequence[_Run], style: _Style) -> bool:
                 original = _series(secondary.get(name, []), "p_pu")
                 pairs.append((name, original, _series(msgs, "p_pu")))
         for name, (t0, y0), (t1, y1) in pairs:
-            color = style.color(i, f"GFM {name}")
-            ax.step(
-                t0, y0, where="post", color=color, ls="-", lw=1.4, label=style.label(run, name, "original P*")
-            )
-            ax.step(
-                t1, y1, where="post", color=color, ls="--", lw=1.4, label=style.label(run, name, "forged P*")
-            )
+            _, color = style.device(f"GFM {name}")
+            style.plot(ax, panel.legend, i, t0, y0, color=_mix(color, "white", 0.5), lw=2.4, step=True,
+                       label=f"{name} original P*")
+            style.plot(ax, panel.legend, i, t1, y1, color=color, lw=1.2, step=True, label=f"{name} forged P*")
             drawn = True
     if drawn:
         ax.set_ylabel("set-point (pu of rating)")
@@ -343,10 +460,181 @@ _PANELS = {
     "attack": "Set-points under attack: original vs forged",
 }
 
+_UNITS = {"_hz": "Hz", "_pu": "pu", "_kw": "kW", "_kvar": "kvar", "_kva": "kVA", "_s": "s", "_rad": "rad",
+          "_v": "V", "_a": "A", "_deg": "°"}
+
+
+def _unit_of(name: str) -> str:
+    for suffix, unit in _UNITS.items():
+        if name.endswith(suffix):
+            return unit
+    return ""
+
+
+def _numeric(prop: Mapping[str, Any]) -> bool:
+    kinds = [prop.get("type")] + [a.get("type") for a in prop.get("anyOf", []) if isinstance(a, dict)]
+    return any(k in ("number", "integer") for k in kinds)
+
+
+@dataclass(slots=True)
+class _Quantity:
+    """A generic panel: one quantity (a Scalar topic name, or a field of a schema) over its channels."""
+
+    title: str
+    unit: str
+    lines: list[tuple[str, str, str]] = field(default_factory=list)  # (label, topic, field) per run's topics
+
+
+def _quantities(runs: Sequence[_Run]) -> dict[str, _Quantity]:
+    """The generic panels of logs without the paper's channels, from the channels' JSON schemas."""
+    out: dict[str, _Quantity] = {}
+    for run in runs:
+        for topic in sorted(run.topics):
+            name, props = run.schemas.get(topic, ("", {}))
+            fields = {f: p for f, p in (props.get("properties") or {}).items()
+                      if isinstance(p, dict) and _numeric(p) and not f.endswith("_ns")}
+            federate, _, leaf = topic.rpartition("/")
+            if len(fields) == 1:  # a one-value channel: the topic names the quantity (area1/f_hz)
+                (fname,) = fields
+                desc = str(props.get("description") or "")
+                what, _, unit = desc.rpartition(",")
+                q = out.setdefault(leaf, _Quantity((what or desc or leaf).strip(), unit.strip() or _unit_of(leaf)))
+                line = (federate or leaf, topic, fname)
+            else:
+                for fname, p in fields.items():
+                    key = f"{name}.{fname}"
+                    desc = str(p.get("description") or "")
+                    q = out.setdefault(key, _Quantity(f"{name}: {p.get('title') or fname}",
+                                                      _unit_of(fname) or desc.rpartition(",")[2].strip()))
+                    if (topic, topic, fname) not in q.lines:
+                        q.lines.append((topic, topic, fname))
+                continue
+            if line not in q.lines:
+                q.lines.append(line)
+    hz_first = sorted(out.items(), key=lambda kv: kv[1].unit != "Hz")  # frequency on top, as in the paper
+    return dict(hz_first[:_MAX_GENERIC_PANELS])
+
+
+def _draw_quantity(ax: Axes, panel: _Panel, q: _Quantity, runs: Sequence[_Run], style: _Style) -> bool:
+    drawn = False
+    for i, run in enumerate(runs):
+        for label, topic, fname in q.lines:
+            msgs = run.topics.get(topic)
+            if not msgs:
+                continue
+            t, y = _series(msgs, fname)
+            if np.isnan(y).all():
+                continue
+            k, color = style.device(label)
+            style.plot(ax, panel.legend, i, t, y, color=color, lw=_device_lw(k), label=label)
+            drawn = True
+    if drawn:
+        ax.set_ylabel(f"{q.title} ({q.unit})" if q.unit else q.title)
+    return drawn
+
+
+# ----------------------------------------------------------------------------------------------- events
+
+
+@dataclass(frozen=True, slots=True)
+class _Event:
+    t_s: float
+    label: str
+    end_s: float | None = None  # a window, shaded, when set
+
+
+def _duration_s(value: Any) -> float | None:
+    from federates.engine.timing import SECOND, parse_duration
+
+    try:
+        return parse_duration(value) / SECOND
+    except (TypeError, ValueError):
+        return None
+
+
+def _scenario_events(run: _Run) -> list[_Event]:
+    """The recorded scenario's scheduled events (one per instant, by its notes) and attack windows."""
+    at: dict[float, list[str]] = {}
+    notes: dict[float, list[str]] = {}
+    for _, params in run.federates("grid"):
+        for e in params.get("events") or []:
+            t = _duration_s(e.get("at")) if isinstance(e, dict) else None
+            if t is None:
+                continue
+            if e.get("note"):
+                notes.setdefault(t, []).append(str(e["note"]).split(" - ")[0].strip())
+            elif "switch" in e:
+                at.setdefault(t, []).append(f"{e['switch']} {'closes' if e.get('closed') else 'opens'}")
+            elif "redispatch" in e:
+                at.setdefault(t, []).append(f"re-dispatch {e['redispatch']}")
+            else:
+                at.setdefault(t, []).append(next((f"{k} {v}" for k, v in e.items() if k != "at"), "event"))
+    events = [_Event(t, "; ".join(dict.fromkeys(notes.get(t) or at.get(t) or []))) for t in sorted({*at, *notes})]
+    for _, params in run.federates("attacker"):
+        t0, t1 = _duration_s(params.get("start")), _duration_s(params.get("end"))
+        if t0 is not None:
+            targets = ", ".join(params.get("targets") or [])
+            events.append(_Event(t0, f"attack ({params.get('mode', '?')}) on {targets}".strip(), t1))
+    return events
+
+
+def _channel_events(run: _Run) -> list[_Event]:
+    """Events recorded on ``*/events/*`` channels other than trips and the collapse (drawn on their own)."""
+    out = []
+    for topic, msgs in run.topics.items():
+        if "/events/" not in topic or topic.endswith(("/events/trip", "/events/collapse")):
+            continue
+        for m in msgs:
+            d = m.data if isinstance(m.data, dict) else {}
+            label = d.get("note") or d.get("description") or d.get("kind") or topic.rsplit("/", 1)[-1]
+            out.append(_Event(_event_time(m), str(label)))
+    return out
+
+
+def _events(runs: Sequence[_Run]) -> list[_Event]:
+    scheduled = [e for run in runs for e in _scenario_events(run)]
+    instants = {round(e.t_s, 3) for e in scheduled}
+    recorded = [e for run in runs for e in _channel_events(run) if round(e.t_s, 3) not in instants]
+    return sorted(dict.fromkeys(scheduled + recorded), key=lambda e: (e.t_s, e.label))
+
+
+def _draw_events(kept: Sequence[tuple[_Panel, Axes]], runs: Sequence[_Run], style: _Style) -> tuple[str, ...]:
+    top = kept[0][1]
+    labels = []
+    for e in _events(runs):
+        for _, ax in kept:
+            if e.end_s is not None:
+                ax.axvspan(e.t_s, e.end_s, color="#e74c3c", alpha=0.07, lw=0, zorder=0)
+            ax.axvline(e.t_s, color=_EVENT_COLOR, ls=":", lw=0.9, zorder=1)
+        text = e.label + (f" ({e.t_s:g}–{e.end_s:g} s)" if e.end_s is not None else f" ({e.t_s:g} s)")
+        top.text(e.t_s, 0.97, " " + text, transform=blended_transform_factory(top.transData, top.transAxes),
+                 rotation=90, ha="left", va="top", fontsize="x-small", color="#333333", zorder=5,
+                 bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.7, "pad": 0.5})
+        labels.append(text)
+    for i, run in enumerate(runs):
+        for m in run.topics.get("grid/events/collapse", []):
+            for k, (panel, ax) in enumerate(kept):
+                ax.axvline(_event_time(m), color=_COLLAPSE_COLOR, ls=style.ls(i), lw=1.6, zorder=3)
+                if k == 0:
+                    panel.legend.add(style.label(run, "collapse"),
+                                     Line2D([], [], color=_COLLAPSE_COLOR, ls=style.ls(i), lw=1.6))
+    return tuple(labels)
+
+
+# ----------------------------------------------------------------------------------------------- figure
+
+
+def _format_of(out: Path) -> str:
+    fmt = out.suffix.lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise PlotError(f"{out}: cannot write {out.suffix or 'a file without a suffix'}; name the figure "
+                        f"{' or '.join('.' + f for f in FORMATS)}")
+    return fmt
+
 
 def _draw_runs(
     runs: Sequence[_Run],
-    out_png: PathLike,
+    out_file: PathLike,
     *,
     band_hz: tuple[float, float],
     uf2_hz: float,
@@ -355,20 +643,36 @@ def _draw_runs(
     lo, hi = band_hz
     if not lo < hi:
         raise PlotError(f"band_hz must be (low, high) with low < high, got {band_hz!r}")
-    out = Path(out_png)
-    style = _Style(len(runs))
-    fig = Figure(figsize=(10.0, 2.8 * len(_PANELS)), dpi=_DPI, layout="constrained")
+    out = Path(out_file)
+    fmt = _format_of(out)
+    style = _Style(runs)
+    paper = any(_plottable(t) and not t.startswith("grid/events/") for run in runs for t in run.topics)
+    quantities = {} if paper else _quantities(runs)
+    panels = ([_Panel(k, v) for k, v in _PANELS.items()] if paper
+              else [_Panel(k, q.title[:1].upper() + q.title[1:]) for k, q in quantities.items()])
+    if not panels:
+        found = sorted({t for run in runs for t in run.topics}) or ["none"]
+        raise PlotError(
+            f"nothing to plot in {', '.join(r.label for r in runs)}: no numeric channel; expected grid/gfm/*, "
+            f"grid/gfl/*, grid/diesel/*, grid/bus/*, secondary/pset/*, dac-*/pset, attacker/* or channels "
+            f"with numeric fields; channels with messages: {', '.join(found)}"
+        )
+    fig = Figure(figsize=(10.0, 2.8 * len(panels)), dpi=_DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(len(_PANELS), 1, sharex=True, squeeze=False)[:, 0]
-    drawers = {
-        "frequency": lambda ax: _draw_frequency(ax, runs, style, band_hz, uf2_hz),
-        "gfm": lambda ax: _draw_gfm(ax, runs, style),
-        "gfl": lambda ax: _draw_gfl(ax, runs, style),
-        "attack": lambda ax: _draw_attack(ax, runs, style),
-    }
-    kept: list[tuple[str, Axes]] = []
-    for (panel, draw), ax in zip(drawers.items(), axes, strict=True):
-        if draw(ax):
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    kept: list[tuple[_Panel, Axes]] = []
+    for panel, ax in zip(panels, axes, strict=True):
+        if panel.key == "frequency":
+            drawn = _draw_frequency(ax, panel, runs, style, band_hz, uf2_hz)
+        elif panel.key == "gfm":
+            drawn = _draw_gfm(ax, panel, runs, style)
+        elif panel.key == "gfl":
+            drawn = _draw_gfl(ax, panel, runs, style)
+        elif panel.key == "attack":
+            drawn = _draw_attack(ax, panel, runs, style)
+        else:
+            drawn = _draw_quantity(ax, panel, quantities[panel.key], runs, style)
+        if drawn:
             kept.append((panel, ax))
         else:
             fig.delaxes(ax)
@@ -376,23 +680,23 @@ def _draw_runs(
         found = sorted({t for run in runs for t in run.topics}) or ["none"]
         raise PlotError(
             f"nothing to plot in {', '.join(r.label for r in runs)}: expected grid/gfm/*, grid/gfl/*, "
-            f"grid/diesel/*, grid/bus/*, secondary/pset/*, dac-*/pset or attacker/* channels; "
-            f"plottable channels with messages: {', '.join(found)}"
+            f"grid/diesel/*, grid/bus/*, secondary/pset/*, dac-*/pset, attacker/* or channels with numeric "
+            f"fields; channels with messages: {', '.join(found)}"
         )
-    for i, run in enumerate(runs):
-        for m in run.topics.get("grid/events/collapse", []):
-            for k, (_, ax) in enumerate(kept):
-                label = style.label(run, "collapse") if k == 0 else "_nolegend_"
-                color = "black" if len(runs) == 1 else _RUN_BASES[i % len(_RUN_BASES)]
-                ax.axvline(_event_time(m), color=color, ls=":", lw=1.5, label=label)
+    events = _draw_events(kept, runs, style)
     grid = GridSpec(len(kept), 1, figure=fig)  # close the gaps left by dropped panels
     for k, (_, ax) in enumerate(kept):
         ax.set_subplotspec(grid[k])
-    fig.set_size_inches(10.0, 1.2 + 2.6 * len(kept))
-    for letter, (panel, ax) in zip("abcd", kept, strict=False):
-        ax.set_title(f"({letter}) {_PANELS[panel]}", loc="left", fontsize="medium")
+    fig.set_size_inches(10.5, 1.2 + 2.6 * len(kept))
+    for letter, (panel, ax) in zip("abcdefgh", kept, strict=False):
+        ax.set_title(f"({letter}) {panel.title}", loc="left", fontsize="medium")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+        style.run_keys(panel.legend)
+        ax.legend(list(panel.legend.handles.values()), list(panel.legend.handles), loc="upper left",
+                  bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+    t_end = max((m.log_time_ns for run in runs for msgs in run.topics.values() for m in msgs[-1:]), default=0)
+    if t_end > 0:
+        kept[-1][1].set_xlim(0.0, t_end / 1e9)
     kept[-1][1].tick_params(labelbottom=True)  # sharex hid it if the bottom panel was dropped
     kept[-1][1].set_xlabel("simulated time (s)")
     heading = title or " vs ".join(r.label for r in runs)
@@ -401,14 +705,16 @@ def _draw_runs(
         heading += f"  [recording incomplete: {', '.join(incomplete)}]"
     fig.suptitle(heading)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, format="png")
+    fig.savefig(out, format=fmt)
     return PlotResult(
         out,
         len(fig.axes),
-        tuple(p for p, _ in kept),
+        tuple(p.key for p, _ in kept),
         tuple(r.label for r in runs),
         heading,
-        tuple(_legend_texts(ax) for _, ax in kept),
+        tuple(tuple(p.legend.handles) for p, _ in kept),
+        events,
+        tuple(tuple(float(v) for v in ax.get_ylim()) for _, ax in kept),  # type: ignore[misc]
     )
 
 
@@ -422,14 +728,15 @@ def _legend_texts(ax: Axes) -> tuple[str, ...]:
 
 def plot_run(
     path_or_paths: PathLike | Iterable[PathLike],
-    out_png: PathLike,
+    out_file: PathLike,
     *,
     band_hz: tuple[float, float] = DEFAULT_BAND_HZ,
     uf2_hz: float = UF2_HZ,
     title: str | None = None,
     labels: Sequence[str] | None = None,
 ) -> PlotResult:
-    """Draw the run figure of one log, or overlay several logs (labelled by file name or ``labels``)."""
+    """Draw the run figure of one log, or overlay several logs (labelled by file name or ``labels``), into
+    ``out_file`` (.png, .svg or .pdf)."""
     paths = (
         [Path(path_or_paths)]
         if isinstance(path_or_paths, str | os.PathLike)
@@ -437,32 +744,35 @@ def plot_run(
     )
     if not paths:
         raise PlotError("plot_run needs at least one .mcap log")
+    _format_of(Path(out_file))
     if labels is None:
         names = [p.stem if p.stem != "run" else p.parent.name or p.stem for p in paths]
         labels = names if len(set(names)) == len(names) else [str(p) for p in paths]
     if len(labels) != len(paths):
         raise PlotError(f"got {len(labels)} labels for {len(paths)} logs; give one label per log")
     runs = [_load(p, label) for p, label in zip(paths, labels, strict=True)]
-    return _draw_runs(runs, out_png, band_hz=band_hz, uf2_hz=uf2_hz, title=title)
+    return _draw_runs(runs, out_file, band_hz=band_hz, uf2_hz=uf2_hz, title=title)
 
 
 def plot_compare(
-    with_dac_log: PathLike,
-    without_dac_log: PathLike,
-    out_png: PathLike,
+    first_log: PathLike,
+    second_log: PathLike,
+    out_file: PathLike,
     *,
     band_hz: tuple[float, float] = DEFAULT_BAND_HZ,
     uf2_hz: float = UF2_HZ,
     title: str | None = None,
+    labels: tuple[str, str] = ("with DAC", "without DAC"),
 ) -> PlotResult:
-    """The paper's with/without-DAC figure: both runs overlaid on the same panels."""
+    """The paper's with/without-DAC figure (or any two runs, named by ``labels``): both on the same panels,
+    the first solid, the second dashed."""
     return plot_run(
-        [with_dac_log, without_dac_log],
-        out_png,
+        [first_log, second_log],
+        out_file,
         band_hz=band_hz,
         uf2_hz=uf2_hz,
-        title=title or "With and without DAC",
-        labels=("with DAC", "without DAC"),
+        title=title or ("With and without DAC" if labels == ("with DAC", "without DAC") else " vs ".join(labels)),
+        labels=labels,
     )
 
 
@@ -541,13 +851,6 @@ def plot_sweep(
     fig.savefig(out, format=_format_of(out))
     axes = [a for a in fig.axes if a.get_visible()]
     return PlotResult(out, len(axes), ("sweep",), (), fig.get_suptitle(), tuple(_legend_texts(a) for a in axes))
-
-
-def _format_of(out: Path) -> str:
-    fmt = out.suffix.lower().lstrip(".") or "png"
-    if fmt not in ("png", "svg", "pdf"):
-        raise PlotError(f"{out}: write .png, .svg or .pdf")
-    return fmt
 
 
 def _sweep_lines(rows: list[dict[str, Any]], param: str, policies: list[str], uf2_hz: float) -> Figure:
