@@ -3,8 +3,10 @@ for the figure and CLI tests."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
+from typing import Any
 
 from federates.engine.messages import (
     AttackRecord,
@@ -42,8 +44,11 @@ def write_log(
     trips: bool = True,
     events: bool = True,
     close: bool = True,
+    scenario: dict[str, Any] | None = None,
 ) -> None:
     log = McapLog(path)
+    if scenario is not None:  # as the recorder stores it
+        log.add_metadata("scenario", {"resolved_json": json.dumps(scenario)})
     for g in ("gfm1", "gfm2"):
         log.register_model(f"grid/gfm/{g}", GfmMeasurement)
         log.register_model(f"secondary/pset/{g}", Setpoint)

@@ -340,13 +340,14 @@ def _draw_gfm(ax: Axes, panel: _Panel, runs: Sequence[_Run], style: _Style) -> b
     drawn = False
     for i, run in enumerate(runs):
         meas, secondary, dac = run.named("grid/gfm/"), run.named("secondary/pset/"), run.dac_outputs()
+        attacked = any(t.startswith("attacker/") for t in run.topics)
         for name in sorted(set(meas) | set(secondary) | set(dac)):
             k, color = style.device(f"GFM {name}")
             if name in meas:
                 t, p = _series(meas[name], "p_pu")
                 style.plot(ax, panel.legend, i, t, p, color=color, lw=_device_lw(k), label=f"{name} P output")
                 drawn = True
-            if name in secondary:
+            if name in secondary and not attacked:  # under attack, panel (d) shows P* against the forged one
                 t, p = _series(secondary[name], "p_pu")
                 style.plot(ax, panel.legend, i, t, p, color=_mix(color, "white", 0.5), lw=1.2, step=True,
                            label=f"{name} P* from secondary")

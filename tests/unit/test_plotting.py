@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 from log_helpers import PNG_MAGIC, check_png, write_log
 
-from federates.engine.messages import (
-    Setpoint,
-)
-from federates.recording.mcaplog import McapLog
+from federates.engine.messages import GfmMeasurement, Scalar
+from federates.recording.mcaplog import McapLog, schema_for
 from federates.study.plotting import PlotError, plot_compare, plot_run, plot_sweep
 
 
@@ -25,20 +25,21 @@ def test_full_run_has_four_panels(tmp_path: Path) -> None:
     assert result.runs == ("attack",)  # run.mcap is labelled by its run directory
     freq_legend, gfm_legend, gfl_legend, attack_legend = result.legends
     assert {
-        "GFM · gfm1",
-        "diesel · dg1",
-        "bus · b57",
+        "GFM gfm1, gfm2",  # one colour per source family
+        "diesel dg1",
+        "bus b57",
         "safe band 59.9–60.1 Hz",
-        "UF2 trip 56.5 Hz (IEEE 1547)",
+        "UF2 trip 56.5 Hz (IEEE 1547)",  # the dip reaches 56 Hz: the threshold is on the axis
         "collapse",
     } <= set(freq_legend)
-    assert {"gfm1 · P output", "gfm1 · P* from secondary", "gfm2 · P_set applied"} <= set(gfm_legend)
-    assert gfl_legend == ("GFL · pv1", "GFL · pv2", "trip (IEEE 1547)")
+    assert {"gfm1 P output", "gfm2 P_set applied"} <= set(gfm_legend)
+    assert "gfm1 P* from secondary" not in gfm_legend  # under attack, panel (d) has it beside the forged one
+    assert gfl_legend == ("GFL pv1", "GFL pv2", "trip (IEEE 1547)")
     assert set(attack_legend) == {
-        "gfm1 · original P*",
-        "gfm1 · forged P*",
-        "gfm2 · original P*",
-        "gfm2 · forged P*",
+        "gfm1 original P*",
+        "gfm1 forged P*",
+        "gfm2 original P*",
+        "gfm2 forged P*",
     }
 
 
@@ -48,8 +49,8 @@ def test_panels_follow_topics(tmp_path: Path) -> None:
     result = plot_run(log, tmp_path / "fig.png")
     check_png(result.path)
     assert (result.n_axes, result.panels) == (3, ("frequency", "gfm", "gfl"))
-    assert "gfm1 · P_set from DAC" in result.legends[1]
-    assert "gfm1 · P_set applied" not in result.legends[1]  # the DAC output is the applied set-point
+    assert {"gfm1 P* from secondary", "gfm1 P_set from DAC"} <= set(result.legends[1])
+    assert "gfm1 P_set applied" not in result.legends[1]  # the DAC output is the applied set-point
     assert "trip (IEEE 1547)" not in result.legends[2]  # nothing tripped with the DAC
 
 
@@ -71,8 +72,11 @@ def test_compare_overlays_both_runs(tmp_path: Path) -> None:
     assert result.n_axes == 3
     assert result.runs == ("with DAC", "without DAC")
     assert result.title == "With and without DAC"
-    freq_legend = set(result.legends[0])
-    assert {"with DAC · GFM · gfm1", "without DAC · GFM · gfm1", "without DAC · collapse"} <= freq_legend
+    freq_legend = result.legends[0]
+    # a colour per family shared by both runs, a line style per run keyed at the end of every legend
+    assert {"GFM gfm1, gfm2", "without DAC · collapse"} <= set(freq_legend)
+    assert freq_legend[-2:] == ("with DAC (solid)", "without DAC (dashed)")
+    assert all(legend[-2:] == ("with DAC (solid)", "without DAC (dashed)") for legend in result.legends)
     assert "without DAC · trip (IEEE 1547)" in result.legends[2]
     assert "with DAC · trip (IEEE 1547)" not in result.legends[2]
 
@@ -81,7 +85,7 @@ def test_gfl_panel_in_kw_with_total_when_rated(tmp_path: Path) -> None:
     log = tmp_path / "rated.mcap"
     write_log(log, dac=False, attack=False, ratings_kva={"pv1": "30", "pv2": "20.5"})
     result = plot_run(log, tmp_path / "fig.png")
-    assert result.legends[2] == ("GFL · pv1", "GFL · pv2", "GFL total", "trip (IEEE 1547)")
+    assert result.legends[2] == ("GFL pv1", "GFL pv2", "GFL total", "trip (IEEE 1547)")
 
 
 def test_gfl_panel_in_pu_unless_every_gfl_is_rated(tmp_path: Path) -> None:
@@ -107,11 +111,95 @@ def test_incomplete_recording_is_flagged(tmp_path: Path) -> None:
 def test_nothing_to_plot(tmp_path: Path) -> None:
     log = tmp_path / "toy.mcap"
     with McapLog(log) as w:
-        w.register_model("toy/value", Setpoint)
-        w.write("toy/value", 0, 0, Setpoint(p_pu=1.0))
-    with pytest.raises(PlotError, match=r"nothing to plot in toy: expected grid/gfm/\*"):
+        w.register_channel("toy/name", "Name", {"type": "object", "properties": {"name": {"type": "string"}}})
+        w.write("toy/name", 0, 0, b'{"name": "a"}')
+        w.register_model("toy/@time", Scalar)  # bookkeeping channels (@time, @msg, @security) are not data
+        w.write("toy/@time", 0, 0, Scalar(value=1.0))
+    with pytest.raises(PlotError, match=r"nothing to plot in toy: no numeric channel; expected grid/gfm/\*"):
         plot_run(log, tmp_path / "fig.png")
     assert not (tmp_path / "fig.png").exists()
+
+
+def _scalar_log(path: Path, topics: dict[str, str], *, steps: int = 200) -> None:
+    """A toy run: one Scalar channel per topic (described as "<what>, <unit>" like the toy federates')."""
+    with McapLog(path) as w:
+        for topic, desc in topics.items():
+            w.register_channel(topic, "Scalar", {**schema_for(Scalar), "description": desc})
+        for k in range(steps):
+            for j, topic in enumerate(topics):
+                w.write(topic, k * 10_000_000, k, Scalar(value=60.0 - 0.1 * j * math.sin(k / 20)))
+
+
+def test_generic_panels_from_the_schemas(tmp_path: Path) -> None:
+    log = tmp_path / "two_area" / "run.mcap"
+    log.parent.mkdir()
+    _scalar_log(log, {"area1/p_tie_pu": "tie export, pu", "area1/f_hz": "area frequency, Hz",
+                      "area2/f_hz": "area frequency, Hz", "area2/p_tie_pu": "tie export, pu"})
+    result = plot_run(log, tmp_path / "fig.png")
+    check_png(result.path)
+    assert result.panels == ("f_hz", "p_tie_pu")  # one per quantity, frequency first
+    assert result.legends == (("area1", "area2"), ("area1", "area2"))
+    both = plot_run([log, log], tmp_path / "both.png", labels=["a", "b"])
+    assert both.legends[0] == ("area1", "area2", "a (solid)", "b (dashed)")
+
+
+def test_frequency_axis_zooms_to_the_band_and_the_data(tmp_path: Path) -> None:
+    log = tmp_path / "small.mcap"
+    with McapLog(log) as w:
+        w.register_model("grid/gfm/g1", GfmMeasurement)
+        for k in range(500):
+            f = 60.0 + 0.15 * math.sin(k / 50)  # 59.85-60.15 Hz: the UF2 line would flatten it
+            w.write("grid/gfm/g1", k * 10_000_000, k, GfmMeasurement(
+                f_hz=f, p_pu=0.5, q_pu=0.0, s_pu=0.5, v_pu=1.0, pset_pu=0.5))
+    result = plot_run(log, tmp_path / "fig.png", band_hz=(59.9, 60.1))
+    lo, hi = result.ylims[0]
+    assert 59.8 < lo < 59.85 and 60.15 < hi < 60.2
+    assert "UF2 trip 56.5 Hz (IEEE 1547)" not in result.legends[0]  # off-scale: written on the panel instead
+    deep = tmp_path / "deep.mcap"
+    write_log(deep, dac=False, attack=False)  # dips to 56.5 Hz: the threshold is part of the axis
+    assert plot_run(deep, tmp_path / "deep.png").ylims[0][0] < 56.5
+
+
+@pytest.mark.parametrize(("enabled", "label"), [(True, "gfm1 P_set from DAC"),
+                                                (False, "gfm1 P_set, DAC off (= P*)")])
+def test_dac_set_point_label_follows_the_recorded_scenario(tmp_path: Path, enabled: bool, label: str) -> None:
+    log = tmp_path / "run.mcap"
+    write_log(log, dac=True, attack=True, scenario=_SCENARIO(enabled))
+    result = plot_run(log, tmp_path / "fig.png")
+    other = "gfm1 P_set, DAC off (= P*)" if enabled else "gfm1 P_set from DAC"
+    assert label in result.legends[1] and other not in result.legends[1]
+    assert result.events == ("islanding (1 s)", "attack (bias) on gfm1 (5–15 s)", "Sw7 closes (12 s)")
+
+
+def _SCENARIO(dac_enabled: bool) -> dict[str, Any]:  # noqa: N802
+    return {"name": "synthetic", "federates": {
+        "grid": {"kind": "grid", "params": {"events": [
+            {"at": "1s", "switch": "Sw4", "closed": False, "note": "islanding - the microgrids lose a block"},
+            {"at": "12s", "switch": "Sw7", "closed": True}]}},
+        "attacker": {"kind": "attacker", "params": {"targets": ["gfm1"], "mode": "bias", "start": "5s",
+                                                    "end": "15s"}},
+        "dac-gfm1": {"kind": "dac", "params": {"gfm": "gfm1", "enabled": dac_enabled}},
+        "dac-gfm2": {"kind": "dac", "params": {"gfm": "gfm2", "enabled": dac_enabled}},
+    }}
+
+
+@pytest.mark.parametrize(("suffix", "magic"), [(".svg", b"<?xml"), (".pdf", b"%PDF-"), (".png", PNG_MAGIC)])
+def test_format_follows_the_suffix(tmp_path: Path, suffix: str, magic: bytes) -> None:
+    log = tmp_path / "run.mcap"
+    write_log(log, attack=False)
+    result = plot_run(log, tmp_path / f"fig{suffix}")
+    assert result.path.read_bytes().lstrip()[: len(magic)] == magic
+    if suffix == ".svg":
+        assert b"<path" in result.path.read_bytes()  # curves as vector paths, not an embedded raster
+        assert b"<image" not in result.path.read_bytes()
+
+
+def test_unknown_suffix_is_refused_before_drawing(tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    write_log(log, attack=False)
+    with pytest.raises(PlotError, match=r"fig\.jpg: cannot write \.jpg; name the figure \.png or \.svg or \.pdf"):
+        plot_run(log, tmp_path / "fig.jpg")
+    assert not (tmp_path / "fig.jpg").exists()
 
 
 def test_bad_band(tmp_path: Path) -> None:
