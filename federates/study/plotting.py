@@ -855,9 +855,17 @@ def plot_sweep(
 
 
 def _sweep_lines(rows: list[dict[str, Any]], param: str, policies: list[str], uf2_hz: float) -> Figure:
-    fig = Figure(figsize=(7.5, 6.0), dpi=_DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax_n, ax_v = fig.subplots(2, 1, sharex=True)
+    below = [r["uf2_violation_s"] for r in rows if math.isfinite(r["uf2_violation_s"])]
+    if not any(v > 0 for v in below):  # nothing below UF2 anywhere: a panel of zeros would say nothing
+        fig = Figure(figsize=(7.5, 3.8), dpi=_DPI, layout="constrained")
+        FigureCanvasAgg(fig)
+        ax_n = fig.subplots(1, 1)
+        ax_v = None
+    else:
+        fig = Figure(figsize=(7.5, 6.0), dpi=_DPI, layout="constrained")
+        FigureCanvasAgg(fig)
+        ax_n, ax_v = fig.subplots(2, 1, sharex=True)
+    axes = [a for a in (ax_n, ax_v) if a is not None]
     for pol in policies:
         label, color, marker, ls = _POLICY_STYLE[pol]
         pts = sorted((r[param], r["nadir_hz"], r["uf2_violation_s"], r["outcome"]) for r in rows if r["policy"] == pol)
@@ -866,24 +874,31 @@ def _sweep_lines(rows: list[dict[str, Any]], param: str, policies: list[str], uf
         collapsed = np.array([p[3] == "collapse" for p in pts])
         tripped = np.array([p[3] == "gfl_trip" for p in pts])
         ax_n.plot(x, nadir, color=color, marker=marker, ms=5, lw=1.5, ls=ls, label=label)
-        ax_v.plot(x, viol, color=color, marker=marker, ms=5, lw=1.5, ls=ls, label=label)
+        if ax_v is not None:
+            ax_v.plot(x, viol, color=color, marker=marker, ms=5, lw=1.5, ls=ls, label=label)
+        pairs = [(a, y) for a, y in ((ax_n, nadir), (ax_v, viol)) if a is not None]
         if tripped.any():
-            for ax, y in ((ax_n, nadir), (ax_v, viol)):
+            for ax, y in pairs:
                 ax.plot(x[tripped], y[tripped], ls="none", marker="o", ms=11, mfc="none", mec=color, mew=1.8,
                         label=f"{label}: GFLs trip")
         if collapsed.any():
-            for ax, y in ((ax_n, nadir), (ax_v, viol)):
+            for ax, y in pairs:
                 ax.plot(x[collapsed], y[collapsed], ls="none", marker="X", ms=11, color=color, mec="black",
                         label=f"{label}: collapsed")
     lo = min((r["nadir_hz"] for r in rows if math.isfinite(r["nadir_hz"])), default=uf2_hz)
     if lo - uf2_hz < 1.0:  # the trip threshold is near the data: draw it, else it would flatten the curves
         ax_n.axhline(uf2_hz, color="black", lw=0.8, ls="--", label=f"UF2 {uf2_hz:g} Hz")
+    else:
+        ax_n.set_title(f"UF2 trip {uf2_hz:g} Hz off-scale: {lo - uf2_hz:.2f} Hz below the lowest nadir"
+                       + ("; no point spends time below it" if ax_v is None else ""), loc="left",
+                       fontsize="small")
     ax_n.set_ylabel("frequency nadir (Hz)")
-    ax_v.set_ylabel(f"time below {uf2_hz:g} Hz (s)")
-    ax_v.set_xlabel(param.replace("_kva", " (kVA)"))
-    ax_v.set_ylim(bottom=0.0, top=max(0.2, 1.1 * max((r["uf2_violation_s"] for r in rows
-                                                      if math.isfinite(r["uf2_violation_s"])), default=0.0)))
-    for ax in (ax_n, ax_v):
+    ax_n.ticklabel_format(axis="y", useOffset=False)  # absolute Hz, not an offset the reader must add back
+    if ax_v is not None:
+        ax_v.set_ylabel(f"time below {uf2_hz:g} Hz (s)")
+        ax_v.set_ylim(bottom=0.0, top=1.1 * max(below))
+    axes[-1].set_xlabel(param.replace("_kva", " (kVA)"))
+    for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
     return fig

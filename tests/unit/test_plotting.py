@@ -235,6 +235,16 @@ def test_sweep_one_parameter(tmp_path: Path) -> None:
     assert "UF2 56.5 Hz" in nadir_legend  # the threshold lies within 1 Hz of the data: drawn
 
 
+def test_sweep_without_time_below_uf2_draws_the_nadir_alone(tmp_path: Path) -> None:
+    csv_path = tmp_path / "sweep.csv"
+    rows = [f"{r},{pol},true,ok,{58.77 - r * 1e-4 - (0.002 if pol == 'nodac' else 0):.4f},0.0,false"
+            for r in range(55, 90, 5) for pol in ("dac", "nodac")]
+    csv_path.write_text("\n".join([HEADER, *rows]) + "\n")
+    result = plot_sweep(csv_path, tmp_path / "sweep.png")
+    assert result.n_axes == 1  # no panel of zeros for the time below UF2
+    assert result.legends == (("with DAC", "without DAC"),)
+
+
 def test_sweep_two_parameters_draws_outcome_maps_and_margins(tmp_path: Path) -> None:
     csv_path = tmp_path / "sweep.csv"
     lines = [HEADER.replace("rating_kva,", "rating_kva,alpha,")]
