@@ -13,18 +13,88 @@ from pathlib import Path
 from typing import Annotated, Any, ParamSpec, TypeVar, cast
 
 import typer
+from typer.core import TyperArgument, TyperCommand, TyperGroup, TyperOption
 
 P = ParamSpec("P")
 R = TypeVar("R")
 
+_METAVARS = {"int": "N", "float": "X", "Path": "PATH", "str": "TEXT", "list[str]": "TEXT", "list[Path]": "PATH"}
+
+
+def _plain_help(params: list[Any]) -> None:
+    """Help without type labels: a flag shows none, an option a METAVAR (its help says what it takes), an
+    argument its NAME in capitals (also in the usage line)."""
+    for p in params:
+        if isinstance(p, TyperArgument):
+            name = (p.metavar or p.name or "ARG").upper()
+            p.metavar = name
+            usage = name if p.required else f"[{name}]"
+            setattr(p, "display_type_rich", lambda ctx: None)
+            setattr(p, "_usage_display_name", lambda usage=usage, many=p.nargs != 1: usage + ("..." if many else ""))
+        elif isinstance(p, TyperOption):
+            if p.is_flag or p.count:
+                p.metavar = ""
+            elif p.metavar is None:
+                p.metavar = _METAVARS.get(p.bare_type(), "VALUE")
+
+
+class _Command(TyperCommand):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        _plain_help(self.params)
+
+    def get_help_option(self, ctx: Any) -> Any:
+        option = super().get_help_option(ctx)
+        _plain_help([option])
+        return option
+
+
+class _Group(TyperGroup):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        _plain_help(self.params)
+
+    def get_help_option(self, ctx: Any) -> Any:
+        option = super().get_help_option(ctx)
+        _plain_help([option])
+        return option
+
+
 app = typer.Typer(
     name="cosim",
-    help="Deterministic co-simulation for power-grid control research: federates over eclipse-zenoh, "
-    "lockstep time, every message recorded to MCAP.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=_Group,
 )
+command = functools.partial(app.command, cls=_Command)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        typer.echo(f"cosim {version('cosim')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="print the version and exit")
+    ] = False,
+) -> None:
+    """Deterministic co-simulation for power-grid control research: federates over eclipse-zenoh, lockstep time,
+    every message recorded to MCAP.
+
+    Examples:
+
+      cosim run scenarios/black_start.yaml --compare
+
+      cosim plot runs/two_area/run.mcap -o two_area.pdf
+
+      cosim kinds dac
+    """
 
 ScenarioArg = Annotated[Path, typer.Argument(help="scenario YAML file, e.g. scenarios/black_start.yaml")]
 SetOpt = Annotated[
@@ -53,19 +123,30 @@ def _guard(fn: Callable[P, R]) -> Callable[P, R]:
     return functools.wraps(fn)(wrapper)
 
 
-@app.command()
+@command()
 def run(
     scenario: ScenarioArg,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder (default runs/<scenario>)")] = None,
     set_: SetOpt = None,
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
     no_dac: Annotated[bool, typer.Option("--no-dac", help="disable every DAC agent (set-points pass through)")] = False,
-    compare: Annotated[bool, typer.Option(help="run with and without DAC and draw both in one figure")] = False,
+    compare: Annotated[
+        bool, typer.Option("--compare", help="run with and without DAC into OUT/dac and OUT/nodac and draw both in one figure")
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
     """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
 
-    Writes run.mcap, summary.json and figures into the output folder. Exits 1 naming the federate if any fails.
+    Writes run.mcap, summary.json and figure.png into the output folder and prints the outcome (frequency range,
+    time outside the band and below UF2, trips). Exits 1 naming the federate if any fails.
+
+    Examples:
+
+      cosim run scenarios/two_area.yaml
+
+      cosim run scenarios/black_start.yaml --compare -o runs/bs
+
+      cosim run scenarios/transients.yaml --no-dac --set federates.dac-gfm1.params.alpha=20
     """
     _guard(_run)(scenario, out, set_ or [], seed, no_dac, compare, quiet)
 
@@ -112,7 +193,7 @@ def _run_scenario(
     return 0
 
 
-@app.command()
+@command()
 def federate(
     name: Annotated[str, typer.Argument(help="federate name from the scenario (or 'recorder')")],
     scenario: Annotated[Path, typer.Option(help="scenario file (YAML, or the resolved JSON of a run)")],
@@ -127,10 +208,17 @@ def federate(
     ),
     set_: SetOpt = None,
     check: Annotated[
-        bool, typer.Option(help="validate the command line and scenario, then exit 0 without joining")
+        bool, typer.Option("--check", help="validate the command line and scenario, then exit 0 without joining")
     ] = False,
 ) -> None:
-    """Start one federate alone (distributed testing: other processes may run on other hosts)."""
+    """Start one federate alone (distributed testing: other processes may run on other hosts).
+
+    Examples:
+
+      cosim federate grid --scenario scenarios/two_area.yaml --run-id r1 --check
+
+      cosim federate area1 --scenario scenarios/two_area.yaml --run-id r1 --mode client --connect tcp/10.0.0.1:7447
+    """
     _guard(_federate)(
         name, scenario, run_id, connect or [], listen or ["tcp/127.0.0.1:0"], mode, out, set_ or [], check
     )
@@ -190,21 +278,26 @@ def _resolved_file(doc: dict[str, Any]) -> Path:
     return path
 
 
-@app.command()
+@command()
 def coordinator(
     scenario: Annotated[Path, typer.Option(help="scenario file")],
     run_id: Annotated[str, typer.Option(help="run id shared by every process of the run")],
     listen: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to listen on")] = None,
     connect: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to connect to (a router)")] = None,
     mode: Annotated[str, typer.Option(help="zenoh mode: peer (default) or client")] = "peer",
-    progress: Annotated[bool, typer.Option(help="print JSON progress events on stdout")] = False,
+    progress: Annotated[bool, typer.Option("--progress", help="print JSON progress events on stdout")] = False,
     join_timeout: Annotated[float, typer.Option(help="seconds to wait for every federate to join")] = 30.0,
     set_: SetOpt = None,
     check: Annotated[
-        bool, typer.Option(help="validate the command line and scenario, then exit 0 without joining")
+        bool, typer.Option("--check", help="validate the command line and scenario, then exit 0 without joining")
     ] = False,
 ) -> None:
-    """Run the time coordinator of one run: join, plan, liveliness, termination."""
+    """Run the time coordinator of one run: join, plan, liveliness, termination.
+
+    Examples:
+
+      cosim coordinator --scenario scenarios/two_area.yaml --run-id r1 --listen tcp/0.0.0.0:7447
+    """
     _guard(_coordinator)(
         scenario,
         run_id,
@@ -263,7 +356,7 @@ def _apply_bus(sc: object, user: str) -> None:
     os.environ.update(bus_env(getattr(sc, "bus", None), user=user))
 
 
-@app.command()
+@command()
 def router(
     listen: Annotated[list[str] | None, typer.Option(help="zenoh endpoint to listen on (repeatable)")] = None,
     connect: Annotated[list[str] | None, typer.Option(help="another router to mesh with")] = None,
@@ -271,9 +364,16 @@ def router(
         Path | None, typer.Option(help="scenario whose bus: section (TLS, users, acl) the router enforces")
     ] = None,
     run_id: Annotated[str | None, typer.Option(help="run id the access control is generated for")] = None,
-    check: Annotated[bool, typer.Option(help="validate the configuration, then exit 0 without serving")] = False,
+    check: Annotated[bool, typer.Option("--check", help="validate the configuration, then exit 0 without serving")] = False,
 ) -> None:
-    """Run a zenoh router (from Python) that federates on other hosts join with --mode client --connect."""
+    """Run a zenoh router (from Python) that federates on other hosts join with --mode client --connect.
+
+    Examples:
+
+      cosim router --listen tcp/0.0.0.0:7447
+
+      cosim router --scenario scenarios/cyber_attack.yaml --run-id r1 --check
+    """
     _guard(_router)(listen or ["tcp/0.0.0.0:7447"], connect or [], scenario, run_id, check)
 
 
@@ -289,13 +389,20 @@ def _router(listen: list[str], connect: list[str], scenario: Path | None, run_id
         raise typer.Exit(code)
 
 
-@app.command()
+@command()
 def compose(
     scenario: ScenarioArg,
     run_id: Annotated[str, typer.Option(help="run id of the composed run")] = "compose",
     image: Annotated[str, typer.Option(help="image every service runs")] = "cosim:latest",
 ) -> None:
-    """Print a docker-compose.yml with a router and one service per federate of the scenario."""
+    """Print a docker-compose.yml with a router and one service per federate of the scenario.
+
+    Examples:
+
+      cosim compose scenarios/two_area.yaml > docker-compose.yml
+
+      cosim compose my/study.yaml --run-id study1 --image registry.example/cosim:0.1
+    """
     _guard(_compose)(scenario, run_id, image)
 
 
@@ -305,7 +412,7 @@ def _compose(scenario: Path, run_id: str, image: str) -> None:
     typer.echo(compose_yaml(scenario, run_id=run_id, image=image), nl=False)
 
 
-@app.command()
+@command()
 def sweep(
     scenario: ScenarioArg,
     param: Annotated[
@@ -327,7 +434,7 @@ def sweep(
     ] = None,
     set_: SetOpt = None,
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
-    resume: Annotated[bool, typer.Option(help="keep the points of an earlier sweep that finished ok")] = False,
+    resume: Annotated[bool, typer.Option("--resume", help="keep the points of an earlier sweep that finished ok")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
     """Run a scenario over a grid of parameters for each policy; write sweep.csv and sweep.png.
@@ -393,9 +500,16 @@ def _sweep(
     typer.echo("outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
 
 
-@app.command()
+@command()
 def validate(scenario: ScenarioArg, set_: SetOpt = None) -> None:
-    """Check a scenario file (and --set overrides) without running it."""
+    """Check a scenario file (and --set overrides) without running it; every problem is reported at once.
+
+    Examples:
+
+      cosim validate scenarios/black_start.yaml
+
+      cosim validate scenarios/black_start.yaml --set federates.dac-gfm2.params.q=2
+    """
     _guard(_validate)(scenario, set_ or [])
 
 
@@ -406,14 +520,35 @@ def _validate(scenario: Path, sets: list[str]) -> None:
     typer.echo(f"ok: {sc.name}: {len(sc.active())} federates, stop at {sc.stop_time / 1e9:g} s")
 
 
-@app.command()
-def kinds() -> None:
-    """List the federate kinds a scenario can use."""
+@command()
+def kinds(
+    kind: Annotated[str | None, typer.Argument(help="a kind to describe (default: list them all)")] = None,
+) -> None:
+    """List the federate kinds a scenario can use, or describe one: its parameters (type, default, unit) and
+    the inputs and outputs it declares (as configured in a shipped scenario that uses it).
+
+    Examples:
+
+      cosim kinds
+
+      cosim kinds dac
+    """
+    _guard(_kinds)(kind)
+
+
+def _kinds(kind: str | None) -> None:
     from federates.scenario.kinds import get_kind, kind_names
 
-    for k in kind_names():
-        doc = (get_kind(k).__doc__ or "").strip().splitlines()
-        typer.echo(f"{k:22s} {doc[0] if doc else ''}")
+    if kind is None:
+        for k in kind_names():
+            doc = (get_kind(k).__doc__ or "").strip().splitlines()
+            typer.echo(f"{k:22s} {doc[0] if doc else ''}")
+        typer.echo("\n(cosim kinds KIND shows a kind's parameters, inputs and outputs)")
+        return
+    from federates.launch.describe import describe_kind, format_kind
+
+    shipped = Path(__file__).resolve().parents[1] / "scenarios"
+    typer.echo(format_kind(describe_kind(kind, shipped if shipped.is_dir() else Path("scenarios"))))
 
 
 LogArg = Annotated[Path, typer.Argument(help="a run's MCAP log, e.g. runs/two_area/run.mcap")]
@@ -433,15 +568,12 @@ def _open_log(path: Path) -> None:
         raise ScenarioError(f"{path} is not an MCAP file (it does not start with the MCAP magic)")
 
 
-@app.command()
+@command()
 def replay(
     log: LogArg,
     speed: Annotated[
         float | None, typer.Option(help="pace by the wall clock at X times real time (default: as fast as possible)")
     ] = None,
-    as_fast_as_possible: Annotated[
-        bool, typer.Option("--as-fast-as-possible", help="do not pace: deterministic lockstep only (the default)")
-    ] = False,
     connect: Annotated[
         list[str] | None,
         typer.Option(help="zenoh endpoint every replay process also connects to (router, other host)"),
@@ -461,7 +593,7 @@ def replay(
     ] = None,
     verify: Annotated[
         bool,
-        typer.Option(help="with --federate: compare its outputs with the recorded ones; exit 1 at a difference"),
+        typer.Option("--verify", help="with --federate: compare its outputs with the recorded ones; exit 1 at a difference"),
     ] = False,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="folder for the replay's own log (default: next to LOG)")
@@ -473,14 +605,20 @@ def replay(
     recorded times. With --federate NAME, NAME runs live instead (e.g. a changed controller via --set), and
     --verify reports the first output that differs from the recording (topic, time, both values): exit 0
     "identical", exit 1 otherwise. The replay is recorded to OUT/run.mcap (default LOG's folder/replay[-NAME]).
+    Without --speed it runs as fast as the lockstep allows.
+
+    Examples:
+
+      cosim replay runs/two_area/run.mcap
+
+      cosim replay runs/two_area/run.mcap --federate area1 --set federates.area1.params.ki_agc=0.5 --verify
     """
-    _guard(_replay)(log, speed, as_fast_as_possible, connect or [], federate_, set_ or [], verify, out)
+    _guard(_replay)(log, speed, connect or [], federate_, set_ or [], verify, out)
 
 
 def _replay(
     log: Path,
     speed: float | None,
-    afap: bool,
     connect: list[str],
     live: str | None,
     sets: list[str],
@@ -490,8 +628,8 @@ def _replay(
     from federates.errors import ScenarioError
     from federates.launch.replay import run_replay
 
-    if speed is not None and afap:
-        raise ScenarioError("--speed and --as-fast-as-possible exclude each other; choose one")
+    if speed is not None and not speed > 0:
+        raise ScenarioError(f"--speed {speed}: give a factor > 0 (2 = twice real time), or leave it out")
     _open_log(log)
     res = run_replay(log, out, live=live, sets=sets, speed=speed, verify=verify, connect=connect)
     typer.echo(res.message, err=not res.ok)
@@ -499,11 +637,15 @@ def _replay(
         raise typer.Exit(1)
 
 
-@app.command()
+@command()
 def inspect(log: LogArg) -> None:
     """Show a log's channels with message counts and schemas, its time range, metadata and attachments.
 
     Also works on the log of a crashed run (then only its complete chunks are counted).
+
+    Examples:
+
+      cosim inspect runs/two_area/run.mcap
     """
     _guard(_inspect)(log)
 
@@ -528,7 +670,7 @@ def _short_metadata(text: str, width: int = 200) -> str:
     )
 
 
-@app.command()
+@command()
 def export(
     log: LogArg,
     csv: Annotated[Path, typer.Option("--csv", help="folder for the CSV files (created if missing)")],
@@ -536,6 +678,10 @@ def export(
     """Write one CSV per channel: t_s (simulated time, exact decimal seconds), then the flattened fields.
 
     File names are the topics with '/' as '__' (area1/f_hz -> area1__f_hz.csv).
+
+    Examples:
+
+      cosim export runs/two_area/run.mcap --csv runs/two_area/csv
     """
     _guard(_export)(log, csv)
 
@@ -554,42 +700,81 @@ def _export(log: Path, csv: Path) -> None:
     typer.echo(f"ok: {len(files)} CSV files in {csv}")
 
 
-@app.command()
+@command()
 def plot(
     logs: Annotated[list[Path], typer.Argument(help="one log, or several to overlay (labelled by folder name)")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="PNG file to write")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="figure to write: .png, or .svg / .pdf for vector output")
+    ],
     band: Annotated[
-        tuple[float, float] | None,
-        typer.Option(help="safe frequency band LO HI in Hz, shaded on the frequency panel (default 59.9 60.1)"),
+        str | None,
+        typer.Option(metavar="LO,HI", help="safe frequency band in Hz, shaded on the frequency panel (default: "
+                     "the scenario's meta.analysis.band_hz, else 59.9,60.1)"),
     ] = None,
     title: Annotated[str | None, typer.Option(help="figure title (default: from the log names)")] = None,
 ) -> None:
-    """Draw the paper-style figure of a run: frequency with the safe band and the 56.5 Hz UF2 line, GFM
-    set-points and outputs, GFL outputs with trip markers, attacked vs original set-points.
+    """Draw the paper-style figure of a run: frequency zoomed to the safe band and the data (the 56.5 Hz UF2
+    line, or a note when it is off-scale), GFM set-points and outputs, GFL outputs with trip markers, attacked
+    vs original set-points, and the scenario's events.
 
-    Panels without data are left out; several logs are overlaid on the same panels.
+    Panels without data are left out; a log without these channels (e.g. two_area) gets one panel per quantity
+    its channels carry. Several logs are overlaid on the same panels, one line style per log.
+
+    Examples:
+
+      cosim plot runs/black_start/run.mcap -o black_start.pdf
+
+      cosim plot runs/bs/dac/run.mcap runs/bs/nodac/run.mcap -o compare.svg --band 59.5,60.5
     """
     _guard(_plot)(logs, output, band, title)
 
 
-def _plot(logs: list[Path], output: Path, band: tuple[float, float] | None, title: str | None) -> None:
+def _parse_band(text: str) -> tuple[float, float]:
     from federates.errors import ScenarioError
 
+    parts = text.replace(":", ",").split(",")
+    try:
+        lo, hi = (float(p) for p in parts)
+    except ValueError:
+        raise ScenarioError(f"--band {text!r}: write LO,HI in Hz, e.g. --band 59.9,60.1") from None
+    if not lo < hi:
+        raise ScenarioError(f"--band {text!r}: LO must be below HI, e.g. --band 59.9,60.1")
+    return lo, hi
+
+
+def _log_band(log: Path) -> tuple[float, float] | None:
+    """The safe band of the scenario recorded in a log (meta.analysis.band_hz), if it has one."""
+    from federates.study.metrics import AnalysisConfig
+    from federates.recording.mcaplog import summarize
+
+    meta = {m.name: m.data for m in summarize(log).metadata}
+    raw = meta.get("scenario", {}).get("resolved_json")
+    if raw is None:
+        return None
+    import json
+
+    analysis = ((json.loads(raw).get("meta") or {}).get("analysis")) if raw else None
+    return AnalysisConfig.from_meta(analysis).band_hz if analysis else None
+
+
+def _plot(logs: list[Path], output: Path, band_text: str | None, title: str | None) -> None:
+    from federates.errors import ScenarioError
+
+    band = _parse_band(band_text) if band_text is not None else None
     for log in logs:
         _open_log(log)
-    if band is not None and not band[0] < band[1]:
-        raise ScenarioError(f"--band {band[0]} {band[1]}: LO must be below HI")
     from federates.recording.mcaplog import McapLogError
     from federates.study.plotting import DEFAULT_BAND_HZ, PlotError, plot_run
 
     try:
-        res = plot_run(logs, output, band_hz=band or DEFAULT_BAND_HZ, title=title)
+        band = band or _log_band(logs[0]) or DEFAULT_BAND_HZ
+        res = plot_run(logs, output, band_hz=band, title=title)
     except (PlotError, McapLogError) as exc:
         raise ScenarioError(str(exc)) from exc
     typer.echo(f"ok: {res.path} ({res.n_axes} panels: {', '.join(res.panels)})")
 
 
-@app.command()
+@command()
 def powerflow(
     feeder: Annotated[
         Path | None, typer.Argument(help="OpenDSS master file (default: the shipped IEEE 123-node feeder)")
@@ -597,7 +782,12 @@ def powerflow(
     load_scale: Annotated[float, typer.Option(help="multiply every load by this factor")] = 1.0,
     csv: Annotated[Path | None, typer.Option(help="write bus,phase,v_pu,angle_deg rows to this CSV")] = None,
 ) -> None:
-    """Static power flow of the grid-connected feeder (source at its Vsource bus, regulators at fixed taps)."""
+    """Static power flow of the grid-connected feeder (source at its Vsource bus, regulators at fixed taps).
+
+    Examples:
+
+      cosim powerflow --load-scale 0.8 --csv pf.csv
+    """
     _guard(_powerflow)(feeder, load_scale, csv)
 
 

@@ -30,10 +30,15 @@ def compare_runs(path: Path, out: Path | None, sets: list[str], *, seed: int | N
     from federates.study.session import prepare, run_scenario
 
     scenario, _ = prepare(path, sets, seed=seed)
+    if not any(f.kind == "dac" for f in scenario.active().values()):
+        raise ScenarioError(f"--compare runs {scenario.name} with and without DAC, but it has no federate of kind "
+                            f"'dac'; run it once (cosim run {path}) or overlay two runs (cosim plot A/run.mcap "
+                            "B/run.mcap -o compare.png)")
     base = out or Path("runs") / f"{scenario.name}-compare"
     summaries: dict[str, dict[str, Any]] = {}
     for label, no_dac in (("dac", False), ("nodac", True)):
-        res, summary = run_scenario(path, base / label, sets, seed=seed, no_dac=no_dac, progress=not quiet)
+        res, summary = run_scenario(path, base / label, sets, seed=seed, no_dac=no_dac, progress=not quiet,
+                                    label=f"{scenario.name} ({'no DAC' if no_dac else 'DAC'})")
         summaries[label] = summary
         if not res.ok:
             print(f"error: the {label} run failed: {summary.get('failure')}", file=sys.stderr)

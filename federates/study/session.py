@@ -12,7 +12,7 @@ from federates.errors import CosimError, ScenarioError
 from federates.launch.runner import LaunchResult, describe_failure, launch
 from federates.scenario import apply_overrides, parse_scenario, read_document
 
-__all__ = ["prepare", "run_scenario", "summarize_run"]
+__all__ = ["prepare", "realtime_factor", "run_scenario", "summarize_run"]
 
 
 def prepare(
@@ -35,6 +35,11 @@ def prepare(
     return parse_scenario(doc, source=str(path)), doc
 
 
+def realtime_factor(stop_ns: int, wall_s: float) -> float | None:
+    """Simulated seconds per wall-clock second of the run's execution, to 0.01 (None without a wall time)."""
+    return round(stop_ns / SECOND / wall_s, 2) if wall_s else None
+
+
 def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) -> dict[str, Any]:
     """Build summary.json from the recorded log (the log is the source of truth, not the processes)."""
     summary: dict[str, Any] = {
@@ -46,7 +51,7 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
         "sim_s": scenario.stop_time / SECOND,
         "wall_s": round(res.exec_wall_s, 3),
         "total_wall_s": round(res.wall_s, 3),
-        "realtime_factor": round(scenario.stop_time / SECOND / res.exec_wall_s, 2) if res.exec_wall_s else None,
+        "realtime_factor": realtime_factor(scenario.stop_time, res.exec_wall_s),
     }
     if res.cpu_s:
         # where the CPU went: the federate with the most main-thread CPU per simulated second bounds the speed
@@ -64,6 +69,14 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
             from federates.study.metrics import analyse
 
             summary.update(analyse(log, scenario))
+        elif s.message_count:  # no paper metrics: the generic figure of whatever the federates published
+            from federates.study.plotting import PlotError, plot_run
+
+            try:
+                summary["figure"] = str(plot_run(log, log.parent / "figure.png",
+                                                 title=f"{scenario.name} ({log.parent.name})").path)
+            except PlotError as exc:  # (a log of strings only): the run is fine, it has no figure
+                summary["figure_skipped"] = str(exc)
     if not res.ok:
         summary["failure"] = describe_failure(res)
     return summary
@@ -78,16 +91,21 @@ def run_scenario(
     no_dac: bool = False,
     progress: bool = True,
     cpu_pinning: bool = True,
+    label: str | None = None,
 ) -> tuple[LaunchResult, dict[str, Any]]:
+    """Run a scenario over the bus into ``out`` (default ``runs/<name>[-nodac]``) and write summary.json;
+    ``label`` names the run on its progress bar (default: the scenario's name, "(no DAC)" with ``no_dac``)."""
     scenario, doc = prepare(path, sets, seed=seed, no_dac=no_dac)
     out_dir = out or Path("runs") / (scenario.name + ("-nodac" if no_dac else ""))
     has_dac = any(f.kind == "dac" for f in scenario.active().values())
     dac_on = None if not has_dac else not no_dac
+    name = label or scenario.name + (" (no DAC)" if no_dac else "")
     if progress and sys.stderr.isatty():
+        from rich.markup import escape
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         with Progress(
-            TextColumn(f"[bold]{scenario.name}[/]"),
+            TextColumn(f"[bold]{escape(name)}[/]"),
             BarColumn(),
             TextColumn("{task.fields[sim]:>8.3f} / {task.fields[stop]:.1f} s sim"),
             TextColumn("{task.fields[rtf]:>6.2f}× real time"),
@@ -100,8 +118,10 @@ def run_scenario(
                 bar.update(task, completed=sim, sim=sim / SECOND, rtf=(sim / SECOND) / elapsed if elapsed else 0)
 
             res = launch(scenario, doc, out_dir, on_progress=on_progress, cpu_pinning=cpu_pinning)
-            if res.ok:  # the last progress report is up to 0.25 s old: show the run as complete
-                bar.update(task, completed=scenario.stop_time, sim=scenario.stop_time / SECOND)
+            if res.ok:  # the last progress report is up to 0.25 s old (or never came): show the run complete,
+                # at the real-time factor summary.json reports
+                bar.update(task, completed=scenario.stop_time, sim=scenario.stop_time / SECOND,
+                           rtf=realtime_factor(scenario.stop_time, res.exec_wall_s) or 0.0)
     else:
         res = launch(scenario, doc, out_dir, cpu_pinning=cpu_pinning)
     summary = summarize_run(res, scenario, dac=dac_on)

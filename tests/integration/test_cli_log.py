@@ -64,7 +64,7 @@ def test_plot_one_log_and_an_overlay(tmp_path: Path, cosim_cmd: list[str]) -> No
     b.parent.mkdir()
     write_log(a)
     write_log(b, dac=False)
-    one = cosim(cosim_cmd, "plot", str(a), "-o", str(tmp_path / "one.png"), "--band", "59.5", "60.5")
+    one = cosim(cosim_cmd, "plot", str(a), "-o", str(tmp_path / "one.png"), "--band", "59.5,60.5")
     assert one.returncode == 0, one.stderr
     check_png(tmp_path / "one.png")
     assert "4 panels" in one.stdout
@@ -80,7 +80,9 @@ def test_plot_one_log_and_an_overlay(tmp_path: Path, cosim_cmd: list[str]) -> No
         ["inspect", "{text}"],
         ["export", "{missing}", "--csv", "{tmp}/x"],
         ["plot", "{text}", "-o", "{tmp}/f.png"],
-        ["plot", "{log}", "-o", "{tmp}/f.png", "--band", "60.1", "59.9"],
+        ["plot", "{log}", "-o", "{tmp}/f.png", "--band", "60.1,59.9"],
+        ["plot", "{log}", "-o", "{tmp}/f.png", "--band", "59.9"],
+        ["plot", "{log}", "-o", "{tmp}/f.png", "--band", "low,high"],
         ["replay", "{missing}"],
         ["replay", "{text}"],
         ["replay", "{log}", "--speed", "0"],
@@ -103,7 +105,7 @@ HELP_WORDS = {
     "inspect": ["channels", "metadata"],
     "export": ["--csv", "t_s"],
     "plot": ["--band", "56.5", "overlaid"],
-    "replay": ["--speed", "--as-fast-as-possible", "--connect", "--federate", "--set", "--verify", "identical"],
+    "replay": ["--speed", "--connect", "--federate", "--set", "--verify", "identical"],
 }
 
 
