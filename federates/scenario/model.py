@@ -157,6 +157,11 @@ def _loc(loc: tuple[Any, ...]) -> str:
     return ".".join(str(p) for p in loc) or "(top level)"
 
 
+def _msg(err: Mapping[str, Any]) -> str:
+    """pydantic's message without the "Value error, " / "Assertion failed, " prefix of a validator's own text."""
+    return str(err["msg"]).removeprefix("Value error, ").removeprefix("Assertion failed, ")
+
+
 def _hint(err: Mapping[str, Any]) -> str:
     kind = err.get("type", "")
     if kind == "missing":
@@ -180,11 +185,12 @@ def parse_scenario(data: Any, *, source: str = "scenario", deep: bool | str = Tr
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
         for err in exc.errors():
-            problems.append(f"{_loc(err['loc'])}: {err['msg']}{_hint(err)}")
+            problems.append(f"{_loc(err['loc'])}: {_msg(err)}{_hint(err)}")
         # still check the federates' params so the user sees everything at once
         scenario = None
     raw_feds = data.get("federates")
     feds: dict[str, Any] = raw_feds if isinstance(raw_feds, dict) else {}
+    valid: set[str] = set()  # federates whose kind and params are valid: their cross-checks run too
     for name, spec in feds.items():
         if not isinstance(spec, dict):
             continue
@@ -200,15 +206,23 @@ def parse_scenario(data: Any, *, source: str = "scenario", deep: bool | str = Tr
             app.Params.model_validate(spec.get("params") or {})
         except ValidationError as exc:
             for err in exc.errors():
-                problems.append(f"federates.{name}.params.{_loc(err['loc'])}: {err['msg']}{_hint(err)}")
-    if scenario is not None and not problems and deep is not False:
+                where = ".".join(["federates", name, "params", *(str(p) for p in err["loc"])])
+                problems.append(f"{where}: {_msg(err)}{_hint(err)}")
+            continue
+        valid.add(name)
+    if scenario is not None and deep is not False:  # in the same pass, beside the problems found above
         for name, spec in scenario.active().items():
-            if deep is not True and name != deep:
+            if (deep is not True and name != deep) or name not in valid:
                 continue
             app = get_kind(spec.kind)
             check = getattr(app, "check", None)
-            if check is not None:
+            if check is None:
+                continue
+            try:
                 problems += [f"federates.{name}: {p}" for p in check(name, scenario.params_for(name), scenario)]
+            except (ValidationError, ScenarioError) as exc:  # it read another federate's invalid params
+                if not problems:  # (reported above; alone it is this check's own failure)
+                    raise ScenarioError(f"federates.{name}: {exc}", source=source) from exc
     if problems:
         raise ScenarioError(problems, source=source)
     assert scenario is not None
