@@ -78,3 +78,21 @@ def test_committed_compose_is_the_generated_one(tmp_path: Path, monkeypatch: pyt
         pytest.skip(f"{m.group(1)} needs federate kinds this tree lacks yet: {exc}")
     assert text == regenerated, f"docker-compose.yml is stale: run `cosim compose {m.group(1)} > docker-compose.yml`"
     assert_services_accepted(text, scenario_path, tmp_path)
+
+
+@pytest.mark.parametrize("where", ["studies/mine", "abs"])
+def test_compose_mounts_the_scenario_s_own_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  where: str) -> None:
+    """A scenario outside ./scenarios is mounted from where it is, not mapped to ./scenarios/NAME."""
+    monkeypatch.chdir(tmp_path)
+    folder = tmp_path / "studies" / "mine"
+    folder.mkdir(parents=True)
+    (folder / "study.yaml").write_text((ROOT / "scenarios" / "two_area.yaml").read_text())
+    given = Path("studies/mine/study.yaml") if where != "abs" else folder / "study.yaml"
+    doc = yaml.safe_load(compose_yaml(given))
+    host = "./studies/mine" if where != "abs" else str(folder)
+    for name, svc in doc["services"].items():
+        if name != "router":
+            assert f"{host}:/scenarios:ro" in svc["volumes"], (name, svc["volumes"])
+            assert "/scenarios/study.yaml" in svc["command"]
+    assert_services_accepted(compose_yaml(given), folder / "study.yaml", tmp_path)
