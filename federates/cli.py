@@ -423,7 +423,7 @@ def sweep(
     policy: Annotated[
         list[str] | None,
         typer.Option(help="dac, nodac or ideal (the reference bound: P_set = S below the band), repeatable; "
-                     "default dac and nodac"),
+                     "default dac and nodac (none for a scenario without DAC agents: run as configured)"),
     ] = None,
     jobs: Annotated[int, typer.Option("--jobs", "-j", help="points in parallel (processes)")] = 1,
     mode: Annotated[
@@ -439,15 +439,19 @@ def sweep(
 ) -> None:
     """Run a scenario over a grid of parameters for each policy; write sweep.csv and sweep.png.
 
+    With meta.analysis a point's metrics are the frequency nadir, the time below UF2 and the trips; without
+    it the minimum, maximum and final value of every numeric channel.
+
     Examples:
+
+      cosim sweep scenarios/two_area.yaml --param federates.area1.params.ki_agc=0.1:0.5:0.1
 
       cosim sweep scenarios/inverter_size_sweep.yaml --policy dac --policy nodac --policy ideal -j 2
 
       cosim sweep scenarios/black_start.yaml --param federates.grid.params.gfm.gfm2.rating_kva=55:85:2
       --param federates.dac-gfm2.params.alpha=0.1:2.0:0.1 -j 2
     """
-    _guard(_sweep)(scenario, param or [], policy or ["dac", "nodac"], jobs, mode, out, set_ or [], seed, resume,
-                   quiet)
+    _guard(_sweep)(scenario, param or [], policy or [], jobs, mode, out, set_ or [], seed, resume, quiet)
 
 
 def _sweep(
@@ -461,6 +465,8 @@ def _sweep(
     if mode not in ("auto", "inprocess", "bus"):
         raise ScenarioError(f"--mode {mode!r}: use auto, inprocess or bus")
     sc, _ = prepare(scenario, sets, seed=seed)
+    if not policies:  # the DAC against no DAC; a scenario without DAC agents runs as configured
+        policies = ["dac", "nodac"] if any(f.kind == "dac" for f in sc.active().values()) else ["none"]
     if not params:
         m = sc.meta.get("sweep")
         if not m:

@@ -24,7 +24,7 @@ import numpy as np
 from federates.engine.timing import SECOND
 from federates.recording.mcaplog import LogMessage, iter_messages, summarize
 
-__all__ = ["AnalysisConfig", "analyse", "frequency_metrics", "outcome_line"]
+__all__ = ["AnalysisConfig", "analyse", "channel_metrics", "frequency_metrics", "outcome_line"]
 
 _V_ENERGISED_PU = 0.5  # below this a bus is treated as dark (its frequency is meaningless)
 _KINDS = ("gfm", "diesel", "bus")
@@ -214,3 +214,28 @@ def outcome_line(s: dict[str, Any]) -> str:
     else:
         parts.append("no collapse")
     return "outcome: " + ", ".join(parts)
+
+
+def channel_metrics(log_path: Path) -> dict[str, float]:
+    """``<topic>[.<field>]:min|max|final`` of every numeric field the federates published (the ``@``
+    bookkeeping channels aside): the sweep's metrics for a scenario without ``meta.analysis``. A one-field
+    channel (``Scalar``, e.g. ``area1/f_hz``) is named by its topic alone."""
+    from federates.recording.mcaplog import iter_messages, summarize
+
+    topics = [c.topic for c in summarize(log_path).channels
+              if c.message_count and not any(p.startswith("@") for p in c.topic.split("/"))]
+    acc: dict[str, list[float]] = {}  # name -> [min, max, final]
+    for m in iter_messages(log_path, topics):
+        if not isinstance(m.data, dict):
+            continue
+        nums = {k: float(v) for k, v in m.data.items() if isinstance(v, int | float) and not isinstance(v, bool)
+                and not k.endswith("_ns")}
+        for k, v in nums.items():
+            name = m.topic if len(m.data) == 1 else f"{m.topic}.{k}"
+            a = acc.get(name)
+            if a is None:
+                acc[name] = [v, v, v]
+            else:
+                a[0], a[1], a[2] = min(a[0], v), max(a[1], v), v
+    return {f"{name}:{stat}": round(v, 6) for name, a in sorted(acc.items())
+            for stat, v in zip(("min", "max", "final"), a, strict=True)}

@@ -783,6 +783,7 @@ _POLICY_STYLE = {  # policy -> (label, colour, marker, line style)
     "dac": ("with DAC", _RUN_BASES[0], "o", "-"),
     "nodac": ("without DAC", _RUN_BASES[1], "s", "--"),
     "ideal": ("ideal policy (bound)", _RUN_BASES[2], "^", ":"),
+    "none": ("as configured", "#333333", "o", "-"),  # a scenario without DAC agents
 }
 _OUTCOME_COLORS = {"ok": "#d9ead3", "uf2_violation": "#ffe599", "gfl_trip": "#f6b26b", "collapse": "#cc0000"}
 _OUTCOME_LABELS = {"ok": "no UF2 violation", "uf2_violation": "below UF2, no trip", "gfl_trip": "GFL trips",
@@ -841,17 +842,74 @@ def plot_sweep(
     policy) over no DAC, in mHz.
     """
     src, out = Path(csv_path), Path(out_png)
+    fmt = _format_of(out)
     if not 1 <= len(params) <= 2:
         raise PlotError(f"a sweep figure shows one or two parameters, got {list(params)}")
     rows = _sweep_rows(src, params)
+    if not any(math.isfinite(r["nadir_hz"]) for r in rows):  # no meta.analysis: the channels' own metrics
+        fig = _sweep_channels(src, params, rows)
+        fig.suptitle(title or f"Sweep over {' and '.join(params)}", fontsize="medium")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out, format=fmt)
+        axes = [a for a in fig.axes if a.get_visible()]
+        return PlotResult(out, len(axes), tuple(a.get_ylabel() for a in axes), (), fig.get_suptitle(),
+                          tuple(_legend_texts(a) for a in axes))
     policies = [p for p in _POLICY_STYLE if any(r["policy"] == p for r in rows)]
     one = len(params) == 1
     fig = _sweep_lines(rows, params[0], policies, uf2_hz) if one else _sweep_maps(rows, params, policies)
     fig.suptitle(title or f"Sweep over {' and '.join(params)}", fontsize="medium")
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, format=_format_of(out))
+    fig.savefig(out, format=fmt)
     axes = [a for a in fig.axes if a.get_visible()]
     return PlotResult(out, len(axes), ("sweep",), (), fig.get_suptitle(), tuple(_legend_texts(a) for a in axes))
+
+
+def _sweep_channels(src: Path, params: Sequence[str], rows: list[dict[str, Any]]) -> Figure:
+    """A sweep without frequency metrics: per quantity (``<topic>[.<field>]:min|max|final`` columns, frequency
+    first, at most `_MAX_GENERIC_PANELS`), the final value and the run's minimum and maximum against the
+    parameter, one colour per channel, one line style per policy."""
+    if len(params) != 1:
+        raise PlotError(f"{src}: a sweep without frequency metrics (no meta.analysis) is drawn for one "
+                        f"parameter, got {list(params)}")
+    with src.open(newline="", encoding="utf-8") as fh:
+        raw = list(csv.DictReader(fh))
+    names = list(dict.fromkeys(c.rsplit(":", 1)[0] for c in (raw[0] if raw else {}) if ":" in c))
+    if not names:
+        raise PlotError(f"{src}: no frequency metrics and no channel metrics (<topic>:min, :max, :final) to draw")
+    by_quantity: dict[str, list[str]] = {}
+    for name in names:  # area1/f_hz and area2/f_hz: one panel "f_hz"
+        by_quantity.setdefault(name.rsplit("/", 1)[-1].split(".")[-1], []).append(name)
+    quantities = sorted(by_quantity.items(), key=lambda kv: _unit_of(kv[0]) != "Hz")[:_MAX_GENERIC_PANELS]
+    fig = Figure(figsize=(9.0, 0.8 + 2.4 * len(quantities)), dpi=_DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(quantities), 1, sharex=True, squeeze=False)[:, 0]
+    param = params[0]
+    policies = list(dict.fromkeys(r["policy"] for r in raw))
+    for ax, (quantity, channels) in zip(axes, quantities, strict=True):
+        for j, pol in enumerate(policies):
+            label, _, marker, ls = _POLICY_STYLE.get(pol, (pol, "", "o", "-"))
+            pts = sorted((_parse_float(r[param], str(src)), r) for r in raw if r["policy"] == pol)
+            x = np.array([p[0] for p in pts])
+            for k, name in enumerate(channels):
+                color = _DEVICE_COLORS[k % len(_DEVICE_COLORS)]
+
+                def col(stat: str, name: str = name) -> np.ndarray:
+                    return np.array([_parse_float(r[f"{name}:{stat}"], str(src)) if r.get(f"{name}:{stat}")
+                                     else np.nan for _, r in pts])
+
+                who = name.rsplit("/", 1)[0] + (f" ({label})" if len(policies) > 1 else "")
+                ls = _RUN_LINESTYLES[j % len(_RUN_LINESTYLES)]
+                ax.plot(x, col("final"), color=color, marker=marker, ms=4, lw=1.6, ls=ls, label=f"{who} final")
+                ax.plot(x, col("min"), color=color, marker="v", ms=3, lw=0.8, ls=ls, alpha=0.7,
+                        label=f"{who} min")
+                ax.plot(x, col("max"), color=color, marker="^", ms=3, lw=0.8, ls=ls, alpha=0.7,
+                        label=f"{who} max")
+        unit = _unit_of(quantity)
+        ax.set_ylabel(f"{quantity} ({unit})" if unit else quantity)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    axes[-1].set_xlabel(param.replace("_kva", " (kVA)"))
+    return fig
 
 
 def _sweep_lines(rows: list[dict[str, Any]], param: str, policies: list[str], uf2_hz: float) -> Figure:

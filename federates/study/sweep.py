@@ -2,6 +2,9 @@
 
 Every point of the cartesian product of the ``--param`` ranges is run once per policy (`POLICIES`: the DAC as
 configured, no DAC, and the reference policy ``ideal``, which bounds what any set-point controller could do).
+A scenario without DAC agents has one policy, ``none`` (run as configured). A scenario without
+``meta.analysis`` gets, instead of the frequency metrics, the minimum, maximum and final value of every numeric
+channel (`channel_metrics`), one column each after `SWEEP_COLUMNS`.
 A point runs **in-process** (`simulate_inprocess`: the grid and its DAC agents in one process, no bus, no log;
 about 3 s for the 20 s black start) when the scenario allows it (`inprocess_problem`), else over the bus as a
 full recorded run (`run_scenario`, its own folder and run id). ``mode`` chooses; ``auto`` takes in-process
@@ -39,6 +42,7 @@ from federates.scenario import apply_overrides, parse_scenario, read_document
 from federates.study.experiments import POLICIES, apply_policy, inprocess_problem, simulate_inprocess
 
 __all__ = [
+    "NO_DAC_POLICY",
     "SWEEP_COLUMNS",
     "SweepResult",
     "SweepSpec",
@@ -70,6 +74,9 @@ SWEEP_COLUMNS = (
     "wall_s",
     "failure",
 )
+
+NO_DAC_POLICY = "none"
+"""The one policy of a scenario without DAC agents: run it as configured."""
 
 #: outcome categories of a point, mildest first (`outcome_of`)
 OUTCOMES = ("ok", "uf2_violation", "gfl_trip", "collapse")
@@ -202,11 +209,14 @@ def run_sweep(
         raise ScenarioError("give at least one --param dotted.path=start:stop:step")
     if jobs < 1:
         raise ScenarioError(f"--jobs must be >= 1, got {jobs}")
-    bad = [p for p in policies if p not in POLICIES]
-    if bad or not policies:
-        raise ScenarioError(f"--policy {bad or policies}: use some of {', '.join(POLICIES)}")
     cols = _columns(specs)
     base = apply_overrides(read_document(path), list(sets))
+    has_dac = any(isinstance(f, dict) and f.get("kind") == "dac" for f in (base.get("federates") or {}).values())
+    allowed = POLICIES if has_dac else (NO_DAC_POLICY,)
+    bad = [p for p in policies if p not in allowed]
+    if bad or not policies:
+        why = "" if has_dac else f" ({base.get('name', path.stem)} has no DAC agents: its one policy is 'none')"
+        raise ScenarioError(f"--policy {bad or list(policies)}: use some of {', '.join(allowed)}{why}")
     if seed is not None:
         base["seed"] = seed
     problem = inprocess_problem(base)
@@ -274,7 +284,12 @@ def run_sweep(
                 res, summary = run_scenario(doc_path, folder, [], progress=False, cpu_pinning=jobs == 1)
                 if res.ok:
                     break
-            return _row({"ok": res.ok, **summary}, time.perf_counter() - t0)
+            row = _row({"ok": res.ok, **summary}, time.perf_counter() - t0)
+            if res.ok and summary.get("freq_min_hz") is None and (folder / "run.mcap").exists():
+                from federates.study.metrics import channel_metrics
+
+                row.update(channel_metrics(folder / "run.mcap"))  # no meta.analysis: what the channels did
+            return row
 
         with ThreadPoolExecutor(max_workers=jobs) as tpool:
             tfutures = {tpool.submit(one, case): case for case in todo}
@@ -284,18 +299,24 @@ def run_sweep(
                   results[(values, pol)].items() if k != "policy"}} for values, pol in cases)
     csv_path = out / "sweep.csv"
     failed = [r for r in rows if not r["ok"]]
-    _write_csv(csv_path, cols, [r for r in rows if r["ok"]])
+    extra = sorted({k for r in rows for k in r if ":" in k})  # channel_metrics columns
+    _write_csv(csv_path, cols, [r for r in rows if r["ok"]], extra)
     if failed:
-        _write_csv(out / "sweep_failed.csv", cols, failed)
+        _write_csv(out / "sweep_failed.csv", cols, failed, extra)
     else:
         (out / "sweep_failed.csv").unlink(missing_ok=True)
     figure = None
     if len(specs) <= 2 and len(failed) < len(rows):
         from federates.study.plotting import plot_sweep
 
+        from federates.study.plotting import PlotError
+
         figure = out / "sweep.png"
         title = f"{base.get('name', path.stem)}: " + " × ".join(cols)
-        plot_sweep(csv_path, figure, params=cols, title=title)
+        try:
+            plot_sweep(csv_path, figure, params=cols, title=title)
+        except PlotError:  # (two parameters without frequency metrics): the CSV is the result
+            figure = None
     if failed:
         raise SimulationError(f"{len(failed)} of {len(rows)} sweep points failed (listed in "
                               f"{out / 'sweep_failed.csv'}; the others are in {csv_path})")
@@ -303,7 +324,7 @@ def run_sweep(
 
 
 def _with_policy(doc: dict[str, Any], policy: str) -> dict[str, Any]:
-    return doc if policy == "dac" else apply_policy(copy.deepcopy(doc), policy)
+    return doc if policy in ("dac", NO_DAC_POLICY) else apply_policy(copy.deepcopy(doc), policy)
 
 
 def _cell(v: Any) -> str:
@@ -314,8 +335,9 @@ def _cell(v: Any) -> str:
     return "" if v is None else str(v)
 
 
-def _write_csv(path: Path, cols: Iterable[str], rows: Sequence[dict[str, Any]]) -> None:
-    header = [*cols, *SWEEP_COLUMNS]
+def _write_csv(path: Path, cols: Iterable[str], rows: Sequence[dict[str, Any]], extra: Sequence[str] = ()) -> None:
+    cols = list(cols)
+    header = [*cols, *SWEEP_COLUMNS, *extra]
     tmp = path.with_name(f".{path.name}.tmp")
     with tmp.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
