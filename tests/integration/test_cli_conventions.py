@@ -3,6 +3,7 @@ tool on a scenario without the paper's channels (two_area), and progress bars th
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import pty
@@ -133,3 +134,22 @@ def test_progress_bar_ends_at_the_summary_realtime_factor(tmp_path: Path) -> Non
     bars = re.findall(r"two_area .*?5\.000 / 5\.0 s sim\s+([0-9.]+)× real time", text)
     assert bars, text
     assert float(bars[-1]) == pytest.approx(rtf, abs=0.01)
+
+
+def test_sweep_a_scenario_without_dac_or_analysis(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    out = tmp_path / "sweep"
+    res = subprocess.run([*cosim_cmd, "sweep", str(TWO_AREA), "--param", "federates.area1.params.ki_agc=0.1:0.5:0.4",
+                          "-j", "2", "-o", str(out), "-q"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert "outcomes: none:ok 2" in res.stdout
+    with (out / "sweep.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["policy"] for r in rows] == ["none", "none"]
+    assert all(58 < float(r["area1/f_hz:min"]) < 60 <= float(r["area1/f_hz:max"]) for r in rows)
+    assert float(rows[1]["area1/f_hz:final"]) > float(rows[0]["area1/f_hz:final"])  # more AGC: closer to 60 Hz
+    check_png(out / "sweep.png")
+    bad = subprocess.run([*cosim_cmd, "sweep", str(TWO_AREA), "--param", "federates.area1.params.ki_agc=0.1:0.5:0.4",
+                          "--policy", "nodac", "-o", str(tmp_path / "bad")], capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and "its one policy is 'none'" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()

@@ -277,3 +277,25 @@ def test_sweep_errors(tmp_path: Path, text: str, match: str) -> None:
     csv_path.write_text(text)
     with pytest.raises(PlotError, match=match):
         plot_sweep(csv_path, tmp_path / "sweep.png")
+
+
+def test_sweep_without_frequency_metrics_draws_the_channels(tmp_path: Path) -> None:
+    """A scenario without meta.analysis (two_area): the sweep's channel metrics, one panel per quantity."""
+    csv_path = tmp_path / "sweep.csv"
+    head = "ki_agc,policy,ok,outcome,nadir_hz,uf2_violation_s,collapsed"
+    metrics = [f"{a}/{q}:{s}" for a in ("area1", "area2") for q in ("f_hz", "p_tie_pu") for s in ("final", "max",
+                                                                                                  "min")]
+    lines = [",".join([head, *metrics])]
+    for ki in (0.1, 0.3, 0.5):
+        values = [str(60 - 0.1 / ki if m.endswith((":final", ":min")) and "f_hz" in m else 0.01 * ki) for m in metrics]
+        lines.append(",".join([f"{ki},none,true,ok,,,false", *values]))
+    csv_path.write_text("\n".join(lines) + "\n")
+    result = plot_sweep(csv_path, tmp_path / "sweep.pdf", params=("ki_agc",))
+    assert result.path.read_bytes()[:5] == b"%PDF-"
+    assert result.panels == ("f_hz (Hz)", "p_tie_pu (pu)")  # frequency first
+    assert result.legends[0] == ("area1 final", "area1 min", "area1 max", "area2 final", "area2 min", "area2 max")
+    two = tmp_path / "two.csv"  # a grid of two parameters: the CSV is the result, no figure
+    two.write_text("\n".join(line.replace(",", ",alpha,", 1) if k == 0 else line.replace(",", ",1,", 1)
+                             for k, line in enumerate(lines)) + "\n")
+    with pytest.raises(PlotError, match="drawn for one parameter"):
+        plot_sweep(two, tmp_path / "two.png", params=("ki_agc", "alpha"))

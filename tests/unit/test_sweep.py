@@ -65,3 +65,23 @@ def test_policy_needs_dac_agents() -> None:
 def test_parse_sweep_errors(text: str) -> None:
     with pytest.raises(ScenarioError, match="--param"):
         sw.parse_sweep(text)
+
+
+def test_channel_metrics_of_a_toy_log(tmp_path: Path) -> None:
+    from federates.engine.messages import Scalar, Setpoint
+    from federates.recording.mcaplog import McapLog
+    from federates.study.metrics import channel_metrics
+
+    log = tmp_path / "run.mcap"
+    with McapLog(log) as w:
+        w.register_model("area1/f_hz", Scalar)
+        w.register_model("area1/@time", Scalar)
+        w.register_model("ctl/pset", Setpoint)
+        for k, f in enumerate((60.0, 59.8, 59.9)):
+            w.write("area1/f_hz", k, k, Scalar(value=f))
+            w.write("area1/@time", k, k, Scalar(value=k))
+        w.write("ctl/pset", 0, 0, Setpoint(p_pu=0.5))
+    m = channel_metrics(log)
+    assert m["area1/f_hz:min"] == 59.8 and m["area1/f_hz:max"] == 60.0 and m["area1/f_hz:final"] == 59.9
+    assert not any("@time" in k for k in m)
+    assert {k.rsplit(":", 1)[0] for k in m} >= {"area1/f_hz"}
