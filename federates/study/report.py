@@ -105,8 +105,10 @@ def report(
         if not (reuse and csv_path.exists()):
             csv_path = run_sweep(spec_path, [spec], runs_dir / "sweep", jobs=jobs,
                                  policies=("dac", "nodac", "ideal")).csv_path
+        from federates.study.plotting import plot_sweep
+
         shutil.copy(csv_path, fig_dir / "sweep.csv")
-        shutil.copy(csv_path.parent / "sweep.png", fig_dir / "sweep.png")
+        plot_sweep(csv_path, fig_dir / "sweep.png", title="inverter_size_sweep: GFM rating (Fig. 9)")  # (redrawn)
         sweep_txt = _csv_table(fig_dir / "sweep.csv") + "\n![sweep](figures/sweep.png)\n"
     generated = (
         "| case | paper | ours | wall s (DAC / no DAC) |\n|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
