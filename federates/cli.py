@@ -21,16 +21,24 @@ R = TypeVar("R")
 _METAVARS = {"int": "N", "float": "X", "Path": "PATH", "str": "TEXT", "list[str]": "TEXT", "list[Path]": "PATH"}
 
 
+class _PlainArgument(TyperArgument):
+    """An argument shown by its NAME alone: no type label, no braces in the usage line."""
+
+    def display_type_rich(self, ctx: Any) -> str | None:
+        return None
+
+    def _usage_display_name(self) -> str:
+        name = str(self.metavar)
+        return (name if self.required else f"[{name}]") + ("..." if self.nargs != 1 else "")
+
+
 def _plain_help(params: list[Any]) -> None:
     """Help without type labels: a flag shows none, an option a METAVAR (its help says what it takes), an
     argument its NAME in capitals (also in the usage line)."""
     for p in params:
         if isinstance(p, TyperArgument):
-            name = (p.metavar or p.name or "ARG").upper()
-            p.metavar = name
-            usage = name if p.required else f"[{name}]"
-            setattr(p, "display_type_rich", lambda ctx: None)
-            setattr(p, "_usage_display_name", lambda usage=usage, many=p.nargs != 1: usage + ("..." if many else ""))
+            p.metavar = (p.metavar or p.name or "ARG").upper()
+            p.__class__ = _PlainArgument
         elif isinstance(p, TyperOption):
             if p.is_flag or p.count:
                 p.metavar = ""
@@ -131,7 +139,8 @@ def run(
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
     no_dac: Annotated[bool, typer.Option("--no-dac", help="disable every DAC agent (set-points pass through)")] = False,
     compare: Annotated[
-        bool, typer.Option("--compare", help="run with and without DAC into OUT/dac and OUT/nodac and draw both in one figure")
+        bool,
+        typer.Option("--compare", help="run with and without DAC into OUT/dac and OUT/nodac, both in one figure"),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
@@ -364,7 +373,9 @@ def router(
         Path | None, typer.Option(help="scenario whose bus: section (TLS, users, acl) the router enforces")
     ] = None,
     run_id: Annotated[str | None, typer.Option(help="run id the access control is generated for")] = None,
-    check: Annotated[bool, typer.Option("--check", help="validate the configuration, then exit 0 without serving")] = False,
+    check: Annotated[
+        bool, typer.Option("--check", help="validate the configuration, then exit 0 without serving")
+    ] = False,
 ) -> None:
     """Run a zenoh router (from Python) that federates on other hosts join with --mode client --connect.
 
@@ -434,7 +445,9 @@ def sweep(
     ] = None,
     set_: SetOpt = None,
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
-    resume: Annotated[bool, typer.Option("--resume", help="keep the points of an earlier sweep that finished ok")] = False,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="keep the points of an earlier sweep that finished ok")
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
     """Run a scenario over a grid of parameters for each policy; write sweep.csv and sweep.png.
@@ -599,7 +612,8 @@ def replay(
     ] = None,
     verify: Annotated[
         bool,
-        typer.Option("--verify", help="with --federate: compare its outputs with the recorded ones; exit 1 at a difference"),
+        typer.Option("--verify",
+                     help="with --federate: compare its outputs with the recorded ones; exit 1 at a difference"),
     ] = False,
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="folder for the replay's own log (default: next to LOG)")
@@ -750,8 +764,8 @@ def _parse_band(text: str) -> tuple[float, float]:
 
 def _log_band(log: Path) -> tuple[float, float] | None:
     """The safe band of the scenario recorded in a log (meta.analysis.band_hz), if it has one."""
-    from federates.study.metrics import AnalysisConfig
     from federates.recording.mcaplog import summarize
+    from federates.study.metrics import AnalysisConfig
 
     meta = {m.name: m.data for m in summarize(log).metadata}
     raw = meta.get("scenario", {}).get("resolved_json")

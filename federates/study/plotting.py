@@ -887,22 +887,22 @@ def _sweep_channels(src: Path, params: Sequence[str], rows: list[dict[str, Any]]
     policies = list(dict.fromkeys(r["policy"] for r in raw))
     for ax, (quantity, channels) in zip(axes, quantities, strict=True):
         for j, pol in enumerate(policies):
-            label, _, marker, ls = _POLICY_STYLE.get(pol, (pol, "", "o", "-"))
+            label, _, marker, _ = _POLICY_STYLE.get(pol, (pol, "", "o", "-"))
             pts = sorted((_parse_float(r[param], str(src)), r) for r in raw if r["policy"] == pol)
             x = np.array([p[0] for p in pts])
             for k, name in enumerate(channels):
                 color = _DEVICE_COLORS[k % len(_DEVICE_COLORS)]
 
-                def col(stat: str, name: str = name) -> np.ndarray:
+                def col(stat: str, name: str = name, pts: list[tuple[float, Any]] = pts) -> np.ndarray:
                     return np.array([_parse_float(r[f"{name}:{stat}"], str(src)) if r.get(f"{name}:{stat}")
                                      else np.nan for _, r in pts])
 
                 who = name.rsplit("/", 1)[0] + (f" ({label})" if len(policies) > 1 else "")
-                ls = _RUN_LINESTYLES[j % len(_RUN_LINESTYLES)]
-                ax.plot(x, col("final"), color=color, marker=marker, ms=4, lw=1.6, ls=ls, label=f"{who} final")
-                ax.plot(x, col("min"), color=color, marker="v", ms=3, lw=0.8, ls=ls, alpha=0.7,
+                style = _RUN_LINESTYLES[j % len(_RUN_LINESTYLES)]
+                ax.plot(x, col("final"), color=color, marker=marker, ms=4, lw=1.6, ls=style, label=f"{who} final")
+                ax.plot(x, col("min"), color=color, marker="v", ms=3, lw=0.8, ls=style, alpha=0.7,
                         label=f"{who} min")
-                ax.plot(x, col("max"), color=color, marker="^", ms=3, lw=0.8, ls=ls, alpha=0.7,
+                ax.plot(x, col("max"), color=color, marker="^", ms=3, lw=0.8, ls=style, alpha=0.7,
                         label=f"{who} max")
         unit = _unit_of(quantity)
         ax.set_ylabel(f"{quantity} ({unit})" if unit else quantity)

@@ -307,9 +307,7 @@ def run_sweep(
         (out / "sweep_failed.csv").unlink(missing_ok=True)
     figure = None
     if len(specs) <= 2 and len(failed) < len(rows):
-        from federates.study.plotting import plot_sweep
-
-        from federates.study.plotting import PlotError
+        from federates.study.plotting import PlotError, plot_sweep
 
         figure = out / "sweep.png"
         title = f"{base.get('name', path.stem)}: " + " × ".join(cols)

@@ -171,7 +171,7 @@ def test_dac_set_point_label_follows_the_recorded_scenario(tmp_path: Path, enabl
     assert result.events == ("islanding (1 s)", "attack (bias) on gfm1 (5–15 s)", "Sw7 closes (12 s)")
 
 
-def _SCENARIO(dac_enabled: bool) -> dict[str, Any]:  # noqa: N802
+def _SCENARIO(dac_enabled: bool) -> dict[str, Any]:
     return {"name": "synthetic", "federates": {
         "grid": {"kind": "grid", "params": {"events": [
             {"at": "1s", "switch": "Sw4", "closed": False, "note": "islanding - the microgrids lose a block"},

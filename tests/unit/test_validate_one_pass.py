@@ -34,5 +34,6 @@ def test_the_cross_check_alone_is_the_only_problem() -> None:
     assert isinstance(feds, dict)
     del feds["other"]
     feds["dac-gfm2"]["params"]["q"] = 3
-    with pytest.raises(ScenarioError, match=r"^scenario: federates\.grid: params: the grid cannot be built: .*no_such_bus"):
+    only_the_bus = r"^scenario: federates\.grid: params: the grid cannot be built: .*no_such_bus"
+    with pytest.raises(ScenarioError, match=only_the_bus):
         parse_scenario(doc)
