@@ -444,10 +444,11 @@ def _draw_attack(ax: Axes, panel: _Panel, runs: Sequence[_Run], style: _Style) -
                 original = _series(secondary.get(name, []), "p_pu")
                 pairs.append((name, original, _series(msgs, "p_pu")))
         for name, (t0, y0), (t1, y1) in pairs:
-            _, color = style.device(f"GFM {name}")
-            style.plot(ax, panel.legend, i, t0, y0, color=_mix(color, "white", 0.5), lw=2.4, step=True,
-                       label=f"{name} original P*")
-            style.plot(ax, panel.legend, i, t1, y1, color=color, lw=1.2, step=True, label=f"{name} forged P*")
+            k, color = style.device(f"GFM {name}")
+            style.plot(ax, panel.legend, i, t0, y0, color=_mix(color, "white", 0.5), lw=_device_lw(k) + 1.0,
+                       step=True, label=f"{name} original P*")
+            style.plot(ax, panel.legend, i, t1, y1, color=color, lw=max(0.8, _device_lw(k) - 0.6), step=True,
+                       label=f"{name} forged P*")
             drawn = True
     if drawn:
         ax.set_ylabel("set-point (pu of rating)")
@@ -553,23 +554,31 @@ def _duration_s(value: Any) -> float | None:
         return None
 
 
+_SCHEDULES = ("events", "load_steps")  # federate params that list timed changes: [{at: 2s, ...}, ...]
+
+
 def _scenario_events(run: _Run) -> list[_Event]:
     """The recorded scenario's scheduled events (one per instant, by its notes) and attack windows."""
     at: dict[float, list[str]] = {}
     notes: dict[float, list[str]] = {}
-    for _, params in run.federates("grid"):
-        for e in params.get("events") or []:
-            t = _duration_s(e.get("at")) if isinstance(e, dict) else None
-            if t is None:
-                continue
-            if e.get("note"):
-                notes.setdefault(t, []).append(str(e["note"]).split(" - ")[0].strip())
-            elif "switch" in e:
-                at.setdefault(t, []).append(f"{e['switch']} {'closes' if e.get('closed') else 'opens'}")
-            elif "redispatch" in e:
-                at.setdefault(t, []).append(f"re-dispatch {e['redispatch']}")
-            else:
-                at.setdefault(t, []).append(next((f"{k} {v}" for k, v in e.items() if k != "at"), "event"))
+    schedules = []
+    for f in (run.scenario.get("federates") or {}).values():
+        params = f.get("params") if isinstance(f, dict) and f.get("enabled", True) else None
+        for key in _SCHEDULES:
+            listed = (params or {}).get(key)
+            schedules += listed if isinstance(listed, list) else []
+    for e in schedules:
+        t = _duration_s(e.get("at")) if isinstance(e, dict) else None
+        if t is None:
+            continue
+        if e.get("note"):
+            notes.setdefault(t, []).append(str(e["note"]).split(" - ")[0].strip())
+        elif "switch" in e:
+            at.setdefault(t, []).append(f"{e['switch']} {'closes' if e.get('closed') else 'opens'}")
+        elif "redispatch" in e:
+            at.setdefault(t, []).append(f"re-dispatch {e['redispatch']}")
+        else:  # (a load step: load_kw 1200)
+            at.setdefault(t, []).append(", ".join(f"{k} {v}" for k, v in e.items() if k != "at") or "event")
     events = [_Event(t, "; ".join(dict.fromkeys(notes.get(t) or at.get(t) or []))) for t in sorted({*at, *notes})]
     for _, params in run.federates("attacker"):
         t0, t1 = _duration_s(params.get("start")), _duration_s(params.get("end"))

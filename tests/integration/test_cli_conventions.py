@@ -153,3 +153,14 @@ def test_sweep_a_scenario_without_dac_or_analysis(tmp_path: Path, cosim_cmd: lis
                          timeout=60)
     assert bad.returncode == 2 and "its one policy is 'none'" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
+
+
+def test_compare_bars_name_their_run(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    code, text = _run_in_pty([sys.executable, "-m", "federates.cli", "run", str(ROOT / "scenarios" / "dac_demo.yaml"),
+                              "--compare", "--set", "stop_time=300ms", "--set", "federates.attacker.params.start=100ms",
+                              "-o", str(out)], 600)
+    assert code == 0, text
+    assert re.search(r"dac_demo \(DAC\) .*0\.300 / 0\.3 s sim", text), text
+    assert re.search(r"dac_demo \(no DAC\) .*0\.300 / 0\.3 s sim", text), text
+    assert (out / "compare.png").exists() and (out / "dac" / "run.mcap").exists()

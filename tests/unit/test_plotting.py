@@ -168,7 +168,8 @@ def test_dac_set_point_label_follows_the_recorded_scenario(tmp_path: Path, enabl
     result = plot_run(log, tmp_path / "fig.png")
     other = "gfm1 P_set, DAC off (= P*)" if enabled else "gfm1 P_set from DAC"
     assert label in result.legends[1] and other not in result.legends[1]
-    assert result.events == ("islanding (1 s)", "attack (bias) on gfm1 (5–15 s)", "Sw7 closes (12 s)")
+    assert result.events == ("islanding (1 s)", "load_kw 1200 (3 s)", "attack (bias) on gfm1 (5–15 s)",
+                             "Sw7 closes (12 s)")
 
 
 def _SCENARIO(dac_enabled: bool) -> dict[str, Any]:
@@ -176,6 +177,8 @@ def _SCENARIO(dac_enabled: bool) -> dict[str, Any]:
         "grid": {"kind": "grid", "params": {"events": [
             {"at": "1s", "switch": "Sw4", "closed": False, "note": "islanding - the microgrids lose a block"},
             {"at": "12s", "switch": "Sw7", "closed": True}]}},
+        "plant": {"kind": "toy.plant", "params": {"load_steps": [{"at": "3s", "load_kw": 1200}]}},
+        "off": {"kind": "toy.plant", "enabled": False, "params": {"load_steps": [{"at": "4s", "load_kw": 1}]}},
         "attacker": {"kind": "attacker", "params": {"targets": ["gfm1"], "mode": "bias", "start": "5s",
                                                     "end": "15s"}},
         "dac-gfm1": {"kind": "dac", "params": {"gfm": "gfm1", "enabled": dac_enabled}},
