@@ -267,7 +267,8 @@ def run_sweep(
     if ran == "inprocess":
         pool: Executor = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
         with pool:
-            futures = {pool.submit(_inprocess_point, _with_policy(docs[v], p), p): (v, p) for v, p in todo}
+            futures = {pool.submit(_inprocess_point, _with_policy(docs[v], p), "dac" if p == NO_DAC_POLICY else p):
+                       (v, p) for v, p in todo}  # ("dac": the agents as configured, here none)
             for fut in as_completed(futures):
                 keep(*futures[fut], fut.result())
     else:

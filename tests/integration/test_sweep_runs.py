@@ -7,6 +7,7 @@ import csv
 import json
 from pathlib import Path
 
+import yaml
 from scenario_helpers import ALPHA, RATING, short_black_start
 
 from federates.study import sweep as sw
@@ -55,3 +56,14 @@ def test_resume_keeps_finished_points(tmp_path: Path) -> None:
     point.write_text(json.dumps(row))
     res = sw.run_sweep(path, specs, tmp_path / "out", policies=("nodac",), resume=True)
     assert res.rows[0]["nadir_hz"] == 12.5
+
+
+def test_a_grid_without_dac_agents_sweeps_in_process_as_configured(tmp_path: Path) -> None:
+    doc = yaml.safe_load(short_black_start(tmp_path).read_text(encoding="utf-8"))
+    del doc["federates"]["dac-gfm2"]
+    path = tmp_path / "no_dac.yaml"
+    path.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    res = sw.run_sweep(path, [sw.parse_sweep(f"{RATING}=75:75:1")], tmp_path / "out", policies=("none",))
+    assert res.mode == "inprocess"
+    (row,) = res.rows
+    assert row["policy"] == "none" and row["ok"] and 56.0 < row["nadir_hz"] < 60.0
