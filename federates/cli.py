@@ -224,7 +224,7 @@ def federate(
 
     Examples:
 
-      cosim federate grid --scenario scenarios/two_area.yaml --run-id r1 --check
+      cosim federate area1 --scenario scenarios/two_area.yaml --run-id r1 --check
 
       cosim federate area1 --scenario scenarios/two_area.yaml --run-id r1 --mode client --connect tcp/10.0.0.1:7447
     """
@@ -383,7 +383,7 @@ def router(
 
       cosim router --listen tcp/0.0.0.0:7447
 
-      cosim router --scenario scenarios/cyber_attack.yaml --run-id r1 --check
+      cosim router --listen tcp/0.0.0.0:7447 --connect tcp/10.0.0.2:7447 --check
     """
     _guard(_router)(listen or ["tcp/0.0.0.0:7447"], connect or [], scenario, run_id, check)
 
@@ -527,7 +527,7 @@ def validate(scenario: ScenarioArg, set_: SetOpt = None) -> None:
 
       cosim validate scenarios/black_start.yaml
 
-      cosim validate scenarios/black_start.yaml --set federates.dac-gfm2.params.q=2
+      cosim validate scenarios/black_start.yaml --set federates.dac-gfm2.params.q=5
     """
     _guard(_validate)(scenario, set_ or [])
 

@@ -164,3 +164,23 @@ def test_compare_bars_name_their_run(tmp_path: Path) -> None:
     assert re.search(r"dac_demo \(DAC\) .*0\.300 / 0\.3 s sim", text), text
     assert re.search(r"dac_demo \(no DAC\) .*0\.300 / 0\.3 s sim", text), text
     assert (out / "compare.png").exists() and (out / "dac" / "run.mcap").exists()
+
+
+CHECKABLE = {"validate": [], "kinds": [], "federate": ["--check"], "coordinator": ["--check"], "router": ["--check"]}
+
+
+@pytest.mark.parametrize("command", sorted(CHECKABLE))
+def test_help_examples_that_change_nothing_run(command: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The examples of the commands that only check (or check with --check) succeed as written."""
+    import shlex
+
+    monkeypatch.chdir(ROOT)
+    (info,) = [c for c in app.registered_commands if (c.name or c.callback.__name__) == command]  # type: ignore[union-attr]
+    examples = [line.strip() for line in (info.callback.__doc__ or "").splitlines()  # type: ignore[union-attr]
+                if line.strip().startswith(f"cosim {command}")]
+    assert examples
+    for example in examples:
+        args = shlex.split(example)[1:]
+        args += [a for a in CHECKABLE[command] if a not in args]
+        res = CliRunner().invoke(app, args)
+        assert res.exit_code == 0, (example, res.output)
