@@ -634,6 +634,26 @@ def _draw_events(kept: Sequence[tuple[_Panel, Axes]], runs: Sequence[_Run], styl
 # ----------------------------------------------------------------------------------------------- figure
 
 
+def _nothing_to_plot(runs: Sequence[_Run]) -> PlotError:
+    found = sorted({t for run in runs for t in run.topics}) or ["none"]
+    return PlotError(
+        f"nothing to plot in {', '.join(r.label for r in runs)}: no numeric channel; expected grid/gfm/*, "
+        f"grid/gfl/*, grid/diesel/*, grid/bus/*, secondary/pset/*, dac-*/pset, attacker/* or channels "
+        f"with numeric fields; channels with messages: {', '.join(found)}"
+    )
+
+
+def _save(fig: Figure, out: Path, fmt: str) -> None:
+    """Write the figure beside ``out`` and move it into place: a failed write leaves no partial figure."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:
+        fig.savefig(tmp, format=fmt)
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def _format_of(out: Path) -> str:
     fmt = out.suffix.lower().lstrip(".")
     if fmt not in FORMATS:
@@ -661,12 +681,7 @@ def _draw_runs(
     panels = ([_Panel(k, v) for k, v in _PANELS.items()] if paper
               else [_Panel(k, q.title[:1].upper() + q.title[1:]) for k, q in quantities.items()])
     if not panels:
-        found = sorted({t for run in runs for t in run.topics}) or ["none"]
-        raise PlotError(
-            f"nothing to plot in {', '.join(r.label for r in runs)}: no numeric channel; expected grid/gfm/*, "
-            f"grid/gfl/*, grid/diesel/*, grid/bus/*, secondary/pset/*, dac-*/pset, attacker/* or channels "
-            f"with numeric fields; channels with messages: {', '.join(found)}"
-        )
+        raise _nothing_to_plot(runs)
     fig = Figure(figsize=(10.0, 2.8 * len(panels)), dpi=_DPI, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
@@ -687,12 +702,7 @@ def _draw_runs(
         else:
             fig.delaxes(ax)
     if not kept:
-        found = sorted({t for run in runs for t in run.topics}) or ["none"]
-        raise PlotError(
-            f"nothing to plot in {', '.join(r.label for r in runs)}: expected grid/gfm/*, grid/gfl/*, "
-            f"grid/diesel/*, grid/bus/*, secondary/pset/*, dac-*/pset, attacker/* or channels with numeric "
-            f"fields; channels with messages: {', '.join(found)}"
-        )
+        raise _nothing_to_plot(runs)
     events = _draw_events(kept, runs, style)
     grid = GridSpec(len(kept), 1, figure=fig)  # close the gaps left by dropped panels
     for k, (_, ax) in enumerate(kept):
@@ -714,8 +724,7 @@ def _draw_runs(
     if incomplete:
         heading += f"  [recording incomplete: {', '.join(incomplete)}]"
     fig.suptitle(heading)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, format=fmt)
+    _save(fig, out, fmt)
     return PlotResult(
         out,
         len(fig.axes),
@@ -858,8 +867,7 @@ def plot_sweep(
     if not any(math.isfinite(r["nadir_hz"]) for r in rows):  # no meta.analysis: the channels' own metrics
         fig = _sweep_channels(src, params, rows)
         fig.suptitle(title or f"Sweep over {' and '.join(params)}", fontsize="medium")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out, format=fmt)
+        _save(fig, out, fmt)
         axes = [a for a in fig.axes if a.get_visible()]
         return PlotResult(out, len(axes), tuple(a.get_ylabel() for a in axes), (), fig.get_suptitle(),
                           tuple(_legend_texts(a) for a in axes))
@@ -867,8 +875,7 @@ def plot_sweep(
     one = len(params) == 1
     fig = _sweep_lines(rows, params[0], policies, uf2_hz) if one else _sweep_maps(rows, params, policies)
     fig.suptitle(title or f"Sweep over {' and '.join(params)}", fontsize="medium")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, format=fmt)
+    _save(fig, out, fmt)
     axes = [a for a in fig.axes if a.get_visible()]
     return PlotResult(out, len(axes), ("sweep",), (), fig.get_suptitle(), tuple(_legend_texts(a) for a in axes))
 

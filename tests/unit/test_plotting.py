@@ -302,3 +302,19 @@ def test_sweep_without_frequency_metrics_draws_the_channels(tmp_path: Path) -> N
                              for k, line in enumerate(lines)) + "\n")
     with pytest.raises(PlotError, match="drawn for one parameter"):
         plot_sweep(two, tmp_path / "two.png", params=("ki_agc", "alpha"))
+
+
+def test_a_failed_write_leaves_no_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from matplotlib.figure import Figure
+
+    log = tmp_path / "run.mcap"
+    write_log(log, attack=False)
+
+    def broken(self: Figure, fname: Any, **kwargs: Any) -> None:
+        Path(fname).write_bytes(PNG_MAGIC + b"half")  # as a full disk would leave it
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", broken)
+    with pytest.raises(OSError, match="No space left"):
+        plot_run(log, tmp_path / "fig.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]  # no fig.png, no temporary file
