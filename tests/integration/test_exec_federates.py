@@ -118,4 +118,4 @@ def test_an_exec_program_that_fails_at_start_is_named_without_the_join_timeout(t
     assert not res.ok and res.federate == "probe", (res.reason, res.stderr)
     assert "probe's process exited with code 3" in res.reason
     assert "no model file" in res.stderr["probe"]
-    assert took < 45, took  # the join timeout is 60 s: without the launcher watching its children the run would wait it out
+    assert took < 45, took  # the join timeout is 60 s: unwatched children would make the run wait it out
