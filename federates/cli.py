@@ -416,6 +416,24 @@ def kinds() -> None:
         typer.echo(f"{k:22s} {doc[0] if doc else ''}")
 
 
+@app.command("fmu-info")
+def fmu_info(fmu: Annotated[Path, typer.Argument(help="a .fmu file, e.g. models/area.fmu")]) -> None:
+    """List an FMU's interfaces and variables (causality, variability, type, unit, start) for a kind: fmu mapping.
+
+    Example: cosim fmu-info models/area.fmu
+    """
+    _guard(_fmu_info)(fmu)
+
+
+def _fmu_info(fmu: Path) -> None:
+    from federates.apps.fmu import describe, read_fmu
+    from federates.errors import ScenarioError
+
+    if not fmu.is_file():
+        raise ScenarioError(f"FMU {fmu} does not exist; give the path of a .fmu file")
+    typer.echo("\n".join(describe(read_fmu(fmu))))
+
+
 LogArg = Annotated[Path, typer.Argument(help="a run's MCAP log, e.g. runs/two_area/run.mcap")]
 
 

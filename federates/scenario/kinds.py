@@ -39,6 +39,8 @@ _KINDS: dict[str, str] = {
     "attacker": "federates.apps.attacker:Attacker",
     "toy.plant": "federates.apps.plant:Plant",
     "replay.source": "federates.apps.replay_source:ReplaySource",
+    "fmu": "federates.apps.fmu:Fmu",
+    "helics": "federates.apps.helics_bridge:HelicsBridge",
 }
 _SEARCH: list[str] = []
 
