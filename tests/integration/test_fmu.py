@@ -1,0 +1,81 @@
+"""FMUs as federates in real runs: an FMI 2.0 FMU of `toy.area`'s equations stands in for area1 of
+scenarios/two_area.yaml and gives the same recorded values as the Python federate; an FMI 3.0 FMU is stepped
+with the inputs that held over each step (the documented coupling)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.fmu_helpers import AREA_INIT, AREA_STEP, AREA_VARS, LAG_STEP, LAG_VARS, build_fmu
+from tests.process_helpers import content
+
+ROOT = Path(__file__).resolve().parents[2]
+
+AREA1_AS_FMU = {
+    "kind": "fmu",
+    "period": "10ms",
+    "params": {
+        "fmu": "area.fmu",
+        "parameters": {"load_step_pu": 0.1, "load_step_at": 1.0, "ki_agc": 0.3},
+        "publish": {"f_hz": {"variable": "f_hz", "unit": "Hz"}, "delta_rad": "delta", "p_tie_pu": "p_tie"},
+        "subscribe": {"delta_other": {"key": "area2/delta_rad", "unit": "rad"}},
+        "initial": ["delta_rad"],  # (toy.area publishes only its angle before the first step)
+    },
+}
+
+
+def _run(cosim_cmd: list[str], scenario: Path, out: Path, cwd: Path) -> dict[str, list[tuple[int, str]]]:
+    proc = subprocess.run([*cosim_cmd, "run", str(scenario), "--out", str(out), "-q", "--set", "stop_time=3s"],
+                          capture_output=True, text=True, timeout=180, cwd=cwd)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((out / "summary.json").read_text())["ok"]
+    return content(out / "run.mcap")
+
+
+@pytest.mark.integration
+def test_an_fmu_replaces_a_toy_area_with_identical_recorded_values(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    models = tmp_path / "models"
+    build_fmu(models, "area", AREA_VARS, AREA_STEP, init_c=AREA_INIT, version=2)
+    doc = yaml.safe_load((ROOT / "scenarios" / "two_area.yaml").read_text())
+    assert doc["federates"]["area1"]["kind"] == "toy.area"
+    doc["federates"]["area1"] = AREA1_AS_FMU
+    scenario = models / "two_area_fmu.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    python = _run(cosim_cmd, ROOT / "scenarios" / "two_area.yaml", tmp_path / "python", ROOT)
+    fmu = _run(cosim_cmd, scenario, tmp_path / "fmu", tmp_path)  # (not the scenario's folder: found beside it)
+    keys = ["area1/f_hz", "area1/delta_rad", "area1/p_tie_pu", "area2/f_hz", "area2/delta_rad", "area2/p_tie_pu"]
+    for key in keys:
+        assert len(python[key]) >= 300, key
+        assert fmu[key] == python[key], key  # every (time, value) of both areas, bit for bit
+    f = [json.loads(v)["value"] for _, v in fmu["area1/f_hz"]]
+    assert min(f) < 59.9  # (the load step happened: the comparison is not of two flat lines)
+
+
+@pytest.mark.integration
+def test_an_fmi3_fmu_steps_with_the_inputs_that_held_over_each_step(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    build_fmu(tmp_path, "lag", LAG_VARS, LAG_STEP, version=3)
+    doc = {"name": "fmu_lag", "stop_time": "3s", "seed": 1, "federates": {
+        "area1": {"kind": "toy.area", "period": "10ms",
+                  "params": {"neighbour": "area2", "load_step_pu": 0.1, "load_step_at": "1s"}},
+        "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1"}},
+        "lag": {"kind": "fmu", "period": "20ms", "params": {
+            "fmu": "lag.fmu", "parameters": {"gain": 0.5}, "subscribe": {"u": "area1/f_hz"}, "publish": {"y": "y"}}}}}
+    scenario = tmp_path / "lag.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    log = _run(cosim_cmd, scenario, tmp_path / "out", tmp_path)
+    f = dict((t, json.loads(v)["value"]) for t, v in log["area1/f_hz"])
+    y = [(t, json.loads(v)["value"]) for t, v in log["lag/y"]]
+    assert y[0] == (0, 0.0)  # after initialisation (published then, and at the grant at 0)
+    y = y[1:]
+    assert [t for t, _ in y] == list(range(0, 3_000_000_001, 20_000_000))
+    assert y[0][1] == 0.0
+    h = 0.02
+    for (t0, y0), (t1, y1) in zip(y, y[1:], strict=False):
+        # the input over [t0, t1) is what was visible at t1: area1's value published at t1 - 10 ms
+        u = f[t1 - 10_000_000]
+        assert y1 == y0 + h * (0.5 * u - y0), t1
