@@ -149,8 +149,9 @@ def _a(word: str) -> str:
 def _problems(params: FmuParams, md: Any, scenario: Any) -> list[str]:
     problems: list[str] = []
     if md.coSimulation is None:
-        return [f"{params.fmu} has no co-simulation interface (it is {'model exchange only' if md.modelExchange else 'neither co-simulation nor model exchange'}); "
-                "export it from your tool as an FMI 2.0 or 3.0 co-simulation FMU"]
+        what = "model exchange only" if md.modelExchange else "neither co-simulation nor model exchange"
+        return [f"{params.fmu} has no co-simulation interface (it is {what}); export it from your tool as an FMI "
+                "2.0 or 3.0 co-simulation FMU"]
     if md.fmiVersion is None or md.fmiVersion.split(".")[0] not in {"2", "3"}:
         return [f"{params.fmu} is FMI {md.fmiVersion}; kind fmu runs FMI 2.0 and 3.0 co-simulation FMUs"]
     by_name = {v.name: v for v in md.modelVariables}
@@ -190,8 +191,8 @@ def _problems(params: FmuParams, md: Any, scenario: Any) -> list[str]:
         if extra:
             problems.append(f"params.initial: {extra} are not publications of this federate (choose from "
                             f"{', '.join(params.publish) or 'none'})")
-    for name, m in params.subscribe.items():
-        inp = _in(m)
+    for name, sm in params.subscribe.items():
+        inp = _in(sm)
         var = lookup(name, {"input"}, "input", f"subscribe.{name}")
         if var is None or not typed(var, f"subscribe.{name}", _SCALAR_TYPES):
             continue
@@ -260,8 +261,8 @@ class Fmu(App):
             desc = f"{var.name} of {self.path.name}" + (f", {unit_of(var)}" if unit_of(var) else "")
             self.pubs.append((fed.publish(pub, Scalar, description=desc), var))
         self.ins: list[tuple[Input[Scalar], Any]] = []
-        for name, m in p.subscribe.items():
-            inp, var = _in(m), self.vars[name]
+        for name, sm in p.subscribe.items():
+            inp, var = _in(sm), self.vars[name]
             default = inp.default if inp.default is not None else float(var.start or 0)
             self.ins.append((fed.subscribe(inp.key, Scalar, default=Scalar(value=default)), var))
         self.initial = set(p.publish if p.initial is None else p.initial)
@@ -291,8 +292,8 @@ class Fmu(App):
 
     def _fmi_type(self, var: Any) -> str:
         if not self.v3:
-            return "Integer" if var.type == "Enumeration" else var.type  # type: ignore[no-any-return]
-        return "Int64" if var.type == "Enumeration" else var.type  # type: ignore[no-any-return]
+            return "Integer" if var.type == "Enumeration" else str(var.type)
+        return "Int64" if var.type == "Enumeration" else str(var.type)
 
     def _call(self, what: str, fn: Any, *args: Any) -> Any:
         try:
@@ -348,7 +349,7 @@ class Fmu(App):
                 if ok:
                     self.slave.terminate()
                 self.slave.freeInstance()
-        except Exception:  # noqa: S110 - the run's outcome is already decided; the FMU's teardown cannot change it
+        except Exception:  # (the run's outcome is decided; the FMU's teardown cannot change it)
             pass
         finally:
             if self.unzipped is not None:

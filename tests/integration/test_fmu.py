@@ -4,6 +4,7 @@ with the inputs that held over each step (the documented coupling)."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 from pathlib import Path
@@ -75,7 +76,7 @@ def test_an_fmi3_fmu_steps_with_the_inputs_that_held_over_each_step(tmp_path: Pa
     assert [t for t, _ in y] == list(range(0, 3_000_000_001, 20_000_000))
     assert y[0][1] == 0.0
     h = 0.02
-    for (t0, y0), (t1, y1) in zip(y, y[1:], strict=False):
+    for (_, y0), (t1, y1) in itertools.pairwise(y):
         # the input over [t0, t1) is what was visible at t1: area1's value published at t1 - 10 ms
         u = f[t1 - 10_000_000]
         assert y1 == y0 + h * (0.5 * u - y0), t1

@@ -1,0 +1,100 @@
+"""``kind: helics`` against a separate HELICS federate process (tests/helics_peer.py, helics only): values cross
+both ways at the lag docs/interop.md states, runs are deterministic, and a dead HELICS side is named and aborts
+the run."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from tests.process_helpers import content
+
+pytest.importorskip("helics")
+
+PEER = Path(__file__).resolve().parents[1] / "helics_peer.py"
+H = 10_000_000  # every federate's period, ns
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _scenario(folder: Path, port: int) -> Path:
+    doc: dict[str, Any] = {"name": "helics_bridge", "stop_time": "1s", "seed": 1, "timeout": "20s", "federates": {
+        "counter": {"kind": "toy.counter", "period": "10ms", "params": {"listen": ["bridge/x"]}},
+        "bridge": {"kind": "helics", "period": "10ms", "params": {
+            "broker_address": f"127.0.0.1:{port}", "to_helics": {"cosim/count": "counter/count"},
+            "from_helics": {"x": {"key": "peer/x", "unit": "ms"}}}}}}
+    path = folder / "helics_bridge.yaml"
+    folder.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def _start(cosim_cmd: list[str], folder: Path, *peer_args: str) -> tuple[subprocess.Popen[str], subprocess.Popen[str]]:
+    port = _free_port()
+    scenario = _scenario(folder, port)
+    run = subprocess.Popen([*cosim_cmd, "run", str(scenario), "--out", str(folder / "out"), "-q"], text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
+                             "--stop", "1", "--out", str(folder / "peer.json"), *peer_args], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    return run, peer
+
+
+def _run(cosim_cmd: list[str], folder: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    run, peer = _start(cosim_cmd, folder)
+    _, err = run.communicate(timeout=120)
+    peer_out, _ = peer.communicate(timeout=60)
+    assert run.returncode == 0, err
+    assert peer.returncode == 0, peer_out
+    seen = json.loads((folder / "out" / "counter.seen.json").read_text())
+    return json.loads((folder / "peer.json").read_text()), seen
+
+
+@pytest.mark.integration
+def test_values_cross_both_ways_at_two_periods_and_runs_repeat(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    peer, counter = _run(cosim_cmd, tmp_path / "a")
+    # HELICS -> cosim: the peer publishes x = t in ms at each t; the counter, at its grant at t, sees the bridge's
+    # value published at t - h, which is the peer's x of t - 2h
+    seen = [(t, key, vt, v) for t, key, vt, v in counter["seen"] if key == "bridge/x"]
+    assert len(seen) == 100
+    for t, _, vt, v in seen:
+        assert vt == t - H
+        assert v == (max(t - 2 * H, 0)) / 1e6, t  # (at t = h: the bridge's value at 0, the default-free first x)
+    # cosim -> HELICS: the counter publishes count = n at t = n h (-1 before the first step); the peer, at its
+    # grant at t, sees the count the bridge forwarded at t - h, which the counter published at t - 2h
+    values = dict((t, v) for t, v in peer["seen"])
+    assert values[0] == -99.0  # (the input's default: nothing crossed yet)
+    assert values[H] == -1.0
+    for t in range(2 * H, 1_000_000_001, H):
+        assert values[t] == (t - 2 * H) // H, t
+    # deterministic: a second run records the same content
+    _run(cosim_cmd, tmp_path / "b")
+    assert content(tmp_path / "a" / "out" / "run.mcap") == content(tmp_path / "b" / "out" / "run.mcap")
+
+
+@pytest.mark.integration
+def test_a_dead_helics_side_is_named_and_aborts_the_run(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    run, peer = _start(cosim_cmd, tmp_path, "--die-at", "0.3")
+    peer.communicate(timeout=60)
+    died = time.monotonic()
+    assert peer.returncode == -9
+    _, err = run.communicate(timeout=60)
+    took = time.monotonic() - died
+    assert run.returncode == 1
+    assert "federate 'bridge' failed" in err and "the HELICS side failed during the time request" in err, err
+    assert "subscribes to HELICS peer/x" in err
+    # the broker's heartbeat (tick 100 ms) loses the peer in ~2.5 s, then the run aborts as for any failed
+    # federate; the bound is generous for a loaded machine
+    assert took < 15.0, took
