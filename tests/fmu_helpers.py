@@ -227,3 +227,12 @@ def build_fmu(folder: Path, name: str, variables: list[Var], step_c: str, *, ini
         z.writestr("modelDescription.xml", _xml(name, variables, version, cosim))
         z.write(lib, f"binaries/{platform}/{name}.so")
     return fmu
+
+
+if __name__ == "__main__":  # python -m tests.fmu_helpers FOLDER: build FOLDER/area.fmu (README, examples/fmu)
+    import sys
+
+    target = Path(sys.argv[1] if len(sys.argv) > 1 else "examples/fmu")
+    path = build_fmu(target, "area", AREA_VARS, AREA_STEP, init_c=AREA_INIT, version=2)
+    shutil.rmtree(target / "area.build")
+    print(path)

@@ -1,6 +1,7 @@
 """FMUs as federates in real runs: an FMI 2.0 FMU of `toy.area`'s equations stands in for area1 of
-scenarios/two_area.yaml and gives the same recorded values as the Python federate; an FMI 3.0 FMU is stepped
-with the inputs that held over each step (the documented coupling)."""
+scenarios/two_area.yaml (examples/fmu/two_area_fmu.yaml, the README's example) and gives the same recorded
+values as the Python federate; an FMI 3.0 FMU is stepped with the inputs that held over each step (the
+documented coupling)."""
 
 from __future__ import annotations
 
@@ -17,19 +18,6 @@ from tests.process_helpers import content
 
 ROOT = Path(__file__).resolve().parents[2]
 
-AREA1_AS_FMU = {
-    "kind": "fmu",
-    "period": "10ms",
-    "params": {
-        "fmu": "area.fmu",
-        "parameters": {"load_step_pu": 0.1, "load_step_at": 1.0, "ki_agc": 0.3},
-        "publish": {"f_hz": {"variable": "f_hz", "unit": "Hz"}, "delta_rad": "delta", "p_tie_pu": "p_tie"},
-        "subscribe": {"delta_other": {"key": "area2/delta_rad", "unit": "rad"}},
-        "initial": ["delta_rad"],  # (toy.area publishes only its angle before the first step)
-    },
-}
-
-
 def _run(cosim_cmd: list[str], scenario: Path, out: Path, cwd: Path) -> dict[str, list[tuple[int, str]]]:
     proc = subprocess.run([*cosim_cmd, "run", str(scenario), "--out", str(out), "-q", "--set", "stop_time=3s"],
                           capture_output=True, text=True, timeout=180, cwd=cwd)
@@ -42,11 +30,13 @@ def _run(cosim_cmd: list[str], scenario: Path, out: Path, cwd: Path) -> dict[str
 def test_an_fmu_replaces_a_toy_area_with_identical_recorded_values(tmp_path: Path, cosim_cmd: list[str]) -> None:
     models = tmp_path / "models"
     build_fmu(models, "area", AREA_VARS, AREA_STEP, init_c=AREA_INIT, version=2)
-    doc = yaml.safe_load((ROOT / "scenarios" / "two_area.yaml").read_text())
-    assert doc["federates"]["area1"]["kind"] == "toy.area"
-    doc["federates"]["area1"] = AREA1_AS_FMU
+    example = yaml.safe_load((ROOT / "examples" / "fmu" / "two_area_fmu.yaml").read_text())  # (the README's)
+    shipped = yaml.safe_load((ROOT / "scenarios" / "two_area.yaml").read_text())
+    assert shipped["federates"]["area1"]["kind"] == "toy.area" and example["federates"]["area1"]["kind"] == "fmu"
+    assert {k: v for k, v in example["federates"].items() if k != "area1"} == \
+        {k: v for k, v in shipped["federates"].items() if k != "area1" and v.get("enabled", True)}
     scenario = models / "two_area_fmu.yaml"
-    scenario.write_text(yaml.safe_dump(doc))
+    scenario.write_text(yaml.safe_dump(example))
     python = _run(cosim_cmd, ROOT / "scenarios" / "two_area.yaml", tmp_path / "python", ROOT)
     fmu = _run(cosim_cmd, scenario, tmp_path / "fmu", tmp_path)  # (not the scenario's folder: found beside it)
     keys = ["area1/f_hz", "area1/delta_rad", "area1/p_tie_pu", "area2/f_hz", "area2/delta_rad", "area2/p_tie_pu"]

@@ -13,13 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
 from tests.process_helpers import content
 
 pytest.importorskip("helics")
 
 PEER = Path(__file__).resolve().parents[1] / "helics_peer.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "helics" / "helics_bridge.yaml"
 H = 10_000_000  # every federate's period, ns
 
 
@@ -29,22 +29,11 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _scenario(folder: Path, port: int) -> Path:
-    doc: dict[str, Any] = {"name": "helics_bridge", "stop_time": "1s", "seed": 1, "timeout": "20s", "federates": {
-        "counter": {"kind": "toy.counter", "period": "10ms", "params": {"listen": ["bridge/x"]}},
-        "bridge": {"kind": "helics", "period": "10ms", "params": {
-            "broker_address": f"127.0.0.1:{port}", "to_helics": {"cosim/count": "counter/count"},
-            "from_helics": {"x": {"key": "peer/x", "unit": "ms"}}}}}}
-    path = folder / "helics_bridge.yaml"
-    folder.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(doc))
-    return path
-
-
 def _start(cosim_cmd: list[str], folder: Path, *peer_args: str) -> tuple[subprocess.Popen[str], subprocess.Popen[str]]:
-    port = _free_port()
-    scenario = _scenario(folder, port)
-    run = subprocess.Popen([*cosim_cmd, "run", str(scenario), "--out", str(folder / "out"), "-q"], text=True,
+    folder.mkdir(parents=True, exist_ok=True)
+    port = _free_port()  # (the README's example, on a port of its own)
+    run = subprocess.Popen([*cosim_cmd, "run", str(EXAMPLE), "--out", str(folder / "out"), "-q", "--set",
+                            f"federates.bridge.params.broker_address=127.0.0.1:{port}"], text=True,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
                              "--stop", "1", "--out", str(folder / "peer.json"), *peer_args], text=True,
