@@ -17,7 +17,8 @@ requested, to the nanosecond.
 
 Broker: ``broker: start`` runs ``helics_broker`` (TCP core) on ``broker_address`` for ``broker_federates``
 federates (the bridge and the others) and ends it with the bridge; ``broker: external`` joins one already there.
-Every HELICS wait is bounded by the scenario's ``timeout``; a HELICS federate that dies is seen by the broker's
+Every HELICS wait is bounded by 0.8 of the scenario's ``timeout`` (so the bridge's error comes before those of
+the cosim federates waiting on it); a HELICS federate that dies is seen by the broker's
 heartbeat (``tick``, 100 ms: lost within ~2.5 s) and the bridge fails naming the HELICS side.
 
 helics is imported only when the bridge starts (``pip install "cosim[helics]"``).
@@ -25,6 +26,7 @@ helics is imported only when the bridge starts (``pip install "cosim[helics]"``)
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import shutil
 import subprocess
@@ -43,6 +45,7 @@ from federates.errors import ScenarioError, SimulationError
 
 __all__ = ["HelicsBridge", "HelicsParams"]
 
+WAIT_SHARE = 0.8  # the share of the scenario's timeout a HELICS wait may take
 POLL_S = 0.001  # (how often an asynchronous HELICS call is checked while waiting for it, with a deadline)
 
 
@@ -135,6 +138,8 @@ class HelicsBridge(App):
         self.hpubs: list[tuple[Any, Input[Scalar]]] = []
         self.hins: list[tuple[Any, Publication[Scalar]]] = []
         self.t_helics = -1
+        self.pending: str | None = None  # the asynchronous HELICS call not completed, if any
+        self.fed = fed
 
     # ------------------------------------------------------------------ HELICS
     def _fail(self, what: str, exc: BaseException | None = None) -> SimulationError:
@@ -144,16 +149,23 @@ class HelicsBridge(App):
         return SimulationError(f"{self.name}: the HELICS side {what}{detail}; broker {p.broker_address}, the bridge "
                                f"subscribes to HELICS {waits}")
 
-    def _wait(self, what: str, done: Any, complete: Any) -> Any:
-        """Wait for an asynchronous HELICS call (``done()`` true), bounded by the scenario's timeout."""
-        deadline = time.monotonic() + self.scenario.timeout / SECOND
+    def _wait(self, what: str, done: Any, complete: Any, deadline: float | None = None) -> Any:
+        """Wait for an asynchronous HELICS call (``done()`` true), bounded by `WAIT_SHARE` of the scenario's
+        timeout: the cosim federates waiting on the bridge give up at the whole timeout, so the bridge's own
+        error, which says what HELICS did not do, comes first."""
+        limit = WAIT_SHARE * self.scenario.timeout / SECOND
+        if deadline is None:
+            deadline = time.monotonic() + limit
+        self.pending = what
         while not done():
             if time.monotonic() > deadline:
-                raise self._fail(f"did not answer {what} within {self.scenario.timeout / SECOND:g} s")
+                raise self._fail(f"did not answer {what} within {limit:g} s")
             if self.broker_proc is not None and self.broker_proc.poll() is not None:
                 raise self._fail(f"lost its broker (helics_broker exited with {self.broker_proc.returncode}) during "
                                  f"{what}")
+            self.fed.poll()  # (an abort of the cosim run ends the wait)
             time.sleep(POLL_S)  # (polling HELICS's completion flag under a deadline, not synchronising a test)
+        self.pending = None
         try:
             return complete()
         except Exception as exc:  # helics.HelicsException: lost comms, a federate in error, ...
@@ -173,16 +185,20 @@ class HelicsBridge(App):
         log.close()
 
     def initialize(self, fed: Federate) -> None:
+        """Join the HELICS federation and enter its executing mode (granted 0). Here, not in ``setup``: the
+        bridge has registered with the coordinator, so a HELICS side that does not come is reported as the
+        bridge's failure."""
         import helics as h
 
         p: HelicsParams = self.params
+        deadline = time.monotonic() + WAIT_SHARE * self.scenario.timeout / SECOND  # (joining included)
         if p.broker == "start":
             self._start_broker()
         fi = h.helicsCreateFederateInfo()
         h.helicsFederateInfoSetCoreTypeFromString(fi, "tcp")
         h.helicsFederateInfoSetCoreInitString(
             fi, f"--federates=1 --broker_address={p.broker_address} --tick={parse_duration(p.tick) // 1_000_000}ms "
-                f"--timeout={self.scenario.timeout // 1_000_000}ms")
+                f"--timeout={self.scenario.timeout // 2_000_000}ms")  # (connecting: half the timeout)
         h.helicsFederateInfoSetTimeProperty(fi, h.HELICS_PROPERTY_TIME_PERIOD, fed.grid.period / SECOND)
         if fed.grid.offset:
             h.helicsFederateInfoSetTimeProperty(fi, h.HELICS_PROPERTY_TIME_OFFSET, fed.grid.offset / SECOND)
@@ -202,7 +218,7 @@ class HelicsBridge(App):
         h.helicsFederateEnterExecutingModeAsync(self.hfed)
         self._wait("entering executing mode (is every HELICS federate started?)",
                    lambda: h.helicsFederateIsAsyncOperationCompleted(self.hfed),
-                   lambda: h.helicsFederateEnterExecutingModeComplete(self.hfed))
+                   lambda: h.helicsFederateEnterExecutingModeComplete(self.hfed), deadline)
         self.t_helics = 0
 
     def step(self, fed: Federate, grant: Grant) -> None:
@@ -225,7 +241,18 @@ class HelicsBridge(App):
 
     def finish(self, fed: Federate, ok: bool) -> None:
         try:
-            if self.hfed is not None:
+            if self.hfed is not None and self.pending is not None:
+                # left waiting (a timeout, or the cosim run aborted): with an asynchronous call pending, every
+                # HELICS call (free, local error, the library's own exit handler, pyhelics's finaliser of the
+                # federate object) blocks until the federation moves, which a missing HELICS federate never
+                # does; the process exits without them
+                import helics as h
+
+                atexit.unregister(h.helicsCloseLibrary)
+                finalizer = getattr(self.hfed, "_finalizer", None)
+                if finalizer is not None:
+                    finalizer.detach()
+            elif self.hfed is not None:
                 import helics as h
 
                 if ok:

@@ -745,6 +745,11 @@ class Federate:
                 return
             key, payload = got
 
+    def poll(self) -> None:
+        """Take what has arrived, without waiting; raises `FederateFailed` if the run was aborted. For an app that
+        waits on something outside the run (another co-simulation's broker) in bounded slices."""
+        self._poll()
+
     def _poll(self) -> None:
         # Take whatever already arrived (an abort must reach federates that never wait for anyone).
         if not self._inbox_nonblocking:

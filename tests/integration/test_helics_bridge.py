@@ -87,3 +87,14 @@ def test_a_dead_helics_side_is_named_and_aborts_the_run(tmp_path: Path, cosim_cm
     # the broker's heartbeat (tick 100 ms) loses the peer in ~2.5 s, then the run aborts as for any failed
     # federate; the bound is generous for a loaded machine
     assert took < 15.0, took
+
+
+@pytest.mark.integration
+def test_a_helics_side_that_never_comes_is_named_within_the_timeout(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    proc = subprocess.run([*cosim_cmd, "run", str(EXAMPLE), "--out", str(tmp_path / "out"), "-q", "--set",
+                           f"federates.bridge.params.broker_address=127.0.0.1:{_free_port()}", "--set", "timeout=3s"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("error: federate 'bridge' failed"), proc.stderr
+    assert "the HELICS side did not answer entering executing mode (is every HELICS federate started?) within " \
+           "2.4 s" in proc.stderr
