@@ -72,6 +72,8 @@ LAG_VARS = [
     Var("y", "output", 0.0, "kW", "output"),
 ]
 LAG_STEP = "    (void)cp;\n    Y += h * (GAIN * U - Y);\n"
+# the lag that fails (fmiError) in the step starting at 0.5 s
+FAILING_STEP = "    if (cp >= 0.5) return 3;\n    Y += h * (GAIN * U - Y);\n"
 
 _COMMON = r"""
 #include <math.h>
@@ -82,8 +84,9 @@ typedef struct { double r[NV]; } Model;
 %(defines)s
 static const double START[NV] = {%(starts)s};
 static void model_init(double *r) { %(init)s }
-static void model_step(double *r, double cp, double h) {
+static int model_step(double *r, double cp, double h) {  /* 0: ok, else an fmiStatus */
 %(step)s
+    return 0;
 }
 """
 
@@ -113,7 +116,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     for (size_t i = 0; i < n; i++) { if (vr[i] >= NV) return fmi2Error; ((Model *)c)->r[vr[i]] = v[i]; }
     return fmi2OK; }
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real cp, fmi2Real h, fmi2Boolean no) {
-    (void)no; model_step(((Model *)c)->r, cp, h); return fmi2OK; }
+    (void)no; return (fmi2Status)model_step(((Model *)c)->r, cp, h); }
 """
 
 _FMI3 = r"""
@@ -146,8 +149,9 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     return fmi3OK; }
 fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 cp, fmi3Float64 h, fmi3Boolean no, fmi3Boolean *ev,
                       fmi3Boolean *term, fmi3Boolean *early, fmi3Float64 *last) {
-    (void)no; model_step(((Model *)c)->r, cp, h);
-    *ev = fmi3False; *term = fmi3False; *early = fmi3False; *last = cp + h; return fmi3OK; }
+    (void)no;
+    *ev = fmi3False; *term = fmi3False; *early = fmi3False; *last = cp + h;
+    return (fmi3Status)model_step(((Model *)c)->r, cp, h); }
 """
 
 

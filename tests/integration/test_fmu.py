@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.fmu_helpers import AREA_INIT, AREA_STEP, AREA_VARS, LAG_STEP, LAG_VARS, build_fmu
+from tests.fmu_helpers import AREA_INIT, AREA_STEP, AREA_VARS, FAILING_STEP, LAG_STEP, LAG_VARS, build_fmu
 from tests.process_helpers import content
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -70,3 +70,20 @@ def test_an_fmi3_fmu_steps_with_the_inputs_that_held_over_each_step(tmp_path: Pa
         # the input over [t0, t1) is what was visible at t1: area1's value published at t1 - 10 ms
         u = f[t1 - 10_000_000]
         assert y1 == y0 + h * (0.5 * u - y0), t1
+
+
+@pytest.mark.integration
+def test_an_fmu_that_fails_a_step_fails_the_run_naming_it(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    build_fmu(tmp_path, "failing", LAG_VARS, FAILING_STEP, version=2)
+    doc = {"name": "fmu_fail", "stop_time": "2s", "federates": {
+        "area1": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area2"}},
+        "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1"}},
+        "lag": {"kind": "fmu", "period": "100ms", "params": {
+            "fmu": "failing.fmu", "subscribe": {"u": "area1/f_hz"}, "publish": {"y": "y"}}}}}
+    scenario = tmp_path / "fail.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    proc = subprocess.run([*cosim_cmd, "run", str(scenario), "--out", str(tmp_path / "out"), "-q"],
+                          capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("error: federate 'lag' failed"), proc.stderr
+    assert "lag: FMU failing.fmu failed in doStep at t=500000000 ns (FMICallException" in proc.stderr
