@@ -98,3 +98,33 @@ def test_a_helics_side_that_never_comes_is_named_within_the_timeout(tmp_path: Pa
     assert proc.stderr.startswith("error: federate 'bridge' failed"), proc.stderr
     assert "the HELICS side did not answer entering executing mode (is every HELICS federate started?) within " \
            "2.4 s" in proc.stderr
+
+
+@pytest.mark.integration
+def test_the_bridge_joins_an_external_broker(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    from federates.apps.helics_bridge import broker_command
+
+    cmd = broker_command()
+    assert cmd is not None
+    port = _free_port()
+    broker = subprocess.Popen([*cmd, "--core_type=tcp", "--federates=2", f"--port={port}", "--loglevel=warning"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--stop", "0.5",
+                                 "--out", str(tmp_path / "peer.json")], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        run = subprocess.run([*cosim_cmd, "run", str(EXAMPLE), "--out", str(tmp_path / "out"), "-q",
+                              "--set", "federates.bridge.params.broker=external", "--set", "stop_time=500ms",
+                              "--set", f"federates.bridge.params.broker_address=127.0.0.1:{port}"],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        peer_out, _ = peer.communicate(timeout=60)
+        assert peer.returncode == 0, peer_out
+        assert not (tmp_path / "out" / "bridge.helics_broker.log").exists()  # (it started none)
+        seen = dict((t, v) for t, v in json.loads((tmp_path / "peer.json").read_text())["seen"])
+        assert seen[500_000_000] == 48.0  # (the count of 2 periods before)
+        assert broker.wait(timeout=30) == 0  # (every federate left: the broker ends by itself)
+    finally:
+        if broker.poll() is None:
+            broker.kill()
+            broker.wait(timeout=10)
