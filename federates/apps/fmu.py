@@ -116,6 +116,16 @@ def read_fmu(path: Path) -> Any:
         raise ScenarioError(f"{path} is not a readable FMU ({type(exc).__name__}: {exc})") from exc
 
 
+def _start(var: Any) -> float:
+    """A scalar variable's start value as a float (0 without one; Boolean starts are 'true'/'false')."""
+    start = var.start
+    if start is None:
+        return 0.0
+    if isinstance(start, str) and start.strip().lower() in {"true", "false"}:
+        return 1.0 if start.strip().lower() == "true" else 0.0
+    return float(start)
+
+
 def unit_of(var: Any) -> str | None:
     """A variable's unit: its own, else its declared type's."""
     if var.unit:
@@ -263,7 +273,7 @@ class Fmu(App):
         self.ins: list[tuple[Input[Scalar], Any]] = []
         for name, sm in p.subscribe.items():
             inp, var = _in(sm), self.vars[name]
-            default = inp.default if inp.default is not None else float(var.start or 0)
+            default = inp.default if inp.default is not None else _start(var)
             self.ins.append((fed.subscribe(inp.key, Scalar, default=Scalar(value=default)), var))
         self.initial = set(p.publish if p.initial is None else p.initial)
         self.slave: Any = None
