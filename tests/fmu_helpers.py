@@ -27,6 +27,7 @@ class Var:
     start: float = 0.0
     unit: str = ""
     description: str = ""
+    type: str = "Real"  # Real, Integer or Boolean (all held as doubles in the C model)
 
 
 # toy.area's equations (federates/apps/toy.py) in C, in the same order of floating-point operations, so the FMU's
@@ -72,6 +73,16 @@ LAG_VARS = [
     Var("y", "output", 0.0, "kW", "output"),
 ]
 LAG_STEP = "    (void)cp;\n    Y += h * (GAIN * U - Y);\n"
+# Integer and Boolean variables: y = on ? 2 mode : -1, big = mode > 3
+MODE_VARS = [
+    Var("on", "parameter", 0, type="Boolean"),
+    Var("mode", "input", 0, type="Integer"),
+    Var("y", "output", 0, "1"),
+    Var("big", "output", 0, type="Boolean"),
+]
+MODE_INIT = "    Y = ON ? 2 * MODE : -1;\n    BIG = MODE > 3;\n"
+MODE_STEP = "    (void)cp; (void)h;\n" + MODE_INIT
+
 # the lag that fails (fmiError) in the step starting at 0.5 s
 FAILING_STEP = "    if (cp >= 0.5) return 3;\n    Y += h * (GAIN * U - Y);\n"
 
@@ -83,6 +94,8 @@ _COMMON = r"""
 typedef struct { double r[NV]; } Model;
 %(defines)s
 static const double START[NV] = {%(starts)s};
+static const int TYPE[NV] = {%(types)s};  /* 0 Real, 1 Integer, 2 Boolean */
+#define BAD(vr, type) ((vr) >= NV || TYPE[vr] != (type))  /* a getter or setter of another type fails */
 static void model_init(double *r) { %(init)s }
 static int model_step(double *r, double cp, double h) {  /* 0: ok, else an fmiStatus */
 %(step)s
@@ -110,10 +123,22 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) { model_init(((Model *)c)
 fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
 fmi2Status fmi2Reset(fmi2Component c) { memcpy(((Model *)c)->r, START, sizeof START); return fmi2OK; }
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
-    for (size_t i = 0; i < n; i++) { if (vr[i] >= NV) return fmi2Error; v[i] = ((Model *)c)->r[vr[i]]; }
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 0)) return fmi2Error; v[i] = ((Model *)c)->r[vr[i]]; }
     return fmi2OK; }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
-    for (size_t i = 0; i < n; i++) { if (vr[i] >= NV) return fmi2Error; ((Model *)c)->r[vr[i]] = v[i]; }
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 0)) return fmi2Error; ((Model *)c)->r[vr[i]] = v[i]; }
+    return fmi2OK; }
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 1)) return fmi2Error; v[i] = (fmi2Integer)((Model *)c)->r[vr[i]]; }
+    return fmi2OK; }
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 1)) return fmi2Error; ((Model *)c)->r[vr[i]] = v[i]; }
+    return fmi2OK; }
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 2)) return fmi2Error; v[i] = ((Model *)c)->r[vr[i]] != 0; }
+    return fmi2OK; }
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 2)) return fmi2Error; ((Model *)c)->r[vr[i]] = v[i] ? 1 : 0; }
     return fmi2OK; }
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real cp, fmi2Real h, fmi2Boolean no) {
     (void)no; return (fmi2Status)model_step(((Model *)c)->r, cp, h); }
@@ -140,12 +165,29 @@ fmi3Status fmi3Terminate(fmi3Instance c) { (void)c; return fmi3OK; }
 fmi3Status fmi3Reset(fmi3Instance c) { memcpy(((Model *)c)->r, START, sizeof START); return fmi3OK; }
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 v[], size_t nv) {
     (void)nv;
-    for (size_t i = 0; i < n; i++) { if (vr[i] >= NV) return fmi3Error; v[i] = ((Model *)c)->r[vr[i]]; }
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 0)) return fmi3Error; v[i] = ((Model *)c)->r[vr[i]]; }
     return fmi3OK; }
 fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 v[],
                           size_t nv) {
     (void)nv;
-    for (size_t i = 0; i < n; i++) { if (vr[i] >= NV) return fmi3Error; ((Model *)c)->r[vr[i]] = v[i]; }
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 0)) return fmi3Error; ((Model *)c)->r[vr[i]] = v[i]; }
+    return fmi3OK; }
+fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Int32 v[], size_t nv) {
+    (void)nv;
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 1)) return fmi3Error; v[i] = (fmi3Int32)((Model *)c)->r[vr[i]]; }
+    return fmi3OK; }
+fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Int32 v[], size_t nv) {
+    (void)nv;
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 1)) return fmi3Error; ((Model *)c)->r[vr[i]] = v[i]; }
+    return fmi3OK; }
+fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Boolean v[], size_t nv) {
+    (void)nv;
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 2)) return fmi3Error; v[i] = ((Model *)c)->r[vr[i]] != 0; }
+    return fmi3OK; }
+fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Boolean v[],
+                          size_t nv) {
+    (void)nv;
+    for (size_t i = 0; i < n; i++) { if (BAD(vr[i], 2)) return fmi3Error; ((Model *)c)->r[vr[i]] = v[i] ? 1 : 0; }
     return fmi3OK; }
 fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 cp, fmi3Float64 h, fmi3Boolean no, fmi3Boolean *ev,
                       fmi3Boolean *term, fmi3Boolean *early, fmi3Float64 *last) {
@@ -170,17 +212,20 @@ def _xml(name: str, variables: list[Var], version: int, cosim: bool) -> str:
     unit_defs = "<UnitDefinitions>" + "".join(f'<Unit name="{escape(u)}"/>' for u in units) + "</UnitDefinitions>"
     rows = []
     for i, v in enumerate(variables):
-        variability = "fixed" if v.causality == "parameter" else "continuous"
+        variability = "fixed" if v.causality == "parameter" else "continuous" if v.type == "Real" else "discrete"
         initial = {"parameter": "exact", "input": "", "output": "calculated", "local": "calculated"}[v.causality]
-        start = f' start="{v.start!r}"' if v.causality in {"parameter", "input"} else ""
-        unit = f' unit="{escape(v.unit)}"' if v.unit else ""
+        text = {"Real": repr(float(v.start)), "Integer": str(int(v.start)),
+                "Boolean": "true" if v.start else "false"}[v.type]
+        start = f' start="{text}"' if v.causality in {"parameter", "input"} else ""
+        unit = f' unit="{escape(v.unit)}"' if v.unit and v.type == "Real" else ""
         ini = f' initial="{initial}"' if initial else ""
         head = (f'name="{escape(v.name)}" valueReference="{i}" causality="{v.causality}" variability="{variability}"'
                 f'{ini} description="{escape(v.description)}"')
         if version == 2:
-            rows.append(f"<ScalarVariable {head}><Real{unit}{start}/></ScalarVariable>")
+            rows.append(f"<ScalarVariable {head}><{v.type}{unit}{start}/></ScalarVariable>")
         else:
-            rows.append(f"<Float64 {head}{unit}{start}/>")
+            tag = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}[v.type]
+            rows.append(f"<{tag} {head}{unit}{start}/>")
     if version == 3:  # (FMI 3.0 requires the independent variable; it is not a model variable here)
         rows.append(f'<Float64 name="time" valueReference="{len(variables)}" causality="independent" '
                     'variability="continuous"/>')
@@ -215,7 +260,9 @@ def build_fmu(folder: Path, name: str, variables: list[Var], step_c: str, *, ini
     defines = "\n".join(f"#define {v.name.upper()} (r[{i}])" for i, v in enumerate(variables))
     starts = ", ".join(repr(float(v.start)) for v in variables)
     api = _FMI2 if version == 2 else _FMI3
-    model = _COMMON % {"nv": len(variables), "defines": defines, "starts": starts, "init": init_c, "step": step_c}
+    types = ", ".join(str({"Real": 0, "Integer": 1, "Boolean": 2}[v.type]) for v in variables)
+    model = _COMMON % {"nv": len(variables), "defines": defines, "starts": starts, "types": types, "init": init_c,
+                       "step": step_c}
     (build / "model.c").write_text(model + api)
     defined = {n for n in _fmpy_functions(version) if re.search(rf"[ *]{n}\(", api)}
     stubs = "".join(f"int {n}() {{ return 3; }}\n" for n in sorted(_fmpy_functions(version) - defined))

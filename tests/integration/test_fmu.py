@@ -13,7 +13,18 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.fmu_helpers import AREA_INIT, AREA_STEP, AREA_VARS, FAILING_STEP, LAG_STEP, LAG_VARS, build_fmu
+from tests.fmu_helpers import (
+    AREA_INIT,
+    AREA_STEP,
+    AREA_VARS,
+    FAILING_STEP,
+    LAG_STEP,
+    LAG_VARS,
+    MODE_INIT,
+    MODE_STEP,
+    MODE_VARS,
+    build_fmu,
+)
 from tests.process_helpers import content
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -87,3 +98,24 @@ def test_an_fmu_that_fails_a_step_fails_the_run_naming_it(tmp_path: Path, cosim_
     assert proc.returncode == 1
     assert proc.stderr.startswith("error: federate 'lag' failed"), proc.stderr
     assert "lag: FMU failing.fmu failed in doStep at t=500000000 ns (FMICallException" in proc.stderr
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("version", [2, 3])
+def test_integer_and_boolean_variables_cross_as_scalars(tmp_path: Path, cosim_cmd: list[str], version: int) -> None:
+    build_fmu(tmp_path, "mode", MODE_VARS, MODE_STEP, init_c=MODE_INIT, version=version)
+    doc = {"name": "fmu_mode", "stop_time": "3s", "federates": {
+        "counter": {"kind": "toy.counter", "period": "10ms", "params": {"log": False}},
+        "mode": {"kind": "fmu", "period": "10ms", "params": {
+            "fmu": "mode.fmu", "parameters": {"on": True}, "subscribe": {"mode": "counter/count"},
+            "publish": {"y": "y", "big": "big"}}}}}
+    scenario = tmp_path / "mode.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    log = _run(cosim_cmd, scenario, tmp_path / "out", tmp_path)
+    y = [(t, json.loads(v)["value"]) for t, v in log["mode/y"] if t > 0]
+    big = [(t, json.loads(v)["value"]) for t, v in log["mode/big"] if t > 0]
+    assert len(y) == len(big) == 300
+    for (t, yv), (_, bv) in zip(y, big, strict=True):
+        mode = t // 10_000_000 - 1  # (the count the counter published at t - 10 ms, set as an Integer input)
+        assert yv == 2.0 * mode, t  # (on = true: the Boolean parameter was set)
+        assert bv == (1.0 if mode > 3 else 0.0), t
