@@ -746,8 +746,9 @@ class Federate:
             key, payload = got
 
     def poll(self) -> None:
-        """Take what has arrived, without waiting; raises `FederateFailed` if the run was aborted. For an app that
-        waits on something outside the run (another co-simulation's broker) in bounded slices."""
+        """Take what has arrived, without waiting (on a transport whose inbox reads without blocking, as zenoh's
+        does); raises `FederateFailed` if the run was aborted. For an app that waits on something outside the run
+        (another co-simulation's broker) in bounded slices."""
         self._poll()
 
     def _poll(self) -> None:
