@@ -40,6 +40,8 @@ _KINDS: dict[str, str] = {
     "toy.plant": "federates.apps.plant:Plant",
     "replay.source": "federates.apps.replay_source:ReplaySource",
     "exec": "federates.apps.external:Exec",
+    "fmu": "federates.apps.fmu:Fmu",
+    "helics": "federates.apps.helics_bridge:HelicsBridge",
 }
 _SEARCH: list[str] = []
 

@@ -1,0 +1,130 @@
+"""``kind: helics`` against a separate HELICS federate process (tests/helics_peer.py, helics only): values cross
+both ways at the lag docs/interop.md states, runs are deterministic, and a dead HELICS side is named and aborts
+the run."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.process_helpers import content
+
+pytest.importorskip("helics")
+
+PEER = Path(__file__).resolve().parents[1] / "helics_peer.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "helics" / "helics_bridge.yaml"
+H = 10_000_000  # every federate's period, ns
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _start(cosim_cmd: list[str], folder: Path, *peer_args: str) -> tuple[subprocess.Popen[str], subprocess.Popen[str]]:
+    folder.mkdir(parents=True, exist_ok=True)
+    port = _free_port()  # (the README's example, on a port of its own)
+    run = subprocess.Popen([*cosim_cmd, "run", str(EXAMPLE), "--out", str(folder / "out"), "-q", "--set",
+                            f"federates.bridge.params.broker_address=127.0.0.1:{port}"], text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
+                             "--stop", "1", "--out", str(folder / "peer.json"), *peer_args], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    return run, peer
+
+
+def _run(cosim_cmd: list[str], folder: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    run, peer = _start(cosim_cmd, folder)
+    _, err = run.communicate(timeout=120)
+    peer_out, _ = peer.communicate(timeout=60)
+    assert run.returncode == 0, err
+    assert peer.returncode == 0, peer_out
+    seen = json.loads((folder / "out" / "counter.seen.json").read_text())
+    return json.loads((folder / "peer.json").read_text()), seen
+
+
+@pytest.mark.integration
+def test_values_cross_both_ways_at_two_periods_and_runs_repeat(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    peer, counter = _run(cosim_cmd, tmp_path / "a")
+    # HELICS -> cosim: the peer publishes x = t in ms at each t; the counter, at its grant at t, sees the bridge's
+    # value published at t - h, which is the peer's x of t - 2h
+    seen = [(t, key, vt, v) for t, key, vt, v in counter["seen"] if key == "bridge/x"]
+    assert len(seen) == 100
+    for t, _, vt, v in seen:
+        assert vt == t - H
+        assert v == (max(t - 2 * H, 0)) / 1e6, t  # (at t = h: the bridge's value at 0, the default-free first x)
+    # cosim -> HELICS: the counter publishes count = n at t = n h (-1 before the first step); the peer, at its
+    # grant at t, sees the count the bridge forwarded at t - h, which the counter published at t - 2h
+    values = dict((t, v) for t, v in peer["seen"])
+    assert values[0] == -99.0  # (the input's default: nothing crossed yet)
+    assert values[H] == -1.0
+    for t in range(2 * H, 1_000_000_001, H):
+        assert values[t] == (t - 2 * H) // H, t
+    # deterministic: a second run records the same content
+    _run(cosim_cmd, tmp_path / "b")
+    assert content(tmp_path / "a" / "out" / "run.mcap") == content(tmp_path / "b" / "out" / "run.mcap")
+
+
+@pytest.mark.integration
+def test_a_dead_helics_side_is_named_and_aborts_the_run(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    run, peer = _start(cosim_cmd, tmp_path, "--die-at", "0.3")
+    peer.communicate(timeout=60)
+    died = time.monotonic()
+    assert peer.returncode == -9
+    _, err = run.communicate(timeout=60)
+    took = time.monotonic() - died
+    assert run.returncode == 1
+    assert "federate 'bridge' failed" in err and "the HELICS side failed during the time request" in err, err
+    assert "subscribes to HELICS peer/x" in err
+    # the broker's heartbeat (tick 100 ms) loses the peer in ~2.5 s, then the run aborts as for any failed
+    # federate; the bound is generous for a loaded machine
+    assert took < 15.0, took
+
+
+@pytest.mark.integration
+def test_a_helics_side_that_never_comes_is_named_within_the_timeout(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    proc = subprocess.run([*cosim_cmd, "run", str(EXAMPLE), "--out", str(tmp_path / "out"), "-q", "--set",
+                           f"federates.bridge.params.broker_address=127.0.0.1:{_free_port()}", "--set", "timeout=3s"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("error: federate 'bridge' failed"), proc.stderr
+    assert "the HELICS side did not answer entering executing mode (is every HELICS federate started?) within " \
+           "2.4 s" in proc.stderr
+
+
+@pytest.mark.integration
+def test_the_bridge_joins_an_external_broker(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    from federates.apps.helics_bridge import broker_command
+
+    cmd = broker_command()
+    assert cmd is not None
+    port = _free_port()
+    broker = subprocess.Popen([*cmd, "--core_type=tcp", "--federates=2", f"--port={port}", "--loglevel=warning"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--stop", "0.5",
+                                 "--out", str(tmp_path / "peer.json")], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        run = subprocess.run([*cosim_cmd, "run", str(EXAMPLE), "--out", str(tmp_path / "out"), "-q",
+                              "--set", "federates.bridge.params.broker=external", "--set", "stop_time=500ms",
+                              "--set", f"federates.bridge.params.broker_address=127.0.0.1:{port}"],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        peer_out, _ = peer.communicate(timeout=60)
+        assert peer.returncode == 0, peer_out
+        assert not (tmp_path / "out" / "bridge.helics_broker.log").exists()  # (it started none)
+        seen = dict((t, v) for t, v in json.loads((tmp_path / "peer.json").read_text())["seen"])
+        assert seen[500_000_000] == 48.0  # (the count of 2 periods before)
+        assert broker.wait(timeout=30) == 0  # (every federate left: the broker ends by itself)
+    finally:
+        if broker.poll() is None:
+            broker.kill()
+            broker.wait(timeout=10)
