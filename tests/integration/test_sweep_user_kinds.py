@@ -40,13 +40,13 @@ def test_a_sweep_over_a_user_kinds_parameter_runs_each_point_with_it(tmp_path: P
     path = _folder(tmp_path)
     out = tmp_path / "sweep"
     proc = subprocess.run([*cosim_cmd, "sweep", str(path), "--param", "federates.battery.params.droop_kw_per_hz="
-                           "100:200:100", "--policy", "dac", "-o", str(out), "-q"], capture_output=True, text=True,
+                           "100:200:100", "-o", str(out), "-q"], capture_output=True, text=True,
                           timeout=300, cwd=tmp_path / "elsewhere")
     assert proc.returncode == 0, proc.stderr
     assert "2 points (bus)" in proc.stdout
     p = {}
     for droop in (100, 200):
-        log = out / f"droop_kw_per_hz={droop}-dac" / "run.mcap"
+        log = out / f"droop_kw_per_hz={droop}-none" / "run.mcap"  # (no DAC agents: the one policy 'none')
         p[droop] = [m.data["value"] for m in iter_messages(log, ["battery/p_kw"])]
         f = [m.data["value"] for m in iter_messages(log, ["area1/f_hz"])]
         assert len(p[droop]) == len(f) + 1 > 100  # (its initial value, then one a step)
@@ -58,7 +58,7 @@ def test_a_sweep_over_a_user_kinds_parameter_runs_each_point_with_it(tmp_path: P
 def test_an_in_process_sweep_of_a_user_kind_is_one_line_and_exit_2(tmp_path: Path, cosim_cmd: list[str]) -> None:
     path = _folder(tmp_path)
     proc = subprocess.run([*cosim_cmd, "sweep", str(path), "--param", "federates.battery.params.droop_kw_per_hz="
-                           "100:200:100", "--policy", "dac", "--mode", "inprocess", "-o", str(tmp_path / "sw"), "-q"],
+                           "100:200:100", "--mode", "inprocess", "-o", str(tmp_path / "sw"), "-q"],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path / "elsewhere")
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
