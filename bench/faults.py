@@ -26,6 +26,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+# the process helpers the fault tests use (tests/process_helpers.py), from this checkout
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.process_helpers import group_gone, pids_of
+
 DOC = {
     "name": "faults",
     "stop_time": "600s",
@@ -39,24 +43,6 @@ DOC = {
 CASES = ["sigterm", "sigint", "join-kill", "coord-stop", "coord-kill", "fed-kill"]
 
 
-def pids_of(out: Path) -> dict[str, int]:
-    found: dict[str, int] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            args = [a.decode(errors="replace") for a in (entry / "cmdline").read_bytes().split(b"\0")]
-        except OSError:
-            continue
-        if not any(str(out) in a for a in args):
-            continue
-        if "coordinator" in args:
-            found["coordinator"] = int(entry.name)
-        elif "federate" in args:
-            found[args[args.index("federate") + 1]] = int(entry.name)
-    return found
-
-
 def wait_until(cond: Any, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while not cond():
@@ -64,14 +50,6 @@ def wait_until(cond: Any, timeout: float) -> bool:
             return False
         time.sleep(0.01)  # (polling a condition)
     return True
-
-
-def group_gone(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return True
-    return False
 
 
 def one(case: str, folder: Path) -> dict[str, Any]:

@@ -46,26 +46,27 @@ def _plain_help(params: list[Any]) -> None:
                 p.metavar = _METAVARS.get(p.bare_type(), "VALUE")
 
 
-class _Command(TyperCommand):
+class _PlainHelp:
+    """Mixed into typer's command and group classes: their parameters and --help without type labels."""
+
+    params: list[Any]
+
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         _plain_help(self.params)
 
     def get_help_option(self, ctx: Any) -> Any:
-        option = super().get_help_option(ctx)
+        option = super().get_help_option(ctx)  # type: ignore[misc]
         _plain_help([option])
         return option
 
 
-class _Group(TyperGroup):
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        _plain_help(self.params)
+class _Command(_PlainHelp, TyperCommand):
+    pass
 
-    def get_help_option(self, ctx: Any) -> Any:
-        option = super().get_help_option(ctx)
-        _plain_help([option])
-        return option
+
+class _Group(_PlainHelp, TyperGroup):
+    pass
 
 
 app = typer.Typer(
@@ -152,9 +153,12 @@ def run(
 ) -> None:
     """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
 
-    Writes run.mcap, summary.json, figure.png and a Foxglove layout into the output folder and prints the outcome
-    (frequency range, time outside the band and below UF2, trips). Exits 1 naming the federate if any fails, 2 for
-    bad input (also an output folder another run holds), 130 on SIGINT/SIGTERM (stopped cleanly).
+    Writes run.mcap, summary.json, figure.png and a Foxglove layout into the
+    output folder and prints the outcome (frequency range, time outside the
+    band and below UF2, trips).
+
+    Exits 1 naming the federate if any fails, 2 for bad input (also an output
+    folder another run holds), 130 on SIGINT/SIGTERM (stopped cleanly).
 
     Examples:
 

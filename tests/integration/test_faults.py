@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 
 from federates.recording.mcaplog import summarize
+from tests.process_helpers import group_gone, pids_of
 
 pytestmark = pytest.mark.integration
 
@@ -55,34 +56,6 @@ def wait_until(cond: Callable[[], object], timeout: float, what: str) -> None:
         if time.monotonic() > deadline:
             raise AssertionError(f"not within {timeout} s: {what}")
         time.sleep(0.02)  # (polling a condition, bounded by the deadline)
-
-
-def group_gone(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return True
-    return False
-
-
-def pids_of(out: Path) -> dict[str, int]:
-    """The run's processes by role: ``coordinator`` and federate names (from /proc's command lines)."""
-    found: dict[str, int] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        args = [a.decode(errors="replace") for a in argv]
-        if not any(str(out) in a for a in args):
-            continue
-        if "coordinator" in args:
-            found["coordinator"] = int(entry.name)
-        elif "federate" in args:
-            found[args[args.index("federate") + 1]] = int(entry.name)
-    return found
 
 
 @contextlib.contextmanager
