@@ -49,8 +49,9 @@ class AttackerParams(BaseModel):
     start: str = Field(description="attack window start (inclusive), e.g. '2s'")
     end: str = Field(description="attack window end (exclusive), e.g. '8s'")
     mode: AttackMode = Field(description="mask | bias | scale | freeze | replay | delay | drop")
-    bias_pu: float | None = Field(None, description="bias: added to the set-point, pu")
-    scale: float | None = Field(None, description="scale: factor on the set-point")
+    bias_pu: float | None = Field(None, ge=-10.0, le=10.0, description="bias: added to the set-point, pu "
+                                  "(within the ±10 pu a set-point may take)")
+    scale: float | None = Field(None, ge=-10.0, le=10.0, description="scale: factor on the set-point")
     replay_offset: str | None = Field(None, description="replay: forward the value in force this long ago")
     delay: str | None = Field(None, description="delay: hold each message this long")
 

@@ -48,14 +48,14 @@ class DacAgentParams(BaseModel):
     )
     p_star0: float = Field(0.5, allow_inf_nan=False, description="P* until one arrives, pu of rating")
     enabled: bool = Field(True, description="false: forward P* unchanged (the no-DAC case)")
-    f0: float = Field(60.0, description="nominal frequency, Hz")
+    f0: float = Field(60.0, gt=45.0, lt=75.0, description="nominal frequency, Hz (inside the grid's valid 45-75 Hz)")
     f_min: float = Field(59.9, description="lower safe-frequency limit, Hz")
     f_max: float = Field(60.1, description="upper safe-frequency limit, Hz")
-    alpha: float = Field(50.0, description="barrier gain, Hz^(1-q)")
+    alpha: float = Field(50.0, le=1e6, description="barrier gain, Hz^(1-q)")
     q: int = Field(3, description="barrier exponent (odd)")
-    m_p: float = Field(0.6, description="the inverter's P-f droop gain, Hz/pu (GridLAB-D mp / 2π)")
-    p_min: float = Field(0.0, description="lowest set-point, pu of rating")
-    s_rated: float = Field(1.0, description="apparent-power capacity, pu of rating")
+    m_p: float = Field(0.6, le=100.0, description="the inverter's P-f droop gain, Hz/pu (GridLAB-D mp / 2π)")
+    p_min: float = Field(0.0, ge=-10.0, le=10.0, description="lowest set-point, pu of rating")
+    s_rated: float = Field(1.0, le=10.0, description="apparent-power capacity, pu of rating")
     bounds: Bounds = Field(
         "both", description="outside the band: 'both' bounds (eq. 12 as printed) or only the 'violated' side's "
         "(they differ at the inverter's power limit; dac.DacParams, docs/results.md)"

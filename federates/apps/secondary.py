@@ -58,9 +58,10 @@ class SecondaryParams(BaseModel):
                                     "limits, initial P*)")
     edges: list[tuple[str, str]] = Field(description="undirected communication links")
     leaders: dict[str, float] = Field(min_length=1, description="pinned agents with their gain g_i > 0")
-    c_f: float = Field(4.0, description="frequency gain, pu/(Hz·s)")
-    c_p: float = Field(2.0, description="power-sharing gain, 1/s")
-    f_ref: float = Field(60.0, description="frequency to restore, Hz")
+    c_f: float = Field(4.0, le=1e4, description="frequency gain, pu/(Hz·s)")
+    c_p: float = Field(2.0, le=1e4, description="power-sharing gain, 1/s")
+    f_ref: float = Field(60.0, gt=45.0, lt=75.0, description="frequency to restore, Hz (inside the grid's valid "
+                         "45-75 Hz)")
     grid: str = Field("grid", description="federate publishing the measurements (for the default keys)")
     meas_keys: dict[str, str] = Field(
         default_factory=dict, description="measurement key per agent; default '<grid>/<kind>/<agent>'"

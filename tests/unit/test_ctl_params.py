@@ -66,3 +66,22 @@ def test_secondary_rejects_an_unstable_period() -> None:
     fix = r"federates\.secondary: params: .*lower c_p below 1\.67 /s or Ts"
     with pytest.raises(ScenarioError, match=fix):
         parse_scenario(doc)
+
+
+def test_controller_params_beyond_physical_ranges_are_bad_input_up_front() -> None:
+    """Finite but absurd values (the grid's valid 45-75 Hz, the ±10 pu a set-point may take) are problems of
+    the file, each with its path, not failures in the middle of a run."""
+    doc = _doc()
+    feds = doc["federates"]
+    feds["secondary"]["params"]["f_ref"] = 1e308
+    feds["secondary"]["params"]["c_f"] = 1e308
+    feds["dac-gfm1"]["params"] = {**feds["dac-gfm1"]["params"], "f0": 1e308, "m_p": 1e308}
+    feds["attacker"]["params"]["mode"] = "bias"
+    feds["attacker"]["params"]["bias_pu"] = 1e308
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(doc)
+    problems = info.value.problems
+    for where in ("federates.secondary.params.f_ref", "federates.secondary.params.c_f",
+                  "federates.dac-gfm1.params.f0", "federates.dac-gfm1.params.m_p",
+                  "federates.attacker.params.bias_pu"):
+        assert any(p.startswith(where + ":") for p in problems), (where, problems)
