@@ -21,6 +21,7 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from federates.apps.base import App
@@ -261,7 +262,9 @@ class GridApp(App):
         if problems:
             return problems
         try:
-            sim = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
+            # (absurd ratings overflow on the way to the error that names them: the error says it, not numpy)
+            with np.errstate(all="ignore"):
+                sim = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
         except (ValueError, KeyError, RuntimeError) as exc:
             problems.append(f"params: the grid cannot be built: {exc}")
             return problems
