@@ -993,17 +993,7 @@ class GridSim:
         """Per island with voltage sources: its (row, normalised rating) members; per load branch: its island's
         group (``len(members)``: none), None when there is one group and every branch is in it."""
         assert self._ld is not None
-        islands = getattr(self.network, "islands", None)
-        labels = np.asarray(islands()) if islands is not None else np.zeros(self.n_nodes, dtype=np.int64)
-        by_label: dict[int, list[tuple[int, float]]] = {}
-        # (per node: without a line the phases of a bus are islands of their own)
-        for i, b, k in self._vs_rows:
-            if i not in self._off_rows:
-                for lab in dict.fromkeys(labels[b.nodes[k]].tolist()):
-                    by_label.setdefault(int(lab), []).append((i, float(b.s_base[k])))
-        if self.sub.n:
-            for lab in dict.fromkeys(labels[self.sub.nodes[0]].tolist()):
-                by_label.setdefault(int(lab), []).append((len(self.names) - 1, float(self.sub.s_base[0])))
+        labels, by_label = self._source_islands()
         order = list(by_label)
         members = []
         for lab in order:
@@ -1338,18 +1328,23 @@ class GridSim:
     def _sync_groups(self) -> list[tuple[int, list[list[Any]]]]:
         """Per energised island with two or more untripped voltage sources (GFMs, diesels, the substation): its
         first source as the reference and every other one with its relative angle (rad) set to 0."""
+        return [(g[0][0], [[i, 0.0] for i, _ in g[1:]]) for g in self._source_islands()[1].values() if len(g) > 1]
+
+    def _source_islands(self) -> tuple[np.ndarray, dict[int, list[tuple[int, float]]]]:
+        """The network's island label per node, and per label the untripped voltage sources in that island as
+        (row in `names` order, rating VA), in row order with the substation last."""
         islands = getattr(self.network, "islands", None)
         labels = np.asarray(islands()) if islands is not None else np.zeros(self.n_nodes, dtype=np.int64)
-        by_label: dict[int, list[int]] = {}
-        members = [(i, b.nodes[k]) for i, b, k in self._vs_rows if i not in self._off_rows]
+        by_label: dict[int, list[tuple[int, float]]] = {}
+        # (per node: without a line the phases of a bus are islands of their own)
+        for i, b, k in self._vs_rows:
+            if i not in self._off_rows:
+                for lab in dict.fromkeys(labels[b.nodes[k]].tolist()):
+                    by_label.setdefault(int(lab), []).append((i, float(b.s_base[k])))
         if self.sub.n:
-            members.append((len(self.names) - 1, self.sub.nodes[0]))
-        for i, nodes in members:
-            for lab in dict.fromkeys(labels[nodes].tolist()):
-                grp = by_label.setdefault(int(lab), [])
-                if i not in grp:
-                    grp.append(i)
-        return [(g[0], [[i, 0.0] for i in g[1:]]) for g in by_label.values() if len(g) > 1]
+            for lab in dict.fromkeys(labels[self.sub.nodes[0]].tolist()):
+                by_label.setdefault(int(lab), []).append((len(self.names) - 1, float(self.sub.s_base[0])))
+        return labels, by_label
 
     def _check_sync(self, rows: list[tuple[float, float, float, float, float]]) -> bool:
         """Integrate each voltage source's angle relative to its island's reference over the step; collapse

@@ -128,7 +128,7 @@ class CollapseEvent(_Msg):
 
     t_s: float = Field(description="simulated time, s")
     cause: str = Field(description="all_sources_tripped, frequency_out_of_range, voltage_out_of_range, "
-                       "solver_diverged or device_model_failed (grid.sim.CollapseCause)")
+                       "solver_diverged, device_model_failed or loss_of_synchronism (grid.sim.CollapseCause)")
     reason: str = Field(description="what went out of range")
 
 

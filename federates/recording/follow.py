@@ -11,7 +11,6 @@ a window.
 from __future__ import annotations
 
 import io
-import struct
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -21,13 +20,13 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Schema
 
+from federates.recording.mcaplog import _MESSAGE_BODY as _BODY
+from federates.recording.mcaplog import _RECORD_HEAD as _HEAD
 from federates.recording.mcaplog import McapLogError, _chunk_data
 
 __all__ = ["FollowedChannel", "FollowedMessage", "follow_log"]
 
 _MAGIC = b"\x89MCAP0\r\n"
-_HEAD = struct.Struct("<BQ")  # opcode, record length
-_BODY = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = int(Opcode.SCHEMA), int(Opcode.CHANNEL), int(Opcode.MESSAGE)
 _OP_CHUNK, _OP_DATA_END, _OP_FOOTER = int(Opcode.CHUNK), int(Opcode.DATA_END), int(Opcode.FOOTER)
 #: how often an idle follower looks at the file again (s); the recorder closes a chunk at least every 0.25 s
