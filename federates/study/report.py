@@ -48,8 +48,8 @@ def _ours(s: dict[str, Any]) -> str:
 
 def report(
     scenarios_dir: Path, docs_dir: Path, runs_dir: Path, *, names: Sequence[str] = tuple(_PAPER),
-    sweep: bool = False, stress: bool = False, attack: bool = False, jobs: int = 1, reuse: bool = False,
-    inprocess: bool = True,
+    sweep: bool = False, stress: bool = False, attack: bool = False, degov1: bool = False, jobs: int = 1,
+    reuse: bool = False, inprocess: bool = True,
 ) -> Path:
     """Run every paper scenario with and without DAC (and the sweep, and the calibrated black start's studies,
     if asked); write ``docs/results.md``."""
@@ -130,6 +130,9 @@ def report(
     if attack:
         text = _splice(text, _ATTACK_BEGIN, _ATTACK_END, attack_report(scenarios_dir, runs_dir / "attack",
                                                                        reuse=reuse))
+    if degov1:
+        text = _splice(text, _DEGOV1_BEGIN, _DEGOV1_END, degov1_report(scenarios_dir, fig_dir, runs_dir / "degov1",
+                                                                       jobs=jobs, reuse=reuse))
     out.write_text(text, encoding="utf-8")
     return out
 
@@ -242,10 +245,92 @@ def stress_report(scenarios_dir: Path, fig_dir: Path, runs: Path, *, jobs: int =
     return "\n".join(out) + "\n"
 
 
+# --------------------------------------------------------------------- the black start at DEGOV1 defaults
+
+_DEGOV1_K = "federates.grid.params.diesel.*.params.degov1.k"
+
+
+def _trip_text(trips: Sequence[dict[str, Any]]) -> str:
+    """GFL trips grouped by time and protection function, e.g. ``gfl1, gfl2 at 2.37 s (OF2)``."""
+    groups: dict[tuple[float, str], list[str]] = {}
+    for t in trips:
+        groups.setdefault((t["t_s"], str(t["reason"]).split(":")[0]), []).append(t["name"])
+    return "; ".join(f"{', '.join(sorted(n))} at {ts} s ({fn})" for (ts, fn), n in sorted(groups.items())) or "none"
+
+
+def degov1_report(scenarios_dir: Path, fig_dir: Path, runs: Path, *, jobs: int = 1, reuse: bool = False) -> str:
+    """The studies of ``black_start_degov1.yaml`` (the black start with GridLAB-D's DEGOV1 defaults, nothing
+    calibrated): the runs with and without DAC over the bus and their figure, the three policies in-process
+    with the trips and the collapse named, and the outcome against the GFM's rating (Fig. 9's axis) and against
+    the governor's actuator gain K."""
+    import yaml
+
+    from federates.study.plotting import plot_compare
+    from federates.study.session import run_scenario
+    from federates.study.sweep import run_sweep
+
+    path = scenarios_dir / "black_start_degov1.yaml"
+    cfg = AnalysisConfig.from_meta(_meta(path))
+    logs = {}
+    for label, no_dac in (("dac", False), ("nodac", True)):
+        done = runs / "bus" / label / "summary.json"
+        if not (reuse and done.exists()):
+            run_scenario(path, done.parent, [], no_dac=no_dac, progress=False)
+        logs[label] = done.parent / "run.mcap"
+    png = fig_dir / "black_start_degov1_compare.png"
+    plot_compare(logs["dac"], logs["nodac"], png, band_hz=cfg.band_hz, uf2_hz=cfg.uf2_hz,
+                 title="black_start_degov1: with and without DAC")
+    doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    pols = ("nodac", "dac", "ideal")
+    ip_path = runs / "inprocess.json"
+    if reuse and ip_path.exists():
+        ip = json.loads(ip_path.read_text())
+    else:
+        ip = {pol: simulate_inprocess(doc, policy=pol) for pol in pols}
+        ip_path.parent.mkdir(parents=True, exist_ok=True)
+        ip_path.write_text(json.dumps(ip, indent=2))
+    names = {"nodac": "without DAC", "dac": "with DAC (eq. 12/13 as printed)", "ideal": "ideal policy (bound)"}
+    out = ["In-process, the three policies (`simulate_inprocess`; the run over the bus is the figure below):\n",
+           "| policy | frequency min-max (Hz) | time below 56.5 Hz (s) | GFL trips | collapse |",
+           "|---|---|---:|---|---|"]
+    for pol in pols:
+        r = ip[pol]
+        col = f"{r['collapse_cause']} at {r['collapse_t_s']} s: {r['collapse_reason']}" if r.get("collapsed") else "no"
+        out.append(f"| {names[pol]} | {r['freq_min_hz']}-{r['freq_max_hz']} | {r['uf2_violation_s']} | "
+                   f"{_trip_text(r.get('gfl_trips') or [])} | {col} |")
+
+    def sweep(name: str, param: str, policies: Sequence[str]) -> list[dict[str, str]]:
+        csv_path = runs / name / "sweep.csv"
+        if not (reuse and csv_path.exists()):
+            csv_path = run_sweep(path, [parse_sweep(param)], runs / name, [], policies=policies, jobs=jobs).csv_path
+        return _rows(csv_path)
+
+    def cell(r: dict[str, str]) -> str:
+        end = f"{r['collapse_cause'].replace('_', ' ')} {r['collapse_t_s']} s" if r["collapsed"] == "true" else "holds"
+        return f"{r['nadir_hz']}, {r['gfl_trips']} trips, {end}"
+
+    for title, param, col, policies in (
+        ("The GFM's rating (Fig. 9's axis), kVA", "federates.grid.params.gfm.gfm2.rating_kva=55:145:15",
+         "rating_kva", pols),
+        ("The diesels' DEGOV1 actuator gain K (GridLAB-D's default 0.8)", f"{_DEGOV1_K}=0.8:8.8:1.0", "k",
+         ("nodac", "ideal")),
+    ):
+        rows = sweep(col, param, policies)
+        vals = sorted({r[col] for r in rows}, key=float)
+        out += ["", f"{title}: nadir (Hz), GFL trips, and whether the island holds:\n",
+                f"| policy | {' | '.join(vals)} |", "|---|" + "---:|" * len(vals)]
+        for pol in policies:
+            by = {r[col]: r for r in rows if r["policy"] == pol}
+            out.append(f"| {names[pol]} | " + " | ".join(cell(by[v]) for v in vals) + " |")
+    out += ["", "![black_start_degov1](figures/black_start_degov1_compare.png)"]
+    return "\n".join(out) + "\n"
+
+
 _BEGIN, _END = "<!-- results:begin (generated) -->", "<!-- results:end -->"
 _SWEEP_BEGIN, _SWEEP_END = "<!-- sweep:begin (generated) -->", "<!-- sweep:end -->"
 _STRESS_BEGIN, _STRESS_END = "<!-- stress:begin (generated) -->", "<!-- stress:end -->"
 _ATTACK_BEGIN, _ATTACK_END = "<!-- attack:begin (generated) -->", "<!-- attack:end -->"
+_DEGOV1_BEGIN, _DEGOV1_END = "<!-- degov1:begin (generated) -->", "<!-- degov1:end -->"
 
 
 def _splice(text: str, begin: str, end: str, body: str) -> str:
@@ -325,6 +410,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="also the calibrated black start's studies (valve-rate window, DAC forms, alpha, Fig. 9)")
     rp.add_argument("--attack", action="store_true",
                     help="also the IV-D choices (alpha, the secondary's gains, the attack mode; over the bus)")
+    rp.add_argument("--degov1", action="store_true",
+                    help="also the black start at GridLAB-D's DEGOV1 defaults (policies, GFM rating, governor gain)")
     rp.add_argument("--jobs", type=int, default=1, help="parallel runs in the sweep")
     rp.add_argument("--runs", type=Path, default=Path("runs/report"), help="where the runs go")
     rp.add_argument("--reuse", action="store_true", help="keep runs whose summary.json exists (redraw only)")
@@ -334,7 +421,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rp.add_argument("--root", type=Path, default=root, help="project root (scenarios/, docs/)")
     a = ap.parse_args(argv)
     out = report(a.root / "scenarios", a.root / "docs", a.runs, names=a.only, sweep=a.sweep, stress=a.stress,
-                 attack=a.attack,
+                 attack=a.attack, degov1=a.degov1,
                  jobs=a.jobs,
                  reuse=a.reuse, inprocess=not a.no_inprocess)
     print(f"wrote {out}")

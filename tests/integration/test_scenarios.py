@@ -341,15 +341,31 @@ def test_stress_variant_differs_in_the_valve_rate_only() -> None:
         {k: v for k, v in bs.items() if k not in ("name", "description")}
 
 
+def test_degov1_variant_differs_in_the_governor_only() -> None:
+    """black_start_degov1.yaml is the baseline with every diesel on DEGOV1, each of its values GridLAB-D's
+    default (grid's own ``Degov1Params`` defaults, checked against GridLAB-D traces in tests/reference)."""
+    from grid.devices.governor import Degov1Params
+
+    bs, dg = _doc("black_start"), _doc("black_start_degov1")
+    for d in dg["federates"]["grid"]["params"]["diesel"].values():
+        assert d["params"].pop("governor_type") == "degov1"
+        assert d["params"].pop("degov1") == Degov1Params().model_dump()
+        assert d["params"] == {}
+    for d in bs["federates"]["grid"]["params"]["diesel"].values():
+        d["params"] = {}  # (the GGOV1 gains, which DEGOV1 does not use)
+    assert dg["federates"] == bs["federates"]
+    assert {k: v for k, v in dg.items() if k not in ("name", "description")} == \
+        {k: v for k, v in bs.items() if k not in ("name", "description")}
+
+
 def test_degov1_black_start_loses_synchronism_after_the_pick_up() -> None:
-    """The black start with every diesel on DEGOV1 at GridLAB-D's defaults (as bench/grid_step.py --governor
-    degov1): the slow governor lets the diesels sag after the Region 4 pick-up while the current-limited GFM
-    holds its droop frequency, so the two slip a pole within a second of the pick-up, and the run collapses
-    with that cause (docs/physics.md §9), GFM and diesel named."""
-    doc = _doc("black_start")
-    grid = doc["federates"]["grid"]["params"]
-    grid["diesel"] = {name: {**d, "params": {"governor_type": "degov1"}} for name, d in grid["diesel"].items()}
-    res = simulate_inprocess(doc, policy="nodac")
+    """The black start at GridLAB-D's DEGOV1 defaults (black_start_degov1.yaml; bench/grid_step.py --governor
+    degov1): the slow governor lets the islanding trip the GFLs on over-frequency and the diesels sag after the
+    Region 4 pick-up while the current-limited GFM holds its droop frequency, so the two slip a pole within a
+    second of the pick-up, and the run collapses with that cause (docs/physics.md §9), GFM and diesel named."""
+    res = simulate_inprocess(_doc("black_start_degov1"), policy="nodac")
+    assert {t["name"] for t in res["gfl_trips"]} == {"gfl1", "gfl2", "gfl3"}
+    assert all(t["reason"].startswith("OF2") and 2.0 < t["t_s"] < 3.0 for t in res["gfl_trips"]), res["gfl_trips"]
     assert res["collapsed"] and res["collapse_cause"] == "loss_of_synchronism", res
     assert 12.0 < res["collapse_t_s"] < 13.0
     assert "gfm2" in res["collapse_reason"] and "dg" in res["collapse_reason"]
