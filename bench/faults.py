@@ -3,7 +3,9 @@ exited and every process of the run is gone.
 
 Cases: SIGTERM / SIGINT to ``cosim run``; a federate (area2) SIGKILLed as soon as its process exists (while it
 imports and joins); the coordinator SIGSTOPped or SIGKILLed while the run executes; a federate (area2)
-SIGKILLed while the run executes (the coordinator's liveliness watch against the launcher's exit watch).
+SIGKILLed while the run executes (the coordinator's liveliness watch against the launcher's exit watch);
+``helics-kill``: the HELICS federate on the other side of a ``kind: helics`` bridge (examples/helics, with
+tests/helics_peer.py as the HELICS side) SIGKILLs itself at t = 0.3 s, timed from its death (needs helics).
 
     python bench/faults.py [--repeats 5] [--case NAME ...] [--json]
 
@@ -40,7 +42,8 @@ DOC = {
         "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1", "ki_agc": 0.3}},
     },
 }
-CASES = ["sigterm", "sigint", "join-kill", "coord-stop", "coord-kill", "fed-kill"]
+CASES = ["sigterm", "sigint", "join-kill", "coord-stop", "coord-kill", "fed-kill", "helics-kill"]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def wait_until(cond: Any, timeout: float) -> bool:
@@ -52,7 +55,46 @@ def wait_until(cond: Any, timeout: float) -> bool:
     return True
 
 
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def helics_kill(folder: Path) -> dict[str, Any]:
+    """The HELICS peer of examples/helics/helics_bridge.yaml dies at t = 0.3 s: from its death to the run gone."""
+    out = folder / "out"
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "federates.cli", "run",
+                             str(ROOT / "examples" / "helics" / "helics_bridge.yaml"), "--out", str(out), "-q",
+                             "--set", f"federates.bridge.params.broker_address=127.0.0.1:{port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    peer = subprocess.Popen([sys.executable, str(ROOT / "tests" / "helics_peer.py"), "--broker", f"127.0.0.1:{port}",
+                             "--out", str(folder / "peer.json"), "--die-at", "0.3"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        peer.wait(timeout=120)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=120)
+        exited = time.monotonic() - t0
+        wait_until(lambda: group_gone(proc.pid), 30)
+        gone = time.monotonic() - t0
+        first = (err.strip().splitlines() or [""])[0]
+        return {"case": "helics-kill", "exit_s": round(exited, 2), "all_gone_s": round(gone, 2),
+                "code": proc.returncode, "message": first[:160]}
+    finally:
+        for p in (peer, proc):
+            if p.poll() is None:
+                p.kill()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
 def one(case: str, folder: Path) -> dict[str, Any]:
+    if case == "helics-kill":
+        return helics_kill(folder)
     scenario = folder / "s.json"
     scenario.write_text(json.dumps(DOC))
     out = folder / "out"

@@ -27,7 +27,10 @@ def main() -> None:
     a = ap.parse_args()
     fi = h.helicsCreateFederateInfo()
     h.helicsFederateInfoSetCoreTypeFromString(fi, "tcp")
-    h.helicsFederateInfoSetCoreInitString(fi, f"--federates=1 --broker_address={a.broker} --timeout=60s")
+    # (the broker may listen only seconds later on a loaded machine: a refused connection is retried, two
+    # attempts per 100 ms, so 1200 retries wait ~60 s)
+    h.helicsFederateInfoSetCoreInitString(fi, f"--federates=1 --broker_address={a.broker} --timeout=60s "
+                                          "--networkretries=1200")
     h.helicsFederateInfoSetTimeProperty(fi, h.HELICS_PROPERTY_TIME_PERIOD, a.period)
     h.helicsFederateInfoSetFlagOption(fi, h.HELICS_FLAG_UNINTERRUPTIBLE, True)
     fed = h.helicsCreateValueFederate("peer", fi)

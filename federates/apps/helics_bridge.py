@@ -18,8 +18,9 @@ requested, to the nanosecond.
 Broker: ``broker: start`` runs ``helics_broker`` (TCP core) on ``broker_address`` for ``broker_federates``
 federates (the bridge and the others) and ends it with the bridge; ``broker: external`` joins one already there.
 Every HELICS wait is bounded by 0.8 of the scenario's ``timeout`` (so the bridge's error comes before those of
-the cosim federates waiting on it); a HELICS federate that dies is seen by the broker's
-heartbeat (``tick``, 100 ms: lost within ~2.5 s) and the bridge fails naming the HELICS side.
+the cosim federates waiting on it); a HELICS federate the bridge depends on whose process dies is seen within
+~0.2 s of a wait by probing its core's TCP port (`federates.apps.helics_watch`), sooner than HELICS's own
+heartbeat (2-3 s), and the bridge fails naming it.
 
 helics is imported only when the bridge starts (``pip install "cosim[helics]"``).
 """
@@ -38,6 +39,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from federates.apps.base import App
+from federates.apps.helics_watch import PROBE_AFTER_S, PROBE_EVERY_S, CoreWatch
 from federates.engine.federate import Federate, Grant, Input, Publication
 from federates.engine.messages import Scalar
 from federates.engine.timing import SECOND, parse_duration
@@ -139,6 +141,7 @@ class HelicsBridge(App):
         self.hins: list[tuple[Any, Publication[Scalar]]] = []
         self.t_helics = -1
         self.pending: str | None = None  # the asynchronous HELICS call not completed, if any
+        self.watch: CoreWatch | None = None  # the cores of the HELICS federates the bridge depends on
         self.fed = fed
 
     # ------------------------------------------------------------------ HELICS
@@ -157,9 +160,14 @@ class HelicsBridge(App):
         if deadline is None:
             deadline = time.monotonic() + limit
         self.pending = what
+        probe_at = time.monotonic() + PROBE_AFTER_S
         while not done():
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 raise self._fail(f"did not answer {what} within {limit:g} s")
+            if self.watch is not None and now >= probe_at:
+                self._probe(what)
+                probe_at = time.monotonic() + PROBE_EVERY_S
             if self.broker_proc is not None and self.broker_proc.poll() is not None:
                 raise self._fail(f"lost its broker (helics_broker exited with {self.broker_proc.returncode}) during "
                                  f"{what}")
@@ -170,6 +178,18 @@ class HelicsBridge(App):
             return complete()
         except Exception as exc:  # helics.HelicsException: lost comms, a federate in error, ...
             raise self._fail(f"failed during {what}", exc) from exc
+
+    def _probe(self, what: str) -> None:
+        """Fail, naming it, if a HELICS federate the bridge depends on has lost its process."""
+        import helics as h
+
+        assert self.watch is not None
+        found = self.watch.dead(h, self.hfed)
+        if found is not None:
+            core, names = found
+            who = ", ".join(repr(n) for n in names)
+            raise self._fail(f"lost federate {who} during {what}: its process is gone (its core "
+                             f"{core.name} at {core.host}:{core.port} refuses connections)")
 
     def _start_broker(self) -> None:
         p: HelicsParams = self.params
@@ -196,9 +216,11 @@ class HelicsBridge(App):
             self._start_broker()
         fi = h.helicsCreateFederateInfo()
         h.helicsFederateInfoSetCoreTypeFromString(fi, "tcp")
-        h.helicsFederateInfoSetCoreInitString(
+        connect_ms = self.scenario.timeout // 2_000_000  # (connecting: half the timeout)
+        h.helicsFederateInfoSetCoreInitString(  # (a refused connection is retried twice per 100 ms: a broker
+            # just started, or started late by hand, listens within the connecting time)
             fi, f"--federates=1 --broker_address={p.broker_address} --tick={parse_duration(p.tick) // 1_000_000}ms "
-                f"--timeout={self.scenario.timeout // 2_000_000}ms")  # (connecting: half the timeout)
+                f"--timeout={connect_ms}ms --networkretries={max(5, connect_ms // 50)}")
         h.helicsFederateInfoSetTimeProperty(fi, h.HELICS_PROPERTY_TIME_PERIOD, fed.grid.period / SECOND)
         if fed.grid.offset:
             h.helicsFederateInfoSetTimeProperty(fi, h.HELICS_PROPERTY_TIME_OFFSET, fed.grid.offset / SECOND)
@@ -220,6 +242,10 @@ class HelicsBridge(App):
                    lambda: h.helicsFederateIsAsyncOperationCompleted(self.hfed),
                    lambda: h.helicsFederateEnterExecutingModeComplete(self.hfed), deadline)
         self.t_helics = 0
+        try:
+            self.watch = CoreWatch.discover(h, self.hfed)
+        except Exception:  # helics.HelicsException: a query unanswered; HELICS's own heartbeat remains
+            self.watch = None
 
     def step(self, fed: Federate, grant: Grant) -> None:
         import helics as h
@@ -265,8 +291,10 @@ class HelicsBridge(App):
                 h.helicsFederateFree(self.hfed)
         finally:
             if self.broker_proc is not None:
+                if not ok:  # (a failed federation: the broker would wait for HELICS's heartbeat to end)
+                    self.broker_proc.terminate()
                 try:
-                    self.broker_proc.wait(timeout=2.0 if ok else 0.5)
+                    self.broker_proc.wait(timeout=2.0)
                 except subprocess.TimeoutExpired:
                     self.broker_proc.kill()
                     self.broker_proc.wait(timeout=5.0)

@@ -5,6 +5,7 @@ the run."""
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from tests.process_helpers import content
+from tests.process_helpers import content, pids_of
 
 pytest.importorskip("helics")
 
@@ -82,11 +83,31 @@ def test_a_dead_helics_side_is_named_and_aborts_the_run(tmp_path: Path, cosim_cm
     _, err = run.communicate(timeout=60)
     took = time.monotonic() - died
     assert run.returncode == 1
-    assert "federate 'bridge' failed" in err and "the HELICS side failed during the time request" in err, err
-    assert "subscribes to HELICS peer/x" in err
-    # the broker's heartbeat (tick 100 ms) loses the peer in ~2.5 s, then the run aborts as for any failed
-    # federate; the bound is generous for a loaded machine
+    # named by its HELICS name, from its core's refused port (not HELICS's heartbeat: "lost comms with <id>")
+    assert "federate 'bridge' failed" in err, err
+    assert "the HELICS side lost federate 'peer' during the time request for t=0.31 s: its process is gone" in err
+    assert "refuses connections" in err and "subscribes to HELICS peer/x" in err
+    # every process of the run is gone, the broker the bridge started included
+    assert not pids_of(tmp_path / "out")
+    assert not _brokers_on(tmp_path / "out")
+    # the abort takes ~0.2 s and the run's exit (figure and summary included) ~1-3 s under load
+    # (bench/RESULTS_faults.md); the bound is generous for a loaded machine and far below HELICS's own
+    # detection plus the 20 s timeout
     assert took < 15.0, took
+
+
+def _brokers_on(out: Path) -> list[int]:
+    """helics_broker processes whose output goes to the run's broker log."""
+    log = str((out / "bridge.helics_broker.log").resolve())
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if os.readlink(entry / "fd" / "1") == log:
+                    found.append(int(entry.name))
+            except OSError:
+                continue
+    return found
 
 
 @pytest.mark.integration
