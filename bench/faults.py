@@ -76,20 +76,26 @@ def helics_kill(folder: Path) -> dict[str, Any]:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         peer.wait(timeout=120)
-        t0 = time.monotonic()
+        t0, wall0 = time.monotonic(), time.time()
         _, err = proc.communicate(timeout=120)
         exited = time.monotonic() - t0
         wait_until(lambda: group_gone(proc.pid), 30)
         gone = time.monotonic() - t0
         first = (err.strip().splitlines() or [""])[0]
-        return {"case": "helics-kill", "exit_s": round(exited, 2), "all_gone_s": round(gone, 2),
-                "code": proc.returncode, "message": first[:160]}
+        return {"case": "helics-kill", "log_closed_s": _closed(out / "run.mcap", wall0), "exit_s": round(exited, 2),
+                "all_gone_s": round(gone, 2), "code": proc.returncode, "message": first[:160]}
     finally:
         for p in (peer, proc):
             if p.poll() is None:
                 p.kill()
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _closed(log: Path, wall0: float) -> float | None:
+    """Seconds from the fault to the log's last write (the recorder finalised it: the run has aborted; what
+    follows is the launch's figure and summary)."""
+    return round(log.stat().st_mtime - wall0, 2) if log.exists() else None
 
 
 def one(case: str, folder: Path) -> dict[str, Any]:
@@ -116,15 +122,15 @@ def one(case: str, folder: Path) -> dict[str, Any]:
                 "coord-kill": (pids["coordinator"], signal.SIGKILL),
                 "fed-kill": (pids["area2"], signal.SIGKILL),
             }[case]
-        t0 = time.monotonic()
+        t0, wall0 = time.monotonic(), time.time()
         os.kill(target, sig)
         _, err = proc.communicate(timeout=120)
         exited = time.monotonic() - t0
         wait_until(lambda: group_gone(proc.pid), 30)
         gone = time.monotonic() - t0
         first = (err.strip().splitlines() or [""])[0]
-        return {"case": case, "exit_s": round(exited, 2), "all_gone_s": round(gone, 2), "code": proc.returncode,
-                "message": first[:160]}
+        return {"case": case, "log_closed_s": _closed(log, wall0), "exit_s": round(exited, 2),
+                "all_gone_s": round(gone, 2), "code": proc.returncode, "message": first[:160]}
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
@@ -143,11 +149,15 @@ def main() -> None:
             with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
                 runs.append(one(case, Path(tmp)))
         times = [r["all_gone_s"] for r in runs]
+        closed = [r["log_closed_s"] for r in runs if r["log_closed_s"] is not None]
         row = {"case": case, "median_s": statistics.median(times), "max_s": max(times),
+               "log_closed_median_s": statistics.median(closed) if closed else None,
+               "log_closed_max_s": max(closed) if closed else None,
                "codes": sorted({r["code"] for r in runs}), "message": runs[-1]["message"]}
         rows.append(row)
         if not a.json:
-            print(f"{case:11s} median {row['median_s']:5.2f} s  max {row['max_s']:5.2f} s  exit {row['codes']}  "
+            print(f"{case:11s} median {row['median_s']:5.2f} s  max {row['max_s']:5.2f} s  (log closed: median "
+                  f"{row['log_closed_median_s']} s, max {row['log_closed_max_s']} s)  exit {row['codes']}  "
                   f"{row['message']}", flush=True)
     if a.json:
         print(json.dumps(rows, indent=1))

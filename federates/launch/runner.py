@@ -28,6 +28,7 @@ from federates.engine.protocol import COORD as COORD_NAME
 from federates.engine.sched import RECORDER_SLICE_NS, shorten_slices, thread_ids
 from federates.engine.timing import SECOND, format_time
 from federates.errors import CosimError, FederateFailed, ScenarioError
+from federates.launch.childcpu import ChildCpu
 from federates.launch.outdir import link_dir
 from federates.scenario import RECORDER, Scenario, parse_scenario, participants, read_document
 from federates.scenario.kinds import search_paths
@@ -619,6 +620,7 @@ def _launch(
         )
         sup.procs[name] = procs[name]
     errs: dict[str, list[str]] = {n: [] for n in [*procs, "coordinator"]}
+    cpu = ChildCpu({n for n, f in scenario.federates.items() if n in procs and f.kind == "exec"})  # (see childcpu)
 
     def drain(name: str, stream: Any) -> None:
         with contextlib.suppress(ValueError, OSError):
@@ -671,7 +673,8 @@ def _launch(
             seen_wall_ns = time.time_ns()
             break
         for name, p in procs.items():
-            code = p.poll()
+            with cpu.reaping({name: p}):
+                code = p.poll()
             if code is None or name in told:
                 continue
             told[name] = now
@@ -689,7 +692,7 @@ def _launch(
             seen_wall_ns = time.time_ns()
             break
     codes = _await_children(sup, coord, procs, errs, end, grace_s, interrupted=interrupted is not None,
-                            executing=started is not None)
+                            executing=started is not None, cpu=cpu)
     for th in threads:
         th.join(timeout=1.0)
     if link_dir:
@@ -726,7 +729,7 @@ def _launch(
             reason = last[0] if last else ""
     return LaunchResult(
         ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr,
-        int(end.get("wall_ns") or seen_wall_ns or time.time_ns()), dict(end.get("cpu_s") or {}),
+        int(end.get("wall_ns") or seen_wall_ns or time.time_ns()), cpu.report(dict(end.get("cpu_s") or {})),
     )
 
 
@@ -740,6 +743,7 @@ def _await_children(
     *,
     interrupted: bool,
     executing: bool,
+    cpu: ChildCpu | None = None,
 ) -> dict[str, int]:
     """Wait for every child to exit, bounded: after a failed run the stragglers get SIGINT (the recorder, once
     the run was ``executing``, only after it had time to drain and finalise), and whoever is left at the end of
@@ -751,13 +755,15 @@ def _await_children(
     drain = ABORT_DRAIN_SECONDS + 2.0 if executing else 0.0
     nudge = {n: start + ABORT_EXIT_S + (drain if n == RECORDER else 0.0) for n in procs}
     everyone = {"coordinator": coord, **procs}
+    cpu = cpu or ChildCpu(set())
     codes: dict[str, int] = {}
     while len(codes) < len(everyone):
         now = time.monotonic()
         for name, p in everyone.items():
             if name in codes:
                 continue
-            code = p.poll()
+            with cpu.reaping({name: p}):
+                code = p.poll()
             if code is not None:
                 codes[name] = code
                 continue
@@ -765,15 +771,16 @@ def _await_children(
             limit = start + grace_s + (20.0 if name == RECORDER else 0.0)
             if now > limit:
                 p.kill()
-                codes[name] = p.wait()
+                with cpu.reaping({name: p}):
+                    codes[name] = p.wait()
                 errs[name].append(f"killed after not exiting within {limit - start:.0f} s of the end of the run\n")
             elif failed and not interrupted and name in nudge and now > nudge[name]:
                 del nudge[name]
                 with contextlib.suppress(ProcessLookupError):
                     p.send_signal(signal.SIGINT)
         if len(codes) < len(everyone):
-            waiting = next(p for n, p in everyone.items() if n not in codes)
-            with contextlib.suppress(subprocess.TimeoutExpired):
+            waiting_name, waiting = next((n, p) for n, p in everyone.items() if n not in codes)
+            with cpu.reaping({waiting_name: waiting}), contextlib.suppress(subprocess.TimeoutExpired):
                 waiting.wait(timeout=_POLL_S)
     return {"coordinator": codes["coordinator"], **{n: codes[n] for n in procs}}
 

@@ -119,3 +119,20 @@ def test_an_exec_program_that_fails_at_start_is_named_without_the_join_timeout(t
     assert "probe's process exited with code 3" in res.reason
     assert "no model file" in res.stderr["probe"]
     assert took < 45, took  # the join timeout is 60 s: unwatched children would make the run wait it out
+
+
+BURN_S = 0.6  # CPU seconds the program spends before it runs the conformance federate
+
+
+def test_an_exec_federate_reports_the_cpu_its_process_used(tmp_path: Path) -> None:
+    doc = probe_doc({"listen": ["area1/f_hz"]}, stop_ms=200)
+    burn = (f"import runpy, sys, time\nt = time.process_time()\nwhile time.process_time() - t < {BURN_S}:\n"
+            f"    pass\nsys.argv = ['{SCRIPT.name}']\nrunpy.run_path('{SCRIPT.name}', run_name='__main__')\n")
+    doc["federates"]["probe"]["params"]["command"] = ["{python}", "-c", burn]
+    res = launch_doc(doc, tmp_path)
+    assert res.ok, (res.reason, res.stderr)
+    # the program reports no CPU in its "done" (examples/wire_federate.py): the launcher measured its process
+    assert set(res.cpu_s["probe"]) == {"process"}
+    assert res.cpu_s["probe"]["process"] >= BURN_S, res.cpu_s
+    # the built-in federates keep their own figures (process and main thread while executing)
+    assert {"process", "main_thread"} <= set(res.cpu_s["area1"]), res.cpu_s
