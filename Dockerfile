@@ -14,7 +14,10 @@ COPY pyproject.toml README.md ./
 COPY federates ./federates
 COPY grid ./grid
 COPY dac ./dac
-RUN pip install . && cosim kinds
+# EXTRAS: pip extras for models from other tools, e.g. "[fmu,helics]" (cosim compose sets it when a scenario
+# has kind: fmu or kind: helics federates)
+ARG EXTRAS=""
+RUN pip install ".${EXTRAS}" && cosim kinds
 
 # Scenarios are mounted at /scenarios, outputs go to the /runs volume (see docker-compose.yml).
 WORKDIR /runs
