@@ -22,11 +22,9 @@ Models from other tools (docs/interop.md):
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
-
 import posixpath
-from pathlib import PurePosixPath
+from pathlib import Path, PurePosixPath
+from typing import Any
 
 import yaml
 
