@@ -88,6 +88,13 @@ _dot = np.dot  # (for the step's small products: the same BLAS call as ``@``, wi
 _BUS_FREQ_SCALAR_MAX = 12  # monitored nodes up to which the bus-frequency filter runs on Python numbers
 _ZERO3 = (0j, 0j, 0j)  # the Norton current of a tripped source
 _RELIMIT_MAX_PASSES = 50  # network re-solves per solve for the GFMs' current limit (`GridSim._limit_gfms`)
+# an island's warm-start frame turns once its frequency is this far from 60 Hz (`GridSim._advance_frame`): at
+# 0.2 Hz a phasor turns by 1.3 mrad a step in the 60 Hz frame and the cubic extrapolation's error from that turn,
+# ~(Δω·dt)⁴ ≈ 3e-12 pu, is far inside the solver tolerance; nearer 60 Hz the frame stays put (no work)
+_FRAME_MIN_HZ = 0.2
+# consecutive steps without a turn after which the warm-start history is brought back to the 60 Hz frame (as
+# many as the predictor history holds: then every stored solution is in one and the same frame, exactly)
+_FRAME_SETTLE_STEPS = 4
 
 
 class PowerFlowError(RuntimeError):
@@ -582,6 +589,9 @@ class GridSim:
         g0 = self.gfm.n + self.diesel.n
         self._gfl_span_rows = (g0, g0 + self.gfl.n)
         self._vrows = self._rows_of(self._vl)
+        self._frame: tuple[np.ndarray, list[tuple[list[int], list[float]]]] | None = None  # `_init_frame`
+        self._frame_phi: list[float] = []
+        self._frame_still = 0
         self._init_warm_start()
         self._v_full: np.ndarray | None = v
         self._sol: Any = None
@@ -1184,6 +1194,89 @@ class GridSim:
             out[(nxt - 1 - j) % size] = cj
         return out
 
+    # The phasors of an island turn at its frequency in the 60 Hz frame: at 65 Hz by 1.8° a step, and the cubic
+    # extrapolation of such a turn misses by ~(Δω·dt)⁴ ≈ 1e-6 pu, so the solves would need a second evaluation.
+    # The histories are therefore stored in a frame turning with each island (the rating-weighted frequency of
+    # its voltage sources, the latest step's): a solution x of step n is kept as x·e^{-jΦ_n}, Φ_n the frame's
+    # angle, the extrapolation runs there and its result is turned back by e^{jΦ_{n+1}}.  Only the warm starts
+    # change, never the fixed point the solver iterates to.
+    def _frame_elements(self) -> np.ndarray | None:
+        """The node of each element of the warm-start vectors (a load branch's first node on the fast path, the
+        node itself otherwise); None if that is not known (a solver without `load_branch_nodes`)."""
+        if not self._fast:
+            return np.arange(self.n_nodes)
+        nodes = getattr(self.solver, "load_branch_nodes", None)
+        if nodes is None:
+            return None
+        live = getattr(self._basis, "live", None)
+        return np.asarray(nodes if live is None else nodes[live])
+
+    def _init_frame(self) -> tuple[None, None]:
+        """(Re)start the warm-start frames with the histories (after a discontinuity or a new factorisation):
+        per element its island, per island its voltage sources (rows) and rating weights; every angle 0."""
+        self._frame = None
+        self._frame_phi = []
+        self._frame_still = 0
+        nodes = self._frame_elements()
+        if nodes is None or nodes.size != np.size(self._vb) or not nodes.size:
+            return None, None
+        labels, by_label = self._source_islands()
+        el_lab = labels[nodes].tolist()
+        isl = [lab for lab in dict.fromkeys(el_lab) if lab in by_label]
+        if not isl:
+            return None, None
+        index = {lab: i for i, lab in enumerate(isl)}
+        # (an element of an island without a voltage source, if any, stays in the 60 Hz frame: index len(isl))
+        el = np.array([index.get(lab, len(isl)) for lab in el_lab], dtype=np.int64)
+        groups = []
+        for lab in isl:
+            members = by_label[lab]
+            total = sum(w for _, w in members)
+            groups.append(([i for i, _ in members], [w / total for _, w in members]))
+        self._frame = (el, groups)
+        self._frame_phi = [0.0] * len(groups)
+        return None, None
+
+    def _frame_phasors(self, phi: list[float]) -> np.ndarray:
+        """e^{jΦ} per element for the islands' angles ``phi`` (1 for an element outside them)."""
+        assert self._frame is not None
+        e = np.array([*(complex(math.cos(a), math.sin(a)) for a in phi), 1.0 + 0.0j])
+        return e[self._frame[0]]
+
+    def _advance_frame(self, f_rows: list[tuple[float, float, float, float, float]]
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Turn each island's frame by its frequency over one step: (e^{jΦ}, e^{-jΦ}) per element for this step,
+        (None, None) while every frame is the 60 Hz one.
+
+        An island within ``_FRAME_MIN_HZ`` of 60 Hz does not turn; once no island has turned for
+        ``_FRAME_SETTLE_STEPS`` steps the stored histories are turned back into the 60 Hz frame (exact: they
+        were all stored at the same angles) and the frames return to angle 0, so a grid near 60 Hz pays nothing.
+        """
+        fr = self._frame
+        if fr is None:
+            return None, None
+        phi = self._frame_phi
+        w = 2.0 * math.pi * self.dt
+        turned = False
+        for i, (members, weights) in enumerate(fr[1]):
+            df = sum(f_rows[r][0] * c for r, c in zip(members, weights, strict=True)) - F0_HZ
+            if abs(df) >= _FRAME_MIN_HZ:  # (NaN does not turn: the collapse check reports it)
+                phi[i] = math.remainder(phi[i] + w * df, 2.0 * math.pi)
+                turned = True
+        if turned:
+            self._frame_still = 0
+        else:
+            self._frame_still += 1
+            if self._frame_still >= _FRAME_SETTLE_STEPS and any(phi):
+                e = self._frame_phasors(phi)
+                self._hist *= e
+                self._dhist *= e
+                phi[:] = [0.0] * len(phi)
+        if not any(phi):
+            return None, None
+        ph = self._frame_phasors(phi)
+        return ph, ph.conj()
+
     def _rows_of(self, vl: list[complex]) -> list[list[complex]]:
         """Every bank's terminal voltages (rows of three Python complex numbers) from the observed ones."""
         return [[vl[i], vl[j], vl[k]] for i, j, k in self._obs_rows]
@@ -1192,10 +1285,10 @@ class GridSim:
         dt = self.dt
         t_end = self.t_ns + self.dt_ns
         fast = self._fast
-        f_rows = self.source_rows() if self._ld is not None else None  # (the latest step's frequencies)
+        f_rows = self.source_rows()  # (the latest step's frequencies: loads, the warm-start frame)
         self._rows = None
         changed = self._apply_events(t_end)
-        if f_rows is not None:
+        if self._ld is not None:
             self._update_loads(t_end, f_rows)
         if changed or self._dirty:
             self._dirty = False
@@ -1218,11 +1311,17 @@ class GridSim:
         for b, i0, i1 in self._bank_rows:
             b.predict(rows[i0:i1], dt)
         # predictor warm start: extrapolation of the last predictor solutions (cubic once there are four),
-        # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions
+        # else, as the first steps after a discontinuity, linear extrapolation of the last two solutions; the
+        # histories are kept in each island's rotating frame (`_advance_frame`): ph turns a stored solution
+        # into the 60 Hz frame of this step, phc back (None: every island in the 60 Hz frame)
         hn = self._hn
         basis = self._basis
+        ph, phc = self._advance_frame(f_rows) if hn else self._init_frame()
         if hn >= 2:
-            sol = self._solve_obs(_dot(self._pcoef[min(hn, 4)][self._hi], self._hist), self._linear_start)
+            x0 = _dot(self._pcoef[min(hn, 4)][self._hi], self._hist)
+            if ph is not None:
+                x0 *= ph
+            sol = self._solve_obs(x0, self._linear_start)
         else:
             sol = self._solve_obs(self._linear_start())
         if sol is None:
@@ -1236,6 +1335,7 @@ class GridSim:
         if self._basis is not basis:  # (a new factorisation: `_solve_obs` restarted the histories)
             hn = 0
             basis = self._basis
+            ph = phc = None
         vb_p = sol.x if fast else sol
         ref_p = sol.x_ref if fast else sol
         if self._off_rows:
@@ -1247,6 +1347,8 @@ class GridSim:
         dn = self._dn
         if dn:
             vb0 = _dot(self._dcoef[min(dn, 2)][self._di], self._dhist)
+            if ph is not None:
+                vb0 *= ph
             vb0 += ref_p
             sol = self._solve_obs(vb0, vb_p, refine=False)
         else:
@@ -1263,8 +1365,12 @@ class GridSim:
         vb_c = sol.x if fast else sol
         if self._basis is basis:
             hi, di = self._hi, self._di
-            self._hist[hi] = ref_p
             np.subtract(vb_c, ref_p, out=self._dhist[di])
+            if phc is None:
+                self._hist[hi] = ref_p
+            else:
+                np.multiply(ref_p, phc, out=self._hist[hi])
+                self._dhist[di] *= phc
             self._hi, self._hn = (hi + 1) % 4, hn + 1
             self._di, self._dn = (di + 1) % 2, dn + 1
         self._vb_prev = self._vb
