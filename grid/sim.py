@@ -847,8 +847,17 @@ class GridSim:
         admittance): a few passes on the steps where a limit binds.
         """
         fast = self._fast
+        gfm = self.gfm
         for _ in range(_RELIMIT_MAX_PASSES):
-            sol = self._solve_obs(sol.x if fast else sol, None, refine)
+            if not fast:
+                sol = self._solve_obs(sol, None, refine)
+            else:
+                # warm start: the last solution moved by the network's response to the current change
+                # (`NetworkSolver.shifted_warm_start`; the GFMs' nodes come first in the compact injections)
+                x0 = None
+                if self._solve_src is not None:
+                    x0 = self.solver.shifted_warm_start(sol.x, np.array(gfm.relimit_delta))
+                sol = self._solve_obs(sol.x if x0 is None else x0, None, refine)
             if sol is None:
                 return None, []
             rows = self._rows_of((sol.v_obs if fast else sol).tolist())

@@ -722,6 +722,30 @@ class NetworkSolver:
         self._low_by_min = bool(np.all(o.vmin < 1.0) and np.all(o.vlow < o.vmin))
         self._obs_ready = True
 
+    def shifted_warm_start(self, x: np.ndarray, d_inj: np.ndarray) -> np.ndarray | None:
+        """A warm start for a compact `solve_observed` whose first ``len(d_inj)`` source injections moved by
+        ``d_inj`` (A) from those of the solution ``x`` (`BranchSolution.x`, the present factorisation's basis).
+
+        The fixed-point image moves by the linear response L·ΔI of the live-branch voltages (the first columns
+        of the compact system), so F(x) = x − G(x) becomes −L·ΔI at the old solution; one chord (frozen-Jacobian
+        Newton) step then includes the loads' response too: x + R K R^-1 L·ΔI (plain x + L·ΔI without a chord).
+        Only the start of the iteration, never its fixed point.  None unless the compact dense path is prepared.
+        """
+        if self._src is None or not self._dense or not self._obs_ready or x.size != self._o.k.size:
+            return None
+        nb = x.size
+        dx = _dot(self._big_src[:nb, :d_inj.size], d_inj)
+        chord = self._ochord
+        if chord is not None:
+            rot, rot_c = self._rot
+            if rot is None:
+                rot, rot_c = self._rotation(x, np.abs(x))
+            dx *= rot_c
+            dx = _dot(chord, dx.view(np.float64)).view(np.complex128)
+            dx *= rot
+        dx += x
+        return dx
+
     def observed_basis(self, energized: np.ndarray) -> _Basis | None:
         """The coordinates of `BranchSolution.x` for the factorisation of ``energized`` (None if singular)."""
         if not self._ensure_factor(np.asarray(energized, dtype=bool)):

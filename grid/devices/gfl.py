@@ -340,7 +340,8 @@ class GflBank:
         """
         if not self.n:
             return []
-        if self.ride._quiet:  # fast path (scalar): every device inside its continuous range, no timer running
+        ride = self.ride
+        if ride._quiet:  # fast path (scalar): every device inside its continuous range, no timer running
             inside = True
             two_pi = 2.0 * math.pi
             for (f_lo, f_hi, v_lo, v_hi, v_base), dw, (ua, ub, uc) in zip(
@@ -354,6 +355,25 @@ class GflBank:
                     break
             if inside:
                 return []
+        if ride._all_online:  # timers running, nobody tripped yet: the signals as Python floats
+            two_pi = 2.0 * math.pi
+            fs, lo, hi = [], [], []
+            for (_, _, _, _, v_base), dw, (ua, ub, uc) in zip(
+                    self._rt_range, self._dw, v if isinstance(v, list) else v.tolist(), strict=True):
+                fs.append((dw + W_REF) / two_pi)
+                va, vb, vc = abs(ua) / v_base, abs(ub) / v_base, abs(uc) / v_base
+                if va == va and vb == vb and vc == vc:
+                    lo.append(min(va, vb, vc))
+                    hi.append(max(va, vb, vc))
+                else:  # (NaN propagates, as through numpy's min/max)
+                    lo.append(math.nan)
+                    hi.append(math.nan)
+            events = ride.update_rows(t_s, dt, fs, lo, hi)
+            if events:
+                online = self.online.tolist()
+                for k in range(self.n):
+                    self._inject_k(k, self._i_dq[k], self._theta[k], online[k])
+            return events
         vm = np.abs(np.asarray(v, dtype=complex).reshape(self.n, 3)) / self.v_base[:, None]
         was = self.online.copy()
         events = self.ride.update(t_s, dt, self.f_hz, vm.min(axis=1), vm.max(axis=1))

@@ -182,6 +182,9 @@ class GfmBank(MeasuredRows):
         self._meas: list[list[float]] = [[0.0, 0.0, 0.0] for _ in range(n)]
         self._limited = [False] * n
         self._inorton = [(0j, 0j, 0j)] * n
+        #: the change of the Norton currents (A; phases a, b, c per device, flat) made by the latest `relimit`
+        #: that changed any (the simulator's warm start for the re-solve that follows)
+        self.relimit_delta: list[complex] = [0j] * (3 * n)
         self._pred: list[tuple[Any, ...]] | None = None
         self._rows: list[tuple[Any, ...]] | None = None  # `out_rows` of the corrector
         self.initialized = False
@@ -477,11 +480,16 @@ class GfmBank(MeasuredRows):
             ta, tb, tc = ia - yf * va, ib - yf * vb, ic - yf * vc
             ma, mb, mc = abs(ta), abs(tb), abs(tc)
             if ma > lim or mb > lim or mc > lim:
+                if not changed:
+                    old = list(inorton)
                 inorton[k] = (ta * (i_lim / ma) + yf * va if ma > lim else ia,
                               tb * (i_lim / mb) + yf * vb if mb > lim else ib,
                               tc * (i_lim / mc) + yf * vc if mc > lim else ic)
                 self._limited[k] = True
                 changed = True
+        if changed:
+            self.relimit_delta = [a - b for new, prev in zip(inorton, old, strict=True)
+                                  for a, b in zip(new, prev, strict=True)]
         return changed
 
     def out_rows(self) -> list[tuple[float, float, float, float, float]]:

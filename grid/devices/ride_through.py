@@ -128,14 +128,71 @@ class RideThrough:
                 thr[k], clr[k] = s.thresholds()
                 recon[k] = s.reconnect_s if s.reconnect_s is not None else np.inf
         self.threshold, self.clearing, self.reconnect_s = thr, clr, recon
-        self.timers = np.zeros((n, len(BANDS)))
+        self._tl = [[0.0] * len(BANDS) for _ in range(n)]  # the timers (s), per device and band (`timers`)
         self.clean_s = np.zeros(n)
         self.online = np.ones(n, dtype=bool)
+        self._all_online = True
+        # per device for `update_rows`: enabled, thresholds and clearing times − 1e-9 s as Python floats
+        self._rows_k = [(bool(en_k), thr_k, [c - 1e-9 for c in clr_k])
+                        for en_k, thr_k, clr_k in zip(self.enabled.tolist(), thr.tolist(), clr.tolist(), strict=True)]
         # mildest thresholds (UF1, OF1, UV1, OV1) bound the continuous range; disabled devices: unbounded
         en = self.enabled
         self._in_lo = np.vstack([np.where(en, thr[:, 1], -np.inf), np.where(en, thr[:, 5], -np.inf)])
         self._in_hi = np.vstack([np.where(en, thr[:, 2], np.inf), np.where(en, thr[:, 6], np.inf)])
         self._quiet = True
+
+    @property
+    def timers(self) -> np.ndarray:
+        """Time (s) each device's signal has been beyond each band's threshold (n, bands; a copy)."""
+        return np.array(self._tl, dtype=float).reshape(len(self.names), len(BANDS))
+
+    @timers.setter
+    def timers(self, value: np.ndarray) -> None:
+        self._tl = np.asarray(value, dtype=float).reshape(len(self.names), len(BANDS)).tolist()
+
+    def update_rows(self, t_s: float, dt: float, f_hz: list[float], v_min_pu: list[float],
+                    v_max_pu: list[float]) -> list[TripEvent]:
+        """`update` with the signals as Python floats: the same timers and events (the same float operations per
+        device and band), on Python numbers while every device is online (a few devices: numpy's per-call
+        overhead would cost more than the arithmetic); `update` otherwise."""
+        if not self._all_online:
+            return self.update(t_s, dt, np.array(f_hz, dtype=float), np.array(v_min_pu, dtype=float),
+                               np.array(v_max_pu, dtype=float))
+        events: list[TripEvent] = []
+        running = False
+        for k, ((en, thr, due), tk, f, v_lo, v_hi) in enumerate(
+                zip(self._rows_k, self._tl, f_hz, v_min_pu, v_max_pu, strict=True)):
+            if not en:
+                continue  # (a disabled device's timers stay 0)
+            # the bands in the order of BANDS: UF2, UF1 (under), OF1, OF2 (over), UV2, UV1 (under), OV1, OV2 (over)
+            t0 = tk[0] + dt if f < thr[0] else 0.0
+            t1 = tk[1] + dt if f < thr[1] else 0.0
+            t2 = tk[2] + dt if f > thr[2] else 0.0
+            t3 = tk[3] + dt if f > thr[3] else 0.0
+            t4 = tk[4] + dt if v_lo < thr[4] else 0.0
+            t5 = tk[5] + dt if v_lo < thr[5] else 0.0
+            t6 = tk[6] + dt if v_hi > thr[6] else 0.0
+            t7 = tk[7] + dt if v_hi > thr[7] else 0.0
+            new = [t0, t1, t2, t3, t4, t5, t6, t7]
+            self._tl[k] = new
+            if t0 or t1 or t2 or t3 or t4 or t5 or t6 or t7:
+                running = True
+                for b in range(len(BANDS)):
+                    if new[b] >= due[b]:
+                        sig = f if _IS_F[b] else v_lo if _UNDER[b] else v_hi
+                        unit = "Hz" if _IS_F[b] else "pu"
+                        side = "<" if _UNDER[b] else ">"
+                        events.append(TripEvent(
+                            self.names[k], float(t_s),
+                            f"{BANDS[b]}: {sig:.4g} {unit} {side} {thr[b]:.4g} {unit} for "
+                            f"{new[b]:.3f} s (clearing time {self.clearing[k, b]:g} s)"))
+                        self.online[k] = False
+                        self.clean_s[k] = 0.0
+                        break
+        if events:
+            self._all_online = False
+        self._quiet = not events and not running
+        return events
 
     def update(self, t_s: float, dt: float, f_hz: np.ndarray, v_min_pu: np.ndarray,
                v_max_pu: np.ndarray) -> list[TripEvent]:
@@ -179,5 +236,6 @@ class RideThrough:
                 events.append(TripEvent(self.names[k], float(t_s), msg))
                 self.online[k] = True
                 self.clean_s[k] = 0.0
-        self._quiet = bool(self.online.all() and not self.timers.any())
+        self._all_online = bool(self.online.all())
+        self._quiet = bool(self._all_online and not self.timers.any())
         return events

@@ -312,3 +312,36 @@ def test_diesel_redispatch_validation() -> None:
         dg.redispatch(f_ref_hz=70.0)
     dg.redispatch(f_ref_hz=60.2)
     assert dg.measurement().f_ref_hz == pytest.approx(60.2)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_update_rows_gives_the_timers_and_events_of_update(seed: int) -> None:
+    """The Python-float path (`update_rows`, the GFL bank's) against the array path on the same random signals
+    around every threshold of three devices (one disabled), through trips and reconnections: bit-identical."""
+    rng = np.random.default_rng(seed)
+    cat3 = RideThroughSettings.for_category(Category.III).model_copy(update={"reconnect_s": 0.05})
+    settings = [RideThroughSettings(reconnect_s=0.05), None, cat3]
+    a = RideThrough(settings, ["d1", "d2", "d3"])
+    b = RideThrough(settings, ["d1", "d2", "d3"])
+    ev_a: list = []
+    ev_b: list = []
+    all_online = 0
+    # runs of 1-300 steps of 1 ms at one level each, mostly inside the continuous range, often beyond one
+    # threshold (f 56.3-62.2 Hz, V 0.4-1.25 pu), NaN now and then
+    for _ in range(150):
+        n = int(rng.integers(1, 300))
+        f = np.where(rng.random(3) < 0.5, 60.0, rng.uniform(56.3, 62.2, 3))
+        lo = np.where(rng.random(3) < 0.5, 1.0, rng.uniform(0.4, 1.25, 3))
+        hi = lo + rng.uniform(0.0, 0.1, 3)
+        if rng.random() < 0.05:
+            f[rng.integers(3)] = np.nan
+        for _ in range(n):
+            t = 1e-3 * len(ev_a)  # (any time stamp; the same for both)
+            all_online += bool(b.online.all())
+            ev_a += a.update(t, DT, f, lo, hi)
+            ev_b += b.update_rows(t, DT, f.tolist(), lo.tolist(), hi.tolist())
+            np.testing.assert_array_equal(b.timers, a.timers)
+            np.testing.assert_array_equal(b.online, a.online)
+    assert ev_b == ev_a
+    # (both paths were exercised: trips, reconnections, and most steps with every device online)
+    assert sum("rec" in e.reason for e in ev_a) > 3 and all_online > 5000
