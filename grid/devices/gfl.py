@@ -355,30 +355,23 @@ class GflBank:
                     break
             if inside:
                 return []
-        if ride._all_online:  # timers running, nobody tripped yet: the signals as Python floats
-            two_pi = 2.0 * math.pi
-            fs, lo, hi = [], [], []
-            for (_, _, _, _, v_base), dw, (ua, ub, uc) in zip(
-                    self._rt_range, self._dw, v if isinstance(v, list) else v.tolist(), strict=True):
-                fs.append((dw + W_REF) / two_pi)
-                va, vb, vc = abs(ua) / v_base, abs(ub) / v_base, abs(uc) / v_base
-                if va == va and vb == vb and vc == vc:
-                    lo.append(min(va, vb, vc))
-                    hi.append(max(va, vb, vc))
-                else:  # (NaN propagates, as through numpy's min/max)
-                    lo.append(math.nan)
-                    hi.append(math.nan)
-            events = ride.update_rows(t_s, dt, fs, lo, hi)
-            if events:
-                online = self.online.tolist()
-                for k in range(self.n):
-                    self._inject_k(k, self._i_dq[k], self._theta[k], online[k])
-            return events
-        vm = np.abs(np.asarray(v, dtype=complex).reshape(self.n, 3)) / self.v_base[:, None]
-        was = self.online.copy()
-        events = self.ride.update(t_s, dt, self.f_hz, vm.min(axis=1), vm.max(axis=1))
+        # timers running or a device tripped: the signals as Python floats (`RideThrough.update_rows`)
+        two_pi = 2.0 * math.pi
+        fs, lo, hi = [], [], []
+        for (_, _, _, _, v_base), dw, (ua, ub, uc) in zip(
+                self._rt_range, self._dw, v if isinstance(v, list) else v.tolist(), strict=True):
+            fs.append((dw + W_REF) / two_pi)
+            va, vb, vc = abs(ua) / v_base, abs(ub) / v_base, abs(uc) / v_base
+            if not (math.isnan(va) or math.isnan(vb) or math.isnan(vc)):
+                lo.append(min(va, vb, vc))
+                hi.append(max(va, vb, vc))
+            else:  # (NaN propagates, as through numpy's min/max)
+                lo.append(math.nan)
+                hi.append(math.nan)
+        was = ride._on.copy()
+        events = ride.update_rows(t_s, dt, fs, lo, hi)
         if events:
-            online = self.online.tolist()
+            online = ride._on
             for k in range(self.n):
                 if online[k] and not was[k]:
                     self._i_dq[k] = 0j  # restart from zero current on reconnection

@@ -129,12 +129,14 @@ class RideThrough:
                 recon[k] = s.reconnect_s if s.reconnect_s is not None else np.inf
         self.threshold, self.clearing, self.reconnect_s = thr, clr, recon
         self._tl = [[0.0] * len(BANDS) for _ in range(n)]  # the timers (s), per device and band (`timers`)
-        self.clean_s = np.zeros(n)
+        self._clean = [0.0] * n  # clean time (s) of a tripped device (`clean_s`)
         self.online = np.ones(n, dtype=bool)
-        self._all_online = True
-        # per device for `update_rows`: enabled, thresholds and clearing times − 1e-9 s as Python floats
-        self._rows_k = [(bool(en_k), thr_k, [c - 1e-9 for c in clr_k])
-                        for en_k, thr_k, clr_k in zip(self.enabled.tolist(), thr.tolist(), clr.tolist(), strict=True)]
+        self._on = [True] * n  # (``online`` as Python bools, kept equal to it)
+        # per device for `update_rows`: enabled, thresholds, clearing times − 1e-9 s and the reconnection time
+        # − 1e-9 s as Python floats
+        self._rows_k = [(bool(en_k), thr_k, [c - 1e-9 for c in clr_k], float(rc) - 1e-9)
+                        for en_k, thr_k, clr_k, rc in zip(self.enabled.tolist(), thr.tolist(), clr.tolist(),
+                                                          recon.tolist(), strict=True)]
         # mildest thresholds (UF1, OF1, UV1, OV1) bound the continuous range; disabled devices: unbounded
         en = self.enabled
         self._in_lo = np.vstack([np.where(en, thr[:, 1], -np.inf), np.where(en, thr[:, 5], -np.inf)])
@@ -150,20 +152,29 @@ class RideThrough:
     def timers(self, value: np.ndarray) -> None:
         self._tl = np.asarray(value, dtype=float).reshape(len(self.names), len(BANDS)).tolist()
 
+    @property
+    def clean_s(self) -> np.ndarray:
+        """Time (s) each tripped device's signals have been inside every threshold (0 while online; a copy)."""
+        return np.array(self._clean, dtype=float)
+
+    @clean_s.setter
+    def clean_s(self, value: np.ndarray) -> None:
+        self._clean = np.asarray(value, dtype=float).reshape(len(self.names)).tolist()
+
     def update_rows(self, t_s: float, dt: float, f_hz: list[float], v_min_pu: list[float],
                     v_max_pu: list[float]) -> list[TripEvent]:
-        """`update` with the signals as Python floats: the same timers and events (the same float operations per
-        device and band), on Python numbers while every device is online (a few devices: numpy's per-call
-        overhead would cost more than the arithmetic); `update` otherwise."""
-        if not self._all_online:
-            return self.update(t_s, dt, np.array(f_hz, dtype=float), np.array(v_min_pu, dtype=float),
-                               np.array(v_max_pu, dtype=float))
-        events: list[TripEvent] = []
+        """`update` with the signals as Python floats: the same timers and events from the same float operations
+        per device and band, on Python numbers (a few devices: numpy's per-call overhead would cost more than the
+        arithmetic)."""
+        trips: list[TripEvent] = []
+        back: list[TripEvent] = []
         running = False
-        for k, ((en, thr, due), tk, f, v_lo, v_hi) in enumerate(
+        on = self._on
+        clean_s = self._clean
+        for k, ((en, thr, due, _), tk, f, v_lo, v_hi) in enumerate(
                 zip(self._rows_k, self._tl, f_hz, v_min_pu, v_max_pu, strict=True)):
             if not en:
-                continue  # (a disabled device's timers stay 0)
+                continue  # (a disabled device's timers stay 0, it never trips)
             # the bands in the order of BANDS: UF2, UF1 (under), OF1, OF2 (over), UV2, UV1 (under), OV1, OV2 (over)
             t0 = tk[0] + dt if f < thr[0] else 0.0
             t1 = tk[1] + dt if f < thr[1] else 0.0
@@ -175,24 +186,37 @@ class RideThrough:
             t7 = tk[7] + dt if v_hi > thr[7] else 0.0
             new = [t0, t1, t2, t3, t4, t5, t6, t7]
             self._tl[k] = new
-            if t0 or t1 or t2 or t3 or t4 or t5 or t6 or t7:
-                running = True
+            beyond = bool(t0 or t1 or t2 or t3 or t4 or t5 or t6 or t7)  # (a running timer is positive)
+            running = running or beyond
+            if beyond and on[k]:
                 for b in range(len(BANDS)):
                     if new[b] >= due[b]:
                         sig = f if _IS_F[b] else v_lo if _UNDER[b] else v_hi
                         unit = "Hz" if _IS_F[b] else "pu"
                         side = "<" if _UNDER[b] else ">"
-                        events.append(TripEvent(
+                        trips.append(TripEvent(
                             self.names[k], float(t_s),
                             f"{BANDS[b]}: {sig:.4g} {unit} {side} {thr[b]:.4g} {unit} for "
                             f"{new[b]:.3f} s (clearing time {self.clearing[k, b]:g} s)"))
+                        on[k] = False
+                        clean_s[k] = 0.0
                         self.online[k] = False
-                        self.clean_s[k] = 0.0
                         break
-        if events:
-            self._all_online = False
-        self._quiet = not events and not running
-        return events
+        if not all(on):  # reconnection after a clean period (every signal inside every threshold)
+            for k, (en, _, _, recon) in enumerate(self._rows_k):
+                if on[k] or not en:
+                    clean_s[k] = 0.0
+                    continue
+                c = clean_s[k] + dt if not any(self._tl[k]) else 0.0
+                if c >= recon:
+                    back.append(TripEvent(self.names[k], float(t_s),
+                                          f"reconnect after {c:.1f} s inside the continuous range"))
+                    on[k] = True
+                    self.online[k] = True
+                    c = 0.0
+                clean_s[k] = c
+        self._quiet = not running and all(on)
+        return trips + back
 
     def update(self, t_s: float, dt: float, f_hz: np.ndarray, v_min_pu: np.ndarray,
                v_max_pu: np.ndarray) -> list[TripEvent]:
@@ -236,6 +260,6 @@ class RideThrough:
                 events.append(TripEvent(self.names[k], float(t_s), msg))
                 self.online[k] = True
                 self.clean_s[k] = 0.0
-        self._all_online = bool(self.online.all())
-        self._quiet = bool(self._all_online and not self.timers.any())
+        self._on = self.online.tolist()
+        self._quiet = bool(self.online.all() and not self.timers.any())
         return events
