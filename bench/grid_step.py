@@ -197,22 +197,27 @@ def run_governor_pairs(pairs: int, slip_check: bool = True) -> None:
     print(f"  DEGOV1 / GGOV1 per pair: {', '.join(f'{r:.3f}' for r in ratios)}; median {ratios[len(ratios) // 2]:.3f}")
 
 
-def trace_black_start(out: str, tol: float | None) -> None:
-    """(Subprocess of --compare) the black-start outputs of all 20 000 steps and the final node voltages."""
+def trace_black_start(out: str, tol: float | None, governor: str = "ggov1") -> None:
+    """(Subprocess of --compare) the black-start outputs of all 20 000 steps (up to a collapse) and the final
+    node voltages."""
     import grid
 
-    sim, inputs = build_black_start()
+    sim, inputs = build_black_start(governor)
     if tol is not None:
         sim.solver.tol = tol
     rows = []
     for k in range(1, 20_001):
         o = sim.step(k * MS, inputs)
         rows.append(np.concatenate([o.f_hz, o.p_pu, o.q_pu, o.v_pu, list(o.bus_freq_hz.values())]))
-    np.savez(out, rows=np.array(rows), v=sim.voltages(), n=len(o.names), collapsed=o.collapsed)
-    print(f"  traced {grid.__file__} (solver tol {sim.solver.tol:g}): collapsed={o.collapsed}")
+        if o.collapsed:
+            break
+    t_end = o.collapse_t_ns if o.collapsed else o.t_ns
+    np.savez(out, rows=np.array(rows), v=sim.voltages(), n=len(o.names), collapsed=o.collapsed, t_end_ns=t_end)
+    end = f"collapsed at {t_end / 1e9:.3f} s ({o.collapse_cause})" if o.collapsed else "no collapse"
+    print(f"  traced {grid.__file__} (solver tol {sim.solver.tol:g}): {len(rows)} steps, {end}")
 
 
-def compare_black_start(other: str, reference_tol: float | None) -> None:
+def compare_black_start(other: str, reference_tol: float | None, governor: str = "ggov1") -> None:
     """Black-start trace of this checkout vs the ``grid/`` of tree ``other`` (max differences per quantity)."""
     here = str(ROOT)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
@@ -227,7 +232,7 @@ def compare_black_start(other: str, reference_tol: float | None) -> None:
         for label, root, tol in runs:
             out = str(Path(tmp) / f"{len(traces)}.npz")
             path = here if root == here else str(Path(tmp) / "other")
-            cmd = [sys.executable, __file__, "--trace", out, "--trace-grid", path]
+            cmd = [sys.executable, __file__, "--trace", out, "--trace-grid", path, "--trace-governor", governor]
             if tol is not None:
                 cmd += ["--trace-tol", repr(tol)]
             subprocess.run(cmd, check=True, env=env)
@@ -239,9 +244,12 @@ def compare_black_start(other: str, reference_tol: float | None) -> None:
     labels = list(traces)
     pairs = [(labels[0], labels[1])] + [(a, labels[2]) for a in labels[:2]] if len(labels) > 2 else [
         (labels[0], labels[1])]
-    print("max |Δ| over the 20 000 steps, relative to each output's largest |value| over the run:")
+    print("max |Δ| over the steps of the run, relative to each output's largest |value| over the run:")
     for a, b in pairs:
         ra, rb = traces[a]["rows"], traces[b]["rows"]
+        if len(ra) != len(rb):  # (a collapse at another step: compare the common part, and say so)
+            print(f"  {a}: {len(ra)} steps, {b}: {len(rb)} steps (collapse); the first {min(len(ra), len(rb))}:")
+            ra, rb = ra[:len(rb)], rb[:len(ra)]
         scale = np.maximum(np.abs(rb).max(axis=0), 1e-300)
         rel = np.abs(ra - rb).max(axis=0) / scale
         parts = [f"{g} {rel[s].max():.1e}" for g, s in groups.items()]
@@ -254,7 +262,8 @@ def main() -> None:
     if "--trace" in sys.argv:
         i = sys.argv.index("--trace")
         tol = float(sys.argv[sys.argv.index("--trace-tol") + 1]) if "--trace-tol" in sys.argv else None
-        trace_black_start(sys.argv[i + 1], tol)
+        gov = sys.argv[sys.argv.index("--trace-governor") + 1] if "--trace-governor" in sys.argv else "ggov1"
+        trace_black_start(sys.argv[i + 1], tol, gov)
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3000, help="1 ms steps to time (default 3000)")
@@ -267,14 +276,17 @@ def main() -> None:
     ap.add_argument("--no-slip-check", action="store_true",
                     help="with --config black_start: step on through a loss of synchronism (max_pole_slip_deg: null)")
     ap.add_argument("--compare", metavar="TREE", default=None,
-                    help="with --config black_start: compare the 20 s trace with the grid/ of TREE (no timing)")
+                    help="with --config black_start: compare the 20 s trace with the grid/ of TREE (no timing; "
+                         "--governor ggov1 or degov1 picks the diesels)")
     ap.add_argument("--reference-tol", type=float, default=None,
                     help="with --compare: also run TREE with this solver tolerance as the reference")
     args = ap.parse_args()
     if args.compare is not None:
         if args.config != "black_start":
             ap.error("--compare needs --config black_start")
-        compare_black_start(args.compare, args.reference_tol)
+        if args.governor == "both":
+            ap.error("--compare takes --governor ggov1 or degov1")
+        compare_black_start(args.compare, args.reference_tol, args.governor)
         return
     if args.config == "black_start":
         if args.governor == "both":
