@@ -23,6 +23,11 @@ process, and prints the largest differences of the outputs (source f, p, q, v; b
 voltages); ``--reference-tol 1e-13`` adds a run of TREE with that solver tolerance as the "exact" trajectory
 both are measured against.
 
+``--config black_start --iterations`` counts instead of timing: the network solves per step and their load-law
+evaluations per solve, per phase and kind (predictor, corrector, the GFM re-limit re-solves), which do not depend
+on the machine's load; with ``--compare TREE`` for this checkout and for TREE's ``grid/``, with ``--governor
+both`` for either governor.
+
 Run: ``OPENBLAS_NUM_THREADS=1 python bench/grid_step.py [--steps N] [--config 9|paper|black_start]`` from the
 repository root; prints µs per step (target ≤ 150 µs) and a breakdown.  On a busy 2-core machine OpenBLAS
 threads (used by the solver's small dense products) cost 2× or more, hence the environment variable.
@@ -217,6 +222,68 @@ def trace_black_start(out: str, tol: float | None, governor: str = "ggov1") -> N
     print(f"  traced {grid.__file__} (solver tol {sim.solver.tol:g}): {len(rows)} steps, {end}")
 
 
+PHASES = (("0-2 s", 0, 2), ("2-12 s", 2, 12), ("12-20 s", 12, 20))
+SOLVE_KINDS = ("predictor", "predictor re-limit", "corrector", "corrector re-limit")
+
+
+def count_iterations(governor: str) -> dict[tuple[str, str], list[int]]:
+    """Network solves and their load-law evaluations (`BranchSolution.iterations`) in the black-start run, per
+    phase and kind of solve (the predictor's and corrector's solves, the re-solves of `GridSim._limit_gfms`), up
+    to a collapse: {(phase, kind): [solves, iterations]}, and {(phase, "steps"): [steps, 0]}.  The re-solves
+    after an event or a trip count as predictor solves.  Untimed; deterministic (the same on any machine)."""
+    sim, inputs = build_black_start(governor)
+    solver = sim.solver
+    if not hasattr(solver, "_solve_observed"):
+        raise SystemExit("--iterations needs the dense solve_observed path (NetworkSolver._solve_observed)")
+    counts = {(ph, kind): [0, 0] for ph, _, _ in PHASES for kind in (*SOLVE_KINDS, "steps")}
+    state = {"phase": PHASES[0][0], "relimit": False}
+    inner, limit = solver._solve_observed, sim._limit_gfms  # benchmark introspection: instance wrappers
+
+    def solve(*a: object, **k: object) -> object:
+        res = inner(*a, **k)
+        refine = a[5] if len(a) > 5 else k.get("refine", True)
+        kind = ("predictor" if refine else "corrector") + (" re-limit" if state["relimit"] else "")
+        c = counts[(state["phase"], kind)]
+        c[0] += 1
+        c[1] += res.iterations
+        return res
+
+    def relimit(*a: object, **k: object) -> object:
+        state["relimit"] = True
+        try:
+            return limit(*a, **k)
+        finally:
+            state["relimit"] = False
+
+    solver._solve_observed = solve
+    sim._limit_gfms = relimit
+    for k in range(1, 20_001):
+        state["phase"] = next(ph for ph, lo, hi in PHASES if lo * 1000 < k <= hi * 1000)
+        counts[(state["phase"], "steps")][0] += 1
+        if sim.step(k * MS, inputs).collapsed:
+            break
+    return counts
+
+
+def print_iterations(label: str, counts: dict[tuple[str, str], list[int]]) -> None:
+    print(f"{label}: network solves per step (load-law evaluations per solve) by phase and kind")
+    tot_s = tot_i = 0
+    for ph, _, _ in PHASES:
+        parts = []
+        steps = counts[(ph, "steps")][0]
+        for kind in SOLVE_KINDS:
+            n, it = counts[(ph, kind)]
+            tot_s, tot_i = tot_s + n, tot_i + it
+            if n:
+                parts.append(f"{kind} {n / steps:.2f} ({it / n:.3f})")
+        if steps:
+            s_ph = sum(counts[(ph, kd)][0] for kd in SOLVE_KINDS)
+            i_ph = sum(counts[(ph, kd)][1] for kd in SOLVE_KINDS)
+            print(f"  {ph:8s} {steps:5d} steps: {', '.join(parts)}; per step {s_ph / steps:.2f} solves, "
+                  f"{i_ph / steps:.2f} evaluations")
+    print(f"  total: {tot_s} solves, {tot_i} evaluations ({tot_i / max(tot_s, 1):.3f} per solve)")
+
+
 def compare_black_start(other: str, reference_tol: float | None, governor: str = "ggov1") -> None:
     """Black-start trace of this checkout vs the ``grid/`` of tree ``other`` (max differences per quantity)."""
     here = str(ROOT)
@@ -259,6 +326,11 @@ def compare_black_start(other: str, reference_tol: float | None, governor: str =
 
 
 def main() -> None:
+    if "--trace-iterations" in sys.argv:  # (internal, --iterations --compare: one tree's counts)
+        gov = sys.argv[sys.argv.index("--trace-governor") + 1]
+        import grid
+        print_iterations(f"{Path(grid.__file__).parent} ({gov} diesels)", count_iterations(gov))
+        return
     if "--trace" in sys.argv:
         i = sys.argv.index("--trace")
         tol = float(sys.argv[sys.argv.index("--trace-tol") + 1]) if "--trace-tol" in sys.argv else None
@@ -280,7 +352,26 @@ def main() -> None:
                          "--governor ggov1 or degov1 picks the diesels)")
     ap.add_argument("--reference-tol", type=float, default=None,
                     help="with --compare: also run TREE with this solver tolerance as the reference")
+    ap.add_argument("--iterations", action="store_true",
+                    help="with --config black_start: count the network solves and their evaluations per phase "
+                         "(untimed, deterministic); with --compare TREE, for this checkout and TREE")
     args = ap.parse_args()
+    if args.iterations:
+        if args.config != "black_start":
+            ap.error("--iterations needs --config black_start")
+        govs = ["ggov1", "degov1"] if args.governor == "both" else [args.governor]
+        if args.compare is None:
+            for gov in govs:
+                print_iterations(f"this checkout ({gov} diesels)", count_iterations(gov))
+            return
+        with tempfile.TemporaryDirectory() as tmp:
+            (Path(tmp) / "grid").symlink_to(Path(args.compare).resolve() / "grid")
+            for gov in govs:
+                for path in (str(ROOT), tmp):
+                    subprocess.run([sys.executable, __file__, "--trace-iterations", "--trace-grid", path,
+                                    "--trace-governor", gov], check=True,
+                                   env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+        return
     if args.compare is not None:
         if args.config != "black_start":
             ap.error("--compare needs --config black_start")
