@@ -12,8 +12,10 @@ after the pick-up) and in total.
 
 ``--config black_start --governor both`` times the black start with the scenario's GGOV1 diesels and with DEGOV1
 diesels (``governor_type: degov1`` at GridLAB-D's defaults, the same ratings and dispatch) in alternating runs
-(``--pairs N``, default 3), each reported as above, then a summary of the whole-run CPU per step and of the
-diesel bank's own predictor + corrector per step (the kernel alone at the state of t = 1 s).  The two
+(``--pairs N``, default 3), each reported as above, then a summary of the CPU per step over the whole run and
+over 0-12 s (up to the pick-up: a DEGOV1 run loses synchronism after it), the DEGOV1 / GGOV1 ratio of each pair
+and their medians, and the diesel bank's own predictor + corrector per step (the kernel alone at the state of
+t = 1 s).  The two
 trajectories differ (DEGOV1 at its defaults is a slow, integral-dominated governor: the frequency swings far
 more), so the whole-run numbers include the solver's response to that; the kernel line isolates the model.
 
@@ -37,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -126,8 +129,8 @@ def run_black_start(governor: str = "ggov1", slip_check: bool = True) -> tuple[f
     a run that collapses ends there, as the grid federate's does with ``stop_on_collapse`` (a collapsed
     `GridSim` returns at once, so steps after it would cost nothing and flatter the average).
 
-    Returns the CPU µs per simulated step, the diesel bank's predictor + corrector CPU µs per step and the
-    simulated seconds.
+    Returns the CPU µs per simulated step, the diesel bank's predictor + corrector CPU µs per step, the
+    simulated seconds and the CPU µs per step over 0-12 s (up to the Region 4 pick-up).
     """
     t0 = time.perf_counter()
     sim, inputs = build_black_start(governor, slip_check)
@@ -136,6 +139,7 @@ def run_black_start(governor: str = "ggov1", slip_check: bool = True) -> tuple[f
     batch = 100
     n = 20_000
     cpu: list[float] = []
+    sizes: list[int] = []
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     out = sim.outputs
     steps = 0
@@ -148,6 +152,7 @@ def run_black_start(governor: str = "ggov1", slip_check: bool = True) -> tuple[f
         done = min(k, n) - k0 + 1
         steps += done
         cpu.append((time.process_time() - cb) / done * 1e6)
+        sizes.append(done)
         if out.collapsed:
             break
     t_wall, t_cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
@@ -155,17 +160,19 @@ def run_black_start(governor: str = "ggov1", slip_check: bool = True) -> tuple[f
     if out.collapsed:
         print(f"collapsed at {out.collapse_t_ns / 1e9:.3f} s ({out.collapse_cause}): {out.collapse_reason}")
     print(f"{span:g} s simulated: {t_wall:.2f} s wall, {t_cpu:.2f} s CPU = {t_cpu / steps * 1e6:.1f} µs/step CPU")
-    print(f"per {batch}-step batch, CPU µs/step (best / median):")
+    print(f"per {batch}-step batch, CPU µs/step (best / median / mean of the phase):")
     for label, lo, hi in (("0-2 s (quiescent)", 0, 2), ("2-12 s (islanded, re-dispatch)", 2, 12),
-                          ("12-20 s (after the Region 4 pick-up)", 12, 20), ("13-16 s", 13, 16)):
+                          ("12-20 s (after the Region 4 pick-up)", 12, 20), ("13-16 s", 13, 16),
+                          ("0-12 s (up to the pick-up)", 0, 12)):
         b = sorted(cpu[lo * 10:hi * 10])
-        if b:
-            print(f"  {label:38s} {b[0]:7.1f} / {b[len(b) // 2]:7.1f}")
+        if b:  # (the mean weighted by the batches' steps is the phase's CPU per step)
+            mean = statistics.fmean(cpu[lo * 10:hi * 10], weights=sizes[lo * 10:hi * 10])
+            print(f"  {label:38s} {b[0]:7.1f} / {statistics.median(b):7.1f} / {mean:7.1f}")
     f = dict(zip(out.names, np.round(out.f_hz, 4), strict=True))
     print(f"  t = {out.t_ns / 1e9:.3f} s, frequencies: {f}")
     us_kernel = time_diesel_kernel(governor)
     print(f"  diesel bank ({sim.diesel.n} machines) predict + correct at t = 1 s: {us_kernel:.1f} µs CPU per step")
-    return t_cpu / steps * 1e6, us_kernel, span
+    return t_cpu / steps * 1e6, us_kernel, span, statistics.fmean(cpu[:120], weights=sizes[:120])
 
 
 def time_diesel_kernel(governor: str) -> float:
@@ -187,19 +194,24 @@ def time_diesel_kernel(governor: str) -> float:
 
 def run_governor_pairs(pairs: int, slip_check: bool = True) -> None:
     """GGOV1 and DEGOV1 black starts alternately (GGOV1 first), then the summary of both."""
-    res: dict[str, list[tuple[float, float, float]]] = {"ggov1": [], "degov1": []}
+    res: dict[str, list[tuple[float, float, float, float]]] = {"ggov1": [], "degov1": []}
     for i in range(pairs):
         for gov in ("ggov1", "degov1"):
             print(f"--- pair {i + 1}/{pairs}: {gov}")
             res[gov].append(run_black_start(gov, slip_check))
-    print("summary, CPU µs per simulated 1 ms step (whole run | diesel bank predict + correct), per run:")
+    print("summary, CPU µs per simulated 1 ms step (whole run | 0-12 s | diesel bank predict + correct), per run:")
     for gov, rows in res.items():
-        whole = " / ".join(f"{w:.1f}" for w, _, _ in rows)
-        kern = " / ".join(f"{k:.1f}" for _, k, _ in rows)
-        print(f"  {gov:7s} whole run ({rows[0][2]:g} s) {whole}  (min {min(w for w, _, _ in rows):.1f}) | "
-              f"kernel {kern}")
-    ratios = sorted(d[0] / g[0] for g, d in zip(res["ggov1"], res["degov1"], strict=True))
-    print(f"  DEGOV1 / GGOV1 per pair: {', '.join(f'{r:.3f}' for r in ratios)}; median {ratios[len(ratios) // 2]:.3f}")
+        whole = " / ".join(f"{r[0]:.1f}" for r in rows)
+        pre = " / ".join(f"{r[3]:.1f}" for r in rows)
+        kern = " / ".join(f"{r[1]:.1f}" for r in rows)
+        print(f"  {gov:7s} whole run ({rows[0][2]:g} s) {whole}  (median {statistics.median(r[0] for r in rows):.1f}, "
+              f"min {min(r[0] for r in rows):.1f})")
+        print(f"  {gov:7s} 0-12 s {pre}  (median {statistics.median(r[3] for r in rows):.1f}, "
+              f"min {min(r[3] for r in rows):.1f}) | kernel {kern}")
+    for label, i in (("whole run", 0), ("0-12 s", 3)):
+        ratios = sorted(d[i] / g[i] for g, d in zip(res["ggov1"], res["degov1"], strict=True))
+        print(f"  DEGOV1 / GGOV1 per pair, {label}: {', '.join(f'{r:.3f}' for r in ratios)}; "
+              f"median {statistics.median(ratios):.3f}")
 
 
 def trace_black_start(out: str, tol: float | None, governor: str = "ggov1") -> None:
