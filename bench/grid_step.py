@@ -340,8 +340,8 @@ def compare_black_start(other: str, reference_tol: float | None, governor: str =
 def main() -> None:
     if "--trace-iterations" in sys.argv:  # (internal, --iterations --compare: one tree's counts)
         gov = sys.argv[sys.argv.index("--trace-governor") + 1]
-        import grid
-        print_iterations(f"{Path(grid.__file__).parent} ({gov} diesels)", count_iterations(gov))
+        label = sys.argv[sys.argv.index("--trace-iterations") + 1]
+        print_iterations(f"{label} ({gov} diesels)", count_iterations(gov))
         return
     if "--trace" in sys.argv:
         i = sys.argv.index("--trace")
@@ -379,8 +379,8 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             (Path(tmp) / "grid").symlink_to(Path(args.compare).resolve() / "grid")
             for gov in govs:
-                for path in (str(ROOT), tmp):
-                    subprocess.run([sys.executable, __file__, "--trace-iterations", "--trace-grid", path,
+                for label, path in (("this checkout", str(ROOT)), (args.compare, tmp)):
+                    subprocess.run([sys.executable, __file__, "--trace-iterations", label, "--trace-grid", path,
                                     "--trace-governor", gov], check=True,
                                    env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
         return
