@@ -15,9 +15,9 @@ diesels (``governor_type: degov1`` at GridLAB-D's defaults, the same ratings and
 (``--pairs N``, default 3), each reported as above, then a summary of the CPU per step over the whole run and
 over 0-12 s (up to the pick-up: a DEGOV1 run loses synchronism after it), the DEGOV1 / GGOV1 ratio of each pair
 and their medians, and the diesel bank's own predictor + corrector per step (the kernel alone at the state of
-t = 1 s).  The two
-trajectories differ (DEGOV1 at its defaults is a slow, integral-dominated governor: the frequency swings far
-more), so the whole-run numbers include the solver's response to that; the kernel line isolates the model.
+t = 1 s).  The two trajectories differ (DEGOV1 at its defaults is a slow, integral-dominated governor: the
+frequency swings far more), so the whole-run numbers include the solver's response to that; the kernel line
+isolates the model.
 
 ``--config black_start --compare TREE`` checks the physics instead of timing: it runs the 20 s black-start trace
 with this checkout's ``grid/`` and with the ``grid/`` of another tree (e.g. ``/work/main``), each in its own
