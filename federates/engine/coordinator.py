@@ -129,9 +129,9 @@ class Coordinator:
                 missing = sorted(set(self.expected) - set(self._regs))
                 return RunOutcome(
                     False,
-                    f"federates did not join within {self.join_timeout:.0f} s: "
-                    f"{', '.join(missing)}. Start them (cosim federate NAME ...) or check the "
-                    "run id and --connect endpoint",
+                    f"{len(missing)} of {len(self.expected)} federates did not join within "
+                    f"{self.join_timeout:.0f} s: {_names(missing)}. Start them (cosim federate NAME ...) or check "
+                    "the run id and --connect endpoint",
                     missing[0],
                 )
             failed = self._handle(got, phase="join")
@@ -149,7 +149,8 @@ class Coordinator:
             if got is None:
                 slow = sorted(set(self.expected) - ready)
                 return RunOutcome(
-                    False, f"federates not ready within {self.join_timeout:.0f} s: {', '.join(slow)}", slow[0]
+                    False, f"{len(slow)} of {len(self.expected)} federates not ready within "
+                    f"{self.join_timeout:.0f} s: {_names(slow)}", slow[0]
                 )
             if got.get("k") == "ready":
                 ready.add(got["name"])
@@ -346,6 +347,15 @@ class Coordinator:
     def _report(self, event: dict[str, Any]) -> None:
         if self._progress is not None:
             self._progress(event)
+
+
+#: how many names a message lists before "and N more" (a failure of 128 federates stays one short line)
+NAMES_SHOWN = 5
+
+
+def _names(names: list[str]) -> str:
+    shown = ", ".join(names[:NAMES_SHOWN])
+    return shown if len(names) <= NAMES_SHOWN else f"{shown} and {len(names) - NAMES_SHOWN} more"
 
 
 def _refusal(reg: dict[str, Any]) -> str | None:

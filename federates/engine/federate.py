@@ -305,6 +305,7 @@ class Federate:
         same_time: bool = False,
         timeout: float = 30.0,
         role: str = "federate",
+        join_timeout: float | None = None,
     ) -> None:
         if not valid_name(name):
             raise ScenarioError(
@@ -319,6 +320,9 @@ class Federate:
         self.grid = TimeGrid(period, offset)
         self.same_time = same_time
         self.timeout = timeout
+        # start-up (coordinator, plan, subscribers, go) waits for the slowest federate of the run to start:
+        # the launcher's bound grows with the federation (federates.launch.topology.join_timeout_s)
+        self.join_timeout = max(timeout, join_timeout or 0.0)
         self.time = INIT
         self.stop_time = NEVER
         self.state = "created"
@@ -411,11 +415,11 @@ class Federate:
     def enter_initializing_mode(self) -> None:
         """Register, wait for the plan of the whole run, and open the outgoing streams."""
         self._require_state("created", "enter initializing mode")
-        deadline = time.monotonic() + self.timeout
+        deadline = time.monotonic() + self.join_timeout
         while not self._ctl.matched():
             if time.monotonic() > deadline:
                 raise WaitTimeout(
-                    f"{self.name}: no coordinator for run '{self.run_id}' within {self.timeout:.0f} s; start "
+                    f"{self.name}: no coordinator for run '{self.run_id}' within {self.join_timeout:.0f} s; start "
                     "`cosim coordinator` (or use `cosim run`) and check --connect"
                 )
             time.sleep(0.005)  # polling the bus for a peer to appear, not synchronising a test
@@ -435,7 +439,8 @@ class Federate:
             "endpoints": {n: sorted(e.targets) for n, e in self._endpoints.items()},
         }
         self._ctl.put(encode(reg))
-        plan = self._wait_ctl("plan", "the run plan from the coordinator (are all federates started?)")
+        plan = self._wait_ctl("plan", "the run plan from the coordinator (are all federates started?)",
+                              self.join_timeout)
         self.plan = plan
         self.stop_time = int(plan["stop_time"])
         feds = plan["federates"]
@@ -466,7 +471,7 @@ class Federate:
             if unmatched:
                 time.sleep(0.002)
         self._ctl.put(encode({"k": "ready", "name": self.name}))
-        self._wait_ctl("go", "the start signal from the coordinator")
+        self._wait_ctl("go", "the start signal from the coordinator", self.join_timeout)
         self.state = "initializing"
 
     def enter_executing_mode(self) -> Grant:
@@ -775,18 +780,19 @@ class Federate:
             else:
                 self._handle_ctl(msg, key)
 
-    def _recv_or_timeout(self, what: str | Callable[[], str]) -> tuple[str, bytes]:
+    def _recv_or_timeout(self, what: str | Callable[[], str], limit: float | None = None) -> tuple[str, bytes]:
         # what already arrived first (most steps: the peer's frame is there), without the deadline's clock reads
         if self._inbox_nonblocking:
             got = self._inbox.recv(0.0)
             if got is not None:
                 return got
-        deadline = time.monotonic() + self.timeout
+        limit = self.timeout if limit is None else limit
+        deadline = time.monotonic() + limit
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
                 text = what() if callable(what) else what
-                raise WaitTimeout(f"{self.name}: waited {self.timeout:.0f} s for {text}")
+                raise WaitTimeout(f"{self.name}: waited {limit:.0f} s for {text}")
             got = self._inbox.recv(min(left, 1.0))
             if got is not None:
                 return got
@@ -843,13 +849,13 @@ class Federate:
             self._endpoints[m.destination.partition("/")[2]].inbox.append(m)
         return _grant(g, tuple(updates), tuple(messages))
 
-    def _wait_ctl(self, kind: str, what: str) -> dict[str, Any]:
+    def _wait_ctl(self, kind: str, what: str, limit: float | None = None) -> dict[str, Any]:
         for i, msg in enumerate(self._pending_ctl):
             if msg["k"] == kind:
                 del self._pending_ctl[i]
                 return msg
         while True:
-            key, payload = self._recv_or_timeout(what)
+            key, payload = self._recv_or_timeout(what, limit)
             screened = self._screen(key, payload, True)
             if screened is None:
                 continue

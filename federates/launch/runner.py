@@ -29,6 +29,7 @@ from federates.engine.sched import RECORDER_SLICE_NS, shorten_slices, thread_ids
 from federates.engine.timing import SECOND, format_time
 from federates.errors import CosimError, FederateFailed, ScenarioError
 from federates.launch.outdir import link_dir
+from federates.launch.topology import bus_topology, join_timeout_s
 from federates.scenario import RECORDER, Scenario, parse_scenario, participants, read_document
 from federates.scenario.kinds import search_paths
 
@@ -248,6 +249,7 @@ def run_federate(
             same_time=spec.same_time,
             timeout=scenario.timeout / SECOND,
             role=getattr(app, "role", "federate"),
+            join_timeout=join_timeout_s(scenario),
         ) as fed:
             def on_executing() -> None:  # once started: zenoh's threads of every connection exist
                 pin_threads(plan, name, main_only=True)  # (they stay on the shared CPUs)
@@ -442,12 +444,13 @@ def launch(
     if not cpu_pinning or claimed is None:  # (None: another launch on this machine holds the own_core CPUs)
         env[CPU_PIN_ENV] = "0"
     t0 = time.monotonic()
-    join_timeout = max(60.0, scenario.timeout / SECOND)
+    join_timeout = join_timeout_s(scenario)
+    topology = bus_topology(scenario, extra_connect=bool(connect))
     sup = _Supervisor(grace_s)
     with sup.signals():
         try:
             return _launch(scenario, resolved, out_dir, run_id, on_progress, base, extra, env, claimed, t0,
-                           join_timeout, sup)
+                           join_timeout, sup, topology)
         finally:
             sup.kill_all()  # (whatever went wrong in here: no child outlives the launch)
             for held in claimed or []:  # every child has exited: the next launch may pin its grid
@@ -531,6 +534,59 @@ class _Supervisor:
                     p.wait(timeout=5)
 
 
+ROUTER_START_S = 60.0  # the router is the first process of the launch: it starts on an idle machine
+
+
+def _start_router(
+    base: list[str], env: dict[str, str], link_dir: str | None, sup: _Supervisor
+) -> tuple[subprocess.Popen[str], str]:
+    """Start the launch's zenoh router (topology ``router``); returns it and the endpoint clients connect to.
+
+    It listens on a unix socket in the launch's private link folder (TCP loopback costs more CPU per message),
+    else on a free loopback TCP port, retried when another process took the port first."""
+    import queue
+
+    last = ""
+    for _attempt in range(5):
+        endpoint = f"unixsock-stream/{link_dir}/router.sock" if link_dir else f"tcp/127.0.0.1:{free_port()}"
+        proc = subprocess.Popen([*base, "router", "--listen", endpoint], stdin=subprocess.DEVNULL,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        sup.procs = {"router": proc}
+        first: queue.Queue[str] = queue.Queue()
+        assert proc.stdout is not None
+        threading.Thread(target=_first_line, args=(proc.stdout, first), daemon=True).start()
+        try:
+            line = first.get(timeout=ROUTER_START_S)
+        except queue.Empty:
+            line = ""
+        if line.startswith("router listening"):
+            return proc, endpoint
+        silent = not line and proc.poll() is None  # (no word at all: not a port race, do not retry)
+        proc.kill()
+        _, err = proc.communicate(timeout=30)
+        last = (err or "").strip().splitlines()[-1] if (err or "").strip() else "no output"
+        if silent:
+            break
+    raise CosimError(f"the launch's zenoh router did not start (last tried {endpoint}): {last}")
+
+
+def _first_line(stream: Any, into: Any) -> None:
+    with contextlib.suppress(ValueError, OSError):
+        into.put(stream.readline())
+
+
+def _stop_router(router: subprocess.Popen[str]) -> None:
+    """SIGTERM (the router closes its session and exits 0), SIGKILL if it has not within 5 s."""
+    if router.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            router.send_signal(signal.SIGTERM)
+        try:
+            router.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            router.kill()
+            router.wait()
+
+
 def _stopped(pid: int) -> bool:
     """Whether the process is stopped (SIGSTOP, a debugger): Linux's /proc; False where it cannot tell."""
     try:
@@ -560,18 +616,26 @@ def _launch(
     t0: float,
     join_timeout: float,
     sup: _Supervisor,
+    topology: str = "peer",
 ) -> LaunchResult:
     grace_s = sup.grace_s
+    link_dir = local_link_dir(scenario)
+    router: subprocess.Popen[str] | None = None
+    mode: list[str] = []
+    if topology == "router":
+        router, router_ep = _start_router(base, env, link_dir, sup)
+        mode = ["--mode", "client"]
     for _attempt in range(5):
         # free_port() releases the port before the coordinator binds it, so another process may take it in
         # between; the coordinator reports "listening" or "bind_failed", and we retry with a new port.
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        endpoint = router_ep if router is not None else f"tcp/127.0.0.1:{free_port()}"
+        where = ["--connect", endpoint] if router is not None else ["--listen", endpoint]
         coord = subprocess.Popen(
-            [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, "--listen", endpoint,
+            [*base, "coordinator", "--scenario", str(resolved), "--run-id", run_id, *where, *mode,
              "--progress", "--join-timeout", str(join_timeout), *extra],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         )
-        sup.procs = {"coordinator": coord}
+        sup.procs = {"coordinator": coord, **({"router": router} if router is not None else {})}
         sup.follow(coord.stdout)
         first = sup.next_line(60.0)
         try:
@@ -593,9 +657,8 @@ def _launch(
         err = coord.stderr.read() if coord.stderr else ""
         raise CosimError(f"the coordinator did not start listening within 60 s: {err.strip()[-300:] or '?'}")
     procs: dict[str, subprocess.Popen[str]] = {}
-    link_dir = local_link_dir(scenario)
     for k, name in enumerate(participants(scenario)):
-        listen = ["--listen", f"unixsock-stream/{link_dir}/{k}.sock"] if link_dir else []
+        listen = ["--listen", f"unixsock-stream/{link_dir}/{k}.sock"] if link_dir and router is None else []
         procs[name] = subprocess.Popen(
             [
                 *base,
@@ -610,6 +673,7 @@ def _launch(
                 *listen,
                 "--out",
                 str(out_dir),
+                *mode,
                 *extra,
             ],
             stdout=subprocess.DEVNULL,
@@ -627,6 +691,9 @@ def _launch(
 
     threads = [threading.Thread(target=drain, args=(n, p.stderr), daemon=True) for n, p in procs.items()]
     threads.append(threading.Thread(target=drain, args=("coordinator", coord.stderr), daemon=True))
+    if router is not None:
+        errs["router"] = []
+        threads.append(threading.Thread(target=drain, args=("router", router.stderr), daemon=True))
     for th in threads:
         th.start()
     end: dict[str, Any] = {}
@@ -665,6 +732,13 @@ def _launch(
             if now - checked < _POLL_S:  # (a busy stream of reports must not starve the checks below)
                 continue
         checked = now
+        if router is not None and (router.poll() is not None or _stopped(router.pid)):
+            how = "is stopped (SIGSTOP?)" if router.returncode is None else _exit_text(router.returncode)
+            culprit_seen = ("router", f"the launch's zenoh router {how}: every federate lost the bus")
+            coord.kill()  # (the coordinator cannot reach anyone to abort; the federates abort on its lost token)
+            router.kill()
+            seen_wall_ns = time.time_ns()
+            break
         if _stopped(coord.pid):
             culprit_seen = ("coordinator", "the coordinator process is stopped (SIGSTOP?): the run cannot go on")
             coord.kill()  # (a stopped process ends only by SIGKILL; its token vanishes and every federate aborts)
@@ -690,11 +764,13 @@ def _launch(
             break
     codes = _await_children(sup, coord, procs, errs, end, grace_s, interrupted=interrupted is not None,
                             executing=started is not None)
+    if router is not None:  # (last: the federates' final messages and the abort travel through it)
+        _stop_router(router)
     for th in threads:
         th.join(timeout=1.0)
     if link_dir:
         shutil.rmtree(link_dir, ignore_errors=True)
-    for p in [coord, *procs.values()]:
+    for p in [coord, *procs.values(), *([router] if router is not None else [])]:
         for stream in (p.stdin, p.stdout, p.stderr):
             if stream is not None:
                 with contextlib.suppress(OSError):
