@@ -248,6 +248,9 @@ class GridApp(App):
             problems.append(f"params: device names must be unique across gfm/diesel/gfl, repeated: {dup}")
         if not p.gfm and not p.diesel:
             problems.append("params: at least one GFM or diesel is needed to form the grid")
+        from grid.checks import grid_problems
+
+        problems += [f"params.{line}" for line in grid_problems(p.model_dump())]
         for i, ev in enumerate(p.events):
             t = parse_duration(ev.at)
             if t > scenario.stop_time:
@@ -266,7 +269,8 @@ class GridApp(App):
             with np.errstate(all="ignore"):
                 sim = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
         except (ValueError, KeyError, RuntimeError) as exc:
-            problems.append(f"params: the grid cannot be built: {exc}")
+            first = str(exc).strip().splitlines()  # (one line: a pydantic error would print its whole report)
+            problems.append(f"params: the grid cannot be built: {' '.join(first[:3])}")
             return problems
         return problems + _input_problems(p.inputs, sim.network)
 
