@@ -99,8 +99,9 @@ def _device(path: str, spec: Mapping[str, Any], model: type[BaseModel], ranges: 
             problems.append(bad)
         for key, unit in (("p0_kw", "kW"), ("q0_kvar", "kvar")):
             value = spec.get(key)
-            known = isinstance(value, int | float) and isinstance(rating, int | float) and math.isfinite(rating)
-            if known and not abs(value) <= 2.0 * rating:
+            if not (isinstance(value, int | float) and isinstance(rating, int | float) and math.isfinite(rating)):
+                continue
+            if not abs(value) <= 2.0 * rating:
                 problems.append(f"{path}.{key}: the initial output lies within ±2× the rating "
                                 f"(±{2.0 * rating:g} {unit}), got {value!r}; lower it or raise rating_kva")
     else:
