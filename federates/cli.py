@@ -398,6 +398,7 @@ def router(
     check: Annotated[
         bool, typer.Option("--check", help="validate the configuration, then exit 0 without serving")
     ] = False,
+    launched: Annotated[bool, typer.Option("--launched", hidden=True)] = False,  # (cosim run's own router)
 ) -> None:
     """Run a zenoh router (from Python) that federates on other hosts join with --mode client --connect.
 
@@ -407,17 +408,19 @@ def router(
 
       cosim router --listen tcp/0.0.0.0:7447 --connect tcp/10.0.0.2:7447 --check
     """
-    _guard(_router)(listen or ["tcp/0.0.0.0:7447"], connect or [], scenario, run_id, check)
+    _guard(_router)(listen or ["tcp/0.0.0.0:7447"], connect or [], scenario, run_id, check, launched)
 
 
-def _router(listen: list[str], connect: list[str], scenario: Path | None, run_id: str | None, check: bool) -> None:
+def _router(
+    listen: list[str], connect: list[str], scenario: Path | None, run_id: str | None, check: bool, launched: bool
+) -> None:
     from federates.launch.router import prepare_router, run_router
 
     if check:
         _, what = prepare_router(listen, connect, scenario, run_id)
         typer.echo(f"ok: {what} would listen on {', '.join(listen)}")
         return
-    code = run_router(listen, connect, scenario, run_id)
+    code = run_router(listen, connect, scenario, run_id, launched=launched)
     if code:
         raise typer.Exit(code)
 

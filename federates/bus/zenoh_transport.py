@@ -4,7 +4,8 @@ Facts this relies on: one FIFO subscriber whose ``recv()`` is called from the ma
 ordered way to receive (it releases the GIL); ``recv()`` has no timeout, so a small watchdog thread puts a
 session-local wake-up message on the inbox when a wait overruns; congestion control BLOCK never loses a message;
 a liveliness token disappears ~ms after its process dies and after the transport lease when a process is
-stopped (we lower the lease to 1.5 s so stalls are seen within 2 s); sessions must be closed explicitly or a
+stopped (we lower the lease to 1.5 s so stalls are seen within 2 s; a launch of many processes per CPU raises it
+through ``COSIM_ZENOH_LEASE_MS``: ``federates.launch.topology.lease_ms``); sessions must be closed explicitly or a
 process holding callback subscribers can hang at exit.
 
 One runtime thread (``ZENOH_RUNTIME_DEFAULT``; zenoh's default is 2 rx threads, 1 tx, 2 app, 2 acc, 2 net):
@@ -43,7 +44,7 @@ from federates.errors import TransportError
 #: reads it).
 ZENOH_RUNTIME_DEFAULT = "(rx: (handover: tx), acc: (handover: tx), app: (handover: tx), net: (handover: tx))"
 
-__all__ = ["FRAGMENT_BYTES", "ZENOH_RUNTIME_DEFAULT", "ZenohConfig", "ZenohTransport"]
+__all__ = ["ENV_LEASE", "FRAGMENT_BYTES", "LEASE_MS", "ZENOH_RUNTIME_DEFAULT", "ZenohConfig", "ZenohTransport"]
 
 _WAKE = b"\x00wake"
 #: payloads above this many bytes travel as fragments (the low-latency transport breaks at ~49 kB)
@@ -54,10 +55,27 @@ _MAX_REASSEMBLY = 64 * 1024 * 1024  # a forged endless fragment stream must not 
 _NO_SPLIT = 1 << 62  # sender limit when zenoh fragments by itself (the default transport)
 ENV_LOWLATENCY = "COSIM_ZENOH_LOWLATENCY"
 ENV_EXTRA = "COSIM_ZENOH_CONFIG"
+#: the transport lease in ms (default `LEASE_MS`); a local launch sets it for its processes
+ENV_LEASE = "COSIM_ZENOH_LEASE_MS"
+#: how long a silent link lives, ms: a process stalled (stopped, or starved of CPU) this long is taken for dead
+LEASE_MS = 1500
 
 
 def _lowlatency_default() -> bool:
     return os.environ.get(ENV_LOWLATENCY, "0").strip().lower() in ("1", "true", "yes", "on")
+
+
+def _lease_default() -> int:
+    text = os.environ.get(ENV_LEASE, "").strip()
+    if not text:
+        return LEASE_MS
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 100:
+        raise TransportError(f"{ENV_LEASE}={text!r}: give the lease in ms as an integer >= 100, e.g. 1500")
+    return value
 
 
 def _fragments(payload: bytes) -> list[bytes]:
@@ -76,7 +94,7 @@ class ZenohConfig:
     mode: str = "peer"
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
-    lease_ms: int = 1500
+    lease_ms: int = field(default_factory=_lease_default)  # ms; ``COSIM_ZENOH_LEASE_MS``, else `LEASE_MS`
     lowlatency: bool = field(default_factory=_lowlatency_default)
     extra: dict[str, object] = field(default_factory=dict)
 

@@ -12,6 +12,7 @@ session explicitly (an open zenoh session can keep a Python process from exiting
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -55,8 +56,15 @@ def prepare_router(
     return cfg, what
 
 
-def run_router(listen: list[str], connect: list[str], scenario_path: Path | None, run_id: str | None) -> int:
-    """Body of ``cosim router``: serve until SIGINT/SIGTERM, then close; returns the exit code."""
+def run_router(
+    listen: list[str], connect: list[str], scenario_path: Path | None, run_id: str | None, *, launched: bool = False
+) -> int:
+    """Body of ``cosim router``: serve until SIGINT/SIGTERM, then close; returns the exit code.
+
+    ``launched``: the router of one ``cosim run`` (``federates.launch.topology``). It ignores SIGINT (Ctrl-C
+    reaches the whole process group, and the run's abort and last records must still travel through it: the
+    launch stops it with SIGTERM once every other process ended) and exits when its stdin closes, i.e. when
+    the launching process is gone, however it ended."""
     from federates.bus.zenoh_transport import ZenohConfig, ZenohTransport
 
     cfg, what = prepare_router(listen, connect, scenario_path, run_id)
@@ -67,7 +75,15 @@ def run_router(listen: list[str], connect: list[str], scenario_path: Path | None
         stop.set()
 
     signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGINT, signal.SIG_IGN if launched else on_signal)
+    if launched:
+        def until_eof() -> None:
+            with contextlib.suppress(OSError, ValueError):
+                while sys.stdin.read(4096):
+                    pass
+            stop.set()
+
+        threading.Thread(target=until_eof, daemon=True, name="cosim-launch-watch").start()
     transport = ZenohTransport(cfg)  # (in router mode on zenoh's own runtime: `ZenohTransport`)
     try:
         where = ", ".join(transport.locators()) or ", ".join(listen)

@@ -29,7 +29,7 @@ from federates.engine.sched import RECORDER_SLICE_NS, shorten_slices, thread_ids
 from federates.engine.timing import SECOND, format_time
 from federates.errors import CosimError, FederateFailed, ScenarioError
 from federates.launch.outdir import link_dir
-from federates.launch.topology import bus_topology, join_timeout_s
+from federates.launch.topology import bus_topology, join_timeout_s, lease_ms
 from federates.scenario import RECORDER, Scenario, parse_scenario, participants, read_document
 from federates.scenario.kinds import search_paths
 
@@ -446,6 +446,9 @@ def launch(
     t0 = time.monotonic()
     join_timeout = join_timeout_s(scenario)
     topology = bus_topology(scenario, extra_connect=bool(connect))
+    from federates.bus.zenoh_transport import ENV_LEASE
+
+    env.setdefault(ENV_LEASE, str(lease_ms(scenario, topology)))  # (a user's own setting is kept)
     sup = _Supervisor(grace_s)
     with sup.signals():
         try:
@@ -549,7 +552,7 @@ def _start_router(
     last = ""
     for _attempt in range(5):
         endpoint = f"unixsock-stream/{link_dir}/router.sock" if link_dir else f"tcp/127.0.0.1:{free_port()}"
-        proc = subprocess.Popen([*base, "router", "--listen", endpoint], stdin=subprocess.DEVNULL,
+        proc = subprocess.Popen([*base, "router", "--listen", endpoint, "--launched"], stdin=subprocess.PIPE,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         sup.procs = {"router": proc}
         first: queue.Queue[str] = queue.Queue()
@@ -575,8 +578,8 @@ def _first_line(stream: Any, into: Any) -> None:
         into.put(stream.readline())
 
 
-def _stop_router(router: subprocess.Popen[str]) -> None:
-    """SIGTERM (the router closes its session and exits 0), SIGKILL if it has not within 5 s."""
+def _stop_router(router: subprocess.Popen[str]) -> int:
+    """SIGTERM (the router closes its session and exits 0), SIGKILL if it has not within 5 s; its exit code."""
     if router.poll() is None:
         with contextlib.suppress(ProcessLookupError):
             router.send_signal(signal.SIGTERM)
@@ -585,6 +588,7 @@ def _stop_router(router: subprocess.Popen[str]) -> None:
         except subprocess.TimeoutExpired:
             router.kill()
             router.wait()
+    return router.returncode
 
 
 def _stopped(pid: int) -> bool:
@@ -707,7 +711,9 @@ def _launch(
     while True:
         if sup.signal:
             interrupted = sup.signal
-            sup.send(signal.SIGINT)  # (the coordinator aborts the run naming the interrupt; each child stops)
+            # (the coordinator aborts the run naming the interrupt; each child stops; the router, which carries
+            # the abort, is stopped last)
+            sup.send(signal.SIGINT, [n for n in sup.procs if n != "router"])
             break
         line = sup.next_line(_POLL_S)
         if line is None:  # the coordinator's output ended: it exited (or closed it)
@@ -762,10 +768,15 @@ def _launch(
             coord.kill()
             seen_wall_ns = time.time_ns()
             break
+    own_interrupt = end.get("federate") == COORD_NAME and end.get("reason") == "interrupted"
+    if interrupted is None and (sup.signal or own_interrupt):
+        # Ctrl-C in a terminal reaches every process of the group at once: the coordinator's report of its own
+        # interrupt can come before the launch's handler ran
+        interrupted = sup.signal or "SIGINT"
     codes = _await_children(sup, coord, procs, errs, end, grace_s, interrupted=interrupted is not None,
                             executing=started is not None)
     if router is not None:  # (last: the federates' final messages and the abort travel through it)
-        _stop_router(router)
+        codes["router"] = _stop_router(router)
     for th in threads:
         th.join(timeout=1.0)
     if link_dir:
