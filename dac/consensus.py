@@ -43,11 +43,15 @@ class AgentSpec(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     name: str = Field(min_length=1, description="agent / inverter name, e.g. 'gfm1'")
-    rating_kva: float = Field(gt=0, allow_inf_nan=False, description="inverter rating S_i, kVA")
+    rating_kva: float = Field(gt=0, le=1e5, allow_inf_nan=False, description="inverter rating S_i, kVA "
+                              "(at most 100 MVA)")
     kind: Literal["gfm", "gfl"] = Field(description="grid-forming (droop) or grid-following (P follows P*)")
-    p_min: float = Field(0.0, allow_inf_nan=False, description="lowest P* the controller may send, pu")
-    p_max: float = Field(1.0, allow_inf_nan=False, description="highest P* the controller may send, pu")
-    p_star0: float = Field(0.0, allow_inf_nan=False, description="initial P* (pre-disturbance dispatch), pu")
+    p_min: float = Field(0.0, ge=-10.0, le=10.0, allow_inf_nan=False,
+                         description="lowest P* the controller may send, pu")
+    p_max: float = Field(1.0, ge=-10.0, le=10.0, allow_inf_nan=False,
+                         description="highest P* the controller may send, pu")
+    p_star0: float = Field(0.0, ge=-10.0, le=10.0, allow_inf_nan=False,
+                           description="initial P* (pre-disturbance dispatch), pu")
 
     @model_validator(mode="after")
     def _check(self) -> AgentSpec:

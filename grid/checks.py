@@ -30,6 +30,11 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "v_set_pu": (0.5, 1.5, "pu", "a voltage set-point"),
     "impedance_pu": (0.0, 10.0, "pu", "an impedance on the device's base"),
     "time_constant_s": (1e-6, 3600.0, "s", "a time constant"),
+    "lead_s": (0.0, 3600.0, "s", "a lead time constant"),
+    "rate_pu_s": (-1e6, 1e6, "pu/s", "a rate limit"),
+    "limit_pu": (-100.0, 100.0, "pu", "a limit or threshold"),
+    "droop_pu": (0.0, 1.0, "pu", "a droop"),
+    "w_rad_s": (0.0, 1e4, "rad/s", "a loop saturation"),
     "inertia_s": (0.01, 30.0, "s", "an inertia constant H"),
     "ref_pu": (-1.5, 1.5, "pu", "a power reference (pu of rating)"),
     "pset_pu": (-10.0, 10.0, "pu", "a set-point"),
@@ -45,14 +50,20 @@ _GFM = {
     "impedance_pu": ("rfilter", "xfilter"),
     "time_constant_s": ("tp", "tq", "tv"),
     "gain": ("mp", "mq", "kpv", "kiv", "kppmax", "kipmax", "kpqmax", "kiqmax"),
+    "limit_pu": ("e_max", "e_min", "pmax", "pmin", "qmax", "qmin", "v_lim", "imax"),
+    "w_rad_s": ("w_lim",),
 }
 _DIESEL = {
     "impedance_pu": ("ra", "xd", "xq", "xdp", "xqp", "xdpp", "xqpp", "xl"),
     "time_constant_s": ("tdop", "tqop", "tdopp", "tqopp", "tpelec", "tact", "tb", "ta", "tb_exc"),
     "inertia_s": ("h",),
-    "gain": ("kpgov", "kigov", "kturb", "ka"),
+    "gain": ("kpgov", "kigov", "kturb", "ka", "d"),
+    "lead_s": ("tc", "tc_exc"),
+    "rate_pu_s": ("ropen", "rclose"),
+    "limit_pu": ("overload_limit", "maxerr", "minerr", "vmax", "vmin", "wfnl", "emax", "emin"),
+    "droop_pu": ("r",),
 }
-_GFL = {"time_constant_s": ("tif",), "gain": ("kp_pll", "ki_pll")}
+_GFL = {"time_constant_s": ("tif",), "gain": ("kp_pll", "ki_pll"), "limit_pu": ("i_max",)}
 
 
 def _range(path: str, value: Any, kind: str) -> str | None:

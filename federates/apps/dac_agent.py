@@ -46,11 +46,12 @@ class DacAgentParams(BaseModel):
     pstar_key: str | None = Field(
         None, description="where P* comes from, e.g. 'secondary/pset/gfm1'; none: P* is p_star0 throughout"
     )
-    p_star0: float = Field(0.5, allow_inf_nan=False, description="P* until one arrives, pu of rating")
+    p_star0: float = Field(0.5, ge=-10.0, le=10.0, allow_inf_nan=False, description="P* until one arrives, pu of "
+                           "rating")
     enabled: bool = Field(True, description="false: forward P* unchanged (the no-DAC case)")
     f0: float = Field(60.0, gt=45.0, lt=75.0, description="nominal frequency, Hz (inside the grid's valid 45-75 Hz)")
-    f_min: float = Field(59.9, description="lower safe-frequency limit, Hz")
-    f_max: float = Field(60.1, description="upper safe-frequency limit, Hz")
+    f_min: float = Field(59.9, gt=45.0, lt=75.0, description="lower safe-frequency limit, Hz (inside 45-75 Hz)")
+    f_max: float = Field(60.1, gt=45.0, lt=75.0, description="upper safe-frequency limit, Hz (inside 45-75 Hz)")
     alpha: float = Field(50.0, le=1e6, description="barrier gain, Hz^(1-q)")
     q: int = Field(3, description="barrier exponent (odd)")
     m_p: float = Field(0.6, le=100.0, description="the inverter's P-f droop gain, Hz/pu (GridLAB-D mp / 2π)")

@@ -43,10 +43,12 @@ class PlantGfm(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     name: str = Field(min_length=1, description="inverter name; publishes <plant>/gfm/<name>")
-    rating_kva: float = Field(gt=0, allow_inf_nan=False, description="rating S_i, kVA")
-    mp_hz_per_pu: float = Field(0.6, gt=0, allow_inf_nan=False, description="droop gain, Hz/pu (0.6 = 1 %)")
-    b_pu_per_rad: float = Field(10.0, gt=0, allow_inf_nan=False, description="coupling to the bus, pu/rad")
-    pset0_pu: float = Field(0.5, allow_inf_nan=False, description="set-point until one arrives, pu")
+    rating_kva: float = Field(gt=0, le=1e5, allow_inf_nan=False, description="rating S_i, kVA (at most 100 MVA)")
+    mp_hz_per_pu: float = Field(0.6, gt=0, le=100.0, allow_inf_nan=False,
+                                description="droop gain, Hz/pu (0.6 = 1 %)")
+    b_pu_per_rad: float = Field(10.0, gt=0, le=1e4, allow_inf_nan=False, description="coupling to the bus, pu/rad")
+    pset0_pu: float = Field(0.5, ge=-10.0, le=10.0, allow_inf_nan=False,
+                            description="set-point until one arrives, pu")
     pset_key: str | None = Field(None, description="set-point key; default 'dac-<name>/pset'")
 
 
@@ -54,8 +56,9 @@ class PlantGfl(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     name: str = Field(min_length=1, description="inverter name; publishes <plant>/gfl/<name>")
-    rating_kva: float = Field(gt=0, allow_inf_nan=False, description="rating, kVA")
-    p_pu: float = Field(0.5, allow_inf_nan=False, description="initial (or fixed) active power, pu")
+    rating_kva: float = Field(gt=0, le=1e5, allow_inf_nan=False, description="rating, kVA (at most 100 MVA)")
+    p_pu: float = Field(0.5, ge=-10.0, le=10.0, allow_inf_nan=False,
+                        description="initial (or fixed) active power, pu")
     pset_key: str | None = Field(
         None, description="dispatchable: follow this set-point key (clipped to [0, 1] pu, lag Tp)")
 
@@ -77,8 +80,8 @@ class PlantParams(BaseModel):
     gfls: list[PlantGfl] = Field(default_factory=list, description="grid-following inverters at fixed P")
     load_kw: float = Field(ge=0, allow_inf_nan=False, description="initial load, kW")
     load_steps: list[LoadStep] = Field(default_factory=list, description="load changes, in time order")
-    f0_hz: float = Field(60.0, gt=0, allow_inf_nan=False, description="nominal frequency, Hz")
-    tp_s: float = Field(0.01, gt=0, allow_inf_nan=False, description="power-measurement filter Tp, s")
+    f0_hz: float = Field(60.0, gt=0, le=1000.0, allow_inf_nan=False, description="nominal frequency, Hz")
+    tp_s: float = Field(0.01, gt=0, le=3600.0, allow_inf_nan=False, description="power-measurement filter Tp, s")
 
     @model_validator(mode="after")
     def _check(self) -> PlantParams:

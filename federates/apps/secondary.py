@@ -11,7 +11,7 @@ whether the graph stays connected is checked before the run (``cosim validate``)
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -57,7 +57,8 @@ class SecondaryParams(BaseModel):
     agents: list[AgentSpec] = Field(min_length=1, description="participating inverters (name, rating, kind, "
                                     "limits, initial P*)")
     edges: list[tuple[str, str]] = Field(description="undirected communication links")
-    leaders: dict[str, float] = Field(min_length=1, description="pinned agents with their gain g_i > 0")
+    leaders: dict[str, Annotated[float, Field(gt=0, le=1e4, allow_inf_nan=False)]] = Field(
+        min_length=1, description="pinned agents with their gain g_i in (0, 1e4]")
     c_f: float = Field(4.0, le=1e4, description="frequency gain, pu/(Hz·s)")
     c_p: float = Field(2.0, le=1e4, description="power-sharing gain, 1/s")
     f_ref: float = Field(60.0, gt=45.0, lt=75.0, description="frequency to restore, Hz (inside the grid's valid "
