@@ -13,7 +13,9 @@ one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@se
 messages it dropped). ``log_time`` is simulated time, ns since t = 0 (the ``time`` metadata record says so, for
 viewers that show it as a date). Metadata: the scenario, run id, seed,
 versions, wall-clock start/stop and the exit status (``end.status``: ``ok``, ``aborted: <reason>``,
-``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and targeted messages written).
+``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and targeted messages written;
+``end.missing_batches``, only in a log that lacks some: which batches of which federate never arrived,
+`missing_batches`).
 
 Ending: when the run aborts (a federate died) or the recorder gets SIGINT/SIGTERM, it keeps draining the
 survivors' last batches for up to 1 s, writes every frame it holds and finalises the file (summary, index).
@@ -54,7 +56,7 @@ from pydantic import BaseModel, Field
 
 from federates.apps.base import App
 from federates.engine.federate import Federate
-from federates.errors import FederateFailed
+from federates.errors import FederateFailed, SimulationError
 from federates.recording.batch import WINDOW_NS, assemble
 
 if TYPE_CHECKING:
@@ -217,20 +219,37 @@ class Recorder(App):
                     except Exception as exc:  # the file must still be finalised with what it holds
                         status += f"; writing the last frames failed: {exc!r}"
                 cpu = _cpu_s()
+                end = {
+                    "status": status,
+                    "stop_wall_ns": str(time.time_ns()),
+                    "messages": str(count),
+                    # CPU of the recorder process (all threads, zenoh's included) since the run started
+                    "cpu_s": f"{cpu - cpu_start:.3f}",
+                }
+                missing = missing_batches(fed)
+                if missing:  # (only in a log that lacks frames: a complete log's metadata stays as it was)
+                    end["missing_batches"] = json.dumps(missing)
                 with contextlib.suppress(LogWriteError):  # (a full disk: the error raised first is the report)
-                    log.add_metadata(
-                        "end",
-                        {
-                            "status": status,
-                            "stop_wall_ns": str(time.time_ns()),
-                            "messages": str(count),
-                            # CPU of the recorder process (all threads, zenoh's included) since the run started
-                            "cpu_s": f"{cpu - cpu_start:.3f}",
-                        },
-                    )
+                    log.add_metadata("end", end)
                 log.close()
             finally:
                 _restore_signals(previous)
+
+
+def missing_batches(fed: Federate) -> list[dict[str, Any]]:
+    """The recorder batches that never reached ``fed`` (the recorder), for the log's ``end`` metadata
+    (``missing_batches``, JSON): ``{"federate", "first", "last"}`` each, batch numbers inclusive (a federate's
+    batches are numbered from 0 in its step order).
+
+    A batch goes missing when a peer that relayed it dies before forwarding it (zenoh's reliability is per
+    link: the sender's ``put`` returned once the first hop had it, and nothing keeps a copy after), or when
+    forged batches took its numbers (a bus without access control). The log cannot get it back; it says
+    which frames it lacks."""
+    try:
+        gaps = fed.record_stream.gaps
+    except SimulationError:  # (it never got the plan: nothing was to be recorded)
+        return []
+    return [{"federate": g.src, "first": g.expected, "last": g.got - 1} for g in gaps]
 
 
 def write_burst(log: McapLog, segments: list[Segment]) -> int:

@@ -66,6 +66,9 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
         s = summarize(log)
         summary["messages"] = sum(c.message_count for c in s.channels if not c.topic.endswith("/@time"))
         summary["records"] = s.message_count
+        end = next((m.data for m in s.metadata if m.name == "end"), {})
+        if end.get("missing_batches"):  # (the log lacks these frames: federates.apps.recorder.missing_batches)
+            summary["missing_batches"] = json.loads(end["missing_batches"])
         summary["steps"] = max((c.message_count for c in s.channels if c.topic.endswith("/@time")), default=0)
         analysis = scenario.meta.get("analysis")
         if analysis:

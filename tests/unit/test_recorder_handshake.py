@@ -150,12 +150,12 @@ class OneBatchLost(SlowRecorderLinks):
     """b's second batch to the recorder is lost on the bus (as through a relaying peer that died); the rest
     arrives."""
 
-    def __init__(self) -> None:
-        super().__init__("rec", latency=0.0)
+    def __init__(self, dst: str = "rec") -> None:
+        super().__init__(dst, latency=0.0)
         self._count = 0
 
     def _put(self, key: str, payload: bytes) -> None:
-        if key.endswith("/rec") and key.split("/")[-2] == "b":
+        if key.endswith(self._suffix) and key.split("/")[-2] == "b":
             self._count += 1
             if self._count == 2:
                 self.lost.append(key)
@@ -175,3 +175,53 @@ def test_a_batch_lost_on_the_bus_is_named_and_everything_else_is_recorded(monkey
     assert len(a_times) == 42 and a_times == sorted(a_times)  # all of a's frames
     b_times = [t for src, t in recorded if src == "b"]
     assert len(b_times) == 42 - 4, b_times  # all of b's but the 4 frames of the lost batch
+
+
+def test_the_log_and_the_summary_name_the_batches_it_lacks(monkeypatch: pytest.MonkeyPatch, tmp_path: Any) -> None:
+    """The recorder app itself (its McapLog) on the bus that loses b's second batch: the log's ``end`` metadata
+    and summary.json list exactly that batch, with its sender; the status does not call it a forgery."""
+    import json
+
+    from federates.launch.runner import LaunchResult, build_app
+    from federates.recording.mcaplog import iter_messages, summarize
+    from federates.scenario import RECORDER, parse_scenario
+    from federates.study.session import summarize_run
+
+    monkeypatch.setattr(link, "RECORDER_BATCH_FRAMES", 4)
+    scenario = parse_scenario({"name": RUN, "stop_time": STOP, "federates": {
+        n: {"kind": "toy.counter", "period": "1ms", "params": {"log": False}} for n in ("a", "b")}})
+    app = build_app(scenario, RECORDER, tmp_path)
+    hub = OneBatchLost(RECORDER)
+    errors: list[str] = []
+
+    def federate(name: str) -> None:
+        try:
+            with Federate(name, run_id=RUN, transport=hub.transport(), timeout=5) as fed:
+                pub = fed.publish("x", Scalar)
+                fed.enter_initializing_mode()
+                grant = fed.enter_executing_mode()
+                while not grant.done:
+                    pub.publish(Scalar(value=grant.time / MS))
+                    grant = fed.request_time(grant.time + MS)
+        except BaseException as exc:
+            errors.append(f"{name}: {exc}")
+
+    def recorder() -> None:
+        try:
+            with Federate(RECORDER, run_id=RUN, transport=hub.transport(), timeout=5, role="recorder") as fed:
+                app.run(fed)
+        except BaseException as exc:
+            errors.append(f"{RECORDER}: {exc}")
+
+    coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", "b", RECORDER], stop_time=STOP)
+    outcome = coordinate_threads(coord, [functools.partial(federate, n) for n in ("a", "b")] + [recorder])
+    hub.shutdown()
+    assert not outcome.ok and hub.lost == [frame_key(RUN, "b", RECORDER)], (outcome.reason, hub.lost, errors)
+    log = tmp_path / "run.mcap"
+    end = {m.name: m.data for m in summarize(log).metadata}["end"]
+    assert json.loads(end["missing_batches"]) == [{"federate": "b", "first": 1, "last": 1}], end
+    assert "forged" not in end["status"] and "batch #1 of b" in end["status"], end
+    b_steps = [m for m in iter_messages(log) if m.topic == "b/@time"]
+    assert len(b_steps) == 42 - 4  # every frame of b but the lost batch's 4
+    res = LaunchResult(False, RUN, tmp_path, outcome.reason, outcome.federate)
+    assert summarize_run(res, scenario)["missing_batches"] == [{"federate": "b", "first": 1, "last": 1}]
