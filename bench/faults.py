@@ -5,7 +5,14 @@ Cases: SIGTERM / SIGINT to ``cosim run``; a federate (area2) SIGKILLed as soon a
 imports and joins); the coordinator SIGSTOPped or SIGKILLed while the run executes; a federate (area2)
 SIGKILLed while the run executes (the coordinator's liveliness watch against the launcher's exit watch).
 
-    python bench/faults.py [--repeats 5] [--case NAME ...] [--json]
+    python bench/faults.py [--repeats 5] [--case NAME ...] [--federates N] [--json]
+
+``--federates N`` injects the same faults into the lockstep benchmark's federation (1 hub + N-1 agents, 10 ms,
+recorded; from 32 participants through the launch's zenoh router) instead of the two-area toy, with the agent
+``agent1`` as the federate killed, and adds the case ``launch-kill`` (SIGKILL of ``cosim run`` itself: its
+children must end by themselves, the router included). ``all_gone_s`` is the time until no process of the
+launch's process group is left (the router is one of them); ``named_s`` the time until the failure was found
+(summary.json's ``end_wall_ns``: the coordinator's abort, or the launcher's own finding).
 
 A benchmark, not a test: it asserts nothing (tests/integration/test_faults.py checks the behaviour). Results:
 bench/RESULTS_faults.md; the fault table in docs/distributed.md ("Hardening") quotes them.
@@ -41,6 +48,20 @@ DOC = {
     },
 }
 CASES = ["sigterm", "sigint", "join-kill", "coord-stop", "coord-kill", "fed-kill"]
+LARGE_CASES = ["sigterm", "sigint", "fed-kill", "launch-kill"]
+
+
+def large_doc(n: int) -> dict[str, Any]:
+    """The lockstep benchmark's federation of ``n`` (bench/lockstep.py), at 10 ms for 600 s, recorded."""
+    agents = [f"agent{i}" for i in range(1, n)]
+    return {
+        "name": "faults-large",
+        "stop_time": "600s",
+        "federates": {
+            "hub": {"kind": "bench.hub", "period": "10ms", "params": {"agents": agents}},
+            **{a: {"kind": "bench.agent", "period": "10ms"} for a in agents},
+        },
+    }
 
 
 def wait_until(cond: Any, timeout: float) -> bool:
@@ -52,36 +73,45 @@ def wait_until(cond: Any, timeout: float) -> bool:
     return True
 
 
-def one(case: str, folder: Path) -> dict[str, Any]:
+def one(case: str, folder: Path, n: int = 0) -> dict[str, Any]:
     scenario = folder / "s.json"
-    scenario.write_text(json.dumps(DOC))
+    scenario.write_text(json.dumps(large_doc(n) if n else DOC))
+    victim = "agent1" if n else "area2"
     out = folder / "out"
     log = out / "run.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "federates.cli", "run", str(scenario), "--out", str(out), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         if case == "join-kill":
-            wait_until(lambda: "area2" in pids_of(out), 60)
-            target = pids_of(out)["area2"]
+            wait_until(lambda: victim in pids_of(out), 60)
+            target = pids_of(out)[victim]
             sig = signal.SIGKILL
         else:
-            wait_until(lambda: log.exists() and log.stat().st_size > 0, 120)
-            wait_until(lambda: len(pids_of(out)) == 4, 30)
+            wait_until(lambda: log.exists() and log.stat().st_size > 0, 600 if n else 120)
+            wait_until(lambda: len(pids_of(out)) == (n + 2 if n else 4), 30)
             pids = pids_of(out)
             target, sig = {
                 "sigterm": (proc.pid, signal.SIGTERM), "sigint": (proc.pid, signal.SIGINT),
                 "coord-stop": (pids["coordinator"], signal.SIGSTOP),
                 "coord-kill": (pids["coordinator"], signal.SIGKILL),
-                "fed-kill": (pids["area2"], signal.SIGKILL),
+                "fed-kill": (pids[victim], signal.SIGKILL),
+                "launch-kill": (proc.pid, signal.SIGKILL),
             }[case]
-        t0 = time.monotonic()
+        t0, t0_wall = time.monotonic(), time.time_ns()
         os.kill(target, sig)
         _, err = proc.communicate(timeout=120)
         exited = time.monotonic() - t0
-        wait_until(lambda: group_gone(proc.pid), 30)
+        wait_until(lambda: group_gone(proc.pid), 60)
         gone = time.monotonic() - t0
-        first = (err.strip().splitlines() or [""])[0]
-        return {"case": case, "exit_s": round(exited, 2), "all_gone_s": round(gone, 2), "code": proc.returncode,
+        lines = err.strip().splitlines()
+        first = next((ln for ln in lines if ln.startswith("error:")), lines[0] if lines else "")  # (not a warning)
+        summary = {}
+        with contextlib.suppress(OSError, ValueError):
+            summary = json.loads((out / "summary.json").read_text())
+        named = (summary["end_wall_ns"] - t0_wall) / 1e9 if summary.get("end_wall_ns") else None
+        return {"case": case, "named_s": named and round(named, 2), "exit_s": round(exited, 2),
+                "all_gone_s": round(gone, 2), "code": proc.returncode,
+                "summary_ok": summary.get("ok"), "summary_interrupted": summary.get("interrupted"),
                 "message": first[:160]}
     finally:
         with contextlib.suppress(ProcessLookupError):
@@ -91,21 +121,32 @@ def one(case: str, folder: Path) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--case", action="append", choices=CASES)
+    ap.add_argument("--case", action="append", choices=sorted(set(CASES + LARGE_CASES)))
+    ap.add_argument("--federates", type=int, default=0, help="the lockstep federation of N instead of the toy")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     rows = []
-    for case in a.case or CASES:
+    for case in a.case or (LARGE_CASES if a.federates else CASES):
         runs = []
         for _ in range(a.repeats):
             with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
-                runs.append(one(case, Path(tmp)))
+                runs.append(one(case, Path(tmp), a.federates))
         times = [r["all_gone_s"] for r in runs]
+        exits = [r["exit_s"] for r in runs]
+        named = [r["named_s"] for r in runs if r["named_s"] is not None]
         row = {"case": case, "median_s": statistics.median(times), "max_s": max(times),
-               "codes": sorted({r["code"] for r in runs}), "message": runs[-1]["message"]}
+               "exit_median_s": statistics.median(exits), "exit_max_s": max(exits),
+               "named_median_s": statistics.median(named) if named else None, "named_max_s": max(named, default=None),
+               "codes": sorted({r["code"] for r in runs}), "message": runs[-1]["message"],
+               "summaries": sorted({f"ok={r['summary_ok']} interrupted={r['summary_interrupted']}" for r in runs})}
         rows.append(row)
         if not a.json:
-            print(f"{case:11s} median {row['median_s']:5.2f} s  max {row['max_s']:5.2f} s  exit {row['codes']}  "
+            if named:
+                print(f"{case:11s} failure found after median {row['named_median_s']:5.2f} s, max "
+                      f"{row['named_max_s']:5.2f} s (summary.json end_wall_ns)", flush=True)
+            print(f"{case:11s} median {row['median_s']:5.2f} s  max {row['max_s']:5.2f} s  (cosim run exited: "
+                  f"{row['exit_median_s']:5.2f} s, max {row['exit_max_s']:5.2f} s)  exit {row['codes']}  "
+                  f"summary {row['summaries']}  "
                   f"{row['message']}", flush=True)
     if a.json:
         print(json.dumps(rows, indent=1))

@@ -146,15 +146,21 @@ class Recorder(App):
             on_started()
         cpu_start = _cpu_s()
         path = self.out_dir / "run.mcap"
-        log = McapLog(
-            path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S, compression=COMPRESSION
-        )
+        # (before the file exists: an interrupt from then on drains and finalises it, never leaves it unfinished)
+        previous = _route_signals(lambda signum, frame: fed.interrupt())
+        try:
+            log = McapLog(
+                path, overwrite=True, chunk_size=CHUNK_BYTES, flush_interval_s=FLUSH_INTERVAL_S,
+                compression=COMPRESSION,
+            )
+        except BaseException:
+            _restore_signals(previous)
+            raise
         status = "ok"
         count = 0
         held: list[Segment] = []  # runs of frames not yet written (successive runs are disjoint in time)
         arrived: list[float] = []  # when each of them reached the recorder (monotonic s)
         frames, last_write = 0, 0.0
-        previous = _route_signals(lambda signum, frame: fed.interrupt())
         if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # over the file size limit a write fails, not the process
         try:

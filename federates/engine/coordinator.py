@@ -8,7 +8,7 @@ federates exchange. What it owns:
   the federate and why (the run aborts once the others joined, so that every process hears it);
 - plan: who publishes what to whom (validated: every subscription has a publisher), the stop time;
 - start barrier: every federate has reachable subscribers before anyone starts;
-- liveliness: a federate whose token vanishes (death, or a stall longer than the 1 s lease) before it said
+- liveliness: a federate whose token vanishes (death, or a stall longer than the transport lease) before it said
   "done" aborts the run, naming it; so does a federate that reports an error, and one whose process the
   launcher saw exit (`process_exited`: ``cosim run`` watches its children);
 - termination: when every federate has finalised, send ``end``.

@@ -86,6 +86,8 @@ def summarize_run(res: LaunchResult, scenario: Any, *, dac: bool | None = None) 
     if not res.ok:
         summary["failure"] = describe_failure(res)
         summary["interrupted"] = res.interrupted
+        if res.end_wall_ns:  # when the failure was found (the coordinator or the launcher), ns since the epoch
+            summary["end_wall_ns"] = res.end_wall_ns
     return summary
 
 

@@ -225,3 +225,57 @@ def test_the_log_and_the_summary_name_the_batches_it_lacks(monkeypatch: pytest.M
     assert len(b_steps) == 42 - 4  # every frame of b but the lost batch's 4
     res = LaunchResult(False, RUN, tmp_path, outcome.reason, outcome.federate)
     assert summarize_run(res, scenario)["missing_batches"] == [{"federate": "b", "first": 1, "last": 1}]
+
+
+def test_an_interrupt_as_the_recorder_creates_its_log_still_finalises_it(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Any
+) -> None:
+    """SIGINT reaches the recorder the moment its file appears (as when Ctrl-C or ``cosim run``'s forwarding
+    lands there): the recorder already routes it to a clean stop, so the log ends with its ``end`` record."""
+    import os
+    import signal
+
+    import federates.recording.mcaplog as mcaplog
+    from federates.launch.runner import build_app
+    from federates.recording.mcaplog import summarize
+    from federates.scenario import RECORDER, parse_scenario
+
+    class SignalledLog(mcaplog.McapLog):
+        def __init__(self, *args: Any, **kw: Any) -> None:
+            super().__init__(*args, **kw)
+            os.kill(os.getpid(), signal.SIGINT)  # (handled in this, the main, thread before the next line)
+
+    monkeypatch.setattr(mcaplog, "McapLog", SignalledLog)
+    scenario = parse_scenario({"name": RUN, "stop_time": "3600s", "federates": {
+        "a": {"kind": "toy.counter", "period": "1ms", "params": {"log": False}}}})
+    app = build_app(scenario, RECORDER, tmp_path)
+    hub = MemoryHub()
+    errors: list[str] = []
+
+    def federate() -> None:
+        try:
+            with Federate("a", run_id=RUN, transport=hub.transport(), timeout=5) as fed:
+                pub = fed.publish("x", Scalar)
+                fed.enter_initializing_mode()
+                grant = fed.enter_executing_mode()
+                while not grant.done:
+                    pub.publish(Scalar(value=grant.time / MS))
+                    grant = fed.request_time(grant.time + MS)
+        except BaseException as exc:
+            errors.append(f"a: {exc}")
+
+    # (a run far longer than the recorder's 1 s drain: the interrupt, not the run's end, stops the recorder)
+    coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", RECORDER], stop_time=3_600_000 * MS)
+    outcomes: list[Any] = []
+    threads = [threading.Thread(target=federate), threading.Thread(target=lambda: outcomes.append(coord.run()))]
+    for t in threads:
+        t.start()
+    recorder = Federate(RECORDER, run_id=RUN, transport=hub.transport(), timeout=5, role="recorder")
+    with pytest.raises(KeyboardInterrupt), recorder as fed:  # (the recorder reports the interrupt once finalised)
+        app.run(fed)
+    for t in threads:
+        t.join(timeout=30)
+        assert not t.is_alive(), "the federation did not end after the recorder's interrupt"
+    end = {m.name: m.data for m in summarize(tmp_path / "run.mcap").metadata}["end"]
+    assert end["status"] == "interrupted", end
+    assert outcomes and not outcomes[0].ok, outcomes  # (the recorder's departure ended the run)
