@@ -3,7 +3,8 @@ exited and every process of the run is gone.
 
 Cases: SIGTERM / SIGINT to ``cosim run``; a federate (area2) SIGKILLed as soon as its process exists (while it
 imports and joins); the coordinator SIGSTOPped or SIGKILLed while the run executes; a federate (area2)
-SIGKILLed while the run executes (the coordinator's liveliness watch against the launcher's exit watch).
+SIGKILLed while the run executes (the coordinator's liveliness watch against the launcher's exit watch), or
+SIGSTOPped (``fed-stop``: the transport lease against the launcher's look at its process state).
 
     python bench/faults.py [--repeats 5] [--case NAME ...] [--federates N] [--json]
 
@@ -47,8 +48,8 @@ DOC = {
         "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1", "ki_agc": 0.3}},
     },
 }
-CASES = ["sigterm", "sigint", "join-kill", "coord-stop", "coord-kill", "fed-kill"]
-LARGE_CASES = ["sigterm", "sigint", "fed-kill", "launch-kill"]
+CASES = ["sigterm", "sigint", "join-kill", "coord-stop", "coord-kill", "fed-kill", "fed-stop"]
+LARGE_CASES = ["sigterm", "sigint", "fed-kill", "fed-stop", "launch-kill"]
 
 
 def large_doc(n: int) -> dict[str, Any]:
@@ -95,6 +96,7 @@ def one(case: str, folder: Path, n: int = 0) -> dict[str, Any]:
                 "coord-stop": (pids["coordinator"], signal.SIGSTOP),
                 "coord-kill": (pids["coordinator"], signal.SIGKILL),
                 "fed-kill": (pids[victim], signal.SIGKILL),
+                "fed-stop": (pids[victim], signal.SIGSTOP),
                 "launch-kill": (proc.pid, signal.SIGKILL),
             }[case]
         t0, t0_wall = time.monotonic(), time.time_ns()

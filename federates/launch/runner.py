@@ -467,6 +467,8 @@ ABORT_EXIT_S = 1.5
 #: answers in ms; the bound only keeps a coordinator that runs but does not answer from holding the launch)
 COORD_REPLY_S = 5.0
 _POLL_S = 0.05
+#: how often the launcher looks for a stopped federate process (reading /proc/<pid>/stat of each)
+_STOPPED_POLL_S = 0.5
 
 
 class _Supervisor:
@@ -708,6 +710,7 @@ def _launch(
     culprit_seen: tuple[str, str] | None = None  # what the launcher itself saw go wrong: (who, why)
     seen_wall_ns = 0
     checked = 0.0  # when the children were last checked (monotonic s)
+    stop_checked = 0.0  # when the federates were last checked for a stopped process (monotonic s)
     while True:
         if sup.signal:
             interrupted = sup.signal
@@ -750,6 +753,16 @@ def _launch(
             coord.kill()  # (a stopped process ends only by SIGKILL; its token vanishes and every federate aborts)
             seen_wall_ns = time.time_ns()
             break
+        if culprit_seen is None and now - stop_checked >= _STOPPED_POLL_S:
+            # a stopped federate (SIGSTOP) would be named only after the transport lease, which a large launch
+            # grows to many seconds; on this machine its state says so at once. It ends only by SIGKILL (its
+            # links close and the coordinator is told of the exit below), and the report names the stop.
+            stop_checked = now
+            stopped = next((n for n, p in procs.items() if p.returncode is None and _stopped(p.pid)), None)
+            if stopped is not None:
+                culprit_seen = (stopped, f"{stopped}'s process is stopped (SIGSTOP?): the run cannot go on")
+                seen_wall_ns = time.time_ns()
+                procs[stopped].kill()
         for name, p in procs.items():
             code = p.poll()
             if code is None or name in told:
@@ -813,7 +826,8 @@ def _launch(
             reason = last[0] if last else ""
     return LaunchResult(
         ok, run_id, out_dir, reason, culprit, wall, exec_wall, codes, stderr,
-        int(end.get("wall_ns") or seen_wall_ns or time.time_ns()), dict(end.get("cpu_s") or {}),
+        # (when the launcher itself found the failure, that moment; else the coordinator's report)
+        int(seen_wall_ns or end.get("wall_ns") or time.time_ns()), dict(end.get("cpu_s") or {}),
     )
 
 

@@ -26,10 +26,11 @@ The transport lease (how long a silent link lives before its process is taken fo
 launch: ``max(1.5 s, LEASE_S_PER_PROCESS × processes per CPU)`` (`lease_ms`; processes = participants,
 coordinator and router). On 2 vCPUs 128 federates are 65 processes per CPU, ~2 600 threads; a process then
 waits seconds for the CPU, and with the 1.5 s lease a live one was taken for dead (bench/RESULTS_faults.md,
-"128 federates"). The lease bounds only a stall (a stopped or starved process): a process that dies closes
-its links and its liveliness token vanishes at once, and ``cosim run`` sees its exit, so a death is named
-as fast whatever the lease. A launch of up to 10 processes per CPU keeps 1.5 s. ``COSIM_ZENOH_LEASE_MS`` set
-by the user is kept.
+"128 federates"). The lease bounds only a stall the launcher cannot see (a starved process, or one on
+another host): a process that dies closes its links and its liveliness token vanishes at once, and
+``cosim run`` sees its exit, so a death is named as fast whatever the lease; a stopped process of the launch
+is found in its state (``federates.launch.runner``). A launch of up to 10 processes per CPU keeps 1.5 s.
+``COSIM_ZENOH_LEASE_MS`` set by the user is kept.
 """
 
 from __future__ import annotations

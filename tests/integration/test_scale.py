@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 
 from federates.bus.zenoh_transport import ENV_LEASE
-from federates.launch.topology import ENV_TOPOLOGY, ROUTER_FROM, lease_ms
+from federates.launch.topology import ENV_TOPOLOGY, ROUTER_FROM
 from tests.conftest import launch_doc
 from tests.integration.test_faults import EXIT_BOUND_S, cosim_run, started, toy_doc, wait_until, write_doc
 from tests.process_helpers import content, group_gone, pids_of
@@ -333,16 +333,14 @@ def test_a_federate_killed_in_a_federation_of_40_is_named_within_two_seconds(
 def test_a_federate_killed_or_stopped_in_a_federation_of_64_is_named_within_its_bound(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, how: str
 ) -> None:
-    """A death within 2 s; a stall (SIGSTOP) within the lease, which the launch raised with its processes per
-    CPU (`lease_ms`), and 1 s."""
+    """Within 2 s either way, though the launch raised the lease to 5 s (`lease_ms`): a death closes the
+    process's links, and the launcher finds a stopped process in its state."""
     monkeypatch.delenv(ENV_TOPOLOGY, raising=False)
     monkeypatch.delenv(ENV_LEASE, raising=False)
-    from federates.scenario import parse_scenario
-
-    _, named = _crash(tmp_path, 64, how)
-    doc = {"name": "n", "stop_time": "1s", "federates": {f"c{i}": {"kind": "toy.counter"} for i in range(64)}}
-    bound = 2.0 if how == "kill" else lease_ms(parse_scenario(doc), "router") / 1000 + 1.0
-    assert named < bound, (named, bound)
+    res, named = _crash(tmp_path, 64, how)
+    assert named < 2.0, named
+    if how == "stop":
+        assert "c7's process is stopped" in res.reason, res.reason
 
 
 @pytest.mark.slow
