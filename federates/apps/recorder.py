@@ -253,7 +253,7 @@ def missing_batches(fed: Federate) -> list[dict[str, Any]]:
     which frames it lacks."""
     try:
         gaps = fed.record_stream.gaps
-    except SimulationError:  # (it never got the plan: nothing was to be recorded)
+    except (SimulationError, AttributeError):  # (no plan yet, or a stand-in federate: nothing was recorded)
         return []
     return [{"federate": g.src, "first": g.expected, "last": g.got - 1} for g in gaps]
 
