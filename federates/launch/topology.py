@@ -9,7 +9,7 @@ Two topologies:
   process joins it as a client: n links, two hops per message. A full mesh of 64 peers on 2 vCPUs opens
   ~2 000 links (~2 800 sockets, ~20 zenoh threads per process) in a few seconds right after the last
   federate joined, and the storm starves processes past their lease: one is then taken for dead
-  (bench/RESULTS_faults.md, "128 federates"). Through a router the same start-up opens 64 links.
+  (bench/RESULTS_faults.md, "Large federations"). Through a router the same start-up opens 64 links.
 
 ``auto`` (the default) picks the router from `ROUTER_FROM` participants on (coordinator excluded). Only
 plain local launches switch: a scenario with a ``bus:`` section (logins, TLS, ACL are configured per
@@ -26,7 +26,7 @@ The transport lease (how long a silent link lives before its process is taken fo
 launch: ``max(1.5 s, LEASE_S_PER_PROCESS × processes per CPU)`` (`lease_ms`; processes = participants,
 coordinator and router). On 2 vCPUs 128 federates are 65 processes per CPU, ~2 600 threads; a process then
 waits seconds for the CPU, and with the 1.5 s lease a live one was taken for dead (bench/RESULTS_faults.md,
-"128 federates"). The lease bounds only a stall the launcher cannot see (a starved process, or one on
+"Large federations"). The lease bounds only a stall the launcher cannot see (a starved process, or one on
 another host): a process that dies closes its links and its liveliness token vanishes at once, and
 ``cosim run`` sees its exit, so a death is named as fast whatever the lease; a stopped process of the launch
 is found in its state (``federates.launch.runner``). A launch of up to 10 processes per CPU keeps 1.5 s.
