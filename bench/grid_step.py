@@ -76,7 +76,7 @@ def build_black_start(governor: str = "ggov1", slip_check: bool = True) -> tuple
                             for name, d in params["diesel"].items()}
     if not slip_check:
         params["max_pole_slip_deg"] = None
-    sim = GridApp._build(GridParams(**params), spec.period)
+    sim, _ = GridApp._build(GridParams(**params), spec.period)
     return sim, GridInputs(pset_pu={"gfm2": 0.5})
 
 

@@ -333,7 +333,8 @@ class Collapse:
 
 
 class StepReport(NamedTuple):
-    """What `GridSim.advance` reports: the trips of the call and whether (when, why) the grid collapsed."""
+    """What `GridSim.advance` reports: the trips and the events applied in the call, and whether (when, why)
+    the grid collapsed."""
 
     trips: tuple[TripEvent, ...]
     collapsed: bool
@@ -341,6 +342,8 @@ class StepReport(NamedTuple):
     collapse_reason: str | None
     collapse_cause: str | None = None
     """`CollapseCause` value ("all_sources_tripped", ...), None while running"""
+    events: tuple[Event, ...] = ()
+    """the scheduled events applied in the call, in the order applied (the objects given to the simulator)"""
 
 
 @dataclass(frozen=True)
@@ -513,6 +516,7 @@ class GridSim:
         for ev in events:
             self._schedule(ev)
         self._pending_trips: list[TripEvent] = []
+        self._applied: list[Event] = []  # events applied in the current `advance` call
         self._dirty = False
         self.collapsed = False
         self.collapse_t_ns: int | None = None
@@ -1079,6 +1083,7 @@ class GridSim:
         changed = False
         while self._events and self._events[0].t_ns <= t_end:
             ev = self._events.pop(0)
+            self._applied.append(ev)
             if isinstance(ev, SwitchEvent):
                 self.network.set_switch(ev.switch, ev.closed)
                 live = self._live_vs_nodes()
@@ -1147,6 +1152,7 @@ class GridSim:
             for ev in inputs.events:
                 self._schedule(ev)
         self._pending_trips = []
+        self._applied = []
         # overflow/invalid values during a collapse become NaN and are reported by _check_collapse
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             while self.t_ns < t_ns and not self.collapsed:
@@ -1157,7 +1163,7 @@ class GridSim:
                     self._collapse(f"device model failed: {exc}", CollapseCause.DEVICE_MODEL_FAILED)
         self._outputs = None
         return StepReport(tuple(self._pending_trips), self.collapsed, self.collapse_t_ns, self.collapse_reason,
-                          self.collapse_cause)
+                          self.collapse_cause, tuple(self._applied) if self._applied else ())
 
     # ---- warm starts ---------------------------------------------------------------------------------
     # The solutions change smoothly from step to step (phasors turning at the off-nominal frequency in the

@@ -264,14 +264,17 @@ class GridApp(App):
         try:
             # (absurd ratings overflow on the way to the error that names them: the error says it, not numpy)
             with np.errstate(all="ignore"):
-                sim = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
+                built = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
+                sim = built[0]
         except (ValueError, KeyError, RuntimeError) as exc:
             problems.append(f"params: the grid cannot be built: {exc}")
             return problems
         return problems + _input_problems(p.inputs, sim.network)
 
     @staticmethod
-    def _build(p: GridParams, dt_ns: int) -> Any:
+    def _build(p: GridParams, dt_ns: int) -> tuple[Any, dict[int, GridEvent]]:
+        """The simulator, and the record (`GridEvents`) of each scheduled event by the id of the simulator's
+        event object (`grid.sim.StepReport.events` reports those objects as it applies them)."""
         from grid.devices.diesel import DieselParams
         from grid.devices.gfl import GflParams
         from grid.devices.gfm import GfmParams
@@ -326,6 +329,7 @@ class GridApp(App):
         events: list[Any] = []
         if p.load_scale != 1.0:
             events.append(LoadStep(0, None, p.load_scale))
+        records: dict[int, GridEvent] = {}
         for ev in p.events:
             t = parse_duration(ev.at)
             if ev.switch is not None:
@@ -341,7 +345,8 @@ class GridApp(App):
             elif ev.pset is not None:
                 assert ev.pset_pu is not None
                 events.append(PsetStep(t, ev.pset, ev.pset_pu))
-        return GridSim(
+            records[id(events[-1])] = _grid_event(ev)  # (the simulator keeps these objects: ids stay valid)
+        sim = GridSim(
             network,
             sources,
             dt_ns=dt_ns,
@@ -351,11 +356,13 @@ class GridApp(App):
             max_pole_slip_deg=p.max_pole_slip_deg,
             load_dynamics=[LoadDynamics.model_validate(b) for b in p.load_blocks],
         )
+        return sim, records
 
     def setup(self, fed: Federate) -> None:
         p: GridParams = self.params
         built = _BUILT.pop((p.model_dump_json(), fed.grid.period), None)  # checked (and built) just before
-        self.sim = built if built is not None else self._build(p, fed.grid.period)
+        self.sim, records = built if built is not None else self._build(p, fed.grid.period)
+        self._records: dict[int, GridEvent] = records  # the scenario's events, by id of the simulator's object
         self.pub_gfm: dict[str, Publication[GfmMeasurement]] = {
             n: fed.publish(f"gfm/{n}", GfmMeasurement, description=f"local measurements of GFM {n}") for n in p.gfm
         }
@@ -375,8 +382,6 @@ class GridApp(App):
         self.pub_events: Publication[GridEvents] = fed.publish(
             "events/scheduled", GridEvents, description="the scenario's events (switching, load steps, "
             "re-dispatch, set-point steps), published in the step that applies them")
-        self._due = sorted(((parse_duration(ev.at), n, _grid_event(ev)) for n, ev in enumerate(p.events)),
-                           key=lambda item: item[:2])
         self.inputs: dict[str, Input[Setpoint]] = {}
         for n, g in p.gfm.items():
             key = f"dac-{n}/pset" if g.pset_key == "" else g.pset_key
@@ -422,11 +427,10 @@ class GridApp(App):
         psets = {n: inp.value.p_pu for n, inp in self.inputs.items() if inp.updated and inp.value is not None}
         rep = self.sim.advance(fed.time, GridInputs(pset_pu=psets, events=events) if psets or events else None)
         self.steps += 1
-        if self._due and self._due[0][0] <= fed.time:  # the simulator applied those due in (t - dt, t]
-            applied = []
-            while self._due and self._due[0][0] <= fed.time:
-                applied.append(self._due.pop(0)[2])
-            self.pub_events.publish(GridEvents(events=applied))
+        if rep.events:  # the scenario's events among those the simulator applied in this step, in its order
+            applied = [rec for ev in rep.events if (rec := self._records.get(id(ev))) is not None]
+            if applied:
+                self.pub_events.publish(GridEvents(events=applied))
         if rep.trips:
             self.pub_trip.publish(TripEvents(trips=[
                 TripEvent(device=tr.device, kind=self._kinds[tr.device], t_s=tr.t_s, reason=tr.reason)

@@ -10,9 +10,10 @@ same scenario and seed give the same content (``publish_time`` is wall clock and
 
 Topics: ``<federate>/<publication>`` (the bus keys), ``<federate>/@time`` (its granted time and promise,
 one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@security`` (forged or replayed
-messages it dropped). ``log_time`` is simulated time, ns since t = 0 (the ``time`` metadata record says so, for
-viewers that show it as a date). Metadata: the scenario, run id, seed,
-versions, wall-clock start/stop and the exit status (``end.status``: ``ok``, ``aborted: <reason>``,
+messages it dropped). A channel is declared in the file with its first message: one that stays empty is not
+in it, only in the ``empty_channels`` metadata record (with its schema, for replay). ``log_time`` is
+simulated time, ns since t = 0 (the ``time`` metadata record says so, for viewers that show it as a date).
+Metadata: the scenario, run id, seed, versions, wall-clock start/stop and the exit status (``end.status``: ``ok``, ``aborted: <reason>``,
 ``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and targeted messages written).
 
 Ending: when the run aborts (a federate died) or the recorder gets SIGINT/SIGTERM, it keeps draining the
@@ -157,9 +158,10 @@ class Recorder(App):
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # over the file size limit a write fails, not the process
         try:
             schemas = {"TimeRecord": time_schema, "MessageRecord": msg_schema, "SecurityEvent": sec_schema}
-            # channel ids as the senders stamp them into their records (federates.recording.batch.recorder_topics)
+            # channel ids as the senders stamp them into their records (federates.recording.batch.recorder_topics);
+            # each channel goes into the file with its first message, so channels that stay empty are not in it
             for cid, (topic, name, schema) in enumerate(recorder_topics(fed.plan["federates"], fed.name), 1):
-                got = log.register_channel(topic, name, schema or schemas[name])
+                got = log.register_channel(topic, name, schema or schemas[name], deferred=True)
                 if got != cid:
                     raise RuntimeError(f"recorder: channel {topic} got id {got}, its senders use {cid}")
             log.add_metadata(

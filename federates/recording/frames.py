@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from federates.errors import ScenarioError
-from federates.recording.mcaplog import McapLogError, channel_schemas, iter_raw_messages, summarize
+from federates.recording.mcaplog import EMPTY_CHANNELS, McapLogError, channel_schemas, iter_raw_messages, summarize
 
 __all__ = ["MSG_TOPIC", "TIME_TOPIC", "RecordedFrame", "RecordedLog", "frames_by_time", "load_log", "read_frames"]
 
@@ -65,6 +65,9 @@ def load_log(path: Path) -> RecordedLog:
     raw = meta.get("scenario", {}).get("resolved_json")
     if raw is None:
         raise ScenarioError(f"{path}: no 'scenario' metadata; only logs written by the cosim recorder can be replayed")
+    for topic, text in meta.get(EMPTY_CHANNELS, {}).items():  # (channels planned but never published on)
+        name, schema = json.loads(text)
+        schemas.setdefault(topic, (name, schema))
     feds = tuple(sorted(c.topic.partition("/")[0] for c in summary.channels if c.topic.endswith("/" + TIME_TOPIC)))
     return RecordedLog(path, json.loads(raw), feds, schemas)
 

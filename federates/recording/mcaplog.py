@@ -61,6 +61,7 @@ from pydantic import BaseModel
 from federates.recording.records import MessageRecords
 
 __all__ = [
+    "EMPTY_CHANNELS",
     "AttachmentInfo",
     "ChannelInfo",
     "LogMessage",
@@ -98,6 +99,9 @@ def time_windows(window_ns: int) -> tuple[str, dict[str, str]]:
 
 
 SCHEMA_ENCODING = "jsonschema"
+#: metadata record listing the registered channels that never carried a message (`McapLog.register_channel`,
+#: ``deferred``): topic -> JSON ``[schema name, JSON Schema]``
+EMPTY_CHANNELS = "empty_channels"
 PROFILE = ""  # no ROS profile: plain JSON
 _MESSAGE_RECORD_OVERHEAD = 31  # opcode 1 + length 8 + channel 2 + sequence 4 + log/publish time 8 + 8
 _U64 = 2**64
@@ -381,6 +385,50 @@ class _ChunkSink:
         return int(t.min()), int(t.max())
 
 
+class _WriterTables:
+    """The `mcap.writer.Writer`'s schema and channel tables (mcap 1.x internals, checked on creation), so that a
+    channel can be declared with an id of our choosing (`McapLog.register_channel`, ``deferred``)."""
+
+    __slots__ = ("builder", "channels", "schemas", "stats")
+
+    def __init__(self, schemas: dict[int, Schema], channels: dict[int, Channel], builder: Any, stats: Any) -> None:
+        self.schemas, self.channels, self.builder, self.stats = schemas, channels, builder, stats
+
+    @staticmethod
+    def create(writer: Writer) -> _WriterTables | None:
+        """None when the installed mcap writer's internals are not the 1.x ones this relies on."""
+        schemas = getattr(writer, "_Writer__schemas", None)
+        channels = getattr(writer, "_Writer__channels", None)
+        builder = getattr(writer, "_Writer__chunk_builder", None)
+        stats = getattr(writer, "_Writer__statistics", None)
+        if not (isinstance(schemas, dict) and isinstance(channels, dict) and builder is not None
+                and hasattr(builder, "add_schema") and hasattr(builder, "add_channel")
+                and hasattr(stats, "schema_count") and hasattr(stats, "channel_count")):  # fmt: skip
+            return None
+        return _WriterTables(schemas, channels, builder, stats)
+
+    def add_schema(self, schema: Schema) -> None:
+        """What ``Writer.register_schema`` does, with ``schema.id`` as given (into the open chunk)."""
+        self.schemas[schema.id] = schema
+        self.stats.schema_count += 1
+        self.builder.add_schema(schema)
+
+    def add_channel(self, channel: Channel) -> None:
+        """What ``Writer.register_channel`` does, with ``channel.id`` as given (into the open chunk)."""
+        self.channels[channel.id] = channel
+        self.stats.channel_count += 1
+        self.builder.add_channel(channel)
+
+    def sort(self) -> None:
+        """Order both tables by id, so that the summary lists them in the same order whatever order the
+        channels got their first message in."""
+        schemas, channels = sorted(self.schemas.items()), sorted(self.channels.items())
+        self.schemas.clear()
+        self.schemas.update(schemas)
+        self.channels.clear()
+        self.channels.update(channels)
+
+
 class McapLog:
     """Writer of one run's MCAP log; use as a context manager so that the file is finalised on any exit.
 
@@ -438,6 +486,11 @@ class McapLog:
         self._channel_ids: set[int] = set()
         self._id_table: np.ndarray | None = None  # channel id -> registered (append_records' check)
         self._schemas: dict[tuple[str, bytes], int] = {}
+        # deferred channels (`register_channel`): id -> (topic, schema id, metadata), until their first message
+        self._undeclared: dict[int, tuple[str, int, dict[str, str]]] = {}
+        self._declared_schemas: set[int] = set()
+        self._declared_table: np.ndarray | None = None  # channel id -> declared in the file (append_records)
+        self._internals = _WriterTables.create(self._writer)
         self._pending_bytes = 0  # message-record bytes in the open chunk
         self._chunk_started_ns = 0
         self._closed = False
@@ -465,11 +518,16 @@ class McapLog:
         json_schema: Mapping[str, Any],
         *,
         metadata: Mapping[str, str] | None = None,
+        deferred: bool = False,
     ) -> int:
-        """Declare a channel (JSON messages described by an object-typed JSON Schema) and return its id.
+        """Register a channel (JSON messages described by an object-typed JSON Schema) and return its id.
 
-        Registering the same topic again with the same schema returns the existing id; with a different
-        schema it is an error, because one channel has one message type.
+        Ids are 1, 2, ... in registration order, schemas' ids likewise per distinct schema. A ``deferred``
+        channel's Schema and Channel records are written just before its first message, so a channel that
+        never carries one is not in the file (`close` lists such channels in the ``empty_channels`` metadata
+        record); its id is still the one returned here. Registering the same topic again with the same schema
+        returns the existing id; with a different schema it is an error, because one channel has one message
+        type.
         """
         self._check_open()
         if json_schema.get("type") != "object":
@@ -486,17 +544,47 @@ class McapLog:
                     "one channel carries one message type"
                 )
             return known[0]
-        if self._sink is not None:
-            self._sink.spill()  # the schema and channel records go into the chunk after the pending messages
-        schema_id = self._schemas.get((schema_name, data))
-        if schema_id is None:
-            schema_id = self._writer.register_schema(schema_name, SCHEMA_ENCODING, data)
-            self._schemas[schema_name, data] = schema_id
-        channel_id = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id, dict(metadata or {}))
+        schema_id = self._schemas.setdefault((schema_name, data), len(self._schemas) + 1)
+        channel_id = len(self._topics) + 1
         self._topics[topic] = (channel_id, schema_name, data)
         self._channel_ids.add(channel_id)
-        self._id_table = None
+        self._id_table = self._declared_table = None
+        self._undeclared[channel_id] = (topic, schema_id, dict(metadata or {}))
+        if not deferred or self._internals is None:  # (the mcap writer's own ids are in registration order)
+            self._declare(channel_id)
         return channel_id
+
+    def _declare(self, channel_id: int) -> None:
+        """Write a registered channel's Schema (if new) and Channel records, after the pending messages."""
+        topic, schema_id, metadata = self._undeclared.pop(channel_id)
+        _, schema_name, data = self._topics[topic]
+        if self._sink is not None:
+            self._sink.spill()  # the schema and channel records go into the chunk after the pending messages
+        tables = self._internals
+        if tables is None:
+            if schema_id not in self._declared_schemas:
+                got_schema = self._writer.register_schema(schema_name, SCHEMA_ENCODING, data)
+                assert got_schema == schema_id, (got_schema, schema_id)  # (both count in registration order)
+            got = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_id, metadata)
+            assert got == channel_id, (got, channel_id)
+        else:
+            if schema_id not in self._declared_schemas:
+                tables.add_schema(Schema(id=schema_id, name=schema_name, encoding=SCHEMA_ENCODING, data=data))
+            tables.add_channel(Channel(id=channel_id, topic=topic, message_encoding=MESSAGE_ENCODING,
+                                       schema_id=schema_id, metadata=metadata))
+        self._declared_schemas.add(schema_id)
+        self._declared_table = None
+
+    def _declare_used(self, chans: np.ndarray) -> None:
+        """Declare the deferred channels among ``chans`` (channel ids of messages about to be appended)."""
+        table = self._declared_table
+        if table is None or len(table) <= max(self._channel_ids):
+            table = np.ones(max(self._channel_ids, default=0) + 1, dtype=bool)
+            table[list(self._undeclared)] = False
+            self._declared_table = table
+        if not table[chans].all():
+            for cid in np.unique(chans[~table[chans]]).tolist():
+                self._declare(cid)
 
     def register_model(
         self, topic: str, model_cls: type[BaseModel], *, metadata: Mapping[str, str] | None = None
@@ -539,6 +627,8 @@ class McapLog:
             )
         if data.__class__ is not bytes:
             data = self._encode(channel, data)
+        if self._undeclared and channel_id in self._undeclared:
+            self._declare(channel_id)
         # checked before the mcap writer sees them: a struct error inside it would leave a half-added message
         if (
             log_time_ns.__class__ is not int
@@ -598,6 +688,11 @@ class McapLog:
                 f"{self.path}: times must be integer ns in [0, 2**64), got "
                 f"log_time_ns={log_time_ns}, publish_time_ns={publish_time_ns}"
             )
+        if self._undeclared:
+            messages = list(messages)
+            for channel_id, _ in messages:
+                if channel_id.__class__ is int and channel_id in self._undeclared:
+                    self._declare(channel_id)
         sink = self._sink
         if sink is None:
             n = 0
@@ -660,6 +755,8 @@ class McapLog:
         if int(chans.min()) < 0 or int(chans.max()) >= len(table) or not table[chans].all():
             bad = sorted(set(chans.tolist()) - self._channel_ids)
             raise McapLogError(f"{self.path}: channel ids {bad} are not registered; use register_channel's ids")
+        if self._undeclared:
+            self._declare_used(chans)
         if sink is None:  # an mcap writer whose internals we do not know: one message at a time
             for k in range(n):
                 o = int(scan.offsets[k])
@@ -787,6 +884,13 @@ class McapLog:
         try:
             if self._sink is not None:
                 self._sink.spill()
+            if self._undeclared:  # (deferred channels that never carried a message)
+                self._writer.add_metadata(EMPTY_CHANNELS, {
+                    topic: json.dumps([self._topics[topic][1], json.loads(self._topics[topic][2])])
+                    for topic, _, _ in self._undeclared.values()
+                })
+            if self._internals is not None:
+                self._internals.sort()
             self._writer.finish()
         finally:
             self._file.close()
@@ -866,6 +970,9 @@ class LogSummary:
         width = max((len(c.topic) for c in self.channels), default=0)
         lines += [f"  {c.topic:<{width}}  {c.message_count:>9}  {c.schema_name}" for c in self.channels]
         for record in self.metadata:
+            if record.name == EMPTY_CHANNELS:  # (its values are schemas: the topics say enough)
+                lines.append("planned, no messages (not in the file): " + ", ".join(sorted(record.data)))
+                continue
             lines.append(f"metadata {record.name}: " + ", ".join(f"{k}={v}" for k, v in record.data.items()))
         lines += [f"attachment {a.name} ({a.media_type}, {a.size_bytes} B)" for a in self.attachments]
         return "\n".join(lines)

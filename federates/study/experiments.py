@@ -134,8 +134,8 @@ def simulate_inprocess(doc: dict[str, Any], *, policy: str = "dac", p_meas: str 
     doc = apply_policy(copy.deepcopy(doc), policy) if policy != "dac" else doc
     feds = doc["federates"]
     with threadpool_limits(limits=1):
-        sim = GridApp._build(GridParams.model_validate(feds["grid"]["params"]),
-                             parse_duration(feds["grid"].get("period", "1ms")))
+        sim, _ = GridApp._build(GridParams.model_validate(feds["grid"]["params"]),
+                                parse_duration(feds["grid"].get("period", "1ms")))
         agents = []
         for f in feds.values():
             if f.get("kind") == "dac" and f.get("enabled", True):

@@ -19,6 +19,7 @@ from typing import Any
 
 import pytest
 from conftest import launch_doc
+from mcap.reader import make_reader
 
 from federates.engine.sched import RECORDER_SLICE_NS
 from federates.engine.timing import MS
@@ -79,6 +80,15 @@ def _content(path: Path) -> dict[str, list[tuple[int, bytes]]]:
     return out
 
 
+def _channel_table(path: Path) -> tuple[list[tuple[int, str, bytes]], list[tuple[int, str, int]]]:
+    """The log's schemas and channels as its summary lists them: (id, name, data), (id, topic, schema id)."""
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return ([(s.id, s.name, s.data) for s in summary.schemas.values()],
+            [(c.id, c.topic, c.schema_id) for c in summary.channels.values()])  # fmt: skip
+
+
 def _file_order(path: Path) -> list[tuple[str, int]]:
     return [(m.topic, m.log_time_ns) for m in iter_raw_messages(path, time_order=False)]
 
@@ -104,14 +114,17 @@ def test_same_scenario_twice_records_identical_content(tmp_path: Path) -> None:
         },
     }
     doc["federates"]["mon"]["params"]["listen"] = []
-    runs, orders = [], []
+    runs, orders, tables = [], [], []
     for i in range(2):
         out = tmp_path / f"r{i}"
         res = launch_doc(json.loads(json.dumps(doc)), out)
         assert res.ok, res.reason
         runs.append(_content(out / "run.mcap"))
         orders.append(_file_order(out / "run.mcap"))
+        tables.append(_channel_table(out / "run.mcap"))
     assert runs[0] == runs[1]
+    assert tables[0] == tables[1]  # the same channels with the same ids (each declared at its first message)
+    assert "mon/@msg" not in {topic for _, topic, _ in tables[0][1]}  # an empty channel is not declared
     # the file's own order too (windows of simulated time, by sender in one), whenever the batches arrived
     assert orders[0] == orders[1]
     windows = [(t // WINDOW_NS, topic.partition("/")[0]) for topic, t in orders[0]]

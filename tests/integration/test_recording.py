@@ -286,3 +286,28 @@ def test_lower_priority_reaches_every_thread() -> None:
     threads, lowest, after = (int(x) for x in out)
     assert threads >= 5  # main + 3 + late
     assert lowest == max(7, base) and after == lowest
+
+
+def test_a_shipped_scenario_declares_no_empty_channel(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """two_area's areas send no targeted messages and drop no forged ones: their ``@msg`` and ``@security``
+    channels are planned (ids kept) but not in the file; inspect names them, the readers read the rest."""
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "two_area.yaml"
+    out = tmp_path / "run"
+    run = subprocess.run([*cosim_cmd, "run", str(scenario), "--out", str(out), "--set", "stop_time=0.5s"],
+                         capture_output=True, text=True, timeout=WAIT_S)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    log = out / "run.mcap"
+    topics = {c.topic: c.message_count for c in summarize(log).channels}
+    empty = {f"area{i}/{k}" for i in (1, 2) for k in ("@msg", "@security")}
+    assert not empty & set(topics), topics
+    assert all(n > 0 for n in topics.values()), topics
+    assert {"area1/f_hz", "area2/@time"} <= set(topics)
+    assert set(_metadata(log)["empty_channels"]) == empty
+    assert validate(log) == []
+    shown = subprocess.run([*cosim_cmd, "inspect", str(log)], capture_output=True, text=True, timeout=WAIT_S)
+    assert shown.returncode == 0, shown.stderr
+    assert "planned, no messages (not in the file): " + ", ".join(sorted(empty)) in shown.stdout
+    exported = subprocess.run([*cosim_cmd, "export", str(log), "--csv", str(tmp_path / "csv")],
+                              capture_output=True, text=True, timeout=WAIT_S)  # fmt: skip
+    assert exported.returncode == 0, exported.stderr
+    assert len(list((tmp_path / "csv").glob("*.csv"))) == len(topics)

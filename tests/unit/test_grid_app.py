@@ -69,7 +69,8 @@ def test_every_trip_of_a_step_is_published() -> None:
 
 def test_scheduled_events_are_published_in_the_step_that_applies_them() -> None:
     """Switching and re-dispatch (the scenario's ``events``) are recorded on ``grid/events/scheduled``: one
-    `GridEvents` value in the step to t for the events due in (t - dt, t], when the simulator applies them."""
+    `GridEvents` value in the step to t for the events due in (t - dt, t], the ones the simulator reports it
+    applied (`grid.sim.StepReport.events`)."""
     import json
 
     from grid.sim import StepReport
@@ -81,7 +82,16 @@ def test_scheduled_events_are_published_in_the_step_that_applies_them() -> None:
     app.setup(fed)
     fed.state = "executing"
     app.initialize(fed)
-    app.sim.advance = lambda t, inputs=None: StepReport((), False, None, None)  # type: ignore[method-assign]
+    # the simulator's report without its physics: the events it holds, due by t (grid.sim's own test checks
+    # that it reports them so); the app publishes what is reported
+    pending = list(app.sim._events)
+
+    def advance_to(t: int, inputs: object = None) -> StepReport:
+        due = tuple(ev for ev in pending if ev.t_ns <= t)
+        del pending[: len(due)]
+        return StepReport((), False, None, None, events=due)
+
+    app.sim.advance = advance_to  # type: ignore[method-assign]
     published: dict[int, dict] = {}
     for t in (1999 * MS, 2000 * MS, 2001 * MS, 8000 * MS, 12000 * MS, 12001 * MS):
         fed._staged.clear()

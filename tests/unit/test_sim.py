@@ -354,3 +354,18 @@ def test_step_quiets_fp_errors_inside_and_restores_the_callers_state() -> None:
             before = np.geterr()
             sim.step(sim.outputs.t_ns + MS)
             assert np.geterr() == before
+
+
+def test_the_step_report_names_the_events_applied_in_the_call() -> None:
+    """`StepReport.events`: the scheduled events the call applied (those due in (t - dt, t] of each of its
+    steps), in order, the very objects scheduled; none in a call that applies none."""
+    first, second, third = LoadStep(100 * MS, "ld", 1.4, 1.0), Redispatch(100 * MS, "dg", f_ref_hz=60.0), \
+        LoadStep(203 * MS, "ld", 1.0, 1.0)  # fmt: skip
+    sim = _dg_sim(GovernorMode.ISOCHRONOUS, [third, first, second])
+    assert sim.advance(95 * MS).events == ()
+    rep = sim.advance(100 * MS)
+    assert rep.events == (first, second) and rep.events[0] is first
+    assert sim.advance(200 * MS).events == ()
+    assert sim.advance(210 * MS).events == (third,)  # (due at 203 ms: applied in the step to 205 ms)
+    late = LoadStep(300 * MS, "ld", 1.2, 1.0)
+    assert sim.advance(300 * MS, GridInputs(events=[late])).events == (late,)
