@@ -13,8 +13,9 @@ one per step), ``<federate>/@msg`` (targeted messages it sent), ``<federate>/@se
 messages it dropped). A channel is declared in the file with its first message: one that stays empty is not
 in it, only in the ``empty_channels`` metadata record (with its schema, for replay). ``log_time`` is
 simulated time, ns since t = 0 (the ``time`` metadata record says so, for viewers that show it as a date).
-Metadata: the scenario, run id, seed, versions, wall-clock start/stop and the exit status (``end.status``: ``ok``, ``aborted: <reason>``,
-``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and targeted messages written).
+Metadata: the scenario, run id, seed, versions, wall-clock start/stop and the exit status (``end.status``:
+``ok``, ``aborted: <reason>``, ``interrupted`` or ``recorder failed: <error>``; ``end.messages``: values and
+targeted messages written).
 
 Ending: when the run aborts (a federate died) or the recorder gets SIGINT/SIGTERM, it keeps draining the
 survivors' last batches for up to 1 s, writes every frame it holds and finalises the file (summary, index).
