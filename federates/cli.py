@@ -569,7 +569,7 @@ def kinds(
     kind: Annotated[str | None, typer.Argument(help="a kind to describe (default: list them all)")] = None,
 ) -> None:
     """List the federate kinds a scenario can use, or describe one: its parameters (type, default, unit) and
-    the inputs and outputs it declares (as configured in a shipped scenario that uses it).
+    the inputs and outputs it declares (with the kind's example parameters).
 
     Examples:
 
@@ -591,8 +591,7 @@ def _kinds(kind: str | None) -> None:
         return
     from federates.launch.describe import describe_kind, format_kind
 
-    shipped = Path(__file__).resolve().parents[1] / "scenarios"
-    typer.echo(format_kind(describe_kind(kind, shipped if shipped.is_dir() else Path("scenarios"))))
+    typer.echo(format_kind(describe_kind(kind)))
 
 
 @app.command("fmu-info")

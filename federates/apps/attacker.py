@@ -13,7 +13,7 @@ a delayed message falls due (``Attack.next_due_ns``), instead of stepping every 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
@@ -105,6 +105,8 @@ class Attacker(App):
     """Relays set-points, forging the targets' inside the window; logs every attacked message."""
 
     Params = AttackerParams
+    example_params: ClassVar[dict[str, Any]] = {"agents": ["gfm1", "gfm2"], "targets": ["gfm2"], "start": "5s",
+                                                "end": "10s", "mode": "mask"}
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Scenario) -> list[str]:

@@ -25,6 +25,12 @@ class App:
 
     Params: ClassVar[type[BaseModel]] = NoParams
     role: ClassVar[str] = "federate"
+    #: parameters with which ``cosim kinds KIND`` shows the inputs and outputs ``setup`` declares (the required
+    #: ones at least; the defaults give the rest), `federates.launch.describe`
+    example_params: ClassVar[dict[str, Any]] = {}
+    #: where the inputs and outputs come from, for a kind whose ``setup`` cannot show them from parameters alone
+    #: (they come from a file or another program); ``cosim kinds KIND`` prints it instead
+    io_note: ClassVar[str] = ""
 
     def __init__(self, name: str, params: Any, scenario: Scenario, spec: FederateSpec, out_dir: Path) -> None:
         self.name, self.params, self.scenario, self.spec, self.out_dir = name, params, scenario, spec, out_dir

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -22,6 +23,7 @@ class Hub(App):
     """Publishes ``to/<agent>`` each step and reads every agent's ``reply``."""
 
     Params = HubParams
+    example_params: ClassVar[dict[str, Any]] = {"agents": ["agent1", "agent2"]}
 
     def setup(self, fed: Federate) -> None:
         self.outs = [fed.publish(f"to/{a}", Scalar) for a in self.params.agents]

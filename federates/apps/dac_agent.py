@@ -14,7 +14,7 @@ set-point controller could do.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
@@ -90,6 +90,7 @@ class DacAgent(App):
     """Reads its own inverter's (f, P, Q) and P*, publishes ``pset`` and ``status`` every step."""
 
     Params = DacAgentParams
+    example_params: ClassVar[dict[str, Any]] = {"gfm": "gfm1"}
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Any) -> list[str]:

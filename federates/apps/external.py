@@ -33,7 +33,7 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -61,6 +61,8 @@ class Exec(App):
     """Any program that speaks the wire protocol (docs/protocol.md): params.command, env, cwd, config."""
 
     Params = ExecParams
+    io_note: ClassVar[str] = ("inputs and outputs: what its program declares when it joins the run (docs/protocol.md); "
+                              "the scenario names none")
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Any) -> list[str]:

@@ -30,7 +30,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -247,6 +247,8 @@ class Fmu(App):
     """A co-simulation FMU (FMI 2.0/3.0) stepped with doStep at the federate's period (fmpy)."""
 
     Params = FmuParams
+    io_note: ClassVar[str] = ("inputs and outputs: the FMU's variables mapped in params.subscribe (inputs) and "
+                              "params.publish (outputs <federate>/<name>); cosim fmu-info FILE.fmu lists the variables")
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Any) -> list[str]:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -234,6 +234,10 @@ class GridApp(App):
     """Three-phase phasor grid (grid.sim.GridSim): sources, network, events; publishes local measurements."""
 
     Params = GridParams
+    example_params: ClassVar[dict[str, Any]] = {
+        "gfm": {"gfm1": {"bus": "93", "rating_kva": 500}},
+        "diesel": {"dg1": {"bus": "76", "rating_kva": 1000, "p0_kw": 500}},
+        "gfl": {"gfl1": {"bus": "89", "rating_kva": 120}}, "monitor_buses": ["76"]}
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Any) -> list[str]:

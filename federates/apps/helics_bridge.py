@@ -33,7 +33,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -108,6 +108,8 @@ class HelicsBridge(App):
     """A HELICS value federate: cosim topics to HELICS publications and HELICS publications to cosim topics."""
 
     Params = HelicsParams
+    example_params: ClassVar[dict[str, Any]] = {"to_helics": {"v_pu": "grid/bus/76"},
+                                                "from_helics": {"p_kw": "feeder/p_kw"}}
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Any) -> list[str]:

@@ -22,7 +22,7 @@ frequency deviation a DAC or secondary controller must correct. The run starts i
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -109,6 +109,7 @@ class Plant(App):
     """Test physics: one islanded bus, droop GFMs, fixed or dispatchable GFLs; publishes the grid's keys."""
 
     Params = PlantParams
+    example_params: ClassVar[dict[str, Any]] = {"gfms": [{"name": "gfm1", "rating_kva": 500}], "load_kw": 250}
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Scenario) -> list[str]:

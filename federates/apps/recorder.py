@@ -129,6 +129,8 @@ class Recorder(App):
 
     role: ClassVar[str] = "recorder"
     custom_loop: ClassVar[bool] = True
+    io_note: ClassVar[str] = ("inputs: every other federate's values, messages and time records (the coordinator "
+                              "has them sent to it); outputs: none on the bus, <out>/run.mcap")
 
     def run(self, fed: Federate, on_started: Callable[[], None] | None = None) -> None:
         """Join, then write what the record stream releases (`RecordStream.bursts`); ``on_started`` runs once

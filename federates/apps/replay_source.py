@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -45,6 +45,8 @@ class ReplaySource(App):
     """Republishes one recorded federate's values and messages at their recorded times (cosim replay)."""
 
     Params = ReplayParams
+    io_note: ClassVar[str] = ("outputs: the publications of params.federate recorded in params.log (cosim inspect "
+                              "LOG lists them); inputs: none")
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Any) -> list[str]:

@@ -11,7 +11,7 @@ whether the graph stays connected is checked before the run (``cosim validate``)
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -82,6 +82,10 @@ class Secondary(App):
     """Consensus update every period from all agents' measurements; publishes ``pset/<agent>``."""
 
     Params = SecondaryParams
+    example_params: ClassVar[dict[str, Any]] = {
+        "agents": [{"name": "gfm1", "rating_kva": 500, "kind": "gfm"},
+                   {"name": "gfm2", "rating_kva": 400, "kind": "gfm"}],
+        "edges": [["gfm1", "gfm2"]], "leaders": {"gfm1": 1.0}}
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Scenario) -> list[str]:

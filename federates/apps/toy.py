@@ -12,7 +12,7 @@ import math
 import os
 import signal
 import time
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -47,6 +47,7 @@ class Area(App):
     """One area: 2H dΔf/dt = ΔPm − ΔPload − D Δf − Ptie, Ptie = T (δ_self − δ_other), Δf in pu."""
 
     Params = AreaParams
+    example_params: ClassVar[dict[str, Any]] = {"neighbour": "area2"}
 
     def setup(self, fed: Federate) -> None:
         p: AreaParams = self.params

@@ -3,12 +3,16 @@
 Parameters come from the kind's pydantic ``Params`` model (type, default, and the field's description, which
 carries the unit). Inputs and outputs are what the app declares in ``setup``, so they depend on its parameters:
 they are read by running ``setup`` against a stub federate that records each ``publish``, ``subscribe`` and
-``endpoint`` call, with the parameters of the first shipped scenario that uses the kind (named in the report).
-Nothing joins a bus and nothing runs a step.
+``endpoint`` call, with the kind's own ``example_params`` over its defaults (`federates.App.example_params`), in
+a scenario of that one federate; so every kind is described the same way, shipped scenarios or not, a user's
+``module:Class`` kind too. A kind whose inputs and outputs come from elsewhere (a file, another program) says
+where in its ``io_note``. Nothing joins a bus and nothing runs a step.
 """
 
 from __future__ import annotations
 
+import json
+import re
 import tempfile
 import types
 import typing
@@ -27,16 +31,18 @@ __all__ = ["KindInfo", "describe_kind", "format_kind"]
 
 @dataclass(frozen=True, slots=True)
 class KindInfo:
-    """A kind's parameters ``(name, type, default, description)``, and the ``(key, message type,
-    description)`` of its inputs and outputs in ``example`` (None: no shipped scenario uses the kind)."""
+    """A kind's parameters ``(name, type, default, description)``, and the ``(key, message type, description)``
+    of its inputs and outputs as declared by federate ``federate`` with parameters ``example`` (None: not
+    listed, ``note`` says why or where they come from)."""
 
     name: str
     summary: str
     params: tuple[tuple[str, str, str, str], ...]
-    example: str | None = None
+    example: dict[str, Any] | None = None
     inputs: tuple[tuple[str, str, str], ...] = field(default=())
     outputs: tuple[tuple[str, str, str], ...] = field(default=())
     note: str = ""
+    federate: str = ""
 
 
 def _type_name(annotation: Any) -> str:
@@ -102,25 +108,17 @@ class _StubFederate:
         return _Declared()
 
 
-def _example(kind: str, scenarios: Path) -> tuple[Path, str] | None:
-    """The first shipped scenario (by file name) with an enabled federate of ``kind``, and that federate."""
-    from federates.scenario import read_document
-
-    for path in sorted(scenarios.glob("*.yaml")):
-        try:
-            doc = read_document(path)
-        except ScenarioError:
-            continue
-        for name, f in (doc.get("federates") or {}).items():
-            if isinstance(f, dict) and f.get("kind") == kind and f.get("enabled", True):
-                return path, name
-    return None
+def _federate_name(kind: str) -> str:
+    """The example federate's name: the kind's last word (``toy.area`` -> ``area``, ``mymod:Battery`` ->
+    ``battery``), which is also what default keys such as ``grid/gfm/<gfm>`` expect of ``grid``."""
+    word = re.split(r"[.:]", kind)[-1]
+    return re.sub(r"[^A-Za-z0-9_-]", "_", word).lower() or "federate"
 
 
-def describe_kind(kind: str, scenarios: Path) -> KindInfo:
-    """Parameters, inputs and outputs of ``kind`` (inputs and outputs as configured in the first scenario of
-    ``scenarios`` that uses it); `ScenarioError` for an unknown kind."""
-    from federates.scenario import load_scenario
+def describe_kind(kind: str) -> KindInfo:
+    """Parameters, inputs and outputs of ``kind`` (inputs and outputs with the kind's ``example_params``);
+    `ScenarioError` for an unknown kind."""
+    from federates.scenario import parse_scenario
     from federates.scenario.kinds import KindError, get_kind
 
     try:
@@ -128,26 +126,28 @@ def describe_kind(kind: str, scenarios: Path) -> KindInfo:
     except KindError as exc:
         raise ScenarioError(str(exc)) from None
     doc = (cls.__doc__ or "").strip()
-    info = KindInfo(kind, doc.splitlines()[0] if doc else "", _params(cls.Params))
-    found = _example(kind, scenarios)
-    if found is None:
-        return KindInfo(info.name, info.summary, info.params,
-                        note=f"inputs and outputs depend on the parameters; no scenario in {scenarios} uses it")
-    path, name = found
+    summary, params = doc.splitlines()[0] if doc else "", _params(cls.Params)
+    io_note = getattr(cls, "io_note", "")
+    if io_note:
+        return KindInfo(kind, summary, params, note=io_note)
+    example = dict(getattr(cls, "example_params", None) or {})
+    name = _federate_name(kind)
     try:
         from federates.launch.runner import build_app
 
-        sc, _ = load_scenario(path, deep=name)
+        sc = parse_scenario({"name": "describe", "stop_time": "10s", "record": False,
+                             "federates": {name: {"kind": kind, "params": example}}}, deep=False)  # fmt: skip
         spec = sc.active()[name]
         with tempfile.TemporaryDirectory() as tmp:
             app = build_app(sc, name, Path(tmp))
             fed = _StubFederate(name, spec.period, sc.stop_time)
             app.setup(fed)
-    except Exception as exc:  # an app whose setup needs more than declarations: say so, keep the parameters
-        return KindInfo(info.name, info.summary, info.params, example=f"{path} ({name})",
-                        note=f"inputs and outputs not listed: setup needs a running federate ({exc})")
-    return KindInfo(info.name, info.summary, info.params, f"{path} ({name})", tuple(fed.inputs),
-                    tuple(fed.outputs))
+    except Exception as exc:  # an app whose setup needs more: say so, keep the parameters
+        required = [p[0] for p in params if p[2] == "required" and p[0] not in example]
+        why = (f"give the kind example_params for its required parameters ({', '.join(required)})" if required
+               else str(exc).splitlines()[0])
+        return KindInfo(kind, summary, params, note=f"inputs and outputs not listed: {why}", federate=name)
+    return KindInfo(kind, summary, params, example, tuple(fed.inputs), tuple(fed.outputs), federate=name)
 
 
 def format_kind(info: KindInfo) -> str:
@@ -162,8 +162,10 @@ def format_kind(info: KindInfo) -> str:
         if desc:
             lines.append(f"  {'':<{width}}    {desc}")
     if info.example is not None:
+        given = json.dumps(info.example) if info.example else "the defaults"
+        lines += ["", f"declared by a federate {info.federate!r} with params {given}:"]
         for title, rows in (("inputs", info.inputs), ("outputs", info.outputs)):
-            lines += ["", f"{title} (as configured in {info.example}):"]
+            lines.append(f"{title}:")
             lines += [f"  {key}  [{typ}]" + (f"  {desc}" if desc else "") for key, typ, desc in rows] or ["  none"]
     if info.note:
         lines += ["", info.note]

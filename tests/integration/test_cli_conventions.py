@@ -60,9 +60,10 @@ def test_kinds_describes_a_kind() -> None:
     out = res.output
     assert re.search(r"f_min\s+float, default 59\.9\n\s+lower safe-frequency limit, Hz", out)  # default and unit
     assert re.search(r"gfm\s+str, required", out)
-    inputs, outputs = out.split("\ninputs ")[1].split("\noutputs ")
-    assert "grid/gfm/gfm2  [GfmMeasurement]" in inputs  # as configured in scenarios/black_start.yaml
-    assert "dac-gfm2/pset  [Setpoint]" in outputs and "dac-gfm2/status  [DacStatus]" in outputs
+    inputs, outputs = out.split("\ninputs:")[1].split("\noutputs:")
+    assert "declared by a federate 'dac' with params {\"gfm\": \"gfm1\"}:" in out  # the kind's example_params
+    assert "grid/gfm/gfm1  [GfmMeasurement]" in inputs
+    assert "dac/pset  [Setpoint]" in outputs and "dac/status  [DacStatus]" in outputs
     listing = CliRunner().invoke(app, ["kinds"])
     assert listing.exit_code == 0 and "toy.area" in listing.output
 
