@@ -25,7 +25,7 @@ from types import TracebackType
 from typing import Any
 
 from federates.errors import ScenarioError
-from federates.recording.follow import FollowedChannel, follow_log
+from federates.recording.follow import FollowedChannel, Thinning, follow_log
 from federates.study.layouts import EVENT_SCHEMAS
 
 __all__ = ["DEFAULT_PORT", "LIVE_EVERY_NS", "LiveView"]
@@ -97,30 +97,26 @@ class LiveView:
         self._ready.set()
         declared: dict[int, FollowedChannel] = {}  # in the log, not yet advertised (no message yet)
         channels: dict[int, Any] = {}
-        every: dict[int, int] = {}  # channel id -> least log time between two messages served
-        due: dict[int, int] = {}  # channel id -> log time from which its next message is served
+        # the follower thins value channels out itself (a header read per message it drops, no Python object)
+        thin = Thinning()
         try:
-            for item in follow_log(self.path, self._stop):
+            for item in follow_log(self.path, self._stop, thin=thin):
                 if isinstance(item, FollowedChannel):
                     declared[item.id] = item
+                    thin.set_every(item.id, 0 if item.schema_name in _IN_FULL else self.every_ns)
                     continue
-                cid, t = item.channel_id, item.log_time_ns
-                ch = channels.get(cid)
+                ch = channels.get(item.channel_id)
                 if ch is None:  # advertised on its first message: channels that stay empty are not shown
-                    info = declared.pop(cid, None)
+                    info = declared.pop(item.channel_id, None)
                     if info is None:
                         continue
                     schema = foxglove.Schema(name=info.schema_name or "Value", encoding="jsonschema",
                                              data=info.schema)
-                    ch = channels[cid] = foxglove.Channel(info.topic, schema=schema, message_encoding="json",
-                                                          context=self._context)
-                    every[cid] = 0 if info.schema_name in _IN_FULL else self.every_ns
-                    due[cid] = 0
+                    ch = channels[info.id] = foxglove.Channel(info.topic, schema=schema, message_encoding="json",
+                                                              context=self._context)
                     self.channels += 1
-                if t >= due[cid]:
-                    ch.log(item.data, log_time=t)
-                    due[cid] = t + every[cid]
-                    self.messages += 1
+                ch.log(item.data, log_time=item.log_time_ns)
+                self.messages += 1
         except BaseException as exc:
             self._error = exc
 

@@ -13,7 +13,7 @@ import pytest
 
 import federates
 from federates.engine.messages import GfmMeasurement, Scalar, TripEvent, TripEvents
-from federates.recording.follow import FollowedChannel, FollowedMessage, follow_log
+from federates.recording.follow import FollowedChannel, FollowedMessage, Thinning, follow_log
 from federates.recording.mcaplog import McapLog, McapLogError, export_csv, schema_for
 from federates.recording.tables import units_of, write_wide
 
@@ -151,6 +151,51 @@ def test_follow_yields_each_chunk_as_it_is_written_and_ends_with_the_log(tmp_pat
     thread.join(30)  # ends at the log's end, without stop being set
     assert not thread.is_alive()
     assert [m.log_time_ns for m in got if isinstance(m, FollowedMessage)] == [10 * MS, 20 * MS]
+
+
+def _written_log(path: Path) -> None:
+    """A closed log: area1/f_hz every 1 ms for 30 ms; trip events at 1, 2, 3 ms; an @msg record at 7 ms
+    written after one at 9 ms (file order is not log-time order within a window)."""
+    with McapLog(path) as log:
+        log.register_channel("area1/f_hz", "Scalar", _scalar("area frequency, Hz"))
+        log.register_model("grid/events/trip", TripEvents)
+        log.register_channel("area1/@msg", "MessageRecord", {"type": "object", "properties": {}})
+        for k in range(30):
+            log.write("area1/f_hz", k * MS, 0, Scalar(value=60.0 - k / 1000))
+        for k in (1, 2, 3):
+            log.write("grid/events/trip", k * MS, 0,
+                      TripEvents(trips=[TripEvent(device=f"pv{k}", kind="gfl", t_s=k / 1000, reason="UF2")]))
+        log.write("area1/@msg", 9 * MS, 0, {"n": 1})
+        log.write("area1/@msg", 7 * MS, 0, {"n": 2})
+
+
+def test_follow_thins_the_channels_it_is_told_to_and_yields_the_others_in_full(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    _written_log(path)
+    thin = Thinning()
+    kept: dict[str, list[int]] = {}
+    topics: dict[int, str] = {}
+    for item in follow_log(path, threading.Event(), thin=thin):
+        if isinstance(item, FollowedChannel):
+            topics[item.id] = item.topic
+            if item.topic == "area1/f_hz":
+                thin.set_every(item.id, 10 * MS)
+        else:
+            kept.setdefault(topics[item.channel_id], []).append(item.log_time_ns)
+    assert kept == {
+        "area1/f_hz": [0, 10 * MS, 20 * MS],  # one per 10 ms of log time
+        "grid/events/trip": [MS, 2 * MS, 3 * MS],  # not told: every message
+        "area1/@msg": [9 * MS, 7 * MS],  # in full, even back in log time
+    }
+    with pytest.raises(ValueError, match="give 0"):
+        thin.set_every(0, -1)
+
+
+def test_follow_without_thinning_yields_every_message_in_file_order(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    _written_log(path)
+    times = [m.log_time_ns for m in follow_log(path, threading.Event()) if isinstance(m, FollowedMessage)]
+    assert times == [k * MS for k in range(30)] + [MS, 2 * MS, 3 * MS, 9 * MS, 7 * MS]
 
 
 def test_a_layout_plots_frequencies_powers_and_set_points_and_tabs_the_events() -> None:
