@@ -276,9 +276,9 @@ class GridApp(App):
         return problems + _input_problems(p.inputs, sim.network)
 
     @staticmethod
-    def _build(p: GridParams, dt_ns: int) -> tuple[Any, dict[int, GridEvent]]:
-        """The simulator, and the record (`GridEvents`) of each scheduled event by the id of the simulator's
-        event object (`grid.sim.StepReport.events` reports those objects as it applies them)."""
+    def _build(p: GridParams, dt_ns: int) -> tuple[Any, dict[int, tuple[Any, GridEvent]]]:
+        """The simulator, and each scheduled event object given to it with its record (`GridEvents`), by the
+        object's id (`grid.sim.StepReport.events` reports those objects as it applies them)."""
         from grid.devices.diesel import DieselParams
         from grid.devices.gfl import GflParams
         from grid.devices.gfm import GfmParams
@@ -333,7 +333,7 @@ class GridApp(App):
         events: list[Any] = []
         if p.load_scale != 1.0:
             events.append(LoadStep(0, None, p.load_scale))
-        records: dict[int, GridEvent] = {}
+        records: dict[int, tuple[Any, GridEvent]] = {}
         for ev in p.events:
             t = parse_duration(ev.at)
             if ev.switch is not None:
@@ -349,7 +349,8 @@ class GridApp(App):
             elif ev.pset is not None:
                 assert ev.pset_pu is not None
                 events.append(PsetStep(t, ev.pset, ev.pset_pu))
-            records[id(events[-1])] = _grid_event(ev)  # (the simulator keeps these objects: ids stay valid)
+            # (holding the object keeps its id from being reused by an event that arrives as an input)
+            records[id(events[-1])] = (events[-1], _grid_event(ev))
         sim = GridSim(
             network,
             sources,
@@ -366,7 +367,7 @@ class GridApp(App):
         p: GridParams = self.params
         built = _BUILT.pop((p.model_dump_json(), fed.grid.period), None)  # checked (and built) just before
         self.sim, records = built if built is not None else self._build(p, fed.grid.period)
-        self._records: dict[int, GridEvent] = records  # the scenario's events, by id of the simulator's object
+        self._records: dict[int, tuple[Any, GridEvent]] = records  # the scenario's events by id: (object, record)
         self.pub_gfm: dict[str, Publication[GfmMeasurement]] = {
             n: fed.publish(f"gfm/{n}", GfmMeasurement, description=f"local measurements of GFM {n}") for n in p.gfm
         }
@@ -432,7 +433,7 @@ class GridApp(App):
         rep = self.sim.advance(fed.time, GridInputs(pset_pu=psets, events=events) if psets or events else None)
         self.steps += 1
         if rep.events:  # the scenario's events among those the simulator applied in this step, in its order
-            applied = [rec for ev in rep.events if (rec := self._records.get(id(ev))) is not None]
+            applied = [rec[1] for ev in rep.events if (rec := self._records.get(id(ev))) is not None and rec[0] is ev]
             if applied:
                 self.pub_events.publish(GridEvents(events=applied))
         if rep.trips:
