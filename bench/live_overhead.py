@@ -9,6 +9,11 @@ Reported: median execution wall time (coordinator's start signal to the end of t
 of the recorder over no recorder and of the live view over the recorder alone (ratio of medians, and median of
 per-repeat ratios), and how many messages the client received. The client is a separate process (as
 Foxglove would be), reading with the ``websockets`` package.
+
+Also the CPU time each adds, which a loaded machine distorts far less than wall time: the recorder's is the
+run's processes' CPU (user + system of the coordinator, federates and recorder) with it minus without; the
+live view's is the run's processes' CPU with it minus the recorder alone, plus the view's own thread (its
+``cpu_s`` in summary.json) and the client process. Medians of the per-repeat differences.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import copy
 import os
 import platform
 import random
+import resource
 import statistics
 import subprocess
 import sys
@@ -57,13 +63,22 @@ CLIENT = textwrap.dedent('''
                     n += 1
         except websockets.ConnectionClosed:
             pass
-        print(n)
+        import resource
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        print(n, r.ru_utime + r.ru_stime)
 
     asyncio.run(main(sys.argv[1]))
 ''')
 
 
-def run_once(doc: dict[str, Any], mode: str, out: Path, port: int) -> tuple[float, int]:
+def _children_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_once(doc: dict[str, Any], mode: str, out: Path, port: int) -> tuple[float, int, float, float]:
+    """Execution wall (s), messages to the client, CPU of the run's processes (s), CPU of the view's thread and
+    the client (s)."""
     from federates.scenario import parse_scenario
     from federates.study.session import run_prepared
 
@@ -75,15 +90,18 @@ def run_once(doc: dict[str, Any], mode: str, out: Path, port: int) -> tuple[floa
         nonlocal client
         client = subprocess.Popen([sys.executable, "-c", CLIENT, line.split()[1]], stdout=subprocess.PIPE, text=True)
 
-    res, _ = run_prepared(parse_scenario(copy.deepcopy(d)), d, out, progress=False,
-                          live=port if mode == "live" else None, announce=announce)
+    cpu0 = _children_cpu_s()
+    res, summary = run_prepared(parse_scenario(copy.deepcopy(d)), d, out, progress=False,
+                                live=port if mode == "live" else None, announce=announce)
     if not res.ok:
         raise SystemExit(f"{mode} run failed: {res.reason}")
-    received = 0
+    received, view_cpu = 0, 0.0
     if client is not None:
         stdout, _ = client.communicate(timeout=60)
-        received = int(stdout.strip() or 0)
-    return res.exec_wall_s, received
+        n, client_cpu = stdout.split()
+        received, view_cpu = int(n), float(client_cpu) + summary["live"]["cpu_s"]
+    run_cpu = _children_cpu_s() - cpu0 - (view_cpu - summary["live"]["cpu_s"] if client is not None else 0.0)
+    return res.exec_wall_s, received, run_cpu, view_cpu
 
 
 def main() -> None:
@@ -99,23 +117,32 @@ def main() -> None:
     doc = apply_overrides(read_document(args.scenario), args.set)
     rng = random.Random(0)
     walls: dict[str, list[float]] = {"none": [], "record": [], "live": []}
+    cpus: dict[str, list[float]] = {"none": [], "record": [], "live": []}
+    view_cpus: list[float] = []
     received: list[int] = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeats):
             modes = list(walls)
             rng.shuffle(modes)
             for mode in modes:
-                wall, got = run_once(doc, mode, Path(tmp) / f"{mode}{k}", args.port)
+                wall, got, cpu, view_cpu = run_once(doc, mode, Path(tmp) / f"{mode}{k}", args.port)
                 walls[mode].append(wall)
+                cpus[mode].append(cpu)
                 if mode == "live":
                     received.append(got)
-                print(f"repeat {k + 1} {mode}: {wall:.3f} s" + (f" ({got} messages to the client)" if got else ""),
+                    view_cpus.append(view_cpu)
+                print(f"repeat {k + 1} {mode}: {wall:.3f} s, run CPU {cpu:.2f} s"
+                      + (f", view + client CPU {view_cpu:.2f} s ({got} messages to the client)" if got else ""),
                       flush=True)
     med = {m: statistics.median(v) for m, v in walls.items()}
     rec_pct = 100 * (med["record"] / med["none"] - 1)
     live_pct = 100 * (med["live"] / med["record"] - 1)
     pair_rec = 100 * (statistics.median(r / n for r, n in zip(walls["record"], walls["none"], strict=True)) - 1)
     pair_live = 100 * (statistics.median(v / r for v, r in zip(walls["live"], walls["record"], strict=True)) - 1)
+    rec_cpu = statistics.median(r - n for r, n in zip(cpus["record"], cpus["none"], strict=True))
+    live_run_cpu = statistics.median(v - r for v, r in zip(cpus["live"], cpus["record"], strict=True))
+    live_cpu = statistics.median(v - r + c for v, r, c in zip(cpus["live"], cpus["record"], view_cpus, strict=True))
+    load = os.getloadavg()
     shown = args.scenario.relative_to(ROOT) if args.scenario.is_relative_to(ROOT) else args.scenario
     lines = [
         f"### Live view, {args.scenario.name}, {args.repeats} repeats, {time.strftime('%Y-%m-%d')} "
@@ -132,6 +159,17 @@ def main() -> None:
         f"| {pair_live:+.1f} % |",
         "",
         f"Messages the client received per run: median {statistics.median(received):.0f}.",
+        "",
+        "| CPU time added (median of per-repeat differences) | s |",
+        "|---|---|",
+        f"| recorder: run's processes with it − without | {rec_cpu:+.2f} |",
+        f"| live view: run's processes with it − recorder alone | {live_run_cpu:+.2f} |",
+        f"| live view: its thread + the client process | {statistics.median(view_cpus):.2f} |",
+        f"| live view, total | {live_cpu:+.2f} |",
+        "",
+        f"Run's processes' CPU, median: no recorder {statistics.median(cpus['none']):.2f} s, recorder "
+        f"{statistics.median(cpus['record']):.2f} s, live {statistics.median(cpus['live']):.2f} s. "
+        f"Load average at the end: {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min).",
         "",
     ]
     text = "\n".join(lines)

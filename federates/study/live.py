@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -59,6 +60,7 @@ class LiveView:
         self.port = port
         self.channels = 0
         self.messages = 0
+        self.cpu_s = 0.0  # CPU time of the view's thread (following, thinning, handing to the server), s
 
     def __enter__(self) -> LiveView:
         try:
@@ -119,10 +121,14 @@ class LiveView:
                 self.messages += 1
         except BaseException as exc:
             self._error = exc
+        finally:
+            self.cpu_s = time.thread_time()
 
     def stats(self) -> dict[str, Any]:
-        """For summary.json: where it served and what."""
-        out: dict[str, Any] = {"url": self.url, "channels": self.channels, "messages": self.messages}
+        """For summary.json: where it served, what, and the CPU time of the view's own thread (s; the server's
+        threads, a few % of it, are not counted)."""
+        out: dict[str, Any] = {"url": self.url, "channels": self.channels, "messages": self.messages,
+                               "cpu_s": round(self.cpu_s, 3)}
         if self._error is not None:  # (the run goes on without its view; the log is complete)
             out["error"] = repr(self._error)
         return out

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from foxglove_layout import layout_problems, log_channels
 
 import federates
 
@@ -40,8 +41,9 @@ def test_a_run_from_code_gives_frames_a_layout_and_the_time_note(tmp_path: Path)
     assert f["t_ns"].tolist() == [k * 10_000_000 for k in range(101)]  # one row per step, t = 0 once
     assert log.metadata["time"]["log_time"].startswith("simulated time, integer ns since t = 0")
     layout = json.loads((tmp_path / "run" / "foxglove_layout.json").read_text())
-    plot = layout["content"]["items"][0]["content"]["items"][0]["content"]
-    assert plot["panelType"] == "Plot" and '"area2/f_hz".value' in [s["value"] for s in plot["config"]["paths"]]
+    plot = layout["configById"]["Plot!frequency"]
+    assert '"area2/f_hz".value' in [s["value"] for s in plot["paths"]]
+    assert layout_problems(layout, log_channels(tmp_path / "run" / "run.mcap")) == []
     assert result.summary["foxglove_layout"] == str(tmp_path / "run" / "foxglove_layout.json")
 
 

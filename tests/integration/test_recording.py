@@ -311,3 +311,13 @@ def test_a_shipped_scenario_declares_no_empty_channel(tmp_path: Path, cosim_cmd:
                               capture_output=True, text=True, timeout=WAIT_S)  # fmt: skip
     assert exported.returncode == 0, exported.stderr
     assert len(list((tmp_path / "csv").glob("*.csv"))) == len(topics)
+    figure = tmp_path / "f.png"
+    plotted = subprocess.run([*cosim_cmd, "plot", str(log), "-o", str(figure)],
+                             capture_output=True, text=True, timeout=WAIT_S)  # fmt: skip
+    assert plotted.returncode == 0, plotted.stderr
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    import federates
+
+    frames = federates.open_log(log)
+    assert set(frames.topics) == set(topics)  # the declared channels; the empty ones have no frame
+    assert len(frames.frame("area1/f_hz")) == 51  # t = 0 .. 0.5 s every 10 ms, one row per step

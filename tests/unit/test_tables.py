@@ -7,9 +7,11 @@ import json
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from foxglove_layout import layout_problems, parse_path
 
 import federates
 from federates.engine.messages import GfmMeasurement, Scalar, TripEvent, TripEvents
@@ -198,11 +200,10 @@ def test_follow_without_thinning_yields_every_message_in_file_order(tmp_path: Pa
     assert times == [k * MS for k in range(30)] + [MS, 2 * MS, 3 * MS, 9 * MS, 7 * MS]
 
 
-def test_a_layout_plots_frequencies_powers_and_set_points_and_tabs_the_events() -> None:
+def _layout_schemas() -> dict[str, tuple[str, dict]]:
     from federates.engine.messages import CollapseEvent, GridEvents, Setpoint
-    from federates.study.layouts import layout_for
 
-    schemas = {
+    return {
         "grid/gfm/gfm1": ("GfmMeasurement", schema_for(GfmMeasurement)),
         "grid/events/trip": ("TripEvents", schema_for(TripEvents)),
         "grid/events/collapse": ("CollapseEvent", schema_for(CollapseEvent)),
@@ -211,32 +212,87 @@ def test_a_layout_plots_frequencies_powers_and_set_points_and_tabs_the_events() 
         "area1/f_hz": ("Scalar", _scalar("area frequency, Hz")),
         "grid/@time": ("TimeRecord", {"type": "object", "properties": {"t_ns": {}}}),
     }
+
+
+def test_a_layout_plots_frequencies_powers_and_set_points_and_tabs_the_events() -> None:
+    from federates.study.layouts import layout_for
+
+    schemas = _layout_schemas()
     counts = dict.fromkeys(schemas, 10) | {"grid/events/collapse": 0}
     layout = layout_for(schemas, counts)
     text = json.dumps(layout)
-    plots = {p["title"]: [s["value"] for s in p["config"]["paths"]]
-             for p in _panels(layout) if p.get("panelType") == "Plot"}
+    config = layout["configById"]
+    plots = {c["foxglovePanelTitle"]: [s["value"] for s in c["paths"]]
+             for k, c in config.items() if k.startswith("Plot!")}
     assert plots == {
         "Frequency, Hz": ['"area1/f_hz".value', '"grid/gfm/gfm1".f_hz'],
         "Active power, pu of rating": ['"grid/gfm/gfm1".p_pu'],
         "Set-points, pu": ['"dac-gfm1/pset".p_pu'],
     }
-    raw = [p["config"]["topicPath"] for p in _panels(layout) if p.get("panelType") == "RawMessages"]
+    tabs = config["Tab!events"]["tabs"]
+    raw = [config[t["layout"]]["topicPath"] for t in tabs]
     assert raw == ['"grid/events/scheduled"', '"grid/events/trip"']  # the empty collapse channel is left out
     assert "@time" not in text
+    assert layout["layout"] == {
+        "first": {"first": "Plot!frequency", "second": {"first": "Plot!power", "second": "Plot!setpoints",
+                                                          "direction": "row", "splitPercentage": 50.0},
+                  "direction": "row", "splitPercentage": 33.333},
+        "second": "Tab!events", "direction": "column", "splitPercentage": 75,
+    }
+    assert layout_for(schemas, counts) == layout  # fixed panel ids: the same channels give the same file
 
 
-def _panels(node: object) -> list[dict]:
-    out = []
-    if isinstance(node, dict):
-        if node.get("type") == "panel":
-            out.append(node)
-        for v in node.values():
-            out += _panels(v)
-    elif isinstance(node, list):
-        for v in node:
-            out += _panels(v)
-    return out
+def test_a_written_layout_has_the_app_format_and_names_recorded_fields_only() -> None:
+    from federates.study.layouts import layout_for
+
+    schemas = _layout_schemas()
+    counts = dict.fromkeys(schemas, 10) | {"grid/events/collapse": 0}
+    channels = {t: (s, counts[t]) for t, (_, s) in schemas.items()}
+    assert layout_problems(layout_for(schemas, counts), channels) == []
+    assert layout_problems(layout_for({}, {}), {}) == []  # nothing to plot: one empty raw-message panel
+
+
+def test_the_layout_check_finds_each_kind_of_problem() -> None:
+    from federates.study.layouts import layout_for
+
+    schemas = _layout_schemas()
+    counts = dict.fromkeys(schemas, 10)
+    channels = {t: (s, counts[t]) for t, (_, s) in schemas.items()}
+    good = layout_for(schemas, counts)
+
+    def broken(change: Callable[[dict], object]) -> list[str]:
+        layout = json.loads(json.dumps(good))
+        change(layout)
+        return layout_problems(layout, channels)
+
+    def path(layout: dict, value: str) -> None:
+        layout["configById"]["Plot!frequency"]["paths"][0]["value"] = value
+
+    assert broken(lambda d: d.pop("playbackConfig")) == ["top level: 'playbackConfig' missing or not a <class 'dict'>"]
+    assert broken(lambda d: d["configById"].pop("Plot!power")) == [
+        "layout.first.second.first: panel 'Plot!power' has no entry in configById"]
+    assert broken(lambda d: d["configById"].update({"Plot!extra": {"paths": []}})) == [
+        "panel 'Plot!extra' is in configById but not in the layout", "Plot!extra: no paths"]
+    assert broken(lambda d: d["layout"].update(direction="diagonal")) == [
+        "layout: split direction 'diagonal' is not row or column"]
+    assert broken(lambda d: path(d, '"area9/f_hz".value')) == [
+        "Plot!frequency: \"area9/f_hz\".value: topic 'area9/f_hz' is not in the log"]
+    assert broken(lambda d: path(d, '"area1/f_hz".f_hz')) == [
+        "Plot!frequency: \"area1/f_hz\".f_hz: no field 'f_hz' (fields: value)"]
+    assert broken(lambda d: path(d, '"area1/f_hz"')) == ['Plot!frequency: "area1/f_hz": names no field']
+    assert broken(lambda d: path(d, '"area1/f_hz".value!')) == [
+        "Plot!frequency: '\"area1/f_hz\".value!': cannot parse '!' (expected .field or .field[index])"]
+    assert layout_problems(good, channels | {"area1/f_hz": (channels["area1/f_hz"][0], 0)}) == [
+        "Plot!frequency: \"area1/f_hz\".value: topic 'area1/f_hz' has no messages"]
+
+
+def test_message_paths_parse_as_foxglove_reads_them() -> None:
+    assert parse_path('"grid/gfm/gfm1".f_hz') == ("grid/gfm/gfm1", ["f_hz"])
+    assert parse_path('"dac-gfm1/pset".p_pu') == ("dac-gfm1/pset", ["p_pu"])
+    assert parse_path("/grid/f_hz.f_hz[0]") == ("/grid/f_hz", ["f_hz", 0])
+    assert parse_path('"a/b".events[2]."at_s"') == ("a/b", ["events", 2, "at_s"])
+    with pytest.raises(ValueError, match="no topic"):
+        parse_path(".f_hz")
 
 
 def test_live_without_a_port_means_the_default_one() -> None:
@@ -249,14 +305,16 @@ def test_live_without_a_port_means_the_default_one() -> None:
 
 
 @pytest.mark.parametrize("name", ["black_start", "cyber_attack", "transients"])
-def test_the_shipped_layouts_name_only_federates_of_their_scenario(name: str) -> None:
+def test_the_shipped_layouts_have_the_app_format_and_name_only_federates_of_their_scenario(name: str) -> None:
     """scenarios/foxglove/<name>.json is the layout a run of scenarios/<name>.yaml writes (regenerate: run it and
-    copy foxglove_layout.json); every path it plots is on a federate of that scenario."""
-    import re
-
+    copy foxglove_layout.json; tests/integration/test_event_channels.py checks it against such a run)."""
     root = Path(__file__).resolve().parents[2]
     layout = json.loads((root / "scenarios" / "foxglove" / f"{name}.json").read_text())
+    assert set(layout) == {"configById", "layout", "globalVariables", "userNodes", "linkedGlobalVariables",
+                           "playbackConfig"}
     federates_of = set(federates.load_scenario(root / "scenarios" / f"{name}.yaml")["federates"])
-    topics = set(re.findall(r'"([^"\\]+/[^"\\]+)"', json.dumps(layout).replace('\\"', '"')))
+    paths = [s["value"] for k, c in layout["configById"].items() if k.startswith("Plot!") for s in c["paths"]]
+    paths += [c["topicPath"] for k, c in layout["configById"].items() if k.startswith("RawMessages!")]
+    topics = {parse_path(p)[0] for p in paths}
     assert topics and {t.partition("/")[0] for t in topics} <= federates_of, topics
-    assert '"grid/events/scheduled"' in [p["config"].get("topicPath") for p in _panels(layout)]
+    assert "grid/events/scheduled" in topics
