@@ -76,9 +76,9 @@ def _children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run_once(doc: dict[str, Any], mode: str, out: Path, port: int) -> tuple[float, int, float, float]:
-    """Execution wall (s), messages to the client, CPU of the run's processes (s), CPU of the view's thread and
-    the client (s)."""
+def run_once(doc: dict[str, Any], mode: str, out: Path, port: int) -> tuple[float, int, float, float, float]:
+    """Execution wall (s), messages to the client, CPU of the run's processes (s), CPU of the view's thread (s),
+    CPU of the client (s)."""
     from federates.scenario import parse_scenario
     from federates.study.session import run_prepared
 
@@ -95,13 +95,12 @@ def run_once(doc: dict[str, Any], mode: str, out: Path, port: int) -> tuple[floa
                                 live=port if mode == "live" else None, announce=announce)
     if not res.ok:
         raise SystemExit(f"{mode} run failed: {res.reason}")
-    received, view_cpu = 0, 0.0
+    received, thread_cpu, client_cpu = 0, 0.0, 0.0
     if client is not None:
         stdout, _ = client.communicate(timeout=60)
-        n, client_cpu = stdout.split()
-        received, view_cpu = int(n), float(client_cpu) + summary["live"]["cpu_s"]
-    run_cpu = _children_cpu_s() - cpu0 - (view_cpu - summary["live"]["cpu_s"] if client is not None else 0.0)
-    return res.exec_wall_s, received, run_cpu, view_cpu
+        n, cpu = stdout.split()
+        received, thread_cpu, client_cpu = int(n), summary["live"]["cpu_s"], float(cpu)
+    return res.exec_wall_s, received, _children_cpu_s() - cpu0 - client_cpu, thread_cpu, client_cpu
 
 
 def main() -> None:
@@ -119,20 +118,26 @@ def main() -> None:
     walls: dict[str, list[float]] = {"none": [], "record": [], "live": []}
     cpus: dict[str, list[float]] = {"none": [], "record": [], "live": []}
     view_cpus: list[float] = []
+    thread_cpus: list[float] = []
+    client_cpus: list[float] = []
     received: list[int] = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeats):
             modes = list(walls)
             rng.shuffle(modes)
             for mode in modes:
-                wall, got, cpu, view_cpu = run_once(doc, mode, Path(tmp) / f"{mode}{k}", args.port)
+                wall, got, cpu, thread_cpu, client_cpu = run_once(doc, mode, Path(tmp) / f"{mode}{k}", args.port)
+                view_cpu = thread_cpu + client_cpu
                 walls[mode].append(wall)
                 cpus[mode].append(cpu)
                 if mode == "live":
                     received.append(got)
                     view_cpus.append(view_cpu)
+                    thread_cpus.append(thread_cpu)
+                    client_cpus.append(client_cpu)
                 print(f"repeat {k + 1} {mode}: {wall:.3f} s, run CPU {cpu:.2f} s"
-                      + (f", view + client CPU {view_cpu:.2f} s ({got} messages to the client)" if got else ""),
+                      + (f", view thread CPU {thread_cpu:.2f} s, client CPU {client_cpu:.2f} s ({got} messages to "
+                         "the client)" if got else ""),
                       flush=True)
     med = {m: statistics.median(v) for m, v in walls.items()}
     rec_pct = 100 * (med["record"] / med["none"] - 1)
@@ -164,7 +169,8 @@ def main() -> None:
         "|---|---|",
         f"| recorder: run's processes with it − without | {rec_cpu:+.2f} |",
         f"| live view: run's processes with it − recorder alone | {live_run_cpu:+.2f} |",
-        f"| live view: its thread + the client process | {statistics.median(view_cpus):.2f} |",
+        f"| live view: its thread (`live.cpu_s`) | {statistics.median(thread_cpus):.2f} |",
+        f"| live view: the client process | {statistics.median(client_cpus):.2f} |",
         f"| live view, total | {live_cpu:+.2f} |",
         "",
         f"Run's processes' CPU, median: no recorder {statistics.median(cpus['none']):.2f} s, recorder "
