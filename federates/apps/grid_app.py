@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -234,6 +234,10 @@ class GridApp(App):
     """Three-phase phasor grid (grid.sim.GridSim): sources, network, events; publishes local measurements."""
 
     Params = GridParams
+    example_params: ClassVar[dict[str, Any]] = {
+        "gfm": {"gfm1": {"bus": "93", "rating_kva": 500}},
+        "diesel": {"dg1": {"bus": "76", "rating_kva": 1000, "p0_kw": 500}},
+        "gfl": {"gfl1": {"bus": "89", "rating_kva": 120}}, "monitor_buses": ["76"]}
 
     @classmethod
     def check(cls, name: str, params: Any, scenario: Any) -> list[str]:
@@ -267,7 +271,8 @@ class GridApp(App):
         try:
             # (absurd ratings overflow on the way to the error that names them: the error says it, not numpy)
             with np.errstate(all="ignore"):
-                sim = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
+                built = _BUILT[(p.model_dump_json(), spec.period)] = cls._build(p, spec.period)
+                sim = built[0]
         except (ValueError, KeyError, RuntimeError) as exc:
             first = str(exc).strip().splitlines()  # (one line: a pydantic error would print its whole report)
             problems.append(f"params: the grid cannot be built: {' '.join(first[:3])}")
@@ -275,7 +280,9 @@ class GridApp(App):
         return problems + _input_problems(p.inputs, sim.network)
 
     @staticmethod
-    def _build(p: GridParams, dt_ns: int) -> Any:
+    def _build(p: GridParams, dt_ns: int) -> tuple[Any, dict[int, tuple[Any, GridEvent]]]:
+        """The simulator, and each scheduled event object given to it with its record (`GridEvents`), by the
+        object's id (`grid.sim.StepReport.events` reports those objects as it applies them)."""
         from grid.devices.diesel import DieselParams
         from grid.devices.gfl import GflParams
         from grid.devices.gfm import GfmParams
@@ -330,6 +337,7 @@ class GridApp(App):
         events: list[Any] = []
         if p.load_scale != 1.0:
             events.append(LoadStep(0, None, p.load_scale))
+        records: dict[int, tuple[Any, GridEvent]] = {}
         for ev in p.events:
             t = parse_duration(ev.at)
             if ev.switch is not None:
@@ -345,7 +353,9 @@ class GridApp(App):
             elif ev.pset is not None:
                 assert ev.pset_pu is not None
                 events.append(PsetStep(t, ev.pset, ev.pset_pu))
-        return GridSim(
+            # (holding the object keeps its id from being reused by an event that arrives as an input)
+            records[id(events[-1])] = (events[-1], _grid_event(ev))
+        sim = GridSim(
             network,
             sources,
             dt_ns=dt_ns,
@@ -355,11 +365,13 @@ class GridApp(App):
             max_pole_slip_deg=p.max_pole_slip_deg,
             load_dynamics=[LoadDynamics.model_validate(b) for b in p.load_blocks],
         )
+        return sim, records
 
     def setup(self, fed: Federate) -> None:
         p: GridParams = self.params
         built = _BUILT.pop((p.model_dump_json(), fed.grid.period), None)  # checked (and built) just before
-        self.sim = built if built is not None else self._build(p, fed.grid.period)
+        self.sim, records = built if built is not None else self._build(p, fed.grid.period)
+        self._records: dict[int, tuple[Any, GridEvent]] = records  # the scenario's events by id: (object, record)
         self.pub_gfm: dict[str, Publication[GfmMeasurement]] = {
             n: fed.publish(f"gfm/{n}", GfmMeasurement, description=f"local measurements of GFM {n}") for n in p.gfm
         }
@@ -379,8 +391,6 @@ class GridApp(App):
         self.pub_events: Publication[GridEvents] = fed.publish(
             "events/scheduled", GridEvents, description="the scenario's events (switching, load steps, "
             "re-dispatch, set-point steps), published in the step that applies them")
-        self._due = sorted(((parse_duration(ev.at), n, _grid_event(ev)) for n, ev in enumerate(p.events)),
-                           key=lambda item: item[:2])
         self.inputs: dict[str, Input[Setpoint]] = {}
         for n, g in p.gfm.items():
             key = f"dac-{n}/pset" if g.pset_key == "" else g.pset_key
@@ -426,11 +436,10 @@ class GridApp(App):
         psets = {n: inp.value.p_pu for n, inp in self.inputs.items() if inp.updated and inp.value is not None}
         rep = self.sim.advance(fed.time, GridInputs(pset_pu=psets, events=events) if psets or events else None)
         self.steps += 1
-        if self._due and self._due[0][0] <= fed.time:  # the simulator applied those due in (t - dt, t]
-            applied = []
-            while self._due and self._due[0][0] <= fed.time:
-                applied.append(self._due.pop(0)[2])
-            self.pub_events.publish(GridEvents(events=applied))
+        if rep.events:  # the scenario's events among those the simulator applied in this step, in its order
+            applied = [rec[1] for ev in rep.events if (rec := self._records.get(id(ev))) is not None and rec[0] is ev]
+            if applied:
+                self.pub_events.publish(GridEvents(events=applied))
         if rep.trips:
             self.pub_trip.publish(TripEvents(trips=[
                 TripEvent(device=tr.device, kind=self._kinds[tr.device], t_s=tr.t_s, reason=tr.reason)
