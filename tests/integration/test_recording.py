@@ -72,7 +72,7 @@ def test_every_published_message_is_recorded_exactly_once_and_valid(tmp_path: Pa
     counts = {c.topic: c.message_count for c in s.channels}
     for name in "abcde":
         assert counts[f"{name}/count"] == _published(tmp_path, name), name
-        assert counts[f"{name}/@msg"] == 0
+        assert f"{name}/@msg" not in counts  # sends no targeted message: planned, never declared
     assert _published(tmp_path, "a") == 1 + stop_ms + 1  # init + grants 0..60 ms (the count is not vacuous)
     assert _published(tmp_path, "d") == 1 + stop_ms // 3 + 1
     for name in "abcd":  # lockstep: one frame while initialising and one per grant
@@ -87,6 +87,7 @@ def test_every_published_message_is_recorded_exactly_once_and_valid(tmp_path: Pa
     assert validate(log) == []
     meta = _metadata(log)
     assert meta["end"]["status"] == "ok"
+    assert {f"{name}/@msg" for name in "abcde"} <= set(meta["empty_channels"])
     # readers stream it, sorting one window at a time; iter_messages checks the claim
     assert meta["order"] == {"messages": "log_time windows", "window_ns": str(100 * MS)}
     assert int(meta["end"]["messages"]) == sum(n for t, n in counts.items() if not t.endswith("/@time"))
