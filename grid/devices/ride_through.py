@@ -111,6 +111,15 @@ _UNDER = np.array([True, True, False, False, True, True, False, False])
 _IS_F = np.array([True, True, True, True, False, False, False, False])
 
 
+def _trip(name: str, t_s: float, band: int, sig: float, threshold: float, timer_s: float,
+          clearing_s: float) -> TripEvent:
+    """The trip of device `name` in band `band` (index into `BANDS`), its cause spelled out."""
+    unit = "Hz" if _IS_F[band] else "pu"
+    side = "<" if _UNDER[band] else ">"
+    return TripEvent(name, float(t_s), f"{BANDS[band]}: {sig:.4g} {unit} {side} {threshold:.4g} {unit} for "
+                                       f"{timer_s:.3f} s (clearing time {clearing_s:g} s)")
+
+
 class RideThrough:
     """Trip timers of a set of DERs, vectorised over devices and bands."""
 
@@ -192,12 +201,7 @@ class RideThrough:
                 for b in range(len(BANDS)):
                     if new[b] >= due[b]:
                         sig = f if _IS_F[b] else v_lo if _UNDER[b] else v_hi
-                        unit = "Hz" if _IS_F[b] else "pu"
-                        side = "<" if _UNDER[b] else ">"
-                        trips.append(TripEvent(
-                            self.names[k], float(t_s),
-                            f"{BANDS[b]}: {sig:.4g} {unit} {side} {thr[b]:.4g} {unit} for "
-                            f"{new[b]:.3f} s (clearing time {self.clearing[k, b]:g} s)"))
+                        trips.append(_trip(self.names[k], t_s, b, sig, thr[b], new[b], self.clearing[k, b]))
                         on[k] = False
                         clean_s[k] = 0.0
                         self.online[k] = False
@@ -241,12 +245,8 @@ class RideThrough:
         if due.any():
             for k in np.flatnonzero(due.any(axis=1)):
                 b = int(np.flatnonzero(due[k])[0])
-                unit = "Hz" if _IS_F[b] else "pu"
-                side = "<" if _UNDER[b] else ">"
-                events.append(TripEvent(
-                    self.names[k], float(t_s),
-                    f"{BANDS[b]}: {sig[k, b]:.4g} {unit} {side} {self.threshold[k, b]:.4g} {unit} for "
-                    f"{self.timers[k, b]:.3f} s (clearing time {self.clearing[k, b]:g} s)"))
+                events.append(_trip(self.names[k], t_s, b, sig[k, b], self.threshold[k, b], self.timers[k, b],
+                                    self.clearing[k, b]))
                 self.online[k] = False
                 self.clean_s[k] = 0.0
         # reconnection after a clean period (every signal inside every threshold)

@@ -90,22 +90,25 @@ class SlowRecorderLinks(MemoryHub):
         self._link.join(timeout=5)
 
 
+def counting_federate(hub: MemoryHub, name: str, timeout: float, errors: list[str]) -> None:
+    """Federate ``name`` on ``hub``: publishes ``x`` = its time in ms at every 1 ms grant until the run ends; an
+    exception goes into ``errors``."""
+    try:
+        with Federate(name, run_id=RUN, transport=hub.transport(), timeout=timeout) as fed:
+            pub = fed.publish("x", Scalar)
+            fed.enter_initializing_mode()
+            grant = fed.enter_executing_mode()
+            while not grant.done:
+                pub.publish(Scalar(value=grant.time / MS))
+                grant = fed.request_time(grant.time + MS)
+    except BaseException as exc:
+        errors.append(f"{name}: {exc}")
+
+
 def run(hub: SlowRecorderLinks, names: list[str], timeout: float) -> tuple[list[tuple[str, int]], list[str], Any]:
     """Federates ``names`` (each publishes every 1 ms step) and a recorder ``rec``, on ``hub``."""
     recorded: list[tuple[str, int]] = []
     errors: list[str] = []
-
-    def federate(name: str) -> None:
-        try:
-            with Federate(name, run_id=RUN, transport=hub.transport(), timeout=timeout) as fed:
-                pub = fed.publish("x", Scalar)
-                fed.enter_initializing_mode()
-                grant = fed.enter_executing_mode()
-                while not grant.done:
-                    pub.publish(Scalar(value=grant.time / MS))
-                    grant = fed.request_time(grant.time + MS)
-        except BaseException as exc:
-            errors.append(f"{name}: {exc}")
 
     def recorder() -> None:
         try:
@@ -116,7 +119,8 @@ def run(hub: SlowRecorderLinks, names: list[str], timeout: float) -> tuple[list[
             errors.append(f"rec: {exc}")
 
     coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=[*names, "rec"], stop_time=STOP)
-    outcome = coordinate_threads(coord, [functools.partial(federate, n) for n in names] + [recorder])
+    outcome = coordinate_threads(
+        coord, [functools.partial(counting_federate, hub, n, timeout, errors) for n in names] + [recorder])
     hub.shutdown()
     return recorded, errors, outcome
 
@@ -194,18 +198,6 @@ def test_the_log_and_the_summary_name_the_batches_it_lacks(monkeypatch: pytest.M
     hub = OneBatchLost(RECORDER)
     errors: list[str] = []
 
-    def federate(name: str) -> None:
-        try:
-            with Federate(name, run_id=RUN, transport=hub.transport(), timeout=5) as fed:
-                pub = fed.publish("x", Scalar)
-                fed.enter_initializing_mode()
-                grant = fed.enter_executing_mode()
-                while not grant.done:
-                    pub.publish(Scalar(value=grant.time / MS))
-                    grant = fed.request_time(grant.time + MS)
-        except BaseException as exc:
-            errors.append(f"{name}: {exc}")
-
     def recorder() -> None:
         try:
             with Federate(RECORDER, run_id=RUN, transport=hub.transport(), timeout=5, role="recorder") as fed:
@@ -214,7 +206,8 @@ def test_the_log_and_the_summary_name_the_batches_it_lacks(monkeypatch: pytest.M
             errors.append(f"{RECORDER}: {exc}")
 
     coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", "b", RECORDER], stop_time=STOP)
-    outcome = coordinate_threads(coord, [functools.partial(federate, n) for n in ("a", "b")] + [recorder])
+    outcome = coordinate_threads(
+        coord, [functools.partial(counting_federate, hub, n, 5, errors) for n in ("a", "b")] + [recorder])
     hub.shutdown()
     assert not outcome.ok and hub.lost == [frame_key(RUN, "b", RECORDER)], (outcome.reason, hub.lost, errors)
     log = tmp_path / "run.mcap"
@@ -252,22 +245,11 @@ def test_an_interrupt_as_the_recorder_creates_its_log_still_finalises_it(
     hub = MemoryHub()
     errors: list[str] = []
 
-    def federate() -> None:
-        try:
-            with Federate("a", run_id=RUN, transport=hub.transport(), timeout=5) as fed:
-                pub = fed.publish("x", Scalar)
-                fed.enter_initializing_mode()
-                grant = fed.enter_executing_mode()
-                while not grant.done:
-                    pub.publish(Scalar(value=grant.time / MS))
-                    grant = fed.request_time(grant.time + MS)
-        except BaseException as exc:
-            errors.append(f"a: {exc}")
-
     # (a run far longer than the recorder's 1 s drain: the interrupt, not the run's end, stops the recorder)
     coord = Coordinator(run_id=RUN, transport=hub.transport(), expected=["a", RECORDER], stop_time=3_600_000 * MS)
     outcomes: list[Any] = []
-    threads = [threading.Thread(target=federate), threading.Thread(target=lambda: outcomes.append(coord.run()))]
+    threads = [threading.Thread(target=counting_federate, args=(hub, "a", 5, errors)),
+               threading.Thread(target=lambda: outcomes.append(coord.run()))]
     for t in threads:
         t.start()
     recorder = Federate(RECORDER, run_id=RUN, transport=hub.transport(), timeout=5, role="recorder")
