@@ -87,8 +87,13 @@ def run_helics(n: int, steps: int, core: str) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "hfed.py"
         script.write_text(HELICS_FED)
+        from federates.apps.helics_bridge import broker_command  # (helics's own binary, venv activated or not)
+
+        cmd = broker_command()
+        if cmd is None:
+            raise FileNotFoundError('helics_broker: pip install "cosim[bench]"')
         broker = subprocess.Popen(
-            ["helics_broker", f"--core_type={core}", f"-f{n}", f"--port={port}", "--local_interface=127.0.0.1"],
+            [*cmd, f"--core_type={core}", f"-f{n}", f"--port={port}", "--local_interface=127.0.0.1"],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
