@@ -572,7 +572,8 @@ def kinds(
     kind: Annotated[str | None, typer.Argument(help="a kind to describe (default: list them all)")] = None,
 ) -> None:
     """List the federate kinds a scenario can use, or describe one: its parameters (type, default, unit) and
-    the inputs and outputs it declares (with the kind's example parameters).
+    the inputs and outputs it declares (with the kind's example parameters). Your own kind, e.g.
+    battery:Battery for class Battery in battery.py, is imported from the current folder or PYTHONPATH.
 
     Examples:
 
@@ -593,7 +594,10 @@ def _kinds(kind: str | None) -> None:
         typer.echo("\n(cosim kinds KIND shows a kind's parameters, inputs and outputs)")
         return
     from federates.launch.describe import describe_kind, format_kind
+    from federates.scenario.kinds import add_search_path
 
+    if ":" in kind:  # (the installed script's sys.path lacks the current folder, which `python -m` has)
+        add_search_path(Path.cwd())
     typer.echo(format_kind(describe_kind(kind)))
 
 

@@ -88,3 +88,22 @@ def test_a_kind_that_cannot_be_had_is_one_line_and_exit_2(tmp_path: Path, cosim_
         lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
         assert len(lines) == 1 and lines[0].startswith("error:") and says in lines[0], proc.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_installed_script_describes_a_kind_in_the_current_folder(tmp_path: Path) -> None:
+    """`cosim kinds battery:Battery` beside battery.py, with the installed console script (whose sys.path, unlike
+    ``python -m``'s, does not hold the current folder): the kind's parameters and I/O, exit 0."""
+    import shutil
+    import sys
+
+    script = Path(sys.executable).parent / "cosim"
+    if not script.is_file():
+        found = shutil.which("cosim")
+        if found is None:
+            pytest.skip("no installed cosim script beside this interpreter or on PATH")
+        script = Path(found)
+    (tmp_path / "battery.py").write_text(BATTERY)
+    proc = subprocess.run([str(script), "kinds", "battery:Battery"], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "droop_kw_per_hz" in proc.stdout and "p_kw" in proc.stdout, proc.stdout
