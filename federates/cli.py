@@ -153,9 +153,10 @@ def run(
 ) -> None:
     """Run a scenario: coordinator, recorder and every federate as separate processes over zenoh.
 
-    Writes run.mcap, summary.json, figure.png and a Foxglove layout into the
-    output folder and prints the outcome (frequency range, time outside the
-    band and below UF2, trips).
+    Writes run.mcap, summary.json, figure.png, a Foxglove layout and
+    logs/NAME.log (each federate's stdout and stderr) into the output folder
+    and prints the outcome (frequency range, time outside the band and below
+    UF2, trips).
 
     Exits 1 naming the federate if any fails, 2 for bad input (also an output
     folder another run holds), 130 on SIGINT/SIGTERM (stopped cleanly).

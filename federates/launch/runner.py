@@ -603,6 +603,29 @@ def _stopped(pid: int) -> bool:
     return stat.rpartition(")")[2].split()[:1] in (["T"], ["t"])
 
 
+LOGS_DIR = "logs"
+
+
+def _open_logs(out_dir: Path, names: list[str]) -> dict[str, Any]:
+    """``<out>/logs/<name>.log`` for each federate, opened for appending and line-buffered: the federate's
+    stdout goes there directly (its own buffering: Python flushes print output when its buffer fills or the
+    process ends, at once with ``flush=True``), and the launcher adds each stderr line as it reads it. The folder
+    is emptied first, so it holds this run's federates only. A folder that cannot be written gives no logs (the
+    run does not depend on them; stderr still reaches the failure report)."""
+    folder = out_dir / LOGS_DIR
+    shutil.rmtree(folder, ignore_errors=True)
+    logs: dict[str, Any] = {}
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for name in names:
+            logs[name] = open(folder / f"{name}.log", "a", buffering=1, encoding="utf-8")  # noqa: SIM115
+    except OSError:
+        for log in logs.values():
+            log.close()
+        return {}
+    return logs
+
+
 def _exit_text(code: int) -> str:
     if code < 0:
         with contextlib.suppress(ValueError):
@@ -664,6 +687,7 @@ def _launch(
         err = coord.stderr.read() if coord.stderr else ""
         raise CosimError(f"the coordinator did not start listening within 60 s: {err.strip()[-300:] or '?'}")
     procs: dict[str, subprocess.Popen[str]] = {}
+    logs = _open_logs(out_dir, participants(scenario))
     for k, name in enumerate(participants(scenario)):
         listen = ["--listen", f"unixsock-stream/{link_dir}/{k}.sock"] if link_dir and router is None else []
         procs[name] = subprocess.Popen(
@@ -683,7 +707,7 @@ def _launch(
                 *mode,
                 *extra,
             ],
-            stdout=subprocess.DEVNULL,
+            stdout=logs.get(name, subprocess.DEVNULL),
             stderr=subprocess.PIPE,
             text=True,
             env=env,
@@ -693,9 +717,12 @@ def _launch(
     cpu = ChildCpu({n for n, f in scenario.federates.items() if n in procs and f.kind == "exec"})  # (see childcpu)
 
     def drain(name: str, stream: Any) -> None:
+        log = logs.get(name)
         with contextlib.suppress(ValueError, OSError):
             for line in stream:
                 errs[name].append(line)
+                if log is not None:
+                    log.write(line)
 
     threads = [threading.Thread(target=drain, args=(n, p.stderr), daemon=True) for n, p in procs.items()]
     threads.append(threading.Thread(target=drain, args=("coordinator", coord.stderr), daemon=True))
@@ -795,6 +822,9 @@ def _launch(
         codes["router"] = _stop_router(router)
     for th in threads:
         th.join(timeout=1.0)
+    for log in logs.values():
+        with contextlib.suppress(OSError):
+            log.close()
     if link_dir:
         shutil.rmtree(link_dir, ignore_errors=True)
     for p in [coord, *procs.values(), *([router] if router is not None else [])]:
@@ -890,6 +920,9 @@ def describe_failure(res: LaunchResult) -> str:
     who = f"federate '{res.federate}'" if res.federate else "the run"
     detail = res.stderr.get(res.federate or "", "").strip().splitlines()
     tail = f"\n  last error output of {res.federate}: {detail[-1]}" if detail else ""
+    log = res.out_dir / LOGS_DIR / f"{res.federate}.log" if res.federate else None
+    if log is not None and log.is_file() and log.stat().st_size:
+        tail += f"\n  all of its output: {log}"
     return f"{who} failed: {res.reason}{tail}"
 
 

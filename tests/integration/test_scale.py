@@ -325,7 +325,8 @@ def test_a_federate_killed_in_a_federation_of_40_is_named_within_two_seconds(
     res, named = _crash(tmp_path, LARGE, "kill")
     assert named < 2.0, named
     report = describe_failure(res)  # (what cosim run prints: the culprit and its last words, not everyone's)
-    assert report.startswith("federate 'c7' failed") and len(report.splitlines()) <= 2, report
+    # (the culprit, its last error line and where its whole output is)
+    assert report.startswith("federate 'c7' failed") and len(report.splitlines()) <= 3, report
 
 
 @pytest.mark.slow

@@ -107,3 +107,62 @@ def test_the_installed_script_describes_a_kind_in_the_current_folder(tmp_path: P
                           cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "droop_kw_per_hz" in proc.stdout and "p_kw" in proc.stdout, proc.stdout
+
+
+TALKER = '''
+import sys
+
+from federates import App, Federate, Grant, NoParams
+
+
+class Talker(App):
+    """Says one line on stdout and one on stderr at t = 0 and at the end."""
+
+    Params = NoParams
+
+    def setup(self, fed: Federate) -> None:
+        pass
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        if grant.time == 0:
+            print("talker: stdout at t = 0")
+            print("talker: stderr at t = 0", file=sys.stderr)
+
+    def finish(self, fed: Federate, ok: bool) -> None:
+        print("talker: stdout at the end")
+'''
+
+
+@pytest.mark.integration
+def test_each_federate_has_a_log_of_its_stdout_and_stderr(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """``<out>/logs/<name>.log`` holds what a federate printed, stdout and stderr; the next run's folder holds
+    only its own federates' logs."""
+    (tmp_path / "talker.py").write_text(TALKER)
+    doc = {"name": "talk", "stop_time": "50ms", "federates": {
+        "area1": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area2"}},
+        "area2": {"kind": "toy.area", "period": "10ms", "params": {"neighbour": "area1"}},
+        "talker": {"kind": "talker:Talker", "period": "10ms"}}}
+    path = tmp_path / "talk.yaml"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    proc = subprocess.run([*cosim_cmd, "run", str(path), "--out", str(out), "-q"], capture_output=True, text=True,
+                          timeout=180, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    logs = out / "logs"
+    assert sorted(p.name for p in logs.iterdir()) == ["area1.log", "area2.log", "recorder.log", "talker.log"]
+    said = (logs / "talker.log").read_text()
+    for line in ("talker: stdout at t = 0", "talker: stderr at t = 0", "talker: stdout at the end"):
+        assert line in said, said
+    raiser = TALKER.replace('print("talker: stderr at t = 0", file=sys.stderr)',
+                            'print("talker: stderr at t = 0", file=sys.stderr)\n            raise ValueError("no")')
+    (tmp_path / "talker.py").write_text(raiser)
+    proc = subprocess.run([*cosim_cmd, "run", str(path), "--out", str(out), "-q"], capture_output=True, text=True,
+                          timeout=180, cwd=tmp_path)
+    assert proc.returncode == 1 and f"all of its output: {logs / 'talker.log'}" in proc.stderr, proc.stderr
+    assert "ValueError: no" in (logs / "talker.log").read_text()
+    del doc["federates"]["talker"]
+    path.write_text(json.dumps(doc))
+    proc = subprocess.run([*cosim_cmd, "run", str(path), "--out", str(out), "-q"], capture_output=True, text=True,
+                          timeout=180, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in logs.iterdir()) == ["area1.log", "area2.log", "recorder.log"]
