@@ -609,14 +609,16 @@ LOGS_DIR = "logs"
 def _open_logs(out_dir: Path, names: list[str]) -> dict[str, Any]:
     """``<out>/logs/<name>.log`` for each federate, opened for appending and line-buffered: the federate's
     stdout goes there directly (its own buffering: Python flushes print output when its buffer fills or the
-    process ends, at once with ``flush=True``), and the launcher adds each stderr line as it reads it. The folder
-    is emptied first, so it holds this run's federates only. A folder that cannot be written gives no logs (the
-    run does not depend on them; stderr still reaches the failure report)."""
+    process ends, at once with ``flush=True``), and the launcher adds each stderr line as it reads it. The
+    folder's ``*.log`` files are removed first, so it holds this run's federates' logs only. A folder that
+    cannot be written gives no logs (the run does not depend on them; stderr still reaches the failure
+    report)."""
     folder = out_dir / LOGS_DIR
-    shutil.rmtree(folder, ignore_errors=True)
     logs: dict[str, Any] = {}
     try:
         folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob("*.log"):  # (only the logs a launch writes: --out may be a folder of the user's)
+            old.unlink(missing_ok=True)
         for name in names:
             logs[name] = open(folder / f"{name}.log", "a", buffering=1, encoding="utf-8")  # noqa: SIM115
     except OSError:

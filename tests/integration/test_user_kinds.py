@@ -162,7 +162,8 @@ def test_each_federate_has_a_log_of_its_stdout_and_stderr(tmp_path: Path, cosim_
     assert "ValueError: no" in (logs / "talker.log").read_text()
     del doc["federates"]["talker"]
     path.write_text(json.dumps(doc))
+    (logs / "notes.txt").write_text("mine")  # (not a log of a launch: left alone)
     proc = subprocess.run([*cosim_cmd, "run", str(path), "--out", str(out), "-q"], capture_output=True, text=True,
                           timeout=180, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in logs.iterdir()) == ["area1.log", "area2.log", "recorder.log"]
+    assert sorted(p.name for p in logs.iterdir()) == ["area1.log", "area2.log", "notes.txt", "recorder.log"]
