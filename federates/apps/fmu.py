@@ -26,7 +26,6 @@ fmpy is imported only when an FMU is read (``pip install "cosim[fmu]"``).
 
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -39,7 +38,7 @@ from federates.engine.federate import Federate, Grant, Input, Publication
 from federates.engine.messages import Scalar
 from federates.engine.timing import SECOND
 from federates.errors import ScenarioError
-from federates.scenario.kinds import search_paths
+from federates.scenario.kinds import find_file
 
 __all__ = ["Fmu", "FmuParams", "describe", "find_fmu", "read_fmu"]
 
@@ -87,21 +86,8 @@ def _in(m: str | InputMap) -> InputMap:
 
 
 def find_fmu(path: str) -> Path:
-    """The FMU file ``path`` names: absolute, or relative to a scenario's folder (the folders scenarios were
-    read from, the latest first, then ``PYTHONPATH``, where `cosim run` passes them to its processes, then the
-    current folder). `ScenarioError` saying where it looked when there is none."""
-    p = Path(path)
-    if p.is_absolute():
-        if p.is_file():
-            return p
-        raise ScenarioError(f"FMU {path} does not exist")
-    folders = [*reversed(search_paths()), *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep)),
-               os.getcwd()]
-    for folder in dict.fromkeys(folders):
-        if (Path(folder) / p).is_file():
-            return Path(folder) / p
-    raise ScenarioError(f"FMU {path} not found beside the scenario (looked in {', '.join(dict.fromkeys(folders))}); "
-                        "give its path relative to the scenario file")
+    """The FMU file ``path`` names (`federates.scenario.kinds.find_file`)."""
+    return find_file(path, "FMU")
 
 
 def read_fmu(path: Path) -> Any:

@@ -36,6 +36,7 @@ __all__ = ["ROUTER_PORT", "compose_for", "compose_yaml", "extras", "fmu_mounts",
 
 #: the image's extras (pyproject.toml) each federate kind needs
 KIND_EXTRAS = {"fmu": "fmu", "helics": "helics"}
+FILE_PARAMS = {"fmu": "fmu", "player": "file"}  # kinds that read a file the scenario names: the parameter
 
 ROUTER_PORT = 7447
 _PROBE = f"import socket; socket.create_connection(('localhost', {ROUTER_PORT}), 1)"
@@ -54,13 +55,14 @@ def extras(scenario: Scenario) -> list[str]:
 
 
 def fmu_mounts(scenario: Scenario, scenario_dir: Path | None, folder: str) -> dict[str, list[str]]:
-    """Per ``kind: fmu`` federate whose FMU lies outside the scenario's folder, the read-only volume that puts
-    the file where the federate looks for it in the container (its path from ``/scenarios``, or its absolute
-    path). ``scenario_dir``: the scenario's folder on the host (None: paths as they are, relative ones kept
-    relative to ``folder``, the folder mounted at ``/scenarios``)."""
+    """Per ``kind: fmu`` federate whose FMU (or ``kind: player`` whose CSV file) lies outside the scenario's
+    folder, the read-only volume that puts the file where the federate looks for it in the container (its path
+    from ``/scenarios``, or its absolute path). ``scenario_dir``: the scenario's folder on the host (None: paths
+    as they are, relative ones kept relative to ``folder``, the folder mounted at ``/scenarios``)."""
     out: dict[str, list[str]] = {}
     for name, f in scenario.active().items():
-        fmu = f.params.get("fmu") if f.kind == "fmu" else None
+        param = FILE_PARAMS.get(f.kind)
+        fmu = f.params.get(param) if param else None
         if not isinstance(fmu, str):
             continue
         inside = posixpath.normpath(fmu if PurePosixPath(fmu).is_absolute() else f"/scenarios/{fmu}")
@@ -73,8 +75,8 @@ def fmu_mounts(scenario: Scenario, scenario_dir: Path | None, folder: str) -> di
         else:
             host = posixpath.normpath(f"{folder}/{fmu}")
         if inside == "/scenarios" or inside in ("/", "/runs") or inside.startswith("/runs/"):
-            raise ScenarioError(f"federates.{name}.params.fmu: {fmu!r} would be mounted at {inside} in the "
-                                "container; put the FMU beside the scenario (or in a folder below it)")
+            raise ScenarioError(f"federates.{name}.params.{param}: {fmu!r} would be mounted at {inside} in the "
+                                "container; put the file beside the scenario (or in a folder below it)")
         out[name] = [f"{host}:{inside}:ro"]
     return out
 

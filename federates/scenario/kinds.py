@@ -17,13 +17,16 @@ which module failed to import and why.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ENTRY_POINT_GROUP", "KindError", "add_search_path", "get_kind", "kind_names", "register_kind",
-           "search_paths"]
+from federates.errors import ScenarioError
+
+__all__ = ["ENTRY_POINT_GROUP", "KindError", "add_search_path", "find_file", "get_kind", "kind_names",
+           "register_kind", "search_paths"]
 
 ENTRY_POINT_GROUP = "cosim.kinds"
 
@@ -42,6 +45,7 @@ _KINDS: dict[str, str] = {
     "exec": "federates.apps.external:Exec",
     "fmu": "federates.apps.fmu:Fmu",
     "helics": "federates.apps.helics_bridge:HelicsBridge",
+    "player": "federates.apps.player:Player",
 }
 _SEARCH: list[str] = []
 
@@ -72,6 +76,25 @@ def add_search_path(folder: str | Path) -> None:
 def search_paths() -> list[str]:
     """The folders `add_search_path` added, in order (for the ``PYTHONPATH`` of a run's processes)."""
     return list(_SEARCH)
+
+
+def find_file(path: str, what: str) -> Path:
+    """The file ``path`` names (``what`` it is, for the message): absolute, or relative to a scenario's folder
+    (the folders scenarios were read from, the latest first, then ``PYTHONPATH``, where `cosim run` passes them
+    to its processes, then the current folder). `ScenarioError` saying where it looked when there is none."""
+    p = Path(path)
+    if p.is_absolute():
+        if p.is_file():
+            return p
+        raise ScenarioError(f"{what} {path} does not exist")
+    folders = [*reversed(search_paths()), *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep)),
+               os.getcwd()]
+    for folder in dict.fromkeys(folders):
+        if (Path(folder) / p).is_file():
+            return Path(folder) / p
+    looked = ", ".join(dict.fromkeys(folders))
+    raise ScenarioError(f"{what} {path} not found beside the scenario (looked in {looked}); give its path relative "
+                        "to the scenario file")
 
 
 def _entry_points() -> dict[str, str]:

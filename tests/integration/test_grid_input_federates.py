@@ -76,8 +76,8 @@ def grid_doc() -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _run(folder: Path, doc: dict[str, Any], cosim_cmd: list[str]) -> Path:
-    folder.mkdir(parents=True)
+def _run(folder: Path, doc: dict[str, Any], cosim_cmd: list[str], *, exist_ok: bool = False) -> Path:
+    folder.mkdir(parents=True, exist_ok=exist_ok)
     (folder / "stepper.py").write_text(STEPPER)
     path = folder / "s.yaml"
     path.write_text(yaml.safe_dump(doc))
@@ -94,17 +94,54 @@ def _grid(log: Path) -> list[tuple[str, int, Any]]:
             and "/@" not in m.topic and m.topic != "grid/events/scheduled"]
 
 
-def test_a_load_and_a_relay_federate_act_exactly_as_the_scripted_events(tmp_path: Path, cosim_cmd: list[str]) -> None:
+@pytest.fixture(scope="module")
+def scripted(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[str, int, Any]]:
+    """The grid's values with the block's step and Sw4's opening as scripted events at 5.001 s."""
+    import sys
+
+    doc = copy.deepcopy(grid_doc())
+    doc["federates"]["grid"]["params"]["events"] = [
+        *({"at": "5.001s", "load": name, "p_scale": 1.5} for name in BLOCK),
+        {"at": "5.001s", "switch": "Sw4", "closed": False}]
+    return _grid(_run(tmp_path_factory.mktemp("scripted") / "run", doc, [sys.executable, "-m", "federates.cli"]))
+
+
+PROFILE = """t_s,p,closed
+0,1.0,1
+2.5,1.0,1
+5,1.5,0
+"""
+
+
+def test_a_player_of_a_csv_profile_acts_exactly_as_the_scripted_events(
+    tmp_path: Path, cosim_cmd: list[str], scripted: list[tuple[str, int, Any]]
+) -> None:
+    """``kind: player``: the block's demand and Sw4's state from a CSV file beside the scenario (a row at 5 s,
+    played at 5 s, seen by the grid at 5.001 s; the row at 2.5 s repeats the values and changes nothing)."""
+    doc = grid_doc()
+    doc["federates"]["grid"]["params"]["inputs"] = {
+        "loads": [{"key": "profile/block", "loads": BLOCK}], "switches": [{"key": "profile/sw4", "switch": "Sw4"}]}
+    doc["federates"]["profile"] = {"kind": "player", "period": "10ms", "params": {"file": "profiles/mg2.csv",
+        "publish": {"block": {"type": "LoadScale", "columns": {"p_scale": "p"}},
+                    "sw4": {"type": "SwitchState", "columns": {"closed": "closed"}}}}}  # fmt: skip
+    (tmp_path / "fed" / "profiles").mkdir(parents=True)
+    (tmp_path / "fed" / "profiles" / "mg2.csv").write_text(PROFILE)
+    log = _run(tmp_path / "fed", doc, cosim_cmd, exist_ok=True)
+    assert _grid(log) == scripted
+    played = [(m.log_time_ns, m.data) for m in iter_messages(log, ["profile/block"])]
+    assert played == [(0, {"p_scale": 1.0, "q_scale": None}), (2_500_000_000, {"p_scale": 1.0, "q_scale": None}),
+                      (5_000_000_000, {"p_scale": 1.5, "q_scale": None})]
+
+
+def test_a_load_and_a_relay_federate_act_exactly_as_the_scripted_events(
+    tmp_path: Path, cosim_cmd: list[str], scripted: list[tuple[str, int, Any]]
+) -> None:
     fed = grid_doc()
     fed["federates"]["grid"]["params"]["inputs"] = {
         "loads": [{"key": "stepper/load", "loads": BLOCK}], "switches": [{"key": "stepper/sw", "switch": "Sw4"}]}
     fed["federates"]["stepper"] = {"kind": "stepper:Stepper", "period": "10ms", "params": {"at": "5s"}}
-    scripted = copy.deepcopy(grid_doc())
-    scripted["federates"]["grid"]["params"]["events"] = [
-        *({"at": "5.001s", "load": name, "p_scale": 1.5} for name in BLOCK),
-        {"at": "5.001s", "switch": "Sw4", "closed": False}]
     a = _grid(_run(tmp_path / "fed", fed, cosim_cmd))
-    b = _grid(_run(tmp_path / "scripted", scripted, cosim_cmd))
+    b = scripted
     assert len(a) == len(b) > 5000
     assert a == b  # exactly: the same events in the same step
     f = [(t, d["f_hz"]) for topic, t, d in a if topic == "grid/diesel/dg1"]

@@ -126,3 +126,24 @@ def test_a_helics_bridge_runs_in_the_host_network_joining_the_router_on_its_publ
     proc = subprocess.run([sys.executable, "-m", "federates.cli", *cmd, "--check"], capture_output=True, text=True,
                           timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_a_player_file_outside_the_folder_is_mounted_where_the_scenario_names_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``kind: player`` reads a file the scenario names, as ``kind: fmu`` does: one outside the scenario's folder
+    is mounted into the player's service, one inside is in the folder's mount."""
+    work = tmp_path / "work"
+    (work / "study").mkdir(parents=True)
+    (work / "profiles").mkdir()
+    (work / "profiles" / "load.csv").write_text("t_s,v\n0,1\n")
+    (work / "study" / "inside.csv").write_text("t_s,v\n0,1\n")
+    doc = yaml.safe_load((ROOT / "scenarios" / "two_area.yaml").read_text())
+    doc["federates"]["prof"] = {"kind": "player", "period": "10ms", "params": {"file": "../profiles/load.csv"}}
+    doc["federates"]["near"] = {"kind": "player", "period": "10ms", "params": {"file": "inside.csv"}}
+    (work / "study" / "p.yaml").write_text(yaml.safe_dump(doc))
+    monkeypatch.chdir(work)
+    out = _compose(Path("study/p.yaml"))
+    assert out["services"]["prof"]["volumes"] == ["./study:/scenarios:ro", "runs:/runs",
+                                                  "./profiles/load.csv:/profiles/load.csv:ro"]
+    assert out["services"]["near"]["volumes"] == ["./study:/scenarios:ro", "runs:/runs"]

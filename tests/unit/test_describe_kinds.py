@@ -13,7 +13,7 @@ from federates.launch.describe import describe_kind, format_kind
 from federates.scenario.kinds import get_kind, kind_names
 
 #: kinds whose inputs and outputs come from a file or another program: they say where instead (``io_note``)
-FROM_ELSEWHERE = {"exec", "fmu", "recorder", "replay.source"}
+FROM_ELSEWHERE = {"exec", "fmu", "player", "recorder", "replay.source"}
 #: what each kind declares with its example parameters: (an input key, an output key); None: it has no inputs
 DECLARED = {
     "attacker": ("secondary/pset/gfm2", "attacker/record/gfm2"),
