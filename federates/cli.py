@@ -475,6 +475,10 @@ def sweep(
         bool, typer.Option("--resume", help="keep the points of an earlier sweep that finished ok")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+    cluster: Annotated[
+        str | None, typer.Option(help="a dask scheduler, e.g. tcp://head:8786: the in-process points run on its "
+                                      "workers (each with cosim installed)")
+    ] = None,
 ) -> None:
     """Run a scenario over a grid of parameters for each policy; write sweep.csv and sweep.png.
 
@@ -489,13 +493,15 @@ def sweep(
 
       cosim sweep scenarios/black_start.yaml --param federates.grid.params.gfm.gfm2.rating_kva=55:85:2
       --param federates.dac-gfm2.params.alpha=0.1:2.0:0.1 -j 2
+
+      cosim sweep scenarios/inverter_size_sweep.yaml --cluster tcp://head:8786    (dask workers elsewhere)
     """
-    _guard(_sweep)(scenario, param or [], policy or [], jobs, mode, out, set_ or [], seed, resume, quiet)
+    _guard(_sweep)(scenario, param or [], policy or [], jobs, mode, out, set_ or [], seed, resume, quiet, cluster)
 
 
 def _sweep(
     scenario: Path, params: list[str], policies: list[str], jobs: int, mode: str, out: Path | None,
-    sets: list[str], seed: int | None, resume: bool, quiet: bool,
+    sets: list[str], seed: int | None, resume: bool, quiet: bool, cluster: str | None = None,
 ) -> None:
     from federates.errors import ScenarioError
     from federates.study.session import prepare
@@ -524,7 +530,7 @@ def _sweep(
                 typer.echo(f"sweep: {done}/{n} ({label})", err=True)
 
         res = run_sweep(scenario, specs, folder, sets, policies=policies, jobs=jobs, mode=run_mode, seed=seed,
-                        resume=resume, on_progress=None if quiet else progress)
+                        resume=resume, cluster=cluster, on_progress=None if quiet else progress)
     else:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -536,7 +542,7 @@ def _sweep(
                 bar.update(task, completed=done, description=f"{sc.name}: {label}")
 
             res = run_sweep(scenario, specs, folder, sets, policies=policies, jobs=jobs, mode=run_mode,
-                            seed=seed, resume=resume, on_progress=progress)
+                            seed=seed, resume=resume, cluster=cluster, on_progress=progress)
     counts: dict[str, int] = {}
     for r in res.rows:
         counts[f"{r['policy']}:{r['outcome']}"] = counts.get(f"{r['policy']}:{r['outcome']}", 0) + 1

@@ -19,7 +19,8 @@ Output, in ``out``:
 - ``points/``: each point's result (JSON), so that ``resume`` skips what is done.
 
 Rows are in the order of the grid (the first parameter slowest), then of the policies, whatever the number of
-parallel jobs; in-process results are deterministic, so a sweep repeated gives the same CSV.
+parallel jobs; in-process results are deterministic, so a sweep repeated gives the same CSV, also when its
+points ran on a dask cluster (``cluster``: `cluster_executor`).
 """
 
 from __future__ import annotations
@@ -42,10 +43,12 @@ from federates.scenario import apply_overrides, parse_scenario, read_document
 from federates.study.experiments import POLICIES, apply_policy, inprocess_problem, simulate_inprocess
 
 __all__ = [
+    "CLUSTER_WAIT_S",
     "NO_DAC_POLICY",
     "SWEEP_COLUMNS",
     "SweepResult",
     "SweepSpec",
+    "cluster_executor",
     "outcome_of",
     "parse_sweep",
     "run_sweep",
@@ -195,6 +198,7 @@ def run_sweep(
     seed: int | None = None,
     retries: int = 1,
     resume: bool = False,
+    cluster: str | None = None,
     on_progress: Callable[[int, int, str], None] | None = None,
 ) -> SweepResult:
     """Run every point of the grid of ``specs`` for each of ``policies``; write sweep.csv and its figure.
@@ -202,8 +206,9 @@ def run_sweep(
     ``jobs`` points run in parallel: worker processes in-process, launches side by side over the bus (each
     with its own run id, CPU pinning off). A failed bus run is retried ``retries`` times (runs are
     deterministic: a retry only repeats a failed start-up). ``on_progress(done, total, label)`` is called after
-    each point. Raises `ScenarioError` on bad input before anything runs, `SimulationError` after writing the
-    CSV and figure when points failed.
+    each point. ``cluster``: a dask scheduler's address (``tcp://host:8786``): the in-process points run on its
+    workers instead of local processes (`cluster_executor`; ``jobs`` does not apply). Raises `ScenarioError` on
+    bad input before anything runs, `SimulationError` after writing the CSV and figure when points failed.
     """
     if not specs:
         raise ScenarioError("give at least one --param dotted.path=start:stop:step")
@@ -223,6 +228,10 @@ def run_sweep(
     if mode == "inprocess" and problem:
         raise ScenarioError(f"--mode inprocess: {path} cannot run in-process: {problem}; use --mode bus")
     ran: Literal["inprocess", "bus"] = "inprocess" if mode != "bus" and problem is None else "bus"
+    if cluster is not None and ran == "bus":
+        why = problem or "--mode bus"
+        raise ScenarioError(f"--cluster runs points in-process only, and {path} cannot ({why}); run it without "
+                            "--cluster")
     points = list(itertools.product(*(s.values for s in specs)))
     docs: dict[tuple[float, ...], dict[str, Any]] = {}
     for values in points:  # every point validated before the first runs
@@ -265,7 +274,8 @@ def run_sweep(
             on_progress(finished, total, name_of(values, pol))
 
     if ran == "inprocess":
-        pool: Executor = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        pool: Executor = (cluster_executor(cluster) if cluster is not None else
+                          ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")))
         with pool:
             futures = {pool.submit(_inprocess_point, _with_policy(docs[v], p), "dac" if p == NO_DAC_POLICY else p):
                        (v, p) for v, p in todo}  # ("dac": the agents as configured, here none)
@@ -320,6 +330,58 @@ def run_sweep(
         raise SimulationError(f"{len(failed)} of {len(rows)} sweep points failed (listed in "
                               f"{out / 'sweep_failed.csv'}; the others are in {csv_path})")
     return SweepResult(csv_path, figure, ran, rows)
+
+
+#: how long a sweep waits for the dask scheduler to answer and to have a worker, s
+CLUSTER_WAIT_S = 30.0
+
+
+def cluster_executor(address: str) -> Executor:
+    """An executor of the dask scheduler at ``address`` (dask.distributed; ``pip install "cosim[cluster]"``):
+    `concurrent.futures` futures computed on its workers, each of which must have this version of cosim
+    installed (a point is `_inprocess_point` on the scenario document, which carries everything but the
+    feeder files, and the shipped feeders are in the package). Calls are not pure (no caching by arguments).
+    `ScenarioError` when nothing answers at ``address`` or it has no worker within `CLUSTER_WAIT_S`."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ScenarioError('--cluster needs dask.distributed: pip install "cosim[cluster]"') from None
+    if address.startswith("tcp://"):  # (a refused port fails at once; dask's client would retry it for the timeout)
+        import socket
+
+        host, _, port = address[len("tcp://"):].rpartition(":")
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=CLUSTER_WAIT_S):
+                pass
+        except (OSError, ValueError) as exc:
+            raise ScenarioError(f"--cluster {address}: no dask scheduler answers there ({exc}); start one with "
+                                f"`dask scheduler` and workers with `dask worker {address}`") from None
+    try:
+        client = Client(address, timeout=CLUSTER_WAIT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ScenarioError(f"--cluster {address}: no dask scheduler answers there ({exc}); start one with "
+                            f"`dask scheduler` and workers with `dask worker {address}`") from None
+    try:
+        client.wait_for_workers(1, timeout=CLUSTER_WAIT_S)
+    except (OSError, TimeoutError) as exc:
+        client.close()
+        raise ScenarioError(f"--cluster {address}: the scheduler has no worker after {CLUSTER_WAIT_S:g} s ({exc}); "
+                            f"start one with `dask worker {address}`") from None
+    return _ClusterExecutor(client)
+
+
+class _ClusterExecutor(Executor):
+    """A dask client's executor (calls not pure: no caching by arguments) that closes the client when shut."""
+
+    def __init__(self, client: Any) -> None:
+        self.client, self.inner = client, client.get_executor(pure=False)
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+        return self.inner.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self.inner.shutdown(wait=wait and not cancel_futures)
+        self.client.close()
 
 
 def _with_policy(doc: dict[str, Any], policy: str) -> dict[str, Any]:
