@@ -53,3 +53,20 @@ def test_the_readme_executable_example_runs_as_printed(tmp_path: Path, cosim_cmd
     assert len(seen["grants"]) == 201 and len(seen["seen"]) == 200
     echo = [m.data["value"] for m in iter_messages(out / "run.mcap", ["probe/echo"])]
     assert len(echo) == 202 and max(echo) > 2 * 59.99  # (gain 2 x the area frequency it saw)
+
+
+def test_the_readme_player_example_runs_as_printed(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """examples/player/profile_demo.yaml: the player part the README prints is in the file, and the run steps
+    the block's demand at 1 and 2 s and opens Sw4 at 3 s, each seen by the grid one step later."""
+    yaml_text = block("yaml", "# examples/player/profile_demo.yaml")
+    scenario = (ROOT / "examples" / "player" / "profile_demo.yaml").read_text(encoding="utf-8")
+    printed = [ln for ln in yaml_text.splitlines() if not ln.startswith("#")]
+    assert "\n".join(ln.split("  #")[0].rstrip() for ln in printed) in scenario
+    out = tmp_path / "out"
+    proc = subprocess.run([*cosim_cmd, "run", "examples/player/profile_demo.yaml", "--out", str(out), "-q"],
+                          capture_output=True, text=True, timeout=180, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    played = [(m.log_time_ns, m.data["p_scale"]) for m in iter_messages(out / "run.mcap", ["profile/block"])]
+    assert played == [(0, 1.0), (1_000_000_000, 1.2), (2_000_000_000, 1.4), (3_000_000_000, 1.4)]
+    p = {m.log_time_ns: m.data["p_pu"] for m in iter_messages(out / "run.mcap", ["grid/diesel/dg1"])}
+    assert p[1_001_000_000] - p[1_000_000_000] > 0.01 > abs(p[1_000_000_000] - p[999_000_000])  # at 1.001 s
