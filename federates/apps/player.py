@@ -2,7 +2,9 @@
 
 The file (a path relative to the scenario file's folder, `federates.scenario.kinds.find_file`)
 has a header row; its first column is the time, ``t_s`` (seconds) or ``t_ns`` (integer nanoseconds), strictly
-increasing and not negative; the other columns hold numbers. ``publish`` maps each publication to its message:
+increasing and not negative; the other columns hold numbers. A ``.player`` file is GridLAB-D's player format
+(``2000-01-01 00:00:00,1.0`` then absolute times or ``+15m,1.2``; t = 0 at its first time), one column
+``value``. ``publish`` maps each publication to its message:
 
 - ``load: p_scale`` publishes column ``p_scale`` as a `Scalar` ``value``;
 - ``block: {type: LoadScale, columns: {p_scale: p, q_scale: q}}`` fills the fields of a `LoadScale` (or
@@ -69,14 +71,59 @@ def _maps(params: PlayerParams, columns: list[str]) -> dict[str, PublishMap]:
     return {pub: PublishMap(columns={"value": m}) if isinstance(m, str) else m for pub, m in params.publish.items()}
 
 
+_GLD_UNITS = {"s": SECOND, "m": 60 * SECOND, "h": 3600 * SECOND, "d": 86400 * SECOND}
+
+
+def _gridlabd_rows(path: Path, rows: list[list[str]]) -> tuple[list[list[str]], list[int], list[str]]:
+    """A GridLAB-D player file's lines (``YYYY-MM-DD HH:MM:SS[ TZ],value`` or ``+N[s|m|h|d],value``, ``#``
+    comments) as a ``t_ns,value`` table, t = 0 at its first (absolute) time, the line of each of its rows, and
+    its problems."""
+    import datetime as dt
+
+    out: list[list[str]] = [["t_ns", "value"]]
+    lines: list[int] = []
+    problems: list[str] = []
+    t0: dt.datetime | None = None
+    t = 0
+    for k, row in enumerate(rows, start=1):
+        if not row or not row[0].strip() or row[0].lstrip().startswith("#"):
+            continue
+        stamp = row[0].strip()
+        if stamp.startswith("+"):
+            n, unit = stamp[1:-1], _GLD_UNITS.get(stamp[-1])
+            try:
+                if unit is None or t0 is None:
+                    raise ValueError
+                t += round(float(n) * unit)
+            except ValueError:
+                problems.append(f"{path}, line {k}: {stamp!r}: a relative time is +N with s, m, h or d, after an "
+                                "absolute one")
+                continue
+        else:
+            try:
+                when = dt.datetime.strptime(" ".join(stamp.split()[:2]), "%Y-%m-%d %H:%M:%S")
+            except ValueError:
+                problems.append(f"{path}, line {k}: {stamp!r} is not a time (YYYY-MM-DD HH:MM:SS, or +N[s|m|h|d])")
+                continue
+            t0 = t0 or when
+            t = round((when - t0).total_seconds() * SECOND)
+        out.append([str(t), *row[1:]])
+        lines.append(k)
+    return out, lines, problems
+
+
 def read_table(path: Path) -> tuple[int, list[str], list[int], list[list[float]], list[str]]:
-    """The file's time unit (ns per unit), value columns, row times (ns), rows of values, and its problems."""
+    """The file's time unit (ns per unit), value columns, row times (ns), rows of values, and its problems. A
+    ``.player`` file is read as GridLAB-D's player format (one column, ``value``; `_gridlabd_rows`)."""
     problems: list[str] = []
     try:
         with path.open(newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         return 1, [], [], [], [f"{path}: cannot be read as CSV ({exc})"]
+    lines = list(range(2, len(rows) + 1))  # (the file's line of each data row: "row N" in the problems)
+    if path.suffix == ".player":
+        rows, lines, problems = _gridlabd_rows(path, rows)
     if not rows or not rows[0]:
         return 1, [], [], [], [f"{path}: empty; the first row names the columns, e.g. t_s,p_scale"]
     header = [h.strip() for h in rows[0]]
@@ -86,7 +133,7 @@ def read_table(path: Path) -> tuple[int, list[str], list[int], list[list[float]]
     columns = header[1:]
     times: list[int] = []
     values: list[list[float]] = []
-    for k, row in enumerate(rows[1:], start=2):
+    for k, row in zip(lines, rows[1:], strict=True):
         if not any(cell.strip() for cell in row):
             continue  # (a blank line)
         if len(row) != len(header):

@@ -90,3 +90,21 @@ def test_a_step_plays_the_last_row_not_played(tmp_path: Path, grants: list[int],
     for g in grants:
         player._play_to(g)
     assert [m.value for m in out.sent] == played
+
+
+def test_a_gridlabd_player_file_is_read_with_its_times(tmp_path: Path) -> None:
+    """GridLAB-D's player format: absolute ``YYYY-MM-DD HH:MM:SS [TZ]`` and relative ``+N[s|m|h|d]`` times,
+    ``#`` comments; t = 0 at the first time; one column ``value``."""
+    (tmp_path / "load.player").write_text("# a load shape\n2000-01-01 00:00:00 PST,1.0\n+30s,1.1\n+0.5m,1.2\n"
+                                          "2000-01-01 00:02:00,1.3\n+1h,0.9\n")
+    unit, columns, times, values, problems = read_table(tmp_path / "load.player")
+    assert problems == [] and columns == ["value"] and unit == 1
+    assert times == [0, 30 * SECOND, 60 * SECOND, 120 * SECOND, 3720 * SECOND]
+    assert values == [[1.0], [1.1], [1.2], [1.3], [0.9]]
+    (tmp_path / "bad.player").write_text("+1s,1.0\n2000-01-01 00:00:00,1\n2000-13-01 00:00:00,2\n+2x,3\n"
+                                         "2000-01-01 00:00:00,4\n")
+    text = "\n".join(read_table(tmp_path / "bad.player")[4])
+    for said in ("line 1: '+1s': a relative time is +N with s, m, h or d, after an absolute one",
+                 "line 3: '2000-13-01 00:00:00' is not a time", "line 4: '+2x'",
+                 "row 5: time 0 does not come after the row before"):
+        assert said in text, (said, text)
