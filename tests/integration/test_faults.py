@@ -50,6 +50,20 @@ def write_doc(tmp_path: Path, doc: dict[str, Any]) -> Path:
     return path
 
 
+def kill_and_expect_named(proc: subprocess.Popen[str], out: Path, name: str) -> str:
+    """SIGKILL federate ``name`` of the ``cosim run`` in ``proc`` (its output folder ``out``): the run exits 1
+    naming it and the signal within `EXIT_BOUND_S`, and every child of the launch is gone. Its stderr."""
+    t0 = time.monotonic()
+    os.kill(pids_of(out)[name], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    took = time.monotonic() - t0
+    assert proc.returncode == 1, err
+    assert f"federate '{name}' failed" in err and "killed by SIGKILL" in err, err
+    assert took < EXIT_BOUND_S, (took, err)
+    wait_until(lambda: group_gone(proc.pid), 5, "every child of the launch exited")
+    return err
+
+
 def wait_until(cond: Callable[[], object], timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while not cond():
@@ -136,14 +150,7 @@ def test_a_federate_killed_while_joining_is_named_at_once(tmp_path: Path, cosim_
     out = tmp_path / "out"
     with cosim_run(cosim_cmd, str(write_doc(tmp_path, toy_doc())), "--out", str(out)) as proc:
         wait_until(lambda: "area2" in pids_of(out), 30, "area2's process started")
-        t0 = time.monotonic()
-        os.kill(pids_of(out)["area2"], signal.SIGKILL)  # (while it imports or joins: the run has not started)
-        _, err = proc.communicate(timeout=60)
-        took = time.monotonic() - t0
-        assert proc.returncode == 1, err
-        assert "federate 'area2' failed" in err and "killed by SIGKILL" in err, err
-        assert took < EXIT_BOUND_S, (took, err)
-        wait_until(lambda: group_gone(proc.pid), 5, "every child of the launch exited")
+        kill_and_expect_named(proc, out, "area2")  # (while it imports or joins: the run has not started)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] is False and "area2" in summary["failure"], summary
 

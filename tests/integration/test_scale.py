@@ -23,7 +23,15 @@ import pytest
 from federates.bus.zenoh_transport import ENV_LEASE
 from federates.launch.topology import ENV_TOPOLOGY, ROUTER_FROM
 from tests.conftest import launch_doc
-from tests.integration.test_faults import EXIT_BOUND_S, cosim_run, started, toy_doc, wait_until, write_doc
+from tests.integration.test_faults import (
+    EXIT_BOUND_S,
+    cosim_run,
+    kill_and_expect_named,
+    started,
+    toy_doc,
+    wait_until,
+    write_doc,
+)
 from tests.process_helpers import content, group_gone, pids_of
 
 pytestmark = pytest.mark.integration
@@ -89,14 +97,7 @@ def test_a_federate_killed_while_the_others_wait_for_a_slow_one_is_named_at_once
     out = tmp_path / "out"
     with cosim_run(cosim_cmd, str(path), "--out", str(out)) as proc:
         wait_until(lambda: {"area2", "slow"} <= set(pids_of(out)), 60, "area2's and slow's processes started")
-        t0 = time.monotonic()
-        os.kill(pids_of(out)["area2"], signal.SIGKILL)
-        _, err = proc.communicate(timeout=60)
-        took = time.monotonic() - t0
-        assert proc.returncode == 1, err
-        assert "federate 'area2' failed" in err and "killed by SIGKILL" in err, err
-        assert took < EXIT_BOUND_S, (took, err)
-        wait_until(lambda: group_gone(proc.pid), 5, "every child of the launch exited")
+        kill_and_expect_named(proc, out, "area2")
 
 
 def _toy(stop: str) -> dict[str, Any]:
