@@ -724,7 +724,10 @@ def _launch(
             for line in stream:
                 errs[name].append(line)
                 if log is not None:
-                    log.write(line)
+                    try:
+                        log.write(line)
+                    except (OSError, ValueError):  # (a full disk: the log stops, the draining must not)
+                        log = None
 
     threads = [threading.Thread(target=drain, args=(n, p.stderr), daemon=True) for n, p in procs.items()]
     threads.append(threading.Thread(target=drain, args=("coordinator", coord.stderr), daemon=True))
