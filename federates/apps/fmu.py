@@ -4,8 +4,9 @@ The scenario names the ``.fmu`` (a path relative to the scenario file's folder) 
 
 - ``publish``: publication name → FMU output variable (``f_hz: f_hz`` or ``f_hz: {variable: f, unit: Hz}``);
   each is published as a `Scalar` after every step;
-- ``subscribe``: FMU input variable → cosim key ``<federate>/<publication>`` (or ``{key: ..., unit: ...,
-  default: ...}``); the latest visible value is set before every ``doStep``;
+- ``subscribe``: FMU input variable → cosim key ``<federate>/<publication>`` (or ``{key: ..., field: ..., unit:
+  ..., default: ...}``, ``field`` one number field of any message, ``value`` by default); the latest visible
+  value is set before every ``doStep``;
 - ``parameters``: FMU parameter → start value, set once after instantiation.
 
 Units come from the modelDescription (a variable's ``unit`` or its declared type's). A ``unit`` written in the
@@ -35,7 +36,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from federates.apps.base import App
 from federates.engine.federate import Federate, Grant, Input, Publication
-from federates.engine.messages import Scalar
+from federates.engine.messages import AnyMessage, Scalar
 from federates.engine.timing import SECOND
 from federates.errors import ScenarioError
 from federates.scenario.kinds import find_file
@@ -58,7 +59,9 @@ class OutputMap(BaseModel):
 class InputMap(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    key: str = Field(description="cosim key '<federate>/<publication>' (a Scalar) that feeds the variable")
+    key: str = Field(description="cosim key '<federate>/<publication>' that feeds the variable")
+    field: str = Field("value", description="the message's field that feeds it (value: a Scalar's; f_hz of a "
+                                            "GfmMeasurement, ...)")
     unit: str | None = Field(None, description="unit of the subscribed value; must equal the variable's")
     default: float | None = Field(None, description="value before the first arrives (default: the variable's "
                                                     "start value)")
@@ -258,11 +261,12 @@ class Fmu(App):
             var = self.vars[_out(m).variable]
             desc = f"{var.name} of {self.path.name}" + (f", {unit_of(var)}" if unit_of(var) else "")
             self.pubs.append((fed.publish(pub, Scalar, description=desc), var))
-        self.ins: list[tuple[Input[Scalar], Any]] = []
+        self.ins: list[tuple[Input[AnyMessage], Any, InputMap]] = []
         for name, sm in p.subscribe.items():
             inp, var = _in(sm), self.vars[name]
             default = inp.default if inp.default is not None else _start(var)
-            self.ins.append((fed.subscribe(inp.key, Scalar, default=Scalar(value=default)), var))
+            self.ins.append((fed.subscribe(inp.key, AnyMessage, default=AnyMessage(**{inp.field: default})), var,
+                             inp))
         self.initial = set(p.publish if p.initial is None else p.initial)
         self.slave: Any = None
         self.unzipped: str | None = None
@@ -329,8 +333,8 @@ class Fmu(App):
                 pub.publish(Scalar(value=self._call(f"reading {var.name}", self._get, var)))
 
     def _set_inputs(self) -> None:
-        for inp, var in self.ins:
-            self._call(f"setting {var.name}", self._set, var, inp.get().value)
+        for inp, var, m in self.ins:
+            self._call(f"setting {var.name}", self._set, var, inp.get().number_field(m.field, m.key))
 
     def step(self, fed: Federate, grant: Grant) -> None:
         self._set_inputs()

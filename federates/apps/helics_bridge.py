@@ -1,7 +1,8 @@
 """``kind: helics``: a cosim federate that is also a HELICS value federate, bridging values both ways.
 
-- ``to_helics``: HELICS publication key → cosim key ``<federate>/<publication>``: the latest value visible to
-  the bridge is published in HELICS (as a double, with its unit) at every step;
+- ``to_helics``: HELICS publication key → cosim key ``<federate>/<publication>`` (or ``{key, field, unit}``: one
+  number field of any message, ``value`` by default): the latest value visible to the bridge is published in
+  HELICS (as a double, with its unit) at every step;
 - ``from_helics``: cosim publication name → HELICS publication key: the bridge subscribes to it in HELICS and
   publishes the latest value as ``<bridge>/<name>`` (a `Scalar`) at every step. HELICS converts units between a
   publication and an input that declare compatible ones.
@@ -41,7 +42,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from federates.apps.base import App
 from federates.apps.helics_watch import PROBE_AFTER_S, PROBE_EVERY_S, CoreWatch
 from federates.engine.federate import Federate, Grant, Input, Publication
-from federates.engine.messages import Scalar
+from federates.engine.messages import AnyMessage, Scalar
 from federates.engine.timing import SECOND, parse_duration
 from federates.errors import ScenarioError, SimulationError
 
@@ -54,7 +55,9 @@ POLL_S = 0.001  # (how often an asynchronous HELICS call is checked while waitin
 class ToHelics(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    key: str = Field(description="cosim key '<federate>/<publication>' (a Scalar) sent to HELICS")
+    key: str = Field(description="cosim key '<federate>/<publication>' sent to HELICS")
+    field: str = Field("value", description="the message's field sent (value: a Scalar's; f_hz of a "
+                                            "GfmMeasurement, v_pu of a BusMeasurement, ...)")
     unit: str = Field("", description="unit of the HELICS publication")
 
 
@@ -110,7 +113,7 @@ class HelicsBridge(App):
     """A HELICS value federate: cosim topics to HELICS publications and HELICS publications to cosim topics."""
 
     Params = HelicsParams
-    example_params: ClassVar[dict[str, Any]] = {"to_helics": {"v_pu": "grid/bus/76"},
+    example_params: ClassVar[dict[str, Any]] = {"to_helics": {"v_pu": {"key": "grid/bus/76", "field": "v_pu"}},
                                                 "from_helics": {"p_kw": "feeder/p_kw"}}
 
     @classmethod
@@ -131,15 +134,15 @@ class HelicsBridge(App):
 
     def setup(self, fed: Federate) -> None:
         p: HelicsParams = self.params
-        self.ins: list[tuple[str, Input[Scalar], str]] = [
-            (hkey, fed.subscribe(_to(m).key, Scalar), _to(m).unit) for hkey, m in p.to_helics.items()]
+        self.ins: list[tuple[str, Input[AnyMessage], ToHelics]] = [
+            (hkey, fed.subscribe(_to(m).key, AnyMessage), _to(m)) for hkey, m in p.to_helics.items()]
         self.outs: list[tuple[Publication[Scalar], FromHelics]] = [
             (fed.publish(name, Scalar, description=f"HELICS {_from(m).key}" + (f", {_from(m).unit}"
                                                                                if _from(m).unit else "")), _from(m))
             for name, m in p.from_helics.items()]
         self.broker_proc: subprocess.Popen[bytes] | None = None
         self.hfed: Any = None
-        self.hpubs: list[tuple[Any, Input[Scalar]]] = []
+        self.hpubs: list[tuple[Any, Input[AnyMessage], ToHelics]] = []
         self.hins: list[tuple[Any, Publication[Scalar]]] = []
         self.t_helics = -1
         self.pending: str | None = None  # the asynchronous HELICS call not completed, if any
@@ -232,9 +235,9 @@ class HelicsBridge(App):
             self.hfed = h.helicsCreateValueFederate(p.helics_name or self.name, fi)
         except Exception as exc:  # helics.HelicsException: no broker within the timeout, a duplicate name, ...
             raise self._fail("could not be joined", exc) from exc
-        for hkey, inp, unit in self.ins:
-            pub = h.helicsFederateRegisterGlobalPublication(self.hfed, hkey, h.HELICS_DATA_TYPE_DOUBLE, unit)
-            self.hpubs.append((pub, inp))
+        for hkey, inp, to in self.ins:
+            pub = h.helicsFederateRegisterGlobalPublication(self.hfed, hkey, h.HELICS_DATA_TYPE_DOUBLE, to.unit)
+            self.hpubs.append((pub, inp, to))
         for out, m in self.outs:
             hin = h.helicsFederateRegisterSubscription(self.hfed, m.key, m.unit)
             h.helicsInputSetDefaultDouble(hin, m.default)
@@ -263,9 +266,9 @@ class HelicsBridge(App):
             self.t_helics = fed.time
         for hin, out in self.hins:
             out.publish(Scalar(value=h.helicsInputGetDouble(hin)))
-        for pub, inp in self.hpubs:
+        for pub, inp, to in self.hpubs:
             if inp.value is not None:
-                h.helicsPublicationPublishDouble(pub, inp.value.value)
+                h.helicsPublicationPublishDouble(pub, inp.value.number_field(to.field, to.key))
 
     def finish(self, fed: Federate, ok: bool) -> None:
         try:

@@ -13,6 +13,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = [
+    "AnyMessage",
     "AttackRecord",
     "BusMeasurement",
     "CollapseEvent",
@@ -33,6 +34,25 @@ __all__ = [
 
 class _Msg(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class AnyMessage(BaseModel):
+    """Any message, its fields as they arrived: for a subscriber that reads one field of whatever type the
+    publisher sends (a bridge or an FMU input taking ``f_hz`` of a `GfmMeasurement`); `number_field` reads it."""
+
+    model_config = ConfigDict(frozen=True, extra="allow")
+
+    def number_field(self, name: str, key: str) -> float:
+        """Field ``name`` as a float; `SimulationError` naming ``key`` and the fields it has when it has none."""
+        from federates.errors import SimulationError
+
+        fields = self.model_extra or {}
+        value = fields.get(name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            has = ", ".join(f"{k} ({type(v).__name__})" for k, v in fields.items()) or "none"
+            raise SimulationError(f"{key} has no number field {name!r} (its fields: {has}); name one with "
+                                  "field: in the mapping")
+        return float(value)
 
 
 class Scalar(_Msg):

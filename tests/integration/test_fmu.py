@@ -119,3 +119,42 @@ def test_integer_and_boolean_variables_cross_as_scalars(tmp_path: Path, cosim_cm
         mode = t // 10_000_000 - 1  # (the count the counter published at t - 10 ms, set as an Integer input)
         assert yv == 2.0 * mode, t  # (on = true: the Boolean parameter was set)
         assert bv == (1.0 if mode > 3 else 0.0), t
+
+
+RELAY = '''
+from federates import App, BusMeasurement, Federate, Grant, NoParams, Scalar
+
+
+class Relay(App):
+    """Republishes area2/delta_rad as a Scalar (``scalar``) and as a BusMeasurement's v_pu (``bus``)."""
+
+    Params = NoParams
+
+    def setup(self, fed: Federate) -> None:
+        self.d = fed.subscribe("area2/delta_rad", Scalar, default=Scalar(value=0.0))
+        self.scalar = fed.publish("scalar", Scalar)
+        self.bus = fed.publish("bus", BusMeasurement)
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        d = self.d.get().value
+        self.scalar.publish(Scalar(value=d))
+        self.bus.publish(BusMeasurement(f_hz=60.0, v_pu=d))
+'''
+
+
+@pytest.mark.integration
+def test_an_fmu_input_takes_one_field_of_a_structured_message(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """``subscribe: {delta_other: {key: relay/bus, field: v_pu}}`` feeds the FMU exactly as the same number sent
+    as a Scalar does: both runs record the same area1 values."""
+    models = tmp_path / "models"
+    build_fmu(models, "area", AREA_VARS, AREA_STEP, init_c=AREA_INIT, version=2)
+    (models / "relay.py").write_text(RELAY)
+    doc = yaml.safe_load((ROOT / "examples" / "fmu" / "two_area_fmu.yaml").read_text())
+    doc["federates"]["relay"] = {"kind": "relay:Relay", "period": "10ms"}
+    runs = {}
+    for name, sub in (("scalar", {"key": "relay/scalar"}), ("field", {"key": "relay/bus", "field": "v_pu"})):
+        doc["federates"]["area1"]["params"]["subscribe"] = {"delta_other": {**sub, "default": 0.0}}
+        (models / f"{name}.yaml").write_text(yaml.safe_dump(doc))
+        runs[name] = _run(cosim_cmd, models / f"{name}.yaml", tmp_path / name, models)
+    for key in ("area1/f_hz", "area1/delta_rad", "area1/p_tie_pu"):
+        assert len(runs["field"][key]) >= 300 and runs["field"][key] == runs["scalar"][key], key

@@ -149,3 +149,60 @@ def test_the_bridge_joins_an_external_broker(tmp_path: Path, cosim_cmd: list[str
         if broker.poll() is None:
             broker.kill()
             broker.wait(timeout=10)
+
+
+METER = '''
+from federates import App, BusMeasurement, Federate, Grant, NoParams
+
+
+class Meter(App):
+    """Publishes a BusMeasurement with v_pu = its time in ms."""
+
+    Params = NoParams
+
+    def setup(self, fed: Federate) -> None:
+        self.out = fed.publish("bus", BusMeasurement, description="a bus")
+
+    def step(self, fed: Federate, grant: Grant) -> None:
+        self.out.publish(BusMeasurement(f_hz=60.0, v_pu=grant.time / 1e6))
+'''
+
+
+@pytest.mark.integration
+def test_one_field_of_a_structured_message_crosses_to_helics(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """``to_helics: {cosim/count: {key: meter/bus, field: v_pu}}``: the HELICS side gets that field of a
+    BusMeasurement (a grid's measurements are such messages), at the same two periods' lag."""
+    import yaml
+
+    doc = yaml.safe_load(EXAMPLE.read_text())
+    port = _free_port()
+    doc["federates"]["meter"] = {"kind": "meter:Meter", "period": "10ms"}
+    bridge = doc["federates"]["bridge"]["params"]
+    bridge["broker_address"] = f"127.0.0.1:{port}"
+    bridge["to_helics"] = {"cosim/count": {"key": "meter/bus", "field": "v_pu"}}
+    (tmp_path / "meter.py").write_text(METER)
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
+    run = subprocess.Popen([*cosim_cmd, "run", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "out"), "-q"],
+                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
+                             "--stop", "1", "--out", str(tmp_path / "peer.json")], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    _, err = run.communicate(timeout=120)
+    peer_out, _ = peer.communicate(timeout=60)
+    assert run.returncode == 0 and peer.returncode == 0, (err, peer_out)
+    values = dict((t, v) for t, v in json.loads((tmp_path / "peer.json").read_text())["seen"])
+    for t in range(2 * H, 1_000_000_001, H):
+        assert values[t] == (t - 2 * H) / 1e6, t
+    # a field the message does not have: the bridge fails naming the key and the fields it has
+    bridge["to_helics"] = {"cosim/count": {"key": "meter/bus", "field": "p_pu"}}
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
+    run = subprocess.Popen([*cosim_cmd, "run", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "out2"), "-q"],
+                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
+                             "--stop", "1", "--out", str(tmp_path / "peer2.json")], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    _, err = run.communicate(timeout=120)
+    peer.kill()
+    peer.communicate(timeout=60)
+    assert run.returncode == 1
+    assert "meter/bus has no number field 'p_pu' (its fields: f_hz (float), v_pu (float))" in err, err
