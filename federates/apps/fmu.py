@@ -3,7 +3,8 @@
 The scenario names the ``.fmu`` (a path relative to the scenario file's folder) and maps its variables:
 
 - ``publish``: publication name → FMU output variable (``f_hz: f_hz`` or ``f_hz: {variable: f, unit: Hz}``);
-  each is published as a `Scalar` after every step;
+  each is published as a `Scalar` after every step (or with ``type`` a `Setpoint`, `LoadScale` or
+  `SwitchState`, so that an FMU can drive a GFM's set-point, a load block or a switch);
 - ``subscribe``: FMU input variable → cosim key ``<federate>/<publication>`` (or ``{key: ..., field: ..., unit:
   ..., default: ...}``, ``field`` one number field of any message, ``value`` by default); the latest visible
   value is set before every ``doStep``;
@@ -30,13 +31,13 @@ from __future__ import annotations
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from federates.apps.base import App
 from federates.engine.federate import Federate, Grant, Input, Publication
-from federates.engine.messages import AnyMessage, Scalar
+from federates.engine.messages import ONE_NUMBER, AnyMessage, one_number
 from federates.engine.timing import SECOND
 from federates.errors import ScenarioError
 from federates.scenario.kinds import find_file
@@ -53,6 +54,8 @@ class OutputMap(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     variable: str = Field(description="FMU output variable")
+    type: Literal["Scalar", "Setpoint", "LoadScale", "SwitchState"] = Field(
+        "Scalar", description="message published (Setpoint: a GFM's pset_key, LoadScale: a load block)")
     unit: str | None = Field(None, description="unit the publication carries; must equal the variable's")
 
 
@@ -256,11 +259,11 @@ class Fmu(App):
             raise ScenarioError(problems, source=f"federates.{self.name}")
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.v3 = self.md.fmiVersion.startswith("3")
-        self.pubs: list[tuple[Publication[Scalar], Any]] = []
+        self.pubs: list[tuple[Publication[Any], Any, str]] = []
         for pub, m in p.publish.items():
-            var = self.vars[_out(m).variable]
+            var, kind = self.vars[_out(m).variable], _out(m).type
             desc = f"{var.name} of {self.path.name}" + (f", {unit_of(var)}" if unit_of(var) else "")
-            self.pubs.append((fed.publish(pub, Scalar, description=desc), var))
+            self.pubs.append((fed.publish(pub, ONE_NUMBER[kind][0], description=desc), var, kind))
         self.ins: list[tuple[Input[AnyMessage], Any, InputMap]] = []
         for name, sm in p.subscribe.items():
             inp, var = _in(sm), self.vars[name]
@@ -328,9 +331,9 @@ class Fmu(App):
             self._call("enterInitializationMode", self.slave.enterInitializationMode)
         self._set_inputs()
         self._call("exitInitializationMode", self.slave.exitInitializationMode)
-        for pub, var in self.pubs:
+        for pub, var, kind in self.pubs:
             if pub.name in self.initial:
-                pub.publish(Scalar(value=self._call(f"reading {var.name}", self._get, var)))
+                pub.publish(one_number(kind, self._call(f"reading {var.name}", self._get, var), pub.key))
 
     def _set_inputs(self) -> None:
         for inp, var, m in self.ins:
@@ -342,8 +345,8 @@ class Fmu(App):
             # seconds from integer ns: both correctly rounded, so h is the same double every step
             self._call("doStep", self.slave.doStep, self.t_prev / SECOND, (fed.time - self.t_prev) / SECOND)
             self.t_prev = fed.time
-        for pub, var in self.pubs:
-            pub.publish(Scalar(value=self._call(f"reading {var.name}", self._get, var)))
+        for pub, var, kind in self.pubs:
+            pub.publish(one_number(kind, self._call(f"reading {var.name}", self._get, var), pub.key))
 
     def finish(self, fed: Federate, ok: bool) -> None:
         try:

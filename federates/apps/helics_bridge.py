@@ -4,8 +4,9 @@
   number field of any message, ``value`` by default): the latest value visible to the bridge is published in
   HELICS (as a double, with its unit) at every step;
 - ``from_helics``: cosim publication name → HELICS publication key: the bridge subscribes to it in HELICS and
-  publishes the latest value as ``<bridge>/<name>`` (a `Scalar`) at every step. HELICS converts units between a
-  publication and an input that declare compatible ones.
+  publishes the latest value as ``<bridge>/<name>`` (a `Scalar`, or with ``type`` a `Setpoint`, `LoadScale` or
+  `SwitchState`, so that HELICS can drive a GFM's set-point, a load block or a switch) at every step. HELICS
+  converts units between a publication and an input that declare compatible ones.
 
 Time: the bridge steps HELICS and cosim together. At its cosim grant at t it requests HELICS time t
 (uninterruptible, so it is granted exactly t), reads its HELICS inputs, publishes them in cosim at t, and
@@ -42,7 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from federates.apps.base import App
 from federates.apps.helics_watch import PROBE_AFTER_S, PROBE_EVERY_S, CoreWatch
 from federates.engine.federate import Federate, Grant, Input, Publication
-from federates.engine.messages import AnyMessage, Scalar
+from federates.engine.messages import ONE_NUMBER, AnyMessage, one_number
 from federates.engine.timing import SECOND, parse_duration
 from federates.errors import ScenarioError, SimulationError
 
@@ -65,6 +66,8 @@ class FromHelics(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     key: str = Field(description="HELICS publication key to subscribe to")
+    type: Literal["Scalar", "Setpoint", "LoadScale", "SwitchState"] = Field(
+        "Scalar", description="message published in cosim (Setpoint: a GFM's pset_key, LoadScale: a load block)")
     unit: str = Field("", description="unit the value is wanted in (HELICS converts compatible units)")
     default: float = Field(0.0, description="value until the HELICS publication has published")
 
@@ -136,14 +139,14 @@ class HelicsBridge(App):
         p: HelicsParams = self.params
         self.ins: list[tuple[str, Input[AnyMessage], ToHelics]] = [
             (hkey, fed.subscribe(_to(m).key, AnyMessage), _to(m)) for hkey, m in p.to_helics.items()]
-        self.outs: list[tuple[Publication[Scalar], FromHelics]] = [
-            (fed.publish(name, Scalar, description=f"HELICS {_from(m).key}" + (f", {_from(m).unit}"
-                                                                               if _from(m).unit else "")), _from(m))
+        self.outs: list[tuple[Publication[Any], FromHelics]] = [
+            (fed.publish(name, ONE_NUMBER[_from(m).type][0], description=f"HELICS {_from(m).key}"
+                         + (f", {_from(m).unit}" if _from(m).unit else "")), _from(m))
             for name, m in p.from_helics.items()]
         self.broker_proc: subprocess.Popen[bytes] | None = None
         self.hfed: Any = None
         self.hpubs: list[tuple[Any, Input[AnyMessage], ToHelics]] = []
-        self.hins: list[tuple[Any, Publication[Scalar]]] = []
+        self.hins: list[tuple[Any, Publication[Any], FromHelics]] = []
         self.t_helics = -1
         self.pending: str | None = None  # the asynchronous HELICS call not completed, if any
         self.watch: CoreWatch | None = None  # the cores of the HELICS federates the bridge depends on
@@ -241,7 +244,7 @@ class HelicsBridge(App):
         for out, m in self.outs:
             hin = h.helicsFederateRegisterSubscription(self.hfed, m.key, m.unit)
             h.helicsInputSetDefaultDouble(hin, m.default)
-            self.hins.append((hin, out))
+            self.hins.append((hin, out, m))
         h.helicsFederateEnterExecutingModeAsync(self.hfed)
         self._wait("entering executing mode (is every HELICS federate started?)",
                    lambda: h.helicsFederateIsAsyncOperationCompleted(self.hfed),
@@ -264,8 +267,8 @@ class HelicsBridge(App):
                 raise self._fail(f"granted t={granted!r} s where the bridge requested {fed.time} ns (set the HELICS "
                                  "federates' periods to multiples of the bridge's)")
             self.t_helics = fed.time
-        for hin, out in self.hins:
-            out.publish(Scalar(value=h.helicsInputGetDouble(hin)))
+        for hin, out, m in self.hins:
+            out.publish(one_number(m.type, h.helicsInputGetDouble(hin), out.key))
         for pub, inp, to in self.hpubs:
             if inp.value is not None:
                 h.helicsPublicationPublishDouble(pub, inp.value.number_field(to.field, to.key))

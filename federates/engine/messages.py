@@ -13,6 +13,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = [
+    "ONE_NUMBER",
     "AnyMessage",
     "AttackRecord",
     "BusMeasurement",
@@ -29,6 +30,7 @@ __all__ = [
     "SwitchState",
     "TripEvent",
     "TripEvents",
+    "one_number",
 ]
 
 
@@ -174,3 +176,26 @@ class AttackRecord(_Msg):
     mode: str = Field(description="attack mode: mask, bias, scale, freeze, replay, delay or drop")
     original_pu: float | None = Field(description="value the secondary controller sent, pu (None: none yet)")
     forged_pu: float | None = Field(description="value forwarded instead, pu (None: dropped)")
+
+
+#: the messages of one number, by the name a mapping's ``type`` gives, with the field the number fills (a bridge
+#: or an FMU output that sets a GFM's set-point, a load block's scale or a switch publishes one of these)
+ONE_NUMBER: dict[str, tuple[type[BaseModel], str]] = {
+    "Scalar": (Scalar, "value"), "Setpoint": (Setpoint, "p_pu"), "LoadScale": (LoadScale, "p_scale"),
+    "SwitchState": (SwitchState, "closed"),
+}
+
+
+def one_number(type_name: str, value: float, key: str) -> BaseModel:
+    """The `ONE_NUMBER` message ``type_name`` holding ``value``; `SimulationError` naming publication ``key`` when
+    the message refuses it (a negative load scale, a switch state other than 0 or 1)."""
+    from pydantic import ValidationError
+
+    from federates.errors import SimulationError
+
+    model, field = ONE_NUMBER[type_name]
+    try:
+        return model.model_validate({field: value})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise SimulationError(f"{key}: {value!r} does not make a {type_name} ({field}: {err['msg']})") from None

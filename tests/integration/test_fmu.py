@@ -158,3 +158,29 @@ def test_an_fmu_input_takes_one_field_of_a_structured_message(tmp_path: Path, co
         runs[name] = _run(cosim_cmd, models / f"{name}.yaml", tmp_path / name, models)
     for key in ("area1/f_hz", "area1/delta_rad", "area1/p_tie_pu"):
         assert len(runs["field"][key]) >= 300 and runs["field"][key] == runs["scalar"][key], key
+
+
+@pytest.mark.integration
+def test_an_fmu_output_is_published_as_the_message_a_grid_input_takes(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """``publish: {f_set: {variable: f_hz, type: Setpoint}}``: the FMU's output recorded as a `Setpoint` with the
+    number the Scalar publication of the same variable has; a number its message refuses (a negative LoadScale)
+    fails the run naming the publication."""
+    from federates.recording.mcaplog import iter_messages, summarize
+
+    models = tmp_path / "models"
+    build_fmu(models, "area", AREA_VARS, AREA_STEP, init_c=AREA_INIT, version=2)
+    doc = yaml.safe_load((ROOT / "examples" / "fmu" / "two_area_fmu.yaml").read_text())
+    doc["federates"]["area1"]["params"]["publish"]["f_set"] = {"variable": "f_hz", "type": "Setpoint"}
+    (models / "s.yaml").write_text(yaml.safe_dump(doc))
+    _run(cosim_cmd, models / "s.yaml", tmp_path / "out", models)
+    log = tmp_path / "out" / "run.mcap"
+    assert {c.topic: c.schema_name for c in summarize(log).channels}["area1/f_set"] == "Setpoint"
+    f = [(m.log_time_ns, m.data["value"]) for m in iter_messages(log, ["area1/f_hz"])]
+    f_set = [(m.log_time_ns, m.data["p_pu"]) for m in iter_messages(log, ["area1/f_set"])]
+    assert len(f) > 250 and f_set == f
+    doc["federates"]["area1"]["params"]["publish"]["f_set"] = {"variable": "p_tie", "type": "LoadScale"}
+    (models / "s.yaml").write_text(yaml.safe_dump(doc))
+    proc = subprocess.run([*cosim_cmd, "run", str(models / "s.yaml"), "--out", str(tmp_path / "bad"), "-q"],
+                          capture_output=True, text=True, timeout=180, cwd=models)
+    assert proc.returncode == 1
+    assert "area1/f_set: " in proc.stderr and "does not make a LoadScale (p_scale: " in proc.stderr, proc.stderr

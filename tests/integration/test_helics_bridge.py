@@ -206,3 +206,33 @@ def test_one_field_of_a_structured_message_crosses_to_helics(tmp_path: Path, cos
     peer.communicate(timeout=60)
     assert run.returncode == 1
     assert "meter/bus has no number field 'p_pu' (its fields: f_hz (float), v_pu (float))" in err, err
+
+
+@pytest.mark.integration
+def test_a_helics_value_is_published_as_the_message_a_grid_input_takes(tmp_path: Path, cosim_cmd: list[str]) -> None:
+    """``from_helics: {x: {key: peer/x, type: Setpoint}}``: the bridge publishes a `Setpoint` (what a GFM's
+    ``pset_key`` subscribes to), recorded with its schema and p_pu = the HELICS value."""
+    import yaml
+
+    from federates.recording.mcaplog import iter_messages, summarize
+
+    doc = yaml.safe_load(EXAMPLE.read_text())
+    port = _free_port()
+    bridge = doc["federates"]["bridge"]["params"]
+    bridge["broker_address"] = f"127.0.0.1:{port}"
+    bridge["from_helics"] = {"x": {"key": "peer/x", "type": "Setpoint"}}
+    doc["federates"]["counter"]["params"] = {}  # (it would subscribe to bridge/x as a Scalar)
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
+    run = subprocess.Popen([*cosim_cmd, "run", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "out"), "-q"],
+                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
+                             "--stop", "1", "--out", str(tmp_path / "peer.json")], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    _, err = run.communicate(timeout=120)
+    peer_out, _ = peer.communicate(timeout=60)
+    assert run.returncode == 0 and peer.returncode == 0, (err, peer_out)
+    log = tmp_path / "out" / "run.mcap"
+    (channel,) = [c for c in summarize(log).channels if c.topic == "bridge/x"]
+    assert channel.schema_name == "Setpoint"
+    values = {m.log_time_ns: m.data for m in iter_messages(log, ["bridge/x"])}
+    assert values[50 * H] == {"p_pu": 49 * H / 1e6}  # (the peer's x of one period before)
