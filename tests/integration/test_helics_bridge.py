@@ -151,6 +151,25 @@ def test_the_bridge_joins_an_external_broker(tmp_path: Path, cosim_cmd: list[str
             broker.wait(timeout=10)
 
 
+def _run_doc(cosim_cmd: list[str], folder: Path, doc: dict[str, Any], port: int, name: str) -> tuple[int, str]:
+    """Run scenario ``doc`` (written as ``<folder>/<name>.yaml``, output ``<folder>/<name>``) beside a HELICS peer
+    on the broker port ``port``; the run's exit code and stderr. The peer is stopped if the run failed."""
+    import yaml
+
+    (folder / f"{name}.yaml").write_text(yaml.safe_dump(doc))
+    run = subprocess.Popen([*cosim_cmd, "run", str(folder / f"{name}.yaml"), "--out", str(folder / name), "-q"],
+                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=folder)
+    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
+                             "--stop", "1", "--out", str(folder / f"{name}.peer.json")], text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    _, err = run.communicate(timeout=120)
+    if run.returncode != 0:
+        peer.kill()
+    peer_out, _ = peer.communicate(timeout=60)
+    assert run.returncode != 0 or peer.returncode == 0, peer_out
+    return run.returncode, err
+
+
 METER = '''
 from federates import App, BusMeasurement, Federate, Grant, NoParams
 
@@ -181,30 +200,15 @@ def test_one_field_of_a_structured_message_crosses_to_helics(tmp_path: Path, cos
     bridge["broker_address"] = f"127.0.0.1:{port}"
     bridge["to_helics"] = {"cosim/count": {"key": "meter/bus", "field": "v_pu"}}
     (tmp_path / "meter.py").write_text(METER)
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
-    run = subprocess.Popen([*cosim_cmd, "run", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "out"), "-q"],
-                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
-    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
-                             "--stop", "1", "--out", str(tmp_path / "peer.json")], text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    _, err = run.communicate(timeout=120)
-    peer_out, _ = peer.communicate(timeout=60)
-    assert run.returncode == 0 and peer.returncode == 0, (err, peer_out)
-    values = dict((t, v) for t, v in json.loads((tmp_path / "peer.json").read_text())["seen"])
+    code, err = _run_doc(cosim_cmd, tmp_path, doc, port, "ok")
+    assert code == 0, err
+    values = dict((t, v) for t, v in json.loads((tmp_path / "ok.peer.json").read_text())["seen"])
     for t in range(2 * H, 1_000_000_001, H):
         assert values[t] == (t - 2 * H) / 1e6, t
     # a field the message does not have: the bridge fails naming the key and the fields it has
     bridge["to_helics"] = {"cosim/count": {"key": "meter/bus", "field": "p_pu"}}
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
-    run = subprocess.Popen([*cosim_cmd, "run", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "out2"), "-q"],
-                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
-    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
-                             "--stop", "1", "--out", str(tmp_path / "peer2.json")], text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    _, err = run.communicate(timeout=120)
-    peer.kill()
-    peer.communicate(timeout=60)
-    assert run.returncode == 1
+    code, err = _run_doc(cosim_cmd, tmp_path, doc, port, "bad")
+    assert code == 1
     assert "meter/bus has no number field 'p_pu' (its fields: f_hz (float), v_pu (float))" in err, err
 
 
@@ -222,15 +226,8 @@ def test_a_helics_value_is_published_as_the_message_a_grid_input_takes(tmp_path:
     bridge["broker_address"] = f"127.0.0.1:{port}"
     bridge["from_helics"] = {"x": {"key": "peer/x", "type": "Setpoint"}}
     doc["federates"]["counter"]["params"] = {}  # (it would subscribe to bridge/x as a Scalar)
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
-    run = subprocess.Popen([*cosim_cmd, "run", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "out"), "-q"],
-                           text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
-    peer = subprocess.Popen([sys.executable, str(PEER), "--broker", f"127.0.0.1:{port}", "--period", "0.01",
-                             "--stop", "1", "--out", str(tmp_path / "peer.json")], text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    _, err = run.communicate(timeout=120)
-    peer_out, _ = peer.communicate(timeout=60)
-    assert run.returncode == 0 and peer.returncode == 0, (err, peer_out)
+    code, err = _run_doc(cosim_cmd, tmp_path, doc, port, "out")
+    assert code == 0, err
     log = tmp_path / "out" / "run.mcap"
     (channel,) = [c for c in summarize(log).channels if c.topic == "bridge/x"]
     assert channel.schema_name == "Setpoint"
