@@ -22,7 +22,9 @@ class _Constrained(BaseModel):
     inner: messages.Setpoint | None = None
 
 
-MODELS: list[type[BaseModel]] = [getattr(messages, n) for n in messages.__all__] + [_Constrained]
+MODELS: list[type[BaseModel]] = [
+    m for n in messages.__all__ if isinstance(m := getattr(messages, n), type) and issubclass(m, BaseModel)
+] + [_Constrained]  # (the module's message models; its helpers, ONE_NUMBER and one_number, are not models)
 
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.__name__)
 def test_model_dumps_are_valid(model: type[BaseModel]) -> None:
