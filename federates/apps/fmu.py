@@ -31,13 +31,13 @@ from __future__ import annotations
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from federates.apps.base import App
 from federates.engine.federate import Federate, Grant, Input, Publication
-from federates.engine.messages import ONE_NUMBER, AnyMessage, one_number
+from federates.engine.messages import ONE_NUMBER, AnyMessage, OneNumber, one_number
 from federates.engine.timing import SECOND
 from federates.errors import ScenarioError
 from federates.scenario.kinds import find_file
@@ -54,7 +54,7 @@ class OutputMap(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     variable: str = Field(description="FMU output variable")
-    type: Literal["Scalar", "Setpoint", "LoadScale", "SwitchState"] = Field(
+    type: OneNumber = Field(
         "Scalar", description="message published (Setpoint: a GFM's pset_key, LoadScale: a load block)")
     unit: str | None = Field(None, description="unit the publication carries; must equal the variable's")
 

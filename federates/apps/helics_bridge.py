@@ -43,7 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from federates.apps.base import App
 from federates.apps.helics_watch import PROBE_AFTER_S, PROBE_EVERY_S, CoreWatch
 from federates.engine.federate import Federate, Grant, Input, Publication
-from federates.engine.messages import ONE_NUMBER, AnyMessage, one_number
+from federates.engine.messages import ONE_NUMBER, AnyMessage, OneNumber, one_number
 from federates.engine.timing import SECOND, parse_duration
 from federates.errors import ScenarioError, SimulationError
 
@@ -66,7 +66,7 @@ class FromHelics(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     key: str = Field(description="HELICS publication key to subscribe to")
-    type: Literal["Scalar", "Setpoint", "LoadScale", "SwitchState"] = Field(
+    type: OneNumber = Field(
         "Scalar", description="message published in cosim (Setpoint: a GFM's pset_key, LoadScale: a load block)")
     unit: str = Field("", description="unit the value is wanted in (HELICS converts compatible units)")
     default: float = Field(0.0, description="value until the HELICS publication has published")

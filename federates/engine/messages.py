@@ -10,7 +10,11 @@ Key naming (relative to ``cosim/<run-id>/``): a publication is ``<federate>/<nam
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from federates.errors import SimulationError
 
 __all__ = [
     "ONE_NUMBER",
@@ -25,6 +29,7 @@ __all__ = [
     "GridEvents",
     "LoadPower",
     "LoadScale",
+    "OneNumber",
     "Scalar",
     "Setpoint",
     "SwitchState",
@@ -46,8 +51,6 @@ class AnyMessage(BaseModel):
 
     def number_field(self, name: str, key: str) -> float:
         """Field ``name`` as a float; `SimulationError` naming ``key`` and the fields it has when it has none."""
-        from federates.errors import SimulationError
-
         fields = self.model_extra or {}
         value = fields.get(name)
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -180,6 +183,7 @@ class AttackRecord(_Msg):
 
 #: the messages of one number, by the name a mapping's ``type`` gives, with the field the number fills (a bridge
 #: or an FMU output that sets a GFM's set-point, a load block's scale or a switch publishes one of these)
+OneNumber = Literal["Scalar", "Setpoint", "LoadScale", "SwitchState"]
 ONE_NUMBER: dict[str, tuple[type[BaseModel], str]] = {
     "Scalar": (Scalar, "value"), "Setpoint": (Setpoint, "p_pu"), "LoadScale": (LoadScale, "p_scale"),
     "SwitchState": (SwitchState, "closed"),
@@ -189,10 +193,6 @@ ONE_NUMBER: dict[str, tuple[type[BaseModel], str]] = {
 def one_number(type_name: str, value: float, key: str) -> BaseModel:
     """The `ONE_NUMBER` message ``type_name`` holding ``value``; `SimulationError` naming publication ``key`` when
     the message refuses it (a negative load scale, a switch state other than 0 or 1)."""
-    from pydantic import ValidationError
-
-    from federates.errors import SimulationError
-
     model, field = ONE_NUMBER[type_name]
     try:
         return model.model_validate({field: value})
